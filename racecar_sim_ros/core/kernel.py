@@ -1,0 +1,448 @@
+"""Numba kernels of the longitudinal model (docs: shared/docs/model.md, equations 1-11).
+
+Everything here works on the packed parameter vector (order :data:`params.PARAM_NAMES`) and a
+state vector (order :data:`STATE_NAMES`), so that one run and a batch of thousands share the same
+compiled code. The integrator is classical RK4 with a fixed step; grip/slide switches are located
+by bisection inside the step (events, no chattering); event times (target speed, distance) are
+found by cubic Hermite interpolation inside the step, not rounded to it.
+
+Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .params import IDX, G
+
+# --- parameter indices (module constants are frozen into the compiled code) -----------------
+P_LF, P_LB, P_W, P_M0, P_MF, P_MB = IDX["l_f"], IDX["l_b"], IDX["w"], IDX["m0"], IDX["m_f"], IDX["m_b"]
+P_JF, P_JB, P_JR, P_I12, P_ETA, P_R = IDX["J_f"], IDX["J_b"], IDX["J_r"], IDX["i12"], IDX["eta"], IDX["R"]
+P_C, P_A, P_MURF, P_MURB, P_MUBR, P_D = IDX["C"], IDX["A"], IDX["mu_roll_f"], IDX["mu_roll_b"], IDX["mu_bearing"], IDX["d"]
+P_U, P_UBR, P_RR, P_RS, P_RW, P_MRES = IDX["U"], IDX["U_brush"], IDX["R_r"], IDX["R_s"], IDX["R_wire"], IDX["M_res"]
+P_RHO, P_LSR, P_LS, P_LR, P_MUS, P_MUC = IDX["rho_air"], IDX["L_sr"], IDX["L_s"], IDX["L_r"], IDX["mu_s"], IDX["mu_c"]
+P_RBATT, P_IMAX = IDX["R_batt"], IDX["I_max"]
+
+#: state vector: kinematics, current, energy and the integrated losses (all J)
+STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
+               "E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip", "E_batt")
+NS = len(STATE_NAMES)
+S_S, S_V, S_WF, S_WB, S_I, S_E = 0, 1, 2, 3, 4, 5
+
+#: every output of model.md, one column each (see :func:`outputs`)
+OUTPUT_NAMES = ("t", "s", "v", "a", "omega_f", "omega_b", "alpha_f", "alpha_b", "F_tf", "F_tb",
+                "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_roll_f", "M_roll_b", "M_bear_f",
+                "M_bear_b", "slip_f", "slip_b", "sliding_f", "sliding_b", "F_air", "I", "M_motor",
+                "omega_motor", "E_cons", "U_term", "dI_dt", "stuck", "current_limited")
+OUTPUT_UNITS = ("s", "m", "m/s", "m/s^2", "rad/s", "rad/s", "rad/s^2", "rad/s^2", "N", "N",
+                "N", "N", "N", "N", "N", "N", "N*m", "N*m", "N*m", "N*m", "m/s", "m/s", "1", "1",
+                "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1")
+NOUT = len(OUTPUT_NAMES)
+
+# event kinds
+EV_SPEED, EV_DISTANCE, EV_DURATION = 0, 1, 2
+# result codes
+R_REACHED, R_TMAX, R_CANNOT, R_STUCK = 0, 1, 2, 3
+
+GRIP, SLIDE = 0, 1
+
+
+@njit(cache=True)
+def supply_voltage(p, t, I, u_t, u_v):
+    """Terminal voltage: Thevenin battery (U - R_batt*I), or measured U(t) interpolated."""
+    if u_t.shape[0] == 0:
+        return p[P_U] - p[P_RBATT] * I
+    if u_t.shape[0] == 1:
+        return u_v[0]
+    return np.interp(t, u_t, u_v)
+
+
+@njit(cache=True)
+def _eval(p, t, y, mode_f, mode_b, sg_f, sg_b, u_t, u_v, dy, aux):
+    """Right-hand side. Fills dy (len NS) and aux (len NOUT, the outputs at this state).
+
+    The body acceleration a is implicit (weight transfer moves the normal forces, which move the
+    rolling, bearing and sliding forces); for fixed bearing torques everything is linear in a,
+    so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
+    """
+    lf = p[P_LF]; lb = p[P_LB]; w = p[P_W]; m0 = p[P_M0]; mf = p[P_MF]; mb = p[P_MB]
+    Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
+    Jbe = p[P_JB] + eta * i12 * i12 * Jr  # rear wheel + reflected rotor inertia (model.md eq. 6)
+    l = lf + lb
+    v = y[S_V]; wf = y[S_WF]; wb = y[S_WB]
+    I = y[S_I]
+    if I < 0.0:
+        I = 0.0
+    # --- electrical (eq. 9, 10) ---
+    Lsum = p[P_LS] + p[P_LR]
+    Rm = p[P_RS] + p[P_RR] + p[P_RW]
+    wm = i12 * wb
+    Ut = supply_voltage(p, t, I, u_t, u_v)
+    Ubr = p[P_UBR]
+    emf = p[P_LSR] * wm * I
+    dI = (Ut - Ubr - Rm * I - emf) / Lsum
+    if I <= 0.0 and dI < 0.0:
+        dI = 0.0  # series motor current never reverses; brush drop only conducts forward
+        Ubr = 0.0 if Ut < Ubr else Ubr
+    limited = 0.0
+    if I >= p[P_IMAX] and dI > 0.0:
+        # ideal chopper holds the current at I_max: the motor sees the voltage that keeps dI = 0
+        dI = 0.0
+        Ut = Ubr + Rm * I + emf
+        limited = 1.0
+    Mm = p[P_LSR] * I * I
+    # --- mechanics: Coulomb terms oppose forward motion; 'stuck' handled below ---
+    Fair = 0.5 * p[P_RHO] * p[P_C] * p[P_A] * v * abs(v)
+    Mres = p[P_MRES]
+    drive = eta * i12 * (Mm - Mres)  # torque the chain puts on the rear axle
+    mtot = m0 + mf + mb
+    half_d_mu = 0.5 * p[P_D] * p[P_MUBR]
+    mus = p[P_MUS]; muc = p[P_MUC]
+    Mbf = 0.0; Mbb = 0.0
+    a = 0.0
+    Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
+    af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0
+    for it in range(6):
+        # residual r(a) = mtot*a - Ftf - Ftb + Fair is affine in a for fixed bearing torques
+        r0 = 0.0; r1 = 0.0
+        for k in range(2):
+            aa = float(k)
+            Nf_ = (m0 * G * lb - w * (m0 * aa + Fair)) / l
+            Nb_ = (m0 * G * lf + w * (m0 * aa + Fair)) / l
+            Fnf_ = Nf_ + mf * G
+            Fnb_ = Nb_ + mb * G
+            Mrf_ = p[P_MURF] * Fnf_ * R
+            Mrb_ = p[P_MURB] * Fnb_ * R
+            if mode_f == GRIP:
+                Ftf_ = -(Jf * aa / R + Mrf_ + Mbf) / R
+            else:
+                Ftf_ = muc * Fnf_ * sg_f
+            if mode_b == GRIP:
+                Ftb_ = (drive - Mrb_ - Mbb - Jbe * aa / R) / R
+            else:
+                Ftb_ = muc * Fnb_ * sg_b
+            r = mtot * aa - Ftf_ - Ftb_ + Fair
+            if k == 0:
+                r0 = r
+            else:
+                r1 = r
+        a_new = -r0 / (r1 - r0)
+        # evaluate all forces at a_new
+        Nf = (m0 * G * lb - w * (m0 * a_new + Fair)) / l
+        Nb = (m0 * G * lf + w * (m0 * a_new + Fair)) / l
+        Fnf = Nf + mf * G
+        Fnb = Nb + mb * G
+        Mrf = p[P_MURF] * Fnf * R
+        Mrb = p[P_MURB] * Fnb * R
+        if mode_f == GRIP:
+            af = a_new / R
+            Ftf = -(Jf * af + Mrf + Mbf) / R
+        else:
+            Ftf = muc * Fnf * sg_f
+            af = (-Ftf * R - Mrf - Mbf) / Jf
+        if mode_b == GRIP:
+            ab = a_new / R
+            Ftb = (drive - Mrb - Mbb - Jbe * ab) / R
+        else:
+            Ftb = muc * Fnb * sg_b
+            ab = (drive - Ftb * R - Mrb - Mbb) / Jbe
+        Tf = Ftf - mf * a_new  # horizontal shaft loads on the body (eq. 5, 6)
+        Tb = Ftb - mb * a_new
+        Mbf_n = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)  # eq. 8
+        Mbb_n = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
+        conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-13 and it > 0
+        Mbf = Mbf_n
+        Mbb = Mbb_n
+        a = a_new
+        if conv:
+            break
+    # static friction: at standstill the resistances hold the car instead of pushing it back
+    stuck = 0.0
+    if v <= 0.0 and a < 0.0 and mode_b == GRIP and mode_f == GRIP:
+        stuck = 1.0
+        a = 0.0; af = 0.0; ab = 0.0
+        Tf = 0.0; Tb = 0.0
+        Ftf = 0.0; Ftb = 0.0
+        Nf = (m0 * G * lb - w * Fair) / l
+        Nb = (m0 * G * lf + w * Fair) / l
+        Fnf = Nf + mf * G
+        Fnb = Nb + mb * G
+        Mrf = 0.0; Mrb = 0.0; Mbf = 0.0; Mbb = 0.0; Mres = 0.0
+    if mode_b == SLIDE and wb <= 0.0 and ab < 0.0:
+        ab = 0.0
+    if mode_f == SLIDE and wf <= 0.0 and af < 0.0:
+        af = 0.0
+    # --- derivatives ---
+    dy[S_S] = v
+    dy[S_V] = a
+    dy[S_WF] = af
+    dy[S_WB] = ab
+    dy[S_I] = dI
+    dy[S_E] = Ut * I  # eq. 11
+    am = i12 * ab
+    dy[6] = Rm * I * I
+    dy[7] = Ubr * I
+    dy[8] = Mres * wm
+    dy[9] = (1.0 - eta) * (Mm - Mres - Jr * am) * wm
+    dy[10] = Mrf * wf + Mrb * wb
+    dy[11] = Mbf * wf + Mbb * wb
+    dy[12] = Fair * v
+    dy[13] = Ftf * (R * wf - v) + Ftb * (R * wb - v)
+    dy[14] = p[P_RBATT] * I * I if u_t.shape[0] == 0 else 0.0
+    # --- outputs ---
+    aux[0] = t; aux[1] = y[S_S]; aux[2] = v; aux[3] = a; aux[4] = wf; aux[5] = wb
+    aux[6] = af; aux[7] = ab; aux[8] = Ftf; aux[9] = Ftb; aux[10] = Fnf; aux[11] = Fnb
+    aux[12] = Tf; aux[13] = Tb; aux[14] = Nf; aux[15] = Nb; aux[16] = Mrf; aux[17] = Mrb
+    aux[18] = Mbf; aux[19] = Mbb; aux[20] = R * wf - v; aux[21] = R * wb - v
+    aux[22] = float(mode_f); aux[23] = float(mode_b); aux[24] = Fair; aux[25] = I; aux[26] = Mm
+    aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited
+
+
+@njit(cache=True)
+def _switch_g(p, aux, mode, axle):
+    """Switching function of one axle; it turns negative when the axle must change mode.
+
+    GRIP: margin mu_s*F_n - |F_t| of the needed tyre force. SLIDE: slip speed times its sign.
+    """
+    if axle == 0:
+        F = aux[8]; Fn = aux[10]; slip = aux[20]
+    else:
+        F = aux[9]; Fn = aux[11]; slip = aux[21]
+    if mode == GRIP:
+        return p[P_MUS] * Fn - abs(F)
+    return slip
+
+
+@njit(cache=True)
+def _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
+    """One RK4 step from (t, y) with given k1 = f(t, y); result in out."""
+    n = y.shape[0]
+    for j in range(n):
+        tmp[j] = y[j] + 0.5 * h * k1[j]
+    _eval(p, t + 0.5 * h, tmp, mf_, mb_, sf, sb, u_t, u_v, k2, aux)
+    for j in range(n):
+        tmp[j] = y[j] + 0.5 * h * k2[j]
+    _eval(p, t + 0.5 * h, tmp, mf_, mb_, sf, sb, u_t, u_v, k3, aux)
+    for j in range(n):
+        tmp[j] = y[j] + h * k3[j]
+    _eval(p, t + h, tmp, mf_, mb_, sf, sb, u_t, u_v, k4, aux)
+    for j in range(n):
+        out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    # no car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes)
+    if out[S_V] < 0.0:
+        out[S_V] = 0.0
+    if out[S_WF] < 0.0:
+        out[S_WF] = 0.0
+    if out[S_WB] < 0.0:
+        out[S_WB] = 0.0
+    if out[S_I] < 0.0:
+        out[S_I] = 0.0
+    if mf_ == GRIP:
+        out[S_WF] = out[S_V] / p[P_R]
+    if mb_ == GRIP:
+        out[S_WB] = out[S_V] / p[P_R]
+
+
+@njit(cache=True)
+def _hermite(y0, d0, y1, d1, h, th):
+    """Cubic Hermite value at fraction th of a step of length h."""
+    h00 = (1 + 2 * th) * (1 - th) ** 2
+    h10 = th * (1 - th) ** 2
+    h01 = th * th * (3 - 2 * th)
+    h11 = th * th * (th - 1)
+    return h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
+
+
+@njit(cache=True)
+def _cross_fraction(y0, d0, y1, d1, h, target):
+    """Fraction th in [0, 1] where the Hermite cubic through the step reaches target (bisection + secant)."""
+    lo = 0.0; hi = 1.0
+    flo = y0 - target
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        fm = _hermite(y0, d0, y1, d1, h, mid) - target
+        if (fm < 0.0) == (flo < 0.0):
+            lo = mid; flo = fm
+        else:
+            hi = mid
+        if hi - lo < 1e-13:
+            break
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True)
+def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_every, rec, rec_cap):
+    """Integrate one run.
+
+    kind/target: EV_SPEED (m/s), EV_DISTANCE (m), EV_DURATION (s). t_max: give up after (s).
+    sample_t (sorted, s): times at which v, s, I, E_cons are written to samples[k, 0:4] (Hermite).
+    rec (rec_cap x (NS+5)): every record_every-th step and every mode switch, [t, state, mf, mb, sf, sb].
+    Returns (code, event_time, n_rec, final_state(NS), n_switches).
+    """
+    y = np.zeros(NS); dy = np.zeros(NS); yn = np.zeros(NS); dyn = np.zeros(NS)
+    k2 = np.zeros(NS); k3 = np.zeros(NS); k4 = np.zeros(NS); tmp = np.zeros(NS)
+    aux = np.zeros(NOUT); aux_n = np.zeros(NOUT)
+    ytry = np.zeros(NS); dtry = np.zeros(NS); auxt = np.zeros(NOUT)
+    mf_ = GRIP; mb_ = GRIP; sf = 1.0; sb = 1.0
+    t = 0.0
+    _eval(p, t, y, mf_, mb_, sf, sb, u_t, u_v, dy, aux)
+    # a launch that already needs more than static friction starts sliding
+    if _switch_g(p, aux, mb_, 1) < 0.0:
+        mb_ = SLIDE; sb = 1.0 if aux[9] >= 0 else -1.0
+        _eval(p, t, y, mf_, mb_, sf, sb, u_t, u_v, dy, aux)
+    n_rec = 0
+    if rec_cap > 0:
+        rec[0, 0] = t
+        rec[0, 1:NS + 1] = y
+        rec[0, NS + 1] = mf_; rec[0, NS + 2] = mb_; rec[0, NS + 3] = sf; rec[0, NS + 4] = sb
+        n_rec = 1
+    ns_t = sample_t.shape[0]
+    isamp = 0
+    while isamp < ns_t and sample_t[isamp] <= 0.0:
+        samples[isamp, 0] = y[S_V]; samples[isamp, 1] = y[S_S]; samples[isamp, 2] = y[S_I]; samples[isamp, 3] = y[S_E]
+        isamp += 1
+    code = R_TMAX
+    t_event = math.nan
+    step = 0
+    n_switch = 0
+    t_end = t_max if kind != EV_DURATION else min(target, t_max)
+    while t < t_end - 1e-12:
+        h = dt
+        if t + h > t_end:
+            h = t_end - t
+        _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+        _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
+        # --- mode switches: locate the first axle whose switching function went negative ---
+        switched = False
+        for axle in range(2):
+            md = mf_ if axle == 0 else mb_
+            g1 = _switch_g(p, aux_n, md, axle)
+            if g1 < 0.0:
+                lo = 0.0; hi = h
+                for _ in range(50):
+                    mid = 0.5 * (lo + hi)
+                    _rk4(p, t, y, mid, mf_, mb_, sf, sb, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt)
+                    _eval(p, t + mid, ytry, mf_, mb_, sf, sb, u_t, u_v, dtry, auxt)
+                    if _switch_g(p, auxt, md, axle) < 0.0:
+                        hi = mid
+                    else:
+                        lo = mid
+                    if hi - lo < 1e-12:
+                        break
+                h = lo if lo > 0.0 else hi
+                _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+                if md == GRIP:
+                    _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
+                    sgn = 1.0 if aux_n[8 + axle] >= 0.0 else -1.0
+                    if axle == 0:
+                        mf_ = SLIDE; sf = sgn
+                    else:
+                        mb_ = SLIDE; sb = sgn
+                else:
+                    # slip speed reached zero: roll again if static friction can hold
+                    if axle == 0:
+                        yn[S_WF] = yn[S_V] / p[P_R]; mf_ = GRIP
+                    else:
+                        yn[S_WB] = yn[S_V] / p[P_R]; mb_ = GRIP
+                    _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
+                    if _switch_g(p, aux_n, GRIP, axle) < 0.0:
+                        sgn = 1.0 if aux_n[8 + axle] >= 0.0 else -1.0
+                        if axle == 0:
+                            mf_ = SLIDE; sf = sgn
+                        else:
+                            mb_ = SLIDE; sb = sgn
+                _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
+                switched = True
+                n_switch += 1
+                break
+        # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
+        while isamp < ns_t and sample_t[isamp] <= t + h:
+            th = (sample_t[isamp] - t) / h if h > 0 else 1.0
+            samples[isamp, 0] = _hermite(y[S_V], dy[S_V], yn[S_V], dyn[S_V], h, th)
+            samples[isamp, 1] = _hermite(y[S_S], dy[S_S], yn[S_S], dyn[S_S], h, th)
+            samples[isamp, 2] = _hermite(y[S_I], dy[S_I], yn[S_I], dyn[S_I], h, th)
+            samples[isamp, 3] = _hermite(y[S_E], dy[S_E], yn[S_E], dyn[S_E], h, th)
+            isamp += 1
+        # --- target events ---
+        done = False
+        if kind == EV_SPEED and yn[S_V] >= target and y[S_V] < target:
+            th = _cross_fraction(y[S_V], dy[S_V], yn[S_V], dyn[S_V], h, target)
+            t_event = t + th * h
+            code = R_REACHED
+            done = True
+        elif kind == EV_DISTANCE and yn[S_S] >= target and y[S_S] < target:
+            th = _cross_fraction(y[S_S], dy[S_S], yn[S_S], dyn[S_S], h, target)
+            t_event = t + th * h
+            code = R_REACHED
+            done = True
+        t = t + h
+        for j in range(NS):
+            y[j] = yn[j]
+            dy[j] = dyn[j]
+        step += 1
+        if rec_cap > 0 and (switched or done or step % record_every == 0 or t >= t_end - 1e-12) and n_rec < rec_cap:
+            rec[n_rec, 0] = t
+            rec[n_rec, 1:NS + 1] = y
+            rec[n_rec, NS + 1] = mf_; rec[n_rec, NS + 2] = mb_; rec[n_rec, NS + 3] = sf; rec[n_rec, NS + 4] = sb
+            n_rec += 1
+        if done:
+            break
+        if kind == EV_DURATION and t >= t_end - 1e-12:
+            code = R_REACHED
+            t_event = t
+            break
+        # --- hopeless runs end early: the acceleration only falls from here ---
+        if t > 1.0 and step % 100 == 0:
+            a = dy[S_V]
+            rest = t_max - t
+            if aux_n[31] > 0.5 and y[S_V] <= 0.0 and abs(dy[S_I]) < 1e-3:
+                code = R_STUCK
+                break
+            if kind == EV_SPEED and a >= 0.0 and target - y[S_V] > a * rest and a < 1e-3:
+                code = R_CANNOT
+                break
+            if kind == EV_DISTANCE and a < 1e-3 and target - y[S_S] > (y[S_V] + max(a, 0.0) * rest) * rest:
+                code = R_CANNOT
+                break
+    # samples beyond the end of the run keep the final state
+    while isamp < ns_t:
+        samples[isamp, 0] = y[S_V]; samples[isamp, 1] = y[S_S]; samples[isamp, 2] = y[S_I]; samples[isamp, 3] = y[S_E]
+        isamp += 1
+    return code, t_event, n_rec, y, n_switch
+
+
+@njit(cache=True)
+def outputs_from_records(p, rec, n_rec, u_t, u_v):
+    """All outputs (OUTPUT_NAMES) for each recorded row."""
+    out = np.zeros((n_rec, NOUT))
+    dy = np.zeros(NS)
+    aux = np.zeros(NOUT)
+    y = np.zeros(NS)
+    for k in range(n_rec):
+        for j in range(NS):
+            y[j] = rec[k, 1 + j]
+        _eval(p, rec[k, 0], y, int(rec[k, NS + 1]), int(rec[k, NS + 2]), rec[k, NS + 3], rec[k, NS + 4],
+              u_t, u_v, dy, aux)
+        out[k, :] = aux
+    return out
+
+
+@njit(cache=True, parallel=True)
+def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
+    """Many parameter vectors (rows of P) in parallel; event times, codes, final states, samples."""
+    n = P.shape[0]
+    codes = np.zeros(n, dtype=np.int64)
+    times = np.full(n, np.nan)
+    finals = np.zeros((n, NS))
+    samples = np.zeros((n, sample_t.shape[0], 4))
+    switches = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        rec = np.zeros((1, NS + 5))
+        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 1, rec, 0)
+        codes[i] = c
+        times[i] = te
+        finals[i, :] = yf
+        switches[i] = nsw
+    return codes, times, finals, samples, switches
