@@ -1,0 +1,27 @@
+"""Launch sim_node, filter_node and optimizer_node (for ROS installs that have `ros2 launch`).
+
+    ros2 launch racecar_sim_ros racecar_sim.launch.py [params_file:=/path/params.yaml]
+
+Without ros2 launch (ROS 2 from PyPI) use the equivalent `suite` executable:
+    install/racecar_sim_ros/lib/racecar_sim_ros/suite [--ros-args --params-file FILE]
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition, UnlessCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+NODES = ('sim_node', 'filter_node', 'optimizer_node')
+
+
+def generate_launch_description():
+    params_file = LaunchConfiguration('params_file')
+    has_params = PythonExpression(["'", params_file, "' != ''"])
+    actions = [DeclareLaunchArgument('params_file', default_value='',
+                                     description='ROS parameter YAML passed to every node')]
+    for name in NODES:
+        actions.append(Node(package='racecar_sim_ros', executable=name, name=name, output='screen',
+                            parameters=[params_file], condition=IfCondition(has_params)))
+        actions.append(Node(package='racecar_sim_ros', executable=name, name=name, output='screen',
+                            condition=UnlessCondition(has_params)))
+    return LaunchDescription(actions)

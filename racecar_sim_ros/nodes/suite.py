@@ -1,0 +1,84 @@
+"""suite: start sim_node, filter_node and optimizer_node with one command.
+
+PyPI has no ``ros2 launch``; this is its stand-in (launch/racecar_sim.launch.py is the launch
+file for ROS installs that have it). Each node runs in its own child process (a long service
+call in one node never blocks the others). Arguments after the options (e.g.
+``--ros-args --params-file my.yaml``) are passed to every node. SIGINT/SIGTERM are forwarded;
+when one node exits, the others are stopped. Exit code: 0 if every node exited cleanly.
+"""
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+NODES = ('sim_node', 'filter_node', 'optimizer_node')
+
+
+def _child_setup():
+    """In the child: own process group (a terminal Ctrl-C reaches the nodes once, through
+    the suite, not twice), and on Linux get SIGTERM if the suite dies."""
+    os.setpgrp()
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def _stop(procs, sig=signal.SIGINT, timeout=10.0):
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    deadline = time.monotonic() + timeout
+    for proc in procs.values():
+        try:
+            proc.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog='suite', description='Start sim_node, filter_node and optimizer_node.')
+    parser.add_argument('--only', default=','.join(NODES),
+                        help='comma-separated subset of %s (default: all)' % ', '.join(NODES))
+    args, node_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    names = [n.strip() for n in args.only.split(',') if n.strip()]
+    unknown = [n for n in names if n not in NODES]
+    if unknown or not names:
+        parser.error(f'--only: unknown node(s) {unknown}; allowed: {", ".join(NODES)}')
+
+    procs = {}
+    stopping = []
+
+    def on_signal(signum, _frame):
+        stopping.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for name in names:
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', f'racecar_sim_ros.nodes.{name}', *node_args],
+                preexec_fn=_child_setup)
+        while not stopping and all(p.poll() is None for p in procs.values()):
+            time.sleep(0.1)
+        if not stopping:
+            for name, proc in procs.items():
+                if proc.poll() is not None:
+                    print(f'suite: {name} exited with code {proc.returncode}; stopping the others',
+                          file=sys.stderr)
+        _stop(procs, signal.SIGTERM if stopping and stopping[0] == signal.SIGTERM
+              else signal.SIGINT)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        _stop(procs, signal.SIGKILL, timeout=1.0)
+    return 0 if all(p.returncode == 0 for p in procs.values()) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
