@@ -1,0 +1,237 @@
+"""Shared pytest fixtures for racecar_sim_ros.
+
+How the test environment is set up
+----------------------------------
+``bash scripts/test.sh`` runs ``scripts/setup.sh`` (venv + colcon build), sources
+``scripts/env.sh`` (venv, ROS 2, ``install/setup.bash``) and starts ``python -m pytest test``
+from the repository root with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a per-run
+``ROS_DOMAIN_ID``. So inside a test:
+
+* ``import rclpy`` and the generated types (``racecar_sim_interfaces.msg`` / ``.srv``, std_msgs,
+  sensor_msgs, ...) just work: PYTHONPATH, LD_LIBRARY_PATH and AMENT_PREFIX_PATH come from
+  ``install/setup.bash``; the wheels' ``.pth`` bootstrapper has already re-executed the
+  interpreter with the ROS libraries on LD_LIBRARY_PATH before pytest started.
+* ``import racecar_sim_ros`` resolves to the source tree (repo root on sys.path, and the
+  symlink-install in build/), so edits need no rebuild.
+* Child processes (installed executables) inherit that environment: use ``ros_env`` /
+  ``node_process``.
+
+Core tests must not need ROS: this module imports rclpy only inside the ROS fixtures, so
+``python -m pytest test/test_core_x.py`` works in any environment that has numpy etc.
+
+Fixtures for ROS tests (real graph, no mocks):
+
+* ``ros_graph``: a fresh rclpy ``Context`` (initialised without signal handlers) with a
+  ``SingleThreadedExecutor``; ``ros_graph.node(name)`` creates a plain node,
+  ``ros_graph.add(node)`` registers a node built with ``context=ros_graph.context``,
+  ``ros_graph.spin_until(pred, timeout)``, ``ros_graph.call(client, request)``,
+  ``ros_graph.wait_for_nodes(names)``. Everything is destroyed and the context shut down after
+  the test.
+* ``node_process``: ``node_process('sim_node', '--ros-args', ...)`` starts an installed
+  executable from ``install/racecar_sim_ros/lib/racecar_sim_ros/`` (where ``ros2 run`` looks);
+  it is stopped (SIGINT, then SIGKILL) after the test.
+* ``repo_root``, ``install_base``, ``ros_env``.
+"""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+INSTALL_BASE = Path(os.environ.get('RACECAR_INSTALL_BASE', REPO_ROOT / 'install'))
+PKG = 'racecar_sim_ros'
+IFACE_PKG = 'racecar_sim_interfaces'
+
+# A private ROS graph even when pytest is started without scripts/test.sh (rcl reads these at
+# rclpy.init, and child processes inherit them).
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+# Generated message classes check field types/ranges on assignment only when this is '1'
+# (off by default since Jazzy): on in tests, so a wrong type in node code fails loudly. It is
+# read when a generated module is imported, so it must be set before any msg import (here, and
+# inherited by child processes).
+os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
+
+
+def require_rclpy():
+    """Import rclpy, failing (not skipping) with the fix when the environment is not set up."""
+    try:
+        import rclpy  # noqa: F401
+        import racecar_sim_interfaces.msg  # noqa: F401
+    except ImportError as exc:
+        pytest.fail(f'ROS environment not available ({exc}). Run the tests with '
+                    '`bash scripts/test.sh`, or `source scripts/env.sh` first.', pytrace=False)
+    return rclpy
+
+
+class RosGraph:
+    """A private rclpy context + executor for one test."""
+
+    def __init__(self, context):
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = context
+        self.executor = SingleThreadedExecutor(context=context)
+        self._nodes = []
+
+    def node(self, name, **kwargs):
+        from rclpy.node import Node
+        return self.add(Node(name, context=self.context, **kwargs))
+
+    def add(self, node):
+        self.executor.add_node(node)
+        self._nodes.append(node)
+        return node
+
+    def spin_until(self, predicate, timeout=10.0, step=0.02):
+        """Spin the executor until predicate() is true; returns its last value."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return predicate()
+            self.executor.spin_once(timeout_sec=step)
+        return True
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, client, request, timeout=10.0):
+        """Wait for the service, call it, spin until the response; returns the response."""
+        assert self.spin_until(client.service_is_ready, timeout), \
+            f'service {client.srv_name} not available after {timeout} s'
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout), \
+            f'no response from {client.srv_name} within {timeout} s'
+        return future.result()
+
+    def wait_for_nodes(self, names, timeout=15.0):
+        """Spin until every node name in names is visible on the graph; returns the names seen."""
+        probe = self._nodes[0] if self._nodes else self.node('racecar_test_probe')
+        seen = set()
+
+        def all_seen():
+            seen.clear()
+            seen.update(probe.get_node_names())
+            return set(names) <= seen
+
+        self.spin_until(all_seen, timeout, step=0.1)
+        return set(seen)
+
+    def close(self):
+        for node in reversed(self._nodes):
+            try:
+                self.executor.remove_node(node)
+            except Exception:
+                pass
+            node.destroy_node()
+        self._nodes.clear()
+        self.executor.shutdown(timeout_sec=1.0)
+
+
+@pytest.fixture
+def repo_root():
+    return REPO_ROOT
+
+
+@pytest.fixture
+def install_base():
+    return INSTALL_BASE
+
+
+@pytest.fixture
+def ros_env():
+    """Environment for child processes: this one (ROS paths, private domain)."""
+    return dict(os.environ)
+
+
+@pytest.fixture
+def ros_graph():
+    rclpy = require_rclpy()
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+    context = Context()
+    # no signal handlers: Ctrl-C and pytest-timeout keep working as usual
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    graph = RosGraph(context)
+    try:
+        yield graph
+    finally:
+        graph.close()
+        rclpy.try_shutdown(context=context)
+
+
+def installed_executable(name):
+    """Path of an installed executable of racecar_sim_ros, where `ros2 run` looks for it."""
+    return INSTALL_BASE / PKG / 'lib' / PKG / name
+
+
+class NodeProcess:
+    """An installed executable running as a child process; output goes to a log file."""
+
+    def __init__(self, exe, args, env, log_path):
+        self.exe = exe
+        self.log_path = log_path
+        self._log = open(log_path, 'wb')
+        self.proc = subprocess.Popen([str(exe), *args], env=env, stdin=subprocess.DEVNULL,
+                                     stdout=self._log, stderr=subprocess.STDOUT)
+
+    def output(self):
+        return self.log_path.read_text(errors='replace')
+
+    def wait_for_output(self, text, timeout=15.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.output():
+                return True
+            if self.proc.poll() is not None:
+                return text in self.output()
+            time.sleep(0.05)
+        return False
+
+    def stop(self, sig=signal.SIGINT, timeout=15.0):
+        """Send sig, wait for exit; returns the exit code (kills and fails after timeout)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                pytest.fail(f'{self.exe.name} did not exit within {timeout} s of signal {sig!r}:\n'
+                            + self.output())
+        self._log.close()
+        return self.proc.returncode
+
+
+@pytest.fixture
+def node_process(tmp_path, ros_env):
+    procs = []
+
+    def start(name, *args, env=None):
+        exe = installed_executable(name)
+        assert exe.is_file(), f'{exe} missing: run scripts/setup.sh'
+        proc = NodeProcess(exe, args, env or ros_env, tmp_path / f'{name}-{len(procs)}.log')
+        procs.append(proc)
+        return proc
+
+    yield start
+    for p in procs:
+        if p.proc.poll() is None:
+            p.proc.send_signal(signal.SIGINT)
+            try:
+                p.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                p.proc.kill()
+                p.proc.wait()
+        p._log.close()
+
+
+@pytest.fixture
+def python_exe():
+    """The interpreter running the tests (the venv's)."""
+    return sys.executable
