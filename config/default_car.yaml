@@ -36,5 +36,8 @@ parameters:
   mu_s: {value: 0.90, uncertainty: 0.09, unit: "-"}  # static wheel friction factor (moves together with mu_c)
   mu_c: {value: 0.74, uncertainty: 0.074, unit: "-"}  # kinetic wheel friction factor (moves together with mu_s)
 calibration:
-  R_batt: {value: 0.08, unit: ohm}   # internal resistance of the battery (Thevenin), fitted
-  I_max: {value: null, unit: A}      # controller current limit; null = none
+  # fitted with `racecar_sim calibrate` to the published results (see README, "Calibration"):
+  # residuals: i12 opt 0->40 km/h 3.86 (published 4.03), t there 4.60 s (4.64 s),
+  # 100 m opt 4.03 (3.871), 100 m loss at 3.0 / 5.0: 0.16 / 0.07 s (about 0.3 s each)
+  R_batt: {value: 0.0658, unit: ohm}   # internal resistance of the battery (Thevenin)
+  I_max: {value: 235.1, unit: A}       # controller current limit; null = none

@@ -35,10 +35,10 @@ S_S, S_V, S_WF, S_WB, S_I, S_E = 0, 1, 2, 3, 4, 5
 OUTPUT_NAMES = ("t", "s", "v", "a", "omega_f", "omega_b", "alpha_f", "alpha_b", "F_tf", "F_tb",
                 "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_roll_f", "M_roll_b", "M_bear_f",
                 "M_bear_b", "slip_f", "slip_b", "sliding_f", "sliding_b", "F_air", "I", "M_motor",
-                "omega_motor", "E_cons", "U_term", "dI_dt", "stuck", "current_limited")
+                "omega_motor", "E_cons", "U_term", "dI_dt", "stuck", "current_limited", "dI_dt_free")
 OUTPUT_UNITS = ("s", "m", "m/s", "m/s^2", "rad/s", "rad/s", "rad/s^2", "rad/s^2", "N", "N",
                 "N", "N", "N", "N", "N", "N", "N*m", "N*m", "N*m", "N*m", "m/s", "m/s", "1", "1",
-                "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1")
+                "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1", "A/s")
 NOUT = len(OUTPUT_NAMES)
 
 # event kinds
@@ -47,6 +47,7 @@ EV_SPEED, EV_DISTANCE, EV_DURATION = 0, 1, 2
 R_REACHED, R_TMAX, R_CANNOT, R_STUCK = 0, 1, 2, 3
 
 GRIP, SLIDE = 0, 1
+FREE, LIMITED = 0, 1  # current limiter of the controller
 
 
 @njit(cache=True)
@@ -60,13 +61,14 @@ def supply_voltage(p, t, I, u_t, u_v):
 
 
 @njit(cache=True)
-def _eval(p, t, y, mode_f, mode_b, sg_f, sg_b, u_t, u_v, dy, aux):
+def _eval(p, t, y, md, u_t, u_v, dy, aux):
     """Right-hand side. Fills dy (len NS) and aux (len NOUT, the outputs at this state).
 
     The body acceleration a is implicit (weight transfer moves the normal forces, which move the
     rolling, bearing and sliding forces); for fixed bearing torques everything is linear in a,
     so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
     """
+    mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
     lf = p[P_LF]; lb = p[P_LB]; w = p[P_W]; m0 = p[P_M0]; mf = p[P_MF]; mb = p[P_MB]
     Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
     Jbe = p[P_JB] + eta * i12 * i12 * Jr  # rear wheel + reflected rotor inertia (model.md eq. 6)
@@ -86,9 +88,14 @@ def _eval(p, t, y, mode_f, mode_b, sg_f, sg_b, u_t, u_v, dy, aux):
     if I <= 0.0 and dI < 0.0:
         dI = 0.0  # series motor current never reverses; brush drop only conducts forward
         Ubr = 0.0 if Ut < Ubr else Ubr
+    dI_free = dI
     limited = 0.0
-    if I >= p[P_IMAX] and dI > 0.0:
+    if mode_c == LIMITED:
         # ideal chopper holds the current at I_max: the motor sees the voltage that keeps dI = 0
+        I = p[P_IMAX]
+        emf = p[P_LSR] * wm * I
+        dI_free = (Ut - p[P_UBR] - Rm * I - emf) / Lsum
+        Ubr = p[P_UBR]
         dI = 0.0
         Ut = Ubr + Rm * I + emf
         limited = 1.0
@@ -197,37 +204,74 @@ def _eval(p, t, y, mode_f, mode_b, sg_f, sg_b, u_t, u_v, dy, aux):
     aux[12] = Tf; aux[13] = Tb; aux[14] = Nf; aux[15] = Nb; aux[16] = Mrf; aux[17] = Mrb
     aux[18] = Mbf; aux[19] = Mbb; aux[20] = R * wf - v; aux[21] = R * wb - v
     aux[22] = float(mode_f); aux[23] = float(mode_b); aux[24] = Fair; aux[25] = I; aux[26] = Mm
-    aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited
+    aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited; aux[33] = dI_free
+
+
+
+#: columns of a record row: t, the state, then the discrete modes MODE_NAMES
+MODE_NAMES = ("mode_f", "mode_b", "sign_f", "sign_b", "mode_current")
+NMODE = len(MODE_NAMES)
+NREC = 1 + NS + NMODE
 
 
 @njit(cache=True)
-def _switch_g(p, aux, mode, axle):
-    """Switching function of one axle; it turns negative when the axle must change mode.
+def _switch_g(p, aux, md, sw):
+    """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter).
 
-    GRIP: margin mu_s*F_n - |F_t| of the needed tyre force. SLIDE: slip speed times its sign.
+    It turns negative when the mode must change. GRIP: margin mu_s*F_n - |F_t| of the needed tyre
+    force. SLIDE: slip speed times its sign. FREE: I_max - I. LIMITED: dI/dt the motor would have
+    without the limiter (the limiter lets go when the current would fall by itself).
     """
-    if axle == 0:
+    if sw == 2:
+        if md[4] == FREE:
+            return p[P_IMAX] - aux[25]
+        return aux[33]
+    if sw == 0:
         F = aux[8]; Fn = aux[10]; slip = aux[20]
     else:
         F = aux[9]; Fn = aux[11]; slip = aux[21]
-    if mode == GRIP:
+    if md[sw] == GRIP:
         return p[P_MUS] * Fn - abs(F)
-    return slip
+    return slip * md[2 + sw]
 
 
 @njit(cache=True)
-def _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
+def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
+    """Change the mode of switch sw at state y (in place), keeping the state consistent."""
+    if sw == 2:
+        if md[4] == FREE:
+            md[4] = LIMITED
+            y[S_I] = p[P_IMAX]
+        else:
+            md[4] = FREE
+        return
+    if md[sw] == GRIP:
+        _eval(p, t, y, md, u_t, u_v, dy, aux)
+        md[2 + sw] = 1.0 if aux[8 + sw] >= 0.0 else -1.0
+        md[sw] = SLIDE
+        return
+    # slip speed reached zero: roll again if static friction can hold, else slide the other way
+    y[S_WF + sw] = y[S_V] / p[P_R]
+    md[sw] = GRIP
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    if _switch_g(p, aux, md, sw) < 0.0:
+        md[2 + sw] = 1.0 if aux[8 + sw] >= 0.0 else -1.0
+        md[sw] = SLIDE
+
+
+@njit(cache=True)
+def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     """One RK4 step from (t, y) with given k1 = f(t, y); result in out."""
     n = y.shape[0]
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k1[j]
-    _eval(p, t + 0.5 * h, tmp, mf_, mb_, sf, sb, u_t, u_v, k2, aux)
+    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k2[j]
-    _eval(p, t + 0.5 * h, tmp, mf_, mb_, sf, sb, u_t, u_v, k3, aux)
+    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
     for j in range(n):
         tmp[j] = y[j] + h * k3[j]
-    _eval(p, t + h, tmp, mf_, mb_, sf, sb, u_t, u_v, k4, aux)
+    _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
     for j in range(n):
         out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     # no car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes)
@@ -239,10 +283,12 @@ def _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
         out[S_WB] = 0.0
     if out[S_I] < 0.0:
         out[S_I] = 0.0
-    if mf_ == GRIP:
+    if md[0] == GRIP:
         out[S_WF] = out[S_V] / p[P_R]
-    if mb_ == GRIP:
+    if md[1] == GRIP:
         out[S_WB] = out[S_V] / p[P_R]
+    if md[4] == LIMITED:
+        out[S_I] = p[P_IMAX]
 
 
 @njit(cache=True)
@@ -273,90 +319,98 @@ def _cross_fraction(y0, d0, y1, d1, h, target):
 
 
 @njit(cache=True)
+def _record(rec, n_rec, t, y, md):
+    rec[n_rec, 0] = t
+    for j in range(NS):
+        rec[n_rec, 1 + j] = y[j]
+    for j in range(NMODE):
+        rec[n_rec, 1 + NS + j] = md[j]
+
+
+@njit(cache=True)
+def _sample(samples, k, y):
+    samples[k, 0] = y[S_V]; samples[k, 1] = y[S_S]; samples[k, 2] = y[S_I]; samples[k, 3] = y[S_E]
+
+
+@njit(cache=True)
 def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_every, rec, rec_cap):
     """Integrate one run.
 
     kind/target: EV_SPEED (m/s), EV_DISTANCE (m), EV_DURATION (s). t_max: give up after (s).
     sample_t (sorted, s): times at which v, s, I, E_cons are written to samples[k, 0:4] (Hermite).
-    rec (rec_cap x (NS+5)): every record_every-th step and every mode switch, [t, state, mf, mb, sf, sb].
+    rec (rec_cap x NREC): every record_every-th step and every mode switch, [t, state, modes].
     Returns (code, event_time, n_rec, final_state(NS), n_switches).
     """
     y = np.zeros(NS); dy = np.zeros(NS); yn = np.zeros(NS); dyn = np.zeros(NS)
     k2 = np.zeros(NS); k3 = np.zeros(NS); k4 = np.zeros(NS); tmp = np.zeros(NS)
     aux = np.zeros(NOUT); aux_n = np.zeros(NOUT)
     ytry = np.zeros(NS); dtry = np.zeros(NS); auxt = np.zeros(NOUT)
-    mf_ = GRIP; mb_ = GRIP; sf = 1.0; sb = 1.0
+    md = np.zeros(NMODE)
+    md[2] = 1.0; md[3] = 1.0
     t = 0.0
-    _eval(p, t, y, mf_, mb_, sf, sb, u_t, u_v, dy, aux)
-    # a launch that already needs more than static friction starts sliding
-    if _switch_g(p, aux, mb_, 1) < 0.0:
-        mb_ = SLIDE; sb = 1.0 if aux[9] >= 0 else -1.0
-        _eval(p, t, y, mf_, mb_, sf, sb, u_t, u_v, dy, aux)
+    n_switch = 0
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
     n_rec = 0
     if rec_cap > 0:
-        rec[0, 0] = t
-        rec[0, 1:NS + 1] = y
-        rec[0, NS + 1] = mf_; rec[0, NS + 2] = mb_; rec[0, NS + 3] = sf; rec[0, NS + 4] = sb
+        _record(rec, 0, t, y, md)
         n_rec = 1
     ns_t = sample_t.shape[0]
     isamp = 0
     while isamp < ns_t and sample_t[isamp] <= 0.0:
-        samples[isamp, 0] = y[S_V]; samples[isamp, 1] = y[S_S]; samples[isamp, 2] = y[S_I]; samples[isamp, 3] = y[S_E]
+        _sample(samples, isamp, y)
         isamp += 1
     code = R_TMAX
     t_event = math.nan
     step = 0
-    n_switch = 0
     t_end = t_max if kind != EV_DURATION else min(target, t_max)
     while t < t_end - 1e-12:
+        # a mode that is already inconsistent at the start of the step switches at once
+        for _ in range(4):
+            changed = False
+            for sw in range(3):
+                if _switch_g(p, aux, md, sw) < 0.0:
+                    _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux)
+                    _eval(p, t, y, md, u_t, u_v, dy, aux)
+                    n_switch += 1
+                    changed = True
+            if not changed:
+                break
         h = dt
+        if md[4] == FREE:
+            # keep RK4 well inside its stability region for the electrical mode (time constant
+            # L/(R + L_sr*omega_m), a few ms): matters only for cars with tiny inductance
+            lam = (p[P_RS] + p[P_RR] + p[P_RW] + (p[P_RBATT] if u_t.shape[0] == 0 else 0.0)
+                   + p[P_LSR] * p[P_I12] * y[S_WB]) / (p[P_LS] + p[P_LR])
+            if h * lam > 1.5:
+                h = 1.5 / lam
         if t + h > t_end:
             h = t_end - t
-        _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
-        _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
-        # --- mode switches: locate the first axle whose switching function went negative ---
+        _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+        _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
+        # --- mode switches: locate (bisection on the step length) the first that fires ---
         switched = False
-        for axle in range(2):
-            md = mf_ if axle == 0 else mb_
-            g1 = _switch_g(p, aux_n, md, axle)
-            if g1 < 0.0:
+        first_sw = -1
+        first_h = h
+        for sw in range(3):
+            if _switch_g(p, aux_n, md, sw) < 0.0:
                 lo = 0.0; hi = h
                 for _ in range(50):
                     mid = 0.5 * (lo + hi)
-                    _rk4(p, t, y, mid, mf_, mb_, sf, sb, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt)
-                    _eval(p, t + mid, ytry, mf_, mb_, sf, sb, u_t, u_v, dtry, auxt)
-                    if _switch_g(p, auxt, md, axle) < 0.0:
+                    _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt)
+                    _eval(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
+                    if _switch_g(p, auxt, md, sw) < 0.0:
                         hi = mid
                     else:
                         lo = mid
                     if hi - lo < 1e-12:
                         break
-                h = lo if lo > 0.0 else hi
-                _rk4(p, t, y, h, mf_, mb_, sf, sb, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
-                if md == GRIP:
-                    _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
-                    sgn = 1.0 if aux_n[8 + axle] >= 0.0 else -1.0
-                    if axle == 0:
-                        mf_ = SLIDE; sf = sgn
-                    else:
-                        mb_ = SLIDE; sb = sgn
-                else:
-                    # slip speed reached zero: roll again if static friction can hold
-                    if axle == 0:
-                        yn[S_WF] = yn[S_V] / p[P_R]; mf_ = GRIP
-                    else:
-                        yn[S_WB] = yn[S_V] / p[P_R]; mb_ = GRIP
-                    _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
-                    if _switch_g(p, aux_n, GRIP, axle) < 0.0:
-                        sgn = 1.0 if aux_n[8 + axle] >= 0.0 else -1.0
-                        if axle == 0:
-                            mf_ = SLIDE; sf = sgn
-                        else:
-                            mb_ = SLIDE; sb = sgn
-                _eval(p, t + h, yn, mf_, mb_, sf, sb, u_t, u_v, dyn, aux_n)
-                switched = True
-                n_switch += 1
-                break
+                if first_sw < 0 or hi < first_h:
+                    first_sw = sw
+                    first_h = hi
+        if first_sw >= 0:
+            h = first_h
+            _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+            _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
         # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
         while isamp < ns_t and sample_t[isamp] <= t + h:
             th = (sample_t[isamp] - t) / h if h > 0 else 1.0
@@ -381,11 +435,16 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
         for j in range(NS):
             y[j] = yn[j]
             dy[j] = dyn[j]
+        for j in range(NOUT):
+            aux[j] = aux_n[j]
+        if first_sw >= 0 and not done:
+            _apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
+            _eval(p, t, y, md, u_t, u_v, dy, aux)
+            n_switch += 1
+            switched = True
         step += 1
         if rec_cap > 0 and (switched or done or step % record_every == 0 or t >= t_end - 1e-12) and n_rec < rec_cap:
-            rec[n_rec, 0] = t
-            rec[n_rec, 1:NS + 1] = y
-            rec[n_rec, NS + 1] = mf_; rec[n_rec, NS + 2] = mb_; rec[n_rec, NS + 3] = sf; rec[n_rec, NS + 4] = sb
+            _record(rec, n_rec, t, y, md)
             n_rec += 1
         if done:
             break
@@ -397,7 +456,7 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
         if t > 1.0 and step % 100 == 0:
             a = dy[S_V]
             rest = t_max - t
-            if aux_n[31] > 0.5 and y[S_V] <= 0.0 and abs(dy[S_I]) < 1e-3:
+            if aux[31] > 0.5 and y[S_V] <= 0.0 and abs(dy[S_I]) < 1e-3:
                 code = R_STUCK
                 break
             if kind == EV_SPEED and a >= 0.0 and target - y[S_V] > a * rest and a < 1e-3:
@@ -408,7 +467,7 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
                 break
     # samples beyond the end of the run keep the final state
     while isamp < ns_t:
-        samples[isamp, 0] = y[S_V]; samples[isamp, 1] = y[S_S]; samples[isamp, 2] = y[S_I]; samples[isamp, 3] = y[S_E]
+        _sample(samples, isamp, y)
         isamp += 1
     return code, t_event, n_rec, y, n_switch
 
@@ -423,8 +482,7 @@ def outputs_from_records(p, rec, n_rec, u_t, u_v):
     for k in range(n_rec):
         for j in range(NS):
             y[j] = rec[k, 1 + j]
-        _eval(p, rec[k, 0], y, int(rec[k, NS + 1]), int(rec[k, NS + 2]), rec[k, NS + 3], rec[k, NS + 4],
-              u_t, u_v, dy, aux)
+        _eval(p, rec[k, 0], y, rec[k, 1 + NS:], u_t, u_v, dy, aux)
         out[k, :] = aux
     return out
 
@@ -439,7 +497,7 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
     samples = np.zeros((n, sample_t.shape[0], 4))
     switches = np.zeros(n, dtype=np.int64)
     for i in prange(n):
-        rec = np.zeros((1, NS + 5))
+        rec = np.zeros((1, NREC))
         c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 1, rec, 0)
         codes[i] = c
         times[i] = te

@@ -207,6 +207,14 @@ class CarParams:
         return {n: getattr(self, n) for n in PARAM_NAMES}
 
 
+def _number(value: Any, name: str, unit: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{name}: value {value!r} is not a number (expected {unit})")
+    if math.isnan(value):
+        raise ParameterError(f"{name}: value nan is not finite")
+    return float(value)
+
+
 def _check_name(name: str) -> str:
     if name not in IDX and name != PAIR:
         raise ParameterError(f"unknown parameter {name!r}; known: {', '.join(PARAM_NAMES + (PAIR,))}")
@@ -291,8 +299,8 @@ def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
         if bad:
             raise ParameterError(f"{source}: {key}: unknown field(s) {sorted(bad)}; allowed: value, uncertainty, unit")
         unit = entry.get("unit")
-        val = ALL_SPECS[key].check(entry.get("value"), where=f"{source}: ")
-        values[key] = to_si(key, val, unit)
+        val = _number(entry.get("value"), f"{source}: {key}", unit)
+        values[key] = ALL_SPECS[key].check(to_si(key, val, unit), where=f"{source}: ")
         if "uncertainty" in entry and entry["uncertainty"] is not None:
             u = entry["uncertainty"]
             if isinstance(u, bool) or not isinstance(u, (int, float)) or not math.isfinite(u) or u < 0:
@@ -310,7 +318,8 @@ def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
         v = entry.get("value")
         if v is None and key == "I_max":
             continue
-        values[key] = to_si(key, ALL_SPECS[key].check(v, where=f"{source}: "), entry.get("unit"))
+        si = to_si(key, _number(v, f"{source}: {key}", entry.get("unit")), entry.get("unit"))
+        values[key] = ALL_SPECS[key].check(si, where=f"{source}: ")
     try:
         p = CarParams(**values)
     except ParameterError as e:

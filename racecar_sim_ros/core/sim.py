@@ -15,7 +15,7 @@ import numpy as np
 from . import kernel as K
 from .params import CarParams, ParameterError, NPARAM
 
-DEFAULT_DT = 5e-4  # s, RK4 step; see test_model.py for the step-size convergence study
+DEFAULT_DT = 1e-3  # s, RK4 step; see test_model.py for the step-size convergence study
 
 
 class SimulationError(ValueError):
@@ -160,7 +160,7 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
     u_t, u_v = _supply_arrays(supply)
     every = max(1, int(round((record_dt or dt) / dt)))
     cap = int(event.t_max / dt / every) + 4 + 200  # records + room for switch rows
-    rec = np.zeros((cap, K.NS + 5))
+    rec = np.zeros((cap, K.NREC))
     p = params.as_array()
     samples = np.zeros((0, 4))
     code, te, n_rec, yf, nsw = K.integrate(p, Event.KINDS[event.kind], float(event.target), float(event.t_max),
