@@ -60,7 +60,7 @@ def supply_voltage(p, t, I, u_t, u_v):
     return np.interp(t, u_t, u_v)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _eval(p, t, y, md, u_t, u_v, dy, aux):
     """Right-hand side. Fills dy (len NS) and aux (len NOUT, the outputs at this state).
 
@@ -73,18 +73,20 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
     Jbe = p[P_JB] + eta * i12 * i12 * Jr  # rear wheel + reflected rotor inertia (model.md eq. 6)
     l = lf + lb
+    invl = 1.0 / l
+    invR = 1.0 / R
     v = y[S_V]; wf = y[S_WF]; wb = y[S_WB]
     I = y[S_I]
     if I < 0.0:
         I = 0.0
     # --- electrical (eq. 9, 10) ---
-    Lsum = p[P_LS] + p[P_LR]
+    invL = 1.0 / (p[P_LS] + p[P_LR])
     Rm = p[P_RS] + p[P_RR] + p[P_RW]
     wm = i12 * wb
     Ut = supply_voltage(p, t, I, u_t, u_v)
     Ubr = p[P_UBR]
     emf = p[P_LSR] * wm * I
-    dI = (Ut - Ubr - Rm * I - emf) / Lsum
+    dI = (Ut - Ubr - Rm * I - emf) * invL
     if I <= 0.0 and dI < 0.0:
         dI = 0.0  # series motor current never reverses; brush drop only conducts forward
         Ubr = 0.0 if Ut < Ubr else Ubr
@@ -94,7 +96,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         # ideal chopper holds the current at I_max: the motor sees the voltage that keeps dI = 0
         I = p[P_IMAX]
         emf = p[P_LSR] * wm * I
-        dI_free = (Ut - p[P_UBR] - Rm * I - emf) / Lsum
+        dI_free = (Ut - p[P_UBR] - Rm * I - emf) * invL
         Ubr = p[P_UBR]
         dI = 0.0
         Ut = Ubr + Rm * I + emf
@@ -111,55 +113,58 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     a = 0.0
     Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
     af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0
-    for it in range(6):
-        # residual r(a) = mtot*a - Ftf - Ftb + Fair is affine in a for fixed bearing torques
-        r0 = 0.0; r1 = 0.0
-        for k in range(2):
-            aa = float(k)
-            Nf_ = (m0 * G * lb - w * (m0 * aa + Fair)) / l
-            Nb_ = (m0 * G * lf + w * (m0 * aa + Fair)) / l
-            Fnf_ = Nf_ + mf * G
-            Fnb_ = Nb_ + mb * G
-            Mrf_ = p[P_MURF] * Fnf_ * R
-            Mrb_ = p[P_MURB] * Fnb_ * R
-            if mode_f == GRIP:
-                Ftf_ = -(Jf * aa / R + Mrf_ + Mbf) / R
-            else:
-                Ftf_ = muc * Fnf_ * sg_f
-            if mode_b == GRIP:
-                Ftb_ = (drive - Mrb_ - Mbb - Jbe * aa / R) / R
-            else:
-                Ftb_ = muc * Fnb_ * sg_b
-            r = mtot * aa - Ftf_ - Ftb_ + Fair
-            if k == 0:
-                r0 = r
-            else:
-                r1 = r
-        a_new = -r0 / (r1 - r0)
-        # evaluate all forces at a_new
-        Nf = (m0 * G * lb - w * (m0 * a_new + Fair)) / l
-        Nb = (m0 * G * lf + w * (m0 * a_new + Fair)) / l
+    # r(a) = mtot*a - Ftf(a) - Ftb(a) + Fair is affine in a for fixed bearing torques, with the
+    # slope c1 below (weight transfer moves rolling and sliding forces; inertias of the wheels)
+    wm0l = w * m0 * invl
+    c1 = mtot
+    if mode_f == GRIP:
+        c1 -= -Jf * invR * invR + p[P_MURF] * wm0l
+    else:
+        c1 -= -muc * sg_f * wm0l
+    if mode_b == GRIP:
+        c1 -= -p[P_MURB] * wm0l - Jbe * invR * invR
+    else:
+        c1 -= muc * sg_b * wm0l
+    invc1 = 1.0 / c1
+    invJf = 1.0 / Jf
+    invJbe = 1.0 / Jbe
+    Nf0 = (m0 * G * lb - w * Fair) * invl
+    Nb0 = (m0 * G * lf + w * Fair) * invl
+    for it in range(8):
+        # residual at a = 0 with the present bearing torques
+        if mode_f == GRIP:
+            Ftf0 = -(p[P_MURF] * (Nf0 + mf * G) * R + Mbf) * invR
+        else:
+            Ftf0 = muc * (Nf0 + mf * G) * sg_f
+        if mode_b == GRIP:
+            Ftb0 = (drive - p[P_MURB] * (Nb0 + mb * G) * R - Mbb) * invR
+        else:
+            Ftb0 = muc * (Nb0 + mb * G) * sg_b
+        a_new = (Ftf0 + Ftb0 - Fair) * invc1
+        # all forces at a_new
+        Nf = Nf0 - wm0l * a_new
+        Nb = Nb0 + wm0l * a_new
         Fnf = Nf + mf * G
         Fnb = Nb + mb * G
         Mrf = p[P_MURF] * Fnf * R
         Mrb = p[P_MURB] * Fnb * R
         if mode_f == GRIP:
-            af = a_new / R
-            Ftf = -(Jf * af + Mrf + Mbf) / R
+            af = a_new * invR
+            Ftf = -(Jf * af + Mrf + Mbf) * invR
         else:
             Ftf = muc * Fnf * sg_f
-            af = (-Ftf * R - Mrf - Mbf) / Jf
+            af = (-Ftf * R - Mrf - Mbf) * invJf
         if mode_b == GRIP:
-            ab = a_new / R
-            Ftb = (drive - Mrb - Mbb - Jbe * ab) / R
+            ab = a_new * invR
+            Ftb = (drive - Mrb - Mbb - Jbe * ab) * invR
         else:
             Ftb = muc * Fnb * sg_b
-            ab = (drive - Ftb * R - Mrb - Mbb) / Jbe
+            ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
         Tf = Ftf - mf * a_new  # horizontal shaft loads on the body (eq. 5, 6)
         Tb = Ftb - mb * a_new
         Mbf_n = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)  # eq. 8
         Mbb_n = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
-        conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-13 and it > 0
+        conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-11
         Mbf = Mbf_n
         Mbb = Mbb_n
         a = a_new
@@ -375,7 +380,8 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
                     changed = True
             if not changed:
                 break
-        h = dt
+        # short steps through the launch (stuck -> rolling, current rise), then dt
+        h = min(dt, 2e-5 + 0.25 * t)
         if md[4] == FREE:
             # keep RK4 well inside its stability region for the electrical mode (time constant
             # L/(R + L_sr*omega_m), a few ms): matters only for cars with tiny inductance

@@ -15,7 +15,7 @@ import numpy as np
 from . import kernel as K
 from .params import CarParams, ParameterError, NPARAM
 
-DEFAULT_DT = 1e-3  # s, RK4 step; see test_model.py for the step-size convergence study
+DEFAULT_DT = 2e-3  # s, RK4 step (capped for the electrical mode, refined through the launch); see test_model.py
 
 
 class SimulationError(ValueError):
