@@ -1541,8 +1541,11 @@ def sobol_indices(model: Car | Model, *, n_base: int | None = None, max_runs: in
         if distribution == "normal":
             llo, lhi, lo_o, hi_o = model.limits()
             sd = np.where(unc > 0, unc, delta * np.abs(x0) / math.sqrt(3.0))
-            lo = np.maximum(x0 - 8 * sd, np.where(lo_o, llo + 1e-12 * np.maximum(1, np.abs(llo)), llo))
-            hi = np.minimum(x0 + 8 * sd, np.where(hi_o, lhi - 1e-12 * np.maximum(1, np.abs(lhi)), lhi))
+            with np.errstate(invalid="ignore"):
+                nudge_lo = np.where(lo_o & np.isfinite(llo), 1e-12 * np.maximum(1, np.abs(llo)), 0.0)
+                nudge_hi = np.where(hi_o & np.isfinite(lhi), 1e-12 * np.maximum(1, np.abs(lhi)), 0.0)
+            lo = np.maximum(x0 - 8 * sd, llo + nudge_lo)
+            hi = np.minimum(x0 + 8 * sd, lhi - nudge_hi)
             bounds = [[float(a), float(b), float(m), float(s)] for a, b, m, s in zip(lo, hi, x0, sd)]
             dists = ["truncnorm"] * k
             notes += [f"{n}: normal truncated to [{a:.6g}, {b:.6g}]" for n, a, b, m, s in
