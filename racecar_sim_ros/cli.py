@@ -24,6 +24,100 @@ def _cmd_info(_args):
     return 0
 
 
+def _add_car_args(p):
+    p.add_argument('--car', metavar='YAML', help='car file (default: the shipped Table 1 car, '
+                   'config/default_car.yaml)')
+    p.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
+                   help='override a parameter in SI units, e.g. --set i12=3.8 --set m0=250 (repeatable)')
+
+
+def _load_car(args):
+    from racecar_sim_ros.core import load_car
+    from racecar_sim_ros.core.params import ParameterError
+    car = load_car(args.car)
+    changes = {}
+    for item in args.set:
+        name, sep, value = item.partition('=')
+        if not sep:
+            raise ParameterError(f'--set {item!r}: expected NAME=VALUE')
+        try:
+            changes[name.strip()] = float(value)
+        except ValueError:
+            raise ParameterError(f'--set {item!r}: value {value!r} is not a number') from None
+    return car.with_params(**changes) if changes else car
+
+
+def _add_event_args(p, required=True):
+    g = p.add_mutually_exclusive_group(required=required)
+    g.add_argument('--speed-kmh', type=float, metavar='KMH', help='time to reach this speed from standstill')
+    g.add_argument('--distance-m', type=float, metavar='M', help='time to cover this distance')
+    g.add_argument('--duration-s', type=float, metavar='S', help='run for this long')
+    p.add_argument('--t-max-s', type=float, default=120.0, help='give up after this simulated time (s)')
+
+
+def _event(args):
+    from racecar_sim_ros.core import Event
+    if args.speed_kmh is not None:
+        return Event.speed_kmh(args.speed_kmh, t_max=args.t_max_s)
+    if args.distance_m is not None:
+        return Event.distance(args.distance_m, t_max=args.t_max_s)
+    return Event.duration(args.duration_s)
+
+
+def _cmd_simulate(args):
+    """One run: summary, every signal as CSV, a PNG of speed/distance/current/torque/voltage/energy."""
+    from pathlib import Path
+    from racecar_sim_ros.core import energy_balance, simulate
+    from racecar_sim_ros.core.plots import plot_run
+    car = _load_car(args)
+    r = simulate(car.params, _event(args), dt=args.dt_s, record_dt=args.record_dt_s)
+    print(r.summary())
+    b = energy_balance(r, car.params)
+    print('energy [kJ]: supply {:.2f} = kinetic {:.2f} + rotational {:.2f} + losses {:.2f} '
+          '(ohmic {:.2f}, brush {:.2f}, rotor friction {:.2f}, chain {:.2f}, rolling {:.2f}, '
+          'bearing {:.3f}, air {:.2f}, slip {:.2f}); balance error {:.1e}'.format(
+              b['supply'] / 1e3, b['kinetic'] / 1e3, b['rotational'] / 1e3,
+              (b['sum'] - b['kinetic'] - b['rotational'] - b['magnetic']) / 1e3, b['E_ohmic'] / 1e3,
+              b['E_brush'] / 1e3, b['E_res'] / 1e3, b['E_chain'] / 1e3, b['E_roll'] / 1e3,
+              b['E_bear'] / 1e3, b['E_air'] / 1e3, b['E_slip'] / 1e3, b['relative_error']))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        r.to_csv(out / 'run.csv')
+        plot_run(r, out / 'run.png', title=f'{car.name}, i12 = {car.params.i12:g}: {r.summary().split(";")[0]}')
+        print(f'wrote {out / "run.csv"} and {out / "run.png"}')
+    return 0 if r.reached else 3
+
+
+def _cmd_calibrate(args):
+    """Fit R_batt (and I_max) to the published results or to the team's own targets."""
+    from pathlib import Path
+    import yaml
+    from tqdm import tqdm
+    from racecar_sim_ros.core import car_to_dict
+    from racecar_sim_ros.core.calibration import calibrate, targets_from_dict
+    car = _load_car(args)
+    targets = None
+    if args.targets:
+        path = Path(args.targets)
+        targets = targets_from_dict(yaml.safe_load(path.read_text()), source=str(path), base_dir=path.parent)
+    fit = tuple(f.strip() for f in args.fit.split(',') if f.strip())
+    bar = tqdm(total=None, unit='eval', desc='calibrating', disable=args.quiet)
+
+    def progress(n, values, cost):
+        bar.update(1)
+        bar.set_postfix({**{k: f'{v:.4g}' for k, v in values.items()}, 'cost': f'{cost:.3g}'})
+
+    res = calibrate(car.params, targets, fit=fit, progress=progress)
+    bar.close()
+    print(res.table())
+    if args.write:
+        d = car_to_dict(car.with_params(**res.values))
+        Path(args.write).write_text(yaml.safe_dump(d, sort_keys=False))
+        print(f'wrote the calibrated car to {args.write}')
+    return 0 if res.success else 1
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
         prog='racecar_sim',
@@ -33,6 +127,23 @@ def build_parser():
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     p = sub.add_parser('info', help='show version and environment')
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser('simulate', help='simulate one run of an event (CSV + PNG with --out)')
+    _add_car_args(p)
+    _add_event_args(p)
+    p.add_argument('--dt-s', type=float, default=2e-3, help='integration step (s)')
+    p.add_argument('--record-dt-s', type=float, default=0.01, help='output interval (s)')
+    p.add_argument('--out', metavar='DIR', help='write run.csv and run.png here')
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser('calibrate', help='fit R_batt / I_max to published or measured results')
+    _add_car_args(p)
+    p.add_argument('--targets', metavar='YAML', help='your own targets (default: the published '
+                   'results of the 2025 paper); see README "Calibration"')
+    p.add_argument('--fit', default='R_batt,I_max', help='comma-separated subset of R_batt,I_max')
+    p.add_argument('--write', metavar='YAML', help='write the car with the fitted values here')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_calibrate)
     return parser
 
 
@@ -42,7 +153,11 @@ def main(argv=None):
     if not getattr(args, 'func', None):
         parser.print_help(sys.stderr)
         return 2
-    return args.func(args)
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as exc:  # bad input: one clear line, no traceback
+        print(f'racecar_sim {args.command}: error: {exc}', file=sys.stderr)
+        return 2
 
 
 if __name__ == '__main__':

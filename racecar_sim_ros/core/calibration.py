@@ -65,6 +65,74 @@ class Target:
                 raise ParameterError("speed_trace target: trace_t must be strictly increasing")
 
 
+_EVENT_KEYS = {"speed_kmh": lambda x: Event.speed_kmh(x), "speed_mps": lambda x: Event("speed", x),
+               "distance_m": lambda x: Event.distance(x), "duration_s": lambda x: Event.duration(x)}
+
+
+def targets_from_dict(data, source: str = "<targets>", base_dir=None) -> list[Target]:
+    """Targets from YAML-like data: ``{targets: [{kind, speed_kmh|distance_m|duration_s, value, i12,
+    scale, label, csv}]}``. A ``speed_trace`` names a CSV file with columns ``t_s,v_mps`` (or
+    ``t_s,v_kmh``)."""
+    from pathlib import Path
+
+    if not isinstance(data, dict) or not isinstance(data.get("targets"), list) or not data["targets"]:
+        raise ParameterError(f"{source}: expected a mapping with a non-empty list 'targets'")
+    out = []
+    for k, d in enumerate(data["targets"]):
+        where = f"{source}: targets[{k}]"
+        if not isinstance(d, dict):
+            raise ParameterError(f"{where}: must be a mapping")
+        allowed = {"kind", "value", "i12", "scale", "label", "csv", "bounds", *_EVENT_KEYS}
+        bad = set(d) - allowed
+        if bad:
+            raise ParameterError(f"{where}: unknown key(s) {sorted(bad)}; allowed: {sorted(allowed)}")
+        ev_keys = [e for e in _EVENT_KEYS if e in d]
+        if len(ev_keys) != 1:
+            raise ParameterError(f"{where}: give exactly one of {', '.join(_EVENT_KEYS)}")
+        try:
+            ev = _EVENT_KEYS[ev_keys[0]](float(d[ev_keys[0]]))
+        except (TypeError, ValueError) as e:
+            raise ParameterError(f"{where}: {ev_keys[0]}: {e}") from None
+        kw = {"kind": d.get("kind", ""), "event": ev, "value": float(d.get("value", 0.0)),
+              "label": str(d.get("label", f"{d.get('kind')} {ev.describe()}"))}
+        if "i12" in d:
+            kw["i12"] = float(d["i12"])
+        if "scale" in d:
+            kw["scale"] = float(d["scale"])
+        if "bounds" in d:
+            kw["bounds"] = tuple(float(x) for x in d["bounds"])
+        if kw["kind"] == "speed_trace":
+            if "csv" not in d:
+                raise ParameterError(f"{where}: speed_trace needs 'csv' (columns t_s, v_mps or v_kmh)")
+            path = Path(d["csv"]) if base_dir is None or Path(d["csv"]).is_absolute() else Path(base_dir) / d["csv"]
+            tv = _read_trace(path, where)
+            kw["trace_t"], kw["trace_v"] = tuple(tv[0]), tuple(tv[1])
+        out.append(Target(**kw))
+    return out
+
+
+def _read_trace(path, where):
+    import csv
+
+    try:
+        rows = list(csv.DictReader(open(path, newline="")))
+    except OSError as e:
+        raise ParameterError(f"{where}: cannot read {path}: {e.strerror}") from None
+    if not rows:
+        raise ParameterError(f"{where}: {path} has no data rows")
+    cols = rows[0].keys()
+    if "t_s" not in cols or not ({"v_mps", "v_kmh"} & set(cols)):
+        raise ParameterError(f"{where}: {path} must have columns t_s and v_mps (or v_kmh); found {list(cols)}")
+    scale = 1.0 if "v_mps" in cols else 1 / 3.6
+    vcol = "v_mps" if "v_mps" in cols else "v_kmh"
+    try:
+        t = np.array([float(r["t_s"]) for r in rows])
+        v = np.array([float(r[vcol]) for r in rows]) * scale
+    except ValueError as e:
+        raise ParameterError(f"{where}: {path}: {e}") from None
+    return t, v
+
+
 def published_targets() -> list[Target]:
     """The published figures of the 2025 paper (shared/reference/published_results.csv)."""
     e40, e100 = Event.speed_kmh(40), Event.distance(100)

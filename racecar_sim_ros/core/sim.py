@@ -143,6 +143,13 @@ class SimResult:
         """Signal ``name`` linearly interpolated at time(s) t."""
         return np.interp(t, self.signals["t"], self.signals[name])
 
+    def to_csv(self, path) -> None:
+        """Every signal as one CSV column (header: name [unit])."""
+        names = list(K.OUTPUT_NAMES)
+        header = ",".join(f"{n} [{self.units[n]}]" for n in names)
+        np.savetxt(path, np.column_stack([self.signals[n] for n in names]), delimiter=",", header=header,
+                   comments="", fmt="%.9g")
+
     def summary(self) -> str:
         fs = self.final_state
         s = (f"{self.event.describe()}: " + (f"{self.event_time:.4f} s" if self.reached else self.reason)
