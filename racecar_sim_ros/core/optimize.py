@@ -55,6 +55,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from . import kernel as K
 from .params import ALL_SPECS, IDX, PAIR, PARAM_NAMES, Car, CarParams, ParameterError, to_si
 from .sim import DEFAULT_DT, Event, MeasuredVoltage, SimulationError, simulate_batch
 
@@ -427,6 +428,31 @@ def _check_tol(tol: Any, lo: float, hi: float) -> float:
     return float(tol)
 
 
+_EMPTY = np.zeros(0)
+
+
+def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
+              sample_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """(codes, event times, final speeds, sampled speeds or None) of the rows of P.
+
+    Several rows: :func:`simulate_batch` (parallel). One row: the same kernel call that
+    ``integrate_batch`` makes per row, but without its parallel region (whose thread start-up
+    costs more than the run on a busy 2-core machine) -- a work-around in this module, sim.py
+    has no serial batch entry point; the results are identical (see test_optimize.py).
+    """
+    if P.shape[0] > 1:
+        b = simulate_batch(P, event, supply, dt, sample_t=sample_t)
+        return b.codes, b.event_time, b.final_value("v"), (b.sample("v") if sample_t is not None else None)
+    u_t, u_v = (supply.t, supply.u) if supply is not None else (_EMPTY, _EMPTY)
+    st = _EMPTY if sample_t is None else np.ascontiguousarray(sample_t, dtype=np.float64)
+    samples = np.zeros((st.shape[0], 4))
+    rec = np.zeros((1, K.NS + 5))
+    code, te, _, yf, _ = K.integrate(np.ascontiguousarray(P[0]), Event.KINDS[event.kind], float(event.target),
+                                     float(event.t_max), float(dt), u_t, u_v, st, samples, 1, rec, 0)
+    return (np.array([code]), np.array([te]), np.array([yf[K.S_V]]),
+            samples[None, :, 0] if sample_t is not None else None)
+
+
 class Objective:
     """Batched objective of one task: rows of parameter values -> the value to MINIMISE.
 
@@ -496,30 +522,29 @@ class Objective:
             return f
         Pk = np.ascontiguousarray(P[ok])
         ev = self.task.event()
-        b = simulate_batch(Pk, ev, self.supply, self.dt)
+        codes, times, vfin, _ = _run_rows(Pk, ev, self.supply, self.dt)
+        reached = codes == K.R_REACHED
         self.simulations += Pk.shape[0]
-        for c, n in zip(*np.unique(b.codes, return_counts=True)):
+        for c, n in zip(*np.unique(codes, return_counts=True)):
             self.last_codes[int(c)] = self.last_codes.get(int(c), 0) + int(n)
-        vfin = b.final_value("v")
-        if np.any(~b.reached):
-            self.max_final_speed = max(self.max_final_speed, float(np.max(vfin[~b.reached])))
+        if np.any(~reached):
+            self.max_final_speed = max(self.max_final_speed, float(np.max(vfin[~reached])))
         kind = self.task.kind
         if kind in ("time_to_speed", "time_over_distance"):
-            val = np.where(b.reached, b.event_time, np.inf)
+            val = np.where(reached, times, np.inf)
         elif kind == "speed_at_time":
             val = -vfin  # the run ends exactly at the target time (the last step is shortened)
         else:  # speed_at_distance: the batch gives the state at the end of the step, not at the event
             val = np.full(Pk.shape[0], np.inf)
-            r = b.reached
+            r = reached
             if np.any(r):
-                te = b.event_time[r]
+                te = times[r]
                 # second pass sampled at each row's event time (cubic Hermite in the kernel)
                 order = np.argsort(te)
                 st = te[order]
-                b2 = simulate_batch(np.ascontiguousarray(Pk[r]), Event.duration(float(st[-1]) + 2 * self.dt),
-                                    self.supply, self.dt, sample_t=st)
+                _, _, _, v = _run_rows(np.ascontiguousarray(Pk[r]), Event.duration(float(st[-1]) + 2 * self.dt),
+                                       self.supply, self.dt, sample_t=st)
                 self.simulations += int(np.sum(r))
-                v = b2.sample("v")  # (nr, m)
                 inv = np.empty_like(order)
                 inv[order] = np.arange(order.size)
                 val[r] = -v[np.arange(order.size), inv]
@@ -824,14 +849,17 @@ class AnnealingOptions:
     evaluations per parameter (MaxFunctionEvaluations = 3000*nvars), and a stall rule like
     simulannealbnd's (StallIterLimit = 500*nvars, FunctionTolerance = 1e-6), here on the best
     value: stop when it has improved by less than ``function_tolerance`` over the last
-    ``stall_evaluations`` evaluations (``None`` disables the rule; scipy's own stop is ``maxiter``).
+    ``stall_evaluations`` evaluations (per parameter). The rule is off by default (``None``):
+    scipy's ``maxiter`` = 1000 (about 2000 evaluations in 1-D) is what reliably lands within
+    1e-3 of the optimum on the default car; with simulannealbnd's 500 the search stopped after
+    ~500-650 evaluations up to 5e-3 away (see bench/bench_optimize.py).
     """
 
     seed: int = 0
     x0: float | tuple[float, ...] | None = 3.5
     maxiter: int = 1000
     max_evaluations: int | None = 3000
-    stall_evaluations: int | None = 500
+    stall_evaluations: int | None = None
     function_tolerance: float = 1e-6
     local_search: bool = False
     initial_temp: float = 5230.0
@@ -938,7 +966,7 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
         if method == "exact":
             s = minimize_1d(obj, lo, hi, tol=tol, n_grid=n_grid, candidates=candidates, extra=[present])
             info = {"rounds": s.rounds, "converged": s.converged, "bracket": list(s.bracket),
-                    "candidates": [list(c) for c in s.candidates], "n_grid": n_grid}
+                    "candidates": [[c[0], float(tk.natural(c[1]))] for c in s.candidates], "n_grid": n_grid}
         else:
             opts = (annealing or AnnealingOptions()).checked(1)
             x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
