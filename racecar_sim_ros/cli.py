@@ -144,6 +144,9 @@ def build_parser():
     p.add_argument('--write', metavar='YAML', help='write the car with the fitted values here')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_calibrate)
+
+    from racecar_sim_ros.optimize_cmd import register as _register_optimize  # racecar_sim optimize
+    _register_optimize(sub)
     return parser
 
 
