@@ -1,6 +1,7 @@
 """The installed executables start from lib/racecar_sim_ros/ (where `ros2 run` looks), join the
 graph and exit cleanly on SIGINT/SIGTERM."""
 import signal
+import time
 
 import pytest
 
@@ -47,3 +48,28 @@ def test_suite_starts_all_three_nodes(node_process, ros_graph):
     assert rc == 0, proc.output()
     assert proc.output().count('shutting down') == 3, proc.output()
     assert 'Traceback' not in proc.output(), proc.output()
+
+
+def test_suite_stopped_during_startup_exits_cleanly(node_process):
+    """A stop while the nodes are still importing is handled, not fatal (signals are blocked
+    in the children until their handlers are installed)."""
+    proc = node_process('suite', '--only', 'sim_node,optimizer_node')
+    time.sleep(0.2)
+    rc = proc.stop(signal.SIGTERM)
+    assert rc == 0, proc.output()
+    assert proc.output().count('shutting down') == 2, proc.output()
+
+
+def test_suite_passes_ros_args_and_rejects_unknown_nodes(node_process, ros_graph):
+    proc = node_process('suite', '--only', 'sim_node', '--ros-args', '-r', '__ns:=/car7')
+    probe = ros_graph.node('probe')
+
+    def found():
+        return ('sim_node', '/car7') in probe.get_node_names_and_namespaces()
+
+    assert ros_graph.spin_until(found, timeout=15, step=0.1), \
+        f'{probe.get_node_names_and_namespaces()}\n{proc.output()}'
+    assert proc.stop() == 0, proc.output()
+
+    bad = node_process('suite', '--only', 'sim_node,nav_node')
+    assert bad.proc.wait(30) == 2 and "unknown node(s) ['nav_node']" in bad.output()

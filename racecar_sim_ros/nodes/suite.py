@@ -2,8 +2,8 @@
 
 PyPI has no ``ros2 launch``; this is its stand-in (launch/racecar_sim.launch.py is the launch
 file for ROS installs that have it). Each node runs in its own child process (a long service
-call in one node never blocks the others). Arguments after the options (e.g.
-``--ros-args --params-file my.yaml``) are passed to every node. SIGINT/SIGTERM are forwarded;
+call in one node never blocks the others). Everything from ``--ros-args`` on (e.g.
+``--ros-args --params-file my.yaml``) is passed to every node. SIGINT/SIGTERM are forwarded;
 when one node exits, the others are stopped. Exit code: 0 if every node exited cleanly.
 """
 import argparse
@@ -18,8 +18,11 @@ NODES = ('sim_node', 'filter_node', 'optimizer_node')
 
 def _child_setup():
     """In the child: own process group (a terminal Ctrl-C reaches the nodes once, through
-    the suite, not twice), and on Linux get SIGTERM if the suite dies."""
+    the suite, not twice); SIGINT/SIGTERM blocked until the node's run_node() has installed
+    its handlers (a stop during start-up is then handled, not fatal); on Linux, SIGTERM when
+    the suite dies."""
     os.setpgrp()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         import ctypes
         libc = ctypes.CDLL(None, use_errno=True)
@@ -46,7 +49,10 @@ def main(argv=None):
         prog='suite', description='Start sim_node, filter_node and optimizer_node.')
     parser.add_argument('--only', default=','.join(NODES),
                         help='comma-separated subset of %s (default: all)' % ', '.join(NODES))
-    args, node_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    parser.epilog = 'Everything from --ros-args on is passed to every node.'
+    argv = list(sys.argv[1:] if argv is None else argv)
+    cut = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    args, node_args = parser.parse_args(argv[:cut]), argv[cut:]
     names = [n.strip() for n in args.only.split(',') if n.strip()]
     unknown = [n for n in names if n not in NODES]
     if unknown or not names:
