@@ -147,6 +147,8 @@ def build_parser():
 
     from racecar_sim_ros.optimize_cmd import register as _register_optimize  # racecar_sim optimize
     _register_optimize(sub)
+    from racecar_sim_ros.core.sensitivity import register_cli as _register_screen  # screen, compare-published
+    _register_screen(sub)
     return parser
 
 

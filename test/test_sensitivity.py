@@ -575,3 +575,12 @@ def test_out_of_range_backward_option(car):
     r = screen(car, inputs=["eta", "U"], out_of_range="backward")
     e = r.row("eta")
     assert e.derivative == e.derivative_backward and e.outside_range == "+"
+
+
+def test_racecar_sim_subcommands(capsys):
+    from racecar_sim_ros.cli import main as cli_main
+    assert cli_main(["compare-published", "--inputs", "U,m0,eta,R", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "Spearman rank correlation" in out and "kept set overlap" in out
+    assert cli_main(["screen", "--inputs", "U,m0", "--budget", "0"]) == 2
+    assert "budget total = 0.0" in capsys.readouterr().err

@@ -1899,6 +1899,17 @@ def run(args) -> int:
         return 2
 
 
+def register_cli(sub) -> None:
+    """Add ``screen`` and ``compare-published`` to the ``racecar_sim`` subcommands (argparse subparsers)."""
+    p = sub.add_parser("screen", help="the filtering process: Table A1/A2, kept set, speed band, Monte Carlo, "
+                                      "Morris/Sobol (CSV/JSON/PNG with --out)")
+    add_arguments(p)
+    p.set_defaults(func=run)
+    p = sub.add_parser("compare-published", help="screen and print the side-by-side with the published Table A1/A2")
+    add_arguments(p)
+    p.set_defaults(func=run, compare_published=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
