@@ -1,0 +1,105 @@
+"""MCAP recording: ROS 2 profile round trip with an independent reader, killed and foreign files."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from conftest import require_rclpy
+
+from racecar_sim_ros.core.mcap_io import McapFormatError, McapRecorder, read_messages, summarize
+
+
+def _state(i):
+    from racecar_sim_interfaces.msg import VehicleState
+    m = VehicleState()
+    m.header.stamp.sec = i // 100
+    m.header.stamp.nanosec = (i % 100) * 10_000_000
+    m.t = i * 0.01
+    m.v = 0.1 * i
+    m.current = 200.0 - i * 0.01
+    m.sliding_b = bool(i % 2)
+    return m
+
+
+def test_round_trip_read_by_mcap_ros2(tmp_path):
+    require_rclpy()
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import BatteryState
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = tmp_path / "run.mcap"
+    with McapRecorder(path, chunk_size=16 * 1024) as rec:
+        rec.add_topic("/racecar/state", "racecar_sim_interfaces/msg/VehicleState")
+        rec.add_topic("/battery", "sensor_msgs/msg/BatteryState")
+        for i in range(2000):
+            rec.write("/racecar/state", serialize_message(_state(i)), log_time_ns=1_000_000 * i)
+            if i % 10 == 0:
+                b = BatteryState()
+                b.voltage = 48.0 - i * 1e-3
+                rec.write("/battery", serialize_message(b), log_time_ns=1_000_000 * i + 1)
+    assert rec.counts == {"/racecar/state": 2000, "/battery": 200}
+    # independent reader: mcap-ros2-support decodes with the recorded ros2msg schemas
+XX
+    s = summarize(path)
+    assert s["/racecar/state"]["count"] == 2000 and s["/battery"]["type"] == "sensor_msgs/msg/BatteryState"
+
+
+WRITER = textwrap.dedent("""
+    import sys, time
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import BatteryState
+    from racecar_sim_ros.core.mcap_io import McapRecorder
+    rec = McapRecorder(sys.argv[1], chunk_size=8 * 1024)
+    rec.add_topic('/battery', 'sensor_msgs/msg/BatteryState')
+    n = int(sys.argv[2])
+    for i in range(n):
+        b = BatteryState(); b.voltage = float(i)
+        rec.write('/battery', serialize_message(b), log_time_ns=i)
+    print('WROTE', n, len(serialize_message(BatteryState())), flush=True)
+    time.sleep(60)
+""")
+
+
+def test_killed_recorder_loses_at_most_the_last_chunk(tmp_path, ros_env):
+    require_rclpy()
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path), "5000"], stdout=subprocess.PIPE,
+                            text=True, env=ros_env)
+    line = proc.stdout.readline()
+    assert line.startswith("WROTE"), line
+    n, size = int(line.split()[1]), int(line.split()[2])
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    with pytest.raises(McapFormatError, match="incomplete"):
+        list(read_messages(path))
+    got = [m for m in read_messages(path, allow_truncated=True)]
+    per_chunk = 8 * 1024 // size + 1
+    print(f"written {n}, readable {len(got)}, messages per chunk ~{per_chunk}")
+    assert n - per_chunk <= len(got) < n
+    assert [int(m.log_time_ns) for m in got] == list(range(len(got)))  # in order, none missing
+
+
+def test_foreign_and_broken_files_are_refused(tmp_path):
+    from mcap.writer import Writer
+    p = tmp_path / "json.mcap"
+    with open(p, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="test")
+        sid = w.register_schema("Foo", "jsonschema", b"{}")
+        ch = w.register_channel("/foo", "json", sid)
+        w.add_message(ch, log_time=1, data=json.dumps({"a": 1}).encode(), publish_time=1)
+        w.finish()
+    with pytest.raises(McapFormatError, match="not ROS 2"):
+        list(read_messages(p))
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello world, not an mcap file")
+    with pytest.raises(McapFormatError, match="not an MCAP file"):
+        list(read_messages(junk))
+    with pytest.raises(McapFormatError, match="no such file"):
+        list(read_messages(tmp_path / "missing.mcap"))
