@@ -45,7 +45,15 @@ def test_round_trip_read_by_mcap_ros2(tmp_path):
                 rec.write("/battery", serialize_message(b), log_time_ns=1_000_000 * i + 1)
     assert rec.counts == {"/racecar/state": 2000, "/battery": 200}
     # independent reader: mcap-ros2-support decodes with the recorded ros2msg schemas
-XX
+    with open(path, "rb") as f:
+        msgs = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    states = [m for m in msgs if m[1].topic == "/racecar/state"]
+    batts = [m for m in msgs if m[1].topic == "/battery"]
+    assert len(states) == 2000 and len(batts) == 200
+    assert states[1234][3].v == pytest.approx(123.4)
+    assert states[1235][3].sliding_b is True
+    assert batts[5][3].voltage == pytest.approx(47.95, abs=1e-5)
+    assert states[0][0].encoding == "ros2msg" and states[0][1].message_encoding == "cdr"
     s = summarize(path)
     assert s["/racecar/state"]["count"] == 2000 and s["/battery"]["type"] == "sensor_msgs/msg/BatteryState"
 
