@@ -26,8 +26,8 @@ What is here
 
 The output y (:class:`OutputSpec`): ``speed_at_t_star`` (default; speed at the moment t* at which
 the nominal run completes the event, e.g. reaches 40 km/h), ``event_time``, ``speed_at_distance``
-(speed when the car passes a distance) or ``energy`` (energy drawn from the supply to complete the
-event).
+(speed when the car passes a distance) or ``energy`` (energy delivered at the supply terminals,
+E_cons, until the event is complete).
 
 The measured-voltage case: pass ``supply=MeasuredVoltage(...)`` (see :mod:`.voltage`). U is then
 no longer the Table 1 estimate: its nominal value is the time-weighted mean of the measured series
@@ -99,7 +99,7 @@ class OutputSpec:
     * ``speed_at_t_star`` (m/s): speed at the nominal event time t* (the paper's y);
     * ``event_time`` (s): time to complete the event (speed or distance events);
     * ``speed_at_distance`` (m/s): speed when passing ``distance_m`` (default: the event's distance);
-    * ``energy`` (J): energy drawn from the supply to complete the event.
+    * ``energy`` (J): energy delivered at the supply terminals (E_cons) until the event is complete.
     """
 
     kind: str = "speed_at_t_star"

@@ -108,6 +108,8 @@ def plot_a2(result: "ScreenResult", path: str | Path) -> Path:
            label="A2: allowed input uncertainty")
     ax.plot(x, np.maximum(present, 1e-6), "k_", ms=14, mew=2, label="present (Table 1) uncertainty")
     ax.set_yscale("log")
+    for i in np.flatnonzero(~np.isfinite(a2)):  # no effect on the output: any uncertainty is allowed
+        ax.text(i, max(present[i], 1e-6) * 2, "∞", ha="center", va="bottom", fontsize=11)
     ax.set_xticks(x, names, rotation=70, fontsize=8)
     ax.set_ylabel("relative input uncertainty [%]")
     ax.set_title(f"Figure 8 (Table A2): allowed uncertainty for an output share b = {result.budget_per_input * 100:.3g} %"
