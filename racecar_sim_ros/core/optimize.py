@@ -446,7 +446,7 @@ def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: f
     u_t, u_v = (supply.t, supply.u) if supply is not None else (_EMPTY, _EMPTY)
     st = _EMPTY if sample_t is None else np.ascontiguousarray(sample_t, dtype=np.float64)
     samples = np.zeros((st.shape[0], 4))
-    rec = np.zeros((1, K.NS + 5))
+    rec = np.zeros((1, getattr(K, "NREC", K.NS + 5)))  # not written (rec_cap 0)
     code, te, _, yf, _ = K.integrate(np.ascontiguousarray(P[0]), Event.KINDS[event.kind], float(event.target),
                                      float(event.t_max), float(dt), u_t, u_v, st, samples, 1, rec, 0)
     return (np.array([code]), np.array([te]), np.array([yf[K.S_V]]),
@@ -984,7 +984,7 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
 def _in_bounds_best(obj: Objective, lo: float, hi: float) -> tuple[float, float]:
     best_x, best_f = math.nan, math.inf
     for k, fv in obj._cache.items():
-        if lo <= k[0] <= hi and (fv < best_f or (fv == best_f and not math.isfinite(best_x))):
+        if lo <= k[0] <= hi and fv < best_f:
             best_x, best_f = k[0], fv
     return best_x, best_f
 
