@@ -215,7 +215,7 @@ if [[ "${RACECAR_FORCE_BUILD:-0}" != 1 && $installed_ok == 1 && -f "$build_stamp
       && "$(<"$build_stamp")" == "$build_hash" ]]; then
   say "build up to date (stamp matches), not rebuilding (RACECAR_FORCE_BUILD=1 forces colcon)"
 else
-  say "building with colcon (${MODE})"
+  say "building with colcon (${MODE}; the warning that the venv has no local_setup.* is expected)"
   rm -f "$build_stamp"
   # a build from the other ROS source (wheels vs apt) would keep stale CMake caches
   if [[ -f "$ROOT/build/.racecar_mode" && "$(<"$ROOT/build/.racecar_mode")" != "$MODE" ]]; then
@@ -227,4 +227,4 @@ else
   printf '%s\n' "$build_hash" > "$build_stamp"
 fi
 printf '%s\n' "$MODE" > "$VENV/.racecar_mode"
-say "done. Environment: source scripts/env.sh"
+say "done in ${SECONDS}s. Environment: source scripts/env.sh"
