@@ -115,10 +115,10 @@ def test_measured_voltage_estimates_replace_the_battery_model(ros_graph):
         pub.publish(m)
     bad = VoltageEstimate()
     bad.voltage = float("nan")
-    assert ros_graph.spin_until(lambda: len(node._voltage) == ts.size, timeout=10)
+    assert ros_graph.spin_until(lambda: len(node.voltage.samples) == ts.size, timeout=10)
     pub.publish(bad)  # ignored with a warning, not fatal
     ros_graph.spin_for(0.3)
-    assert len(node._voltage) == ts.size
+    assert len(node.voltage.samples) == ts.size
     r = node.start_run()
     expected = simulate(load_car().params, Event.distance(100), supply=MeasuredVoltage(ts, us))
     assert r.event_time == pytest.approx(expected.event_time, abs=1e-9)

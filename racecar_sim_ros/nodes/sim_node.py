@@ -17,13 +17,12 @@ publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_p
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 from geometry_msgs.msg import AccelStamped, TwistStamped
 from nav_msgs.msg import Odometry
@@ -32,75 +31,48 @@ from sensor_msgs.msg import BatteryState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from racecar_sim_interfaces.msg import VehicleState, VoltageEstimate
+from racecar_sim_interfaces.msg import VehicleState
 from racecar_sim_ros import __version__
-from racecar_sim_ros.core import Event, MeasuredVoltage, load_car, simulate
-from racecar_sim_ros.core.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
-from racecar_sim_ros.core.sim import SimulationError
-from racecar_sim_ros.nodes._recording import Recorder, seconds_to_stamp, stamp_to_ns
+from racecar_sim_ros.core import Event, MeasuredVoltage, simulate
+from racecar_sim_ros.nodes._recording import Recorder, seconds_to_stamp
+from racecar_sim_ros.nodes._shared import LATCHED, RELIABLE, CarParameters, VoltageSeries, float_range
 from racecar_sim_ros.nodes._runner import run_node
-
-RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: VehicleState field <- core signal name
 STATE_FIELDS = {name.lower() if name != "I" else "current": name for name in (
     "t", "s", "v", "a", "omega_f", "omega_b", "alpha_f", "alpha_b", "F_tf", "F_tb", "F_nf", "F_nb", "T_f", "T_b",
     "N_f", "N_b", "M_roll_f", "M_roll_b", "M_bear_f", "M_bear_b", "slip_f", "slip_b", "F_air", "I", "M_motor",
     "omega_motor", "E_cons", "U_term")}
-EVENT_UNITS = {"speed": "m/s", "distance": "m", "duration": "s"}
-
-
-def _range(lo, hi):
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
 
 
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
-        self.declare_parameter("car_file", "", ParameterDescriptor(
-            description="car YAML (default: the shipped Table 1 car); read at start-up", read_only=True))
-        car_file = self.get_parameter("car_file").value
-        car = load_car(car_file or None)
-        self._car_name = car.name
-        defaults = car.params.as_dict()
-        for name in PARAM_NAMES:
-            spec = ALL_SPECS[name]
-            value = defaults[name]
-            if name == "I_max":
-                value = 0.0 if math.isinf(value) else value
-                desc = "controller current limit [A]; 0 = none"
-                rng = _range(0.0, 1e5)
-            else:
-                desc = f"{spec.description} [{spec.unit}], allowed {spec.allowed()}"
-                rng = _range(spec.lo, spec.hi)
-            self.declare_parameter(f"car.{name}", float(value),
-                                   ParameterDescriptor(description=desc, floating_point_range=rng))
         self.declare_parameter("event.kind", "speed", ParameterDescriptor(
             description="competition task: speed (time to reach event.target m/s), distance (time over "
                         "event.target m) or duration (run event.target s)"))
         self.declare_parameter("event.target", 40 / 3.6, ParameterDescriptor(
             description="target in SI: m/s for speed, m for distance, s for duration",
-            floating_point_range=_range(1e-3, 1e5)))
+            floating_point_range=float_range(1e-3, 1e5)))
         self.declare_parameter("event.t_max_s", 120.0, ParameterDescriptor(
-            description="give up after this simulated time [s]", floating_point_range=_range(0.1, 3600.0)))
+            description="give up after this simulated time [s]", floating_point_range=float_range(0.1, 3600.0)))
         self.declare_parameter("dt_s", 2e-3, ParameterDescriptor(
-            description="integration step [s]", floating_point_range=_range(1e-6, 1e-2)))
+            description="integration step [s]", floating_point_range=float_range(1e-6, 1e-2)))
         self.declare_parameter("publish_rate_hz", 100.0, ParameterDescriptor(
             description="samples per simulated second published on the topics [Hz]",
-            floating_point_range=_range(1.0, 10000.0)))
+            floating_point_range=float_range(1.0, 10000.0)))
         self.declare_parameter("real_time_factor", 0.0, ParameterDescriptor(
             description="pacing: 1 = real time, 2 = twice as fast, 0 = as fast as possible",
-            floating_point_range=_range(0.0, 1000.0)))
+            floating_point_range=float_range(0.0, 1000.0)))
         self.declare_parameter("publish_clock", True, ParameterDescriptor(description="publish /clock (sim time)"))
         self.declare_parameter("autostart", True, ParameterDescriptor(description="run the event once at start-up"))
         self.declare_parameter("use_measured_voltage", True, ParameterDescriptor(
             description="use the filter node's voltage estimates as U_term(t) when any were received"))
         self.declare_parameter("record_path", "", ParameterDescriptor(
             description="MCAP file recording everything this node publishes ('' = off)", read_only=True))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._params = self._car_from_parameters({})
         self._event = self._event_from_parameters({})
+        # declared last: its on-set callback also validates event changes
+        self.car = CarParameters(self, extra_check=self._event_from_parameters)
 
         self.rec = Recorder(self, self.get_parameter("record_path").value)
         self._pub_vel = self.rec.publisher(TwistStamped, "/racecar/velocity", RELIABLE)
@@ -110,62 +82,29 @@ class SimNode(Node):
         self._pub_state = self.rec.publisher(VehicleState, "/racecar/state", RELIABLE)
         self._pub_result = self.rec.publisher(String, "/racecar/run_result", LATCHED)
         self._pub_clock = self.rec.publisher(Clock, "/clock", QoSProfile(depth=100))
-        self._voltage: list[tuple[int, float, float]] = []  # (stamp ns, V, sigma V)
-        self.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", self._on_voltage, RELIABLE)
+        self.voltage = VoltageSeries(self)
         self.create_service(Trigger, "~/start", self._on_start)
         self._run = None  # (SimResult, next index, wall start)
         self._timer = self.create_timer(0.01, self._publish_some)
         self.runs = 0
-        self.get_logger().info(f"sim_node {__version__}: car {self._car_name}, event {self._event.describe()}")
+        self.get_logger().info(f"sim_node {__version__}: car {self.car.name}, event {self._event.describe()}")
         if self.get_parameter("autostart").value:
             self.start_run()
 
     # --- parameters -----------------------------------------------------------------------
-    def _car_from_parameters(self, changes: dict) -> CarParams:
-        vals = {}
-        for name in PARAM_NAMES:
-            key = f"car.{name}"
-            v = changes[key] if key in changes else self.get_parameter(key).value
-            if name == "I_max" and v == 0.0:
-                v = math.inf
-            vals[name] = float(v)
-        return CarParams(**vals)
-
     def _event_from_parameters(self, changes: dict) -> Event:
+        """The event from the parameters (with pending changes); raises for a bad one."""
         get = lambda k: changes[k] if k in changes else self.get_parameter(k).value  # noqa: E731
         kind = get("event.kind")
         if kind == "duration":
-            return Event.duration(float(get("event.target")))
-        return Event(kind, float(get("event.target")), float(get("event.t_max_s")))
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
-        try:
-            car = self._car_from_parameters(changes)
-            event = self._event_from_parameters(changes)
-        except (ParameterError, SimulationError, TypeError) as e:
-            self.get_logger().warn(f"parameter change refused: {e}")
-            return SetParametersResult(successful=False, reason=str(e))
-        self._params, self._event = car, event
-        return SetParametersResult(successful=True)
-
-    # --- measured voltage -------------------------------------------------------------------
-    def _on_voltage(self, msg: VoltageEstimate) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
-        if not math.isfinite(msg.voltage) or msg.voltage <= 0:
-            self.get_logger().warn(f"voltage estimate {msg.voltage!r} V ignored (not a positive number)")
-            return
-        if self._voltage and ns <= self._voltage[-1][0]:
-            self._voltage.clear()  # a new log started: its series replaces the old one
-        self._voltage.append((ns, float(msg.voltage), float(msg.uncertainty)))
+            event = Event.duration(float(get("event.target")))
+        else:
+            event = Event(kind, float(get("event.target")), float(get("event.t_max_s")))
+        self._event = event
+        return event
 
     def measured_supply(self) -> MeasuredVoltage | None:
-        if not (self.get_parameter("use_measured_voltage").value and self._voltage):
-            return None
-        t0 = self._voltage[0][0]
-        t = [(ns - t0) * 1e-9 for ns, _, _ in self._voltage]
-        u = [v for _, v, _ in self._voltage]
-        return MeasuredVoltage(t, u, self._voltage[-1][2])
+        return self.voltage.supply() if self.get_parameter("use_measured_voltage").value else None
 
     # --- runs -------------------------------------------------------------------------------
     def _on_start(self, request, response):
@@ -182,12 +121,12 @@ class SimNode(Node):
     def start_run(self):
         supply = self.measured_supply()
         rate = self.get_parameter("publish_rate_hz").value
-        r = simulate(self._params, self._event, supply=supply, dt=self.get_parameter("dt_s").value,
+        r = simulate(self.car.params, self._event, supply=supply, dt=self.get_parameter("dt_s").value,
                      record_dt=1.0 / rate)
         self.runs += 1
-        summary = {"run": self.runs, "car": self._car_name, "event": self._event.describe(),
+        summary = {"run": self.runs, "car": self.car.name, "event": self._event.describe(),
                    "reached": r.reached, "event_time_s": r.event_time if r.reached else None,
-                   "reason": r.reason, "i12": self._params.i12,
+                   "reason": r.reason, "i12": self.car.params.i12,
                    "final_speed_mps": r.final_state["v"], "final_distance_m": r.final_state["s"],
                    "energy_J": r.final_state["E_cons"], "peak_current_A": float(r["I"].max()),
                    "supply": "measured" if supply is not None else "battery model",
