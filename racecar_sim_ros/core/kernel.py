@@ -31,14 +31,16 @@ STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
 NS = len(STATE_NAMES)
 S_S, S_V, S_WF, S_WB, S_I, S_E = 0, 1, 2, 3, 4, 5
 
-#: every output of model.md, one column each (see :func:`outputs`)
+#: every output of model.md, one column each. U_term and I are at the motor terminals (after the
+#: controller: with the current limiter active an ideal chopper lowers the motor voltage);
+#: U_batt and I_batt are the battery terminals (what a logger on the pack measures).
 OUTPUT_NAMES = ("t", "s", "v", "a", "omega_f", "omega_b", "alpha_f", "alpha_b", "F_tf", "F_tb",
                 "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_roll_f", "M_roll_b", "M_bear_f",
                 "M_bear_b", "slip_f", "slip_b", "sliding_f", "sliding_b", "F_air", "I", "M_motor",
-                "omega_motor", "E_cons", "U_term", "dI_dt", "stuck", "current_limited", "dI_dt_free")
+                "omega_motor", "E_cons", "U_term", "dI_dt", "stuck", "current_limited", "dI_dt_free", "U_batt", "I_batt")
 OUTPUT_UNITS = ("s", "m", "m/s", "m/s^2", "rad/s", "rad/s", "rad/s^2", "rad/s^2", "N", "N",
                 "N", "N", "N", "N", "N", "N", "N*m", "N*m", "N*m", "N*m", "m/s", "m/s", "1", "1",
-                "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1", "A/s")
+                "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1", "A/s", "V", "A")
 NOUT = len(OUTPUT_NAMES)
 
 # event kinds
@@ -202,7 +204,25 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     dy[11] = Mbf * wf + Mbb * wb
     dy[12] = Fair * v
     dy[13] = Ftf * (R * wf - v) + Ftb * (R * wb - v)
-    dy[14] = p[P_RBATT] * I * I if u_t.shape[0] == 0 else 0.0
+    # battery side: with the limiter, an ideal chopper draws the motor power P from the battery,
+    # P = (U - R_batt*I_b)*I_b (Thevenin) or P = U_meas*I_b (measured terminal voltage)
+    Ib = I
+    Ub = Ut
+    if limited > 0.0:
+        P = Ut * I
+        if u_t.shape[0] == 0:
+            Ub0 = p[P_U]
+            Rb = p[P_RBATT]
+            disc = Ub0 * Ub0 - 4.0 * Rb * P
+            if Rb > 0.0 and disc >= 0.0:
+                Ib = (Ub0 - math.sqrt(disc)) / (2.0 * Rb)
+            else:
+                Ib = P / Ub0
+            Ub = Ub0 - Rb * Ib
+        else:
+            Ub = supply_voltage(p, t, I, u_t, u_v)
+            Ib = P / Ub if Ub > 0.0 else 0.0
+    dy[14] = p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0
     # --- outputs ---
     aux[0] = t; aux[1] = y[S_S]; aux[2] = v; aux[3] = a; aux[4] = wf; aux[5] = wb
     aux[6] = af; aux[7] = ab; aux[8] = Ftf; aux[9] = Ftb; aux[10] = Fnf; aux[11] = Fnb
@@ -210,6 +230,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     aux[18] = Mbf; aux[19] = Mbb; aux[20] = R * wf - v; aux[21] = R * wb - v
     aux[22] = float(mode_f); aux[23] = float(mode_b); aux[24] = Fair; aux[25] = I; aux[26] = Mm
     aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited; aux[33] = dI_free
+    aux[34] = Ub; aux[35] = Ib
 
 
 
