@@ -3,6 +3,7 @@
 The car tests use the default car as loaded (whatever its calibration of R_batt / I_max is at
 the time): they compare the optimisers with brute force on the same car, never with numbers.
 """
+import dataclasses
 import json
 import math
 from fractions import Fraction
@@ -297,6 +298,11 @@ def test_annealing_seeded_and_bounded(p):
     capped = optimize_gear_ratio(p, "time_to_speed", method="annealing",
                                  annealing=AnnealingOptions(seed=3, max_evaluations=25))
     assert capped.evaluations == 25 and "maximum number of evaluations" in capped.details["stop_reason"]
+    # the default start 3.5 outside the bounds: the midpoint instead (an explicit x0 outside is an error)
+    req = run_request(OptimizeRequest(method="annealing", lower=4.0, upper=6.0, seed=1), p,
+                      config=dataclasses.replace(O.load_optimization_config(),
+                                                   annealing=AnnealingOptions(maxiter=5)))
+    assert req.success and req.history.x[1] == 5.0
     stalled = optimize_gear_ratio(p, "time_to_speed", method="annealing",
                                   annealing=AnnealingOptions(seed=3, stall_evaluations=30, function_tolerance=1.0))
     assert stalled.evaluations <= 32 and "over the last 30" in stalled.details["stop_reason"]

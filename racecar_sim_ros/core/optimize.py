@@ -429,20 +429,28 @@ def _check_tol(tol: Any, lo: float, hi: float) -> float:
 
 
 _EMPTY = np.zeros(0)
+#: batches with fewer rows than this run serially (see :func:`_run_rows`)
+PARALLEL_MIN_ROWS = 4
 
 
 def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
               sample_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """(codes, event times, final speeds, sampled speeds or None) of the rows of P.
 
-    Several rows: :func:`simulate_batch` (parallel). One row: the same kernel call that
-    ``integrate_batch`` makes per row, but without its parallel region (whose thread start-up
-    costs more than the run on a busy 2-core machine) -- a work-around in this module, sim.py
-    has no serial batch entry point; the results are identical (see test_optimize.py).
+    ``PARALLEL_MIN_ROWS`` rows or more: :func:`simulate_batch` (parallel over the cores). Fewer:
+    row by row, the same kernel call that ``integrate_batch`` makes per row but without its
+    parallel region -- on a busy 2-core machine a 2-row parallel batch measured 0.2-0.8x the
+    speed of two serial runs (bench/bench_optimize.py). A work-around in this module: sim.py has
+    no serial batch entry point. The results are identical (test_optimize.py).
     """
-    if P.shape[0] > 1:
+    if P.shape[0] >= PARALLEL_MIN_ROWS:
         b = simulate_batch(P, event, supply, dt, sample_t=sample_t)
         return b.codes, b.event_time, b.final_value("v"), (b.sample("v") if sample_t is not None else None)
+    if P.shape[0] > 1:
+        parts = [_run_rows(P[i:i + 1], event, supply, dt, sample_t) for i in range(P.shape[0])]
+        return (np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts]),
+                np.concatenate([q[2] for q in parts]),
+                np.concatenate([q[3] for q in parts]) if sample_t is not None else None)
     u_t, u_v = (supply.t, supply.u) if supply is not None else (_EMPTY, _EMPTY)
     st = _EMPTY if sample_t is None else np.ascontiguousarray(sample_t, dtype=np.float64)
     samples = np.zeros((st.shape[0], 4))
@@ -969,6 +977,8 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
                     "candidates": [[c[0], float(tk.natural(c[1]))] for c in s.candidates], "n_grid": n_grid}
         else:
             opts = (annealing or AnnealingOptions()).checked(1)
+            if annealing is None and opts.x0 is not None and not lo <= float(opts.x0) <= hi:
+                opts = dataclasses.replace(opts, x0=0.5 * (lo + hi))  # the default start 3.5 is outside
             x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
             if x0 is not None and not lo <= x0[0] <= hi:
                 raise OptimizationError(f"annealing x0 = {x0[0]!r} outside the bounds [{lo:g}, {hi:g}]")
@@ -1607,6 +1617,8 @@ def run_request(req: OptimizeRequest, params: CarParams | Car, *, supply: Measur
                                       supply=supply, dt=dt, progress=progress, n_grid=cfg.grid_points,
                                       candidates=cfg.candidates)
         ann = dataclasses.replace(cfg.annealing, seed=req.seed)
+        if ann.x0 is not None and not min(bounds) <= float(ann.x0) <= max(bounds):
+            ann = dataclasses.replace(ann, x0=0.5 * (bounds[0] + bounds[1]))  # configured start outside the bounds
         return optimize_gear_ratio(params, req.task, target, bounds, method, tol=tol, supply=supply, dt=dt,
                                    progress=progress, n_grid=cfg.grid_points, candidates=cfg.candidates,
                                    annealing=ann)
