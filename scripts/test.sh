@@ -3,10 +3,13 @@
 # built environment on a private ROS graph. Extra arguments are passed to pytest, e.g.
 #   bash scripts/test.sh -k roundtrip -x
 # Exit code: pytest's, except that "no tests collected" (pytest exit 5) is a failure too.
+# RACECAR_SKIP_SETUP=1 skips the set-up step (when you know it is done).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-bash "$ROOT/scripts/setup.sh"
+if [[ "${RACECAR_SKIP_SETUP:-0}" != 1 ]]; then
+  bash "$ROOT/scripts/setup.sh"
+fi
 
 set +u
 # shellcheck disable=SC1091
