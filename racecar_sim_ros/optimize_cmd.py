@@ -195,12 +195,14 @@ def run(args: argparse.Namespace) -> int:
                                       links=args.links, even_links=not args.odd_links)
         elif args.centre or args.links:
             raise ValueError("--centre / --links need --pitch MM")
-        bar = _Bar(not args.no_progress, args.method)
+        method = args.method
+        if args.params:
+            names = args.params[0] if len(args.params) == 1 and args.params[0] in cfg.parameter_sets else args.params
+            if method == "exact" and not (isinstance(names, list) and len(names) == 1):
+                method = "differential_evolution"  # exact searches one parameter
+        bar = _Bar(not args.no_progress, method)
         try:
             if args.params:
-                names = args.params[0] if len(args.params) == 1 and args.params[0] in cfg.parameter_sets else args.params
-                method = "differential_evolution" if args.method == "exact" and not (
-                    isinstance(names, list) and len(names) == 1) else args.method
                 if method == "sprocket":
                     raise ValueError("--params: the sprocket method searches the tooth pair only")
                 if method == "annealing" and args.x0 is None:

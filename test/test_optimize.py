@@ -529,6 +529,15 @@ def test_cli_optimize(tmp_path, capsys):
                    "--centre", "380", "440", "--no-progress"])
     out = capsys.readouterr().out
     assert rc == 0 and "links" in out
+    csv = tmp_path / "u.csv"
+    t = np.linspace(0.0, 20.0, 201)
+    np.savetxt(csv, np.c_[t, 44.0 + 0 * t], delimiter=",", header="t_s,U_V", comments="")
+    rc = cli.main(["optimize", "--voltage-csv", str(csv), "--json", "--no-progress"])
+    out = capsys.readouterr().out
+    d = json.loads(out[out.index("{"):])
+    r = optimize_gear_ratio(load_car().params, "time_to_speed",
+                            supply=O.MeasuredVoltage(t, 44.0 + 0 * t))
+    assert rc == 0 and d["optimum"] == pytest.approx(r.optimum, abs=1e-12)
 
 
 def test_parse_target():
