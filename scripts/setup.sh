@@ -135,8 +135,13 @@ cd "$ROOT"
 py_real="$("$PY" -c 'import os, sys; print(os.path.realpath(sys.executable))')"
 if [[ -x "$VENV/bin/python" ]]; then
   venv_ver="$("$VENV/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null || true)"
+  venv_mode="$(cat "$VENV/.racecar_mode" 2>/dev/null || echo "$MODE")"
   if [[ "$venv_ver" != "$py_ver" ]]; then
     say ".venv has Python '${venv_ver:-broken}', wanted $py_ver: recreating it"
+    rm -rf "$VENV"
+  elif [[ "$venv_mode" != "$MODE" ]]; then
+    # the wheels' rclpy must not shadow an apt ROS (and the other way round)
+    say ".venv was made for ROS from '$venv_mode', now '$MODE': recreating it"
     rm -rf "$VENV"
   fi
 fi
@@ -146,6 +151,7 @@ if [[ ! -x "$VENV/bin/python" ]]; then
   # with an apt-installed ROS, its Python packages live in the system site-packages
   [[ "$MODE" == apt:* ]] && venv_opts+=(--system-site-packages)
   "$PY" -m venv "${venv_opts[@]}" "$VENV"
+  printf '%s\n' "$MODE" > "$VENV/.racecar_mode"
 fi
 
 req_file="$ROOT/requirements.txt"
