@@ -45,7 +45,7 @@ if [[ -z "$ROS_SETUP" && -f /opt/ros/jazzy/setup.bash ]]; then
 fi
 [[ "$ROS_SETUP" == none ]] && ROS_SETUP=""
 if [[ -n "$ROS_SETUP" ]]; then
-  [[ -f "$ROS_SETUP" ]] || { say "RACECAR_ROS_SETUP=$ROS_SETUP does not exist"; exit 1; }
+  [[ -f "$ROS_SETUP" ]] || { say "RACECAR_ROS_SETUP=$ROS_SETUP does not exist (use a ROS setup.bash, or none for the PyPI wheels)" >&2; exit 1; }
   MODE="apt:$ROS_SETUP"
   PY="${PYTHON:-/usr/bin/python3}"
 else

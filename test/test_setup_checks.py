@@ -116,3 +116,15 @@ def test_no_cmake_no_make_no_compiler(tmp_path):
     assert out.returncode != 0
     for what in ('C compiler', 'C++ compiler', 'cmake: not found', 'make: not found'):
         assert what in out.stderr, out.stderr
+
+
+def test_apt_ros_is_selected_when_its_setup_file_exists(tmp_path):
+    """With an apt Jazzy (here: RACECAR_ROS_SETUP pointing at a stand-in file) setup.sh uses it
+    instead of the wheels; only the selection is checked here (RACECAR_CHECK_ONLY)."""
+    setup_bash = tmp_path / 'setup.bash'
+    setup_bash.write_text('# stand-in for /opt/ros/jazzy/setup.bash\n')
+    out = run_setup({'RACECAR_ROS_SETUP': str(setup_bash)})
+    assert out.returncode == 0, out.stderr
+    assert f'ROS: apt:{setup_bash}' in out.stdout
+    missing = run_setup({'RACECAR_ROS_SETUP': str(tmp_path / 'nope.bash')})
+    assert missing.returncode != 0 and 'does not exist' in missing.stderr
