@@ -1,0 +1,69 @@
+"""Streaming voltage validation and filtering (what filter_node runs per message)."""
+import math
+
+import numpy as np
+import pytest
+
+from racecar_sim_ros.core.voltage import VoltageSeriesError
+from racecar_sim_ros.core.voltage_stream import VoltageStream
+
+
+def test_counts_every_rejected_sample_and_keeps_the_rest():
+    s = VoltageStream(u_min_v=10.0, u_max_v=60.0)
+    t = np.arange(10) * 1_000_000  # 1 kHz, ns
+    u = np.full(10, 48.0)
+    u[2] = np.nan
+    u[3] = 75.0
+    s.add(t, u)
+    s.add([5_000_000, 9_000_000, 10_000_000], [48.0, 48.0, 48.0])  # older, duplicate, new
+    s.add([12_000_000, 11_000_000], [48.0, 48.0])  # inside one message: the second goes back
+    c = s.counters
+    assert (c.accepted, c.rejected_nan, c.rejected_range, c.rejected_order, c.rejected_duplicate) == (10, 1, 1, 2, 1)
+    assert c.accepted + c.rejected == 10 + 3 + 2
+
+
+def test_low_pass_tracks_a_step_with_its_time_constant_and_estimates_are_periodic():
+    s = VoltageStream(tau_s=0.05, estimate_period_s=0.01, gain_rel=0.0, offset_v=0.0)
+    t = np.arange(0, 50_000) * 20_000  # 50 kS/s for 1 s
+    u = np.where(t < 500_000_000, 48.0, 44.0)
+    est = []
+    for k in range(0, t.size, 5000):  # batches of 0.1 s
+        est += s.add(t[k:k + 5000], u[k:k + 5000])
+    assert s.counters.accepted == t.size
+    te = np.array([e.t_ns for e in est]) * 1e-9
+    ve = np.array([e.voltage for e in est])
+    assert np.allclose(np.diff(te), 0.01, atol=2e-5)
+    k = np.searchsorted(te, 0.5 + 0.05)  # one time constant after the step
+    assert ve[k] == pytest.approx(44.0 + 4.0 * math.exp(-1), abs=0.05)
+    assert ve[-1] == pytest.approx(44.0, abs=1e-3)
+    # the same result for irregular spacing handled sample by sample
+    s2 = VoltageStream(tau_s=0.05, estimate_period_s=0.01)
+    jitter = t + np.random.default_rng(0).integers(0, 5_000, t.size)
+    s2.add(jitter, u)
+    assert s2.estimates[-1].voltage == pytest.approx(44.0, abs=1e-3)
+
+
+def test_uncertainty_combines_filtered_noise_and_calibration():
+    rng = np.random.default_rng(3)
+    t = np.arange(20_000) * 1_000_000  # 1 kHz, 20 s
+    u = 48.0 + rng.normal(0, 0.05, t.size)
+    s = VoltageStream(tau_s=0.1, gain_rel=0.002, offset_v=0.01)
+    s.add(t, u)
+    assert s.noise_sigma_v == pytest.approx(0.05, rel=0.1)
+    a = 1 - math.exp(-1e-3 / 0.1)
+    expected = math.hypot(0.05 * math.sqrt(a / (2 - a)), math.hypot(0.002 * 48, 0.01))
+    assert s.estimates[-1].uncertainty == pytest.approx(expected, rel=0.1)
+    # the filtered values really scatter that little (noise part)
+    v = np.array([e.voltage for e in s.estimates][100:])
+    assert np.std(v) == pytest.approx(0.05 * math.sqrt(a / (2 - a)), rel=0.3)
+    sup = s.supply()
+    assert sup.t[0] == 0 and sup.u.size == len(s.estimates)
+
+
+def test_bad_configuration():
+    with pytest.raises(VoltageSeriesError, match="tau_s"):
+        VoltageStream(tau_s=0)
+    with pytest.raises(VoltageSeriesError, match="u_min_v"):
+        VoltageStream(u_min_v=50, u_max_v=40)
+    with pytest.raises(VoltageSeriesError, match="length"):
+        VoltageStream().add([1, 2], [48.0])
