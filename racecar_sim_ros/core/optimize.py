@@ -1624,7 +1624,9 @@ def run_request(req: OptimizeRequest, params: CarParams | Car, *, supply: Measur
                                    annealing=ann)
     except (OptimizationError, ParameterError, SimulationError) as e:
         unit = TASKS.get(req.task, ("", "", ""))[1]
+        present = params.params.i12 if isinstance(params, Car) else getattr(params, "i12", math.nan)
         return OptimizationResult(success=False, message=str(e), task=str(req.task), target=float(req.target),
+                                  present=float(present),
                                   method=str(req.method), optimum=math.nan, objective=math.nan, objective_unit=unit,
                                   evaluations=0, simulations=0, wall_time=time.perf_counter() - t0,
                                   history=History(("i12",), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), []))
