@@ -15,10 +15,8 @@ success, 1 when the search has no answer (success=false, reason printed), 2 for 
 from __future__ import annotations
 
 import argparse
-import math
 import re
 import sys
-from pathlib import Path
 
 _UNITS = {  # unit -> (kind, factor to SI)
     "km/h": ("speed", 1 / 3.6), "kmh": ("speed", 1 / 3.6), "kph": ("speed", 1 / 3.6), "m/s": ("speed", 1.0),
