@@ -74,13 +74,14 @@ class CarParameters:
 
 
 class VoltageSeries:
-    """filter_node's voltage estimates as U_term(t); a stamp going backwards starts a new series."""
+    """filter_node's voltage estimates as U_term(t), one series per estimate source (the longest
+    is used); a stamp going backwards within a source starts a new series (a new log)."""
 
     def __init__(self, node):
         from racecar_sim_interfaces.msg import VoltageEstimate
 
         self.node = node
-        self.samples: list[tuple[int, float, float]] = []  # (stamp ns, V, 1-sigma V)
+        self.series: dict[str, list[tuple[int, float, float]]] = {}  # source -> (stamp ns, V, 1-sigma V)
         node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, RELIABLE)
 
     def _on_msg(self, msg) -> None:
@@ -88,14 +89,22 @@ class VoltageSeries:
             self.node.get_logger().warn(f"voltage estimate {msg.voltage!r} V ignored (not a positive number)")
             return
         ns = stamp_to_ns(msg.header.stamp)
-        if self.samples and ns <= self.samples[-1][0]:
-            self.samples.clear()
-        self.samples.append((ns, float(msg.voltage), float(msg.uncertainty)))
+        s = self.series.setdefault(msg.source, [])
+        if s and ns <= s[-1][0]:
+            s.clear()
+        s.append((ns, float(msg.voltage), float(msg.uncertainty)))
+
+    @property
+    def samples(self) -> list[tuple[int, float, float]]:
+        """The series in use: the one covering the longest time."""
+        if not self.series:
+            return []
+        return max(self.series.values(), key=lambda s: (s[-1][0] - s[0][0]) if s else -1)
 
     def supply(self) -> MeasuredVoltage | None:
         """The series received so far (t = 0 at its first estimate), or None if there is none."""
-        if not self.samples:
+        s = self.samples
+        if not s:
             return None
-        t0 = self.samples[0][0]
-        return MeasuredVoltage([(ns - t0) * 1e-9 for ns, _, _ in self.samples], [v for _, v, _ in self.samples],
-                               self.samples[-1][2])
+        t0 = s[0][0]
+        return MeasuredVoltage([(ns - t0) * 1e-9 for ns, _, _ in s], [v for _, v, _ in s], s[-1][2])

@@ -1,36 +1,267 @@
-"""filter_node: consumes measured battery-voltage streams and publishes the voltage estimate.
+"""filter_node: measured battery voltage in, voltage estimate and the filtering process out.
 
-Foundation version: a real rclpy node serving ``run_filter`` (racecar_sim_interfaces/srv/
-RunFilter) that answers success=False with the reason until the filtering core is wired in.
+Subscribes (reliable, deep queues):
+  /racecar/battery          sensor_msgs/BatteryState (voltage [V] at header.stamp)
+  /racecar/battery_samples  racecar_sim_interfaces/VoltageSamples (batched logger samples)
+Every sample is validated (NaN, range, out-of-order, duplicate timestamps), counted and, if
+accepted, low-pass filtered (core.voltage_stream). Publishes:
+  /racecar/voltage_estimate    VoltageEstimate (every estimate_period_s of log time)
+  /racecar/filter/status       diagnostic_msgs/DiagnosticArray (counters, 1 Hz; also /diagnostics)
+  /racecar/sensitivity_report  SensitivityReport (latched): the filtering process of model.md
+Service ~/run_filter and /racecar/run_filter (RunFilter) run the filtering process on request;
+it also runs by itself when the measured voltage moves by more than rerun_threshold_v.
+With the measured voltage, U is no longer the Table 1 estimate: U_term(t) is the measured
+series and its uncertainty is the measurement's.
 """
+from __future__ import annotations
+
+import math
 import sys
+import time
 
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
+from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples
 from racecar_sim_interfaces.srv import RunFilter
+from sensor_msgs.msg import BatteryState
+
 from racecar_sim_ros import __version__
+from racecar_sim_ros.core import Car
+from racecar_sim_ros.core.sensitivity import Budget, OutputSpec, screen
+from racecar_sim_ros.core.voltage_stream import VoltageStream
+from racecar_sim_ros.nodes._recording import Recorder, ns_to_stamp, stamp_to_ns
 from racecar_sim_ros.nodes._runner import run_node
+from racecar_sim_ros.nodes._shared import LATCHED, CarParameters, VOLTAGE_TOPIC, float_range
+
+DEEP = QoSProfile(depth=10000)
+UNIT_SCALE = {"V": 1.0, "mV": 1e-3, "": 1.0}
 
 
 class FilterNode(Node):
     def __init__(self, **kwargs):
-        super().__init__('filter_node', **kwargs)
-        self._srv = self.create_service(RunFilter, 'run_filter', self._on_run_filter)
-        self.get_logger().info(f'filter_node {__version__} started')
+        super().__init__("filter_node", **kwargs)
+        d = self.declare_parameter
+        d("voltage_min_v", 0.0, ParameterDescriptor(description="lowest plausible sample [V]"))
+        d("voltage_max_v", 100.0, ParameterDescriptor(description="highest plausible sample [V]"))
+        d("filter_time_constant_s", 0.05, ParameterDescriptor(
+            description="low-pass time constant [s]", floating_point_range=float_range(1e-5, 100.0)))
+        d("estimate_period_s", 0.01, ParameterDescriptor(
+            description="one voltage estimate per this much log time [s]", floating_point_range=float_range(1e-4, 10.0)))
+        d("logger_gain_error", 0.002, ParameterDescriptor(description="logger gain error, relative, 1 sigma [1]"))
+        d("logger_offset_error_v", 0.01, ParameterDescriptor(description="logger offset error, 1 sigma [V]"))
+        d("auto_rerun", True, ParameterDescriptor(description="rerun the filtering process when the voltage moves"))
+        d("rerun_threshold_v", 0.5, ParameterDescriptor(
+            description="mean measured voltage change that reruns the filtering process [V]"))
+        d("rerun_min_period_s", 2.0, ParameterDescriptor(description="at most one automatic rerun per this wall time [s]"))
+        d("min_series_s", 0.5, ParameterDescriptor(description="log time needed before the measured voltage is used [s]"))
+        d("report_on_start", True, ParameterDescriptor(description="publish a Table 1 report at start-up"))
+        d("delta", 0.05, ParameterDescriptor(description="default relative perturbation of the screen [1]",
+                                             floating_point_range=float_range(1e-6, 0.999)))
+        d("budget_total", 0.10, ParameterDescriptor(description="default total output budget [1]",
+                                                    floating_point_range=float_range(1e-6, 10.0)))
+        d("threshold_pct", 0.25, ParameterDescriptor(description="default keep threshold on A1 [%]"))
+        d("output", "speed_at_t_star", ParameterDescriptor(
+            description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
+        d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]"))
+        d("record_path", "", ParameterDescriptor(description="MCAP of everything this node publishes and "
+                                                             "accepts ('' = off)", read_only=True))
+        self.car = CarParameters(self)
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.streams: dict[str, VoltageStream] = {}  # one per source: "battery", "samples:<channel>"
+        self.rec = Recorder(self, g("record_path"))
+        self._pub_est = self.rec.publisher(VoltageEstimate, VOLTAGE_TOPIC, DEEP)
+        self._pub_status = self.rec.publisher(DiagnosticArray, "/racecar/filter/status", QoSProfile(depth=10))
+        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10))
+        self._pub_report = self.rec.publisher(SensitivityReport, "/racecar/sensitivity_report", LATCHED)
+        # what was accepted is recorded too (the raw inputs of every estimate)
+        self.rec.add_topic("/racecar/battery", BatteryState)
+        self.rec.add_topic("/racecar/battery_samples", VoltageSamples)
+        self.create_subscription(BatteryState, "/racecar/battery", self._on_battery, DEEP)
+        self.create_subscription(VoltageSamples, "/racecar/battery_samples", self._on_samples, DEEP)
+        self.create_service(RunFilter, "~/run_filter", self._on_run_filter)
+        self.create_service(RunFilter, "/racecar/run_filter", self._on_run_filter)
+        self.create_timer(1.0, self._tick)
+        self.batches_rejected = 0
+        self.batches_lost = 0
+        self._last_seq: dict[str, int] = {}
+        self.reports = 0
+        self._report_voltage = math.nan
+        self._last_auto = 0.0
+        self.last_report = None
+        self.get_logger().info(f"filter_node {__version__}: car {self.car.name}")
+        if g("report_on_start"):
+            self.run_filter(use_measured=False)
 
+    # --- ingest -------------------------------------------------------------------------------
+    def stream(self, source: str) -> VoltageStream:
+        """The stream of one source (created on first use with the node's filter settings)."""
+        if source not in self.streams:
+            g = lambda n: self.get_parameter(n).value  # noqa: E731
+            self.streams[source] = VoltageStream(
+                u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
+                estimate_period_s=g("estimate_period_s"), gain_rel=g("logger_gain_error"),
+                offset_v=g("logger_offset_error_v"))
+        return self.streams[source]
+
+    @property
+    def primary(self) -> tuple[str, VoltageStream] | tuple[None, None]:
+        """The source whose series covers the longest log time (then: most accepted samples); its
+        series drives the filtering process and the simulation."""
+        if not self.streams:
+            return None, None
+
+        def key(kv):
+            est = kv[1].estimates
+            span = est[-1].t_ns - est[0].t_ns if len(est) > 1 else 0
+            return span, kv[1].counters.accepted
+        return max(self.streams.items(), key=key)
+
+    def _on_battery(self, msg: BatteryState) -> None:
+        self.rec.write("/racecar/battery", msg)
+        st = self.stream("battery")
+        self._emit("battery", st, st.add(np.array([stamp_to_ns(msg.header.stamp)]), np.array([msg.voltage])))
+
+    def _on_samples(self, msg: VoltageSamples) -> None:
+        self.rec.write("/racecar/battery_samples", msg)
+        ch = msg.channel
+        last = self._last_seq.get(ch)
+        if last is not None and msg.sequence > last + 1:
+            self.batches_lost += int(msg.sequence - last - 1)
+        self._last_seq[ch] = max(msg.sequence, last if last is not None else msg.sequence)
+        scale = UNIT_SCALE.get(msg.unit)
+        if scale is None or not (msg.sample_period > 0 and math.isfinite(msg.sample_period)):
+            self.batches_rejected += 1
+            self.get_logger().warn(f"batch {msg.sequence} on channel {ch!r} rejected: unit {msg.unit!r} "
+                                   f"(allowed V, mV) / sample_period {msg.sample_period!r} s (must be > 0)")
+            return
+        n = len(msg.samples)
+        t0 = stamp_to_ns(msg.header.stamp)
+        t = t0 + np.round(np.arange(n) * msg.sample_period * 1e9).astype(np.int64)
+        source = f"samples:{ch}"
+        st = self.stream(source)
+        self._emit(source, st, st.add(t, np.asarray(msg.samples, dtype=np.float64) * scale))
+
+    def _emit(self, source: str, stream: VoltageStream, estimates) -> None:
+        c = stream.counters
+        for e in estimates:
+            m = VoltageEstimate()
+            ns_to_stamp(e.t_ns, m.header.stamp)
+            m.header.frame_id = "battery"
+            m.voltage = e.voltage
+            m.uncertainty = e.uncertainty
+            m.samples_accepted = c.accepted
+            m.samples_rejected_nan = c.rejected_nan
+            m.samples_rejected_range = c.rejected_range
+            m.samples_rejected_order = c.rejected_order
+            m.samples_rejected_duplicate = c.rejected_duplicate
+            m.window = stream.tau_s
+            m.source = source
+            self._pub_est.publish(m)
+
+    # --- status and automatic reruns ---------------------------------------------------------
+    def status(self) -> dict:
+        """Counters of every source, batch losses, and the primary source's noise and mean."""
+        d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports}
+        for src, st in self.streams.items():
+            for k, v in st.counters.as_dict().items():
+                d[f"{src}.{k}"] = v
+            d[f"{src}.estimates"] = len(st.estimates)
+        src, st = self.primary
+        d["primary_source"] = src or ""
+        d["noise_sigma_v"] = st.noise_sigma_v if st else math.nan
+        d["mean_voltage_v"] = st.mean_voltage() if st else math.nan
+        return d
+
+    @property
+    def rejected(self) -> int:
+        return sum(st.counters.rejected for st in self.streams.values())
+
+    @property
+    def accepted(self) -> int:
+        return sum(st.counters.accepted for st in self.streams.values())
+
+    def _tick(self) -> None:
+        st = self.status()
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        ds = DiagnosticStatus()
+        ds.name = "racecar_sim: filter_node voltage stream"
+        ds.hardware_id = "battery"
+        bad = self.rejected + self.batches_rejected + self.batches_lost
+        ds.level = DiagnosticStatus.OK if bad == 0 else DiagnosticStatus.WARN
+        ds.message = f"{self.accepted} samples accepted, {bad} rejected or lost (batches: {self.batches_lost} lost)"
+        ds.values = [KeyValue(key=k, value=f"{v}") for k, v in st.items()]
+        arr.status = [ds]
+        self._pub_status.publish(arr)
+        self._pub_diag.publish(arr)
+        if not self.get_parameter("auto_rerun").value:
+            return
+        src, stream = self.primary
+        sup = stream.supply() if stream else None
+        if sup is None or sup.t[-1] < self.get_parameter("min_series_s").value:
+            return
+        moved = not math.isfinite(self._report_voltage) or \
+            abs(stream.mean_voltage() - self._report_voltage) > self.get_parameter("rerun_threshold_v").value
+        if moved and time.monotonic() - self._last_auto >= self.get_parameter("rerun_min_period_s").value:
+            self._last_auto = time.monotonic()
+            self.run_filter(use_measured=True)
+
+    # --- the filtering process ----------------------------------------------------------------
     def _on_run_filter(self, request, response):
-        response.success = False
-        response.message = (f'run_filter(output={request.output!r}): the filtering process is '
-                            'not available in this version of filter_node')
+        try:
+            res = self.run_filter(use_measured=request.use_measured_voltage, output=request.output or None,
+                                  delta=request.delta or None, budget_total=request.budget_total or None,
+                                  threshold_pct=request.threshold_pct or None)
+        except Exception as e:  # bad request or no data: answer, stay up
+            response.success = False
+            response.message = f"{e}"
+            return response
+        response.success = True
+        response.message = res.summary()
+        response.report = self.last_report
         return response
 
+    def run_filter(self, use_measured: bool, output=None, delta=None, budget_total=None, threshold_pct=None):
+        """Run the screen with Table 1's U or the measured voltage; publish the report (latched)."""
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        supply = None
+        src, stream = self.primary
+        if use_measured:
+            supply = stream.supply() if stream else None
+            if supply is None:
+                raise ValueError("use_measured_voltage: no measured voltage accepted yet on /racecar/battery or "
+                                 "/racecar/battery_samples (need at least 2 estimates)")
+        from racecar_sim_ros.core import Event
+        car = Car(self.car.params, self.car.uncertainty, self.car.name)
+        res = screen(car, delta=delta if delta is not None else g("delta"),
+                     budget=Budget(total=budget_total if budget_total is not None else g("budget_total")),
+                     threshold_pct=threshold_pct if threshold_pct is not None else g("threshold_pct"),
+                     event=Event.speed_kmh(g("event_speed_kmh")), output=OutputSpec(output or g("output")),
+                     supply=supply)
+        msg = SensitivityReport()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        for k, v in res.to_report_dict().items():
+            setattr(msg, k, v)
+        self.last_report = msg
+        self._pub_report.publish(msg)
+        self.reports += 1
+        if use_measured:
+            self._report_voltage = stream.mean_voltage()
+        self.get_logger().info(f"filtering process ({'measured ' + src if use_measured else 'Table 1'} U): "
+                               f"{res.summary()}")
+        return res
+
     def close(self):
-        """Flush state before the node is destroyed."""
+        self.rec.close()
 
 
 def main(args=None):
     return run_node(FilterNode, args)
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

@@ -1,0 +1,111 @@
+"""filter_node on a real rclpy graph: validation counts, estimates, the filtering process, reports."""
+import math
+
+import numpy as np
+import pytest
+
+from conftest import require_rclpy
+
+require_rclpy()
+
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import BatteryState  # noqa: E402
+
+from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples  # noqa: E402
+from racecar_sim_interfaces.srv import RunFilter  # noqa: E402
+from racecar_sim_ros.core import INPUTS  # noqa: E402
+from racecar_sim_ros.core.mcap_io import read_messages  # noqa: E402
+from racecar_sim_ros.nodes.filter_node import FilterNode  # noqa: E402
+
+pytestmark = pytest.mark.timeout(180)
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _battery(t_s, v):
+    m = BatteryState()
+    m.header.stamp.sec = int(t_s)
+    m.header.stamp.nanosec = int(round((t_s - int(t_s)) * 1e9))
+    m.voltage = float(v)
+    return m
+
+
+@pytest.fixture
+def graph(ros_graph, tmp_path):
+    node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=False), Parameter("record_path", value=str(tmp_path / "filter.mcap"))]))
+    bridge = ros_graph.node("logger_bridge")
+    got = {"est": [], "report": []}
+    bridge.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", got["est"].append, DEEP)
+    bridge.create_subscription(SensitivityReport, "/racecar/sensitivity_report", got["report"].append, LATCHED)
+    pub_b = bridge.create_publisher(BatteryState, "/racecar/battery", DEEP)
+    pub_s = bridge.create_publisher(VoltageSamples, "/racecar/battery_samples", DEEP)
+    ros_graph.spin_for(0.5)
+    return node, bridge, pub_b, pub_s, got, tmp_path
+
+
+def test_bad_samples_are_counted_and_good_ones_filtered(ros_graph, graph):
+    node, bridge, pub_b, pub_s, got, tmp = graph
+    # the latched Table 1 report from start-up reaches a late subscriber
+    assert ros_graph.spin_until(lambda: len(got["report"]) >= 1, timeout=20)
+    assert got["report"][0].voltage_source == "table1" and set(got["report"][0].inputs) == set(INPUTS)
+    ts = np.arange(0, 6.0, 0.001)
+    for k, t in enumerate(ts):
+        v = 46.0
+        if k == 100:
+            v = float("nan")
+        if k == 200:
+            v = 480.0  # a spike out of range
+        pub_b.publish(_battery(t, v))
+        if k % 500 == 499:  # a logger bridge streams; it does not dump 6000 samples at once
+            ros_graph.spin_until(lambda: node.accepted + node.rejected >= k - 100, timeout=10)
+    pub_b.publish(_battery(0.5, 46.0))  # out of order
+    pub_b.publish(_battery(ts[-1], 46.0))  # duplicate stamp
+    batch = VoltageSamples(sequence=0, channel="ai0", sample_period=2e-5, unit="mV")
+    batch.header.stamp.sec = 7
+    batch.samples = [46000.0] * 5000
+    pub_s.publish(batch)
+    bad = VoltageSamples(sequence=2, channel="ai0", sample_period=2e-5, unit="kV", samples=[1.0])  # 1 lost, bad unit
+    bad.header.stamp.sec = 8
+    pub_s.publish(bad)
+    n_expected = ts.size + 2 + 5000
+    assert ros_graph.spin_until(lambda: node.accepted + node.rejected >= n_expected, timeout=30)
+    c = node.streams["battery"].counters  # each source is its own stream
+    assert (c.rejected_nan, c.rejected_range, c.rejected_order, c.rejected_duplicate) == (1, 1, 1, 1)
+    assert c.accepted == ts.size - 2
+    assert node.streams["samples:ai0"].counters.accepted == 5000 and node.streams["samples:ai0"].counters.rejected == 0
+    assert node.batches_rejected == 1 and node.batches_lost == 1
+    assert node.primary[0] == "battery"  # the longest series
+    # an estimate every 10 ms of log time, each with the counters of its source at that moment
+    assert ros_graph.spin_until(lambda: any(e.source == "battery" and e.samples_accepted >= c.accepted - 10
+                                            for e in got["est"]), timeout=10)
+    last = [e for e in got["est"] if e.source == "battery"][-1]
+    assert node.status()["battery.rejected_order"] == 1 and node.status()["primary_source"] == "battery"
+    assert last.voltage == pytest.approx(46.0, abs=1e-6) and last.samples_rejected_nan == 1
+    assert 0 < last.uncertainty < 0.5
+    # the filtering process with the measured voltage, on request
+    client = bridge.create_client(RunFilter, "/racecar/run_filter")
+    res = ros_graph.call(client, RunFilter.Request(use_measured_voltage=True), timeout=60)
+    assert res.success, res.message
+    r = res.report
+    assert r.voltage_source == "measured" and r.voltage == pytest.approx(46.0, abs=0.01)
+    assert r.voltage_uncertainty < 0.5  # the measurement's, not Table 1's 2.4 V
+    ui = list(r.inputs).index("U")
+    assert r.uncertainty[ui] == pytest.approx(r.voltage_uncertainty)
+    assert len(r.a1_pct) == 29 and all(a >= 0 for a in r.a1_pct) and "U" in r.kept
+    assert all(abs(a1 * a2 - 10000 * 0.05 * r.budget_per_input) < 1e-6 * max(1, a1 * a2)
+               for a1, a2 in zip(r.a1_pct, r.a2_pct) if a1 > 0 and math.isfinite(a2))
+    assert ros_graph.spin_until(lambda: got["report"][-1].voltage_source == "measured", timeout=10)
+    # bad requests answer success=false and the node stays up
+    res = ros_graph.call(client, RunFilter.Request(output="torque"), timeout=30)
+    assert not res.success and "torque" in res.message
+    res = ros_graph.call(client, RunFilter.Request(delta=1.5), timeout=30)
+    assert not res.success and "1.5" in res.message
+    node.close()
+    recorded = {}
+    for m in read_messages(tmp / "filter.mcap"):
+        recorded[m.topic] = recorded.get(m.topic, 0) + 1
+    assert recorded["/racecar/battery"] == ts.size + 2  # everything received is in the log
+    assert recorded["/racecar/battery_samples"] == 2
+    assert recorded["/racecar/voltage_estimate"] == len(got["est"])
