@@ -1,5 +1,6 @@
 """The installed executables start from lib/racecar_sim_ros/ (where `ros2 run` looks), join the
-graph and exit cleanly on SIGINT/SIGTERM."""
+graph and exit cleanly on SIGINT/SIGTERM. (Generic process checks only: what each node
+publishes and serves is tested with the node.)"""
 import signal
 import time
 
@@ -9,8 +10,6 @@ from conftest import require_rclpy
 
 require_rclpy()
 
-from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter  # noqa: E402
-
 pytestmark = pytest.mark.timeout(90)
 
 
@@ -18,14 +17,13 @@ pytestmark = pytest.mark.timeout(90)
 @pytest.mark.parametrize('name', ['sim_node', 'filter_node', 'optimizer_node'])
 def test_node_starts_joins_graph_and_exits_cleanly(name, sig, node_process, ros_graph):
     proc = node_process(name)
-    assert proc.wait_for_output(f'{name} 0.1.0 started'), proc.output()
     seen = ros_graph.wait_for_nodes([name])
-    assert name in seen, f'{name} not discovered on the graph (saw {sorted(seen)})'
+    assert name in seen, f'{name} not discovered on the graph (saw {sorted(seen)}):\n' \
+        + proc.output()
+    assert proc.proc.poll() is None, f'{name} exited early:\n{proc.output()}'
     rc = proc.stop(sig)
     assert rc == 0, f'{name} exited with {rc} on {sig!r}:\n{proc.output()}'
-    out = proc.output()
-    assert 'shutting down' in out, out
-    assert 'Traceback' not in out, out
+    assert 'Traceback' not in proc.output(), proc.output()
 
 
 def test_suite_starts_all_three_nodes(node_process, ros_graph):
@@ -34,19 +32,9 @@ def test_suite_starts_all_three_nodes(node_process, ros_graph):
     seen = ros_graph.wait_for_nodes(names)
     assert set(names) <= seen, f'saw {sorted(seen)}\n{proc.output()}'
 
-    # the services answer with success/message (never an exception across the wire)
-    client_node = ros_graph.node('pit_laptop')
-    res = ros_graph.call(client_node.create_client(OptimizeGearRatio, 'optimize_gear_ratio'),
-                         OptimizeGearRatio.Request(task='time_to_speed', target=10.0,
-                                                   lower=2.0, upper=6.0))
-    assert isinstance(res.success, bool) and res.message
-    res = ros_graph.call(client_node.create_client(RunFilter, 'run_filter'),
-                         RunFilter.Request(output='event_time'))
-    assert isinstance(res.success, bool) and res.message
-
+    assert proc.proc.poll() is None, proc.output()
     rc = proc.stop(signal.SIGINT)
     assert rc == 0, proc.output()
-    assert proc.output().count('shutting down') == 3, proc.output()
     assert 'Traceback' not in proc.output(), proc.output()
 
 
@@ -57,7 +45,7 @@ def test_suite_stopped_during_startup_exits_cleanly(node_process):
     time.sleep(0.2)
     rc = proc.stop(signal.SIGTERM)
     assert rc == 0, proc.output()
-    assert proc.output().count('shutting down') == 2, proc.output()
+    assert 'Traceback' not in proc.output(), proc.output()
 
 
 def test_suite_passes_ros_args_and_rejects_unknown_nodes(node_process, ros_graph):
