@@ -97,7 +97,7 @@ def test_no_backwards_motion_at_standstill():
     u = np.array([48.0, 48.0, 0.0, 0.0])
     r = simulate(CAR, Event.duration(30.0), supply=MeasuredVoltage(t, u))
     assert r["v"].min() >= 0 and r["omega_b"].min() >= 0 and r["omega_f"].min() >= 0
-    assert r["v"][-1] == 0 and np.all(np.diff(r["s"]) >= 0)
+    assert r["v"][-1] == 0 and np.all(np.diff(r["s"]) >= -1e-12)  # (interpolated rows: roundoff)
     assert r["v"][np.searchsorted(r.t, 0.6)] > 1  # it did move
 
 

@@ -509,7 +509,7 @@ def test_distance_time_curves(p):
 
     curves = distance_time_curves(p, [4.0, 3.0, 5.0])
     for r, t, s, te in curves:
-        assert s[-1] >= 100.0 and te == pytest.approx(event_times(p, Event.distance(100), [r])[0], abs=1e-12)
+        assert s[-1] == pytest.approx(100.0, abs=1e-6) and te == pytest.approx(event_times(p, Event.distance(100), [r])[0], abs=1e-12)
 
 
 def test_cli_optimize(tmp_path, capsys):

@@ -9,9 +9,16 @@ import yaml
 from racecar_sim_ros.core import INPUTS, ParameterError, car_from_dict, car_to_dict, load_car
 from racecar_sim_ros.core.params import TABLE1
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "table1_parameters.csv"
-if not REF.exists():  # CI lays shared/ beside the clone
-    REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "table1_parameters.csv"
+REPO = Path(__file__).resolve().parents[1]
+REF = REPO / "config" / "reference" / "table1_parameters.csv"  # shipped copy of Table 1
+SHARED = REPO.parent / "shared" / "reference" / "table1_parameters.csv"  # the project's source, if beside
+
+
+def test_shipped_reference_tables_are_the_published_ones():
+    if not SHARED.exists():
+        pytest.skip("shared/reference not beside the repository (CI and developer machines have it)")
+    for name in ("table1_parameters.csv", "tableA1_A2.csv", "published_results.csv"):
+        assert (REPO / "config" / "reference" / name).read_text() == (SHARED.parent / name).read_text(), name
 
 
 def default_dict():

@@ -125,10 +125,8 @@ def test_published_table_satisfies_the_identity_and_matches_the_shared_copy():
         decimals = len(repr(a1).split(".")[1])
         assert a1 * a2 == pytest.approx(10.0, rel=0.5 * 10 ** -decimals / a1 + 1e-5), name
     assert sorted(n for n, _, _ in PUBLISHED_A1_A2) == sorted(INPUTS)
-    shared = REPO.parent / "shared" / "reference" / "tableA1_A2.csv"
-    if not shared.is_file():
-        pytest.skip("shared/reference/tableA1_A2.csv not beside the repository")
-    assert load_published(shared) == load_published(None)
+    shipped = REPO / "config" / "reference" / "tableA1_A2.csv"
+    assert load_published(shipped) == load_published(None)  # the embedded copy is the shipped one
 
 
 def test_within_allowed_equals_contribution_within_share():

@@ -345,6 +345,22 @@ def _cross_fraction(y0, d0, y1, d1, h, target):
 
 
 @njit(cache=True)
+def _clamp_interpolated(p, y, md, y0, y1):
+    """An interpolated state keeps the invariants of the integrated ones (no negative speeds or
+    current, distance between the step's ends, rolling wheels at v/R, the limited current at I_max)."""
+    y[S_S] = min(max(y[S_S], y0[S_S]), y1[S_S])
+    for j in (S_V, S_WF, S_WB, S_I):
+        if y[j] < 0.0:
+            y[j] = 0.0
+    if md[0] == GRIP:
+        y[S_WF] = y[S_V] / p[P_R]
+    if md[1] == GRIP:
+        y[S_WB] = y[S_V] / p[P_R]
+    if md[4] == LIMITED:
+        y[S_I] = p[P_IMAX]
+
+
+@njit(cache=True)
 def _record(rec, n_rec, t, y, md):
     rec[n_rec, 0] = t
     for j in range(NS):
@@ -359,12 +375,13 @@ def _sample(samples, k, y):
 
 
 @njit(cache=True)
-def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_every, rec, rec_cap):
+def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap):
     """Integrate one run.
 
     kind/target: EV_SPEED (m/s), EV_DISTANCE (m), EV_DURATION (s). t_max: give up after (s).
     sample_t (sorted, s): times at which v, s, I, E_cons are written to samples[k, 0:4] (Hermite).
-    rec (rec_cap x NREC): every record_every-th step and every mode switch, [t, state, modes].
+    rec (rec_cap x NREC): rows [t, state, modes] at t = 0, k*record_dt (Hermite-interpolated inside
+    the step) and the end of the run (the event time); record_dt = 0: every step and every switch.
     Returns (code, event_time, n_rec, final_state(NS), n_switches).
     """
     y = np.zeros(NS); dy = np.zeros(NS); yn = np.zeros(NS); dyn = np.zeros(NS)
@@ -373,7 +390,9 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
     ytry = np.zeros(NS); dtry = np.zeros(NS); auxt = np.zeros(NOUT)
     md = np.zeros(NMODE)
     md[2] = 1.0; md[3] = 1.0
+    yprev = np.zeros(NS); dprev = np.zeros(NS); yrec = np.zeros(NS); mdprev = np.zeros(NMODE)
     t = 0.0
+    t_next_rec = record_dt
     n_switch = 0
     _eval(p, t, y, md, u_t, u_v, dy, aux)
     n_rec = 0
@@ -438,6 +457,11 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
             h = first_h
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
             _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
+        for j in range(NS):
+            yprev[j] = y[j]
+            dprev[j] = dy[j]
+        for j in range(NMODE):
+            mdprev[j] = md[j]
         # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
         while isamp < ns_t and sample_t[isamp] <= t + h:
             th = (sample_t[isamp] - t) / h if h > 0 else 1.0
@@ -470,9 +494,30 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_ev
             n_switch += 1
             switched = True
         step += 1
-        if rec_cap > 0 and (switched or done or step % record_every == 0 or t >= t_end - 1e-12) and n_rec < rec_cap:
-            _record(rec, n_rec, t, y, md)
-            n_rec += 1
+        if rec_cap > 0:
+            if record_dt > 0.0:
+                # uniform rows: the record times inside (t - h, t], from the step's Hermite cubic
+                t_stop = t_event if done else t
+                while n_rec < rec_cap and t_next_rec <= t_stop + 1e-12:
+                    th = (t_next_rec - (t - h)) / h if h > 0 else 1.0
+                    for j in range(NS):
+                        yrec[j] = _hermite(yprev[j], dprev[j], yn[j], dyn[j], h, th)
+                    _clamp_interpolated(p, yrec, mdprev, yprev, yn)
+                    _record(rec, n_rec, t_next_rec, yrec, mdprev)
+                    n_rec += 1
+                    t_next_rec = n_rec * record_dt
+                last_t = rec[n_rec - 1, 0]
+                end_now = done or t >= t_end - 1e-12
+                if end_now and n_rec < rec_cap and t_stop > last_t + 1e-12:
+                    th = (t_stop - (t - h)) / h if h > 0 else 1.0
+                    for j in range(NS):
+                        yrec[j] = _hermite(yprev[j], dprev[j], yn[j], dyn[j], h, th)
+                    _clamp_interpolated(p, yrec, mdprev, yprev, yn)
+                    _record(rec, n_rec, t_stop, yrec, mdprev)
+                    n_rec += 1
+            elif n_rec < rec_cap:  # every step
+                _record(rec, n_rec, t, y, md)
+                n_rec += 1
         if done:
             break
         if kind == EV_DURATION and t >= t_end - 1e-12:
@@ -525,7 +570,26 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
     switches = np.zeros(n, dtype=np.int64)
     for i in prange(n):
         rec = np.zeros((1, NREC))
-        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 1, rec, 0)
+        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0)
+        codes[i] = c
+        times[i] = te
+        finals[i, :] = yf
+        switches[i] = nsw
+    return codes, times, finals, samples, switches
+
+
+@njit(cache=True)
+def integrate_batch_serial(P, kind, target, t_max, dt, u_t, u_v, sample_t):
+    """integrate_batch without the parallel region (small batches: threads cost more than they give)."""
+    n = P.shape[0]
+    codes = np.zeros(n, dtype=np.int64)
+    times = np.full(n, np.nan)
+    finals = np.zeros((n, NS))
+    samples = np.zeros((n, sample_t.shape[0], 4))
+    switches = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        rec = np.zeros((1, NREC))
+        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0)
         codes[i] = c
         times[i] = te
         finals[i, :] = yf

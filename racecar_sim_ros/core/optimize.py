@@ -428,37 +428,12 @@ def _check_tol(tol: Any, lo: float, hi: float) -> float:
     return float(tol)
 
 
-_EMPTY = np.zeros(0)
-#: batches with fewer rows than this run serially (see :func:`_run_rows`)
-PARALLEL_MIN_ROWS = 4
-
-
 def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
               sample_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """(codes, event times, final speeds, sampled speeds or None) of the rows of P.
-
-    ``PARALLEL_MIN_ROWS`` rows or more: :func:`simulate_batch` (parallel over the cores). Fewer:
-    row by row, the same kernel call that ``integrate_batch`` makes per row but without its
-    parallel region -- on a busy 2-core machine a 2-row parallel batch measured 0.2-0.8x the
-    speed of two serial runs (bench/bench_optimize.py). A work-around in this module: sim.py has
-    no serial batch entry point. The results are identical (test_optimize.py).
-    """
-    if P.shape[0] >= PARALLEL_MIN_ROWS:
-        b = simulate_batch(P, event, supply, dt, sample_t=sample_t)
-        return b.codes, b.event_time, b.final_value("v"), (b.sample("v") if sample_t is not None else None)
-    if P.shape[0] > 1:
-        parts = [_run_rows(P[i:i + 1], event, supply, dt, sample_t) for i in range(P.shape[0])]
-        return (np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts]),
-                np.concatenate([q[2] for q in parts]),
-                np.concatenate([q[3] for q in parts]) if sample_t is not None else None)
-    u_t, u_v = (supply.t, supply.u) if supply is not None else (_EMPTY, _EMPTY)
-    st = _EMPTY if sample_t is None else np.ascontiguousarray(sample_t, dtype=np.float64)
-    samples = np.zeros((st.shape[0], 4))
-    rec = np.zeros((1, getattr(K, "NREC", K.NS + 5)))  # not written (rec_cap 0)
-    code, te, _, yf, _ = K.integrate(np.ascontiguousarray(P[0]), Event.KINDS[event.kind], float(event.target),
-                                     float(event.t_max), float(dt), u_t, u_v, st, samples, 1, rec, 0)
-    return (np.array([code]), np.array([te]), np.array([yf[K.S_V]]),
-            samples[None, :, 0] if sample_t is not None else None)
+    """(codes, event times, final speeds, sampled speeds or None) of the rows of P
+    (:func:`simulate_batch`, which runs small batches on one thread)."""
+    b = simulate_batch(P, event, supply, dt, sample_t=sample_t)
+    return b.codes, b.event_time, b.final_value("v"), (b.sample("v") if sample_t is not None else None)
 
 
 class Objective:
@@ -1437,17 +1412,10 @@ class OptimizationConfig:
 
 
 def default_config_path() -> Path:
-    """config/optimization.yaml in the source tree or under share/racecar_sim_ros of an install."""
-    import sys
+    """config/optimization.yaml (source tree or installed share/)."""
+    from .params import config_path
 
-    here = Path(__file__).resolve()
-    cands = [here.parents[2] / "config" / "optimization.yaml",
-             Path(sys.prefix) / "share" / "racecar_sim_ros" / "config" / "optimization.yaml"]
-    cands += [q / "share" / "racecar_sim_ros" / "config" / "optimization.yaml" for q in here.parents]
-    for c in cands:
-        if c.is_file():
-            return c
-    raise FileNotFoundError("optimization.yaml not found; looked in: " + ", ".join(map(str, cands)))
+    return config_path("optimization.yaml")
 
 
 def _cfg_num(src: str, key: str, v: Any, lo: float, hi: float, integer: bool = False) -> Any:

@@ -254,22 +254,24 @@ class Car:
         return dataclasses.replace(self, uncertainty=u)
 
 
-def default_car_path() -> Path:
-    """The default car YAML: in the source tree, or under share/ of an installed package."""
+def config_path(relpath: str) -> Path:
+    """A file of the package's config/ folder: in the source tree, or under share/racecar_sim_ros
+    of an installed package (colcon / ros2 run)."""
+    import sys
+
     here = Path(__file__).resolve()
-    candidates = [here.parents[2] / "config" / "default_car.yaml"]
-    try:  # installed with colcon: share/racecar_sim_ros/config
-        from importlib.resources import files  # noqa: F401
-        import sys
-        candidates.append(Path(sys.prefix) / "share" / "racecar_sim_ros" / "config" / "default_car.yaml")
-        for p in here.parents:
-            candidates.append(p / "share" / "racecar_sim_ros" / "config" / "default_car.yaml")
-    except Exception:  # pragma: no cover
-        pass
+    candidates = [here.parents[2] / "config" / relpath,
+                  Path(sys.prefix) / "share" / "racecar_sim_ros" / "config" / relpath]
+    candidates += [p / "share" / "racecar_sim_ros" / "config" / relpath for p in here.parents]
     for c in candidates:
         if c.is_file():
             return c
-    raise FileNotFoundError("default car YAML not found; looked in: " + ", ".join(map(str, candidates)))
+    raise FileNotFoundError(f"config/{relpath} not found; looked in: " + ", ".join(map(str, candidates)))
+
+
+def default_car_path() -> Path:
+    """The default car YAML (config/default_car.yaml)."""
+    return config_path("default_car.yaml")
 
 
 def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:

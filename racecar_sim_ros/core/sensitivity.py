@@ -1721,13 +1721,13 @@ def compare_published(result: ScreenResult, published: Mapping[str, tuple[float,
 # command line: `python -m racecar_sim_ros.core.sensitivity` (and `racecar_sim screen`)
 # --------------------------------------------------------------------------------------------
 def default_published_path() -> Path | None:
-    """shared/reference/tableA1_A2.csv beside the repository, if present (else the embedded copy is used)."""
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        c = p.parent / "shared" / "reference" / "tableA1_A2.csv"
-        if c.is_file():
-            return c
-    return None
+    """The shipped copy of Tables A1/A2 (config/reference/tableA1_A2.csv), else None (embedded copy)."""
+    from .params import config_path
+
+    try:
+        return config_path("reference/tableA1_A2.csv")
+    except FileNotFoundError:
+        return None
 
 
 def add_arguments(p) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 from . import kernel as K
 from .params import CarParams, ParameterError, NPARAM
 
+PARALLEL_MIN_ROWS = 4  # batches smaller than this run on one thread
 DEFAULT_DT = 2e-3  # s, RK4 step (capped for the electrical mode, refined through the launch); see test_model.py
 
 
@@ -160,18 +161,29 @@ class SimResult:
 
 def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = None,
              dt: float = DEFAULT_DT, record_dt: float | None = 0.01) -> SimResult:
-    """Simulate one run of ``event``; outputs recorded every ``record_dt`` s (and at every switch)."""
+    """Simulate one run of ``event``.
+
+    Outputs on a uniform grid t = 0, record_dt, 2 record_dt, ... plus the last row at the end of
+    the run (the event time), interpolated inside the steps; ``record_dt=None`` gives every
+    integration step instead.
+    """
     if not isinstance(params, CarParams):
         raise SimulationError(f"params must be a CarParams, got {type(params).__name__}")
     dt = _check_dt(dt)
+    if record_dt is not None and not (math.isfinite(record_dt) and record_dt > 0):
+        raise SimulationError(f"record_dt = {record_dt!r} s must be > 0 (or None for every step)")
     u_t, u_v = _supply_arrays(supply)
-    every = max(1, int(round((record_dt or dt) / dt)))
-    cap = int(event.t_max / dt / every) + 4 + 200  # records + room for switch rows
+    if record_dt is None:
+        cap = int(event.t_max / dt) * 2 + 20000
+    else:
+        cap = int(event.t_max / record_dt) + 3
     rec = np.zeros((cap, K.NREC))
     p = params.as_array()
     samples = np.zeros((0, 4))
     code, te, n_rec, yf, nsw = K.integrate(p, Event.KINDS[event.kind], float(event.target), float(event.t_max),
-                                           dt, u_t, u_v, _EMPTY, samples, every, rec, cap)
+                                           dt, u_t, u_v, _EMPTY, samples, float(record_dt or 0.0), rec, cap)
+    if n_rec >= cap and record_dt is None:
+        raise SimulationError(f"more than {cap} integration steps to record; give record_dt")
     out = K.outputs_from_records(p, rec, n_rec, u_t, u_v)
     signals = {name: out[:, j].copy() for j, name in enumerate(K.OUTPUT_NAMES)}
     final = {name: float(yf[j]) for j, name in enumerate(K.STATE_NAMES)}
@@ -235,8 +247,10 @@ def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: 
     st = np.ascontiguousarray(np.zeros(0) if sample_t is None else np.asarray(list(sample_t) if not isinstance(sample_t, np.ndarray) else sample_t, dtype=np.float64))
     if st.size and np.any(np.diff(st) < 0):
         raise SimulationError("sample_t must be sorted")
-    codes, times, finals, samples, sw = K.integrate_batch(P, Event.KINDS[event.kind], float(event.target),
-                                                          float(event.t_max), dt, u_t, u_v, st)
+    # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
+    run = K.integrate_batch if P.shape[0] >= PARALLEL_MIN_ROWS else K.integrate_batch_serial
+    codes, times, finals, samples, sw = run(P, Event.KINDS[event.kind], float(event.target),
+                                            float(event.t_max), dt, u_t, u_v, st)
     return BatchResult(event, codes, times, finals, st, samples, sw)
 
 
