@@ -44,6 +44,8 @@ setup(
             'filter_node = racecar_sim_ros.nodes.filter_node:main',
             'optimizer_node = racecar_sim_ros.nodes.optimizer_node:main',
             'suite = racecar_sim_ros.nodes.suite:main',
+            'replay = racecar_sim_ros.nodes.replay:main',
+            'recorder = racecar_sim_ros.nodes.recorder:main',
             'racecar_sim = racecar_sim_ros.cli:main',
         ],
     },

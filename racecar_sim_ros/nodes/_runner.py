@@ -35,6 +35,19 @@ def _on_signal(signum, _frame):
     stop_requested.set()
 
 
+def install_signal_handlers():
+    """SIGINT/SIGTERM set :data:`stop_requested` (see the module doc); returns the old handlers.
+
+    For executables that are not a spun node (e.g. replay) as well as for :func:`run_node`.
+    """
+    stop_requested.clear()
+    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # `suite` starts nodes with SIGINT/SIGTERM blocked, so a stop during the (slow) imports
+    # waits here instead of killing the half-started process; a no-op otherwise.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    return old_handlers
+
+
 def spin_until_shutdown(node, executor=None, period=0.1):
     """Spin ``node`` until a stop was requested or its context was shut down."""
     executor = executor or SingleThreadedExecutor(context=node.context)
@@ -54,11 +67,7 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
     """
     if args is None:
         args = sys.argv
-    stop_requested.clear()
-    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    # `suite` starts nodes with SIGINT/SIGTERM blocked, so a stop during the (slow) imports
-    # waits here instead of killing the half-started process; a no-op otherwise.
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    old_handlers = install_signal_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0

@@ -1,0 +1,146 @@
+"""replay: publish a recorded MCAP log back onto the graph with its original timing.
+
+    replay LOG.mcap [--rate 1.0] [--topics /racecar/battery ...] [--no-clock] [--start-s 0]
+
+Messages go out in log-time order, spaced as recorded divided by --rate (0 = as fast as the
+subscribers take them, with reliable, deep queues), as raw CDR (nothing is re-encoded). /clock
+is published from the log time unless --no-clock (or the log has its own /clock). A measured
+voltage log (BatteryState / VoltageSamples) then drives filter_node exactly as the live logger
+bridge would. Truncated, foreign or unknown-type files are refused with the reason.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from racecar_sim_ros.core.mcap_io import McapFormatError, read_messages
+from racecar_sim_ros.nodes import _runner
+from racecar_sim_ros.nodes._recording import ns_to_stamp
+
+
+def message_class(type_name: str):
+    """The generated class of 'pkg/msg/Type'; a clear error if the package is not installed."""
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3:
+        raise McapFormatError(f"schema name {type_name!r} is not a ROS 2 message type (pkg/msg/Type)")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    except (ImportError, AttributeError):
+        raise McapFormatError(f"message type {type_name} is not available here (package {parts[0]} "
+                              "not installed or built)") from None
+
+
+class Replayer(Node):
+    """Publishes the messages of one MCAP log; call :meth:`run`."""
+
+    def __init__(self, path: str, rate: float = 1.0, topics=None, clock: bool = True, start_s: float = 0.0,
+                 allow_truncated: bool = False, **kwargs):
+        super().__init__("replay", **kwargs)
+        if rate < 0:
+            raise ValueError(f"--rate {rate!r}: must be >= 0 (0 = as fast as possible)")
+        self.path, self.rate, self.clock, self.start_s = path, rate, clock, start_s
+        # read everything first: a broken file is refused before anything is published
+        self.messages = list(read_messages(path, topics=topics, allow_truncated=allow_truncated))
+        if not self.messages:
+            raise McapFormatError(f"{path}: no messages" + (f" on {', '.join(topics)}" if topics else ""))
+        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = {}
+        for m in self.messages:
+            if m.topic not in self.pubs:
+                self.pubs[m.topic] = self.create_publisher(message_class(m.type_name), m.topic, qos)
+        self.clock = clock and "/clock" not in self.pubs
+        if self.clock:
+            from rosgraph_msgs.msg import Clock
+            self._clock_msg = Clock()
+            self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=100))
+        self.sent = {t: 0 for t in self.pubs}
+
+    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1) -> bool:
+        """Wait until every topic in ``topics`` that is replayed has ``n`` subscribers (e.g. the
+        filter node and a recorder, which subscribes once it has seen this publisher)."""
+        deadline = time.monotonic() + timeout_s
+        want = [t for t in topics if t in self.pubs]
+        while time.monotonic() < deadline:
+            if all(self.pubs[t].get_subscription_count() >= n for t in want):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def run(self, stop=None) -> int:
+        """Publish every message (pacing by log time / rate); returns the number published."""
+        t0_log = self.messages[0].log_time_ns + int(self.start_s * 1e9)
+        wall0 = time.monotonic()
+        n = 0
+        for m in self.messages:
+            if m.log_time_ns < t0_log:
+                continue
+            if stop is not None and stop():
+                break
+            if self.rate > 0:
+                due = wall0 + (m.log_time_ns - t0_log) * 1e-9 / self.rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            if self.clock:
+                ns_to_stamp(m.log_time_ns, self._clock_msg.clock)
+                self._clock_pub.publish(self._clock_msg)
+            self.pubs[m.topic].publish(m.data)
+            self.sent[m.topic] += 1
+            n += 1
+            if self.rate == 0 and n % 2000 == 0:
+                time.sleep(0.02)  # let reliable readers drain (DDS reader limits)
+        return n
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
+    ap.add_argument("mcap", help="recorded log (MCAP, ROS 2 profile)")
+    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor (0 = as fast as possible)")
+    ap.add_argument("--topics", nargs="+", help="replay only these topics")
+    ap.add_argument("--no-clock", action="store_true", help="do not publish /clock from the log time")
+    ap.add_argument("--start-s", type=float, default=0.0, help="skip the first seconds of the log")
+    ap.add_argument("--wait-for", nargs="*", default=[], metavar="TOPIC",
+                    help="wait until these topics have a subscriber before starting")
+    ap.add_argument("--min-subscribers", type=int, default=1, help="subscribers each --wait-for topic needs")
+    ap.add_argument("--wait-timeout-s", type=float, default=30.0)
+    ap.add_argument("--allow-truncated", action="store_true",
+                    help="replay what is readable of a log whose recorder was killed")
+    argv = sys.argv[1:] if argv is None else argv
+    ros_args = []
+    if "--ros-args" in argv:
+        k = argv.index("--ros-args")
+        argv, ros_args = argv[:k], argv[k:]
+    args = ap.parse_args(argv)
+    _runner.install_signal_handlers()
+    rclpy.init(args=["replay"] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = Replayer(args.mcap, args.rate, args.topics, not args.no_clock, args.start_s, args.allow_truncated)
+        if args.wait_for and not node.wait_for_subscribers(args.wait_for, args.wait_timeout_s, args.min_subscribers):
+            print(f"replay: no subscriber on {args.wait_for} after {args.wait_timeout_s} s; replaying anyway",
+                  file=sys.stderr)
+        n = node.run(stop=_runner.stop_requested.is_set)
+        time.sleep(0.5)  # reliable delivery of the tail
+        print(f"replay: published {n} messages from {args.mcap}: " +
+              ", ".join(f"{t} {c}" for t, c in node.sent.items()))
+        return 0
+    except (McapFormatError, ValueError, OSError) as e:
+        print(f"replay: error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
