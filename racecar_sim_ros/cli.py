@@ -149,6 +149,8 @@ def build_parser():
     _register_optimize(sub)
     from racecar_sim_ros.core.sensitivity import register_cli as _register_screen  # screen, compare-published
     _register_screen(sub)
+    from racecar_sim_ros.logimport_cmd import register as _register_logimport  # import-log, compare-log
+    _register_logimport(sub)
     return parser
 
 
