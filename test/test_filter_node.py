@@ -109,3 +109,22 @@ def test_bad_samples_are_counted_and_good_ones_filtered(ros_graph, graph):
     assert recorded["/racecar/battery"] == ts.size + 2  # everything received is in the log
     assert recorded["/racecar/battery_samples"] == 2
     assert recorded["/racecar/voltage_estimate"] == len(got["est"])
+
+
+def test_automatic_rerun_waits_for_a_series_that_covers_the_run(ros_graph):
+    """A live stream is short at first: the automatic rerun must not take the node down (the
+    screen refuses a series shorter than the nominal run); it is retried and succeeds later."""
+    node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=True), Parameter("report_on_start", value=False),
+        Parameter("rerun_min_period_s", value=0.0), Parameter("min_series_s", value=0.5)]))
+    for t in np.arange(0.0, 1.0, 0.001):  # 1 s of log time: past min_series_s, shorter than the run
+        node._on_battery(_battery(t, 46.0))
+    node._tick()  # what the 1 Hz timer does; raised SensitivityError out of the executor before
+    ros_graph.spin_for(1.5)  # and the timer itself
+    assert node.reports == 0 and node.status()["reruns_failed"] >= 2
+    assert node.context.ok()
+    for t in np.arange(1.0, 8.0, 0.001):
+        node._on_battery(_battery(t, 46.0))
+    assert ros_graph.spin_until(lambda: node.reports >= 1, timeout=90)
+    assert node.last_report.voltage_source == "measured"
+    assert node.last_report.voltage == pytest.approx(46.0, abs=0.01)

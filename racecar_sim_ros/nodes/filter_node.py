@@ -23,7 +23,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples
 from racecar_sim_interfaces.srv import RunFilter
@@ -37,7 +37,8 @@ from racecar_sim_ros.nodes._recording import Recorder, ns_to_stamp, stamp_to_ns
 from racecar_sim_ros.nodes._runner import run_node
 from racecar_sim_ros.nodes._shared import LATCHED, CarParameters, VOLTAGE_TOPIC, float_range
 
-DEEP = QoSProfile(depth=10000)
+# KEEP_ALL + reliable: a reader that falls behind slows the writer down instead of losing samples
+DEEP = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 UNIT_SCALE = {"V": 1.0, "mV": 1e-3, "": 1.0}
 
 
@@ -89,6 +90,7 @@ class FilterNode(Node):
         self.batches_lost = 0
         self._last_seq: dict[str, int] = {}
         self.reports = 0
+        self.reruns_failed = 0  # automatic reruns that raised (counted, logged, retried)
         self._report_voltage = math.nan
         self._last_auto = 0.0
         self.last_report = None
@@ -165,7 +167,8 @@ class FilterNode(Node):
     # --- status and automatic reruns ---------------------------------------------------------
     def status(self) -> dict:
         """Counters of every source, batch losses, and the primary source's noise and mean."""
-        d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports}
+        d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports,
+             "reruns_failed": self.reruns_failed}
         for src, st in self.streams.items():
             for k, v in st.counters.as_dict().items():
                 d[f"{src}.{k}"] = v
@@ -208,7 +211,12 @@ class FilterNode(Node):
             abs(stream.mean_voltage() - self._report_voltage) > self.get_parameter("rerun_threshold_v").value
         if moved and time.monotonic() - self._last_auto >= self.get_parameter("rerun_min_period_s").value:
             self._last_auto = time.monotonic()
-            self.run_filter(use_measured=True)
+            try:
+                self.run_filter(use_measured=True)
+            except Exception as e:  # e.g. a live series still shorter than the nominal run: retried, node stays up
+                self.reruns_failed += 1
+                self.get_logger().warning(f"automatic rerun of the filtering process skipped (retried every "
+                                          f"rerun_min_period_s): {e}", throttle_duration_sec=30.0)
 
     # --- the filtering process ----------------------------------------------------------------
     def _on_run_filter(self, request, response):
