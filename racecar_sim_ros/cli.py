@@ -151,6 +151,12 @@ def build_parser():
     _register_screen(sub)
     from racecar_sim_ros.logimport_cmd import register as _register_logimport  # import-log, compare-log
     _register_logimport(sub)
+
+    from racecar_sim_ros import main_job
+    p = sub.add_parser('main-job', help='the whole pit workflow: node suite, log replay, filtering process, '
+                       'gear ratio and sprockets, one MCAP, a report folder')
+    main_job.add_arguments(p)
+    p.set_defaults(func=main_job.run)
     return parser
 
 

@@ -67,3 +67,18 @@ def test_bad_configuration():
         VoltageStream(u_min_v=50, u_max_v=40)
     with pytest.raises(VoltageSeriesError, match="length"):
         VoltageStream().add([1, 2], [48.0])
+
+
+def test_the_measured_series_starts_at_the_launch():
+    from racecar_sim_ros.core.voltage_stream import launch_index, measured_supply
+    t = np.arange(0, 10, 0.01)
+    u = np.where(t < 2.0, 48.0, 45.0 - 0.2 * (t - 2.0))  # idle, then the sag when the motor draws current
+    u = u + np.random.default_rng(1).normal(0, 0.02, t.size)
+    k = launch_index(t, u)
+    assert t[k] == pytest.approx(2.0, abs=0.03)  # the last idle sample before the sag
+    s = measured_supply(t, u, 0.05)
+    assert s.t[0] == 0 and s.u[2] < 45.5 and s.t[-1] == pytest.approx(t[-1] - t[k], abs=1e-9)
+    # a slow drift is no launch, and a series that starts with the run is kept whole
+    assert launch_index(t, 48.0 - 0.25 * t) == 0
+    assert launch_index(t, np.where(t < 0.02, 48.0, 45.0)) <= 1  # at most the one idle sample
+    assert measured_supply(t, u, 0.05, align="start").t[-1] == pytest.approx(t[-1])

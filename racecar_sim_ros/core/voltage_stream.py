@@ -22,6 +22,45 @@ from .sim import MeasuredVoltage
 from .voltage import VoltageSeriesError, estimate_noise_sigma
 
 
+def launch_index(t_s: np.ndarray, u: np.ndarray, drop_v: float = 0.5, window_s: float = 0.2) -> int:
+    """Index of the launch in a battery-voltage series: the first sample more than ``drop_v`` below
+    the highest voltage of the ``window_s`` before it (the sudden sag when the motor takes current;
+    a slow drift never triggers). 0 when the series starts with the run or shows no launch."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    if u.size < 3:
+        return 0
+    dt = float(np.median(np.diff(t_s)))
+    w = max(2, int(round(window_s / dt))) if dt > 0 else 2
+    if u.size <= w:
+        return 0
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    prev_max = sliding_window_view(u[:-1], w).max(axis=1)  # max of u[k-w:k] for k = w..n-1
+    hit = np.flatnonzero(u[w:] < prev_max - drop_v)
+    if hit.size == 0:
+        return 0
+    k = int(hit[0] + w)
+    # step back to the last sample still at the idle level (the sag starts right after it)
+    j = k
+    while j > 0 and u[j - 1] < prev_max[k - w] - 0.1 * drop_v:
+        j -= 1
+    return max(0, j - 1)
+
+
+def measured_supply(t_s: np.ndarray, u: np.ndarray, uncertainty: float, align: str = "launch",
+                    drop_v: float = 0.5) -> MeasuredVoltage:
+    """U_term(t) for the simulation from a measured series: t = 0 at the launch (the first sag of
+    the voltage below its idle level; ``align="start"``: at the first sample). The simulated run
+    starts from standstill at t = 0, so an idle stretch before the launch must not be in front."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    if align not in ("launch", "start"):
+        raise VoltageSeriesError(f"align = {align!r}: allowed 'launch' or 'start'")
+    k = launch_index(t_s, u, drop_v) if align == "launch" else 0
+    return MeasuredVoltage(t_s[k:] - t_s[k], u[k:], uncertainty)
+
+
 @dataclass
 class StreamCounters:
     accepted: int = 0
@@ -178,14 +217,15 @@ class VoltageStream:
     def noise_sigma_v(self) -> float:
         return self._sigma_noise
 
-    def supply(self) -> MeasuredVoltage | None:
-        """The estimates so far as U_term(t) (t = 0 at the first estimate), or None (fewer than 2)."""
+    def supply(self, align: str = "launch") -> MeasuredVoltage | None:
+        """The estimates so far as U_term(t) (t = 0 at the launch, see :func:`measured_supply`), or
+        None (fewer than 2)."""
         if len(self.estimates) < 2:
             return None
         t0 = self.estimates[0].t_ns
         t = np.array([(e.t_ns - t0) * 1e-9 for e in self.estimates])
         u = np.array([e.voltage for e in self.estimates])
-        return MeasuredVoltage(t, u, self.estimates[-1].uncertainty)
+        return measured_supply(t, u, self.estimates[-1].uncertainty, align)
 
     def mean_voltage(self) -> float:
         if not self.estimates:

@@ -15,11 +15,14 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from racecar_sim_ros.core import MeasuredVoltage, load_car
+from racecar_sim_ros.core.voltage_stream import measured_supply
 from racecar_sim_ros.core.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
 from racecar_sim_ros.core.sim import SimulationError
 from racecar_sim_ros.nodes._recording import stamp_to_ns
 
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: measured data: a reader that falls behind slows the writer down instead of losing samples
+LOSSLESS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 VOLTAGE_TOPIC = "/racecar/voltage_estimate"
 
@@ -82,7 +85,7 @@ class VoltageSeries:
 
         self.node = node
         self.series: dict[str, list[tuple[int, float, float]]] = {}  # source -> (stamp ns, V, 1-sigma V)
-        node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, RELIABLE)
+        node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, LOSSLESS)
 
     def _on_msg(self, msg) -> None:
         if not math.isfinite(msg.voltage) or msg.voltage <= 0:
@@ -102,9 +105,9 @@ class VoltageSeries:
         return max(self.series.values(), key=lambda s: (s[-1][0] - s[0][0]) if s else -1)
 
     def supply(self) -> MeasuredVoltage | None:
-        """The series received so far (t = 0 at its first estimate), or None if there is none."""
+        """The series received so far (t = 0 at the launch, as filter_node uses it), or None."""
         s = self.samples
         if not s:
             return None
         t0 = s[0][0]
-        return MeasuredVoltage([(ns - t0) * 1e-9 for ns, _, _ in s], [v for _, v, _ in s], s[-1][2])
+        return measured_supply([(ns - t0) * 1e-9 for ns, _, _ in s], [v for _, v, _ in s], s[-1][2])

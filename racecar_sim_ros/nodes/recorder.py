@@ -15,7 +15,7 @@ import sys
 import time
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from racecar_sim_ros.core.mcap_io import McapRecorder
 from racecar_sim_ros.nodes._runner import run_node
@@ -53,7 +53,8 @@ class BagRecorder(Node):
                 continue
             latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-            qos = QoSProfile(depth=10000,
+            # reliable topics: KEEP_ALL, so a busy recorder slows the writer instead of losing samples
+            qos = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self.mcap.add_topic(topic, types[0])

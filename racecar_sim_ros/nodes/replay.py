@@ -17,7 +17,7 @@ import time
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from racecar_sim_ros.core.mcap_io import McapFormatError, read_messages
@@ -52,7 +52,8 @@ class Replayer(Node):
         self.messages = list(read_messages(path, topics=topics, allow_truncated=allow_truncated))
         if not self.messages:
             raise McapFormatError(f"{path}: no messages" + (f" on {', '.join(topics)}" if topics else ""))
-        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        # KEEP_ALL + reliable: the replay waits for slow readers (flow control) instead of dropping
+        qos = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
         self.pubs = {}
         for m in self.messages:
             if m.topic not in self.pubs:
@@ -63,6 +64,7 @@ class Replayer(Node):
             self._clock_msg = Clock()
             self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=100))
         self.sent = {t: 0 for t in self.pubs}
+        self.retries = 0  # publishes repeated while a reader's queue was full
 
     def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1) -> bool:
         """Wait until every topic in ``topics`` that is replayed has ``n`` subscribers (e.g. the
@@ -93,12 +95,38 @@ class Replayer(Node):
             if self.clock:
                 ns_to_stamp(m.log_time_ns, self._clock_msg.clock)
                 self._clock_pub.publish(self._clock_msg)
-            self.pubs[m.topic].publish(m.data)
+            self._publish(self.pubs[m.topic], m.data)
             self.sent[m.topic] += 1
             n += 1
-            if self.rate == 0 and n % 2000 == 0:
-                time.sleep(0.02)  # let reliable readers drain (DDS reader limits)
         return n
+
+    def wait_for_acks(self, timeout_s: float) -> bool:
+        """Block until every reliable reader has acknowledged everything published (a process that
+        exits earlier takes its unsent samples with it)."""
+        from rclpy.duration import Duration
+
+        ok = True
+        for topic, pub in self.pubs.items():
+            if not pub.wait_for_all_acked(Duration(seconds=timeout_s)):
+                print(f"replay: {topic}: not every subscriber acknowledged within {timeout_s} s", file=sys.stderr)
+                ok = False
+        return ok
+
+    def _publish(self, pub, data: bytes, give_up_s: float = 30.0) -> None:
+        """Publish; while a reliable reader's queue is full (KEEP_ALL blocks, then rcl reports a
+        failure), wait and retry: the log is replayed more slowly, never with holes."""
+        deadline = None
+        while True:
+            try:
+                pub.publish(data)
+                return
+            except Exception as e:  # rclpy RCLError "cannot publish data"
+                now = time.monotonic()
+                deadline = deadline or now + give_up_s
+                if now > deadline:
+                    raise RuntimeError(f"replay: a subscriber of {pub.topic_name} took nothing for {give_up_s} s: {e}")
+                self.retries += 1
+                time.sleep(0.005)
 
 
 def main(argv=None) -> int:
@@ -129,11 +157,12 @@ def main(argv=None) -> int:
             print(f"replay: no subscriber on {args.wait_for} after {args.wait_timeout_s} s; replaying anyway",
                   file=sys.stderr)
         n = node.run(stop=_runner.stop_requested.is_set)
-        time.sleep(0.5)  # reliable delivery of the tail
+        node.wait_for_acks(args.wait_timeout_s)
         print(f"replay: published {n} messages from {args.mcap}: " +
-              ", ".join(f"{t} {c}" for t, c in node.sent.items()))
+              ", ".join(f"{t} {c}" for t, c in node.sent.items()) +
+              (f" ({node.retries} publishes waited for a slow reader)" if node.retries else ""))
         return 0
-    except (McapFormatError, ValueError, OSError) as e:
+    except (McapFormatError, ValueError, OSError, RuntimeError) as e:
         print(f"replay: error: {e}", file=sys.stderr)
         return 2
     finally:
