@@ -152,6 +152,11 @@ def build_parser():
     from racecar_sim_ros.logimport_cmd import register as _register_logimport  # import-log, compare-log
     _register_logimport(sub)
 
+    p = sub.add_parser('service-call', help='call a ROS service like `ros2 service call` (no ros2 CLI needed)')
+    from racecar_sim_ros.nodes import service_call
+    service_call.add_arguments(p)
+    p.set_defaults(func=service_call.run)
+
     from racecar_sim_ros import main_job
     p = sub.add_parser('main-job', help='the whole pit workflow: node suite, log replay, filtering process, '
                        'gear ratio and sprockets, one MCAP, a report folder')

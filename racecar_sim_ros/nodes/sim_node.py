@@ -9,7 +9,7 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
   /racecar/run_result    std_msgs/String (JSON summary, latched)
   /clock                 rosgraph_msgs/Clock          (publish_clock)
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
-use_measured_voltage, the estimates received so far replace the battery model by U_term(t).
+use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
 described with its unit and range), event.kind / event.target / event.t_max_s, dt_s,
 publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_path.

@@ -1,0 +1,91 @@
+"""Every command in the README runs (or is named here with the test that runs it), and the printed
+gear-ratio answer in the README is what the optimizer node answers today."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import installed_executable, require_rclpy
+
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text()
+pytestmark = pytest.mark.timeout(900)
+
+# README lines that need a running graph or a second terminal: where they are exercised
+COVERED_ELSEWHERE = {
+    "bash scripts/main_job.sh": "test_main_job.py (run_main_job on the sample log), CI",
+    "bash scripts/test.sh": "CI (.ci/run)",
+    "source scripts/env.sh": "scripts/test.sh sources it before pytest",
+    "ros2 run racecar_sim_ros sim_node": "test_node_processes.py (the installed lib/ executable)",
+    "suite": "test_node_processes.py::test_suite_starts_all_three_nodes",
+    "ros2 launch racecar_sim_ros racecar_sim.launch.py": "test_install_layout.py (installed launch file)",
+    "recorder out/session.mcap": "test_end_to_end.py (recorder, SIGTERM and SIGKILL)",
+    "replay out/main_job/run.mcap": "test_end_to_end.py (replay of a voltage log); below: --help",
+    "racecar_sim service-call": "test_readme_service_call below",
+}
+
+
+def readme_commands():
+    blocks = re.findall(r"```sh\n(.*?)```", README, re.S)
+    cmds = []
+    for b in blocks:
+        for line in b.splitlines():
+            line = line.split("  #")[0].strip()
+            if line:
+                cmds.append(line)
+    return cmds
+
+
+def test_every_readme_command_is_known():
+    for c in readme_commands():
+        assert c.startswith("racecar_sim ") or any(c.startswith(k) for k in COVERED_ELSEWHERE), \
+            f"README command without a test: {c}"
+
+
+def _run(cmd, cwd, env, timeout=600):
+    p = subprocess.run(cmd, shell=True, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, f"{cmd}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return p.stdout
+
+
+def test_readme_offline_commands_run(tmp_path, ros_env):
+    require_rclpy()
+    (tmp_path / "data").symlink_to(REPO / "data")
+    env = dict(ros_env)
+    env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"
+    run = [c for c in readme_commands() if c.startswith("racecar_sim ") and not c.startswith("racecar_sim service-call")]
+    assert len(run) >= 8
+    for cmd in run:
+        out = _run(cmd, tmp_path, env)
+        print(f"$ {cmd}\n{out[-400:]}")
+    for f in ("out/my_log.mcap", "out/compare/compare.png", "out/my_job/report.md", "out/run100/run.png",
+              "out/run100/run.csv", "out/screen/fig7_a1.png", "out/my_car_calibrated.yaml"):
+        assert (tmp_path / f).is_file(), f
+    # the Python example
+    code = re.search(r"```python\n(.*?)```", README, re.S).group(1)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    t, v, i = (float(x) for x in p.stdout.split())
+    assert 9 < t < 11 and 50 < v < 60 and 200 < i < 300
+    assert "usage: replay" in _run(f"{installed_executable('replay')} --help", tmp_path, env)
+
+
+def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process, ros_env):
+    require_rclpy()
+    cmd = next(c for c in readme_commands() if c.startswith("racecar_sim service-call"))
+    shown = re.search(r"optimum_ratio=([0-9.]+).*objective_at_optimum=([0-9.]+)", README)
+    opt = node_process("optimizer_node")
+    assert opt.wait_for_output("optimizer_node 0.1.0", timeout=60), opt.output()
+    env = dict(ros_env)
+    env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"
+    out = _run(cmd, tmp_path, env, timeout=120)
+    got = re.search(r"optimum_ratio=([0-9.]+).*objective_at_optimum=([0-9.]+)", out)
+    assert "success=True" in out
+    assert float(got.group(1)) == pytest.approx(float(shown.group(1)), abs=1e-6)
+    assert float(got.group(2)) == pytest.approx(float(shown.group(2)), abs=1e-6)
+    assert opt.stop(signal.SIGINT) == 0
