@@ -300,21 +300,22 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
     for j in range(n):
         out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    # no car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes)
-    if out[S_V] < 0.0:
-        out[S_V] = 0.0
-    if out[S_WF] < 0.0:
-        out[S_WF] = 0.0
-    if out[S_WB] < 0.0:
-        out[S_WB] = 0.0
-    if out[S_I] < 0.0:
-        out[S_I] = 0.0
+    _enforce_invariants(p, out, md)
+
+
+@njit(cache=True)
+def _enforce_invariants(p, y, md):
+    """No car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes);
+    rolling wheels turn at v/R; a limited current is I_max."""
+    for j in (S_V, S_WF, S_WB, S_I):
+        if y[j] < 0.0:
+            y[j] = 0.0
     if md[0] == GRIP:
-        out[S_WF] = out[S_V] / p[P_R]
+        y[S_WF] = y[S_V] / p[P_R]
     if md[1] == GRIP:
-        out[S_WB] = out[S_V] / p[P_R]
+        y[S_WB] = y[S_V] / p[P_R]
     if md[4] == LIMITED:
-        out[S_I] = p[P_IMAX]
+        y[S_I] = p[P_IMAX]
 
 
 @njit(cache=True)
@@ -346,18 +347,10 @@ def _cross_fraction(y0, d0, y1, d1, h, target):
 
 @njit(cache=True)
 def _clamp_interpolated(p, y, md, y0, y1):
-    """An interpolated state keeps the invariants of the integrated ones (no negative speeds or
-    current, distance between the step's ends, rolling wheels at v/R, the limited current at I_max)."""
+    """An interpolated state keeps the invariants of the integrated ones, and its distance lies
+    between the step's ends."""
     y[S_S] = min(max(y[S_S], y0[S_S]), y1[S_S])
-    for j in (S_V, S_WF, S_WB, S_I):
-        if y[j] < 0.0:
-            y[j] = 0.0
-    if md[0] == GRIP:
-        y[S_WF] = y[S_V] / p[P_R]
-    if md[1] == GRIP:
-        y[S_WB] = y[S_V] / p[P_R]
-    if md[4] == LIMITED:
-        y[S_I] = p[P_IMAX]
+    _enforce_invariants(p, y, md)
 
 
 @njit(cache=True)

@@ -35,6 +35,14 @@ def _on_signal(signum, _frame):
     stop_requested.set()
 
 
+def split_ros_args(argv):
+    """(own arguments, ['--ros-args', ...]) of an executable's argv."""
+    if "--ros-args" in argv:
+        k = argv.index("--ros-args")
+        return argv[:k], argv[k:]
+    return argv, []
+
+
 def install_signal_handlers():
     """SIGINT/SIGTERM set :data:`stop_requested` (see the module doc); returns the old handlers.
 

@@ -18,6 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from racecar_sim_ros.core.mcap_io import McapRecorder
+from racecar_sim_ros.nodes import _runner
 from racecar_sim_ros.nodes._runner import run_node
 from racecar_sim_ros.nodes.replay import message_class
 
@@ -78,11 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--topics", nargs="+", help="topic names or glob patterns (default: all)")
     ap.add_argument("--chunk-size-kib", type=int, default=256, help="MCAP chunk size; a killed recorder "
                     "loses at most the last chunk")
-    argv = sys.argv[1:] if argv is None else argv
-    ros_args = []
-    if "--ros-args" in argv:
-        k = argv.index("--ros-args")
-        argv, ros_args = argv[:k], argv[k:]
+    argv, ros_args = _runner.split_ros_args(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
     return run_node(lambda: BagRecorder(args.mcap, args.topics, args.chunk_size_kib * 1024), ["recorder"] + ros_args)
 

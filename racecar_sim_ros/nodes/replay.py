@@ -142,11 +142,7 @@ def main(argv=None) -> int:
     ap.add_argument("--wait-timeout-s", type=float, default=30.0)
     ap.add_argument("--allow-truncated", action="store_true",
                     help="replay what is readable of a log whose recorder was killed")
-    argv = sys.argv[1:] if argv is None else argv
-    ros_args = []
-    if "--ros-args" in argv:
-        k = argv.index("--ros-args")
-        argv, ros_args = argv[:k], argv[k:]
+    argv, ros_args = _runner.split_ros_args(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
     _runner.install_signal_handlers()
     rclpy.init(args=["replay"] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
