@@ -29,6 +29,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         *tree('config'),
         *tree('launch'),
+        *tree('data'),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -41,3 +41,6 @@ calibration:
   # 100 m opt 4.03 (3.871), 100 m loss at 3.0 / 5.0: 0.16 / 0.07 s (about 0.3 s each)
   R_batt: {value: 0.0658, unit: ohm}   # internal resistance of the battery (Thevenin)
   I_max: {value: 235.1, unit: A}       # controller current limit; null = none
+model:   # the choices model.md leaves open (these are its defaults)
+  eta_scales_rotor_inertia: true   # the chain efficiency also scales the reflected rotor inertia
+  drag_height: null                # m above the shaft line; null = the drag acts at the centre of mass

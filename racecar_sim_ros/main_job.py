@@ -33,8 +33,9 @@ from racecar_sim_ros.core import Car, Event, MeasuredVoltage, load_car
 def default_log() -> Path:
     """The shipped synthetic sample log (data/sample_voltage_log.mcap)."""
     here = Path(__file__).resolve()
-    for c in (here.parents[1] / "data" / "sample_voltage_log.mcap",
-              Path(sys.prefix) / "share" / "racecar_sim_ros" / "data" / "sample_voltage_log.mcap"):
+    cands = [here.parents[1] / "data" / "sample_voltage_log.mcap"]
+    cands += [p / "share" / "racecar_sim_ros" / "data" / "sample_voltage_log.mcap" for p in (Path(sys.prefix), *here.parents)]
+    for c in cands:
         if c.is_file():
             return c
     raise FileNotFoundError("data/sample_voltage_log.mcap not found (make it with scripts/make_sample_log.py)")
@@ -223,7 +224,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     from racecar_sim_ros.core.plots import plot_run
     from racecar_sim_ros.core.sensitivity import compare_published, screen
     from racecar_sim_ros.core.sensitivity_plots import plot_a1, plot_a2, plot_band, plot_comparison
-    from racecar_sim_ros.core.voltage_stream import measured_supply
+    from racecar_sim_ros.core.voltage_stream import measured_supply, primary_source
 
     topics = _series_from_mcap(mcap)
     counts = {t: len(v) for t, v in topics.items()}
@@ -231,8 +232,9 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     by_src: dict[str, list] = {}
     for _, m in topics.get("/racecar/voltage_estimate", []):
         by_src.setdefault(m.source, []).append(m)
-    src, est = max(by_src.items(), key=lambda kv: len(kv[1]))
-    t_ns = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in est])
+    src = primary_source({k: (_ns(v[-1].header.stamp) - _ns(v[0].header.stamp), len(v)) for k, v in by_src.items()})
+    est = by_src[src]
+    t_ns = np.array([_ns(m.header.stamp) for m in est])
     t_est = (t_ns - t_ns[0]) * 1e-9
     u_est = np.array([m.voltage for m in est])
     supply = measured_supply(t_est, u_est, est[-1].uncertainty)  # t = 0 at the launch, as the nodes do
@@ -294,6 +296,11 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     return rep
 
 
+def _ns(stamp) -> int:
+    """ns of a decoded builtin_interfaces/Time."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
 def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
     import matplotlib
 
@@ -303,7 +310,7 @@ def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path)
     fig, ax = plt.subplots(figsize=(9, 4))
     raw = topics.get("/racecar/battery", [])
     if raw:
-        t = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - t_launch_ns) * 1e-9 for _, m in raw])
+        t = np.array([(_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw])
         u = np.array([m.voltage for _, m in raw])
         ax.plot(t, u, lw=0.5, alpha=0.6, label="logged samples (as replayed)")
     ax.plot(supply.t, supply.u, lw=1.5, label="filter_node estimate (used as U_term(t), from the launch)")

@@ -22,6 +22,7 @@ E40, E100 = Event.speed_kmh(40), Event.distance(100)
     ({"R_batt": 0.0, "I_max": math.inf}, E100),  # violent launch: long slip phase
     ({"I_max": 150.0}, E100),  # current-limited the whole way
     ({"R_batt": 0.05, "I_max": math.inf, "mu_s": 0.5, "mu_c": 0.3}, Event.duration(6.0)),
+    ({"eta_rotor": 0.0, "drag_at_cog": 0.0, "h_air": 0.5}, E100),  # the model.md choices switched
 ])
 def test_energy_balance(changes, event):
     p = CAR.replace(**changes)
@@ -126,6 +127,19 @@ def test_unreachable_targets_end_cleanly():
     assert not r.reached and r.code == K.R_TMAX and r.t[-1] == pytest.approx(5.0)
     t = event_times(weak, Event.speed_kmh(80), [3.0, 4.0])
     assert np.all(np.isinf(t))
+
+
+def test_model_choices_are_options():
+    base = simulate(CAR, E100)
+    # eta scaling the reflected rotor inertia (default) makes the rotor look lighter
+    unscaled = simulate(CAR.replace(eta_rotor=0.0), E100)
+    assert unscaled.event_time > base.event_time
+    # drag acting higher than the centre of mass moves more load to the rear axle
+    high = simulate(CAR.replace(drag_at_cog=0.0, h_air=1.0), E100)
+    k = -1
+    assert high["N_b"][k] > base["N_b"][k] and high["N_f"][k] < base["N_f"][k]
+    assert simulate(CAR.replace(drag_at_cog=0.0, h_air=CAR.w), E100).event_time == pytest.approx(base.event_time,
+                                                                                                 abs=1e-12)
 
 
 def test_event_time_is_interpolated_not_rounded():

@@ -49,6 +49,21 @@ def test_units_are_converted_at_the_edge():
     assert car.params.m0 == pytest.approx(247.7)
 
 
+def test_model_options_from_yaml():
+    d = default_dict()
+    assert load_car().params.eta_rotor == 1.0 and load_car().params.drag_at_cog == 1.0
+    d["model"] = {"eta_scales_rotor_inertia": False, "drag_height": {"value": 600, "unit": "mm"}}
+    p = car_from_dict(d).params
+    assert (p.eta_rotor, p.drag_at_cog, p.h_air) == (0.0, 0.0, pytest.approx(0.6))
+    assert car_from_dict(car_to_dict(car_from_dict(d))).params == p
+    d["model"] = {"eta_scales_rotor_inertia": "yes"}
+    with pytest.raises(ParameterError, match="eta_scales_rotor_inertia"):
+        car_from_dict(d)
+    d["model"] = {"drag_at": 1}
+    with pytest.raises(ParameterError, match="unknown model option"):
+        car_from_dict(d)
+
+
 def test_round_trip():
     car = load_car()
     again = car_from_dict(car_to_dict(car))

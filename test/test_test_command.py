@@ -21,7 +21,11 @@ def test_ci_run_calls_exactly_the_readme_command():
     assert lines[0] == '#!/usr/bin/env bash'
     assert [line for line in lines[1:] if line.strip()] == ['bash scripts/test.sh']
     readme = (REPO_ROOT / 'README.md').read_text()
-    assert '    bash scripts/test.sh\n' in readme
+    # the README starts with the two commands: the main job, then exactly this test command
+    first_block = readme.split('```sh\n', 1)[1].split('```', 1)[0]
+    cmds = [line.split('#')[0].strip() for line in first_block.splitlines() if line.strip()]
+    assert cmds == ['bash scripts/main_job.sh', 'bash scripts/test.sh']
+    assert readme.index('```sh') < readme.index('\n## ')
 
 
 def test_no_tests_collected_is_a_failure():

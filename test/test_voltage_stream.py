@@ -82,3 +82,26 @@ def test_the_measured_series_starts_at_the_launch():
     assert launch_index(t, 48.0 - 0.25 * t) == 0
     assert launch_index(t, np.where(t < 0.02, 48.0, 45.0)) <= 1  # at most the one idle sample
     assert measured_supply(t, u, 0.05, align="start").t[-1] == pytest.approx(t[-1])
+
+
+def test_gaps_cost_nothing_and_a_new_log_restarts_the_series():
+    s = VoltageStream(estimate_period_s=0.01)
+    s.add(np.arange(100) * 1_000_000, np.full(100, 48.0))
+    n = len(s.estimates)
+    s.add(np.array([3600 * 10**9]), np.array([47.0]))  # an hour's gap: one sample, at most one estimate
+    assert len(s.estimates) <= n + 1
+    s.add(np.array([10**18]), np.array([47.0]))  # a jump to epoch time returns at once
+    assert s.counters.accepted == 102
+    s.add(np.array([5_000_000]), np.array([46.0]))  # one stray old sample: rejected, nothing else
+    assert s.counters.rejected_order == 1 and s.counters.restarts == 0
+    for k in range(100):  # the log again from its start, sample by sample: after 50 a new series
+        s.add(np.array([k * 1_000_000]), np.array([46.0]))
+    # the stray one and the first 49 of the new log were out of order; the 50th starts the new series
+    assert s.counters.restarts == 1 and s.counters.rejected_order == 50
+    assert s.counters.accepted == 102 + 51
+    assert s.estimates[0].t_ns == 49 * 1_000_000 and s.estimates[-1].voltage < 47.0
+    # single-sample messages (BatteryState) still know the sample spacing
+    s2 = VoltageStream()
+    for k in range(10):
+        s2.add([k * 1_000_000], [48.0])
+    assert s2.sample_period_s() == pytest.approx(1e-3)

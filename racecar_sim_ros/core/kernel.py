@@ -15,7 +15,20 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .params import IDX, G
+from .params import IDX, PARAM_NAMES, G
+
+#: The packed parameter order the compiled (and disk-cached) kernels were written for. Numba's
+#: cache only notices changes of THIS file: if params.PARAM_NAMES changes, change this tuple too
+#: (which invalidates the cache) -- the assertion below refuses to run stale machine code.
+KERNEL_PARAM_ORDER = (
+    "l_f", "l_b", "w", "m0", "m_f", "m_b", "J_f", "J_b", "J_r", "i12", "eta", "R", "C", "A", "mu_roll_f",
+    "mu_roll_b", "mu_bearing", "d", "U", "U_brush", "R_r", "R_s", "R_wire", "M_res", "rho_air", "L_sr", "L_s",
+    "L_r", "mu_s", "mu_c", "R_batt", "I_max", "eta_rotor", "drag_at_cog", "h_air")
+if tuple(PARAM_NAMES) != KERNEL_PARAM_ORDER:  # pragma: no cover - a development error
+    raise ImportError("params.PARAM_NAMES differs from kernel.KERNEL_PARAM_ORDER: update kernel.py "
+                      "(its disk-cached machine code would read the wrong parameters)")
+G_KERNEL = 9.81
+assert G == G_KERNEL, "params.G changed: update kernel.G_KERNEL (cached machine code)"
 
 # --- parameter indices (module constants are frozen into the compiled code) -----------------
 P_LF, P_LB, P_W, P_M0, P_MF, P_MB = IDX["l_f"], IDX["l_b"], IDX["w"], IDX["m0"], IDX["m_f"], IDX["m_b"]
@@ -24,6 +37,7 @@ P_C, P_A, P_MURF, P_MURB, P_MUBR, P_D = IDX["C"], IDX["A"], IDX["mu_roll_f"], ID
 P_U, P_UBR, P_RR, P_RS, P_RW, P_MRES = IDX["U"], IDX["U_brush"], IDX["R_r"], IDX["R_s"], IDX["R_wire"], IDX["M_res"]
 P_RHO, P_LSR, P_LS, P_LR, P_MUS, P_MUC = IDX["rho_air"], IDX["L_sr"], IDX["L_s"], IDX["L_r"], IDX["mu_s"], IDX["mu_c"]
 P_RBATT, P_IMAX = IDX["R_batt"], IDX["I_max"]
+P_ETAJ, P_DRAGCOG, P_HAIR = IDX["eta_rotor"], IDX["drag_at_cog"], IDX["h_air"]
 
 #: state vector: kinematics, current, energy and the integrated losses (all J)
 STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
@@ -73,7 +87,11 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
     lf = p[P_LF]; lb = p[P_LB]; w = p[P_W]; m0 = p[P_M0]; mf = p[P_MF]; mb = p[P_MB]
     Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
-    Jbe = p[P_JB] + eta * i12 * i12 * Jr  # rear wheel + reflected rotor inertia (model.md eq. 6)
+    # rear wheel + reflected rotor inertia (model.md eq. 6; choice: eta scales it, eta_rotor = 1)
+    etaJ = p[P_ETAJ] * eta + (1.0 - p[P_ETAJ])
+    Jbe = p[P_JB] + etaJ * i12 * i12 * Jr
+    # height of the drag force above the shafts (choice: at the centre of mass, drag_at_cog = 1)
+    h_air = w if p[P_DRAGCOG] >= 0.5 else p[P_HAIR]
     l = lf + lb
     invl = 1.0 / l
     invR = 1.0 / R
@@ -130,8 +148,8 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     invc1 = 1.0 / c1
     invJf = 1.0 / Jf
     invJbe = 1.0 / Jbe
-    Nf0 = (m0 * G * lb - w * Fair) * invl
-    Nb0 = (m0 * G * lf + w * Fair) * invl
+    Nf0 = (m0 * G * lb - h_air * Fair) * invl
+    Nb0 = (m0 * G * lf + h_air * Fair) * invl
     for it in range(8):
         # residual at a = 0 with the present bearing torques
         if mode_f == GRIP:
@@ -179,8 +197,8 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         a = 0.0; af = 0.0; ab = 0.0
         Tf = 0.0; Tb = 0.0
         Ftf = 0.0; Ftb = 0.0
-        Nf = (m0 * G * lb - w * Fair) / l
-        Nb = (m0 * G * lf + w * Fair) / l
+        Nf = Nf0
+        Nb = Nb0
         Fnf = Nf + mf * G
         Fnb = Nb + mb * G
         Mrf = 0.0; Mrb = 0.0; Mbf = 0.0; Mbb = 0.0; Mres = 0.0
@@ -199,7 +217,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     dy[6] = Rm * I * I
     dy[7] = Ubr * I
     dy[8] = Mres * wm
-    dy[9] = (1.0 - eta) * (Mm - Mres - Jr * am) * wm
+    dy[9] = ((1.0 - eta) * (Mm - Mres) - (1.0 - etaJ) * Jr * am) * wm
     dy[10] = Mrf * wf + Mrb * wb
     dy[11] = Mbf * wf + Mbb * wb
     dy[12] = Fair * v
@@ -427,7 +445,6 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
         _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
         _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
         # --- mode switches: locate (bisection on the step length) the first that fires ---
-        switched = False
         first_sw = -1
         first_h = h
         for sw in range(3):
@@ -485,7 +502,6 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
             _apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
             _eval(p, t, y, md, u_t, u_v, dy, aux)
             n_switch += 1
-            switched = True
         step += 1
         if rec_cap > 0:
             if record_dt > 0.0:
@@ -517,8 +533,8 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
             code = R_REACHED
             t_event = t
             break
-        # --- hopeless runs end early: the acceleration only falls from here ---
-        if t > 1.0 and step % 100 == 0:
+        # --- hopeless runs end early: the acceleration only falls from here (a duration runs on) ---
+        if kind != EV_DURATION and t > 1.0 and step % 100 == 0:
             a = dy[S_V]
             rest = t_max - t
             if aux[31] > 0.5 and y[S_V] <= 0.0 and abs(dy[S_I]) < 1e-3:
@@ -530,6 +546,11 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
             if kind == EV_DISTANCE and a < 1e-3 and target - y[S_S] > (y[S_V] + max(a, 0.0) * rest) * rest:
                 code = R_CANNOT
                 break
+    # a run that ended early still ends its signals with its final state
+    if rec_cap > 0 and record_dt > 0.0 and n_rec < rec_cap and code in (R_CANNOT, R_STUCK) \
+            and t > rec[n_rec - 1, 0] + 1e-12:
+        _record(rec, n_rec, t, y, md)
+        n_rec += 1
     # samples beyond the end of the run keep the final state
     while isamp < ns_t:
         _sample(samples, isamp, y)

@@ -93,9 +93,18 @@ CAL_SPECS: tuple[Spec, ...] = (
     Spec("R_batt", "ohm", "battery internal resistance (Thevenin source)", 0.0, 1e3, lo_open=False),
     Spec("I_max", "A", "controller current limit (inf = none)", 0.0, INF, hi_open=False),
 )
+#: the choices model.md leaves open, with its defaults (YAML section ``model:``)
+OPTION_SPECS: tuple[Spec, ...] = (
+    Spec("eta_rotor", "1", "1: the chain efficiency eta also scales the reflected rotor inertia "
+         "(model.md default); 0: the rotor inertia is reflected without loss", 0.0, 1.0, lo_open=False),
+    Spec("drag_at_cog", "1", "1: air drag acts at the centre of mass (model.md default); 0: at height h_air",
+         0.0, 1.0, lo_open=False),
+    Spec("h_air", "m", "height of the aerodynamic force above the shaft line (used when drag_at_cog = 0)",
+         0.0, 10.0, lo_open=False),
+)
 TABLE1 = tuple(s.symbol for s in SPECS)
-ALL_SPECS = {s.symbol: s for s in SPECS + CAL_SPECS}
-PARAM_NAMES: tuple[str, ...] = TABLE1 + tuple(s.symbol for s in CAL_SPECS)
+ALL_SPECS = {s.symbol: s for s in SPECS + CAL_SPECS + OPTION_SPECS}
+PARAM_NAMES: tuple[str, ...] = TABLE1 + tuple(s.symbol for s in CAL_SPECS + OPTION_SPECS)
 #: index of each parameter in the packed vector the numerical kernels use
 IDX = {n: i for i, n in enumerate(PARAM_NAMES)}
 NPARAM = len(PARAM_NAMES)
@@ -169,6 +178,9 @@ class CarParams:
     mu_c: float
     R_batt: float = 0.0
     I_max: float = INF
+    eta_rotor: float = 1.0
+    drag_at_cog: float = 1.0
+    h_air: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -278,7 +290,7 @@ def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
     """Build a :class:`Car` from the YAML structure (see config/default_car.yaml)."""
     if not isinstance(data, Mapping):
         raise ParameterError(f"{source}: top level must be a mapping, got {type(data).__name__}")
-    allowed_top = {"name", "description", "parameters", "calibration"}
+    allowed_top = {"name", "description", "parameters", "calibration", "model"}
     unknown = set(data) - allowed_top
     if unknown:
         raise ParameterError(f"{source}: unknown top-level key(s) {sorted(unknown)}; allowed: {sorted(allowed_top)}")
@@ -322,6 +334,26 @@ def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
             continue
         si = to_si(key, _number(v, f"{source}: {key}", entry.get("unit")), entry.get("unit"))
         values[key] = ALL_SPECS[key].check(si, where=f"{source}: ")
+    model = data.get("model") or {}
+    if not isinstance(model, Mapping):
+        raise ParameterError(f"{source}: 'model' must be a mapping")
+    unknown = set(model) - {"eta_scales_rotor_inertia", "drag_height"}
+    if unknown:
+        raise ParameterError(f"{source}: unknown model option(s) {sorted(unknown)}; allowed: "
+                             "eta_scales_rotor_inertia (true/false), drag_height (m, null = at the centre of mass)")
+    if "eta_scales_rotor_inertia" in model:
+        v = model["eta_scales_rotor_inertia"]
+        if not isinstance(v, bool):
+            raise ParameterError(f"{source}: model.eta_scales_rotor_inertia = {v!r}: expected true or false")
+        values["eta_rotor"] = 1.0 if v else 0.0
+    if model.get("drag_height") is not None:
+        entry = model["drag_height"]
+        if not isinstance(entry, Mapping):
+            entry = {"value": entry, "unit": "m"}
+        si = to_si("h_air", _number(entry.get("value"), f"{source}: model.drag_height", entry.get("unit")),
+                   entry.get("unit"))
+        values["h_air"] = ALL_SPECS["h_air"].check(si, where=f"{source}: model.drag_height ")
+        values["drag_at_cog"] = 0.0
     try:
         p = CarParams(**values)
     except ParameterError as e:
@@ -364,4 +396,7 @@ def car_to_dict(car: Car) -> dict[str, Any]:
         params[s.symbol] = e
     cal = {"R_batt": {"value": car.params.R_batt, "unit": "ohm"},
            "I_max": {"value": None if math.isinf(car.params.I_max) else car.params.I_max, "unit": "A"}}
-    return {"name": car.name, "description": car.description, "parameters": params, "calibration": cal}
+    model = {"eta_scales_rotor_inertia": car.params.eta_rotor >= 0.5,
+             "drag_height": None if car.params.drag_at_cog >= 0.5 else {"value": car.params.h_air, "unit": "m"}}
+    return {"name": car.name, "description": car.description, "parameters": params, "calibration": cal,
+            "model": model}

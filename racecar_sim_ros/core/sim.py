@@ -41,6 +41,10 @@ class Event:
             raise SimulationError(f"event target {self.target!r} must be a finite number > 0 ({self.UNITS[self.kind]})")
         if not (math.isfinite(self.t_max) and 0 < self.t_max <= 3600):
             raise SimulationError(f"event t_max {self.t_max!r} must be in (0, 3600] s")
+        if self.kind == "duration":  # a duration run lasts its target, whatever t_max says
+            if self.target > 3600:
+                raise SimulationError(f"event target {self.target!r} s: a duration must be <= 3600 s")
+            object.__setattr__(self, "t_max", float(self.target))
 
     @classmethod
     def speed_kmh(cls, kmh: float, t_max: float = 120.0) -> "Event":
@@ -177,6 +181,9 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
         cap = int(event.t_max / dt) * 2 + 20000
     else:
         cap = int(event.t_max / record_dt) + 3
+    if cap > 5_000_000:
+        raise SimulationError(f"recording {cap} rows (t_max {event.t_max:g} s every {record_dt or dt:g} s) is more "
+                              "than 5e6: give a larger record_dt or a shorter t_max")
     rec = np.zeros((cap, K.NREC))
     p = params.as_array()
     samples = np.zeros((0, 4))
@@ -224,8 +231,11 @@ def as_param_matrix(params: CarParams | Sequence[CarParams] | np.ndarray) -> np.
         P = np.ascontiguousarray(params, dtype=np.float64)
         if P.ndim != 2 or P.shape[1] != NPARAM:
             raise SimulationError(f"parameter matrix must have shape (n, {NPARAM}), got {P.shape}")
-        if not np.all(np.isfinite(P[:, :-1])):
-            raise SimulationError("parameter matrix has non-finite entries")
+        from .params import IDX
+        finite = np.isfinite(P)
+        finite[:, IDX["I_max"]] = ~np.isnan(P[:, IDX["I_max"]])  # I_max = inf means no limit
+        if not np.all(finite):
+            raise SimulationError("parameter matrix has NaN (or infinite) entries")
         return P
     rows = list(params)
     if not rows or not all(isinstance(r, CarParams) for r in rows):

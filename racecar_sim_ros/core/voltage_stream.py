@@ -61,6 +61,14 @@ def measured_supply(t_s: np.ndarray, u: np.ndarray, uncertainty: float, align: s
     return MeasuredVoltage(t_s[k:] - t_s[k], u[k:], uncertainty)
 
 
+def primary_source(series: dict) -> str | None:
+    """Which of several measured sources drives the analysis: the one covering the longest log
+    time, then the one with more samples. ``series`` maps a source name to (span_ns, n_samples)."""
+    if not series:
+        return None
+    return max(series, key=lambda k: (series[k][0], series[k][1]))
+
+
 @dataclass
 class StreamCounters:
     accepted: int = 0
@@ -68,6 +76,7 @@ class StreamCounters:
     rejected_range: int = 0
     rejected_order: int = 0
     rejected_duplicate: int = 0
+    restarts: int = 0  # the time went back by more than restart_jump_s: a new log (series restarted)
 
     @property
     def rejected(self) -> int:
@@ -75,7 +84,8 @@ class StreamCounters:
 
     def as_dict(self) -> dict:
         return {"accepted": self.accepted, "rejected_nan": self.rejected_nan, "rejected_range": self.rejected_range,
-                "rejected_order": self.rejected_order, "rejected_duplicate": self.rejected_duplicate}
+                "rejected_order": self.rejected_order, "rejected_duplicate": self.rejected_duplicate,
+                "restarts": self.restarts}
 
 
 @dataclass
@@ -97,6 +107,8 @@ class VoltageStream:
     gain_rel: float = 0.002  # logger gain error (relative, 1 sigma)
     offset_v: float = 0.01  # logger offset error (V, 1 sigma)
     max_estimates: int = 200_000  # kept for the series (ring buffer)
+    restart_jump_s: float = 1.0  # samples this far behind the series ...
+    restart_after: int = 50  # ... this many in a row: a new log (those samples are counted as out of order)
     counters: StreamCounters = field(default_factory=StreamCounters)
 
     def __post_init__(self) -> None:
@@ -113,11 +125,15 @@ class VoltageStream:
         self._sigma_noise = math.nan
         self._since_sigma = 0
         self._dt_raw = 0.0
+        self._started_ns = None
+        self._order_run = 0
         self.estimates: deque = deque(maxlen=self.max_estimates)
 
     def reset(self) -> None:
         """Forget the series (a new log); counters are kept."""
         self._last_ns = None
+        self._started_ns = None
+        self._order_run = 0
         self._y = None
         self._next_est_ns = None
         self._raw.clear()
@@ -141,6 +157,11 @@ class VoltageStream:
         idx = np.flatnonzero(ok)
         if idx.size == 0:
             return []
+        if self._order_run >= self.restart_after:
+            # a whole run of samples far behind the series: the log started again (a second replay,
+            # a restarted bridge), not a few stray samples; they start a new series
+            self.reset()
+            c.restarts += 1
         tt = t_ns[idx]
         prev = np.empty_like(tt)
         prev[0] = self._last_ns if self._last_ns is not None else np.iinfo(np.int64).min
@@ -152,6 +173,9 @@ class VoltageStream:
         older = tt < prev
         c.rejected_duplicate += int(dup.sum())
         c.rejected_order += int(older.sum())
+        if self._last_ns is not None:
+            far = tt < self._last_ns - int(self.restart_jump_s * 1e9)
+            self._order_run = self._order_run + int(far.sum()) if far.all() else 0
         keep = ~(dup | older)
         tt = tt[keep]
         uu = u[idx][keep]
@@ -165,9 +189,11 @@ class VoltageStream:
             self._y = float(uu[0])
             self._last_ns = int(tt[0]) - 1  # the first sample starts the filter
             self._next_est_ns = int(tt[0])
+            self._started_ns = int(tt[0])
         dts = np.diff(np.concatenate(([self._last_ns], tt))) * 1e-9
-        if dts.size > 1 or self._dt_raw == 0.0:
-            self._dt_raw = float(np.median(dts[1:] if dts.size > 1 else dts))
+        spacing = dts[1:] if self._started_ns == tt[0] else dts  # the first sample has no spacing
+        if spacing.size:
+            self._dt_raw = float(np.median(spacing))
         a = 1.0 - np.exp(-dts / self.tau_s)
         if np.allclose(a, a[0], rtol=1e-9, atol=0):
             y, _ = lfilter([a[0]], [1.0, -(1.0 - a[0])], uu, zi=[(1.0 - a[0]) * self._y])
@@ -186,6 +212,8 @@ class VoltageStream:
         # decimate: one estimate at each period boundary reached
         out: list[Estimate] = []
         period = int(round(self.estimate_period_s * 1e9))
+        if self._next_est_ns < int(tt[0]) - period:  # a gap: no estimates for the boundaries inside it
+            self._next_est_ns += (int(tt[0]) - self._next_est_ns) // period * period
         while self._next_est_ns is not None and self._next_est_ns <= tt[-1]:
             j = int(np.searchsorted(tt, self._next_est_ns, side="right")) - 1
             if j < 0:  # boundary before this message's first sample: use the first

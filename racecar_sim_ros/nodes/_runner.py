@@ -95,6 +95,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
         code = 1
     finally:
         if node is not None:
+            # a second Ctrl-C must not interrupt the finishing of recordings
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
             close = getattr(node, 'close', None)
             if callable(close):
                 try:

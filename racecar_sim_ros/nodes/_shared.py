@@ -15,7 +15,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from racecar_sim_ros.core import MeasuredVoltage, load_car
-from racecar_sim_ros.core.voltage_stream import measured_supply
+from racecar_sim_ros.core.voltage_stream import measured_supply, primary_source
 from racecar_sim_ros.core.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
 from racecar_sim_ros.core.sim import SimulationError
 from racecar_sim_ros.nodes._recording import stamp_to_ns
@@ -94,15 +94,16 @@ class VoltageSeries:
         ns = stamp_to_ns(msg.header.stamp)
         s = self.series.setdefault(msg.source, [])
         if s and ns <= s[-1][0]:
+            self.node.get_logger().info(f"voltage estimates of {msg.source!r} went back in time: a new log, "
+                                        f"the previous {len(s)} estimates are replaced")
             s.clear()
         s.append((ns, float(msg.voltage), float(msg.uncertainty)))
 
     @property
     def samples(self) -> list[tuple[int, float, float]]:
         """The series in use: the one covering the longest time."""
-        if not self.series:
-            return []
-        return max(self.series.values(), key=lambda s: (s[-1][0] - s[0][0]) if s else -1)
+        src = primary_source({k: ((s[-1][0] - s[0][0]) if s else -1, len(s)) for k, s in self.series.items()})
+        return self.series[src] if src is not None else []
 
     def supply(self) -> MeasuredVoltage | None:
         """The series received so far (t = 0 at the launch, as filter_node uses it), or None."""

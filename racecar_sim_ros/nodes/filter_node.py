@@ -32,7 +32,7 @@ from sensor_msgs.msg import BatteryState
 from racecar_sim_ros import __version__
 from racecar_sim_ros.core import Car
 from racecar_sim_ros.core.sensitivity import Budget, OutputSpec, screen
-from racecar_sim_ros.core.voltage_stream import VoltageStream
+from racecar_sim_ros.core.voltage_stream import VoltageStream, primary_source
 from racecar_sim_ros.nodes._recording import Recorder, ns_to_stamp, stamp_to_ns
 from racecar_sim_ros.nodes._runner import run_node
 from racecar_sim_ros.nodes._shared import LATCHED, CarParameters, VOLTAGE_TOPIC, float_range
@@ -46,14 +46,18 @@ class FilterNode(Node):
     def __init__(self, **kwargs):
         super().__init__("filter_node", **kwargs)
         d = self.declare_parameter
-        d("voltage_min_v", 0.0, ParameterDescriptor(description="lowest plausible sample [V]"))
-        d("voltage_max_v", 100.0, ParameterDescriptor(description="highest plausible sample [V]"))
+        # the stream settings are fixed at start-up (streams exist per source from the first sample on)
+        d("voltage_min_v", 0.0, ParameterDescriptor(description="lowest plausible sample [V]", read_only=True))
+        d("voltage_max_v", 100.0, ParameterDescriptor(description="highest plausible sample [V]", read_only=True))
         d("filter_time_constant_s", 0.05, ParameterDescriptor(
-            description="low-pass time constant [s]", floating_point_range=float_range(1e-5, 100.0)))
+            description="low-pass time constant [s]", floating_point_range=float_range(1e-5, 100.0), read_only=True))
         d("estimate_period_s", 0.01, ParameterDescriptor(
-            description="one voltage estimate per this much log time [s]", floating_point_range=float_range(1e-4, 10.0)))
-        d("logger_gain_error", 0.002, ParameterDescriptor(description="logger gain error, relative, 1 sigma [1]"))
-        d("logger_offset_error_v", 0.01, ParameterDescriptor(description="logger offset error, 1 sigma [V]"))
+            description="one voltage estimate per this much log time [s]", floating_point_range=float_range(1e-4, 10.0),
+            read_only=True))
+        d("logger_gain_error", 0.002, ParameterDescriptor(description="logger gain error, relative, 1 sigma [1]",
+                                                          read_only=True))
+        d("logger_offset_error_v", 0.01, ParameterDescriptor(description="logger offset error, 1 sigma [V]",
+                                                             read_only=True))
         d("auto_rerun", True, ParameterDescriptor(description="rerun the filtering process when the voltage moves"))
         d("rerun_threshold_v", 0.5, ParameterDescriptor(
             description="mean measured voltage change that reruns the filtering process [V]"))
@@ -63,7 +67,7 @@ class FilterNode(Node):
         d("delta", 0.05, ParameterDescriptor(description="default relative perturbation of the screen [1]",
                                              floating_point_range=float_range(1e-6, 0.999)))
         d("budget_total", 0.10, ParameterDescriptor(description="default total output budget [1]",
-                                                    floating_point_range=float_range(1e-6, 10.0)))
+                                                    floating_point_range=float_range(1e-6, 1.0)))
         d("threshold_pct", 0.25, ParameterDescriptor(description="default keep threshold on A1 [%]"))
         d("output", "speed_at_t_star", ParameterDescriptor(
             description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
@@ -72,6 +76,8 @@ class FilterNode(Node):
                                                              "accepts ('' = off)", read_only=True))
         self.car = CarParameters(self)
         g = lambda n: self.get_parameter(n).value  # noqa: E731
+        VoltageStream(u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
+                      estimate_period_s=g("estimate_period_s"))  # refuses bad settings now, not at the first sample
         self.streams: dict[str, VoltageStream] = {}  # one per source: "battery", "samples:<channel>"
         self.rec = Recorder(self, g("record_path"))
         self._pub_est = self.rec.publisher(VoltageEstimate, VOLTAGE_TOPIC, DEEP)
@@ -89,6 +95,7 @@ class FilterNode(Node):
         self.batches_rejected = 0
         self.batches_lost = 0
         self._last_seq: dict[str, int] = {}
+        self._restarts_seen: dict[str, int] = {}
         self.reports = 0
         self.reruns_failed = 0  # automatic reruns that raised (counted, logged, retried)
         self._report_voltage = math.nan
@@ -111,16 +118,12 @@ class FilterNode(Node):
 
     @property
     def primary(self) -> tuple[str, VoltageStream] | tuple[None, None]:
-        """The source whose series covers the longest log time (then: most accepted samples); its
-        series drives the filtering process and the simulation."""
-        if not self.streams:
-            return None, None
-
-        def key(kv):
-            est = kv[1].estimates
-            span = est[-1].t_ns - est[0].t_ns if len(est) > 1 else 0
-            return span, kv[1].counters.accepted
-        return max(self.streams.items(), key=key)
+        """The source that drives the filtering process and the simulation (core.voltage_stream.primary_source)."""
+        def span(st):
+            e = st.estimates
+            return (e[-1].t_ns - e[0].t_ns if len(e) > 1 else 0), st.counters.accepted
+        src = primary_source({k: span(st) for k, st in self.streams.items()})
+        return (src, self.streams[src]) if src is not None else (None, None)
 
     def _on_battery(self, msg: BatteryState) -> None:
         self.rec.write("/racecar/battery", msg)
@@ -160,6 +163,10 @@ class FilterNode(Node):
             m.samples_rejected_range = c.rejected_range
             m.samples_rejected_order = c.rejected_order
             m.samples_rejected_duplicate = c.rejected_duplicate
+            if c.restarts != self._restarts_seen.get(source, 0):
+                self._restarts_seen[source] = c.restarts
+                self.get_logger().info(f"{source}: the log time went back by more than "
+                                       f"{stream.restart_jump_s} s: a new log, the series restarted")
             m.window = stream.tau_s
             m.source = source
             self._pub_est.publish(m)

@@ -92,6 +92,10 @@ class OptimizerNode(Node):
             return response
         response.success = bool(res.success)
         response.message = res.summary() if res.success else res.message
+        if supply is not None and res.success and math.isfinite(res.objective) and res.objective_unit == "s" \
+                and supply.t[-1] < res.objective:
+            response.message += (f" (the measured voltage covers {supply.t[-1]:.2f} s of the {res.objective:.2f} s "
+                                  "event: its last value was held)")
         f = lambda x: float(x) if x is not None and math.isfinite(x) else math.nan  # noqa: E731
         response.optimum_ratio = f(res.optimum)
         response.objective_at_optimum = f(res.objective)

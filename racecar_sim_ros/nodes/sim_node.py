@@ -35,7 +35,7 @@ from racecar_sim_interfaces.msg import VehicleState
 from racecar_sim_ros import __version__
 from racecar_sim_ros.core import Event, MeasuredVoltage, simulate
 from racecar_sim_ros.nodes._recording import Recorder, seconds_to_stamp
-from racecar_sim_ros.nodes._shared import LATCHED, RELIABLE, CarParameters, VoltageSeries, float_range
+from racecar_sim_ros.nodes._shared import LATCHED, LOSSLESS, CarParameters, VoltageSeries, float_range
 from racecar_sim_ros.nodes._runner import run_node
 
 #: VehicleState field <- core signal name
@@ -75,11 +75,12 @@ class SimNode(Node):
         self.car = CarParameters(self, extra_check=self._event_from_parameters)
 
         self.rec = Recorder(self, self.get_parameter("record_path").value)
-        self._pub_vel = self.rec.publisher(TwistStamped, "/racecar/velocity", RELIABLE)
-        self._pub_acc = self.rec.publisher(AccelStamped, "/racecar/acceleration", RELIABLE)
-        self._pub_odom = self.rec.publisher(Odometry, "/racecar/odom", RELIABLE)
-        self._pub_cur = self.rec.publisher(BatteryState, "/racecar/motor_current", RELIABLE)
-        self._pub_state = self.rec.publisher(VehicleState, "/racecar/state", RELIABLE)
+        # lossless: a recorder or plotter that falls behind slows the publishing down, nothing is lost
+        self._pub_vel = self.rec.publisher(TwistStamped, "/racecar/velocity", LOSSLESS)
+        self._pub_acc = self.rec.publisher(AccelStamped, "/racecar/acceleration", LOSSLESS)
+        self._pub_odom = self.rec.publisher(Odometry, "/racecar/odom", LOSSLESS)
+        self._pub_cur = self.rec.publisher(BatteryState, "/racecar/motor_current", LOSSLESS)
+        self._pub_state = self.rec.publisher(VehicleState, "/racecar/state", LOSSLESS)
         self._pub_result = self.rec.publisher(String, "/racecar/run_result", LATCHED)
         self._pub_clock = self.rec.publisher(Clock, "/clock", QoSProfile(depth=100))
         self.voltage = VoltageSeries(self)
@@ -96,6 +97,10 @@ class SimNode(Node):
         """The event from the parameters (with pending changes); raises for a bad one."""
         get = lambda k: changes[k] if k in changes else self.get_parameter(k).value  # noqa: E731
         kind = get("event.kind")
+        horizon = get("event.target") if kind == "duration" else get("event.t_max_s")
+        if horizon * get("publish_rate_hz") > 2e6:
+            raise ValueError(f"publish_rate_hz = {get('publish_rate_hz')} over {horizon} s would hold more than "
+                             "2e6 samples: lower the rate or event.t_max_s")
         if kind == "duration":
             event = Event.duration(float(get("event.target")))
         else:
@@ -116,6 +121,9 @@ class SimNode(Node):
             return response
         response.success = True
         response.message = result.summary()
+        sup = self.measured_supply()
+        if sup is not None and sup.t[-1] < result.t[-1]:
+            response.message += f" (measured voltage covers only {sup.t[-1]:.2f} s: last value held)"
         return response
 
     def start_run(self):
@@ -130,12 +138,16 @@ class SimNode(Node):
                    "final_speed_mps": r.final_state["v"], "final_distance_m": r.final_state["s"],
                    "energy_J": r.final_state["E_cons"], "peak_current_A": float(r["I"].max()),
                    "supply": "measured" if supply is not None else "battery model",
+                   "supply_covers_run": bool(supply is None or supply.t[-1] >= r.t[-1]),
                    "samples": int(r.t.size)}
         msg = String()
         msg.data = json.dumps(summary)
         self._pub_result.publish(msg)
         self._run = [r, 0, time.monotonic()]
         self.get_logger().info(f"run {self.runs}: {r.summary()} ({summary['supply']}, {r.t.size} samples)")
+        if not summary["supply_covers_run"]:
+            self.get_logger().warn(f"the measured voltage covers {supply.t[-1]:.2f} s of the {r.t[-1]:.2f} s run: "
+                                   "its last value was held for the rest")
         return r
 
     def _publish_some(self) -> None:
@@ -146,7 +158,7 @@ class SimNode(Node):
         n = r.t.size
         if factor > 0:
             t_now = (time.monotonic() - wall0) * factor
-            end = int(min(n, max(k + 1, 1 + (r.t <= t_now).sum())))
+            end = int(min(n, max(k, (r.t <= t_now).sum())))
         else:
             end = min(n, k + 200)
         clock = self.get_parameter("publish_clock").value
@@ -196,10 +208,15 @@ class SimNode(Node):
         return self._run is not None
 
     def close(self):
-        """Publish what the present run still has queued, then finish the recording."""
+        """Publish what the present run still has queued (waiting for slow subscribers for 5 s at
+        most: a reader that died leaves its DDS match behind for a while), wait until the
+        subscribers have it, then finish the recording (which has every sample of the run)."""
+        self.rec.publish_deadline = time.monotonic() + 5.0
         while self._run is not None:
             self._run[2] -= 1e9  # no pacing any more
             self._publish_some()
+        for pub in self.rec.publishers:
+            pub.wait_for_all_acked(max(0.1, self.rec.publish_deadline - time.monotonic()))
         self.rec.close()
 
 
