@@ -146,28 +146,14 @@ def published_targets() -> list[Target]:
 
 
 def scan_optimum(params: CarParams, event: Event, lower: float, upper: float, supply: MeasuredVoltage | None = None,
-                 dt: float = DEFAULT_DT, coarse: int = 21, fine: int = 11) -> tuple[float, float]:
-    """(ratio, time) minimising the event time on [lower, upper]: batched grid, then a refined grid
-    around the best point and a parabola through the three best fine points. Used inside the fit,
-    where thousands of evaluations matter more than the last 1e-4 of the ratio."""
-    grid = np.linspace(lower, upper, coarse)
-    t = event_times(params, event, grid, supply, dt)
-    k = int(np.argmin(t))
-    if not np.isfinite(t[k]):
-        return math.nan, math.inf
-    h = grid[1] - grid[0]
-    g2 = np.linspace(max(lower, grid[k] - h), min(upper, grid[k] + h), fine)
-    t2 = event_times(params, event, g2, supply, dt)
-    j = int(np.argmin(t2))
-    x, f = g2[j], t2[j]
-    if 0 < j < fine - 1 and np.all(np.isfinite(t2[j - 1:j + 2])):
-        x0, x1, x2 = g2[j - 1:j + 2]
-        f0, f1, f2 = t2[j - 1:j + 2]
-        den = (f0 - 2 * f1 + f2)
-        if den > 0:
-            x = x1 + 0.5 * (x1 - x0) * (f0 - f2) / den
-            f = f1 - 0.125 * (f0 - f2) ** 2 / den
-    return float(x), float(f)
+                 dt: float = DEFAULT_DT, tol: float = 1e-3) -> tuple[float, float]:
+    """(ratio, time) minimising the event time on [lower, upper]: the optimiser's exact batched
+    search (:func:`optimize.minimize_1d`), to ``tol`` in i12 (coarser than the optimiser's default:
+    the fit evaluates it hundreds of times)."""
+    from .optimize import minimize_1d
+
+    r = minimize_1d(lambda x: event_times(params, event, x, supply, dt), lower, upper, tol=tol)
+    return (float(r.x), float(r.f)) if math.isfinite(r.f) else (math.nan, math.inf)
 
 
 @dataclass

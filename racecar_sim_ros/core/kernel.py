@@ -573,8 +573,7 @@ def outputs_from_records(p, rec, n_rec, u_t, u_v):
     return out
 
 
-@njit(cache=True, parallel=True)
-def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
+def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
     """Many parameter vectors (rows of P) in parallel; event times, codes, final states, samples."""
     n = P.shape[0]
     codes = np.zeros(n, dtype=np.int64)
@@ -592,20 +591,7 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
     return codes, times, finals, samples, switches
 
 
-@njit(cache=True)
-def integrate_batch_serial(P, kind, target, t_max, dt, u_t, u_v, sample_t):
-    """integrate_batch without the parallel region (small batches: threads cost more than they give)."""
-    n = P.shape[0]
-    codes = np.zeros(n, dtype=np.int64)
-    times = np.full(n, np.nan)
-    finals = np.zeros((n, NS))
-    samples = np.zeros((n, sample_t.shape[0], 4))
-    switches = np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        rec = np.zeros((1, NREC))
-        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0)
-        codes[i] = c
-        times[i] = te
-        finals[i, :] = yf
-        switches[i] = nsw
-    return codes, times, finals, samples, switches
+#: many runs in parallel (numba threads over the rows) ...
+integrate_batch = njit(cache=True, parallel=True)(_integrate_batch)
+#: ... and the same body on one thread (small batches: threads cost more than they give)
+integrate_batch_serial = njit(cache=True)(_integrate_batch)
