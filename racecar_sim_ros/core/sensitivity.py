@@ -59,6 +59,21 @@ from .params import ALL_SPECS, Car, CarParams, INPUTS, PAIR, input_vector_index
 from .sim import DEFAULT_DT, Event, MeasuredVoltage, simulate_batch
 
 
+def _rows_csv(rows, row_type, path: "str | Path | None" = None) -> str:
+    """Dataclass rows as CSV (header: the field names; floats with 10 significant digits)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    names = [f.name for f in row_type.__dataclass_fields__.values()]
+    w.writerow(names)
+    for r in rows:
+        d = asdict(r)
+        w.writerow([f"{d[k]:.10g}" if isinstance(d[k], float) else d[k] for k in names])
+    s = buf.getvalue()
+    if path is not None:
+        Path(path).write_text(s)
+    return s
+
+
 class SensitivityError(ValueError):
     """A filtering-process request is invalid (names the field, the value and what is allowed)."""
 
@@ -1115,17 +1130,7 @@ class MonteCarloResult:
 
     def to_csv(self, path: str | Path | None = None) -> str:
         """Per input: linear derivative against the Monte Carlo slope."""
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        names = [f.name for f in MonteCarloInput.__dataclass_fields__.values()]
-        w.writerow(names)
-        for r in self.inputs:
-            d = asdict(r)
-            w.writerow([f"{d[k]:.10g}" if isinstance(d[k], float) else d[k] for k in names])
-        s = buf.getvalue()
-        if path is not None:
-            Path(path).write_text(s)
-        return s
+        return _rows_csv(self.inputs, MonteCarloInput, path)
 
     def samples_to_csv(self, path: str | Path, names: Sequence[str]) -> None:
         """The input draws and the output sample, one row per run."""
@@ -1658,17 +1663,7 @@ class PublishedComparison:
         return "\n".join(lines)
 
     def to_csv(self, path: str | Path | None = None) -> str:
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        names = [f.name for f in ComparisonRow.__dataclass_fields__.values()]
-        w.writerow(names)
-        for r in self.rows:
-            d = asdict(r)
-            w.writerow([f"{d[k]:.10g}" if isinstance(d[k], float) else d[k] for k in names])
-        s = buf.getvalue()
-        if path is not None:
-            Path(path).write_text(s)
-        return s
+        return _rows_csv(self.rows, ComparisonRow, path)
 
     def to_json(self, path: str | Path | None = None) -> str:
         d = _jsonable({"rows": [asdict(r) for r in self.rows], "spearman_rho": self.spearman_rho,
