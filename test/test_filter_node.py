@@ -128,3 +128,15 @@ def test_automatic_rerun_waits_for_a_series_that_covers_the_run(ros_graph):
     assert ros_graph.spin_until(lambda: node.reports >= 1, timeout=90)
     assert node.last_report.voltage_source == "measured"
     assert node.last_report.voltage == pytest.approx(46.0, abs=0.01)
+
+
+def test_lost_batches_are_counted_and_a_restarted_bridge_is_not_a_loss(ros_graph):
+    node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False)]))
+    t = 0
+    for seq in (0, 1, 3, 0, 1, 3):  # one batch lost, the bridge restarts, one more lost
+        m = VoltageSamples(sequence=seq, channel="ai0", sample_period=1e-4, unit="V", samples=[46.0] * 100)
+        m.header.stamp.sec = t
+        t += 1
+        node._on_samples(m)
+    assert node.batches_lost == 2 and node.status()["batches_lost"] == 2

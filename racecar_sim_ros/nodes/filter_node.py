@@ -136,7 +136,8 @@ class FilterNode(Node):
         last = self._last_seq.get(ch)
         if last is not None and msg.sequence > last + 1:
             self.batches_lost += int(msg.sequence - last - 1)
-        self._last_seq[ch] = max(msg.sequence, last if last is not None else msg.sequence)
+        # a sequence that goes back is a restarted bridge: count from there
+        self._last_seq[ch] = int(msg.sequence)
         scale = UNIT_SCALE.get(msg.unit)
         if scale is None or not (msg.sample_period > 0 and math.isfinite(msg.sample_period)):
             self.batches_rejected += 1

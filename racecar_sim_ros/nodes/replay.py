@@ -89,9 +89,10 @@ class Replayer(Node):
                 break
             if self.rate > 0:
                 due = wall0 + (m.log_time_ns - t0_log) * 1e-9 / self.rate
-                delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                while time.monotonic() < due:  # in short naps: a stop request ends a long gap too
+                    if stop is not None and stop():
+                        return n
+                    time.sleep(min(0.1, max(0.0, due - time.monotonic())))
             if self.clock:
                 ns_to_stamp(m.log_time_ns, self._clock_msg.clock)
                 self._clock_pub.publish(self._clock_msg)
