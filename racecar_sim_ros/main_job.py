@@ -225,6 +225,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     from racecar_sim_ros.core.sensitivity import compare_published, screen
     from racecar_sim_ros.core.sensitivity_plots import plot_a1, plot_a2, plot_band, plot_comparison
     from racecar_sim_ros.core.voltage_stream import measured_supply, primary_source
+    from racecar_sim_ros.nodes._recording import stamp_to_ns
 
     topics = _series_from_mcap(mcap)
     counts = {t: len(v) for t, v in topics.items()}
@@ -232,9 +233,9 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     by_src: dict[str, list] = {}
     for _, m in topics.get("/racecar/voltage_estimate", []):
         by_src.setdefault(m.source, []).append(m)
-    src = primary_source({k: (_ns(v[-1].header.stamp) - _ns(v[0].header.stamp), len(v)) for k, v in by_src.items()})
+    src = primary_source({k: (stamp_to_ns(v[-1].header.stamp) - stamp_to_ns(v[0].header.stamp), len(v)) for k, v in by_src.items()})
     est = by_src[src]
-    t_ns = np.array([_ns(m.header.stamp) for m in est])
+    t_ns = np.array([stamp_to_ns(m.header.stamp) for m in est])
     t_est = (t_ns - t_ns[0]) * 1e-9
     u_est = np.array([m.voltage for m in est])
     supply = measured_supply(t_est, u_est, est[-1].uncertainty)  # t = 0 at the launch, as the nodes do
@@ -296,13 +297,10 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     return rep
 
 
-def _ns(stamp) -> int:
-    """ns of a decoded builtin_interfaces/Time."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
     import matplotlib
+
+    from racecar_sim_ros.nodes._recording import stamp_to_ns
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -310,7 +308,7 @@ def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path)
     fig, ax = plt.subplots(figsize=(9, 4))
     raw = topics.get("/racecar/battery", [])
     if raw:
-        t = np.array([(_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw])
+        t = np.array([(stamp_to_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw])
         u = np.array([m.voltage for _, m in raw])
         ax.plot(t, u, lw=0.5, alpha=0.6, label="logged samples (as replayed)")
     ax.plot(supply.t, supply.u, lw=1.5, label="filter_node estimate (used as U_term(t), from the launch)")

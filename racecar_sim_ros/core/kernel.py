@@ -381,6 +381,16 @@ def _record(rec, n_rec, t, y, md):
 
 
 @njit(cache=True)
+def _record_interpolated(p, rec, n_rec, t_row, t0, h, y0, d0, y1, d1, md, ybuf):
+    """Record row n_rec at t_row inside the step [t0, t0 + h] from its Hermite cubic."""
+    th = (t_row - t0) / h if h > 0 else 1.0
+    for j in range(NS):
+        ybuf[j] = _hermite(y0[j], d0[j], y1[j], d1[j], h, th)
+    _clamp_interpolated(p, ybuf, md, y0, y1)
+    _record(rec, n_rec, t_row, ybuf, md)
+
+
+@njit(cache=True)
 def _sample(samples, k, y):
     samples[k, 0] = y[S_V]; samples[k, 1] = y[S_S]; samples[k, 2] = y[S_I]; samples[k, 3] = y[S_E]
 
@@ -508,21 +518,13 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
                 # uniform rows: the record times inside (t - h, t], from the step's Hermite cubic
                 t_stop = t_event if done else t
                 while n_rec < rec_cap and t_next_rec <= t_stop + 1e-12:
-                    th = (t_next_rec - (t - h)) / h if h > 0 else 1.0
-                    for j in range(NS):
-                        yrec[j] = _hermite(yprev[j], dprev[j], yn[j], dyn[j], h, th)
-                    _clamp_interpolated(p, yrec, mdprev, yprev, yn)
-                    _record(rec, n_rec, t_next_rec, yrec, mdprev)
+                    _record_interpolated(p, rec, n_rec, t_next_rec, t - h, h, yprev, dprev, yn, dyn, mdprev, yrec)
                     n_rec += 1
                     t_next_rec = n_rec * record_dt
                 last_t = rec[n_rec - 1, 0]
                 end_now = done or t >= t_end - 1e-12
                 if end_now and n_rec < rec_cap and t_stop > last_t + 1e-12:
-                    th = (t_stop - (t - h)) / h if h > 0 else 1.0
-                    for j in range(NS):
-                        yrec[j] = _hermite(yprev[j], dprev[j], yn[j], dyn[j], h, th)
-                    _clamp_interpolated(p, yrec, mdprev, yprev, yn)
-                    _record(rec, n_rec, t_stop, yrec, mdprev)
+                    _record_interpolated(p, rec, n_rec, t_stop, t - h, h, yprev, dprev, yn, dyn, mdprev, yrec)
                     n_rec += 1
             elif n_rec < rec_cap:  # every step
                 _record(rec, n_rec, t, y, md)
