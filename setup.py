@@ -47,7 +47,7 @@ setup(
             'suite = racecar_sim_ros.nodes.suite:main',
             'replay = racecar_sim_ros.nodes.replay:main',
             'recorder = racecar_sim_ros.nodes.recorder:main',
-            'racecar_sim = racecar_sim_ros.cli:main',
+            'racecar_sim = racecar_sim_ros.cli.main:main',
         ],
     },
 )

@@ -18,7 +18,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from racecar_sim_ros.core import Event, load_car, simulate, simulate_batch  # noqa: E402
+from racecar_sim_ros.model import Event, load_car, simulate, simulate_batch  # noqa: E402
 from reference_ivp import ReferenceModel  # noqa: E402
 
 

@@ -24,8 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from racecar_sim_ros.core import Event, load_car, simulate  # noqa: E402
-from racecar_sim_ros.core import optimize as O  # noqa: E402
+from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
+from racecar_sim_ros.analysis import optimize as O  # noqa: E402
 
 
 def timed(fn, repeat):

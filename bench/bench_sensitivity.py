@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
-from racecar_sim_ros.core import Event, load_car, simulate  # noqa: E402
-from racecar_sim_ros.core.sensitivity import CarModel, monte_carlo, screen  # noqa: E402
+from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
+from racecar_sim_ros.analysis.sensitivity import CarModel, monte_carlo, screen  # noqa: E402
 
 
 def best(f, repeat: int) -> float:
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
 
     # measured-voltage screen: the U rows are separate batch calls (one supply per call)
     r = simulate(car.params, ev, record_dt=1e-3)
-    from racecar_sim_ros.core.voltage import to_measured_voltage
+    from racecar_sim_ros.measured.series import to_measured_voltage
 
     t = np.arange(0, r.event_time + 1.0, 1e-3)
     ms = to_measured_voltage(t, car.params.U - car.params.R_batt * np.interp(t, r.t, r["I"]), uncertainty_v=0.1)

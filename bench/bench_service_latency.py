@@ -8,7 +8,7 @@ racecar_sim_ros.nodes.optimizer_node`` if it is not installed), default car, def
 config/optimization.yaml. This process sends racecar_sim_interfaces/srv/OptimizeGearRatio requests
 to /racecar/optimize_gear_ratio (bounds 3..5, target 0 = the task default, tolerance 0 = the
 configured one) and, interleaved with them (alternating which goes first), calls the core
-``racecar_sim_ros.core.optimize.optimize_gear_ratio`` here with the same arguments (the ones the
+``racecar_sim_ros.analysis.optimize.optimize_gear_ratio`` here with the same arguments (the ones the
 node's ``run_request`` passes: same bounds, configured tolerance, grid points, candidates, tooth
 ranges and chain; the node also publishes progress, which is part of what the service costs).
 
@@ -86,8 +86,8 @@ def main(argv=None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from racecar_sim_interfaces.srv import OptimizeGearRatio
-    from racecar_sim_ros.core import load_car
-    from racecar_sim_ros.core import optimize as O
+    from racecar_sim_ros.model import load_car
+    from racecar_sim_ros.analysis import optimize as O
 
     car = load_car().params
     cfg = O.load_optimization_config()

@@ -1,4 +1,4 @@
-# Defaults of the optimiser (racecar_sim_ros.core.optimize; `racecar_sim optimize`, optimizer_node).
+# Defaults of the optimiser (racecar_sim_ros.analysis.optimize; `racecar_sim optimize`, optimizer_node).
 # SI units unless a unit is given. Edit the design ranges below for your car: they are examples,
 # not values from the papers (the papers only fix the gear-ratio bounds 3..5 and the start 3.5).
 

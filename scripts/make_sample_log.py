@@ -6,7 +6,7 @@
     python scripts/make_sample_log.py --check         # regenerate in a temp dir, compare with data/
 
 What it is: the default car (config/default_car.yaml) simulated over the 100 m event
-(racecar_sim_ros.core.simulate), with the battery-terminal signals U_batt / I_batt and the speed
+(racecar_sim_ros.model.simulate), with the battery-terminal signals U_batt / I_batt and the speed
 v, "measured" by a made-up logger:
 
 * 2 s standing at the line before the launch, and after the finish the driver lifts off
@@ -24,7 +24,7 @@ v, "measured" by a made-up logger:
   (rows missing) and a handful of spikes to the ADC's negative rail (-105.2 V after the divider).
 
 The CSV is what such a logger writes; the MCAP is that CSV imported with
-racecar_sim_ros.core.logimport (the same path a team's own file takes), with ``bad_samples="keep"``
+racecar_sim_ros.logs.logimport (the same path a team's own file takes), with ``bad_samples="keep"``
 so that a replay shows the filter node its rejection work, and labelled synthetic (a
 /racecar/log_info message and an MCAP metadata record carrying the ground truth below).
 """
@@ -43,8 +43,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from racecar_sim_ros.core import Event, MeasuredVoltage, load_car, simulate  # noqa: E402
-from racecar_sim_ros.core.logimport import ImportOptions, LogMapping, import_log  # noqa: E402
+from racecar_sim_ros.model import Event, MeasuredVoltage, load_car, simulate  # noqa: E402
+from racecar_sim_ros.logs.logimport import ImportOptions, LogMapping, import_log  # noqa: E402
 
 CSV_NAME = "sample_voltage_log.csv"
 MCAP_NAME = "sample_voltage_log.mcap"

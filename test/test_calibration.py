@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import yaml
 
-from racecar_sim_ros.cli import main as cli_main
-from racecar_sim_ros.core import Event, ParameterError, load_car, simulate
-from racecar_sim_ros.core.calibration import (Target, calibrate, evaluate_targets, published_targets,
+from racecar_sim_ros.cli.main import main as cli_main
+from racecar_sim_ros.model import Event, ParameterError, load_car, simulate
+from racecar_sim_ros.analysis.calibration import (Target, calibrate, evaluate_targets, published_targets,
                                               targets_from_dict)
 
 CAR = load_car().params

@@ -23,8 +23,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from racecar_sim_interfaces.msg import VehicleState, VoltageEstimate  # noqa: E402
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter  # noqa: E402
-from racecar_sim_ros.core import Event, load_car, simulate  # noqa: E402
-from racecar_sim_ros.core.mcap_io import McapFormatError, McapRecorder, read_messages  # noqa: E402
+from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
+from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 RELIABLE = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)

@@ -14,8 +14,8 @@ from sensor_msgs.msg import BatteryState  # noqa: E402
 
 from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples  # noqa: E402
 from racecar_sim_interfaces.srv import RunFilter  # noqa: E402
-from racecar_sim_ros.core import INPUTS  # noqa: E402
-from racecar_sim_ros.core.mcap_io import read_messages  # noqa: E402
+from racecar_sim_ros.model import INPUTS  # noqa: E402
+from racecar_sim_ros.logs.mcap_io import read_messages  # noqa: E402
 from racecar_sim_ros.nodes.filter_node import FilterNode  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from racecar_sim_ros.core.logimport import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES, TOPIC_VELOCITY,
+from racecar_sim_ros.logs.logimport import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES, TOPIC_VELOCITY,
                                             ImportOptions, LogImportError, LogMapping, import_log, read_log_mcap,
                                             read_logger_file)
-from racecar_sim_ros.core.voltage import estimate_noise_sigma
+from racecar_sim_ros.measured.series import estimate_noise_sigma
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_MCAP = REPO / "data" / "sample_voltage_log.mcap"
@@ -381,7 +381,7 @@ def test_bad_tdms(tmp_path):
 
 
 def test_read_log_mcap_refuses_a_file_without_voltage(tmp_path):
-    from racecar_sim_ros.core.mcap_io import McapFormatError, McapRecorder, ros2_schema_text  # noqa: F401
+    from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, ros2_schema_text  # noqa: F401
     from mcap_ros2.writer import Writer
 
     p = tmp_path / "other.mcap"
@@ -458,7 +458,7 @@ def test_committed_sample_csv_imports_to_the_committed_mcap_samples(tmp_path):
 # ------------------------------------------------------------------------------------------------ compare
 
 def test_compare_log_command_writes_png_and_numbers(tmp_path, capsys):
-    from racecar_sim_ros.cli import main
+    from racecar_sim_ros.cli.main import main
 
     out = tmp_path / "cmp"
     rc = main(["compare-log", str(SAMPLE_MCAP), "--supply", "measured", "--calibrate", "--quiet", "--out", str(out)])
@@ -482,7 +482,8 @@ def test_compare_log_command_writes_png_and_numbers(tmp_path, capsys):
 
 
 def test_compare_log_battery_model_shows_the_sag_and_calibration_absorbs_it(tmp_path):
-    from racecar_sim_ros.core.logcompare import compare_log, write_comparison
+    from racecar_sim_ros.analysis.logcompare import compare_log
+    from racecar_sim_ros.plots.logcompare import write_comparison
 
     cmp = compare_log(SAMPLE_MCAP, calibrate=True, calibrate_grid=5)
     truth = cmp.log.info["truth"]
@@ -497,7 +498,7 @@ def test_compare_log_battery_model_shows_the_sag_and_calibration_absorbs_it(tmp_
 
 
 def test_compare_log_refuses_what_it_cannot_compare(tmp_path):
-    from racecar_sim_ros.core.logcompare import LogCompareError, compare_log
+    from racecar_sim_ros.analysis.logcompare import LogCompareError, compare_log
 
     src = write_csv(tmp_path / "u.csv", "time,U", [f"{k * 0.001:.3f},48" for k in range(100)])
     import_log(src, tmp_path / "u.mcap")
@@ -510,7 +511,7 @@ def test_compare_log_refuses_what_it_cannot_compare(tmp_path):
 
 
 def test_import_log_command(tmp_path, capsys):
-    from racecar_sim_ros.cli import main
+    from racecar_sim_ros.cli.main import main
 
     out = tmp_path / "s.mcap"
     rc = main(["import-log", str(SAMPLE_CSV), "--out", str(out), "--voltage-column", "ai0", "--voltage-scale", "10",
@@ -530,12 +531,7 @@ def test_import_log_command(tmp_path, capsys):
     assert rc == 2 and "not a readable TDMS file" in capsys.readouterr().err
 
 
-def test_core_modules_import_no_ros():
-    for mod in ("logimport", "logcompare"):
-        src = (REPO / "racecar_sim_ros" / "core" / f"{mod}.py").read_text()
-        for bad in ("rclpy", "_msgs", "racecar_sim_interfaces.msg"):
-            assert f"import {bad}" not in src and f"from {bad}" not in src
-        assert "sensor_msgs.msg" not in src
+# (that logimport and logcompare import no ROS is checked for every numerical module by test_layers.py)
 
 
 def test_imported_cdr_deserializes_with_rclpy_types(tmp_path):
@@ -548,7 +544,7 @@ def test_imported_cdr_deserializes_with_rclpy_types(tmp_path):
     from racecar_sim_interfaces.msg import VoltageSamples
     from sensor_msgs.msg import BatteryState
 
-    from racecar_sim_ros.core.mcap_io import read_messages
+    from racecar_sim_ros.logs.mcap_io import read_messages
 
     rate, n = 5000.0, 1200
     t, u, i, v = signals(n=n, rate=rate)

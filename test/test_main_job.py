@@ -11,7 +11,7 @@ require_rclpy()
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 
-from racecar_sim_ros.main_job import default_log, run_main_job  # noqa: E402
+from racecar_sim_ros.app.main_job import default_log, run_main_job  # noqa: E402
 
 pytestmark = pytest.mark.timeout(600)
 

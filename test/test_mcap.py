@@ -11,7 +11,7 @@ import pytest
 
 from conftest import require_rclpy
 
-from racecar_sim_ros.core.mcap_io import McapFormatError, McapRecorder, read_messages, summarize
+from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages, summarize
 
 
 def _state(i):
@@ -62,7 +62,7 @@ WRITER = textwrap.dedent("""
     import sys, time
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import BatteryState
-    from racecar_sim_ros.core.mcap_io import McapRecorder
+    from racecar_sim_ros.logs.mcap_io import McapRecorder
     rec = McapRecorder(sys.argv[1], chunk_size=8 * 1024)
     rec.add_topic('/battery', 'sensor_msgs/msg/BatteryState')
     n = int(sys.argv[2])

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from racecar_sim_ros.core import (Event, MeasuredVoltage, SimulationError, energy_balance, event_times,
+from racecar_sim_ros.model import (Event, MeasuredVoltage, SimulationError, energy_balance, event_times,
                                   load_car, simulate, simulate_batch)
-from racecar_sim_ros.core import kernel as K
+from racecar_sim_ros.model import kernel as K
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from reference_ivp import ReferenceModel  # noqa: E402

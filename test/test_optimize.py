@@ -1,4 +1,4 @@
-"""Tests of the optimisation module (racecar_sim_ros.core.optimize): no ROS, real simulations.
+"""Tests of the optimisation module (racecar_sim_ros.analysis.optimize): no ROS, real simulations.
 
 The car tests use the default car as loaded (whatever its calibration of R_batt / I_max is at
 the time): they compare the optimisers with brute force on the same car, never with numbers.
@@ -11,9 +11,9 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from racecar_sim_ros.core import DEFAULT_DT, Event, event_times, load_car, simulate, simulate_batch
-from racecar_sim_ros.core import optimize as O
-from racecar_sim_ros.core.optimize import (AnnealingOptions, ChainConstraint, OptimizationError, OptimizeRequest,
+from racecar_sim_ros.model import DEFAULT_DT, Event, event_times, load_car, simulate, simulate_batch
+from racecar_sim_ros.analysis import optimize as O
+from racecar_sim_ros.analysis.optimize import (AnnealingOptions, ChainConstraint, OptimizationError, OptimizeRequest,
                                            minimize_1d, optimize_gear_ratio, optimize_parameters,
                                            optimize_sprockets, run_request)
 
@@ -485,7 +485,7 @@ def test_multi_parameter_bad_input(p):
 
 
 def test_plots_and_files(p, tmp_path):
-    from racecar_sim_ros.core.optimize_plots import save_outputs
+    from racecar_sim_ros.plots.optimize import save_outputs
 
     r = optimize_gear_ratio(p, "time_over_distance", 100.0)
     files = save_outputs(r, p, tmp_path, n_curve=41)
@@ -505,7 +505,7 @@ def test_plots_and_files(p, tmp_path):
 
 
 def test_distance_time_curves(p):
-    from racecar_sim_ros.core.optimize_plots import distance_time_curves
+    from racecar_sim_ros.plots.optimize import distance_time_curves
 
     curves = distance_time_curves(p, [4.0, 3.0, 5.0])
     for r, t, s, te in curves:
@@ -513,7 +513,7 @@ def test_distance_time_curves(p):
 
 
 def test_cli_optimize(tmp_path, capsys):
-    from racecar_sim_ros import cli
+    from racecar_sim_ros.cli import main as cli
 
     rc = cli.main(["optimize", "--task", "time_to_speed", "--target", "40km/h", "--bounds", "3", "5",
                    "--no-progress", "--out", str(tmp_path)])
@@ -541,7 +541,7 @@ def test_cli_optimize(tmp_path, capsys):
 
 
 def test_parse_target():
-    from racecar_sim_ros.optimize_cmd import parse_target
+    from racecar_sim_ros.cli.optimize import parse_target
 
     assert parse_target("40km/h", "time_to_speed") == pytest.approx(40 / 3.6)
     assert parse_target("100m", "time_over_distance") == 100.0

@@ -11,8 +11,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from racecar_sim_interfaces.msg import OptimizerProgress, VoltageEstimate  # noqa: E402
 from racecar_sim_interfaces.srv import OptimizeGearRatio  # noqa: E402
-from racecar_sim_ros.core import load_car  # noqa: E402
-from racecar_sim_ros.core.optimize import optimize_gear_ratio  # noqa: E402
+from racecar_sim_ros.model import load_car  # noqa: E402
+from racecar_sim_ros.analysis.optimize import optimize_gear_ratio  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)

@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from racecar_sim_ros.core import INPUTS, ParameterError, car_from_dict, car_to_dict, load_car
-from racecar_sim_ros.core.params import TABLE1
+from racecar_sim_ros.model import INPUTS, ParameterError, car_from_dict, car_to_dict, load_car
+from racecar_sim_ros.model.params import TABLE1
 
 REPO = Path(__file__).resolve().parents[1]
 REF = REPO / "config" / "reference" / "table1_parameters.csv"  # shipped copy of Table 1

@@ -7,16 +7,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from racecar_sim_ros.core import Event, load_car, simulate, simulate_batch
-from racecar_sim_ros.core.executor import DaskExecutor, Executor, ExecutorError, LocalExecutor, get_executor
-from racecar_sim_ros.core.params import INPUTS
-from racecar_sim_ros.core.sensitivity import (PUBLISHED_A1_A2, PUBLISHED_KEPT, Budget, CarModel, FunctionModel,
+from racecar_sim_ros.model import Event, load_car, simulate, simulate_batch
+from racecar_sim_ros.analysis.executor import DaskExecutor, Executor, ExecutorError, LocalExecutor, get_executor
+from racecar_sim_ros.model.params import INPUTS
+from racecar_sim_ros.analysis.sensitivity import (PUBLISHED_A1_A2, PUBLISHED_KEPT, Budget, CarModel, FunctionModel,
                                               OutputSpec, SensitivityError, compare_published, crossing_interp,
-                                              jcgm_numerical_tolerance, load_published, main, monte_carlo,
+                                              jcgm_numerical_tolerance, load_published, monte_carlo,
                                               morris_screen, screen, sobol_indices)
-from racecar_sim_ros.core.voltage import to_measured_voltage
+from racecar_sim_ros.measured.series import to_measured_voltage
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def main(argv):
+    """`racecar_sim screen ARGS` (the screen command through the one command line)."""
+    from racecar_sim_ros.cli.main import main as _cli
+
+    return _cli(["screen", *argv])
 KMH = 3.6
 
 
@@ -287,7 +294,7 @@ def test_pair_input_moves_mu_s_and_mu_c_together(car):
     m = CarModel(car, inputs=["mu_s_mu_c", "U"])
     X = np.array([[0.99, 48.0]])
     P, scale = m.to_rows(X)
-    from racecar_sim_ros.core.params import IDX
+    from racecar_sim_ros.model.params import IDX
     assert P[0, IDX["mu_s"]] == pytest.approx(0.99)
     assert P[0, IDX["mu_c"]] == pytest.approx(car.params.mu_c * 0.99 / car.params.mu_s)
     assert scale[0] == 1.0
@@ -350,7 +357,7 @@ def test_measured_voltage_screen(car, measured, car_screen):
     u = r.row("U")
     assert u.uncertainty == 0.1
     t_star = r.meta["t_star_s"]
-    from racecar_sim_ros.core.voltage import time_weighted_mean
+    from racecar_sim_ros.measured.series import time_weighted_mean
     assert u.nominal == pytest.approx(time_weighted_mean(sup.t, sup.u, 0, t_star))
     b = simulate_batch(car.params.as_array()[None, :], Event.duration(t_star), sup.scaled(1.05), sample_t=[t_star])
     assert u.y_plus == pytest.approx(b.sample("v")[0, 0], rel=1e-12)
@@ -430,7 +437,7 @@ def test_report_dict_matches_the_message_definition(car_screen):
 
 
 def test_plots_are_written(car_screen, tmp_path):
-    from racecar_sim_ros.core.sensitivity_plots import save_all
+    from racecar_sim_ros.plots.sensitivity import save_all
     m, _ = linear_model()
     mc = monte_carlo(m, n_samples=200, seed=0)
     mo = morris_screen(m, trajectories=4)
@@ -576,7 +583,7 @@ def test_out_of_range_backward_option(car):
 
 
 def test_racecar_sim_subcommands(capsys):
-    from racecar_sim_ros.cli import main as cli_main
+    from racecar_sim_ros.cli.main import main as cli_main
     assert cli_main(["compare-published", "--inputs", "U,m0,eta,R", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "Spearman rank correlation" in out and "kept set overlap" in out

@@ -18,8 +18,8 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from racecar_sim_interfaces.msg import VehicleState, VoltageEstimate  # noqa: E402
-from racecar_sim_ros.core import Event, MeasuredVoltage, load_car, simulate  # noqa: E402
-from racecar_sim_ros.core.mcap_io import read_messages  # noqa: E402
+from racecar_sim_ros.model import Event, MeasuredVoltage, load_car, simulate  # noqa: E402
+from racecar_sim_ros.logs.mcap_io import read_messages  # noqa: E402
 from racecar_sim_ros.nodes.sim_node import SimNode  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)

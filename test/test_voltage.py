@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from racecar_sim_ros.core.sim import MeasuredVoltage
-from racecar_sim_ros.core.voltage import (VoltageSeriesError, estimate_noise_sigma, estimate_uncertainty,
+from racecar_sim_ros.model.sim import MeasuredVoltage
+from racecar_sim_ros.measured.series import (VoltageSeriesError, estimate_noise_sigma, estimate_uncertainty,
                                           load_voltage_csv, time_weighted_mean, to_measured_voltage,
                                           validate_series)
 

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from racecar_sim_ros.core.voltage import VoltageSeriesError
-from racecar_sim_ros.core.voltage_stream import VoltageStream
+from racecar_sim_ros.measured.series import VoltageSeriesError
+from racecar_sim_ros.measured.stream import VoltageStream
 
 
 def test_counts_every_rejected_sample_and_keeps_the_rest():
@@ -70,7 +70,7 @@ def test_bad_configuration():
 
 
 def test_the_measured_series_starts_at_the_launch():
-    from racecar_sim_ros.core.voltage_stream import launch_index, measured_supply
+    from racecar_sim_ros.measured.stream import launch_index, measured_supply
     t = np.arange(0, 10, 0.01)
     u = np.where(t < 2.0, 48.0, 45.0 - 0.2 * (t - 2.0))  # idle, then the sag when the motor draws current
     u = u + np.random.default_rng(1).normal(0, 0.02, t.size)

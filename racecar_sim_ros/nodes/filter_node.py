@@ -30,12 +30,12 @@ from racecar_sim_interfaces.srv import RunFilter
 from sensor_msgs.msg import BatteryState
 
 from racecar_sim_ros import __version__
-from racecar_sim_ros.core import Car
-from racecar_sim_ros.core.sensitivity import Budget, OutputSpec, screen
-from racecar_sim_ros.core.voltage_stream import VoltageStream, primary_source
-from racecar_sim_ros.nodes._recording import Recorder, ns_to_stamp, stamp_to_ns
-from racecar_sim_ros.nodes._runner import run_node
-from racecar_sim_ros.nodes._shared import LATCHED, CarParameters, VOLTAGE_TOPIC, float_range
+from racecar_sim_ros.model import Car
+from racecar_sim_ros.analysis.sensitivity import Budget, OutputSpec, screen
+from racecar_sim_ros.measured.stream import VoltageStream, primary_source
+from racecar_sim_ros.nodes.recording import Recorder, ns_to_stamp, stamp_to_ns
+from racecar_sim_ros.nodes.runner import run_node
+from racecar_sim_ros.nodes.shared import LATCHED, CarParameters, VOLTAGE_TOPIC, float_range
 
 # KEEP_ALL + reliable: a reader that falls behind slows the writer down instead of losing samples
 DEEP = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
@@ -251,7 +251,7 @@ class FilterNode(Node):
             if supply is None:
                 raise ValueError("use_measured_voltage: no measured voltage accepted yet on /racecar/battery or "
                                  "/racecar/battery_samples (need at least 2 estimates)")
-        from racecar_sim_ros.core import Event
+        from racecar_sim_ros.model import Event
         car = Car(self.car.params, self.car.uncertainty, self.car.name)
         res = screen(car, delta=delta if delta is not None else g("delta"),
                      budget=Budget(total=budget_total if budget_total is not None else g("budget_total")),

@@ -20,10 +20,10 @@ from rclpy.node import Node
 from racecar_sim_interfaces.msg import OptimizerProgress
 from racecar_sim_interfaces.srv import OptimizeGearRatio
 from racecar_sim_ros import __version__
-from racecar_sim_ros.core.optimize import OptimizeRequest, load_optimization_config, run_request
-from racecar_sim_ros.nodes._recording import Recorder
-from racecar_sim_ros.nodes._runner import run_node
-from racecar_sim_ros.nodes._shared import RELIABLE, CarParameters, VoltageSeries
+from racecar_sim_ros.analysis.optimize import OptimizeRequest, load_optimization_config, run_request
+from racecar_sim_ros.nodes.recording import Recorder
+from racecar_sim_ros.nodes.runner import run_node
+from racecar_sim_ros.nodes.shared import RELIABLE, CarParameters, VoltageSeries
 
 
 class OptimizerNode(Node):

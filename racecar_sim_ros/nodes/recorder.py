@@ -17,10 +17,10 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from racecar_sim_ros.core.mcap_io import McapRecorder
-from racecar_sim_ros.nodes import _runner
-from racecar_sim_ros.nodes._runner import run_node
-from racecar_sim_ros.nodes.replay import message_class
+from racecar_sim_ros.logs.mcap_io import McapRecorder
+from racecar_sim_ros.nodes import runner as _runner
+from racecar_sim_ros.nodes.runner import run_node
+from racecar_sim_ros.nodes.conversions import message_class
 
 IGNORE = ("/rosout", "/parameter_events")
 

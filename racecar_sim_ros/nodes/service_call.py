@@ -74,27 +74,3 @@ def call(service: str, type_name: str, request_yaml: str = "", timeout_s: float 
     finally:
         rclpy.try_shutdown()
 
-
-def add_arguments(p) -> None:
-    p.add_argument("service", help="service name, e.g. /racecar/optimize_gear_ratio")
-    p.add_argument("type", help="service type, e.g. racecar_sim_interfaces/srv/OptimizeGearRatio")
-    p.add_argument("request", nargs="?", default="", help="request fields in YAML, e.g. \"{task: time_to_speed}\"")
-    p.add_argument("--timeout-s", type=float, default=60.0)
-
-
-def run(args) -> int:
-    req, res = call(args.service, args.type, args.request, args.timeout_s)
-    print(f"requester: making request: {req!r}\n\nresponse:\n{res!r}\n")
-    return 0 if getattr(res, "success", True) else 1
-
-
-def main(argv=None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="service-call", description=__doc__.splitlines()[0])
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

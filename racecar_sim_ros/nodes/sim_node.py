@@ -33,10 +33,10 @@ from std_srvs.srv import Trigger
 
 from racecar_sim_interfaces.msg import VehicleState
 from racecar_sim_ros import __version__
-from racecar_sim_ros.core import Event, MeasuredVoltage, simulate
-from racecar_sim_ros.nodes._recording import Recorder, seconds_to_stamp
-from racecar_sim_ros.nodes._shared import LATCHED, LOSSLESS, CarParameters, VoltageSeries, float_range
-from racecar_sim_ros.nodes._runner import run_node
+from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
+from racecar_sim_ros.nodes.recording import Recorder, seconds_to_stamp
+from racecar_sim_ros.nodes.shared import LATCHED, LOSSLESS, CarParameters, VoltageSeries, float_range
+from racecar_sim_ros.nodes.runner import run_node
 
 #: VehicleState field <- core signal name
 STATE_FIELDS = {name.lower() if name != "I" else "current": name for name in (

@@ -1,0 +1,277 @@
+"""Measured against simulated: a logged run (MCAP from core.logimport or a recording) compared with the model.
+
+Where a log has speed and/or current (and always voltage), :func:`compare_log` aligns the
+simulation with the launch found in the log, simulates the same stretch of driving with the car's
+parameters, and gives per signal the error ``measured - simulated`` (RMS and largest magnitude)
+over the compared window. With ``calibrate=True`` it fits R_batt / I_max to the measured speed
+trace with core.calibration (``Target("speed_trace", ...)`` + ``calibrate``), re-simulates with the
+fitted values and gives their errors too. :func:`plot_comparison` draws it (PNG).
+
+Alignment: the launch is the last sample before the battery current first exceeds
+``launch_current_a`` (a current logger resolves it to one sample period); without a current, the
+speed crossing ``launch_speed_mps`` extrapolated back to zero speed with the slope over the next
+0.2 s. The window ends where the current last exceeds the threshold (the driver lifts off: the
+model has no coasting), without a current at the highest speed; or at the given times.
+
+Supply: ``"model"`` (default) runs the car's Thevenin battery (U, R_batt), so the voltage error
+says how well the battery model fits; ``"measured"`` drives the model with the logged voltage
+(cleaned with core.voltage.to_measured_voltage, repair counted), the way the filter node replaces
+Table 1's U; then R_batt has no effect and only I_max can be fitted.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from racecar_sim_ros.analysis.calibration import CalibrationResult, Target, calibrate as _calibrate
+from racecar_sim_ros.logs.logimport import MeasuredLog, read_log_mcap
+from racecar_sim_ros.model.params import CarParams, ParameterError
+from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, SimResult, simulate
+from racecar_sim_ros.measured.series import MeasuredSeries, to_measured_voltage
+from racecar_sim_ros.model.errors import RacecarError
+
+SUPPLIES = ("model", "measured")
+SIGNALS = (("speed", "m/s", "v"), ("current", "A", "I_batt"), ("voltage", "V", "U_batt"))
+
+
+class LogCompareError(RacecarError):
+    """A log cannot be compared (names what is missing and what is expected)."""
+
+
+@dataclass(frozen=True)
+class SignalError:
+    """measured - simulated over the window: RMS, largest magnitude and where (s after the launch)."""
+
+    signal: str
+    unit: str
+    rms: float
+    max_abs: float
+    t_max_s: float
+    n: int
+    mean: float
+
+    def as_dict(self) -> dict:
+        return {"signal": self.signal, "unit": self.unit, "rms": self.rms, "max_abs": self.max_abs,
+                "t_max_s": self.t_max_s, "n": self.n, "mean": self.mean}
+
+
+@dataclass
+class LogComparison:
+    log: MeasuredLog
+    params: CarParams
+    car_name: str
+    supply_mode: str
+    t_launch: float  # s, log time (relative to the first voltage sample)
+    launch_from: str
+    t_end: float  # s, log time
+    end_from: str
+    voltage: MeasuredSeries  # the cleaned measured voltage (log time)
+    sim: SimResult  # time 0 = launch
+    errors: dict[str, SignalError]
+    calibration: CalibrationResult | None = None
+    sim_cal: SimResult | None = None
+    errors_cal: dict[str, SignalError] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_launch
+
+    def as_dict(self) -> dict:
+        d = {"log": self.log.path, "synthetic": self.log.synthetic, "car": self.car_name, "supply": self.supply_mode,
+             "t_launch_s": self.t_launch, "launch_from": self.launch_from,
+             "t_end_s": self.t_end, "end_from": self.end_from, "window_s": self.duration,
+             "voltage_repair": self.voltage.report.as_dict(),
+             "params": {"R_batt": self.params.R_batt, "I_max": self.params.I_max, "i12": self.params.i12,
+                        "U": self.params.U},
+             "errors": {k: e.as_dict() for k, e in self.errors.items()}, "notes": self.notes}
+        if self.calibration is not None:
+            c = self.calibration
+            d["calibration"] = {"values": c.values, "rows": c.rows, "cost": c.cost, "evaluations": c.evaluations,
+                                "wall_time_s": c.wall_time, "success": c.success, "message": c.message,
+                                "errors": {k: e.as_dict() for k, e in self.errors_cal.items()}}
+        return d
+
+    def table(self) -> str:
+        tag = " (SYNTHETIC)" if self.log.synthetic else ""
+        sup = (f"battery model (U = {self.params.U:g} V, R_batt = {self.params.R_batt:.4g} ohm)"
+               if self.supply_mode == "model" else "measured voltage")
+        lines = [f"compare-log {self.log.path}{tag} with car {self.car_name}, i12 = {self.params.i12:g}, supply: {sup}, "
+                 f"I_max = {self.params.I_max:.4g} A",
+                 f"  launch at t = {self.t_launch:.3f} s ({self.launch_from}); compared until {self.t_end:.3f} s "
+                 f"({self.end_from}): {self.duration:.3f} s",
+                 f"  measured voltage: {self.voltage.report.summary()}"]
+        for n in self.notes:
+            lines.append(f"  note: {n}")
+        hdr = f"  {'signal':9s} {'unit':5s} {'RMS':>9s} {'max |err|':>10s} {'at t [s]':>9s} {'mean':>9s} {'n':>7s}"
+
+        def rows(errs, title):
+            out = [f"  {title}", hdr]
+            for e in errs.values():
+                out.append(f"  {e.signal:9s} {e.unit:5s} {e.rms:9.4g} {e.max_abs:10.4g} {e.t_max_s:9.3f} "
+                           f"{e.mean:+9.3g} {e.n:7d}")
+            return out
+
+        lines += rows(self.errors, "measured - simulated:")
+        if self.calibration is not None:
+            c = self.calibration
+            vals = ", ".join(f"{k} = {v:.5g}" for k, v in c.values.items())
+            lines.append(f"  calibration on the speed trace: {vals} ({c.message}, {c.evaluations} evaluations, "
+                         f"{c.wall_time:.1f} s)")
+            lines += rows(self.errors_cal, "measured - simulated with the calibrated values:")
+        return "\n".join(lines)
+
+
+def _first_true(mask: np.ndarray) -> int | None:
+    idx = np.flatnonzero(mask)
+    return int(idx[0]) if idx.size else None
+
+
+def detect_launch(log: MeasuredLog, launch_current_a: float = 10.0, launch_speed_mps: float = 0.5
+                  ) -> tuple[float, str]:
+    """Log time of the launch and how it was found (see the module docstring)."""
+    if log.has_current:
+        with np.errstate(invalid="ignore"):
+            k = _first_true(log.i > launch_current_a)
+        if k is not None:
+            return float(log.t_i[max(k - 1, 0)]), f"current > {launch_current_a:g} A"
+    if log.has_speed:
+        with np.errstate(invalid="ignore"):
+            k = _first_true(log.v > launch_speed_mps)
+        if k is not None:
+            sel = (log.t_v >= log.t_v[k]) & (log.t_v <= log.t_v[k] + 0.2) & np.isfinite(log.v)
+            if sel.sum() >= 3:
+                slope = float(np.polyfit(log.t_v[sel], log.v[sel], 1)[0])
+                if slope > 0:
+                    return float(log.t_v[k] - log.v[k] / slope), f"speed > {launch_speed_mps:g} m/s, extrapolated"
+            return float(log.t_v[k]), f"speed > {launch_speed_mps:g} m/s"
+    raise LogCompareError(f"{log.path}: no launch found: the current never exceeds {launch_current_a:g} A and the "
+                          f"speed never exceeds {launch_speed_mps:g} m/s; pass the launch time")
+
+
+def detect_end(log: MeasuredLog, t_launch: float, launch_current_a: float = 10.0) -> tuple[float, str]:
+    """Log time where the drive ends (see the module docstring)."""
+    if log.has_current:
+        with np.errstate(invalid="ignore"):
+            on = (log.i > launch_current_a) & (log.t_i > t_launch)
+        idx = np.flatnonzero(on)
+        if idx.size:
+            return float(log.t_i[idx[-1]]), f"current last > {launch_current_a:g} A"
+    if log.has_speed:
+        sel = (log.t_v > t_launch) & np.isfinite(log.v)
+        if sel.any():
+            k = int(np.argmax(np.where(sel, log.v, -np.inf)))
+            return float(log.t_v[k]), "highest speed"
+    return float(log.t[-1]), "end of the log"
+
+
+def signal_error(name: str, unit: str, t_rel: np.ndarray, measured: np.ndarray, sim: SimResult, key: str,
+                 t_window: float) -> SignalError | None:
+    """measured - simulated at the measured times 0 <= t_rel <= t_window (NaN samples left out)."""
+    sel = (t_rel >= 0) & (t_rel <= t_window) & np.isfinite(measured)
+    if not sel.any():
+        return None
+    e = measured[sel] - np.interp(t_rel[sel], sim["t"], sim[key])
+    k = int(np.argmax(np.abs(e)))
+    return SignalError(name, unit, float(np.sqrt(np.mean(e ** 2))), float(abs(e[k])), float(t_rel[sel][k]),
+                       int(sel.sum()), float(np.mean(e)))
+
+
+def _errors(log: MeasuredLog, voltage: MeasuredSeries, sim: SimResult, t_launch: float, window: float
+            ) -> dict[str, SignalError]:
+    out = {}
+    tv = voltage.supply.t + voltage.t_offset_s
+    series = {"speed": (log.t_v, log.v), "current": (log.t_i, log.i), "voltage": (tv, voltage.supply.u)}
+    for name, unit, key in SIGNALS:
+        t, x = series[name]
+        if t is None or x is None:
+            continue
+        e = signal_error(name, unit, t - t_launch, x, sim, key, window)
+        if e is not None:
+            out[name] = e
+    return out
+
+
+def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, car_name: str | None = None,
+                supply: str = "model", t_launch: float | None = None, t_end: float | None = None,
+                launch_current_a: float = 10.0, launch_speed_mps: float = 0.5, calibrate: bool = False,
+                fit: Sequence[str] | None = None, calibrate_grid: int = 9, speed_scale_mps: float = 0.1,
+                dt: float = DEFAULT_DT,
+                progress: Callable[[int, dict[str, float], float], None] | None = None) -> LogComparison:
+    """Compare a measured log with the simulation of ``params`` (default: the default car); see the module docstring.
+
+    ``t_launch`` / ``t_end``: log times (s from the first voltage sample) instead of the detected ones.
+    ``fit``: what ``calibrate`` fits (default R_batt, I_max with the battery model, I_max with the
+    measured voltage). ``speed_scale_mps``: the speed RMS that counts as a good fit (calibration scale).
+    """
+    if supply not in SUPPLIES:
+        raise LogCompareError(f"supply {supply!r} unknown; allowed: {', '.join(SUPPLIES)}")
+    if not isinstance(log, MeasuredLog):
+        log = read_log_mcap(log)
+    if params is None:
+        from racecar_sim_ros.model.params import load_car
+        car = load_car()
+        params, car_name = car.params, car_name or car.name
+    car_name = car_name or "car"
+    if not (log.has_speed or log.has_current):
+        raise LogCompareError(f"{log.path}: the log has neither a speed (/racecar/measured/velocity) nor a current "
+                              "(/racecar/battery current); a comparison needs at least one of them")
+    notes = []
+    voltage = to_measured_voltage(log.t, log.u, repair=True, rebase_time=False)
+    if t_launch is None:
+        t_launch, how = detect_launch(log, launch_current_a, launch_speed_mps)
+    else:
+        how = "given"
+    if t_end is None:
+        t_end, end_how = detect_end(log, t_launch, launch_current_a)
+    else:
+        end_how = "given"
+    for name, val in (("t_launch", t_launch), ("t_end", t_end)):
+        if not (math.isfinite(val) and log.t[0] - 1.0 <= val <= log.t[-1] + 1.0):
+            raise LogCompareError(f"{name} = {val!r} s is outside the log ({log.t[0]:.3f} .. {log.t[-1]:.3f} s)")
+    window = t_end - t_launch
+    if not window > 0.05:
+        raise LogCompareError(f"compared window {t_launch:.3f} .. {t_end:.3f} s is too short (need > 0.05 s); "
+                              "pass t_launch / t_end")
+    supply_mv: MeasuredVoltage | None = None
+    if supply == "measured":
+        tv = voltage.supply.t + voltage.t_offset_s - t_launch
+        sel = tv >= -0.5
+        supply_mv = MeasuredVoltage(tv[sel], voltage.supply.u[sel], voltage.supply.uncertainty)
+    event = Event.duration(window)
+    sim = simulate(params, event, supply_mv, dt=dt, record_dt=dt)
+    errors = _errors(log, voltage, sim, t_launch, window)
+    if supply == "measured":
+        notes.append("supply = measured voltage: the simulated battery voltage is the measured one, so its error "
+                     "only shows the cleaning; R_batt has no effect")
+    cmp = LogComparison(log, params, car_name, supply, t_launch, how, t_end, end_how, voltage, sim, errors,
+                        notes=notes)
+    if calibrate:
+        if not log.has_speed:
+            raise LogCompareError(f"{log.path}: calibration needs a measured speed (/racecar/measured/velocity)")
+        if fit is None:
+            fit = ("R_batt", "I_max") if supply == "model" else ("I_max",)
+        fit = tuple(fit)
+        if supply == "measured" and "R_batt" in fit:
+            raise LogCompareError("fit R_batt with supply 'measured': R_batt has no effect when the measured voltage "
+                                  "drives the model; fit I_max only, or use supply 'model'")
+        tr = log.t_v - t_launch
+        sel = (tr > 0) & (tr <= window) & np.isfinite(log.v)
+        if sel.sum() < 2:
+            raise LogCompareError(f"{log.path}: fewer than 2 speed samples in the compared window")
+        target = Target("speed_trace", event, 0.0, label="measured speed trace RMS (m/s)", scale=speed_scale_mps,
+                        trace_t=tuple(float(x) for x in tr[sel]), trace_v=tuple(float(x) for x in log.v[sel]))
+        try:
+            res = _calibrate(params, [target], fit=fit, supply=supply_mv, dt=dt, grid=calibrate_grid,
+                             progress=progress)
+        except ParameterError as e:
+            raise LogCompareError(f"calibration: {e}") from None
+        cmp.calibration = res
+        cmp.sim_cal = simulate(res.params, event, supply_mv, dt=dt, record_dt=dt)
+        cmp.errors_cal = _errors(log, voltage, cmp.sim_cal, t_launch, window)
+    return cmp

@@ -1,0 +1,384 @@
+"""The main job: the whole pit workflow on one car and one measured-voltage log, in one command.
+
+    racecar_sim main-job [--log data/sample_voltage_log.mcap] [--car my_car.yaml] [--out out/main_job]
+
+1. starts the node suite (sim_node, filter_node, optimizer_node) and a recorder as processes on a
+   local ROS graph; everything published goes into ONE MCAP file (``run.mcap``);
+2. replays the measured battery-voltage log onto the graph (as the logger bridge would);
+3. asks filter_node for the filtering process with the measured voltage (and keeps its start-up
+   Table 1 report for comparison);
+4. asks optimizer_node for the best gear ratio and the best sprocket pair for 0 -> 40 km/h and
+   for 100 m, with the measured voltage and with the Table 1 battery;
+5. runs sim_node on the measured voltage;
+6. stops everything (the MCAP is finished), reads the MCAP back and writes the report folder:
+   ``report.md`` (tables: our Table A1/A2 beside the published ones, optima, times, kept set),
+   ``report.json`` and the PNG plots. Offline re-computations with the same inputs (for the
+   plots) are checked against what the nodes answered.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
+
+
+def default_log() -> Path:
+    """The shipped synthetic sample log (data/sample_voltage_log.mcap)."""
+    here = Path(__file__).resolve()
+    cands = [here.parents[2] / "data" / "sample_voltage_log.mcap"]
+    cands += [p / "share" / "racecar_sim_ros" / "data" / "sample_voltage_log.mcap" for p in (Path(sys.prefix), *here.parents)]
+    for c in cands:
+        if c.is_file():
+            return c
+    raise FileNotFoundError("data/sample_voltage_log.mcap not found (make it with scripts/make_sample_log.py)")
+
+
+def _exe(name: str) -> list[str]:
+    """The installed executable (where ros2 run looks), else the module in this interpreter."""
+    base = os.environ.get("RACECAR_INSTALL_BASE")
+    here = Path(__file__).resolve().parents[2]
+    for b in ([Path(base)] if base else []) + [here / "install"]:
+        p = b / "racecar_sim_ros" / "lib" / "racecar_sim_ros" / name
+        if p.is_file():
+            return [str(p)]
+    mod = {"recorder": "nodes.recorder", "replay": "nodes.replay"}.get(name, f"nodes.{name}")
+    return [sys.executable, "-m", f"racecar_sim_ros.{mod}"]
+
+
+class Step:
+    """Prints one numbered step with its duration (the command line progress display)."""
+
+    def __init__(self, total: int, quiet: bool = False):
+        self.total, self.k, self.quiet, self.t0 = total, 0, quiet, time.monotonic()
+
+    def __call__(self, text: str) -> None:
+        self.k += 1
+        if not self.quiet:
+            print(f"[{self.k}/{self.total} {time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
+
+
+def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
+                 rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0) -> dict:
+    """Run the whole job; returns the report dictionary (also written to out_dir/report.json)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+    from std_srvs.srv import Trigger
+
+    from racecar_sim_interfaces.msg import VoltageEstimate
+    from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
+
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    log = Path(log).resolve() if log else default_log()
+    mcap = out / "run.mcap"
+    if mcap.exists():
+        mcap.unlink()
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    step = Step(8, quiet)
+    car_args = ["-p", f"car_file:={Path(car_file).resolve()}"] if car_file else []
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    procs: dict[str, subprocess.Popen] = {}
+
+    def start(name, *args):
+        f = open(logs / f"{name}.log", "wb")
+        procs[name] = subprocess.Popen(_exe(name) + list(args), env=env, stdout=f, stderr=subprocess.STDOUT,
+                                       stdin=subprocess.DEVNULL)
+
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("main_job", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
+    def spin_until(pred, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"main job: {what} not within {timeout:.0f} s (logs in {logs})")
+            for name, p in procs.items():
+                if p.poll() is not None and name != "replay":
+                    raise RuntimeError(f"main job: {name} exited with {p.returncode}; see {logs / (name + '.log')}")
+            ex.spin_once(timeout_sec=0.05)
+
+    def call(srv_type, name, req, timeout=timeout_s):
+        cli = node.create_client(srv_type, name)
+        spin_until(cli.service_is_ready, 60, f"service {name}")
+        fut = cli.call_async(req)
+        spin_until(fut.done, timeout, f"answer of {name}")
+        return fut.result()
+
+    answers: dict = {}
+    try:
+        step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node")
+        start("recorder", str(mcap), "--topics", "/racecar/*", "/clock", "/diagnostics")
+        start("filter_node", "--ros-args", "-p", "auto_rerun:=false", *car_args)
+        start("optimizer_node", "--ros-args", *car_args)
+        # the replay publishes /clock (the log's time); sim_node's own run time would fight it
+        start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
+              "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
+        spin_until(lambda: {"filter_node", "optimizer_node", "sim_node", "recorder"} <= set(node.get_node_names()),
+                   60, "the nodes on the graph")
+        estimates = []
+        node.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", estimates.append,
+                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+                                            history=HistoryPolicy.KEEP_ALL))
+        step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
+             + " (the logger bridge's battery voltage)")
+        rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", "/racecar/battery",
+                                                "/racecar/battery_samples", "--min-subscribers", "2"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs["replay"] = rp
+        spin_until(lambda: rp.poll() is not None, timeout_s * 4, "the replay")
+        replay_out = rp.stdout.read()
+        if rp.returncode != 0:
+            raise RuntimeError(f"main job: replay failed: {replay_out}")
+        answers["replay"] = replay_out.strip().splitlines()[-1]
+        time.sleep(1.5)  # one more 1 Hz status of filter_node with the final counters
+        n_before = -1
+
+        def settled():
+            nonlocal n_before
+            n = len(estimates)
+            ok = n > 0 and n == n_before
+            n_before = n
+            time.sleep(0.1)
+            return ok
+        spin_until(settled, 60, "the voltage estimates")
+        step(f"filtering process with the measured voltage ({len(estimates)} estimates)")
+        f = call(RunFilter, "/racecar/run_filter", RunFilter.Request(use_measured_voltage=True))
+        if not f.success:
+            raise RuntimeError(f"main job: the filtering process failed: {f.message}")
+        answers["filter_message"] = f.message
+        step("gear ratio and sprocket pair for 0 -> 40 km/h and 100 m (measured voltage and Table 1 battery)")
+        queries = {}
+        for task, target, key in (("time_to_speed", 40 / 3.6, "40kmh"), ("time_over_distance", 100.0, "100m")):
+            for method in ("exact", "sprocket"):
+                for measured in (True, False):
+                    r = call(OptimizeGearRatio, "/racecar/optimize_gear_ratio",
+                             OptimizeGearRatio.Request(task=task, target=target, lower=3.0, upper=5.0,
+                                                       method=method, use_measured_voltage=measured))
+                    queries[f"{key}_{method}_{'measured' if measured else 'table1'}"] = {
+                        "success": r.success, "message": r.message, "optimum_ratio": r.optimum_ratio,
+                        "z1": r.z1, "z2": r.z2, "objective_at_optimum": r.objective_at_optimum,
+                        "objective_at_present": r.objective_at_present, "present_ratio": r.present_ratio,
+                        "gain": r.gain, "unit": r.objective_unit, "evaluations": r.evaluations,
+                        "wall_time_s": r.wall_time}
+        answers["optimizer"] = queries
+        step("sim_node: 100 m on the measured voltage")
+        s = call(Trigger, "/sim_node/start", Trigger.Request())
+        answers["sim"] = s.message
+        time.sleep(1.0)  # sim_node publishes the run (as fast as possible by default)
+    finally:
+        step("stopping the nodes and finishing the recording")
+        for name in ("sim_node", "filter_node", "optimizer_node", "recorder"):
+            p = procs.get(name)
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    step("reading the recording back and writing the report")
+    car = load_car(car_file) if car_file else load_car()
+    report = write_report(out, mcap, car, answers)
+    step(f"done: {out / 'report.md'}")
+    return report
+
+
+def _series_from_mcap(mcap: Path):
+    """Decoded messages of the recording, grouped by topic."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    by_topic: dict[str, list] = {}
+    with open(mcap, "rb") as f:
+        for _, ch, msg, ros in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            by_topic.setdefault(ch.topic, []).append((msg.log_time, ros))
+    return by_topic
+
+
+def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
+    """Report folder from the recording (and the service answers, which are not on a topic)."""
+    from racecar_sim_ros.model import simulate
+    from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
+    from racecar_sim_ros.plots.optimize import plot_distance_time, plot_objective
+    from racecar_sim_ros.plots.run import plot_run
+    from racecar_sim_ros.analysis.sensitivity import compare_published, screen
+    from racecar_sim_ros.plots.sensitivity import plot_a1, plot_a2, plot_band, plot_comparison
+    from racecar_sim_ros.measured.stream import measured_supply, primary_source
+    from racecar_sim_ros.nodes.recording import stamp_to_ns
+
+    topics = _series_from_mcap(mcap)
+    counts = {t: len(v) for t, v in topics.items()}
+    # the measured voltage as the nodes used it: the primary estimate series (longest source)
+    by_src: dict[str, list] = {}
+    for _, m in topics.get("/racecar/voltage_estimate", []):
+        by_src.setdefault(m.source, []).append(m)
+    src = primary_source({k: (stamp_to_ns(v[-1].header.stamp) - stamp_to_ns(v[0].header.stamp), len(v)) for k, v in by_src.items()})
+    est = by_src[src]
+    t_ns = np.array([stamp_to_ns(m.header.stamp) for m in est])
+    t_est = (t_ns - t_ns[0]) * 1e-9
+    u_est = np.array([m.voltage for m in est])
+    supply = measured_supply(t_est, u_est, est[-1].uncertainty)  # t = 0 at the launch, as the nodes do
+    t_launch_ns = int(t_ns[0] + round((t_est[-1] - supply.t[-1]) * 1e9))
+    last = est[-1]
+    counters = {"accepted": last.samples_accepted, "rejected_nan": last.samples_rejected_nan,
+                "rejected_range": last.samples_rejected_range, "rejected_order": last.samples_rejected_order,
+                "rejected_duplicate": last.samples_rejected_duplicate}
+    reports = [m for _, m in topics.get("/racecar/sensitivity_report", [])]
+    measured_rep = [r for r in reports if r.voltage_source == "measured"][-1]
+    table1_rep = [r for r in reports if r.voltage_source == "table1"]
+    # offline with the same inputs: for the figures; checked against the node's report
+    res = screen(car, supply=supply)
+    a1_node = dict(zip(measured_rep.inputs, measured_rep.a1_pct))
+    max_dev = max(abs(r.a1_pct - a1_node[r.name]) for r in res.rows)
+    cmp = compare_published(res)
+    figs = {}
+    figs["fig6_speed_band"] = plot_band(res, out / "fig6_speed_band.png")
+    figs["fig7_a1"] = plot_a1(res, out / "fig7_a1.png")
+    figs["fig8_a2"] = plot_a2(res, out / "fig8_a2.png")
+    figs["compare_published"] = plot_comparison(cmp, out / "compare_published.png")
+    opt = answers.get("optimizer", {})
+    offline = {}
+    for key, task, target in (("40kmh", "time_to_speed", 40 / 3.6), ("100m", "time_over_distance", 100.0)):
+        r = optimize_gear_ratio(car.params, task, target, (3.0, 5.0), "exact", supply=supply)
+        offline[key] = r.optimum
+        figs[f"objective_{key}"] = plot_objective(r, car.params, out / f"objective_{key}.png", supply=supply)
+        if key == "100m":
+            figs["fig5_distance_time"] = plot_distance_time(car.params, r.optimum, out / "fig5_distance_time.png",
+                                                            supply=supply)
+    run = simulate(car.params, Event.distance(100), supply=supply)
+    figs["run_100m_measured_voltage"] = plot_run(run, out / "run_100m_measured_voltage.png",
+                                                 title=f"100 m on the measured voltage, i12 = {car.params.i12:g}")
+    figs["voltage"] = _plot_voltage(topics, supply, t_launch_ns, out / "voltage.png")
+    rows = []
+    for r in cmp.rows:
+        rows.append({"input": r.name, "a1_ours_pct": r.a1_ours_pct, "a1_published_pct": r.a1_published_pct,
+                     "a2_ours_pct": r.a2_ours_pct, "a2_published_pct": r.a2_published_pct,
+                     "rank_ours": r.rank_ours, "rank_published": r.rank_published,
+                     "kept_ours": r.kept_ours, "kept_published": r.kept_published})
+    rep = {
+        "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
+        "measured_voltage": {"source": src, "estimates": len(est), "mean_v": float(np.mean(supply.u)),
+                             "min_v": float(supply.u.min()), "max_v": float(supply.u.max()),
+                             "uncertainty_v": float(last.uncertainty), "duration_s": float(supply.t[-1]),
+                             "counters": counters},
+        "filtering": {"voltage_source": measured_rep.voltage_source, "voltage_v": measured_rep.voltage,
+                      "voltage_uncertainty_v": measured_rep.voltage_uncertainty, "y0": measured_rep.y0,
+                      "output": measured_rep.output_name, "kept": list(measured_rep.kept),
+                      "kept_table1": list(table1_rep[-1].kept) if table1_rep else [],
+                      "delta_y": measured_rep.delta_y, "spearman_vs_published": cmp.spearman_rho,
+                      "kept_overlap_with_published": cmp.overlap, "offline_max_a1_deviation_pct": max_dev,
+                      "flagged_nonlinear": list(measured_rep.flagged_nonlinear), "table": rows},
+        "optimizer": opt, "optimizer_offline_check": offline, "sim": answers.get("sim", ""),
+        "figures": {k: str(Path(v).name) for k, v in figs.items()},
+    }
+    (out / "report.json").write_text(json.dumps(rep, indent=2, default=float))
+    (out / "report.md").write_text(_markdown(rep))
+    return rep
+
+
+def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
+    import matplotlib
+
+    from racecar_sim_ros.nodes.recording import stamp_to_ns
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    raw = topics.get("/racecar/battery", [])
+    if raw:
+        t = np.array([(stamp_to_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw])
+        u = np.array([m.voltage for _, m in raw])
+        ax.plot(t, u, lw=0.5, alpha=0.6, label="logged samples (as replayed)")
+    ax.plot(supply.t, supply.u, lw=1.5, label="filter_node estimate (used as U_term(t), from the launch)")
+    ax.set_xlabel("time since the launch [s]")
+    ax.set_ylabel("battery voltage [V]")
+    lo, hi = np.nanpercentile(supply.u, [0, 100])
+    ax.set_ylim(lo - 3, hi + 3)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _markdown(rep: dict) -> str:
+    f = rep["filtering"]
+    mv = rep["measured_voltage"]
+    o = rep["optimizer"]
+    L = [f"# Main job report: {rep['car']}", "",
+         f"Recording: `{Path(rep['mcap']).name}` ({sum(rep['mcap_counts'].values())} messages on "
+         f"{len(rep['mcap_counts'])} topics). Replay: {rep['log']}", "",
+         "## Measured battery voltage", "",
+         f"Source `{mv['source']}`: {mv['estimates']} estimates, {mv['duration_s']:.2f} s from the launch, mean "
+         f"{mv['mean_v']:.2f} V (min {mv['min_v']:.2f}, max {mv['max_v']:.2f}), uncertainty "
+         f"{mv['uncertainty_v']:.3f} V (1 sigma: noise after the low-pass + logger calibration).",
+         "Samples: " + ", ".join(f"{k} {v}" for k, v in mv["counters"].items()) + ".", "",
+         "![voltage](voltage.png)", "",
+         "## Gear ratio (bounds 3..5)", "",
+         "| task | voltage | method | optimum i12 | z1/z2 | time at optimum [s] | at present i12 [s] | gain [s] |",
+         "|---|---|---|---|---|---|---|---|"]
+    for key, label in (("40kmh", "0 -> 40 km/h"), ("100m", "100 m")):
+        for volt in ("measured", "table1"):
+            for method in ("exact", "sprocket"):
+                q = o.get(f"{key}_{method}_{volt}")
+                if not q:
+                    continue
+                if not q["success"]:
+                    L.append(f"| {label} | {volt} | {method} | failed: {q['message']} | | | | |")
+                    continue
+                zz = f"{q['z1']}/{q['z2']}" if method == "sprocket" else ""
+                L.append(f"| {label} | {volt} | {method} | {q['optimum_ratio']:.4f} | {zz} | "
+                         f"{q['objective_at_optimum']:.4f} | {q['objective_at_present']:.4f} | {q['gain']:+.4f} |")
+    L += ["", "Published (Table 1 battery, MATLAB simulannealbnd): 4.03 with 4.64 s for 0 -> 40 km/h; 3.871 "
+          "for 100 m.", "", "![t(i12)](objective_40kmh.png) ![t(i12)](objective_100m.png)", "",
+          "![Figure 5](fig5_distance_time.png)", "",
+          "## Filtering process (measured voltage)", "",
+          f"Output {f['output']} = {f['y0']:.4f}; U = {f['voltage_v']:.3f} +- {f['voltage_uncertainty_v']:.3f} V "
+          f"({f['voltage_source']}). Kept inputs: **{', '.join(f['kept'])}** (with the Table 1 battery: "
+          f"{', '.join(f['kept_table1'])}). Gaussian Delta y of the kept inputs: {f['delta_y']:.4f}.",
+          f"Spearman rank correlation of A1 with the published Table A1: {f['spearman_vs_published']:.3f}; kept "
+          f"inputs also kept in the paper: {', '.join(f['kept_overlap_with_published'])}. Inputs flagged as "
+          f"nonlinear: {', '.join(f['flagged_nonlinear']) or 'none'}.", "",
+          "| input | A1 ours [%] | A1 published [%] | A2 ours [%] | A2 published [%] | rank ours | rank publ. | kept |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in f["table"]:
+        a2o = r["a2_ours_pct"]
+        L.append(f"| {r['input']} | {r['a1_ours_pct']:.4g} | {r['a1_published_pct']:.4g} | "
+                 f"{a2o:.4g} | {r['a2_published_pct']:.4g} | {r['rank_ours']} | {r['rank_published']} | "
+                 f"{'yes' if r['kept_ours'] else ''} |")
+    L += ["", "![Figure 6](fig6_speed_band.png)", "", "![Figure 7](fig7_a1.png) ![Figure 8](fig8_a2.png)", "",
+          "![comparison](compare_published.png)", "",
+          "## Simulation on the measured voltage", "", rep["sim"], "", "![run](run_100m_measured_voltage.png)", "",
+          "## What the numbers mean", "",
+          "- *optimum i12*: the chain ratio z2/z1 that minimises the event time; *gain*: time saved against the car's "
+          "present ratio.",
+          "- *A1*: change of the output (speed at the moment the nominal run reaches 40 km/h) for a 5 % change of "
+          "one input; *A2*: the input uncertainty that keeps that input's share of a 10 % total budget.",
+          "- *kept*: inputs worth measuring precisely for this task (A1 above the threshold).",
+          f"- consistency: the figures were recomputed offline from the recorded voltage; largest A1 difference "
+          f"to the node's report {f['offline_max_a1_deviation_pct']:.2e} %.", ""]
+    return "\n".join(L)
+

@@ -1,0 +1,144 @@
+"""``racecar_sim import-log`` and ``racecar_sim compare-log``: bring your own logger data.
+
+Examples::
+
+    racecar_sim import-log run3.csv --out run3.mcap --voltage-column ai0 --voltage-scale 10 --repair
+    racecar_sim import-log run3.tdms --out run3.mcap --tdms-group Battery --tdms-voltage-channel ai0 \\
+        --voltage-scale 10 --tdms-current-channel I_hall --current-unit mA
+    racecar_sim import-log data/sample_voltage_log.csv --out /tmp/sample.mcap --voltage-column ai0 \\
+        --voltage-scale 10 --keep-bad
+    racecar_sim compare-log data/sample_voltage_log.mcap --supply measured --calibrate --out results/compare
+
+Exit codes: 0 done, 2 bad input (one line saying which column/channel and what was expected).
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def _import_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="the logger file (CSV or NI TDMS)")
+    p.add_argument("--out", required=True, metavar="LOG.mcap", help="the MCAP to write (ROS 2 profile, cdr)")
+    p.add_argument("--format", choices=("csv", "tdms"), help="file format (default: from the extension)")
+    g = p.add_argument_group("columns / channels (default: recognised by name; a headerless CSV is "
+                             "time, voltage[, current, speed] in this order)")
+    g.add_argument("--time-column", "--tdms-time-channel", dest="time", metavar="NAME",
+                   help="time column/channel (TDMS default: the voltage channel's wf_increment / wf_start_time)")
+    g.add_argument("--voltage-column", "--tdms-voltage-channel", dest="voltage", metavar="NAME",
+                   help="battery-voltage column/channel (name with or without its unit part, or a 1-based number)")
+    g.add_argument("--current-column", "--tdms-current-channel", dest="current", metavar="NAME",
+                   help="battery-current column/channel (positive when discharging, see --current-sign)")
+    g.add_argument("--speed-column", "--tdms-speed-channel", dest="speed", metavar="NAME",
+                   help="vehicle (wheel) speed column/channel")
+    g.add_argument("--tdms-group", metavar="NAME", help="TDMS group (default: the only one, or the one with the "
+                   "voltage channel)")
+    u = p.add_argument_group("units (default: from the header / TDMS unit_string, else SI)")
+    u.add_argument("--time-unit", metavar="U", help="s, ms, us, ns or datetime (ISO 8601 / TDMS timestamps)")
+    u.add_argument("--voltage-unit", metavar="U", help="V or mV (of the logged reading, before --voltage-scale)")
+    u.add_argument("--current-unit", metavar="U", help="A or mA")
+    u.add_argument("--speed-unit", metavar="U", help="m/s, km/h or mph")
+    u.add_argument("--voltage-scale", type=float, default=1.0, metavar="K",
+                   help="battery voltage = K x reading + offset (a 1:10 divider in front of the ADC: 10)")
+    u.add_argument("--voltage-offset", type=float, default=0.0, metavar="V", help="offset added after the scale (V)")
+    u.add_argument("--current-sign", type=float, default=1.0, choices=(1.0, -1.0),
+                   help="+1: the logger logs discharge as positive (default); -1: as negative")
+    u.add_argument("--start-time", metavar="T", help="absolute time of t = 0 for a relative time column "
+                   "(epoch seconds or ISO 8601, UTC); default 0 (stamps = log time)")
+    c = p.add_argument_group("CSV")
+    c.add_argument("--delimiter", metavar="C", help="cell separator (default: detected among , ; tab)")
+    c.add_argument("--decimal", default=".", choices=(".", ","), help="decimal separator (default .)")
+    b = p.add_argument_group("bad samples (checked by core.voltage.validate_series)")
+    m = b.add_mutually_exclusive_group()
+    m.add_argument("--repair", action="store_true", help="drop NaN / out-of-range / out-of-order voltage samples "
+                   "(counted), accept gaps and an incomplete last TDMS segment")
+    m.add_argument("--keep-bad", action="store_true", help="write NaN / out-of-range voltage samples as logged "
+                   "(counted) so that a replay shows them to the filter node")
+    b.add_argument("--voltage-range", nargs=2, type=float, default=(0.0, 1000.0), metavar=("MIN", "MAX"),
+                   help="allowed battery voltage (V, default 0 1000)")
+    b.add_argument("--max-gap-s", type=float, help="a longer time step is a gap (default 10 x the sample period)")
+    o = p.add_argument_group("output")
+    o.add_argument("--high-rate-hz", type=float, default=2000.0, help="above this sample rate the voltage goes "
+                   "in VoltageSamples batches on /racecar/battery_samples (default 2000)")
+    o.add_argument("--batch-s", type=float, default=0.1, help="length of a batch (s, default 0.1)")
+    o.add_argument("--speed-rate-hz", type=float, default=100.0, help="speed messages: means over blocks at this "
+                   "rate (default 100; 0 = every sample)")
+    o.add_argument("--frame-id", default="logger", help="header.frame_id (default logger)")
+    o.add_argument("--json", metavar="FILE", help="also write the import summary as JSON")
+
+
+def _cmd_import(args) -> int:
+    import json
+    from pathlib import Path
+
+    from racecar_sim_ros.logs.logimport import ImportOptions, LogMapping, import_log
+
+    mapping = LogMapping(time=args.time, voltage=args.voltage, current=args.current, speed=args.speed,
+                         time_unit=args.time_unit, voltage_unit=args.voltage_unit, current_unit=args.current_unit,
+                         speed_unit=args.speed_unit, voltage_scale=args.voltage_scale,
+                         voltage_offset_v=args.voltage_offset, current_sign=args.current_sign,
+                         tdms_group=args.tdms_group, delimiter=args.delimiter, decimal=args.decimal)
+    options = ImportOptions(bad_samples="drop" if args.repair else "keep" if args.keep_bad else "error",
+                            u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], max_gap_s=args.max_gap_s,
+                            high_rate_hz=args.high_rate_hz, batch_s=args.batch_s,
+                            speed_rate_hz=args.speed_rate_hz or None, frame_id=args.frame_id)
+    s = import_log(args.file, args.out, fmt=args.format, mapping=mapping, options=options, start_time=args.start_time)
+    print(s.summary())
+    if args.json:
+        Path(args.json).write_text(json.dumps(s.as_dict(), indent=2, default=str))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from tqdm import tqdm
+
+    from racecar_sim_ros.cli.common import load_car_args as _load_car
+    from racecar_sim_ros.analysis.logcompare import compare_log
+    from racecar_sim_ros.plots.logcompare import write_comparison
+
+    car = _load_car(args)
+    fit = tuple(f.strip() for f in args.fit.split(",") if f.strip()) if args.fit else None
+    bar = tqdm(total=None, unit="eval", desc="calibrating", disable=not args.calibrate or args.quiet)
+
+    def progress(n, values, cost):
+        bar.update(1)
+        bar.set_postfix({**{k: f"{v:.4g}" for k, v in values.items()}, "cost": f"{cost:.3g}"})
+
+    cmp = compare_log(args.log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
+                      t_end=args.t_end, launch_current_a=args.launch_current, calibrate=args.calibrate, fit=fit,
+                      progress=progress)
+    bar.close()
+    print(cmp.table())
+    paths = write_comparison(cmp, args.out)
+    print(f"wrote {paths['png']} and {paths['json']}")
+    return 0
+
+
+def register(sub) -> None:
+    """Add the import-log and compare-log subcommands to racecar_sim's subparsers."""
+    from racecar_sim_ros.cli.common import add_car_args as _add_car_args
+
+    p = sub.add_parser("import-log", help="import a logger file (CSV / NI TDMS) into an MCAP the replay understands",
+                       description=__doc__.split("\n\n")[0])
+    _import_args(p)
+    p.set_defaults(func=_cmd_import)
+
+    p = sub.add_parser("compare-log", help="plot a measured run (speed, current, voltage) against the simulation, "
+                       "with the errors; optional calibration on it")
+    p.add_argument("log", metavar="LOG.mcap", help="an MCAP with /racecar/battery (or battery_samples) and "
+                   "/racecar/measured/velocity (e.g. from import-log)")
+    _add_car_args(p)
+    p.add_argument("--supply", choices=("model", "measured"), default="model",
+                   help="battery model (default) or the logged voltage as the supply")
+    p.add_argument("--t-launch", type=float, metavar="S", help="launch time in the log (s from its first voltage "
+                   "sample; default: detected from the current / speed)")
+    p.add_argument("--t-end", type=float, metavar="S", help="end of the compared drive (default: detected)")
+    p.add_argument("--launch-current", type=float, default=10.0, metavar="A",
+                   help="current threshold for launch / lift-off detection (A, default 10)")
+    p.add_argument("--calibrate", action="store_true", help="fit R_batt / I_max to the measured speed trace "
+                   "(core.calibration) and plot the calibrated run too")
+    p.add_argument("--fit", metavar="LIST", help="what --calibrate fits (default R_batt,I_max; I_max with "
+                   "--supply measured)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, metavar="DIR", help="write compare.png and compare.json here")
+    p.set_defaults(func=_cmd_compare)

@@ -1,0 +1,34 @@
+"""``racecar_sim main-job``: the whole pit workflow (see racecar_sim_ros.app.main_job)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from racecar_sim_ros.app.main_job import run_main_job
+
+
+def add_arguments(ap) -> None:
+    ap.add_argument("--log", help="measured-voltage MCAP to replay (default: the shipped synthetic sample; "
+                    "make one from your logger's CSV/TDMS with `racecar_sim import-log`)")
+    ap.add_argument("--car", help="car YAML (default: the shipped Table 1 car)")
+    ap.add_argument("--out", default="out/main_job", help="report folder (default: out/main_job)")
+    ap.add_argument("--rate", type=float, default=0.0, help="replay speed factor (default 0: as fast as the "
+                    "nodes take it, without loss; 1 = the log's own timing)")
+    ap.add_argument("--quiet", action="store_true", help="no step-by-step progress")
+
+
+def run(a) -> int:
+    """The command: run the job, print where everything is and the headline numbers."""
+    rep = run_main_job(a.out, a.log, a.car, a.rate, a.quiet)
+    out = Path(a.out).resolve()
+    print(f"\nreport:    {out / 'report.md'}\ndata:      {out / 'report.json'}\nrecording: {rep['mcap']}\n"
+          f"plots:     " + ", ".join(rep["figures"].values()) + f"\nnode logs: {out / 'logs'}")
+    q40 = rep["optimizer"].get("40kmh_exact_measured", {})
+    q100 = rep["optimizer"].get("100m_exact_measured", {})
+    s40 = rep["optimizer"].get("40kmh_sprocket_measured", {})
+    s100 = rep["optimizer"].get("100m_sprocket_measured", {})
+    if q40.get("success") and q100.get("success"):
+        print(f"best i12 on the measured voltage: 0 -> 40 km/h {q40['optimum_ratio']:.4f} "
+              f"({q40['objective_at_optimum']:.3f} s, sprockets {s40.get('z1')}/{s40.get('z2')}), 100 m "
+              f"{q100['optimum_ratio']:.4f} ({q100['objective_at_optimum']:.3f} s, sprockets "
+              f"{s100.get('z1')}/{s100.get('z2')}); inputs to measure precisely: " + ", ".join(rep["filtering"]["kept"]))
+    return 0

@@ -1,0 +1,17 @@
+"""``racecar_sim service-call``: call a ROS service like ``ros2 service call`` (no ros2 CLI needed)."""
+from __future__ import annotations
+
+from racecar_sim_ros.nodes.service_call import call
+
+
+def add_arguments(p) -> None:
+    p.add_argument("service", help="service name, e.g. /racecar/optimize_gear_ratio")
+    p.add_argument("type", help="service type, e.g. racecar_sim_interfaces/srv/OptimizeGearRatio")
+    p.add_argument("request", nargs="?", default="", help="request fields in YAML, e.g. \"{task: time_to_speed}\"")
+    p.add_argument("--timeout-s", type=float, default=60.0)
+
+
+def run(args) -> int:
+    req, res = call(args.service, args.type, args.request, args.timeout_s)
+    print(f"requester: making request: {req!r}\n\nresponse:\n{res!r}\n")
+    return 0 if getattr(res, "success", True) else 1

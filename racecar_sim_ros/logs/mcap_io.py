@@ -1,0 +1,272 @@
+"""MCAP recording and reading in the ROS 2 profile (cdr messages, ros2msg schemas). No ROS imports.
+
+The nodes hand serialized CDR bytes (``rclpy.serialization.serialize_message``) to
+:class:`McapRecorder`; schemas are the concatenated .msg definitions found under the ament
+prefixes (the layout rosbag2 writes), so ``ros2 bag``, Foxglove and mcap-ros2-support read the
+files. Chunks go to disk as they fill (unbuffered file), so a killed recorder loses at most the
+last chunk; :meth:`McapRecorder.close` writes the summary and index.
+"""
+from __future__ import annotations
+
+import os
+import re
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Schema
+from mcap.writer import CompressionType, Writer
+from racecar_sim_ros.model.errors import RacecarError
+
+PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+              "uint32", "int64", "uint64", "string", "wstring"}
+SEPARATOR = "=" * 80
+
+
+class McapFormatError(RacecarError):
+    """An MCAP file cannot be used (missing, truncated, not ROS 2, unknown schema...)."""
+
+
+def _prefixes() -> list[Path]:
+    out = []
+    for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
+        out += [Path(p) for p in os.environ.get(var, "").split(os.pathsep) if p]
+    import sys
+
+    out.append(Path(sys.prefix))
+    return out
+
+
+def find_msg_file(type_name: str) -> Path:
+    """The .msg file of 'pkg/msg/Type' (or 'pkg/Type') under the ament prefixes."""
+    pkg, _, name = _split(type_name)
+    for prefix in _prefixes():
+        p = prefix / "share" / pkg / "msg" / f"{name}.msg"
+        if p.is_file():
+            return p
+    raise McapFormatError(f"message definition {pkg}/msg/{name}.msg not found under AMENT_PREFIX_PATH")
+
+
+def _split(type_name: str) -> tuple[str, str, str]:
+    parts = type_name.split("/")
+    if len(parts) == 3:
+        return parts[0], parts[1], parts[2]
+    if len(parts) == 2:
+        return parts[0], "msg", parts[1]
+    raise McapFormatError(f"message type {type_name!r} is not of the form pkg/msg/Type")
+
+
+def _dependencies(text: str, pkg: str) -> list[str]:
+    """Non-primitive field types of a .msg text, as 'pkg/Type'."""
+    deps = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        tokens = line.split()
+        if len(tokens) < 2 or "=" in tokens[1] or (len(tokens) > 2 and tokens[2].startswith("=")):
+            continue  # blank, comment or constant
+        t = re.sub(r"\[.*\]$", "", tokens[0])
+        t = re.sub(r"<=\d+$", "", t)
+        if t in PRIMITIVES:
+            continue
+        if t == "Header":
+            t = "std_msgs/Header"
+        if "/" not in t:
+            t = f"{pkg}/{t}"
+        deps.append(t)
+    return deps
+
+
+def ros2_schema_text(type_name: str) -> str:
+    """The ros2msg schema text of a message type with all its dependencies (as rosbag2 writes it)."""
+    pkg, _, name = _split(type_name)
+    main = find_msg_file(type_name).read_text()
+    seen: dict[str, str] = {}
+    todo = _dependencies(main, pkg)
+    while todo:
+        dep = todo.pop(0)
+        dp, _, dn = _split(dep)
+        key = f"{dp}/{dn}"
+        if key in seen:
+            continue
+        text = find_msg_file(key).read_text()
+        seen[key] = text
+        todo += _dependencies(text, dp)
+    parts = [main.rstrip("\n")]
+    for key, text in seen.items():
+        parts.append(f"{SEPARATOR}\nMSG: {key}\n{text.rstrip(chr(10))}")
+    return "\n".join(parts) + "\n"
+
+
+class _FlushingFile:
+    """An unbuffered file: what the MCAP writer writes (whole chunks) is on disk at once."""
+
+    def __init__(self, path: Path):
+        self._f = open(path, "wb", buffering=0)
+
+    def write(self, data) -> int:
+        n = self._f.write(data)
+        return n
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self._f.close()
+
+
+class McapRecorder:
+    """Thread-safe MCAP writer for serialized ROS 2 messages. Use as a context manager or close()."""
+
+    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, compression: str = "zstd"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = _FlushingFile(self.path)
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._w.start(profile="ros2", library="racecar_sim_ros")
+        self._lock = threading.Lock()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    def add_topic(self, topic: str, type_name: str, schema_text: str | None = None) -> None:
+        """Register a topic with its type ('pkg/msg/Type'); the schema is looked up if not given."""
+        with self._lock:
+            if topic in self._channels:
+                return
+            if type_name not in self._schemas:
+                text = schema_text if schema_text is not None else ros2_schema_text(type_name)
+                self._schemas[type_name] = self._w.register_schema(type_name, "ros2msg", text.encode())
+            self._channels[topic] = self._w.register_channel(topic, "cdr", self._schemas[type_name])
+            self._seq[topic] = 0
+            self.counts[topic] = 0
+
+    def write(self, topic: str, data: bytes, log_time_ns: int | None = None, publish_time_ns: int | None = None) -> None:
+        """Write one serialized message (topic must be registered)."""
+        if log_time_ns is None:
+            log_time_ns = time.time_ns()
+        with self._lock:
+            if self.closed:
+                raise McapFormatError(f"recording {self.path} is closed; message on {topic} not written")
+            ch = self._channels[topic]
+            self._w.add_message(ch, log_time=log_time_ns, data=bytes(data),
+                                publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
+                                sequence=self._seq[topic])
+            self._seq[topic] += 1
+            self.counts[topic] += 1
+
+    def close(self) -> None:
+        """Write the summary and index; the file is then complete. Idempotent."""
+        with self._lock:
+            if self.closed:
+                return
+            self._w.finish()
+            self._file.close()
+            self.closed = True
+
+    def __enter__(self) -> "McapRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class RecordedMessage:
+    topic: str
+    type_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes  # CDR
+    schema_text: str = field(repr=False, default="")
+
+
+def _check_ros2(schema: Schema | None, channel: Channel, path: Path) -> None:
+    if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
+        enc = None if schema is None else schema.encoding
+        raise McapFormatError(f"{path}: topic {channel.topic} is not ROS 2 (schema encoding {enc!r}, "
+                              f"message encoding {channel.message_encoding!r}; expected ros2msg / cdr)")
+
+
+def read_messages(path: str | Path, topics: Iterable[str] | None = None, allow_truncated: bool = False
+                  ) -> Iterator[RecordedMessage]:
+    """Messages of a ROS 2 MCAP file in log-time order (raw CDR).
+
+    A file without a summary (recorder killed) is read sequentially when ``allow_truncated``;
+    otherwise it is an error that says so.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise McapFormatError(f"{p}: no such file")
+    wanted = set(topics) if topics is not None else None
+    with open(p, "rb") as f:
+        head = f.read(8)
+        if head != b"\x89MCAP0\r\n":
+            raise McapFormatError(f"{p}: not an MCAP file (bad magic {head!r})")
+        f.seek(0)
+        try:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+        except McapError as e:
+            summary = None
+            err = e
+        except Exception as e:  # truncated footers surface as struct/EOF errors
+            summary = None
+            err = e
+        if summary is None:
+            if not allow_truncated:
+                raise McapFormatError(f"{p}: incomplete MCAP (no summary/index: the recorder was killed?): {err}. "
+                                      "Pass allow_truncated to read what is complete.")
+            f.seek(0)
+            yield from _read_stream(f, p, wanted)
+            return
+        header = reader.get_header()
+        if header.profile not in ("ros2", ""):
+            raise McapFormatError(f"{p}: MCAP profile {header.profile!r} is not 'ros2'")
+        for schema, channel, message in reader.iter_messages(topics=list(wanted) if wanted else None,
+                                                            log_time_order=True):
+            _check_ros2(schema, channel, p)
+            yield RecordedMessage(channel.topic, schema.name, message.log_time, message.publish_time,
+                                  message.data, schema.data.decode())
+
+
+def _read_stream(f, p: Path, wanted) -> Iterator[RecordedMessage]:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    try:
+        for rec in StreamReader(f, skip_magic=False).records:
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ch = channels[rec.channel_id]
+                sc = schemas.get(ch.schema_id)
+                _check_ros2(sc, ch, p)
+                if wanted is None or ch.topic in wanted:
+                    yield RecordedMessage(ch.topic, sc.name, rec.log_time, rec.publish_time, rec.data,
+                                          sc.data.decode())
+    except McapFormatError:
+        raise
+    except Exception:
+        return  # the truncated tail (an incomplete chunk) ends the readable part
+
+
+def summarize(path: str | Path) -> dict[str, dict]:
+    """Per topic: type, message count, first and last log time (ns) of a complete MCAP file."""
+    out: dict[str, dict] = {}
+    for m in read_messages(path):
+        d = out.setdefault(m.topic, {"type": m.type_name, "count": 0, "first_ns": m.log_time_ns})
+        d["count"] += 1
+        d["last_ns"] = m.log_time_ns
+    return out

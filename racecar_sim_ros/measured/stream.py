@@ -1,0 +1,261 @@
+"""Streaming measured battery voltage: validate, count, low-pass filter, decimate to estimates.
+
+What filter_node runs on every incoming message (a BatteryState sample or a batch of logger
+samples), with no ROS in it. Every sample is either accepted or rejected with a reason
+(NaN/inf, out of range, out of order, duplicate timestamp) and counted; nothing is dropped
+silently. Accepted samples pass a first-order low-pass (exact for any sample spacing:
+alpha = 1 - exp(-dt/tau)); an estimate (time, filtered voltage, 1-sigma uncertainty) is emitted
+every ``estimate_period_s`` of log time. The uncertainty combines the filtered noise (noise
+sigma estimated from the recent raw samples, :func:`voltage.estimate_noise_sigma`, reduced by
+the filter's equivalent averaging) with the logger's calibration (gain and offset error).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import lfilter
+
+from racecar_sim_ros.model.sim import MeasuredVoltage
+from racecar_sim_ros.measured.series import VoltageSeriesError, estimate_noise_sigma
+
+
+def launch_index(t_s: np.ndarray, u: np.ndarray, drop_v: float = 0.5, window_s: float = 0.2) -> int:
+    """Index of the launch in a battery-voltage series: the first sample more than ``drop_v`` below
+    the highest voltage of the ``window_s`` before it (the sudden sag when the motor takes current;
+    a slow drift never triggers). 0 when the series starts with the run or shows no launch."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    if u.size < 3:
+        return 0
+    dt = float(np.median(np.diff(t_s)))
+    w = max(2, int(round(window_s / dt))) if dt > 0 else 2
+    if u.size <= w:
+        return 0
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    prev_max = sliding_window_view(u[:-1], w).max(axis=1)  # max of u[k-w:k] for k = w..n-1
+    hit = np.flatnonzero(u[w:] < prev_max - drop_v)
+    if hit.size == 0:
+        return 0
+    k = int(hit[0] + w)
+    # step back to the last sample still at the idle level (the sag starts right after it)
+    j = k
+    while j > 0 and u[j - 1] < prev_max[k - w] - 0.1 * drop_v:
+        j -= 1
+    return max(0, j - 1)
+
+
+def measured_supply(t_s: np.ndarray, u: np.ndarray, uncertainty: float, align: str = "launch",
+                    drop_v: float = 0.5) -> MeasuredVoltage:
+    """U_term(t) for the simulation from a measured series: t = 0 at the launch (the first sag of
+    the voltage below its idle level; ``align="start"``: at the first sample). The simulated run
+    starts from standstill at t = 0, so an idle stretch before the launch must not be in front."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    if align not in ("launch", "start"):
+        raise VoltageSeriesError(f"align = {align!r}: allowed 'launch' or 'start'")
+    k = launch_index(t_s, u, drop_v) if align == "launch" else 0
+    return MeasuredVoltage(t_s[k:] - t_s[k], u[k:], uncertainty)
+
+
+def primary_source(series: dict) -> str | None:
+    """Which of several measured sources drives the analysis: the one covering the longest log
+    time, then the one with more samples. ``series`` maps a source name to (span_ns, n_samples)."""
+    if not series:
+        return None
+    return max(series, key=lambda k: (series[k][0], series[k][1]))
+
+
+@dataclass
+class StreamCounters:
+    accepted: int = 0
+    rejected_nan: int = 0
+    rejected_range: int = 0
+    rejected_order: int = 0
+    rejected_duplicate: int = 0
+    restarts: int = 0  # the time went back by more than restart_jump_s: a new log (series restarted)
+
+    @property
+    def rejected(self) -> int:
+        return self.rejected_nan + self.rejected_range + self.rejected_order + self.rejected_duplicate
+
+    def as_dict(self) -> dict:
+        return {"accepted": self.accepted, "rejected_nan": self.rejected_nan, "rejected_range": self.rejected_range,
+                "rejected_order": self.rejected_order, "rejected_duplicate": self.rejected_duplicate,
+                "restarts": self.restarts}
+
+
+@dataclass
+class Estimate:
+    t_ns: int  # log time of the estimate
+    voltage: float  # V, low-passed
+    uncertainty: float  # V, 1 sigma
+
+
+@dataclass
+class VoltageStream:
+    """State of one measured-voltage stream. Times in ns (log time), voltages in V."""
+
+    u_min_v: float = 0.0
+    u_max_v: float = 100.0
+    tau_s: float = 0.05  # low-pass time constant
+    estimate_period_s: float = 0.01  # one estimate per this much log time
+    noise_window: int = 2000  # raw samples kept for the noise estimate
+    gain_rel: float = 0.002  # logger gain error (relative, 1 sigma)
+    offset_v: float = 0.01  # logger offset error (V, 1 sigma)
+    max_estimates: int = 200_000  # kept for the series (ring buffer)
+    restart_jump_s: float = 1.0  # samples this far behind the series ...
+    restart_after: int = 50  # ... this many in a row: a new log (those samples are counted as out of order)
+    counters: StreamCounters = field(default_factory=StreamCounters)
+
+    def __post_init__(self) -> None:
+        for name in ("tau_s", "estimate_period_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise VoltageSeriesError(f"{name} = {v!r} must be > 0 s")
+        if not (self.u_min_v < self.u_max_v):
+            raise VoltageSeriesError(f"u_min_v = {self.u_min_v!r} must be < u_max_v = {self.u_max_v!r}")
+        self._last_ns: int | None = None
+        self._y: float | None = None
+        self._next_est_ns: int | None = None
+        self._raw: deque = deque(maxlen=self.noise_window)
+        self._sigma_noise = math.nan
+        self._since_sigma = 0
+        self._dt_raw = 0.0
+        self._started_ns = None
+        self._order_run = 0
+        self.estimates: deque = deque(maxlen=self.max_estimates)
+
+    def reset(self) -> None:
+        """Forget the series (a new log); counters are kept."""
+        self._last_ns = None
+        self._started_ns = None
+        self._order_run = 0
+        self._y = None
+        self._next_est_ns = None
+        self._raw.clear()
+        self.estimates.clear()
+
+    def add(self, t_ns: np.ndarray, u: np.ndarray) -> list[Estimate]:
+        """Feed samples (log times in ns, voltages in V); returns the estimates they complete."""
+        t_ns = np.asarray(t_ns, dtype=np.int64).ravel()
+        u = np.asarray(u, dtype=np.float64).ravel()
+        if t_ns.shape != u.shape:
+            raise VoltageSeriesError(f"times and voltages differ in length: {t_ns.size} vs {u.size}")
+        if t_ns.size == 0:
+            return []
+        c = self.counters
+        bad_nan = ~np.isfinite(u)
+        bad_rng = ~bad_nan & ((u < self.u_min_v) | (u > self.u_max_v))
+        ok = ~(bad_nan | bad_rng)
+        c.rejected_nan += int(bad_nan.sum())
+        c.rejected_range += int(bad_rng.sum())
+        # time order against the last accepted sample and within the message (running maximum)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return []
+        if self._order_run >= self.restart_after:
+            # a whole run of samples far behind the series: the log started again (a second replay,
+            # a restarted bridge), not a few stray samples; they start a new series
+            self.reset()
+            c.restarts += 1
+        tt = t_ns[idx]
+        prev = np.empty_like(tt)
+        prev[0] = self._last_ns if self._last_ns is not None else np.iinfo(np.int64).min
+        if tt.size > 1:
+            prev[1:] = np.maximum.accumulate(tt)[:-1]
+            if self._last_ns is not None:
+                prev[1:] = np.maximum(prev[1:], self._last_ns)
+        dup = tt == prev
+        older = tt < prev
+        c.rejected_duplicate += int(dup.sum())
+        c.rejected_order += int(older.sum())
+        if self._last_ns is not None:
+            far = tt < self._last_ns - int(self.restart_jump_s * 1e9)
+            self._order_run = self._order_run + int(far.sum()) if far.all() else 0
+        keep = ~(dup | older)
+        tt = tt[keep]
+        uu = u[idx][keep]
+        if tt.size == 0:
+            return []
+        c.accepted += int(tt.size)
+        self._raw.extend(uu.tolist())
+        self._since_sigma += tt.size
+        # low-pass: y_k = y_{k-1} + a_k (x_k - y_{k-1}), a_k = 1 - exp(-dt_k / tau)
+        if self._y is None:
+            self._y = float(uu[0])
+            self._last_ns = int(tt[0]) - 1  # the first sample starts the filter
+            self._next_est_ns = int(tt[0])
+            self._started_ns = int(tt[0])
+        dts = np.diff(np.concatenate(([self._last_ns], tt))) * 1e-9
+        spacing = dts[1:] if self._started_ns == tt[0] else dts  # the first sample has no spacing
+        if spacing.size:
+            self._dt_raw = float(np.median(spacing))
+        a = 1.0 - np.exp(-dts / self.tau_s)
+        if np.allclose(a, a[0], rtol=1e-9, atol=0):
+            y, _ = lfilter([a[0]], [1.0, -(1.0 - a[0])], uu, zi=[(1.0 - a[0]) * self._y])
+        else:
+            y = np.empty_like(uu)
+            prev_y = self._y
+            for k in range(uu.size):
+                prev_y = prev_y + a[k] * (uu[k] - prev_y)
+                y[k] = prev_y
+        self._y = float(y[-1])
+        self._last_ns = int(tt[-1])
+        if self._since_sigma >= 200 or not math.isfinite(self._sigma_noise):
+            if len(self._raw) >= 8:
+                self._sigma_noise = estimate_noise_sigma(np.fromiter(self._raw, dtype=np.float64))
+            self._since_sigma = 0
+        # decimate: one estimate at each period boundary reached
+        out: list[Estimate] = []
+        period = int(round(self.estimate_period_s * 1e9))
+        if self._next_est_ns < int(tt[0]) - period:  # a gap: no estimates for the boundaries inside it
+            self._next_est_ns += (int(tt[0]) - self._next_est_ns) // period * period
+        while self._next_est_ns is not None and self._next_est_ns <= tt[-1]:
+            j = int(np.searchsorted(tt, self._next_est_ns, side="right")) - 1
+            if j < 0:  # boundary before this message's first sample: use the first
+                j = 0
+            e = Estimate(int(tt[j]) if tt[j] >= self._next_est_ns else self._next_est_ns, float(y[j]),
+                         self.uncertainty(float(y[j])))
+            if not self.estimates or e.t_ns > self.estimates[-1].t_ns:
+                self.estimates.append(e)
+                out.append(e)
+            self._next_est_ns += period
+        return out
+
+    def uncertainty(self, voltage: float) -> float:
+        """1-sigma of a filtered value: noise through the low-pass plus logger calibration."""
+        calib = math.hypot(self.gain_rel * voltage, self.offset_v)
+        if not math.isfinite(self._sigma_noise) or self._last_ns is None or len(self._raw) < 8:
+            return calib
+        # equivalent number of averaged samples of an exponential filter: (2 - a) / a
+        dt = self._dt_raw
+        a = 1.0 - math.exp(-dt / self.tau_s) if dt > 0 else 1.0
+        noise = self._sigma_noise * math.sqrt(a / (2.0 - a))
+        return math.hypot(noise, calib)
+
+    def sample_period_s(self) -> float:
+        """Typical spacing of the raw samples (s; median over the last message)."""
+        return self._dt_raw
+
+    @property
+    def noise_sigma_v(self) -> float:
+        return self._sigma_noise
+
+    def supply(self, align: str = "launch") -> MeasuredVoltage | None:
+        """The estimates so far as U_term(t) (t = 0 at the launch, see :func:`measured_supply`), or
+        None (fewer than 2)."""
+        if len(self.estimates) < 2:
+            return None
+        t0 = self.estimates[0].t_ns
+        t = np.array([(e.t_ns - t0) * 1e-9 for e in self.estimates])
+        u = np.array([e.voltage for e in self.estimates])
+        return measured_supply(t, u, self.estimates[-1].uncertainty, align)
+
+    def mean_voltage(self) -> float:
+        if not self.estimates:
+            return math.nan
+        return float(np.mean([e.voltage for e in self.estimates]))

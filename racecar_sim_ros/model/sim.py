@@ -1,0 +1,300 @@
+"""Simulation API: events, supply modes, one run with every output, and batches of runs.
+
+>>> from racecar_sim_ros.model import load_car, simulate, Event
+>>> r = simulate(load_car().params, Event.speed_kmh(40))
+>>> r.reached, round(r.event_time, 3)          # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from racecar_sim_ros.model import kernel as K
+from racecar_sim_ros.model.params import CarParams, ParameterError, NPARAM
+from racecar_sim_ros.model.errors import RacecarError
+
+PARALLEL_MIN_ROWS = 4  # batches smaller than this run on one thread
+DEFAULT_DT = 2e-3  # s, RK4 step (capped for the electrical mode, refined through the launch); see test_model.py
+
+
+class SimulationError(RacecarError):
+    """A simulation request is invalid (names the field, the value and what is allowed)."""
+
+
+@dataclass(frozen=True)
+class Event:
+    """A competition task: reach a speed (m/s), cover a distance (m) or run for a duration (s)."""
+
+    kind: str  # "speed" | "distance" | "duration"
+    target: float  # m/s, m or s
+    t_max: float = 120.0  # s; give up after this
+
+    KINDS = {"speed": K.EV_SPEED, "distance": K.EV_DISTANCE, "duration": K.EV_DURATION}
+    UNITS = {"speed": "m/s", "distance": "m", "duration": "s"}
+
+    def __post_init__(self) -> None:
+        if self.kind not in self.KINDS:
+            raise SimulationError(f"event kind {self.kind!r} unknown; allowed: {', '.join(self.KINDS)}")
+        if not (isinstance(self.target, (int, float)) and math.isfinite(self.target) and self.target > 0):
+            raise SimulationError(f"event target {self.target!r} must be a finite number > 0 ({self.UNITS[self.kind]})")
+        if not (math.isfinite(self.t_max) and 0 < self.t_max <= 3600):
+            raise SimulationError(f"event t_max {self.t_max!r} must be in (0, 3600] s")
+        if self.kind == "duration":  # a duration run lasts its target, whatever t_max says
+            if self.target > 3600:
+                raise SimulationError(f"event target {self.target!r} s: a duration must be <= 3600 s")
+            object.__setattr__(self, "t_max", float(self.target))
+
+    @classmethod
+    def speed_kmh(cls, kmh: float, t_max: float = 120.0) -> "Event":
+        return cls("speed", kmh / 3.6, t_max)
+
+    @classmethod
+    def distance(cls, metres: float, t_max: float = 120.0) -> "Event":
+        return cls("distance", metres, t_max)
+
+    @classmethod
+    def duration(cls, seconds: float) -> "Event":
+        return cls("duration", seconds, max(seconds, 1e-9))
+
+    def describe(self) -> str:
+        if self.kind == "speed":
+            return f"0 -> {self.target * 3.6:g} km/h"
+        if self.kind == "distance":
+            return f"{self.target:g} m"
+        return f"{self.target:g} s"
+
+
+@dataclass(frozen=True)
+class MeasuredVoltage:
+    """Measured terminal voltage U(t) (s, V), replacing the Thevenin battery model."""
+
+    t: np.ndarray
+    u: np.ndarray
+    uncertainty: float = 0.0  # V, 1-sigma of the measurement (noise + calibration)
+
+    def __post_init__(self) -> None:
+        t = np.ascontiguousarray(self.t, dtype=np.float64)
+        u = np.ascontiguousarray(self.u, dtype=np.float64)
+        if t.ndim != 1 or u.shape != t.shape or t.size == 0:
+            raise SimulationError(f"measured voltage: t and u must be equal-length 1-D arrays, got {t.shape} and {u.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
+            raise SimulationError("measured voltage: NaN or infinite samples; clean the series first (core.voltage)")
+        if t.size > 1 and np.any(np.diff(t) <= 0):
+            i = int(np.argmax(np.diff(t) <= 0))
+            raise SimulationError(f"measured voltage: time not strictly increasing at index {i + 1} (t={t[i + 1]!r} s)")
+        if np.any(u < 0):
+            raise SimulationError(f"measured voltage: negative voltage {u.min()!r} V")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "u", u)
+
+    def scaled(self, factor: float) -> "MeasuredVoltage":
+        return MeasuredVoltage(self.t, self.u * factor, self.uncertainty * factor)
+
+    def shifted(self, dv: float) -> "MeasuredVoltage":
+        return MeasuredVoltage(self.t, self.u + dv, self.uncertainty)
+
+
+_EMPTY = np.zeros(0)
+
+
+def _supply_arrays(supply: MeasuredVoltage | None) -> tuple[np.ndarray, np.ndarray]:
+    if supply is None:
+        return _EMPTY, _EMPTY
+    if not isinstance(supply, MeasuredVoltage):
+        raise SimulationError(f"supply must be None (Thevenin battery) or MeasuredVoltage, got {type(supply).__name__}")
+    return supply.t, supply.u
+
+
+def _check_dt(dt: float) -> float:
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
+        raise SimulationError(f"dt = {dt!r} s outside the allowed range [1e-6, 1e-2] s")
+    return float(dt)
+
+
+REASONS = {
+    K.R_REACHED: "reached",
+    K.R_TMAX: "target not reached within t_max",
+    K.R_CANNOT: "target cannot be reached: the car settles below it",
+    K.R_STUCK: "the car does not move: drive torque below the static resistance",
+}
+
+
+@dataclass
+class SimResult:
+    """One run: whether and when the event was reached, and every output over time (SI)."""
+
+    event: Event
+    reached: bool
+    event_time: float  # s (interpolated inside the step); nan when not reached
+    code: int
+    reason: str
+    signals: dict[str, np.ndarray]  # OUTPUT_NAMES -> array over the recorded times
+    final_state: dict[str, float]  # STATE_NAMES -> value at the end of the run (incl. loss integrals)
+    n_switches: int
+    dt: float
+
+    units = dict(zip(K.OUTPUT_NAMES, K.OUTPUT_UNITS))
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.signals["t"]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def at(self, name: str, t: float | np.ndarray) -> float | np.ndarray:
+        """Signal ``name`` linearly interpolated at time(s) t."""
+        return np.interp(t, self.signals["t"], self.signals[name])
+
+    def to_csv(self, path) -> None:
+        """Every signal as one CSV column (header: name [unit])."""
+        names = list(K.OUTPUT_NAMES)
+        header = ",".join(f"{n} [{self.units[n]}]" for n in names)
+        np.savetxt(path, np.column_stack([self.signals[n] for n in names]), delimiter=",", header=header,
+                   comments="", fmt="%.9g")
+
+    def summary(self) -> str:
+        fs = self.final_state
+        s = (f"{self.event.describe()}: " + (f"{self.event_time:.4f} s" if self.reached else self.reason)
+             + f"; final v {fs['v'] * 3.6:.2f} km/h, s {fs['s']:.2f} m, E {fs['E_cons'] / 1e3:.2f} kJ,"
+             f" peak I {float(np.max(self.signals['I'])):.1f} A")
+        return s
+
+
+def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = None,
+             dt: float = DEFAULT_DT, record_dt: float | None = 0.01) -> SimResult:
+    """Simulate one run of ``event``.
+
+    Outputs on a uniform grid t = 0, record_dt, 2 record_dt, ... plus the last row at the end of
+    the run (the event time), interpolated inside the steps; ``record_dt=None`` gives every
+    integration step instead.
+    """
+    if not isinstance(params, CarParams):
+        raise SimulationError(f"params must be a CarParams, got {type(params).__name__}")
+    dt = _check_dt(dt)
+    if record_dt is not None and not (math.isfinite(record_dt) and record_dt > 0):
+        raise SimulationError(f"record_dt = {record_dt!r} s must be > 0 (or None for every step)")
+    u_t, u_v = _supply_arrays(supply)
+    if record_dt is None:
+        cap = int(event.t_max / dt) * 2 + 20000
+    else:
+        cap = int(event.t_max / record_dt) + 3
+    if cap > 5_000_000:
+        raise SimulationError(f"recording {cap} rows (t_max {event.t_max:g} s every {record_dt or dt:g} s) is more "
+                              "than 5e6: give a larger record_dt or a shorter t_max")
+    rec = np.zeros((cap, K.NREC))
+    p = params.as_array()
+    samples = np.zeros((0, 4))
+    code, te, n_rec, yf, nsw = K.integrate(p, Event.KINDS[event.kind], float(event.target), float(event.t_max),
+                                           dt, u_t, u_v, _EMPTY, samples, float(record_dt or 0.0), rec, cap)
+    if n_rec >= cap and record_dt is None:
+        raise SimulationError(f"more than {cap} integration steps to record; give record_dt")
+    out = K.outputs_from_records(p, rec, n_rec, u_t, u_v)
+    signals = {name: out[:, j].copy() for j, name in enumerate(K.OUTPUT_NAMES)}
+    final = {name: float(yf[j]) for j, name in enumerate(K.STATE_NAMES)}
+    return SimResult(event, code == K.R_REACHED, float(te), int(code), REASONS[int(code)], signals, final,
+                     int(nsw), dt)
+
+
+@dataclass
+class BatchResult:
+    """Many runs of one event: per run the code, event time, final state and sampled signals."""
+
+    event: Event
+    codes: np.ndarray  # (n,) int, K.R_*
+    event_time: np.ndarray  # (n,) s, nan where not reached
+    final: np.ndarray  # (n, NS) final states (order kernel.STATE_NAMES)
+    sample_t: np.ndarray  # (m,) s
+    samples: np.ndarray  # (n, m, 4): v (m/s), s (m), I (A), E_cons (J) at sample_t
+    switches: np.ndarray  # (n,) number of grip/slide switches
+
+    SAMPLE_NAMES = ("v", "s", "I", "E_cons")
+
+    @property
+    def reached(self) -> np.ndarray:
+        return self.codes == K.R_REACHED
+
+    def sample(self, name: str) -> np.ndarray:
+        return self.samples[:, :, self.SAMPLE_NAMES.index(name)]
+
+    def final_value(self, name: str) -> np.ndarray:
+        return self.final[:, K.STATE_NAMES.index(name)]
+
+
+def as_param_matrix(params: CarParams | Sequence[CarParams] | np.ndarray) -> np.ndarray:
+    """Rows of packed parameter vectors from CarParams object(s) or an (n, NPARAM) array."""
+    if isinstance(params, CarParams):
+        return params.as_array()[None, :]
+    if isinstance(params, np.ndarray):
+        P = np.ascontiguousarray(params, dtype=np.float64)
+        if P.ndim != 2 or P.shape[1] != NPARAM:
+            raise SimulationError(f"parameter matrix must have shape (n, {NPARAM}), got {P.shape}")
+        from racecar_sim_ros.model.params import IDX
+        finite = np.isfinite(P)
+        finite[:, IDX["I_max"]] = ~np.isnan(P[:, IDX["I_max"]])  # I_max = inf means no limit
+        if not np.all(finite):
+            raise SimulationError("parameter matrix has NaN (or infinite) entries")
+        return P
+    rows = list(params)
+    if not rows or not all(isinstance(r, CarParams) for r in rows):
+        raise SimulationError("params must be CarParams, a non-empty sequence of CarParams or an array")
+    return np.stack([r.as_array() for r in rows])
+
+
+def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: Event,
+                   supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
+                   sample_t: Iterable[float] | None = None) -> BatchResult:
+    """Simulate many parameter sets in one call (numba, parallel over the machine's cores).
+
+    Matrix rows are not re-validated element by element (build them from validated CarParams,
+    e.g. with :func:`gear_ratio_matrix` or ``CarParams.as_array``).
+    """
+    P = as_param_matrix(params)
+    dt = _check_dt(dt)
+    u_t, u_v = _supply_arrays(supply)
+    st = np.ascontiguousarray(np.zeros(0) if sample_t is None else np.asarray(list(sample_t) if not isinstance(sample_t, np.ndarray) else sample_t, dtype=np.float64))
+    if st.size and np.any(np.diff(st) < 0):
+        raise SimulationError("sample_t must be sorted")
+    # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
+    run = K.integrate_batch if P.shape[0] >= PARALLEL_MIN_ROWS else K.integrate_batch_serial
+    codes, times, finals, samples, sw = run(P, Event.KINDS[event.kind], float(event.target),
+                                            float(event.t_max), dt, u_t, u_v, st)
+    return BatchResult(event, codes, times, finals, st, samples, sw)
+
+
+def gear_ratio_matrix(params: CarParams, ratios: Iterable[float]) -> np.ndarray:
+    """Packed parameter rows of ``params`` with i12 set to each ratio (validated > 0)."""
+    r = np.asarray(list(ratios) if not isinstance(ratios, np.ndarray) else ratios, dtype=np.float64)
+    if r.ndim != 1 or r.size == 0 or not np.all(np.isfinite(r)) or np.any(r <= 0):
+        raise ParameterError(f"i12: gear ratios must be finite and > 0, got {r!r}")
+    P = np.repeat(params.as_array()[None, :], r.size, axis=0)
+    P[:, K.P_I12] = r
+    return P
+
+
+def event_times(params: CarParams, event: Event, ratios: Iterable[float],
+                supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT) -> np.ndarray:
+    """Event time (s; inf where not reached) for each gear ratio: the optimiser's objective."""
+    b = simulate_batch(gear_ratio_matrix(params, ratios), event, supply, dt)
+    t = b.event_time.copy()
+    t[~b.reached] = np.inf
+    return t
+
+
+def energy_balance(result: SimResult, params: CarParams) -> dict[str, float]:
+    """Supply energy against kinetic + rotational + magnetic energy + every loss (J) at the end of a run."""
+    f = result.final_state
+    p = params
+    v, wf, wb, I = f["v"], f["omega_f"], f["omega_b"], f["I"]
+    wm = p.i12 * wb
+    kinetic = 0.5 * (p.m0 + p.m_f + p.m_b) * v * v
+    rotational = 0.5 * p.J_f * wf * wf + 0.5 * p.J_b * wb * wb + 0.5 * p.J_r * wm * wm
+    magnetic = 0.5 * (p.L_s + p.L_r) * I * I
+    losses = {k: f[k] for k in ("E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip")}
+    stored = kinetic + rotational + magnetic
+    total = stored + sum(losses.values())
+    return {"supply": f["E_cons"], "kinetic": kinetic, "rotational": rotational, "magnetic": magnetic,
+            **losses, "sum": total, "relative_error": (total - f["E_cons"]) / f["E_cons"]}
