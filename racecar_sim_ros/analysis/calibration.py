@@ -7,16 +7,20 @@ parameters by weighted least squares and reports every residual. Table 1 values 
 """
 from __future__ import annotations
 
+import csv
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 from scipy import optimize as sopt
 
+from racecar_sim_ros.analysis.optimize.search import minimize_1d
 from racecar_sim_ros.model.params import CarParams, ParameterError
-from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, SimulationError, event_times, simulate_batch
+from racecar_sim_ros.model.published import published_figures
+from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, event_times, simulate_batch
 
 FITTABLE = ("R_batt", "I_max")
 DEFAULT_BOUNDS = {"R_batt": (0.0, 0.15), "I_max": (100.0, 600.0)}  # ohm, A
@@ -73,8 +77,6 @@ def targets_from_dict(data, source: str = "<targets>", base_dir=None) -> list[Ta
     """Targets from YAML-like data: ``{targets: [{kind, speed_kmh|distance_m|duration_s, value, i12,
     scale, label, csv}]}``. A ``speed_trace`` names a CSV file with columns ``t_s,v_mps`` (or
     ``t_s,v_kmh``)."""
-    from pathlib import Path
-
     if not isinstance(data, dict) or not isinstance(data.get("targets"), list) or not data["targets"]:
         raise ParameterError(f"{source}: expected a mapping with a non-empty list 'targets'")
     out = []
@@ -112,10 +114,9 @@ def targets_from_dict(data, source: str = "<targets>", base_dir=None) -> list[Ta
 
 
 def _read_trace(path, where):
-    import csv
-
     try:
-        rows = list(csv.DictReader(open(path, newline="")))
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
     except OSError as e:
         raise ParameterError(f"{where}: cannot read {path}: {e.strerror}") from None
     if not rows:
@@ -134,24 +135,23 @@ def _read_trace(path, where):
 
 
 def published_targets() -> list[Target]:
-    """The published figures of the 2025 paper (shared/reference/published_results.csv)."""
+    """The published figures of the 2025 paper (model.published: config/reference/published_results.csv)."""
+    pub = published_figures()
     e40, e100 = Event.speed_kmh(40), Event.distance(100)
     return [
-        Target("optimum_ratio", e40, 4.03, label="i12 optimum 0->40 km/h", scale=0.05),
-        Target("optimum_time", e40, 4.64, label="t at optimum 0->40 km/h (s)", scale=0.05),
-        Target("optimum_ratio", e100, 3.871, label="i12 optimum 100 m", scale=0.05),
-        Target("time_loss", e100, 0.3, i12=3.0, label="100 m loss at i12=3.0 (s)", scale=0.1),
-        Target("time_loss", e100, 0.3, i12=5.0, label="100 m loss at i12=5.0 (s)", scale=0.1),
+        Target("optimum_ratio", e40, pub.i12_40kmh, label="i12 optimum 0->40 km/h", scale=0.05),
+        Target("optimum_time", e40, pub.t_40kmh, label="t at optimum 0->40 km/h (s)", scale=0.05),
+        Target("optimum_ratio", e100, pub.i12_100m, label="i12 optimum 100 m", scale=0.05),
+        Target("time_loss", e100, pub.dt_100m_3_and_5, i12=3.0, label="100 m loss at i12=3.0 (s)", scale=0.1),
+        Target("time_loss", e100, pub.dt_100m_3_and_5, i12=5.0, label="100 m loss at i12=5.0 (s)", scale=0.1),
     ]
 
 
 def scan_optimum(params: CarParams, event: Event, lower: float, upper: float, supply: MeasuredVoltage | None = None,
                  dt: float = DEFAULT_DT, tol: float = 1e-3) -> tuple[float, float]:
     """(ratio, time) minimising the event time on [lower, upper]: the optimiser's exact batched
-    search (:func:`optimize.minimize_1d`), to ``tol`` in i12 (coarser than the optimiser's default:
-    the fit evaluates it hundreds of times)."""
-    from racecar_sim_ros.analysis.optimize import minimize_1d
-
+    search (:func:`optimize.search.minimize_1d`), to ``tol`` in i12 (coarser than the optimiser's
+    default: the fit evaluates it hundreds of times)."""
     r = minimize_1d(lambda x: event_times(params, event, x, supply, dt), lower, upper, tol=tol)
     return (float(r.x), float(r.f)) if math.isfinite(r.f) else (math.nan, math.inf)
 

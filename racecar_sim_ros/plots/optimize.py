@@ -20,7 +20,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize import (MultiParamResult, Objective, OptimizationResult, SprocketResult, make_task)
+from racecar_sim_ros.analysis.optimize import MultiParamResult, Objective, OptimizationResult, SprocketResult, make_task
 from racecar_sim_ros.model.params import Car, CarParams
 from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, simulate
 
@@ -32,6 +32,15 @@ def _figure(w: float = 8.0, h: float = 5.0):
     fig = Figure(figsize=(w, h), dpi=110)
     FigureCanvasAgg(fig)
     return fig
+
+
+def _save(fig, path: str | Path) -> Path:
+    """Lay out and write the figure as PNG (folders created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
 
 
 def _p(params: CarParams | Car) -> CarParams:
@@ -96,11 +105,7 @@ def plot_objective(result: OptimizationResult, params: CarParams | Car, path: st
     ax.set_title(f"Graphical method: {tk.describe()} over {result.parameter} in [{lo:g}, {hi:g}]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _save(fig, path)
 
 
 def distance_time_curves(params: CarParams | Car, ratios: Iterable[float], distance: float = 100.0,
@@ -145,11 +150,7 @@ def plot_distance_time(params: CarParams | Car, optimum: float, path: str | Path
     ax.set_title(f"{distance:g} m: distance-time curves (Figure 5 of the 2025 paper)")
     az.set_title("near the finish")
     ax.legend(fontsize=8, loc="upper left")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _save(fig, path)
 
 
 def plot_history(result: OptimizationResult, path: str | Path) -> Path:
@@ -175,11 +176,7 @@ def plot_history(result: OptimizationResult, path: str | Path) -> Path:
     a2.legend(fontsize=8, ncol=2)
     a2.grid(True, alpha=0.3)
     a1.set_title(f"{result.method}: {result.evaluations} evaluations, {result.wall_time:.2f} s")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _save(fig, path)
 
 
 def save_outputs(result: OptimizationResult, params: CarParams | Car, folder: str | Path, *,

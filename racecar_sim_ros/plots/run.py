@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
@@ -53,20 +52,3 @@ def plot_run(result: SimResult, path: str | Path, title: str = "", measured: dic
     plt.close(fig)
     return path
 
-
-def plot_speed_traces(results: Sequence[tuple[str, SimResult]], path: str | Path, title: str = "") -> Path:
-    """Speed over time of several runs on one axis (e.g. measured vs simulated, or two cars)."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for label, r in results:
-        ax.plot(r.t, r["v"] * 3.6, label=label)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("speed [km/h]")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

@@ -1,0 +1,120 @@
+"""The one-parameter entry :func:`optimize_gear_ratio` (exact | annealing | sprocket) and its result."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal
+from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
+from racecar_sim_ros.analysis.optimize.checks import _as_params, _at_bound, _check_bounds, _check_names, _check_tol
+from racecar_sim_ros.analysis.optimize.objective import Objective, _in_bounds_best
+from racecar_sim_ros.analysis.optimize.results import OptimizationResult, ProgressCallback, _Cancelled
+from racecar_sim_ros.analysis.optimize.search import minimize_1d
+from racecar_sim_ros.analysis.optimize.sprockets import optimize_sprockets
+from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL,
+                                                    METHODS, OptimizationError, Task, make_task)
+from racecar_sim_ros.model.params import Car, CarParams
+from racecar_sim_ros.model.sim import DEFAULT_DT, MeasuredVoltage
+
+
+def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_speed", target: float | None = None,
+                        bounds: tuple[float, float] = DEFAULT_BOUNDS, method: str = "exact", *,
+                        tol: float = DEFAULT_TOL, supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
+                        progress: ProgressCallback | None = None, parameter: str = "i12",
+                        n_grid: int = DEFAULT_GRID, candidates: int = DEFAULT_CANDIDATES,
+                        annealing: AnnealingOptions | None = None,
+                        z1_range: tuple[int, int] | None = None, z2_range: tuple[int, int] | None = None,
+                        chain: ChainConstraint | None = None) -> OptimizationResult:
+    """Optimise the gear ratio (or any one ``parameter``) of a car for a task.
+
+    ``target`` is SI (m/s, m or s; default 40 km/h, 100 m, 100 m, 5 s). ``bounds`` (lower, upper)
+    of the parameter. ``method``: ``exact`` | ``annealing`` | ``sprocket`` (then ``z1_range``,
+    ``z2_range`` and optionally ``chain``, see :func:`optimize_sprockets`).
+    Raises :class:`OptimizationError` for an invalid request; an unreachable target gives
+    ``success=False``.
+    """
+    if method not in METHODS:
+        raise OptimizationError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
+    tk = make_task(task, target)
+    p = _as_params(params)
+    if method == "sprocket":
+        if parameter != "i12":
+            raise OptimizationError(f"parameter {parameter!r}: the sprocket method optimises i12 only")
+        if z1_range is None or z2_range is None:
+            raise OptimizationError("sprocket method: z1_range and z2_range (tooth count ranges) are required")
+        return optimize_sprockets(p, tk, z1_range=z1_range, z2_range=z2_range, bounds=bounds, chain=chain, tol=tol,
+                                  supply=supply, dt=dt, progress=progress, n_grid=n_grid, candidates=candidates)
+    names = _check_names((parameter,))
+    lo, hi = _check_bounds(parameter, bounds)
+    tol = _check_tol(tol, lo, hi)
+    obj = Objective(p, tk, names, supply, dt, progress, method)
+    present = float(obj.present()[0])
+    info: dict[str, Any] = {}
+    cancelled = False
+    try:
+        if method == "exact":
+            s = minimize_1d(obj, lo, hi, tol=tol, n_grid=n_grid, candidates=candidates, extra=[present])
+            info = {"rounds": s.rounds, "converged": s.converged, "bracket": list(s.bracket),
+                    "candidates": [[c[0], float(tk.natural(c[1]))] for c in s.candidates], "n_grid": n_grid}
+        else:
+            opts = (annealing or AnnealingOptions()).checked(1)
+            if annealing is None and opts.x0 is not None and not lo <= float(opts.x0) <= hi:
+                opts = dataclasses.replace(opts, x0=0.5 * (lo + hi))  # the default start 3.5 is outside
+            x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
+            if x0 is not None and not lo <= x0[0] <= hi:
+                raise OptimizationError(f"annealing x0 = {x0[0]!r} outside the bounds [{lo:g}, {hi:g}]")
+            obj([present])  # the response reports the objective at the present value
+            _anneal(obj, [(lo, hi)], opts, x0)
+            info = {"stop_reason": getattr(obj, "stop_reason", ""), "seed": opts.seed,
+                    "x0": None if x0 is None else float(x0[0]), "local_search": opts.local_search}
+    except _Cancelled:
+        cancelled = True
+    return _finish_1d(obj, tk, method, parameter, lo, hi, tol, present, info, cancelled)
+
+
+def _finish_1d(obj: Objective, tk: Task, method: str, parameter: str, lo: float, hi: float, tol: float,
+               present: float, info: dict[str, Any], cancelled: bool) -> OptimizationResult:
+    """The result from the points evaluated within [lo, hi] (success, or the reason it failed)."""
+    x, f = _in_bounds_best(obj, lo, hi)
+    fp = obj._cache.get((present,), math.nan)
+    nat = tk.natural
+    obj_at = float(nat(f)) if math.isfinite(f) else math.nan
+    present_f = float(nat(fp)) if math.isfinite(fp) else math.nan
+    gain = (fp - f) if (math.isfinite(fp) and math.isfinite(f)) else math.nan
+    wall = time.perf_counter() - obj.t0
+    if cancelled:
+        success = False
+        msg = f"cancelled by the progress callback after {obj.evaluations} evaluations"
+        if math.isfinite(f):
+            msg += f" (best so far {parameter} = {x:.5f}: {obj_at:.4f} {tk.unit})"
+    elif not math.isfinite(f):
+        success = False
+        msg = obj.failure_reason(lo, hi)
+    else:
+        success = True
+        msg = ""
+    ab = _at_bound(x, lo, hi, tol) if math.isfinite(x) else ""
+    if success:
+        unr = sum(1 for k, v in obj._cache.items() if not math.isfinite(v))
+        notes = []
+        if ab:
+            notes.append(f"optimum at the {ab} bound: widen the bounds to see whether a better value lies beyond")
+        if unr:
+            notes.append(f"target not reached at {unr} of {obj.evaluations} evaluated points")
+        if method == "exact" and not info.get("converged", True):
+            notes.append("refinement stopped at the round limit before reaching the tolerance")
+        info["notes"] = notes
+    r = OptimizationResult(success=success, message=msg, task=tk.kind, target=tk.target, method=method, optimum=x,
+                           objective=obj_at, objective_unit=tk.unit, evaluations=obj.evaluations,
+                           simulations=obj.simulations, wall_time=wall, history=obj.history(), parameter=parameter,
+                           bounds=(lo, hi), tol=tol, present=present, objective_at_present=present_f,
+                           gain=float(gain) if math.isfinite(gain) else math.nan, at_bound=ab, sense=tk.sense,
+                           details=info)
+    if success:
+        r.message = r.summary() + ("; " + "; ".join(info["notes"]) if info.get("notes") else "")
+    obj.done()
+    return r
