@@ -1,13 +1,12 @@
-"""Measured voltage series -> MeasuredVoltage: validation, counted repair, uncertainty (core.voltage)."""
+"""Measured voltage series -> MeasuredVoltage: validation, counted repair, uncertainty (measured)."""
 import math
 
 import numpy as np
 import pytest
 
 from racecar_sim_ros.model.sim import MeasuredVoltage
-from racecar_sim_ros.measured.series import (VoltageSeriesError, estimate_noise_sigma, estimate_uncertainty,
-                                          load_voltage_csv, time_weighted_mean, to_measured_voltage,
-                                          validate_series)
+from racecar_sim_ros.measured import (VoltageSeries, VoltageSeriesError, estimate_noise_sigma, estimate_uncertainty,
+                                      load_voltage_csv, time_weighted_mean, validate_series)
 
 
 def series(n=2001, rate=1000.0, sigma=0.05, seed=1, t0=12.5):
@@ -137,10 +136,10 @@ def test_time_weighted_mean_of_linear_ramp():
 
 def test_to_measured_voltage_rebases_time_and_carries_uncertainty(tmp_path):
     t, u = series()
-    ms = to_measured_voltage(t, u)
+    ms = VoltageSeries.from_samples(t, u, lowpass=False, align="start")
     assert ms.t_offset_s == pytest.approx(12.5)
     assert ms.supply.t[0] == 0.0 and ms.supply.uncertainty == pytest.approx(ms.uncertainty.total_v)
-    ms2 = to_measured_voltage(t, u, uncertainty_v=0.3)
+    ms2 = VoltageSeries.from_samples(t, u, lowpass=False, align="start", uncertainty_v=0.3)
     assert ms2.supply.uncertainty == 0.3
     p = tmp_path / "u.csv"
     lines = ["t_s,u_V"] + [f"{a},{b}" for a, b in zip(t[:50], u[:50])] + ["1000.0,"]
@@ -148,4 +147,4 @@ def test_to_measured_voltage_rebases_time_and_carries_uncertainty(tmp_path):
     tt, uu = load_voltage_csv(p)
     assert tt.size == 51 and math.isnan(uu[-1])
     with pytest.raises(VoltageSeriesError, match="NaN"):
-        to_measured_voltage(tt, uu)
+        VoltageSeries.from_samples(tt, uu, lowpass=False, align="start")

@@ -4,12 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from racecar_sim_ros.measured.series import VoltageSeriesError
-from racecar_sim_ros.measured.stream import VoltageStream
+from racecar_sim_ros.measured import VoltageFilter, VoltageSeriesError
 
 
 def test_counts_every_rejected_sample_and_keeps_the_rest():
-    s = VoltageStream(u_min_v=10.0, u_max_v=60.0)
+    s = VoltageFilter(u_min_v=10.0, u_max_v=60.0)
     t = np.arange(10) * 1_000_000  # 1 kHz, ns
     u = np.full(10, 48.0)
     u[2] = np.nan
@@ -23,7 +22,7 @@ def test_counts_every_rejected_sample_and_keeps_the_rest():
 
 
 def test_low_pass_tracks_a_step_with_its_time_constant_and_estimates_are_periodic():
-    s = VoltageStream(tau_s=0.05, estimate_period_s=0.01, gain_rel=0.0, offset_v=0.0)
+    s = VoltageFilter(tau_s=0.05, estimate_period_s=0.01, gain_rel=0.0, offset_v=0.0)
     t = np.arange(0, 50_000) * 20_000  # 50 kS/s for 1 s
     u = np.where(t < 500_000_000, 48.0, 44.0)
     est = []
@@ -37,7 +36,7 @@ def test_low_pass_tracks_a_step_with_its_time_constant_and_estimates_are_periodi
     assert ve[k] == pytest.approx(44.0 + 4.0 * math.exp(-1), abs=0.05)
     assert ve[-1] == pytest.approx(44.0, abs=1e-3)
     # the same result for irregular spacing handled sample by sample
-    s2 = VoltageStream(tau_s=0.05, estimate_period_s=0.01)
+    s2 = VoltageFilter(tau_s=0.05, estimate_period_s=0.01)
     jitter = t + np.random.default_rng(0).integers(0, 5_000, t.size)
     s2.add(jitter, u)
     assert s2.estimates[-1].voltage == pytest.approx(44.0, abs=1e-3)
@@ -47,7 +46,7 @@ def test_uncertainty_combines_filtered_noise_and_calibration():
     rng = np.random.default_rng(3)
     t = np.arange(20_000) * 1_000_000  # 1 kHz, 20 s
     u = 48.0 + rng.normal(0, 0.05, t.size)
-    s = VoltageStream(tau_s=0.1, gain_rel=0.002, offset_v=0.01)
+    s = VoltageFilter(tau_s=0.1, gain_rel=0.002, offset_v=0.01)
     s.add(t, u)
     assert s.noise_sigma_v == pytest.approx(0.05, rel=0.1)
     a = 1 - math.exp(-1e-3 / 0.1)
@@ -62,15 +61,15 @@ def test_uncertainty_combines_filtered_noise_and_calibration():
 
 def test_bad_configuration():
     with pytest.raises(VoltageSeriesError, match="tau_s"):
-        VoltageStream(tau_s=0)
+        VoltageFilter(tau_s=0)
     with pytest.raises(VoltageSeriesError, match="u_min_v"):
-        VoltageStream(u_min_v=50, u_max_v=40)
+        VoltageFilter(u_min_v=50, u_max_v=40)
     with pytest.raises(VoltageSeriesError, match="length"):
-        VoltageStream().add([1, 2], [48.0])
+        VoltageFilter().add([1, 2], [48.0])
 
 
 def test_the_measured_series_starts_at_the_launch():
-    from racecar_sim_ros.measured.stream import launch_index, measured_supply
+    from racecar_sim_ros.measured import launch_index, measured_supply
     t = np.arange(0, 10, 0.01)
     u = np.where(t < 2.0, 48.0, 45.0 - 0.2 * (t - 2.0))  # idle, then the sag when the motor draws current
     u = u + np.random.default_rng(1).normal(0, 0.02, t.size)
@@ -85,7 +84,7 @@ def test_the_measured_series_starts_at_the_launch():
 
 
 def test_gaps_cost_nothing_and_a_new_log_restarts_the_series():
-    s = VoltageStream(estimate_period_s=0.01)
+    s = VoltageFilter(estimate_period_s=0.01)
     s.add(np.arange(100) * 1_000_000, np.full(100, 48.0))
     n = len(s.estimates)
     s.add(np.array([3600 * 10**9]), np.array([47.0]))  # an hour's gap: one sample, at most one estimate
@@ -101,7 +100,7 @@ def test_gaps_cost_nothing_and_a_new_log_restarts_the_series():
     assert s.counters.accepted == 102 + 51
     assert s.estimates[0].t_ns == 49 * 1_000_000 and s.estimates[-1].voltage < 47.0
     # single-sample messages (BatteryState) still know the sample spacing
-    s2 = VoltageStream()
+    s2 = VoltageFilter()
     for k in range(10):
         s2.add([k * 1_000_000], [48.0])
     assert s2.sample_period_s() == pytest.approx(1e-3)

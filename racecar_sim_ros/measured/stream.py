@@ -1,13 +1,15 @@
-"""Streaming measured battery voltage: validate, count, low-pass filter, decimate to estimates.
+"""The streaming voltage filter: validate, count, low-pass filter, decimate to estimates.
 
-What filter_node runs on every incoming message (a BatteryState sample or a batch of logger
-samples), with no ROS in it. Every sample is either accepted or rejected with a reason
-(NaN/inf, out of range, out of order, duplicate timestamp) and counted; nothing is dropped
-silently. Accepted samples pass a first-order low-pass (exact for any sample spacing:
-alpha = 1 - exp(-dt/tau)); an estimate (time, filtered voltage, 1-sigma uncertainty) is emitted
-every ``estimate_period_s`` of log time. The uncertainty combines the filtered noise (noise
-sigma estimated from the recent raw samples, :func:`voltage.estimate_noise_sigma`, reduced by
-the filter's equivalent averaging) with the logger's calibration (gain and offset error).
+:class:`VoltageFilter` is what filter_node runs on every incoming message (a BatteryState sample
+or a batch of logger samples), with no ROS in it; :class:`~racecar_sim_ros.measured.series.VoltageSeries`
+runs the same filter over the samples of a file, so a file and the nodes give the same series.
+Every sample is either accepted or rejected with a reason (NaN/inf, out of range, out of order,
+duplicate timestamp; the rules of :mod:`.validate`) and counted; nothing is dropped silently.
+Accepted samples pass a first-order low-pass (exact for any sample spacing: alpha = 1 -
+exp(-dt/tau)); an estimate (time, filtered voltage, 1-sigma uncertainty) is emitted every
+``estimate_period_s`` of log time. The uncertainty combines the filtered noise (noise sigma
+estimated from the recent raw samples, :func:`.uncertainty.estimate_noise_sigma`, reduced by the
+filter's equivalent averaging) with the logger's calibration (gain and offset error).
 """
 from __future__ import annotations
 
@@ -18,47 +20,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import lfilter
 
+from racecar_sim_ros.measured.align import estimates_supply
+from racecar_sim_ros.measured.uncertainty import GAIN_REL, OFFSET_V, calibration_v, estimate_noise_sigma
+from racecar_sim_ros.measured.validate import U_MAX_V, U_MIN_V, VoltageSeriesError
 from racecar_sim_ros.model.sim import MeasuredVoltage
-from racecar_sim_ros.measured.series import VoltageSeriesError, estimate_noise_sigma
 
-
-def launch_index(t_s: np.ndarray, u: np.ndarray, drop_v: float = 0.5, window_s: float = 0.2) -> int:
-    """Index of the launch in a battery-voltage series: the first sample more than ``drop_v`` below
-    the highest voltage of the ``window_s`` before it (the sudden sag when the motor takes current;
-    a slow drift never triggers). 0 when the series starts with the run or shows no launch."""
-    t_s = np.asarray(t_s, dtype=np.float64)
-    u = np.asarray(u, dtype=np.float64)
-    if u.size < 3:
-        return 0
-    dt = float(np.median(np.diff(t_s)))
-    w = max(2, int(round(window_s / dt))) if dt > 0 else 2
-    if u.size <= w:
-        return 0
-    from numpy.lib.stride_tricks import sliding_window_view
-
-    prev_max = sliding_window_view(u[:-1], w).max(axis=1)  # max of u[k-w:k] for k = w..n-1
-    hit = np.flatnonzero(u[w:] < prev_max - drop_v)
-    if hit.size == 0:
-        return 0
-    k = int(hit[0] + w)
-    # step back to the last sample still at the idle level (the sag starts right after it)
-    j = k
-    while j > 0 and u[j - 1] < prev_max[k - w] - 0.1 * drop_v:
-        j -= 1
-    return max(0, j - 1)
-
-
-def measured_supply(t_s: np.ndarray, u: np.ndarray, uncertainty: float, align: str = "launch",
-                    drop_v: float = 0.5) -> MeasuredVoltage:
-    """U_term(t) for the simulation from a measured series: t = 0 at the launch (the first sag of
-    the voltage below its idle level; ``align="start"``: at the first sample). The simulated run
-    starts from standstill at t = 0, so an idle stretch before the launch must not be in front."""
-    t_s = np.asarray(t_s, dtype=np.float64)
-    u = np.asarray(u, dtype=np.float64)
-    if align not in ("launch", "start"):
-        raise VoltageSeriesError(f"align = {align!r}: allowed 'launch' or 'start'")
-    k = launch_index(t_s, u, drop_v) if align == "launch" else 0
-    return MeasuredVoltage(t_s[k:] - t_s[k], u[k:], uncertainty)
+TAU_S = 0.05  # s, low-pass time constant (filter_node's filter_time_constant_s)
+ESTIMATE_PERIOD_S = 0.01  # s of log time between estimates (filter_node's estimate_period_s)
 
 
 def primary_source(series: dict) -> str | None:
@@ -96,16 +64,16 @@ class Estimate:
 
 
 @dataclass
-class VoltageStream:
+class VoltageFilter:
     """State of one measured-voltage stream. Times in ns (log time), voltages in V."""
 
-    u_min_v: float = 0.0
-    u_max_v: float = 100.0
-    tau_s: float = 0.05  # low-pass time constant
-    estimate_period_s: float = 0.01  # one estimate per this much log time
+    u_min_v: float = U_MIN_V
+    u_max_v: float = U_MAX_V
+    tau_s: float = TAU_S  # low-pass time constant
+    estimate_period_s: float = ESTIMATE_PERIOD_S  # one estimate per this much log time
     noise_window: int = 2000  # raw samples kept for the noise estimate
-    gain_rel: float = 0.002  # logger gain error (relative, 1 sigma)
-    offset_v: float = 0.01  # logger offset error (V, 1 sigma)
+    gain_rel: float = GAIN_REL  # logger gain error (relative, 1 sigma)
+    offset_v: float = OFFSET_V  # logger offset error (V, 1 sigma)
     max_estimates: int = 200_000  # kept for the series (ring buffer)
     restart_jump_s: float = 1.0  # samples this far behind the series ...
     restart_after: int = 50  # ... this many in a row: a new log (those samples are counted as out of order)
@@ -139,24 +107,18 @@ class VoltageStream:
         self._raw.clear()
         self.estimates.clear()
 
-    def add(self, t_ns: np.ndarray, u: np.ndarray) -> list[Estimate]:
-        """Feed samples (log times in ns, voltages in V); returns the estimates they complete."""
-        t_ns = np.asarray(t_ns, dtype=np.int64).ravel()
-        u = np.asarray(u, dtype=np.float64).ravel()
-        if t_ns.shape != u.shape:
-            raise VoltageSeriesError(f"times and voltages differ in length: {t_ns.size} vs {u.size}")
-        if t_ns.size == 0:
-            return []
+    def _accept(self, t_ns: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The samples accepted (counted by reason in ``counters``): finite, in range, newer than
+        the last accepted one (running maximum within the message too)."""
         c = self.counters
         bad_nan = ~np.isfinite(u)
         bad_rng = ~bad_nan & ((u < self.u_min_v) | (u > self.u_max_v))
         ok = ~(bad_nan | bad_rng)
         c.rejected_nan += int(bad_nan.sum())
         c.rejected_range += int(bad_rng.sum())
-        # time order against the last accepted sample and within the message (running maximum)
         idx = np.flatnonzero(ok)
         if idx.size == 0:
-            return []
+            return t_ns[:0], u[:0]
         if self._order_run >= self.restart_after:
             # a whole run of samples far behind the series: the log started again (a second replay,
             # a restarted bridge), not a few stray samples; they start a new series
@@ -177,14 +139,10 @@ class VoltageStream:
             far = tt < self._last_ns - int(self.restart_jump_s * 1e9)
             self._order_run = self._order_run + int(far.sum()) if far.all() else 0
         keep = ~(dup | older)
-        tt = tt[keep]
-        uu = u[idx][keep]
-        if tt.size == 0:
-            return []
-        c.accepted += int(tt.size)
-        self._raw.extend(uu.tolist())
-        self._since_sigma += tt.size
-        # low-pass: y_k = y_{k-1} + a_k (x_k - y_{k-1}), a_k = 1 - exp(-dt_k / tau)
+        return tt[keep], u[idx][keep]
+
+    def _lowpass(self, tt: np.ndarray, uu: np.ndarray) -> np.ndarray:
+        """y_k = y_{k-1} + a_k (x_k - y_{k-1}), a_k = 1 - exp(-dt_k / tau), from the filter's state."""
         if self._y is None:
             self._y = float(uu[0])
             self._last_ns = int(tt[0]) - 1  # the first sample starts the filter
@@ -205,11 +163,10 @@ class VoltageStream:
                 y[k] = prev_y
         self._y = float(y[-1])
         self._last_ns = int(tt[-1])
-        if self._since_sigma >= 200 or not math.isfinite(self._sigma_noise):
-            if len(self._raw) >= 8:
-                self._sigma_noise = estimate_noise_sigma(np.fromiter(self._raw, dtype=np.float64))
-            self._since_sigma = 0
-        # decimate: one estimate at each period boundary reached
+        return y
+
+    def _decimate(self, tt: np.ndarray, y: np.ndarray) -> list[Estimate]:
+        """One estimate at each period boundary reached (none for the boundaries inside a gap)."""
         out: list[Estimate] = []
         period = int(round(self.estimate_period_s * 1e9))
         if self._next_est_ns < int(tt[0]) - period:  # a gap: no estimates for the boundaries inside it
@@ -226,9 +183,30 @@ class VoltageStream:
             self._next_est_ns += period
         return out
 
+    def add(self, t_ns: np.ndarray, u: np.ndarray) -> list[Estimate]:
+        """Feed samples (log times in ns, voltages in V); returns the estimates they complete."""
+        t_ns = np.asarray(t_ns, dtype=np.int64).ravel()
+        u = np.asarray(u, dtype=np.float64).ravel()
+        if t_ns.shape != u.shape:
+            raise VoltageSeriesError(f"times and voltages differ in length: {t_ns.size} vs {u.size}")
+        if t_ns.size == 0:
+            return []
+        tt, uu = self._accept(t_ns, u)
+        if tt.size == 0:
+            return []
+        self.counters.accepted += int(tt.size)
+        self._raw.extend(uu.tolist())
+        self._since_sigma += tt.size
+        y = self._lowpass(tt, uu)
+        if self._since_sigma >= 200 or not math.isfinite(self._sigma_noise):
+            if len(self._raw) >= 8:
+                self._sigma_noise = estimate_noise_sigma(np.fromiter(self._raw, dtype=np.float64))
+            self._since_sigma = 0
+        return self._decimate(tt, y)
+
     def uncertainty(self, voltage: float) -> float:
         """1-sigma of a filtered value: noise through the low-pass plus logger calibration."""
-        calib = math.hypot(self.gain_rel * voltage, self.offset_v)
+        calib = calibration_v(voltage, self.gain_rel, self.offset_v)
         if not math.isfinite(self._sigma_noise) or self._last_ns is None or len(self._raw) < 8:
             return calib
         # equivalent number of averaged samples of an exponential filter: (2 - a) / a
@@ -245,17 +223,24 @@ class VoltageStream:
     def noise_sigma_v(self) -> float:
         return self._sigma_noise
 
+    def estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The estimates so far as arrays: log time (ns), voltage (V), uncertainty (V, 1 sigma)."""
+        e = self.estimates
+        return (np.array([x.t_ns for x in e], dtype=np.int64), np.array([x.voltage for x in e], dtype=np.float64),
+                np.array([x.uncertainty for x in e], dtype=np.float64))
+
     def supply(self, align: str = "launch") -> MeasuredVoltage | None:
-        """The estimates so far as U_term(t) (t = 0 at the launch, see :func:`measured_supply`), or
-        None (fewer than 2)."""
+        """The estimates so far as U_term(t) (:func:`.align.estimates_supply`: t = 0 at the launch,
+        the last estimate's uncertainty), or None (fewer than 2)."""
         if len(self.estimates) < 2:
             return None
-        t0 = self.estimates[0].t_ns
-        t = np.array([(e.t_ns - t0) * 1e-9 for e in self.estimates])
-        u = np.array([e.voltage for e in self.estimates])
-        return measured_supply(t, u, self.estimates[-1].uncertainty, align)
+        return estimates_supply(*self.estimate_arrays(), align)[0]
 
     def mean_voltage(self) -> float:
         if not self.estimates:
             return math.nan
         return float(np.mean([e.voltage for e in self.estimates]))
+
+
+#: the old name (filter_node still uses it)
+VoltageStream = VoltageFilter

@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
+from racecar_sim_ros.model.units import UnitError, to_si as unit_to_si
 from racecar_sim_ros.model.errors import RacecarError
 
 G = 9.81  # m/s^2, gravitational acceleration used by the paper
@@ -113,34 +115,15 @@ PAIR = "mu_s_mu_c"
 #: the 29 uncertain inputs of the filtering process (mu_s and mu_c move together)
 INPUTS: tuple[str, ...] = tuple(n for n in TABLE1 if n not in ("mu_s", "mu_c")) + (PAIR,)
 
-# unit aliases and conversions to SI: unit string -> (SI unit, factor)
-_UNITS: dict[str, tuple[str, float]] = {
-    "m": ("m", 1.0), "mm": ("m", 1e-3), "cm": ("m", 1e-2),
-    "kg": ("kg", 1.0), "g": ("kg", 1e-3),
-    "kg*m^2": ("kg*m^2", 1.0), "kg m^2": ("kg*m^2", 1.0), "kgm^2": ("kg*m^2", 1.0),
-    "kg*m2": ("kg*m^2", 1.0), "g*cm^2": ("kg*m^2", 1e-7),
-    "1": ("1", 1.0), "-": ("1", 1.0), "": ("1", 1.0), "%": ("1", 1e-2),
-    "m^2": ("m^2", 1.0), "m2": ("m^2", 1.0), "cm^2": ("m^2", 1e-4),
-    "V": ("V", 1.0), "mV": ("V", 1e-3),
-    "ohm": ("ohm", 1.0), "Ohm": ("ohm", 1.0), "Ω": ("ohm", 1.0), "mohm": ("ohm", 1e-3),
-    "mOhm": ("ohm", 1e-3), "mΩ": ("ohm", 1e-3),
-    "N*m": ("N*m", 1.0), "Nm": ("N*m", 1.0), "N m": ("N*m", 1.0),
-    "kg/m^3": ("kg/m^3", 1.0), "kg/m3": ("kg/m^3", 1.0),
-    "H": ("H", 1.0), "mH": ("H", 1e-3), "uH": ("H", 1e-6), "µH": ("H", 1e-6),
-    "A": ("A", 1.0),
-}
-
-
 def to_si(key: str, value: float, unit: str | None) -> float:
-    """Convert ``value`` given in ``unit`` to the SI unit of parameter ``key``."""
+    """Convert ``value`` given in ``unit`` to the SI unit of parameter ``key`` (model.units)."""
     spec = ALL_SPECS[key]
     if unit is None:
         raise ParameterError(f"{key}: no unit given; expected {spec.unit} (or a conversion of it)")
-    unit = str(unit).strip()
-    if unit not in _UNITS or _UNITS[unit][0] != spec.unit:
-        ok = sorted(u for u, (si, _) in _UNITS.items() if si == spec.unit and u)
-        raise ParameterError(f"{key}: unit {unit!r} is not a unit of {spec.unit}; allowed: {', '.join(ok)}")
-    return value * _UNITS[unit][1]
+    try:
+        return unit_to_si(value, unit, spec.unit, where=key)
+    except UnitError as e:
+        raise ParameterError(str(e)) from None
 
 
 @dataclass(frozen=True)
@@ -212,10 +195,6 @@ class CarParams:
     def as_array(self) -> np.ndarray:
         return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=np.float64)
 
-    @classmethod
-    def from_array(cls, a: np.ndarray) -> "CarParams":
-        return cls(**{n: float(a[i]) for i, n in enumerate(PARAM_NAMES)})
-
     def as_dict(self) -> dict[str, float]:
         return {n: getattr(self, n) for n in PARAM_NAMES}
 
@@ -250,21 +229,8 @@ class Car:
     name: str = "car"
     description: str = ""
 
-    def relative_uncertainty(self, name: str) -> float:
-        return self.uncertainty.get(name, 0.0) / abs(self.params.get(name))
-
     def with_params(self, **changes: float) -> "Car":
         return dataclasses.replace(self, params=self.params.replace(**changes))
-
-    def with_uncertainty(self, **changes: float) -> "Car":
-        u = dict(self.uncertainty)
-        for k, v in changes.items():
-            if k not in INPUTS:
-                raise ParameterError(f"unknown input {k!r}; known: {', '.join(INPUTS)}")
-            if not (math.isfinite(v) and v >= 0):
-                raise ParameterError(f"uncertainty of {k} = {v!r}: must be finite and >= 0")
-            u[k] = float(v)
-        return dataclasses.replace(self, uncertainty=u)
 
 
 def config_path(relpath: str) -> Path:
