@@ -60,10 +60,11 @@ def main(argv=None) -> int:
 
     # measured-voltage screen: the U rows are separate batch calls (one supply per call)
     r = simulate(car.params, ev, record_dt=1e-3)
-    from racecar_sim_ros.measured.series import to_measured_voltage
+    from racecar_sim_ros.measured import VoltageSeries
 
     t = np.arange(0, r.event_time + 1.0, 1e-3)
-    ms = to_measured_voltage(t, car.params.U - car.params.R_batt * np.interp(t, r.t, r["I"]), uncertainty_v=0.1)
+    ms = VoltageSeries.from_samples(t, car.params.U - car.params.R_batt * np.interp(t, r.t, r["I"]), lowpass=False,
+                                    align="start", uncertainty_v=0.1)
     scr_m = best(lambda: screen(car, supply=ms.supply), a.repeat)
     print(f"measured-voltage screen (3 batch calls):   {scr_m * 1e3:8.2f} ms  ratio {scr_m / single:.1f}")
 

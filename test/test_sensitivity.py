@@ -14,7 +14,7 @@ from racecar_sim_ros.analysis.sensitivity import (PUBLISHED_A1_A2, PUBLISHED_KEP
                                               OutputSpec, SensitivityError, compare_published, crossing_interp,
                                               jcgm_numerical_tolerance, load_published, monte_carlo,
                                               morris_screen, screen, sobol_indices)
-from racecar_sim_ros.measured.series import to_measured_voltage
+from racecar_sim_ros.measured import VoltageSeries
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -339,7 +339,7 @@ def measured(car):
     t_end = 6.0
     t = np.arange(0, t_end, 1e-3)
     u = car.params.U - car.params.R_batt * np.interp(t, r.t, r["I"])
-    return to_measured_voltage(t, u, uncertainty_v=0.1)
+    return VoltageSeries.from_samples(t, u, lowpass=False, align="start", uncertainty_v=0.1)
 
 
 def test_measured_voltage_reproduces_the_thevenin_run(car, measured):
@@ -357,7 +357,7 @@ def test_measured_voltage_screen(car, measured, car_screen):
     u = r.row("U")
     assert u.uncertainty == 0.1
     t_star = r.meta["t_star_s"]
-    from racecar_sim_ros.measured.series import time_weighted_mean
+    from racecar_sim_ros.measured import time_weighted_mean
     assert u.nominal == pytest.approx(time_weighted_mean(sup.t, sup.u, 0, t_star))
     b = simulate_batch(car.params.as_array()[None, :], Event.duration(t_star), sup.scaled(1.05), sample_t=[t_star])
     assert u.y_plus == pytest.approx(b.sample("v")[0, 0], rel=1e-12)

@@ -1,8 +1,9 @@
 """PNG figures of the filtering process (Agg backend; no display, no pyplot global state).
 
 * :func:`plot_band`       -- Figure 6: nominal speed with the Gaussian uncertainty band, and the
-  relative band against speed with the published 5..9 % over 1..40 km/h (optionally the Monte
-  Carlo band on top);
+  relative band against speed with the published band over 1..40 km/h (the paper's "5 to 9 %",
+  from :func:`~racecar_sim_ros.model.published.published_figures`; optionally the Monte Carlo
+  band on top);
 * :func:`plot_a1`         -- Figure 7: Table A1 bars (output change for a delta input change);
 * :func:`plot_a2`         -- Figure 8: Table A2 bars (allowed input uncertainty) with the present one;
 * :func:`plot_comparison` -- ours against the published A1/A2, rank scatter, rho and kept overlap;
@@ -18,10 +19,14 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from racecar_sim_ros.model.published import published_figures
+
 if TYPE_CHECKING:  # pragma: no cover
-    from racecar_sim_ros.analysis.sensitivity import MonteCarloResult, MorrisResult, PublishedComparison, ScreenResult, SobolResult
+    from racecar_sim_ros.analysis.sensitivity import (MonteCarloResult, MorrisResult, PublishedComparison,
+                                                      ScreenResult, SobolResult)
 
 KMH = 3.6
+PAPER = "paper"  # plot_band's published_pct: the paper's band (published_figures().band_pct)
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
@@ -32,8 +37,24 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return p
 
 
+def _finish(fig: Figure, ax, path: str | Path, title: str, grid_axis: str | None = "y",
+            grid_which: str = "major", legend: bool = True) -> Path:
+    """Title (9 pt), grid, legend (8 pt), tight layout; saved as PNG to ``path``."""
+    ax.set_title(title, fontsize=9)
+    if grid_axis is not None:
+        ax.grid(axis=grid_axis, alpha=0.3, which=grid_which)
+    if legend:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_band(result: "ScreenResult", path: str | Path, mc: "MonteCarloResult | None" = None,
-              published_pct: tuple[float, float] | None = (5.0, 9.0)) -> Path:
+              published_pct: tuple[float, float] | str | None = PAPER) -> Path:
+    """Figure 6 to ``path``; ``published_pct``: the published band (%) to shade over 1..40 km/h,
+    ``PAPER`` for the paper's, None for none."""
+    if published_pct == PAPER:
+        published_pct = published_figures().band_pct
     b = result.band
     if b is None:
         raise ValueError("plot_band: this screen has no band (the model gives none)")
@@ -89,10 +110,8 @@ def plot_a1(result: "ScreenResult", path: str | Path) -> Path:
         ax.legend(fontsize=8)
     ax.set_xticks(x, names, rotation=70, fontsize=8)
     ax.set_ylabel(f"A1: output change for +{result.delta * 100:g} % input [%]")
-    ax.set_title(f"Figure 7 (Table A1): {result.output}; kept (orange): {', '.join(result.kept)}", fontsize=9)
-    ax.grid(axis="y", alpha=0.3, which="both")
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, f"Figure 7 (Table A1): {result.output}; kept (orange): {', '.join(result.kept)}",
+                   grid_which="both", legend=False)
 
 
 def plot_a2(result: "ScreenResult", path: str | Path) -> Path:
@@ -112,12 +131,8 @@ def plot_a2(result: "ScreenResult", path: str | Path) -> Path:
         ax.text(i, max(present[i], 1e-6) * 2, "∞", ha="center", va="bottom", fontsize=11)
     ax.set_xticks(x, names, rotation=70, fontsize=8)
     ax.set_ylabel("relative input uncertainty [%]")
-    ax.set_title(f"Figure 8 (Table A2): allowed uncertainty for an output share b = {result.budget_per_input * 100:.3g} %"
-                 " (red: present uncertainty exceeds it)", fontsize=9)
-    ax.grid(axis="y", alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, f"Figure 8 (Table A2): allowed uncertainty for an output share "
+                   f"b = {result.budget_per_input * 100:.3g} % (red: present uncertainty exceeds it)", grid_which="both")
 
 
 def plot_comparison(cmp: "PublishedComparison", path: str | Path) -> Path:
@@ -149,11 +164,8 @@ def plot_comparison(cmp: "PublishedComparison", path: str | Path) -> Path:
     ax2.plot([1, n], [1, n], "k:", lw=1)
     ax2.set_xlabel("published rank")
     ax2.set_ylabel("our rank")
-    ax2.set_title(f"Spearman ρ = {cmp.spearman_rho:.3f}; kept overlap {cmp.overlap_count}/{len(cmp.kept_published)}"
-                  f" (Jaccard {cmp.jaccard:.2f})", fontsize=9)
-    ax2.grid(alpha=0.3)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax2, path, f"Spearman ρ = {cmp.spearman_rho:.3f}; kept overlap {cmp.overlap_count}/"
+                   f"{len(cmp.kept_published)} (Jaccard {cmp.jaccard:.2f})", grid_axis="both", legend=False)
 
 
 def plot_monte_carlo(mc: "MonteCarloResult", path: str | Path) -> Path:
@@ -169,11 +181,8 @@ def plot_monte_carlo(mc: "MonteCarloResult", path: str | Path) -> Path:
         ax.axvline(v, color="k", ls=":", lw=1)
     ax.set_xlabel(f"{mc.output} [{mc.output_unit}]")
     ax.set_ylabel("density")
-    ax.set_title(f"std MC {mc.std:.4g} vs linear {s:.4g} ({mc.std_rel_diff * 100:.1f} %); "
-                 f"{'validated' if mc.jcgm_validated else 'not validated'} (JCGM 101)", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, f"std MC {mc.std:.4g} vs linear {s:.4g} ({mc.std_rel_diff * 100:.1f} %); "
+                   f"{'validated' if mc.jcgm_validated else 'not validated'} (JCGM 101)", grid_axis=None)
 
 
 def plot_morris(m: "MorrisResult", path: str | Path) -> Path:
@@ -188,11 +197,8 @@ def plot_morris(m: "MorrisResult", path: str | Path) -> Path:
     ax.set_yscale("symlog", linthresh=top * 1e-4)
     ax.set_xlabel(f"μ* [{m.output_unit} per range]")
     ax.set_ylabel(f"σ [{m.output_unit} per range]")
-    ax.set_title(f"Morris elementary effects ({m.trajectories} trajectories, {m.n_runs} runs)", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, f"Morris elementary effects ({m.trajectories} trajectories, {m.n_runs} runs)",
+                   grid_axis="both")
 
 
 def plot_sobol(s: "SobolResult", path: str | Path) -> Path:
@@ -205,11 +211,8 @@ def plot_sobol(s: "SobolResult", path: str | Path) -> Path:
     ax.bar(x + w / 2, s.ST[order], w, yerr=s.ST_conf[order], label="ST (total)")
     ax.set_xticks(x, [s.names[j] for j in order], rotation=70, fontsize=8)
     ax.set_ylabel("Sobol index")
-    ax.set_title(f"Sobol indices ({s.distribution}, N = {s.n_base}, {s.n_runs} runs); ST − S1 = interactions", fontsize=9)
-    ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, f"Sobol indices ({s.distribution}, N = {s.n_base}, {s.n_runs} runs); "
+                   "ST − S1 = interactions")
 
 
 def save_all(out_dir: str | Path, result: "ScreenResult", comparison: "PublishedComparison | None" = None,
