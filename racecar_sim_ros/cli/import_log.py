@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import argparse
 
+from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_progress_arg, load_car_args
 
-def _import_args(p: argparse.ArgumentParser) -> None:
+
+def import_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of import-log."""
     p.add_argument("file", metavar="FILE", help="the logger file (CSV or NI TDMS)")
     p.add_argument("--out", required=True, metavar="LOG.mcap", help="the MCAP to write (ROS 2 profile, cdr)")
     p.add_argument("--format", choices=("csv", "tdms"), help="file format (default: from the extension)")
@@ -47,7 +50,7 @@ def _import_args(p: argparse.ArgumentParser) -> None:
     c = p.add_argument_group("CSV")
     c.add_argument("--delimiter", metavar="C", help="cell separator (default: detected among , ; tab)")
     c.add_argument("--decimal", default=".", choices=(".", ","), help="decimal separator (default .)")
-    b = p.add_argument_group("bad samples (checked by core.voltage.validate_series)")
+    b = p.add_argument_group("bad samples (checked by measured.series.validate_series)")
     m = b.add_mutually_exclusive_group()
     m.add_argument("--repair", action="store_true", help="drop NaN / out-of-range / out-of-order voltage samples "
                    "(counted), accept gaps and an incomplete last TDMS segment")
@@ -66,11 +69,10 @@ def _import_args(p: argparse.ArgumentParser) -> None:
     o.add_argument("--json", metavar="FILE", help="also write the import summary as JSON")
 
 
-def _cmd_import(args) -> int:
-    import json
-    from pathlib import Path
-
+def run_import(args) -> int:
+    """import-log: the logger file -> MCAP; the summary (and --json) printed."""
     from racecar_sim_ros.logs.logimport import ImportOptions, LogMapping, import_log
+    from racecar_sim_ros.model.encoding import write_json
 
     mapping = LogMapping(time=args.time, voltage=args.voltage, current=args.current, speed=args.speed,
                          time_unit=args.time_unit, voltage_unit=args.voltage_unit, current_unit=args.current_unit,
@@ -84,50 +86,16 @@ def _cmd_import(args) -> int:
     s = import_log(args.file, args.out, fmt=args.format, mapping=mapping, options=options, start_time=args.start_time)
     print(s.summary())
     if args.json:
-        Path(args.json).write_text(json.dumps(s.as_dict(), indent=2, default=str))
+        write_json(args.json, s.as_dict())
         print(f"wrote {args.json}")
     return 0
 
 
-def _cmd_compare(args) -> int:
-    from tqdm import tqdm
-
-    from racecar_sim_ros.cli.common import load_car_args as _load_car
-    from racecar_sim_ros.analysis.logcompare import compare_log
-    from racecar_sim_ros.plots.logcompare import write_comparison
-
-    car = _load_car(args)
-    fit = tuple(f.strip() for f in args.fit.split(",") if f.strip()) if args.fit else None
-    bar = tqdm(total=None, unit="eval", desc="calibrating", disable=not args.calibrate or args.quiet)
-
-    def progress(n, values, cost):
-        bar.update(1)
-        bar.set_postfix({**{k: f"{v:.4g}" for k, v in values.items()}, "cost": f"{cost:.3g}"})
-
-    cmp = compare_log(args.log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
-                      t_end=args.t_end, launch_current_a=args.launch_current, calibrate=args.calibrate, fit=fit,
-                      progress=progress)
-    bar.close()
-    print(cmp.table())
-    paths = write_comparison(cmp, args.out)
-    print(f"wrote {paths['png']} and {paths['json']}")
-    return 0
-
-
-def register(sub) -> None:
-    """Add the import-log and compare-log subcommands to racecar_sim's subparsers."""
-    from racecar_sim_ros.cli.common import add_car_args as _add_car_args
-
-    p = sub.add_parser("import-log", help="import a logger file (CSV / NI TDMS) into an MCAP the replay understands",
-                       description=__doc__.split("\n\n")[0])
-    _import_args(p)
-    p.set_defaults(func=_cmd_import)
-
-    p = sub.add_parser("compare-log", help="plot a measured run (speed, current, voltage) against the simulation, "
-                       "with the errors; optional calibration on it")
+def compare_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of compare-log."""
     p.add_argument("log", metavar="LOG.mcap", help="an MCAP with /racecar/battery (or battery_samples) and "
                    "/racecar/measured/velocity (e.g. from import-log)")
-    _add_car_args(p)
+    add_car_args(p)
     p.add_argument("--supply", choices=("model", "measured"), default="model",
                    help="battery model (default) or the logged voltage as the supply")
     p.add_argument("--t-launch", type=float, metavar="S", help="launch time in the log (s from its first voltage "
@@ -136,9 +104,33 @@ def register(sub) -> None:
     p.add_argument("--launch-current", type=float, default=10.0, metavar="A",
                    help="current threshold for launch / lift-off detection (A, default 10)")
     p.add_argument("--calibrate", action="store_true", help="fit R_batt / I_max to the measured speed trace "
-                   "(core.calibration) and plot the calibrated run too")
+                   "(analysis.calibration) and plot the calibrated run too")
     p.add_argument("--fit", metavar="LIST", help="what --calibrate fits (default R_batt,I_max; I_max with "
                    "--supply measured)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_progress_arg(p)
     p.add_argument("--out", required=True, metavar="DIR", help="write compare.png and compare.json here")
-    p.set_defaults(func=_cmd_compare)
+
+
+def run_compare(args) -> int:
+    """compare-log: the measured run against the simulation; table printed, PNG + JSON written."""
+    from racecar_sim_ros.analysis.logcompare import compare_log
+    from racecar_sim_ros.plots.logcompare import write_comparison
+
+    car = load_car_args(args)
+    fit = tuple(f.strip() for f in args.fit.split(",") if f.strip()) if args.fit else None
+    with Progress("calibrating", unit="eval", enabled=args.calibrate and not args.no_progress) as bar:
+        cmp = compare_log(args.log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
+                          t_end=args.t_end, launch_current_a=args.launch_current, calibrate=args.calibrate, fit=fit,
+                          progress=bar.evals)
+    print(cmp.table())
+    paths = write_comparison(cmp, args.out)
+    print(f"wrote {paths['png']} and {paths['json']}")
+    return 0
+
+
+COMMANDS = [
+    Command("import-log", "import a logger file (CSV / NI TDMS) into an MCAP the replay understands",
+            import_arguments, run_import, description=__doc__),
+    Command("compare-log", "plot a measured run (speed, current, voltage) against the simulation, "
+            "with the errors; optional calibration on it", compare_arguments, run_compare),
+]

@@ -3,22 +3,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from racecar_sim_ros.app.main_job import run_main_job
+from racecar_sim_ros.cli.common import Command, add_car_args, add_progress_arg
 
 
 def add_arguments(ap) -> None:
     ap.add_argument("--log", help="measured-voltage MCAP to replay (default: the shipped synthetic sample; "
                     "make one from your logger's CSV/TDMS with `racecar_sim import-log`)")
-    ap.add_argument("--car", help="car YAML (default: the shipped Table 1 car)")
+    add_car_args(ap, overrides=False)
     ap.add_argument("--out", default="out/main_job", help="report folder (default: out/main_job)")
     ap.add_argument("--rate", type=float, default=0.0, help="replay speed factor (default 0: as fast as the "
                     "nodes take it, without loss; 1 = the log's own timing)")
-    ap.add_argument("--quiet", action="store_true", help="no step-by-step progress")
+    add_progress_arg(ap, help="no step-by-step progress")
 
 
 def run(a) -> int:
     """The command: run the job, print where everything is and the headline numbers."""
-    rep = run_main_job(a.out, a.log, a.car, a.rate, a.quiet)
+    from racecar_sim_ros.app.main_job import run_main_job
+
+    rep = run_main_job(a.out, a.log, a.car, a.rate, a.no_progress)
     out = Path(a.out).resolve()
     print(f"\nreport:    {out / 'report.md'}\ndata:      {out / 'report.json'}\nrecording: {rep['mcap']}\n"
           f"plots:     " + ", ".join(rep["figures"].values()) + f"\nnode logs: {out / 'logs'}")
@@ -32,3 +34,7 @@ def run(a) -> int:
               f"{q100['optimum_ratio']:.4f} ({q100['objective_at_optimum']:.3f} s, sprockets "
               f"{s100.get('z1')}/{s100.get('z2')}); inputs to measure precisely: " + ", ".join(rep["filtering"]["kept"]))
     return 0
+
+
+COMMANDS = [Command("main-job", "the whole pit workflow: node suite, log replay, filtering process, "
+                    "gear ratio and sprockets, one MCAP, a report folder", add_arguments, run)]

@@ -7,7 +7,6 @@ Examples::
     racecar_sim optimize --method sprocket --z1 10 16 --z2 36 72 --pitch 12.7 --centre 400 440
     racecar_sim optimize --params kept_40kmh --method differential_evolution --out results/
     racecar_sim optimize --compare-published
-    python -m racecar_sim_ros.analysis.optimize --compare-published     (the same, without the CLI)
 
 Progress is a tqdm bar on stderr fed by the optimiser's progress callback. Exit code 0 on
 success, 1 when the search has no answer (success=false, reason printed), 2 for bad input.
@@ -15,16 +14,29 @@ success, 1 when the search has no answer (success=false, reason printed), 2 for 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
-import sys
 
-_UNITS = {  # unit -> (kind, factor to SI)
-    "km/h": ("speed", 1 / 3.6), "kmh": ("speed", 1 / 3.6), "kph": ("speed", 1 / 3.6), "m/s": ("speed", 1.0),
-    "m": ("distance", 1.0), "km": ("distance", 1000.0),
-    "s": ("time", 1.0), "ms": ("time", 1e-3),
-}
-_TASK_KIND = {"time_to_speed": "speed", "time_over_distance": "distance", "speed_at_distance": "distance",
-              "speed_at_time": "time"}
+from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_progress_arg, add_step_arg, \
+    load_car_args
+from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.units import UnitError, normalize, to_si
+
+#: SI unit of each task's target, and the units a --target may be written in (factors: model.units)
+_TASK_SI = {"time_to_speed": "m/s", "time_over_distance": "m", "speed_at_distance": "m", "speed_at_time": "s"}
+_TARGET_UNITS = {"m/s": ("km/h", "m/s"), "m": ("m", "km"), "s": ("s", "ms")}
+_KIND = {"m/s": "speed", "m": "distance", "s": "time"}
+
+
+def _target_si(text: str, unit: str) -> str:
+    """The SI unit of a --target unit (km/h, kmh, kph, m/s, m, km, s, ms)."""
+    for si, allowed in _TARGET_UNITS.items():
+        try:
+            if normalize(unit, si) in allowed:
+                return si
+        except UnitError:
+            continue
+    raise UnitError(f"--target {text!r}: unit {unit!r} unknown; allowed: km/h (kmh, kph), m/s, m, km, s, ms")
 
 
 def parse_target(text: str | None, task: str) -> float | None:
@@ -33,29 +45,26 @@ def parse_target(text: str | None, task: str) -> float | None:
         return None
     m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*([a-zA-Z/]*)\s*", str(text))
     if not m:
-        raise ValueError(f"--target {text!r}: give a number with an optional unit (km/h, m/s, m, km, s, ms)")
+        raise UnitError(f"--target {text!r}: give a number with an optional unit (km/h, m/s, m, km, s, ms)")
     try:
         v = float(m.group(1))
     except ValueError:
-        raise ValueError(f"--target {text!r}: {m.group(1)!r} is not a number") from None
+        raise UnitError(f"--target {text!r}: {m.group(1)!r} is not a number") from None
     unit = m.group(2)
     if not unit:
         return v
-    if unit not in _UNITS:
-        raise ValueError(f"--target {text!r}: unit {unit!r} unknown; allowed: {', '.join(_UNITS)}")
-    kind, k = _UNITS[unit]
-    want = _TASK_KIND.get(task)
-    if want and kind != want:
-        raise ValueError(f"--target {text!r}: task {task} needs a {want}, not a {kind}")
-    return v * k
+    si = _target_si(text, unit)
+    want = _TASK_SI.get(task)
+    if want and si != want:
+        raise UnitError(f"--target {text!r}: task {task} needs a {_KIND[want]}, not a {_KIND[si]}")
+    return to_si(v, unit, si, where="--target")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of the optimize command."""
     from racecar_sim_ros.analysis.optimize import TASKS
 
-    p.add_argument("--car", metavar="YAML", help="car YAML (default: the shipped calibrated Table 1 car)")
-    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
-                   help="override a car parameter in SI units, e.g. --set m0=250 (repeatable)")
+    add_car_args(p)
     p.add_argument("--config", help="optimiser YAML (default: config/optimization.yaml)")
     p.add_argument("--task", default="time_to_speed", choices=list(TASKS), help="objective (default time_to_speed)")
     p.add_argument("--target", help="target with unit, e.g. 40km/h, 100m, 5s (default 40 km/h / 100 m / 5 s)")
@@ -80,153 +89,97 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", nargs="+", metavar="NAME",
                    help="multi-parameter search: parameter names or a set of the config (e.g. kept_40kmh)")
     p.add_argument("--voltage-csv", help="measured terminal voltage: CSV with columns t [s], U [V] (header allowed)")
-    p.add_argument("--dt", "--dt-s", dest="dt", type=float, help="integrator step in s (default 5e-4)")
+    add_step_arg(p)
     p.add_argument("--out", help="folder for PNG + CSV + JSON of the result")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_arg(p)
     p.add_argument("--compare-published", action="store_true",
                    help="optimum of the default (or --car) car against the published 4.03 / 4.64 s and 3.871")
 
 
-class _Bar:
-    """tqdm display fed by the optimiser's progress callback."""
-
-    def __init__(self, enabled: bool, desc: str) -> None:
-        self.bar = None
-        if enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=1000, desc=desc, unit="", file=sys.stderr, leave=True,
-                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix}")
-
-    last = 0
-
-    def __call__(self, pr) -> bool:
-        if self.bar is None:
-            return False
-        if pr.evaluations < self.last:  # a new search (e.g. --compare-published runs several)
-            self.bar.reset(total=1000)
-        self.last = pr.evaluations
-        n = int(round(pr.fraction * 1000))
-        if n > self.bar.n:
-            self.bar.update(n - self.bar.n)
-
-        def fx(x):
-            return f"{x:.4f}" if isinstance(x, float) else "(" + ", ".join(f"{v:.4g}" for v in x) + ")"
-        self.bar.set_postfix_str(f"{pr.phase} n={pr.evaluations} x={fx(pr.current_x)} f={pr.current_f:.4f}"
-                                 f" best x={fx(pr.best_x)} f={pr.best_f:.4f}", refresh=False)
-        return False
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+def _annealing(args, cfg):
+    """The config's annealing settings with the --seed / --x0 / --maxiter / --stall changes."""
+    changes = {"seed": args.seed}
+    if args.x0 is not None:
+        changes["x0"] = args.x0
+    if args.maxiter is not None:
+        changes["maxiter"] = args.maxiter
+    if args.stall is not None:
+        changes["stall_evaluations"] = args.stall
+    return dataclasses.replace(cfg.annealing, **changes)
 
 
-def run(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    import numpy as np
-
+def _chain(args, cfg):
+    """The chain constraint of --pitch / --centre / --links (default: the config's)."""
     from racecar_sim_ros.analysis import optimize as O
-    from racecar_sim_ros.model.params import ParameterError, load_car
-    from racecar_sim_ros.model.sim import DEFAULT_DT, MeasuredVoltage, SimulationError
 
-    try:
-        car = load_car(args.car)
-        changes = {}
-        for item in args.set:
-            name, sep, value = item.partition("=")
-            try:
-                changes[name.strip()] = float(value) if sep else None
-            except ValueError:
-                raise ValueError(f"--set {item!r}: value {value!r} is not a number") from None
-            if not sep:
-                raise ValueError(f"--set {item!r}: expected NAME=VALUE")
-        if changes:
-            car = car.with_params(**changes)
-        cfg = O.load_optimization_config(args.config)
-        dt = DEFAULT_DT if args.dt is None else args.dt
-        supply = None
-        if args.voltage_csv:
-            try:
-                data = np.genfromtxt(args.voltage_csv, delimiter=",", skip_header=0, dtype=float)
-            except OSError as e:
-                raise ValueError(f"--voltage-csv {args.voltage_csv}: {e}") from None
-            data = data[~np.all(np.isnan(data), axis=1)] if data.ndim == 2 else data
-            if data.ndim != 2 or data.shape[1] < 2:
-                raise ValueError(f"--voltage-csv {args.voltage_csv}: need two columns t [s], U [V]")
-            supply = MeasuredVoltage(data[:, 0], data[:, 1])
-        if args.compare_published:
-            bar = _Bar(not args.no_progress, "compare")
-            try:
-                res = O.compare_published(car.params, seed=args.seed, dt=dt, progress=bar)
-            finally:
-                bar.close()
-            print(O.format_comparison(res))
-            if args.out:
-                from racecar_sim_ros.plots.optimize import save_outputs
-                for key in ("r40", "r100", "r40_annealing"):
-                    if key in res:
-                        for pth in save_outputs(res[key], car.params, args.out, prefix=f"published_{key}",
-                                                dt=dt):
-                            print(f"wrote {pth}")
-            return 0
-        target = parse_target(args.target, args.task)
-        bounds = tuple(args.bounds) if args.bounds else cfg.bounds_i12
-        tol = cfg.tolerance if args.tol is None else args.tol
-        n_grid = cfg.grid_points if args.grid is None else args.grid
-        ann = cfg.annealing
-        changes = {"seed": args.seed}
-        if args.x0 is not None:
-            changes["x0"] = args.x0
-        if args.maxiter is not None:
-            changes["maxiter"] = args.maxiter
-        if args.stall is not None:
-            changes["stall_evaluations"] = args.stall
-        ann = dataclasses.replace(ann, **changes)
-        chain = cfg.chain
-        if args.pitch is not None:
-            if not args.centre or len(args.centre) > 2:
-                raise ValueError("--pitch needs --centre MM (or --centre MIN MAX)")
-            cmin, cmax = (args.centre[0], args.centre[-1])
-            chain = O.ChainConstraint(pitch=args.pitch * 1e-3, centre_min=cmin * 1e-3, centre_max=cmax * 1e-3,
-                                      links=args.links, even_links=not args.odd_links)
-        elif args.centre or args.links:
-            raise ValueError("--centre / --links need --pitch MM")
-        method = args.method
-        if args.params:
-            names = args.params[0] if len(args.params) == 1 and args.params[0] in cfg.parameter_sets else args.params
-            if method == "exact" and not (isinstance(names, list) and len(names) == 1):
-                method = "differential_evolution"  # exact searches one parameter
-        bar = _Bar(not args.no_progress, method)
-        try:
-            if args.params:
-                if method == "sprocket":
-                    raise ValueError("--params: the sprocket method searches the tooth pair only")
-                if method == "annealing" and args.x0 is None:
-                    ann = dataclasses.replace(ann, x0=None)
-                kw = {} if args.maxiter is None else {"maxiter": args.maxiter}
-                result = O.optimize_parameters(car.params, names, args.task, target, method=method, config=cfg,
-                                               seed=args.seed, annealing=ann, tol=tol, supply=supply, dt=dt,
-                                               progress=bar, **kw)
-            elif args.method == "sprocket":
-                result = O.optimize_sprockets(car.params, args.task, target,
-                                              z1_range=tuple(args.z1) if args.z1 else cfg.z1_range,
-                                              z2_range=tuple(args.z2) if args.z2 else cfg.z2_range,
-                                              bounds=tuple(args.bounds) if args.bounds else None, chain=chain,
-                                              tol=tol, supply=supply, dt=dt, progress=bar, n_grid=n_grid,
-                                              candidates=cfg.candidates)
-            elif args.method == "differential_evolution":
-                raise ValueError("--method differential_evolution needs --params (a multi-parameter search)")
-            else:
-                result = O.optimize_gear_ratio(car.params, args.task, target, bounds, args.method, tol=tol,
-                                               supply=supply, dt=dt, progress=bar, n_grid=n_grid,
-                                               candidates=cfg.candidates, annealing=ann)
-        finally:
-            bar.close()
-    except (O.OptimizationError, ParameterError, SimulationError, ValueError) as e:
-        print(f"racecar_sim optimize: error: {e}", file=sys.stderr)
-        return 2
+    if args.pitch is not None:
+        if not args.centre or len(args.centre) > 2:
+            raise RacecarError("--pitch needs --centre MM (or --centre MIN MAX)")
+        cmin, cmax = (args.centre[0], args.centre[-1])
+        return O.ChainConstraint(pitch=args.pitch * 1e-3, centre_min=cmin * 1e-3, centre_max=cmax * 1e-3,
+                                 links=args.links, even_links=not args.odd_links)
+    if args.centre or args.links:
+        raise RacecarError("--centre / --links need --pitch MM")
+    return cfg.chain
+
+
+def _search(args, cfg, params, supply, dt: float, bar: Progress):
+    """The search the options ask for; returns (its result, the chain constraint)."""
+    from racecar_sim_ros.analysis import optimize as O
+
+    target = parse_target(args.target, args.task)
+    bounds = tuple(args.bounds) if args.bounds else cfg.bounds_i12
+    tol = cfg.tolerance if args.tol is None else args.tol
+    n_grid = cfg.grid_points if args.grid is None else args.grid
+    ann = _annealing(args, cfg)
+    chain = _chain(args, cfg)
+    method = args.method
+    if args.params:
+        names = args.params[0] if len(args.params) == 1 and args.params[0] in cfg.parameter_sets else args.params
+        if method == "exact" and not (isinstance(names, list) and len(names) == 1):
+            method = "differential_evolution"  # exact searches one parameter
+        if method == "sprocket":
+            raise RacecarError("--params: the sprocket method searches the tooth pair only")
+        if method == "annealing" and args.x0 is None:
+            ann = dataclasses.replace(ann, x0=None)
+        kw = {} if args.maxiter is None else {"maxiter": args.maxiter}
+        bar.desc = method
+        return O.optimize_parameters(params, names, args.task, target, method=method, config=cfg, seed=args.seed,
+                                     annealing=ann, tol=tol, supply=supply, dt=dt, progress=bar.search,
+                                     **kw), chain
+    if method == "differential_evolution":
+        raise RacecarError("--method differential_evolution needs --params (a multi-parameter search)")
+    bar.desc = method
+    if method == "sprocket":
+        return O.optimize_sprockets(params, args.task, target, z1_range=tuple(args.z1) if args.z1 else cfg.z1_range,
+                                    z2_range=tuple(args.z2) if args.z2 else cfg.z2_range,
+                                    bounds=tuple(args.bounds) if args.bounds else None, chain=chain, tol=tol,
+                                    supply=supply, dt=dt, progress=bar.search, n_grid=n_grid,
+                                    candidates=cfg.candidates), chain
+    return O.optimize_gear_ratio(params, args.task, target, bounds, method, tol=tol, supply=supply, dt=dt,
+                                 progress=bar.search, n_grid=n_grid, candidates=cfg.candidates,
+                                 annealing=ann), chain
+
+
+def _print_published(args, res, car, dt: float) -> int:
+    """--compare-published: the side-by-side, and its plots with --out."""
+    from racecar_sim_ros.analysis import optimize as O
+
+    print(O.format_comparison(res))
+    if args.out:
+        from racecar_sim_ros.plots.optimize import save_outputs
+        for key in ("r40", "r100", "r40_annealing"):
+            if key in res:
+                for pth in save_outputs(res[key], car.params, args.out, prefix=f"published_{key}", dt=dt):
+                    print(f"wrote {pth}")
+    return 0
+
+
+def _print_result(args, result, car, supply, dt: float, chain) -> int:
+    """The answer (sprocket table, --json, --out files); 0 found, 1 no answer."""
+    from racecar_sim_ros.analysis import optimize as O
+
     print(result.message if result.message else result.summary())
     if isinstance(result, O.SprocketResult) and result.pairs:
         print(f"{'z1':>4} {'z2':>4} {'ratio':>8} {'objective':>10} {'loss':>8}" + ("  links centre_mm" if chain else ""))
@@ -244,11 +197,27 @@ def run(args: argparse.Namespace) -> int:
     return 0 if result.success else 1
 
 
-def register(sub) -> argparse.ArgumentParser:
-    """Add the ``optimize`` subcommand to a subparsers object (racecar_sim_ros/cli/main.py)."""
-    p = sub.add_parser("optimize", help="gear ratio / sprocket pair / parameter optimisation",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
-    p.set_defaults(func=run)
-    return p
+def run(args: argparse.Namespace) -> int:
+    """The optimize command (see the module doc): read the inputs, search, print; the exit code."""
+    from racecar_sim_ros.analysis import optimize as O
+    from racecar_sim_ros.measured import VoltageSeries
 
+    car = load_car_args(args)
+    cfg = O.load_optimization_config(args.config)
+    dt = args.dt_s
+    with Progress(enabled=not args.no_progress) as bar:
+        supply = None
+        if args.voltage_csv:  # the one meaning of a measured series: as filter_node sees it (measured.series)
+            supply = VoltageSeries.from_csv(args.voltage_csv).supply
+        if args.compare_published:
+            bar.desc = "compare"
+            res = O.compare_published(car.params, seed=args.seed, dt=dt, progress=bar.search)
+        else:
+            result, chain = _search(args, cfg, car.params, supply, dt, bar)
+    if args.compare_published:
+        return _print_published(args, res, car, dt)
+    return _print_result(args, result, car, supply, dt, chain)
+
+
+COMMANDS = [Command("optimize", "gear ratio / sprocket pair / parameter optimisation", add_arguments, run,
+                    description=__doc__)]
