@@ -178,3 +178,34 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def add_voltage_args(p: argparse.ArgumentParser) -> None:
+    """The measured-voltage options (optimize, screen): one series type, one meaning (measured.series)."""
+    from racecar_sim_ros.measured import GAIN_REL, OFFSET_V, U_MAX_V, U_MIN_V
+
+    v = p.add_argument_group("measured voltage (the series as filter_node makes it: validated, low-passed, "
+                             "t = 0 at the launch)")
+    v.add_argument("--voltage-csv", help="measured terminal voltage, CSV 't [s], u [V]' (header allowed; replaces "
+                   "the battery model / the U estimate)")
+    v.add_argument("--voltage-repair", action="store_true", help="drop bad samples and bridge gaps (counted) instead of failing")
+    v.add_argument("--voltage-min-v", type=float, default=U_MIN_V, help=f"lowest plausible sample, V (default {U_MIN_V:g})")
+    v.add_argument("--voltage-max-v", type=float, default=U_MAX_V, help=f"highest plausible sample, V (default {U_MAX_V:g})")
+    v.add_argument("--voltage-gain-rel", type=float, default=GAIN_REL,
+                   help=f"logger gain uncertainty, relative (default {GAIN_REL:g})")
+    v.add_argument("--voltage-offset-v", type=float, default=OFFSET_V,
+                   help=f"logger offset uncertainty, V (default {OFFSET_V:g})")
+    v.add_argument("--voltage-uncertainty-v", type=float, help="use this standard uncertainty of U instead of the estimate's")
+
+
+def voltage_series_from_args(args: argparse.Namespace):
+    """The measured VoltageSeries of --voltage-csv (None without it); prints what validation found."""
+    if not getattr(args, "voltage_csv", None):
+        return None
+    from racecar_sim_ros.measured import VoltageSeries
+
+    series = VoltageSeries.from_csv(args.voltage_csv, repair=args.voltage_repair, u_min_v=args.voltage_min_v,
+                                    u_max_v=args.voltage_max_v, gain_rel=args.voltage_gain_rel,
+                                    offset_v=args.voltage_offset_v, uncertainty_v=args.voltage_uncertainty_v)
+    print(f"measured voltage {args.voltage_csv}: {series.summary()}", file=sys.stderr if getattr(args, "json", False) else sys.stdout)
+    return series

@@ -17,7 +17,8 @@ import argparse
 import dataclasses
 import re
 
-from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_progress_arg, add_step_arg, \
+from racecar_sim_ros.cli.common import Command, Progress, add_voltage_args, voltage_series_from_args, \
+    add_car_args, add_progress_arg, add_step_arg, \
     load_car_args
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.units import UnitError, normalize, to_si
@@ -88,7 +89,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--odd-links", action="store_true", help="allow odd link counts (offset link)")
     p.add_argument("--params", nargs="+", metavar="NAME",
                    help="multi-parameter search: parameter names or a set of the config (e.g. kept_40kmh)")
-    p.add_argument("--voltage-csv", help="measured terminal voltage: CSV with columns t [s], U [V] (header allowed)")
+    add_voltage_args(p)
     add_step_arg(p)
     p.add_argument("--out", help="folder for PNG + CSV + JSON of the result")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -200,15 +201,13 @@ def _print_result(args, result, car, supply, dt: float, chain) -> int:
 def run(args: argparse.Namespace) -> int:
     """The optimize command (see the module doc): read the inputs, search, print; the exit code."""
     from racecar_sim_ros.analysis import optimize as O
-    from racecar_sim_ros.measured import VoltageSeries
 
     car = load_car_args(args)
     cfg = O.load_optimization_config(args.config)
     dt = args.dt_s
     with Progress(enabled=not args.no_progress) as bar:
-        supply = None
-        if args.voltage_csv:  # the one meaning of a measured series: as filter_node sees it (measured.series)
-            supply = VoltageSeries.from_csv(args.voltage_csv).supply
+        measured = voltage_series_from_args(args)
+        supply = measured.supply if measured is not None else None
         if args.compare_published:
             bar.desc = "compare"
             res = O.compare_published(car.params, seed=args.seed, dt=dt, progress=bar.search)

@@ -8,7 +8,8 @@ from racecar_sim_ros.analysis.executor import get_executor
 from racecar_sim_ros.analysis.sensitivity import (OUTPUT_UNITS, Budget, CarModel, OutputSpec, compare_published,
                                                    default_published_path, monte_carlo, morris_screen, screen,
                                                    sobol_indices)
-from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_event_args, add_progress_arg, \
+from racecar_sim_ros.cli.common import Command, Progress, add_voltage_args, voltage_series_from_args, \
+    add_car_args, add_event_args, add_progress_arg, \
     add_step_arg, event_from_args, load_car_args
 
 DEFAULT_KMH = 40.0  # the event without an event flag: 0 -> 40 km/h (the paper's)
@@ -33,19 +34,7 @@ def add_arguments(p) -> None:
     s.add_argument("--top-k", type=int, help="keep the top K inputs instead of a threshold")
     s.add_argument("--derivative", choices=("forward", "central"), default="forward")
     s.add_argument("--nonlinear-tol", type=float, default=0.05, help="forward vs central tolerance (default 0.05)")
-    from racecar_sim_ros.measured import GAIN_REL, OFFSET_V, U_MAX_V, U_MIN_V
-
-    v = p.add_argument_group("measured voltage (the series as filter_node makes it: validated, low-passed, "
-                             "t = 0 at the launch)")
-    v.add_argument("--voltage-csv", help="measured terminal voltage, CSV 't [s], u [V]' (replaces the U estimate)")
-    v.add_argument("--voltage-repair", action="store_true", help="drop bad samples and bridge gaps (counted) instead of failing")
-    v.add_argument("--voltage-min-v", type=float, default=U_MIN_V, help=f"lowest plausible sample, V (default {U_MIN_V:g})")
-    v.add_argument("--voltage-max-v", type=float, default=U_MAX_V, help=f"highest plausible sample, V (default {U_MAX_V:g})")
-    v.add_argument("--voltage-gain-rel", type=float, default=GAIN_REL,
-                   help=f"logger gain uncertainty, relative (default {GAIN_REL:g})")
-    v.add_argument("--voltage-offset-v", type=float, default=OFFSET_V,
-                   help=f"logger offset uncertainty, V (default {OFFSET_V:g})")
-    v.add_argument("--voltage-uncertainty-v", type=float, help="use this standard uncertainty of U instead of the estimate's")
+    add_voltage_args(p)
     m = p.add_argument_group("nonlinear check and global screens")
     m.add_argument("--monte-carlo", type=int, default=0, metavar="N", help="Monte Carlo samples (0 = off)")
     m.add_argument("--distribution", choices=("normal", "uniform"), default="normal")
@@ -61,7 +50,7 @@ def add_arguments(p) -> None:
     x.add_argument("--no-plots", action="store_true")
     add_progress_arg(x)
     x.add_argument("--compare-published", action="store_true", help="print the side-by-side with Table A1/A2")
-    x.add_argument("--published", help="published table CSV (default: shared/reference/tableA1_A2.csv or the embedded copy)")
+    x.add_argument("--published", help="published table CSV (default: the shipped config/reference/tableA1_A2.csv)")
 
 
 def _executor(args):
@@ -84,7 +73,7 @@ def _screen(model, args):
         pub = args.published or default_published_path()
         cmp_ = compare_published(res, pub)
         print()
-        print(f"comparison with the published Table A1/A2 ({pub if pub else 'embedded copy'}):")
+        print(f"comparison with the published Table A1/A2 ({pub if pub else 'config/reference/tableA1_A2.csv'}):")
         print(cmp_.text())
     return res, cmp_
 
@@ -165,22 +154,13 @@ def _write(out: Path, args, names, res, measured, cmp_, mc, mo, so) -> None:
 
 def run(args) -> int:
     """Run the command described by parsed ``args`` (see :func:`add_arguments`). Returns the exit code."""
-    from racecar_sim_ros.measured import VoltageSeries
-
     car = load_car_args(args)
     event = event_from_args(args, default_kmh=DEFAULT_KMH)
     output = OutputSpec(args.output, args.output_distance_m)
     inputs = [s.strip() for s in args.inputs.split(",") if s.strip()] if args.inputs else None
     with _executor(args) as executor:
-        supply = None
-        measured = None
-        if args.voltage_csv:  # the one meaning of a measured series: as filter_node sees it (measured.series)
-            measured = VoltageSeries.from_csv(args.voltage_csv, repair=args.voltage_repair,
-                                              u_min_v=args.voltage_min_v, u_max_v=args.voltage_max_v,
-                                              gain_rel=args.voltage_gain_rel, offset_v=args.voltage_offset_v,
-                                              uncertainty_v=args.voltage_uncertainty_v)
-            supply = measured.supply
-            print(f"measured voltage {args.voltage_csv}: {measured.summary()}")
+        measured = voltage_series_from_args(args)
+        supply = measured.supply if measured is not None else None
         model = CarModel(car, event, output, supply=supply, inputs=inputs, dt=args.dt_s, executor=executor)
         res, cmp_ = _screen(model, args)
         mc, mo, so = _monte_carlo(model, res, args), _morris(model, args), _sobol(model, args)
