@@ -9,8 +9,8 @@
   x over the evaluations.
 * :func:`save_outputs` -- all of the above plus CSV/JSON of a result into a folder.
 
-Uses ``matplotlib.figure.Figure`` with ``FigureCanvasAgg`` directly, so importing this module
-does not change the process-wide matplotlib backend.
+Figures come from :mod:`racecar_sim_ros.plots.figure` (``Figure`` on ``FigureCanvasAgg``), so
+importing this module does not change the process-wide matplotlib backend.
 """
 from __future__ import annotations
 
@@ -23,24 +23,7 @@ import numpy as np
 from racecar_sim_ros.analysis.optimize import MultiParamResult, Objective, OptimizationResult, SprocketResult, make_task
 from racecar_sim_ros.model.params import Car, CarParams
 from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, simulate
-
-
-def _figure(w: float = 8.0, h: float = 5.0):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w, h), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: str | Path) -> Path:
-    """Lay out and write the figure as PNG (folders created); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+from racecar_sim_ros.plots.figure import DPI, new_figure, save_figure
 
 
 def _p(params: CarParams | Car) -> CarParams:
@@ -71,7 +54,7 @@ def plot_objective(result: OptimizationResult, params: CarParams | Car, path: st
         curve = objective_curve(params, result.task, result.target, (lo, hi), n, result.parameter, supply, dt)
     x, f = curve
     tk = make_task(result.task, result.target)
-    fig = _figure()
+    fig = new_figure(8.0, 5.0, DPI)
     ax = fig.add_subplot(1, 1, 1)
     ok = np.isfinite(f)
     ax.plot(x[ok], f[ok], "-", color="0.35", lw=1.2, label=f"{tk.describe()} ({len(x)} simulations)")
@@ -105,7 +88,7 @@ def plot_objective(result: OptimizationResult, params: CarParams | Car, path: st
     ax.set_title(f"Graphical method: {tk.describe()} over {result.parameter} in [{lo:g}, {hi:g}]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def distance_time_curves(params: CarParams | Car, ratios: Iterable[float], distance: float = 100.0,
@@ -125,7 +108,7 @@ def plot_distance_time(params: CarParams | Car, optimum: float, path: str | Path
                        supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT) -> Path:
     """Figure 5 of the 2025 paper: distance over time for the optimum and two other ratios."""
     curves = distance_time_curves(params, [optimum, *others], distance, supply, dt)
-    fig = _figure(11, 4.8)
+    fig = new_figure(11, 4.8, DPI)
     ax = fig.add_subplot(1, 2, 1)
     az = fig.add_subplot(1, 2, 2)
     t_opt = curves[0][3]
@@ -150,14 +133,14 @@ def plot_distance_time(params: CarParams | Car, optimum: float, path: str | Path
     ax.set_title(f"{distance:g} m: distance-time curves (Figure 5 of the 2025 paper)")
     az.set_title("near the finish")
     ax.legend(fontsize=8, loc="upper left")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_history(result: OptimizationResult, path: str | Path) -> Path:
     """Current and best objective and x over the evaluations (the paper's Figure 4 as a plot)."""
     h = result.history
     n = np.arange(1, len(h) + 1)
-    fig = _figure(9, 6)
+    fig = new_figure(9, 6, DPI)
     a1 = fig.add_subplot(2, 1, 1)
     a2 = fig.add_subplot(2, 1, 2, sharex=a1)
     f = np.where(np.isfinite(h.f), h.f, np.nan)
@@ -176,7 +159,7 @@ def plot_history(result: OptimizationResult, path: str | Path) -> Path:
     a2.legend(fontsize=8, ncol=2)
     a2.grid(True, alpha=0.3)
     a1.set_title(f"{result.method}: {result.evaluations} evaluations, {result.wall_time:.2f} s")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def save_outputs(result: OptimizationResult, params: CarParams | Car, folder: str | Path, *,

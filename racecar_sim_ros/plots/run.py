@@ -1,4 +1,7 @@
-"""PNG plots of simulated runs (matplotlib, Agg backend: no display needed)."""
+"""PNG plots of simulated runs (matplotlib Agg canvas, plots.figure: no display needed).
+
+``plt`` stays importable from here (pyplot on the Agg backend) for the plots that still use it.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,9 +9,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported for plots.logcompare)
 
 from racecar_sim_ros.model.sim import SimResult  # noqa: E402
+from racecar_sim_ros.plots.figure import new_figure, save_figure  # noqa: E402
 
 
 def plot_run(result: SimResult, path: str | Path, title: str = "", measured: dict | None = None) -> Path:
@@ -18,7 +22,8 @@ def plot_run(result: SimResult, path: str | Path, title: str = "", measured: dic
     """
     r = result
     t = r.t
-    fig, ax = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True)
+    fig = new_figure(11, 8.5)
+    ax = fig.subplots(3, 2, sharex=True)
     panels = [
         (ax[0, 0], r["v"] * 3.6, "speed [km/h]", "v", 3.6),
         (ax[0, 1], r["s"], "distance [m]", None, 1.0),
@@ -45,10 +50,5 @@ def plot_run(result: SimResult, path: str | Path, title: str = "", measured: dic
     for a in ax[-1]:
         a.set_xlabel("time [s]")
     fig.suptitle(title or f"{r.event.describe()}: " + (f"{r.event_time:.3f} s" if r.reached else r.reason))
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 

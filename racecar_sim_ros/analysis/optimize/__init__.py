@@ -43,8 +43,16 @@ cancelled) returns a result with ``success=False`` and the reason in ``message``
 :func:`run_request` never raises for bad input: it turns the error into such a result (for the
 ROS service).
 
-Progress: ``progress(p: Progress) -> bool | None`` is called after every batch of simulations
-(every single run for annealing); returning ``True`` cancels the search.
+Work per request (:mod:`.limits`): a request asking for more tooth pairs (after the bounds and the
+chain constraint) or more planned simulations than :class:`WorkLimits` allows (module constants,
+``limits:`` in the configuration) is refused before any simulation, the refusal naming the fields,
+the count and the limit.
+
+Progress and cancel: ``progress(p: Progress) -> bool | None`` is called after every batch of
+simulations (every single run for annealing); returning ``True`` cancels the search. ``cancel``
+(a callable returning True, or a ``threading.Event``) is checked before every sub-batch of about
+:data:`CHECK_SECONDS` of simulation; either way the result is ``success=False`` with a message
+starting with "cancelled".
 """
 from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint, centre_distance, chain_links, pitch_diameter
@@ -52,6 +60,8 @@ from racecar_sim_ros.analysis.optimize.compare import compare_published, format_
 from racecar_sim_ros.analysis.optimize.config import (OptimizationConfig, config_from_dict, default_config_path,
                                                       load_optimization_config)
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
+from racecar_sim_ros.analysis.optimize.limits import (CHECK_SECONDS, MAX_SIMULATIONS, MAX_SPROCKET_PAIRS, Cancel,
+                                                      WorkLimits)
 from racecar_sim_ros.analysis.optimize.multiparam import optimize_parameters
 from racecar_sim_ros.analysis.optimize.objective import Objective, _run_rows
 from racecar_sim_ros.analysis.optimize.request import OptimizeRequest, run_request
@@ -65,11 +75,12 @@ from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CAND
 from racecar_sim_ros.model.sim import DEFAULT_DT, MeasuredVoltage
 
 __all__ = [
-    "AnnealingOptions", "ChainConstraint", "DEFAULT_BOUNDS", "DEFAULT_CANDIDATES", "DEFAULT_DT", "DEFAULT_GRID",
-    "DEFAULT_TARGETS", "DEFAULT_TOL", "History", "METHODS", "MULTI_METHODS", "MeasuredVoltage", "MultiParamResult",
-    "Objective", "OptimizationConfig", "OptimizationError", "OptimizationResult", "OptimizeRequest", "Progress",
+    "AnnealingOptions", "CHECK_SECONDS", "Cancel", "ChainConstraint", "DEFAULT_BOUNDS", "DEFAULT_CANDIDATES",
+    "DEFAULT_DT", "DEFAULT_GRID", "DEFAULT_TARGETS", "DEFAULT_TOL", "History", "MAX_SIMULATIONS",
+    "MAX_SPROCKET_PAIRS", "METHODS", "MULTI_METHODS", "MeasuredVoltage", "MultiParamResult", "Objective",
+    "OptimizationConfig", "OptimizationError", "OptimizationResult", "OptimizeRequest", "Progress",
     "ProgressCallback", "ScalarSearch", "SprocketPair", "SprocketResult", "TASKS", "TEETH_RANGE", "Task",
-    "centre_distance", "chain_links", "compare_published", "config_from_dict", "default_config_path",
+    "WorkLimits", "centre_distance", "chain_links", "compare_published", "config_from_dict", "default_config_path",
     "format_comparison", "load_optimization_config", "make_task", "minimize_1d", "optimize_gear_ratio",
     "optimize_parameters", "optimize_sprockets", "pitch_diameter", "run_request",
 ]

@@ -57,18 +57,36 @@ class AnnealingOptions:
         return self
 
 
-def _anneal(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOptions, x0: np.ndarray | None) -> None:
+def planned_annealing(opts: AnnealingOptions, dim: int) -> tuple[int | None, str]:
+    """(most evaluations the options allow, which fields make them); None when open-ended (local
+    search without ``max_evaluations``: then the simulation limit caps the search)."""
+    if opts.max_evaluations:
+        return opts.max_evaluations * dim, f"max_evaluations {opts.max_evaluations:,} x {dim} parameter(s)"
+    if opts.local_search:
+        return None, "local_search without max_evaluations"
+    # dual_annealing without local search: 2 evaluations per parameter and iteration, plus the start
+    return 2 * opts.maxiter * dim + 1, f"2 x maxiter {opts.maxiter:,} x {dim} parameter(s) + 1"
+
+
+def _anneal(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOptions, x0: np.ndarray | None,
+            hard_cap: int | None = None) -> None:
+    """Run dual_annealing on ``obj``; ``hard_cap`` (the request's simulation limit, in evaluations)
+    ends it like ``max_evaluations`` does."""
     from scipy.optimize import dual_annealing
 
     obj.phase = "anneal"
     cap = opts.max_evaluations * len(bounds) if opts.max_evaluations else None
-    stall = opts.stall_evaluations * len(bounds) if opts.stall_evaluations else None
     obj.planned = cap or (2 * opts.maxiter * len(bounds))
+    why = f"maximum number of evaluations ({cap}) reached"
+    if hard_cap is not None and (cap is None or hard_cap < cap):
+        cap = hard_cap
+        why = f"the request's simulation limit ({cap} evaluations) reached"
+    stall = opts.stall_evaluations * len(bounds) if opts.stall_evaluations else None
     track = {"f": math.inf, "at": 0}
 
     def f(x: np.ndarray) -> float:
         if cap is not None and obj.evaluations >= cap:
-            raise _Stop(f"maximum number of evaluations ({cap}) reached")
+            raise _Stop(why)
         v = float(obj(np.asarray(x, dtype=float)[None, :])[0])
         if obj.best_f < track["f"] - opts.function_tolerance:
             track["f"] = obj.best_f

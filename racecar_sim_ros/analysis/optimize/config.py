@@ -1,4 +1,5 @@
-"""The optimiser's configuration (``config/optimization.yaml``): defaults, tooth ranges, chain, bounds."""
+"""The optimiser's configuration (``config/optimization.yaml``): defaults, tooth ranges, chain, bounds,
+and the optional ``limits`` on the work of one request (:class:`WorkLimits`)."""
 from __future__ import annotations
 
 import dataclasses
@@ -10,6 +11,7 @@ from typing import Any, Mapping
 from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions
 from racecar_sim_ros.analysis.optimize.checks import _check_bounds, _check_names, _check_teeth
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
+from racecar_sim_ros.analysis.optimize.limits import WorkLimits
 from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL,
                                                     OptimizationError)
 from racecar_sim_ros.model.params import ALL_SPECS, PAIR, ParameterError, config_path, to_si
@@ -29,6 +31,7 @@ class OptimizationConfig:
     chain: ChainConstraint | None = None
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     parameter_sets: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    limits: WorkLimits = WorkLimits()
     source: str = "<defaults>"
 
 
@@ -132,6 +135,11 @@ def _parameter_bounds(pb: Any, source: str) -> dict[str, tuple[float, float]]:
     return bounds
 
 
+def _limits(lm: Mapping[str, Any], source: str) -> WorkLimits:
+    """limits: {sprocket_pairs, simulations} (each optional; default: the constants of limits.py)."""
+    return WorkLimits(**{k: _cfg_num(source, f"limits.{k}", v, 1, 1e9, True) for k, v in lm.items()})
+
+
 def _parameter_sets(sets: Any, source: str) -> dict[str, tuple[str, ...]]:
     if not isinstance(sets, Mapping):
         raise OptimizationError(f"{source}: parameter_sets must be a mapping name -> [parameter, ...]")
@@ -150,7 +158,7 @@ def config_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Optimiz
     """
     if not isinstance(data, Mapping):
         raise OptimizationError(f"{source}: top level must be a mapping")
-    _only_keys(source, data, {"gear_ratio", "annealing", "sprocket", "parameters", "parameter_sets"})
+    _only_keys(source, data, {"gear_ratio", "annealing", "sprocket", "parameters", "parameter_sets", "limits"})
     kw: dict[str, Any] = {"source": source}
     kw.update(_gear_ratio(_section(data, source, "gear_ratio", {"bounds", "tolerance", "grid_points", "candidates"}),
                           source))
@@ -159,6 +167,7 @@ def config_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Optimiz
     kw.update(_sprocket(_section(data, source, "sprocket", {"z1", "z2", "chain"}), source))
     kw["bounds"] = _parameter_bounds(data.get("parameters") or {}, source)
     kw["parameter_sets"] = _parameter_sets(data.get("parameter_sets") or {}, source)
+    kw["limits"] = _limits(_section(data, source, "limits", {"sprocket_pairs", "simulations"}), source)
     return OptimizationConfig(**kw)
 
 

@@ -8,12 +8,13 @@ from typing import Any
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal, planned_annealing
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.checks import _as_params, _at_bound, _check_bounds, _check_names, _check_tol
+from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
 from racecar_sim_ros.analysis.optimize.objective import Objective, _in_bounds_best
 from racecar_sim_ros.analysis.optimize.results import OptimizationResult, ProgressCallback, _Cancelled
-from racecar_sim_ros.analysis.optimize.search import minimize_1d
+from racecar_sim_ros.analysis.optimize.search import MAX_ROUNDS, minimize_1d, planned_1d
 from racecar_sim_ros.analysis.optimize.sprockets import optimize_sprockets
 from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL,
                                                     METHODS, OptimizationError, Task, make_task)
@@ -28,14 +29,17 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
                         n_grid: int = DEFAULT_GRID, candidates: int = DEFAULT_CANDIDATES,
                         annealing: AnnealingOptions | None = None,
                         z1_range: tuple[int, int] | None = None, z2_range: tuple[int, int] | None = None,
-                        chain: ChainConstraint | None = None) -> OptimizationResult:
+                        chain: ChainConstraint | None = None, cancel: Cancel | None = None,
+                        limits: WorkLimits | None = None) -> OptimizationResult:
     """Optimise the gear ratio (or any one ``parameter``) of a car for a task.
 
     ``target`` is SI (m/s, m or s; default 40 km/h, 100 m, 100 m, 5 s). ``bounds`` (lower, upper)
     of the parameter. ``method``: ``exact`` | ``annealing`` | ``sprocket`` (then ``z1_range``,
     ``z2_range`` and optionally ``chain``, see :func:`optimize_sprockets`).
-    Raises :class:`OptimizationError` for an invalid request; an unreachable target gives
-    ``success=False``.
+    ``cancel`` (callable or threading.Event) stops the search within one sub-batch; ``limits``
+    (default :class:`WorkLimits`) bounds the simulations it may plan.
+    Raises :class:`OptimizationError` for an invalid request (also one over the limits, before
+    any simulation); an unreachable target or a cancelled search gives ``success=False``.
     """
     if method not in METHODS:
         raise OptimizationError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
@@ -47,33 +51,53 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
         if z1_range is None or z2_range is None:
             raise OptimizationError("sprocket method: z1_range and z2_range (tooth count ranges) are required")
         return optimize_sprockets(p, tk, z1_range=z1_range, z2_range=z2_range, bounds=bounds, chain=chain, tol=tol,
-                                  supply=supply, dt=dt, progress=progress, n_grid=n_grid, candidates=candidates)
+                                  supply=supply, dt=dt, progress=progress, n_grid=n_grid, candidates=candidates,
+                                  cancel=cancel, limits=limits)
     names = _check_names((parameter,))
     lo, hi = _check_bounds(parameter, bounds)
     tol = _check_tol(tol, lo, hi)
-    obj = Objective(p, tk, names, supply, dt, progress, method)
+    lim = limits if limits is not None else WorkLimits()
+    obj = Objective(p, tk, names, supply, dt, progress, method, cancel)
     present = float(obj.present()[0])
     info: dict[str, Any] = {}
     cancelled = False
     try:
         if method == "exact":
-            s = minimize_1d(obj, lo, hi, tol=tol, n_grid=n_grid, candidates=candidates, extra=[present])
-            info = {"rounds": s.rounds, "converged": s.converged, "bracket": list(s.bracket),
-                    "candidates": [[c[0], float(tk.natural(c[1]))] for c in s.candidates], "n_grid": n_grid}
+            info = _exact(obj, lo, hi, tol, n_grid, candidates, present, lim)
         else:
-            opts = (annealing or AnnealingOptions()).checked(1)
-            if annealing is None and opts.x0 is not None and not lo <= float(opts.x0) <= hi:
-                opts = dataclasses.replace(opts, x0=0.5 * (lo + hi))  # the default start 3.5 is outside
-            x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
-            if x0 is not None and not lo <= x0[0] <= hi:
-                raise OptimizationError(f"annealing x0 = {x0[0]!r} outside the bounds [{lo:g}, {hi:g}]")
-            obj([present])  # the response reports the objective at the present value
-            _anneal(obj, [(lo, hi)], opts, x0)
-            info = {"stop_reason": getattr(obj, "stop_reason", ""), "seed": opts.seed,
-                    "x0": None if x0 is None else float(x0[0]), "local_search": opts.local_search}
+            info = _annealing_1d(obj, lo, hi, present, annealing, lim)
     except _Cancelled:
         cancelled = True
     return _finish_1d(obj, tk, method, parameter, lo, hi, tol, present, info, cancelled)
+
+
+def _exact(obj: Objective, lo: float, hi: float, tol: float, n_grid: int, candidates: int, present: float,
+           lim: WorkLimits) -> dict[str, Any]:
+    """Method ``exact`` (the plan checked against the limits first); returns the result details."""
+    what = f"grid_points {n_grid} + 1 (present value) + 2 x candidates {candidates} x {MAX_ROUNDS} rounds"
+    lim.check_simulations("exact", planned_1d(n_grid, candidates, 1), obj.task, what, "lower grid_points or candidates")
+    s = minimize_1d(obj, lo, hi, tol=tol, n_grid=n_grid, candidates=candidates, extra=[present])
+    return {"rounds": s.rounds, "converged": s.converged, "bracket": list(s.bracket),
+            "candidates": [[c[0], float(obj.task.natural(c[1]))] for c in s.candidates], "n_grid": n_grid}
+
+
+def _annealing_1d(obj: Objective, lo: float, hi: float, present: float, annealing: AnnealingOptions | None,
+                  lim: WorkLimits) -> dict[str, Any]:
+    """Method ``annealing`` (the plan checked against the limits first); returns the result details."""
+    opts = (annealing or AnnealingOptions()).checked(1)
+    if annealing is None and opts.x0 is not None and not lo <= float(opts.x0) <= hi:
+        opts = dataclasses.replace(opts, x0=0.5 * (lo + hi))  # the default start 3.5 is outside
+    x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
+    if x0 is not None and not lo <= x0[0] <= hi:
+        raise OptimizationError(f"annealing x0 = {x0[0]!r} outside the bounds [{lo:g}, {hi:g}]")
+    planned, what = planned_annealing(opts, 1)
+    if planned is not None:
+        lim.check_simulations("annealing", planned + 1, obj.task, f"{what} + 1 (present value)",
+                              "lower annealing max_evaluations or maxiter")
+    obj([present])  # the response reports the objective at the present value
+    _anneal(obj, [(lo, hi)], opts, x0, lim.evaluations(obj.task))
+    return {"stop_reason": getattr(obj, "stop_reason", ""), "seed": opts.seed,
+            "x0": None if x0 is None else float(x0[0]), "local_search": opts.local_search}
 
 
 def _finish_1d(obj: Objective, tk: Task, method: str, parameter: str, lo: float, hi: float, tol: float,
@@ -88,7 +112,7 @@ def _finish_1d(obj: Objective, tk: Task, method: str, parameter: str, lo: float,
     wall = time.perf_counter() - obj.t0
     if cancelled:
         success = False
-        msg = f"cancelled by the progress callback after {obj.evaluations} evaluations"
+        msg = obj.cancel_message()
         if math.isfinite(f):
             msg += f" (best so far {parameter} = {x:.5f}: {obj_at:.4f} {tk.unit})"
     elif not math.isfinite(f):

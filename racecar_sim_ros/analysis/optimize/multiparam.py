@@ -8,13 +8,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal, planned_annealing
 from racecar_sim_ros.analysis.optimize.checks import _as_params, _check_bounds, _check_names
 from racecar_sim_ros.analysis.optimize.config import OptimizationConfig, load_optimization_config
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
+from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
 from racecar_sim_ros.analysis.optimize.objective import Objective
 from racecar_sim_ros.analysis.optimize.results import MultiParamResult, OptimizationResult, ProgressCallback, _Cancelled
-from racecar_sim_ros.analysis.optimize.search import minimize_1d
+from racecar_sim_ros.analysis.optimize.search import minimize_1d, planned_1d
 from racecar_sim_ros.analysis.optimize.task import DEFAULT_TOL, MULTI_METHODS, OptimizationError, Task, make_task
 from racecar_sim_ros.model.params import ALL_SPECS, PAIR, Car, CarParams
 from racecar_sim_ros.model.sim import DEFAULT_DT, MeasuredVoltage
@@ -40,18 +41,22 @@ def _param_bounds(names: tuple[str, ...], bounds: Mapping[str, tuple[float, floa
 
 
 def _exact_one(p: CarParams, tk: Task, names: tuple[str, ...], bnds: dict[str, tuple[float, float]], tol: float,
-               supply: MeasuredVoltage | None, dt: float, progress: ProgressCallback | None) -> MultiParamResult:
+               supply: MeasuredVoltage | None, dt: float, progress: ProgressCallback | None, cancel: Cancel | None,
+               limits: WorkLimits) -> MultiParamResult:
     """Method ``exact``: the one-parameter search of :func:`optimize_gear_ratio`, as a multi result."""
     if len(names) != 1:
         raise OptimizationError(f"method exact searches one parameter; got {len(names)}: {list(names)}"
                                 " (use differential_evolution or annealing)")
     n = names[0]
     r1 = optimize_gear_ratio(p, tk, bounds=bnds[n], method="exact", tol=tol, supply=supply, dt=dt,
-                             progress=progress, parameter=n)
+                             progress=progress, parameter=n, cancel=cancel, limits=limits)
     return MultiParamResult(**{f.name: getattr(r1, f.name) for f in dataclasses.fields(OptimizationResult)
                                if f.name != "optimum"},
                             optimum={n: r1.optimum}, names=names, x=np.array([r1.optimum]), param_bounds=bnds,
                             present_values={n: r1.present}, at_bounds={n: r1.at_bound} if r1.at_bound else {})
+
+
+POLISH_GRID = 9  # grid points of each coordinate's exact refinement
 
 
 def _polish(obj: Objective, lows: np.ndarray, highs: np.ndarray, rtol: float) -> None:
@@ -63,7 +68,7 @@ def _polish(obj: Objective, lows: np.ndarray, highs: np.ndarray, rtol: float) ->
             X = np.repeat(xb[None, :], xs.size, axis=0)
             X[:, j] = xs
             return obj(X)
-        s = minimize_1d(f1, lows[j], highs[j], tol=rtol * (highs[j] - lows[j]), n_grid=9, candidates=1)
+        s = minimize_1d(f1, lows[j], highs[j], tol=rtol * (highs[j] - lows[j]), n_grid=POLISH_GRID, candidates=1)
         if s.f <= obj.best_f:
             xb[j] = s.x
 
@@ -90,16 +95,34 @@ def _differential_evolution(obj: Objective, lows: np.ndarray, highs: np.ndarray,
         info["polish"] = "coordinate-wise exact search"
 
 
-def _annealing(obj: Objective, lows: np.ndarray, highs: np.ndarray,
-               annealing: AnnealingOptions | None) -> dict[str, Any]:
-    """dual_annealing over the bounds (start ``x0`` of the options, default none)."""
+def _planned_de(dim: int, maxiter: int, popsize: int, polish: bool) -> tuple[int, str]:
+    """(most evaluations of differential evolution + polish + the present point, the fields that make them)."""
+    pop = max(5, popsize * dim)  # scipy's population size
+    n = 1 + pop * (maxiter + 1) + (dim * planned_1d(POLISH_GRID, 1) if polish else 0)
+    what = f"1 + popsize {popsize} x {dim} parameters x (maxiter {maxiter} + 1)"
+    return n, what + (f" + polish {dim} x {planned_1d(POLISH_GRID, 1)}" if polish else "")
+
+
+def _annealing_opts(obj: Objective, lows: np.ndarray, highs: np.ndarray, annealing: AnnealingOptions | None,
+                    lim: WorkLimits) -> tuple[AnnealingOptions, np.ndarray | None]:
+    """The checked options and start of the annealing method (its plan checked against the limits)."""
     opts = (annealing or AnnealingOptions(x0=None)).checked(obj.dim)
     x0 = None
     if opts.x0 is not None:
         x0 = np.ravel(np.asarray(opts.x0, dtype=float))
         if x0.size != obj.dim or np.any(x0 < lows) or np.any(x0 > highs):
             raise OptimizationError(f"annealing x0 = {opts.x0!r}: needs {obj.dim} values within the bounds")
-    _anneal(obj, list(zip(lows, highs)), opts, x0)
+    planned, what = planned_annealing(opts, obj.dim)
+    if planned is not None:
+        lim.check_simulations("annealing", planned + 1, obj.task, f"{what} + 1 (present value)",
+                              "lower annealing max_evaluations or maxiter, or search fewer parameters")
+    return opts, x0
+
+
+def _annealing(obj: Objective, lows: np.ndarray, highs: np.ndarray, opts: AnnealingOptions, x0: np.ndarray | None,
+               lim: WorkLimits) -> dict[str, Any]:
+    """dual_annealing over the bounds (start ``x0`` of the options, default none)."""
+    _anneal(obj, list(zip(lows, highs)), opts, x0, lim.evaluations(obj.task))
     return {"stop_reason": getattr(obj, "stop_reason", ""), "seed": opts.seed}
 
 
@@ -138,7 +161,7 @@ def _multi_result(obj: Objective, tk: Task, method: str, bnds: dict[str, tuple[f
     wall = time.perf_counter() - obj.t0
     xb, f = _best_within(obj, lows, highs)
     if cancelled:
-        success, msg = False, f"cancelled by the progress callback after {obj.evaluations} evaluations"
+        success, msg = False, obj.cancel_message()
     elif not math.isfinite(f):
         success, msg = False, obj.failure_reason()
     else:
@@ -166,7 +189,8 @@ def optimize_parameters(params: CarParams | Car, names: Sequence[str] | str | No
                         seed: int = 0, maxiter: int = 60, popsize: int = 10, de_tol: float = 1e-3,
                         polish: bool = True, polish_rtol: float = 5e-5, annealing: AnnealingOptions | None = None,
                         tol: float = DEFAULT_TOL, supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
-                        progress: ProgressCallback | None = None) -> MultiParamResult:
+                        progress: ProgressCallback | None = None, cancel: Cancel | None = None,
+                        limits: WorkLimits | None = None) -> MultiParamResult:
     """Search several parameters at once (e.g. the kept set of the filtering process).
 
     ``names``: parameter names (``mu_s_mu_c`` moves the friction pair), or the name of a set in
@@ -174,8 +198,10 @@ def optimize_parameters(params: CarParams | Car, names: Sequence[str] | str | No
     upper) in SI; missing ones come from ``config`` (default ``config/optimization.yaml``).
     ``method``: ``differential_evolution`` (scipy, ``vectorized``: one generation = one batch of
     simulations), ``annealing`` (dual_annealing, one run at a time) or ``exact`` (one name only).
-    Raises :class:`OptimizationError` for an invalid request; no point reaching the target, or a
-    cancelled search, gives ``success=False``.
+    ``cancel`` (callable or threading.Event) stops the search within one sub-batch; ``limits``
+    (default: the configuration's) bounds the simulations it may plan.
+    Raises :class:`OptimizationError` for an invalid request (also one over the limits, before
+    any simulation); no point reaching the target, or a cancelled search, gives ``success=False``.
     """
     if method not in MULTI_METHODS:
         raise OptimizationError(f"method {method!r} unknown for several parameters; allowed: {', '.join(MULTI_METHODS)}")
@@ -188,14 +214,20 @@ def optimize_parameters(params: CarParams | Car, names: Sequence[str] | str | No
     tk = make_task(task, target)
     p = _as_params(params)
     bnds = _param_bounds(names, bounds, cfg)
+    lim = limits if limits is not None else cfg.limits
     if method == "exact":
-        return _exact_one(p, tk, names, bnds, tol, supply, dt, progress)
+        return _exact_one(p, tk, names, bnds, tol, supply, dt, progress, cancel, lim)
     for nm, v, lo_ in (("maxiter", maxiter, 1), ("popsize", popsize, 2)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo_:
             raise OptimizationError(f"{nm} = {v!r}: allowed integer >= {lo_}")
-    obj = Objective(p, tk, names, supply, dt, progress, method)
+    obj = Objective(p, tk, names, supply, dt, progress, method, cancel)
     lows = np.array([bnds[n][0] for n in names])
     highs = np.array([bnds[n][1] for n in names])
+    if method == "differential_evolution":
+        planned, what = _planned_de(len(names), maxiter, popsize, polish)
+        lim.check_simulations(method, planned, tk, what, "lower maxiter or popsize, or search fewer parameters")
+    else:
+        opts, x0 = _annealing_opts(obj, lows, highs, annealing, lim)
     x_present = obj.present()
     info: dict[str, Any] = {}
     cancelled = False
@@ -205,7 +237,7 @@ def optimize_parameters(params: CarParams | Car, names: Sequence[str] | str | No
         if method == "differential_evolution":
             _differential_evolution(obj, lows, highs, seed, maxiter, popsize, de_tol, polish, polish_rtol, info)
         else:
-            info = _annealing(obj, lows, highs, annealing)
+            info = _annealing(obj, lows, highs, opts, x0, lim)
     except _Cancelled:
         cancelled = True
     r = _multi_result(obj, tk, method, bnds, x_present, tol, info, cancelled)

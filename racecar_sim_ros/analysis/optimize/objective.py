@@ -8,6 +8,7 @@ from typing import Sequence
 import numpy as np
 
 from racecar_sim_ros.analysis.optimize.checks import _as_params, _check_names
+from racecar_sim_ros.analysis.optimize.limits import CHECK_SECONDS, Cancel, cancel_check
 from racecar_sim_ros.analysis.optimize.results import History, Progress, ProgressCallback, _Cancelled
 from racecar_sim_ros.analysis.optimize.task import OptimizationError, Task
 from racecar_sim_ros.model import kernel as K
@@ -28,13 +29,17 @@ class Objective:
 
     Call with an (n,) array (one parameter) or an (n, d) array (``names``); returns (n,) with
     times (s) or negated speeds (-m/s); ``inf`` where the event is not reached. Counts
-    evaluations and simulations, records the history, caches repeated points, reports progress
-    and raises the internal cancel exception when the callback returns True.
+    evaluations and simulations, records the history, caches repeated points and reports progress
+    once per call. New points are simulated in sub-batches of about
+    :data:`~racecar_sim_ros.analysis.optimize.limits.CHECK_SECONDS` each; ``cancel`` is checked
+    before every sub-batch. The internal cancel exception is raised when ``cancel`` is set or the
+    progress callback returns True (:attr:`cancelled` says which).
     """
 
     def __init__(self, params: CarParams | Car, task: Task, names: Sequence[str] = ("i12",),
                  supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
-                 progress: ProgressCallback | None = None, method: str = "exact") -> None:
+                 progress: ProgressCallback | None = None, method: str = "exact",
+                 cancel: Cancel | None = None) -> None:
         self.params = _as_params(params)
         self.task = task
         self.names = _check_names(names)
@@ -45,6 +50,9 @@ class Objective:
             raise OptimizationError(f"dt = {dt!r} s outside the allowed range [1e-6, 1e-2] s")
         self.dt = float(dt)
         self.progress = progress
+        self._cancel = cancel_check(cancel)
+        self.cancelled = ""  # who stopped the search ("" = nobody)
+        self._rows = 1  # rows of the next sub-batch (adapted to CHECK_SECONDS of work)
         self.method = method
         self.phase = "grid"
         self.planned: int | None = None  # expected evaluations (for the progress fraction)
@@ -138,12 +146,29 @@ class Objective:
                 seen[keys[i]] = len(uniq)
                 uniq.append(i)
         if uniq:
-            fu = self._simulate(X[uniq])
-            for i, fv in zip(uniq, fu):
-                self._cache[keys[i]] = float(fv)
-                self._record(X[i], float(fv))
+            fu = self._simulate_in_steps(X[uniq], [keys[i] for i in uniq])
             self._report(X[uniq], fu)
         return np.array([self._cache[k] for k in keys])
+
+    def _simulate_in_steps(self, X: np.ndarray, keys: list[tuple[float, ...]]) -> np.ndarray:
+        """Simulate the new rows X in sub-batches (cache and history filled as they come), checking
+        the caller's cancel before each; a sub-batch is sized from the time per row of the last."""
+        f = np.empty(X.shape[0])
+        i = 0
+        while i < X.shape[0]:
+            if self._cancel is not None and self._cancel():
+                self.cancelled = "cancelled by the caller"
+                raise _Cancelled()
+            k = min(self._rows, X.shape[0] - i)
+            t = time.perf_counter()
+            f[i:i + k] = self._simulate(X[i:i + k])
+            per_row = (time.perf_counter() - t) / k
+            self._rows = max(1, min(2 * k, int(CHECK_SECONDS / per_row) if per_row > 0 else 2 * k))
+            for j in range(i, i + k):
+                self._cache[keys[j]] = float(f[j])
+                self._record(X[j], float(f[j]))
+            i += k
+        return f
 
     def _record(self, x: np.ndarray, f: float) -> None:
         self.evaluations += 1
@@ -175,7 +200,12 @@ class Objective:
                      self._xval(self.best_x) if self.best_x is not None else math.nan, float(nat(self.best_f)),
                      self.fraction() if fraction is None else fraction, time.perf_counter() - self.t0, self.names)
         if self.progress(p):
+            self.cancelled = "cancelled by the progress callback"
             raise _Cancelled()
+
+    def cancel_message(self) -> str:
+        """``success=False`` message of a cancelled search (starts with "cancelled")."""
+        return f"{self.cancelled or 'cancelled'} after {self.evaluations} evaluations"
 
     def done(self) -> None:
         """Final progress report (fraction 1)."""

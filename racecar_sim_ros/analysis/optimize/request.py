@@ -11,6 +11,7 @@ import numpy as np
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.config import OptimizationConfig, load_optimization_config
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
+from racecar_sim_ros.analysis.optimize.limits import Cancel
 from racecar_sim_ros.analysis.optimize.results import History, OptimizationResult, ProgressCallback, SprocketResult
 from racecar_sim_ros.analysis.optimize.sprockets import optimize_sprockets
 from racecar_sim_ros.analysis.optimize.task import TASKS, OptimizationError
@@ -43,9 +44,12 @@ class OptimizeRequest:
 
 def run_request(req: OptimizeRequest, params: CarParams | Car, *, supply: MeasuredVoltage | None = None,
                 progress: ProgressCallback | None = None, config: OptimizationConfig | None = None,
-                dt: float = DEFAULT_DT) -> OptimizationResult | SprocketResult:
-    """Answer one request; invalid input becomes ``success=False`` with the reason (never raises
-    :class:`OptimizationError`, :class:`ParameterError` or :class:`SimulationError`)."""
+                dt: float = DEFAULT_DT, cancel: Cancel | None = None) -> OptimizationResult | SprocketResult:
+    """Answer one request; invalid input (also a request over the configuration's ``limits``)
+    becomes ``success=False`` with the reason (never raises :class:`OptimizationError`,
+    :class:`ParameterError` or :class:`SimulationError`). ``cancel`` (a callable returning True,
+    or a threading.Event: e.g. set when the client has gone) stops the search within one
+    sub-batch of simulations: ``success=False``, message starting with "cancelled"."""
     t0 = time.perf_counter()
     try:
         cfg = config if config is not None else load_optimization_config()
@@ -64,13 +68,13 @@ def run_request(req: OptimizeRequest, params: CarParams | Car, *, supply: Measur
                                       bounds=bounds if given else None,
                                       chain=req.chain if req.chain is not None else cfg.chain, tol=tol,
                                       supply=supply, dt=dt, progress=progress, n_grid=cfg.grid_points,
-                                      candidates=cfg.candidates)
+                                      candidates=cfg.candidates, cancel=cancel, limits=cfg.limits)
         ann = dataclasses.replace(cfg.annealing, seed=req.seed)
         if ann.x0 is not None and not min(bounds) <= float(ann.x0) <= max(bounds):
             ann = dataclasses.replace(ann, x0=0.5 * (bounds[0] + bounds[1]))  # configured start outside the bounds
         return optimize_gear_ratio(params, req.task, target, bounds, method, tol=tol, supply=supply, dt=dt,
                                    progress=progress, n_grid=cfg.grid_points, candidates=cfg.candidates,
-                                   annealing=ann)
+                                   annealing=ann, cancel=cancel, limits=cfg.limits)
     except (OptimizationError, ParameterError, SimulationError) as e:
         unit = TASKS.get(req.task, ("", "", ""))[1]
         present = params.params.i12 if isinstance(params, Car) else getattr(params, "i12", math.nan)

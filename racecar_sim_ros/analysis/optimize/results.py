@@ -36,7 +36,7 @@ class Progress:
     names: tuple[str, ...] = ("i12",)
 
 
-#: progress callback: return True to cancel the search
+#: progress callback: return True to cancel the search (see also the ``cancel`` argument, limits.py)
 ProgressCallback = Callable[[Progress], "bool | None"]
 
 
@@ -198,7 +198,7 @@ class MultiParamResult(OptimizationResult):
 
 
 class _Cancelled(Exception):
-    pass
+    """Internal: the caller's cancel or the progress callback stopped the search (Objective.cancelled)."""
 
 
 class _Stop(Exception):

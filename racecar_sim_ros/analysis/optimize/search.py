@@ -9,6 +9,8 @@ import numpy as np
 
 from racecar_sim_ros.analysis.optimize.task import DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL, OptimizationError
 
+MAX_ROUNDS = 200  # refinement rounds of minimize_1d (each asks for at most 2 probes per candidate)
+
 
 @dataclass
 class ScalarSearch:
@@ -111,10 +113,17 @@ class _Cand:
         return [x for x in probes if x not in pts]
 
 
+def _check_grid(n_grid: int, candidates: int) -> None:
+    if isinstance(n_grid, bool) or not isinstance(n_grid, (int, np.integer)) or not 3 <= n_grid <= 100000:
+        raise OptimizationError(f"grid points = {n_grid!r}: allowed integer in [3, 100000]")
+    if isinstance(candidates, bool) or not isinstance(candidates, (int, np.integer)) or not 1 <= candidates <= 100:
+        raise OptimizationError(f"candidates = {candidates!r}: allowed integer in [1, 100]")
+
+
 def minimize_1d(fun: Callable[[np.ndarray], np.ndarray], lower: float, upper: float, *, tol: float = DEFAULT_TOL,
                 n_grid: int = DEFAULT_GRID, candidates: int = DEFAULT_CANDIDATES,
                 extra: Iterable[float] = (), known: Mapping[float, float] | None = None,
-                max_rounds: int = 200) -> ScalarSearch:
+                max_rounds: int = MAX_ROUNDS) -> ScalarSearch:
     """Exact bounded minimisation of a batched function ``fun(xs: (n,)) -> (n,)`` on [lower, upper].
 
     1. ``n_grid`` equally spaced points (plus ``extra`` points, e.g. the present value) in one
@@ -135,10 +144,7 @@ def minimize_1d(fun: Callable[[np.ndarray], np.ndarray], lower: float, upper: fl
         raise OptimizationError(f"bounds ({lower!r}, {upper!r}): need finite lower < upper")
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and 0 < tol < upper - lower):
         raise OptimizationError(f"tolerance = {tol!r}: allowed (0, {upper - lower:g})")
-    if isinstance(n_grid, bool) or not isinstance(n_grid, (int, np.integer)) or not 3 <= n_grid <= 100000:
-        raise OptimizationError(f"grid points = {n_grid!r}: allowed integer in [3, 100000]")
-    if isinstance(candidates, bool) or not isinstance(candidates, (int, np.integer)) or not 1 <= candidates <= 100:
-        raise OptimizationError(f"candidates = {candidates!r}: allowed integer in [1, 100]")
+    _check_grid(n_grid, candidates)
     extra = [float(x) for x in extra]
     pts: dict[float, float] = {}
     if known:
@@ -196,3 +202,10 @@ def minimize_1d(fun: Callable[[np.ndarray], np.ndarray], lower: float, upper: fl
     b, fb, a, cc, done = results[0]
     return ScalarSearch(b, fb, calls[0], rounds, all(r[4] for r in results), (a, cc),
                         [(r[0], r[1]) for r in results], pts)
+
+
+def planned_1d(n_grid: int, candidates: int, extra: int = 0, max_rounds: int = MAX_ROUNDS) -> int:
+    """Most evaluations :func:`minimize_1d` can ask for: the grid, the extra points, 2 probes per
+    candidate and round (raises OptimizationError for a bad grid or candidate count)."""
+    _check_grid(n_grid, candidates)
+    return int(n_grid) + int(extra) + 2 * int(candidates) * int(max_rounds)

@@ -10,6 +10,7 @@ import numpy as np
 
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.checks import _as_params, _at_bound, _check_bounds, _check_teeth, _check_tol
+from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
 from racecar_sim_ros.analysis.optimize.objective import Objective, _in_bounds_best
 from racecar_sim_ros.analysis.optimize.results import ProgressCallback, SprocketPair, SprocketResult, _Cancelled
 from racecar_sim_ros.analysis.optimize.search import ScalarSearch, minimize_1d
@@ -38,6 +39,19 @@ def _feasible(pairs: list[Pair], chain: ChainConstraint | None) -> tuple[list[Pa
         return pairs, {}
     fits = {pr: chain.fit(*pr) for pr in pairs}
     return [pr for pr in pairs if fits[pr] is not None], fits
+
+
+def _check_pair_count(lim: WorkLimits, z1: Pair, z2: Pair, n_bounds: int, n_feasible: int,
+                      bounds: tuple[float, float] | None, chain: ChainConstraint | None) -> None:
+    """Refuse more tooth pairs than ``lim`` allows (counted after the ratio bounds and the chain)."""
+    n_all = (z1[1] - z1[0] + 1) * (z2[1] - z2[0] + 1)
+    what = f"z1 {z1[0]}..{z1[1]} x z2 {z2[0]}..{z2[1]} = {n_all:,} pairs"
+    if bounds is not None:
+        what += f", {n_bounds:,} with a ratio within the bounds [{bounds[0]:g}, {bounds[1]:g}]"
+    if chain is not None:
+        what += f", {n_feasible:,} fitting the chain"
+    lim.check_pairs(n_feasible, what, "narrow z1_min..z1_max or z2_min..z2_max, or the ratio bounds lower..upper"
+                    " (each pair costs up to one simulation)")
 
 
 def _no_pair_fits(obj: Objective, chain: ChainConstraint, z1: Pair, z2: Pair, pairs: list[Pair],
@@ -92,7 +106,7 @@ def _sprocket_answer(obj: Objective, tk: Task, rows: list[tuple], out: list[Spro
     """The result: the best pair, or ``success=False`` (cancelled, or no pair reached the target)."""
     lo, hi = fields["bounds"]
     if cancelled or not rows:
-        msg = (f"cancelled by the progress callback after {obj.evaluations} evaluations" if cancelled else
+        msg = (obj.cancel_message() if cancelled else
                obj.failure_reason(lo, hi).replace(f"for any i12 in [{lo:g}, {hi:g}]",
                                                   f"for any of the {n_feasible} tooth pairs"))
         best = out[0] if out else None
@@ -115,14 +129,18 @@ def optimize_sprockets(params: CarParams | Car, task: str | Task = "time_to_spee
                        bounds: tuple[float, float] | None = None, chain: ChainConstraint | None = None,
                        tol: float = DEFAULT_TOL, supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
                        progress: ProgressCallback | None = None, n_grid: int = DEFAULT_GRID,
-                       candidates: int = DEFAULT_CANDIDATES, top: int = 10, chunk: int = 64) -> SprocketResult:
+                       candidates: int = DEFAULT_CANDIDATES, top: int = 10, chunk: int = 64,
+                       cancel: Cancel | None = None, limits: WorkLimits | None = None) -> SprocketResult:
     """Best integer tooth pair: every (z1, z2) in the ranges, each unique ratio z2/z1 simulated once.
 
     ``bounds`` optionally restricts the ratio; ``chain`` adds the chain / centre-distance
     constraint. The continuous optimum over the same ratio range (exact search, reusing the
     sprocket evaluations) gives each pair's loss. Ties (same objective) go to the smaller z1.
+    ``cancel`` (callable or threading.Event) stops the search within one sub-batch.
     Raises :class:`OptimizationError` for an invalid request (also when no pair lies within the
-    bounds); no pair fitting the chain, or none reaching the target, gives ``success=False``.
+    bounds, or more pairs than ``limits.sprocket_pairs`` remain after the bounds and the chain:
+    refused before any simulation); no pair fitting the chain, none reaching the target, or a
+    cancelled search gives ``success=False``.
     """
     tk = make_task(task, target)
     p = _as_params(params)
@@ -133,17 +151,18 @@ def optimize_sprockets(params: CarParams | Car, task: str | Task = "time_to_spee
     if isinstance(top, bool) or not isinstance(top, int) or top < 1:
         raise OptimizationError(f"top = {top!r}: allowed integer >= 1")
     pairs_all = [(a, b) for a in range(z1[0], z1[1] + 1) for b in range(z2[0], z2[1] + 1)]
-    rmin = min(b / a for a, b in pairs_all)
-    rmax = max(b / a for a, b in pairs_all)
+    rmin, rmax = z2[0] / z1[1], z2[1] / z1[0]  # the smallest and largest pair ratio
     lo, hi = _check_bounds("i12", bounds) if bounds is not None else (rmin, rmax)
     tol = _sprocket_tol(tol, lo, hi)
-    obj = Objective(p, tk, ("i12",), supply, dt, progress, "sprocket")
+    obj = Objective(p, tk, ("i12",), supply, dt, progress, "sprocket", cancel)
     present = float(p.i12)
     pairs = [(a, b) for a, b in pairs_all if lo - 1e-12 <= b / a <= hi + 1e-12]
     if not pairs:
         raise OptimizationError(f"no tooth pair of z1 in [{z1[0]}, {z1[1]}], z2 in [{z2[0]}, {z2[1]}] has a ratio"
                                 f" within the bounds [{lo:g}, {hi:g}] (pair ratios span [{rmin:.4g}, {rmax:.4g}])")
     feasible, fits = _feasible(pairs, chain)
+    _check_pair_count(limits if limits is not None else WorkLimits(), z1, z2, len(pairs), len(feasible),
+                      (lo, hi) if bounds is not None else None, chain)
     base = dict(task=tk.kind, target=tk.target, method="sprocket", objective_unit=tk.unit, parameter="i12",
                 bounds=(lo, hi), tol=tol, present=present, sense=tk.sense, chain=chain)
     if not feasible:

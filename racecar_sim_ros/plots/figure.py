@@ -1,0 +1,32 @@
+"""The one way figures are made and written: a ``matplotlib.figure.Figure`` on an Agg canvas
+(no pyplot, no process-wide backend or figure registry) and the PNG save tail."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+DPI = 110  # dots per inch of every PNG of the package
+
+
+def new_figure(width: float, height: float, dpi: float | None = None) -> Figure:
+    """A figure of ``width`` x ``height`` inches on its own Agg canvas (``dpi`` None = matplotlib's default)."""
+    fig = Figure(figsize=(width, height), dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | Path, *, dpi: float = DPI, tight: bool = True) -> Path:
+    """Lay out (``tight``), write ``fig`` as PNG at ``dpi`` (parent folders created) and release it;
+    returns the path. A pyplot figure is closed in pyplot's registry as well."""
+    if tight:
+        fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=dpi)
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close(fig)  # no-op for a figure pyplot does not manage
+    return p
