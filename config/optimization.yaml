@@ -41,3 +41,7 @@ parameter_sets:
   # the kept set of the filtering process for the 40 km/h task (2025 paper, Section 5)
   kept_40kmh: [U, m0, eta, i12, R, U_brush, R_r, R_s]
   drivetrain: [i12, R]
+
+limits:                   # work of one request; over it the request is refused before any simulation,
+  sprocket_pairs: 10000   #   naming the fields to narrow. Tooth pairs after the ratio bounds and the chain.
+  simulations: 50000      # planned simulated runs of an exact / annealing / multi-parameter search

@@ -157,10 +157,10 @@ def _search(args, cfg, params, supply, dt: float, bar: Progress):
                                     z2_range=tuple(args.z2) if args.z2 else cfg.z2_range,
                                     bounds=tuple(args.bounds) if args.bounds else None, chain=chain, tol=tol,
                                     supply=supply, dt=dt, progress=bar.search, n_grid=n_grid,
-                                    candidates=cfg.candidates), chain
+                                    candidates=cfg.candidates, limits=cfg.limits), chain
     return O.optimize_gear_ratio(params, args.task, target, bounds, method, tol=tol, supply=supply, dt=dt,
                                  progress=bar.search, n_grid=n_grid, candidates=cfg.candidates,
-                                 annealing=ann), chain
+                                 annealing=ann, limits=cfg.limits), chain
 
 
 def _print_published(args, res, car, dt: float) -> int:
