@@ -5,6 +5,7 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/VehicleState.msg"
@@ -14,7 +15,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/OptimizerProgress.msg"
   "srv/OptimizeGearRatio.srv"
   "srv/RunFilter.srv"
-  DEPENDENCIES std_msgs builtin_interfaces
+  "action/OptimizeGearRatio.action"
+  "action/RunFilter.action"
+  DEPENDENCIES std_msgs builtin_interfaces action_msgs
 )
 
 # --- Tolerate CMake targets built on another machine (ROS 2 wheels from PyPI) -------------

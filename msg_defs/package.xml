@@ -3,7 +3,7 @@
 <package format="3">
   <name>racecar_sim_interfaces</name>
   <version>0.1.0</version>
-  <description>Messages and services of racecar_sim_ros: full vehicle state, batched logger voltage samples, voltage estimate, sensitivity report, optimiser progress, gear-ratio and filter services.</description>
+  <description>Messages and services of racecar_sim_ros: full vehicle state, batched logger voltage samples, voltage estimate, sensitivity report, optimiser progress, gear-ratio and filter services and actions.</description>
   <maintainer email="team@racecar-sim.example.org">racecar_sim_ros team</maintainer>
   <license>MIT</license>
 
@@ -12,6 +12,7 @@
 
   <depend>std_msgs</depend>
   <depend>builtin_interfaces</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 
