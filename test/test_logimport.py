@@ -17,7 +17,7 @@ import pytest
 from racecar_sim_ros.logs.logimport import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES, TOPIC_VELOCITY,
                                             ImportOptions, LogImportError, LogMapping, import_log, read_log_mcap,
                                             read_logger_file)
-from racecar_sim_ros.measured.series import estimate_noise_sigma
+from racecar_sim_ros.measured import estimate_noise_sigma
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_MCAP = REPO / "data" / "sample_voltage_log.mcap"

@@ -1,11 +1,12 @@
-"""Measured against simulated: a logged run (MCAP from core.logimport or a recording) compared with the model.
+"""Measured against simulated: a logged run (MCAP from logs.logimport or a recording) compared with the model.
 
 Where a log has speed and/or current (and always voltage), :func:`compare_log` aligns the
 simulation with the launch found in the log, simulates the same stretch of driving with the car's
-parameters, and gives per signal the error ``measured - simulated`` (RMS and largest magnitude)
-over the compared window. With ``calibrate=True`` it fits R_batt / I_max to the measured speed
-trace with core.calibration (``Target("speed_trace", ...)`` + ``calibrate``), re-simulates with the
-fitted values and gives their errors too. :func:`plot_comparison` draws it (PNG).
+parameters, and gives per signal the residual ``measured - simulated`` (:class:`SignalResidual`:
+RMS and largest magnitude) over the compared window. With ``calibrate=True`` it fits R_batt /
+I_max to the measured speed trace with analysis.calibration (``Target("speed_trace", ...)`` +
+``calibrate``), re-simulates with the fitted values and gives their residuals too.
+:func:`racecar_sim_ros.plots.logcompare.plot_comparison` draws it (PNG).
 
 Alignment: the launch is the last sample before the battery current first exceeds
 ``launch_current_a`` (a current logger resolves it to one sample period); without a current, the
@@ -15,14 +16,13 @@ model has no coasting), without a current at the highest speed; or at the given 
 
 Supply: ``"model"`` (default) runs the car's Thevenin battery (U, R_batt), so the voltage error
 says how well the battery model fits; ``"measured"`` drives the model with the logged voltage
-(cleaned with core.voltage.to_measured_voltage, repair counted), the way the filter node replaces
+(cleaned with measured.series.to_measured_voltage, repair counted), the way the filter node replaces
 Table 1's U; then R_batt has no effect and only I_max can be fitted.
 """
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -32,7 +32,7 @@ from racecar_sim_ros.analysis.calibration import CalibrationResult, Target, cali
 from racecar_sim_ros.logs.logimport import MeasuredLog, read_log_mcap
 from racecar_sim_ros.model.params import CarParams, ParameterError
 from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, SimResult, simulate
-from racecar_sim_ros.measured.series import MeasuredSeries, to_measured_voltage
+from racecar_sim_ros.measured import VoltageSeries
 from racecar_sim_ros.model.errors import RacecarError
 
 SUPPLIES = ("model", "measured")
@@ -44,8 +44,9 @@ class LogCompareError(RacecarError):
 
 
 @dataclass(frozen=True)
-class SignalError:
-    """measured - simulated over the window: RMS, largest magnitude and where (s after the launch)."""
+class SignalResidual:
+    """Statistics of measured - simulated of one signal over the window: RMS, mean, largest
+    magnitude and where (s after the launch), in ``unit``; ``n`` samples compared."""
 
     signal: str
     unit: str
@@ -56,12 +57,14 @@ class SignalError:
     mean: float
 
     def as_dict(self) -> dict:
-        return {"signal": self.signal, "unit": self.unit, "rms": self.rms, "max_abs": self.max_abs,
-                "t_max_s": self.t_max_s, "n": self.n, "mean": self.mean}
+        return asdict(self)
 
 
 @dataclass
 class LogComparison:
+    """A measured log against the simulation over the compared window: the residuals per signal,
+    and with a calibration the fitted values and their residuals (see the module docstring)."""
+
     log: MeasuredLog
     params: CarParams
     car_name: str
@@ -70,12 +73,12 @@ class LogComparison:
     launch_from: str
     t_end: float  # s, log time
     end_from: str
-    voltage: MeasuredSeries  # the cleaned measured voltage (log time)
+    voltage: VoltageSeries  # the cleaned measured voltage (log time)
     sim: SimResult  # time 0 = launch
-    errors: dict[str, SignalError]
+    errors: dict[str, SignalResidual]  # signal -> residual
     calibration: CalibrationResult | None = None
     sim_cal: SimResult | None = None
-    errors_cal: dict[str, SignalError] = field(default_factory=dict)
+    errors_cal: dict[str, SignalResidual] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -170,20 +173,20 @@ def detect_end(log: MeasuredLog, t_launch: float, launch_current_a: float = 10.0
     return float(log.t[-1]), "end of the log"
 
 
-def signal_error(name: str, unit: str, t_rel: np.ndarray, measured: np.ndarray, sim: SimResult, key: str,
-                 t_window: float) -> SignalError | None:
+def signal_residual(name: str, unit: str, t_rel: np.ndarray, measured: np.ndarray, sim: SimResult, key: str,
+                    t_window: float) -> SignalResidual | None:
     """measured - simulated at the measured times 0 <= t_rel <= t_window (NaN samples left out)."""
     sel = (t_rel >= 0) & (t_rel <= t_window) & np.isfinite(measured)
     if not sel.any():
         return None
     e = measured[sel] - np.interp(t_rel[sel], sim["t"], sim[key])
     k = int(np.argmax(np.abs(e)))
-    return SignalError(name, unit, float(np.sqrt(np.mean(e ** 2))), float(abs(e[k])), float(t_rel[sel][k]),
+    return SignalResidual(name, unit, float(np.sqrt(np.mean(e ** 2))), float(abs(e[k])), float(t_rel[sel][k]),
                        int(sel.sum()), float(np.mean(e)))
 
 
-def _errors(log: MeasuredLog, voltage: MeasuredSeries, sim: SimResult, t_launch: float, window: float
-            ) -> dict[str, SignalError]:
+def _residuals(log: MeasuredLog, voltage: VoltageSeries, sim: SimResult, t_launch: float, window: float
+               ) -> dict[str, SignalResidual]:
     out = {}
     tv = voltage.supply.t + voltage.t_offset_s
     series = {"speed": (log.t_v, log.v), "current": (log.t_i, log.i), "voltage": (tv, voltage.supply.u)}
@@ -191,7 +194,7 @@ def _errors(log: MeasuredLog, voltage: MeasuredSeries, sim: SimResult, t_launch:
         t, x = series[name]
         if t is None or x is None:
             continue
-        e = signal_error(name, unit, t - t_launch, x, sim, key, window)
+        e = signal_residual(name, unit, t - t_launch, x, sim, key, window)
         if e is not None:
             out[name] = e
     return out
@@ -222,7 +225,7 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         raise LogCompareError(f"{log.path}: the log has neither a speed (/racecar/measured/velocity) nor a current "
                               "(/racecar/battery current); a comparison needs at least one of them")
     notes = []
-    voltage = to_measured_voltage(log.t, log.u, repair=True, rebase_time=False)
+    voltage = VoltageSeries.from_samples(log.t, log.u, repair=True, align="none", lowpass=False)
     if t_launch is None:
         t_launch, how = detect_launch(log, launch_current_a, launch_speed_mps)
     else:
@@ -245,33 +248,41 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         supply_mv = MeasuredVoltage(tv[sel], voltage.supply.u[sel], voltage.supply.uncertainty)
     event = Event.duration(window)
     sim = simulate(params, event, supply_mv, dt=dt, record_dt=dt)
-    errors = _errors(log, voltage, sim, t_launch, window)
+    errors = _residuals(log, voltage, sim, t_launch, window)
     if supply == "measured":
         notes.append("supply = measured voltage: the simulated battery voltage is the measured one, so its error "
                      "only shows the cleaning; R_batt has no effect")
     cmp = LogComparison(log, params, car_name, supply, t_launch, how, t_end, end_how, voltage, sim, errors,
                         notes=notes)
     if calibrate:
-        if not log.has_speed:
-            raise LogCompareError(f"{log.path}: calibration needs a measured speed (/racecar/measured/velocity)")
-        if fit is None:
-            fit = ("R_batt", "I_max") if supply == "model" else ("I_max",)
-        fit = tuple(fit)
-        if supply == "measured" and "R_batt" in fit:
-            raise LogCompareError("fit R_batt with supply 'measured': R_batt has no effect when the measured voltage "
-                                  "drives the model; fit I_max only, or use supply 'model'")
-        tr = log.t_v - t_launch
-        sel = (tr > 0) & (tr <= window) & np.isfinite(log.v)
-        if sel.sum() < 2:
-            raise LogCompareError(f"{log.path}: fewer than 2 speed samples in the compared window")
-        target = Target("speed_trace", event, 0.0, label="measured speed trace RMS (m/s)", scale=speed_scale_mps,
-                        trace_t=tuple(float(x) for x in tr[sel]), trace_v=tuple(float(x) for x in log.v[sel]))
-        try:
-            res = _calibrate(params, [target], fit=fit, supply=supply_mv, dt=dt, grid=calibrate_grid,
-                             progress=progress)
-        except ParameterError as e:
-            raise LogCompareError(f"calibration: {e}") from None
+        res = _calibrate_on_speed(cmp, event, supply_mv, fit, calibrate_grid, speed_scale_mps, dt, progress)
         cmp.calibration = res
         cmp.sim_cal = simulate(res.params, event, supply_mv, dt=dt, record_dt=dt)
-        cmp.errors_cal = _errors(log, voltage, cmp.sim_cal, t_launch, window)
+        cmp.errors_cal = _residuals(log, voltage, cmp.sim_cal, t_launch, window)
     return cmp
+
+
+def _calibrate_on_speed(cmp: LogComparison, event: Event, supply_mv: MeasuredVoltage | None,
+                        fit: Sequence[str] | None, grid: int, speed_scale_mps: float, dt: float,
+                        progress: Callable[[int, dict[str, float], float], None] | None) -> CalibrationResult:
+    """Fit ``fit`` (default: R_batt, I_max with the battery model, I_max with the measured voltage)
+    to the measured speed trace in the compared window."""
+    log, supply = cmp.log, cmp.supply_mode
+    if not log.has_speed:
+        raise LogCompareError(f"{log.path}: calibration needs a measured speed (/racecar/measured/velocity)")
+    if fit is None:
+        fit = ("R_batt", "I_max") if supply == "model" else ("I_max",)
+    fit = tuple(fit)
+    if supply == "measured" and "R_batt" in fit:
+        raise LogCompareError("fit R_batt with supply 'measured': R_batt has no effect when the measured voltage "
+                              "drives the model; fit I_max only, or use supply 'model'")
+    tr = log.t_v - cmp.t_launch
+    sel = (tr > 0) & (tr <= cmp.duration) & np.isfinite(log.v)
+    if sel.sum() < 2:
+        raise LogCompareError(f"{log.path}: fewer than 2 speed samples in the compared window")
+    target = Target("speed_trace", event, 0.0, label="measured speed trace RMS (m/s)", scale=speed_scale_mps,
+                    trace_t=tuple(float(x) for x in tr[sel]), trace_v=tuple(float(x) for x in log.v[sel]))
+    try:
+        return _calibrate(cmp.params, [target], fit=fit, supply=supply_mv, dt=dt, grid=grid, progress=progress)
+    except ParameterError as e:
+        raise LogCompareError(f"calibration: {e}") from None

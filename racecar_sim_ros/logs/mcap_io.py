@@ -10,17 +10,18 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
+
 from racecar_sim_ros.model.errors import RacecarError
 
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
@@ -36,8 +37,6 @@ def _prefixes() -> list[Path]:
     out = []
     for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
         out += [Path(p) for p in os.environ.get(var, "").split(os.pathsep) if p]
-    import sys
-
     out.append(Path(sys.prefix))
     return out
 
@@ -109,8 +108,7 @@ class _FlushingFile:
         self._f = open(path, "wb", buffering=0)
 
     def write(self, data) -> int:
-        n = self._f.write(data)
-        return n
+        return self._f.write(data)
 
     def tell(self) -> int:
         return self._f.tell()
@@ -217,10 +215,7 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None, allow_t
         try:
             reader = make_reader(f)
             summary = reader.get_summary()
-        except McapError as e:
-            summary = None
-            err = e
-        except Exception as e:  # truncated footers surface as struct/EOF errors
+        except Exception as e:  # McapError, or struct/EOF errors from a truncated footer
             summary = None
             err = e
         if summary is None:

@@ -37,6 +37,8 @@ CLOCK_DELIVERY = Delivery(reliable=True, depth=100)
 
 @dataclass(frozen=True)
 class Topic:
+    """A topic of the suite: name, ROS 2 type and delivery."""
+
     name: str  # relative to the suite's namespace, or absolute (starts with /)
     type: str  # ROS 2 type name pkg/msg/Type
     delivery: Delivery = STATUS
@@ -47,32 +49,33 @@ def full(name: str, namespace: str = NAMESPACE) -> str:
     return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
 
 
-# --- measured battery voltage (logger bridge / replay -> filter_node)
+# a measured log (logger bridge / replay -> filter_node; written by logs.logimport)
 BATTERY = Topic("battery", "sensor_msgs/msg/BatteryState", LOSSLESS)
 BATTERY_SAMPLES = Topic("battery_samples", "racecar_sim_interfaces/msg/VoltageSamples", LOSSLESS)
 MEASURED_VELOCITY = Topic("measured/velocity", "geometry_msgs/msg/TwistStamped", LOSSLESS)
-LOG_INFO = Topic("log_info", "std_msgs/msg/String", LATCHED)
-# --- filter_node
+LOG_INFO = Topic("log_info", "std_msgs/msg/String", LOSSLESS)  # replayed like the rest of the log
+# filter_node
 VOLTAGE_ESTIMATE = Topic("voltage_estimate", "racecar_sim_interfaces/msg/VoltageEstimate", LOSSLESS)
 FILTER_STATUS = Topic("filter/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS)
 SENSITIVITY_REPORT = Topic("sensitivity_report", "racecar_sim_interfaces/msg/SensitivityReport", LATCHED)
-# --- sim_node
+# sim_node
 VELOCITY = Topic("velocity", "geometry_msgs/msg/TwistStamped", LOSSLESS)
 ACCELERATION = Topic("acceleration", "geometry_msgs/msg/AccelStamped", LOSSLESS)
 ODOM = Topic("odom", "nav_msgs/msg/Odometry", LOSSLESS)
 MOTOR_CURRENT = Topic("motor_current", "sensor_msgs/msg/BatteryState", LOSSLESS)
 STATE = Topic("state", "racecar_sim_interfaces/msg/VehicleState", LOSSLESS)
 RUN_RESULT = Topic("run_result", "std_msgs/msg/String", LATCHED)
-# --- optimizer_node
+# optimizer_node
 OPTIMIZER_PROGRESS = Topic("optimizer/progress", "racecar_sim_interfaces/msg/OptimizerProgress", RELIABLE)
-# --- global
+# global
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", CLOCK_DELIVERY)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS)
 
-# --- services
+# services
 RUN_FILTER = "run_filter"  # racecar_sim_interfaces/srv/RunFilter
 OPTIMIZE_GEAR_RATIO = "optimize_gear_ratio"  # racecar_sim_interfaces/srv/OptimizeGearRatio
 SIM_START = "~/start"  # std_srvs/srv/Trigger, private to sim_node
 
 #: what the main job records: every suite topic and the global ones
 RECORDED = (full("*"), CLOCK.name, DIAGNOSTICS.name)
+NOT_RECORDED = ("/rosout", "/parameter_events")  # ROS's own log and parameter events: the recorder skips them

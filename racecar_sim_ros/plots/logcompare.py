@@ -1,23 +1,24 @@
-"""Figure of a measured-vs-simulated comparison (racecar_sim compare-log): PNG, Agg backend."""
+"""Figure of a measured-vs-simulated comparison (racecar_sim compare-log): PNG on an Agg canvas (plots.figure)."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from racecar_sim_ros.analysis.logcompare import SIGNALS, LogComparison
-from racecar_sim_ros.plots.run import plt
+from racecar_sim_ros.model.encoding import write_json
+from racecar_sim_ros.plots.figure import new_figure, save_figure
 
 
 def plot_comparison(cmp: LogComparison, path: str | Path) -> Path:
-    """Speed, current and voltage over time (measured, simulated, calibrated) and their errors; PNG."""
+    """Speed, current and voltage over time (measured, simulated, calibrated) and their residuals; PNG."""
     log = cmp.log
     T = cmp.duration
     tv = cmp.voltage.supply.t + cmp.voltage.t_offset_s
     series = {"speed": (log.t_v, log.v, 3.6, "speed [km/h]"), "current": (log.t_i, log.i, 1.0, "battery current [A]"),
               "voltage": (tv, cmp.voltage.supply.u, 1.0, "battery voltage [V]")}
-    fig, ax = plt.subplots(3, 2, figsize=(13, 9), sharex=True, gridspec_kw={"width_ratios": [3, 2]})
+    fig = new_figure(13, 9)
+    ax = fig.subplots(3, 2, sharex=True, gridspec_kw={"width_ratios": [3, 2]})
     for row, (name, unit, key) in enumerate(SIGNALS):
         a, b = ax[row, 0], ax[row, 1]
         t, x, k, label = series[name]
@@ -59,12 +60,7 @@ def plot_comparison(cmp: LogComparison, path: str | Path) -> Path:
     if cmp.calibration is not None:
         title += "\ncalibrated on the speed trace: " + ", ".join(f"{k} = {v:.4g}" for k, v in cmp.calibration.values.items())
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path)
 
 
 def write_comparison(cmp: LogComparison, out_dir: str | Path) -> dict[str, Path]:
@@ -72,6 +68,5 @@ def write_comparison(cmp: LogComparison, out_dir: str | Path) -> dict[str, Path]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     png = plot_comparison(cmp, out / "compare.png")
-    js = out / "compare.json"
-    js.write_text(json.dumps(cmp.as_dict(), indent=2, default=lambda x: x.item() if hasattr(x, "item") else str(x)))
+    js = write_json(out / "compare.json", cmp.as_dict(), indent=2)
     return {"png": png, "json": js}

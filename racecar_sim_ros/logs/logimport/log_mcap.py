@@ -1,0 +1,303 @@
+"""Writing a logger file's samples as a ROS 2 MCAP (topics and messages: see
+:mod:`racecar_sim_ros.logs.logimport`): :func:`write_log_mcap`, :func:`import_log`."""
+from __future__ import annotations
+
+import heapq
+import math
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
+from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
+from racecar_sim_ros.logs.logimport.reader import read_logger_file
+from racecar_sim_ros.logs.mcap_io import McapFormatError, ros2_schema_text
+from racecar_sim_ros.logs.stamps import ns_to_dict
+from racecar_sim_ros.measured import RepairReport
+from racecar_sim_ros.model import encoding
+
+TOPIC_BATTERY = topics.full(topics.BATTERY.name)
+TOPIC_SAMPLES = topics.full(topics.BATTERY_SAMPLES.name)
+TOPIC_VELOCITY = topics.full(topics.MEASURED_VELOCITY.name)
+TOPIC_INFO = topics.full(topics.LOG_INFO.name)
+TYPE_BATTERY = topics.BATTERY.type
+TYPE_SAMPLES = topics.BATTERY_SAMPLES.type
+TYPE_VELOCITY = topics.MEASURED_VELOCITY.type
+TYPE_INFO = topics.LOG_INFO.type
+METADATA_NAME = "racecar_sim_log_info"
+#: message stream (MCAP log time [ns], order among equal times, topic, message as a dict)
+Stream = Iterator[tuple[int, int, str, dict]]
+
+
+@dataclass
+class ImportSummary:
+    """What an import wrote."""
+
+    source: str
+    out: str
+    fmt: str
+    columns: dict
+    n_rows: int  # samples in the file
+    n_written: int  # voltage samples written
+    rate_hz: float
+    duration_s: float
+    t_first_s: float
+    t_last_s: float
+    t0_ns: int
+    batched: bool
+    bad_samples: str
+    report: dict  # the validator's RepairReport (as_dict)
+    current_nan: int = 0
+    speed_nan: int = 0
+    speed_block: int = 1
+    topics: dict[str, dict] = field(default_factory=dict)  # topic -> {type, count}
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def summary(self) -> str:
+        r = self.report
+        cols = []
+        for role in ROLES:
+            c = self.columns.get(role)
+            if c is None:
+                continue
+            nm = c.get("name") or c.get("source", "?")
+            s = f"{role} {nm!r} [{c.get('unit', 's')}]"
+            if role == "voltage" and c.get("scale", 1.0) != 1.0:
+                s += f" x {c['scale']:g}"
+            if role == "voltage" and c.get("offset_v", 0.0) != 0.0:
+                s += f" {'+' if c['offset_v'] >= 0 else '-'} {abs(c['offset_v']):g} V"
+            if role == "current" and c.get("sign", 1.0) < 0:
+                s += " (sign flipped)"
+            cols.append(s)
+        lines = [f"imported {self.source} ({self.fmt}) -> {self.out}",
+                 "  mapping: " + ", ".join(cols),
+                 f"  samples: {self.n_rows} in the file, {self.n_written} voltage samples written, "
+                 f"{self.rate_hz:.6g} Hz, {self.duration_s:.4g} s (t = {self.t_first_s:.6g} .. {self.t_last_s:.6g} s"
+                 + (f", start {np.datetime64(self.t0_ns, 'ns')} UTC" if self.t0_ns else "") + ")"]
+        bad = []
+        for label, key in (("NaN/Inf", "nan_dropped"), ("out of range", "out_of_range_dropped"),
+                           ("out of order", "out_of_order_dropped"), ("duplicate time", "duplicate_dropped")):
+            if r.get(key):
+                bad.append(f"{r[key]} {label}")
+        if r.get("gaps"):
+            bad.append(f"{len(r['gaps'])} gap(s) > {r['gap_threshold_s']:.3g} s ({r['gap_bridged_s']:.4g} s)")
+        verb = {"drop": "dropped (gaps left as gaps)", "keep": "kept as logged, for the filter node to reject",
+                "error": ""}[self.bad_samples]
+        lines.append("  bad voltage samples: " + (("; ".join(bad) + f": {verb}") if bad else "none"))
+        if self.current_nan or self.speed_nan:
+            lines.append(f"  NaN cells: current {self.current_nan} (written as NaN), speed {self.speed_nan} (left out)")
+        for n in self.notes:
+            lines.append(f"  note: {n}")
+        lines.append("  topics: " + "; ".join(f"{t} {d['type']} x {d['count']}" for t, d in self.topics.items()))
+        return "\n".join(lines)
+
+
+
+def _battery_msg(ns: int, u: float, i: float, frame: str, location: str) -> dict:
+    nan = math.nan
+    return {"header": {"stamp": ns_to_dict(ns), "frame_id": frame}, "voltage": float(u), "temperature": nan,
+            "current": nan if not math.isfinite(i) else -float(i), "charge": nan, "capacity": nan,
+            "design_capacity": nan, "percentage": nan, "power_supply_status": 0, "power_supply_health": 0,
+            "power_supply_technology": 0, "present": True, "cell_voltage": [], "cell_temperature": [],
+            "location": location, "serial_number": ""}
+
+
+def _segments(t: np.ndarray, period: float, tol: float = 0.25) -> list[tuple[int, int]]:
+    """[a, b) index ranges of equally spaced samples (a step off the period by > tol*period splits)."""
+    if t.size == 0:
+        return []
+    d = np.diff(t)
+    br = np.flatnonzero(np.abs(d - period) > tol * period) + 1
+    edges = np.concatenate(([0], br, [t.size]))
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+@dataclass
+class _Samples:
+    """The rows to write, in SI, with their stamps [ns] and what decides the topics."""
+
+    t: np.ndarray
+    u: np.ndarray
+    i: np.ndarray | None
+    v: np.ndarray | None
+    stamps: np.ndarray
+    period: float  # s, median time step
+    rate: float  # Hz
+    batched: bool  # voltage in VoltageSamples batches
+    block: int  # speed samples per velocity message
+    chan: str  # the voltage column / channel name
+    frame: str
+
+
+def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
+    t, u = data.t[mask], data.u[mask]
+    i = data.i[mask] if data.i is not None else None
+    v = data.v[mask] if data.v is not None else None
+    if t[0] + data.t0_ns * 1e-9 < 0:
+        raise LogImportError(f"{data.source}: {data.name('time')} starts at {float(t[0])!r} s: a ROS stamp cannot be "
+                             "negative; pass a start_time (the absolute time of t = 0)")
+    fin = np.isfinite(t)
+    period = float(np.median(np.diff(t[fin]))) if t.size > 1 else math.nan
+    rate = 1.0 / period if period > 0 else math.nan
+    block = 1
+    if v is not None and o.speed_rate_hz is not None and math.isfinite(rate):
+        block = max(1, int(round(rate / o.speed_rate_hz)))
+    chan = (data.columns.get("voltage") or {}).get("name") or "voltage"
+    return _Samples(t, u, i, v, data.t0_ns + np.round(t * 1e9).astype(np.int64), period, rate,
+                    bool(rate > o.high_rate_hz), block, chan, o.frame_id)
+
+
+def _battery_stream(s: _Samples) -> Stream:
+    """One BatteryState per sample."""
+    ii = s.i if s.i is not None else np.full(s.t.size, np.nan)
+    for k in range(s.t.size):
+        yield int(s.stamps[k]), 1, TOPIC_BATTERY, _battery_msg(s.stamps[k], s.u[k], ii[k], s.frame, s.chan)
+
+
+def _batches(s: _Samples, batch_s: float) -> list[tuple[int, int]]:
+    """[a, b) rows of each VoltageSamples batch: ``batch_s`` long, never across a gap."""
+    nb = max(1, int(round(batch_s / s.period)))
+    return [(a, min(a + nb, b)) for a0, b in _segments(s.t, s.period) for a in range(a0, b, nb)]
+
+
+def _samples_stream(s: _Samples, batches: list[tuple[int, int]]) -> Stream:
+    for seq, (a, b) in enumerate(batches):
+        yield (int(s.stamps[a]), 1, TOPIC_SAMPLES,
+               {"header": {"stamp": ns_to_dict(s.stamps[a]), "frame_id": s.frame}, "sequence": seq,
+                "channel": s.chan, "sample_period": s.period, "unit": "V",
+                "samples": s.u[a:b].astype(np.float32).tolist()})
+
+
+def _batch_summary_stream(s: _Samples, batches: list[tuple[int, int]]) -> Stream:
+    """One BatteryState per batch: means of voltage and current, stamped at the batch centre."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN batch: mean NaN, as intended
+        for a, b in batches:
+            ns = int(s.stamps[a] + round((b - 1 - a) * s.period * 0.5e9))
+            uu, ic = np.nanmean(s.u[a:b]), np.nanmean(s.i[a:b])
+            yield ns, 2, TOPIC_BATTERY, _battery_msg(ns, uu, ic, s.frame, s.chan)
+
+
+def _velocity_stream(s: _Samples) -> Stream:
+    """TwistStamped block means of the finite speed samples, stamped at their mean time."""
+    block, v, stamps = s.block, s.v, s.stamps
+    for a in range(0, s.t.size, block):
+        sl = slice(a, min(a + block, s.t.size))
+        vs, ts = v[sl], stamps[sl]
+        ok = np.isfinite(vs)
+        if not ok.any():
+            continue
+        ns = int(ts[ok][0]) if block == 1 else int(np.round(np.mean(ts[ok] - ts[0]))) + int(ts[0])
+        yield (ns, 3, TOPIC_VELOCITY,
+               {"header": {"stamp": ns_to_dict(ns), "frame_id": s.frame},
+                "twist": {"linear": {"x": float(np.mean(vs[ok])), "y": 0.0, "z": 0.0},
+                          "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}})
+
+
+def _streams(s: _Samples, o: ImportOptions) -> tuple[list[Stream], dict[str, str]]:
+    """The message streams and topic -> type, the info topic last."""
+    streams: list[Stream] = []
+    types: dict[str, str] = {}
+    if not s.batched:
+        types[TOPIC_BATTERY] = TYPE_BATTERY
+        streams.append(_battery_stream(s))
+    else:
+        types[TOPIC_SAMPLES] = TYPE_SAMPLES
+        batches = _batches(s, o.batch_s)
+        streams.append(_samples_stream(s, batches))
+        if s.i is not None:
+            types[TOPIC_BATTERY] = TYPE_BATTERY
+            streams.append(_batch_summary_stream(s, batches))
+    if s.v is not None:
+        types[TOPIC_VELOCITY] = TYPE_VELOCITY
+        streams.append(_velocity_stream(s))
+    types[TOPIC_INFO] = TYPE_INFO
+    return streams, types
+
+
+
+def _info_message(data: LoggerData, s: _Samples, o: ImportOptions, report: dict, types: dict[str, str],
+                  info: dict | None) -> dict:
+    return {"synthetic": False, **(info or {}), "source": Path(data.source).name, "format": data.fmt,
+            "columns": data.columns, "bad_samples": o.bad_samples,
+            "voltage_validation": {k: report[k] for k in ("n_in", "nan_dropped", "out_of_range_dropped",
+                                                          "out_of_order_dropped", "duplicate_dropped", "gaps",
+                                                          "gap_threshold_s")},
+            "u_range_v": [o.u_min_v, o.u_max_v], "rate_hz": s.rate, "batched": s.batched,
+            "speed_block": s.block, "topics": types}
+
+
+def _schemas(types: dict[str, str]) -> dict[str, str]:
+    try:
+        return {typ: ros2_schema_text(typ) for typ in dict.fromkeys(types.values())}
+    except McapFormatError as e:
+        raise LogImportError(f"{e}; source the ROS environment (scripts/env.sh) so that the message definitions "
+                             "are found") from None
+
+
+def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: dict, t0_ns: int,
+           chunk_size: int) -> dict[str, int]:
+    """Write the MCAP (to ``out``.part, then renamed): the info message first, then the streams
+    merged in time order, then the metadata record. Returns topic -> message count."""
+    from mcap_ros2.writer import Writer
+
+    schemas = _schemas(types)
+    counts = {tp: 0 for tp in types}
+    tmp = out.with_name(out.name + ".part")
+    with open(tmp, "wb") as fh:
+        w = Writer(fh, chunk_size=chunk_size)
+        reg = {typ: w.register_msgdef(typ, txt) for typ, txt in schemas.items()}
+        text = encoding.dumps(info_msg, sort_keys=True)
+        w.write_message(TOPIC_INFO, reg[TYPE_INFO], {"data": text}, log_time=t0_ns, publish_time=t0_ns, sequence=0)
+        counts[TOPIC_INFO] = 1
+        for ns, _, tp, msg in heapq.merge(*streams, key=lambda x: (x[0], x[1])):
+            w.write_message(tp, reg[types[tp]], msg, log_time=ns, publish_time=ns, sequence=counts[tp])
+            counts[tp] += 1
+        w.add_metadata(METADATA_NAME, {"json": text, "synthetic": str(bool(info_msg.get("synthetic"))).lower(),
+                                       "source": info_msg["source"]})
+        w.finish()
+    tmp.replace(out)
+    return counts
+
+
+def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | None = None,
+                   info: dict | None = None) -> ImportSummary:
+    """Validate ``data`` (per ``options.bad_samples``) and write the MCAP ``out``; returns the summary."""
+    o = options or ImportOptions()
+    mask, rep = check_samples(data, o)
+    s = _samples(data, mask, o)
+    streams, types = _streams(s, o)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    summary = _summary(data, s, o, rep, out)
+    counts = _write(out, streams, types, _info_message(data, s, o, summary.report, types, info), int(s.stamps[0]),
+                    o.chunk_size)
+    summary.topics = {tp: {"type": types[tp], "count": counts[tp]} for tp in types}
+    return summary
+
+
+def _summary(data: LoggerData, s: _Samples, o: ImportOptions, rep: RepairReport, out: Path) -> ImportSummary:
+    t = s.t
+    return ImportSummary(source=data.source, out=str(out), fmt=data.fmt, columns=data.columns,
+                         n_rows=int(data.t.size), n_written=int(t.size), rate_hz=s.rate,
+                         duration_s=float(t[-1] - t[0]), t_first_s=float(t[0]), t_last_s=float(t[-1]),
+                         t0_ns=int(data.t0_ns), batched=s.batched, bad_samples=o.bad_samples, report=rep.as_dict(),
+                         current_nan=int((~np.isfinite(s.i)).sum()) if s.i is not None else 0,
+                         speed_nan=int((~np.isfinite(s.v)).sum()) if s.v is not None else 0,
+                         speed_block=s.block, notes=list(data.notes))
+
+
+def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,
+               options: ImportOptions | None = None, start_time: float | str | None = None,
+               info: dict | None = None) -> ImportSummary:
+    """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`)."""
+    o = options or ImportOptions()
+    data = read_logger_file(path, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
+    return write_log_mcap(data, out, o, info)

@@ -1,0 +1,154 @@
+"""Reading a measured log back from a ROS 2 MCAP (made by :func:`import_log`, a recording of the live
+bridge, ...) into SI arrays for the offline analysis: :class:`MeasuredLog`, :func:`read_log_mcap`."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from racecar_sim_ros.logs.logimport.log_mcap import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES, TOPIC_VELOCITY,
+                                                     TYPE_BATTERY, TYPE_INFO, TYPE_SAMPLES, TYPE_VELOCITY)
+from racecar_sim_ros.logs.logimport.logfile import LogImportError, normalize_unit, unit_factor
+from racecar_sim_ros.logs.mcap_io import McapFormatError, read_messages
+from racecar_sim_ros.logs.stamps import stamp_to_ns
+
+
+@dataclass
+class MeasuredLog:
+    """A multi-channel measured log read back from an MCAP (voltage, and current and speed where
+    logged), in SI, time [s] relative to ``t0_ns`` (the first voltage sample). Voltage (``t``, ``u``)
+    at full rate (from the batches when there are any), current (``t_i``, ``i`` [A], positive when
+    discharging, NaN = not measured) and speed (``t_v``, ``v`` [m/s]); None where the log has none.
+    The cleaned voltage series the model is driven with is
+    :class:`racecar_sim_ros.measured.series.MeasuredSeries`, made from ``t``, ``u``."""
+
+    path: str
+    t0_ns: int
+    t: np.ndarray
+    u: np.ndarray
+    t_i: np.ndarray | None = None
+    i: np.ndarray | None = None
+    t_v: np.ndarray | None = None
+    v: np.ndarray | None = None
+    voltage_topic: str = TOPIC_BATTERY
+    info: dict = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def has_current(self) -> bool:
+        return self.i is not None and bool(np.any(np.isfinite(self.i)))
+
+    @property
+    def has_speed(self) -> bool:
+        return self.v is not None and self.v.size > 0
+
+    @property
+    def synthetic(self) -> bool:
+        return bool(self.info.get("synthetic"))
+
+
+_WANT = {TOPIC_BATTERY: TYPE_BATTERY, TOPIC_SAMPLES: TYPE_SAMPLES, TOPIC_VELOCITY: TYPE_VELOCITY,
+         TOPIC_INFO: TYPE_INFO}
+
+
+class _Collector:
+    """The decoded messages of the measured topics, as lists (stamps in ns)."""
+
+    def __init__(self, path):
+        self.path = path
+        self.bat_t, self.bat_u, self.bat_i = [], [], []
+        self.smp_t, self.smp_u = [], []
+        self.vel_t, self.vel_v = [], []
+        self.info: dict = {}
+        self.counts: dict[str, int] = {}
+
+    def add(self, topic: str, msg) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if topic == TOPIC_INFO:
+            try:
+                self.info = json.loads(msg.data)
+            except (TypeError, ValueError):
+                self.info = {"text": str(msg.data)}
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        if topic == TOPIC_BATTERY:
+            self.bat_t.append(ns)
+            self.bat_u.append(msg.voltage)
+            self.bat_i.append(msg.current)
+        elif topic == TOPIC_SAMPLES:
+            self._add_samples(ns, msg)
+        else:
+            self.vel_t.append(ns)
+            self.vel_v.append(msg.twist.linear.x)
+
+    def _add_samples(self, ns: int, msg) -> None:
+        k = self.counts[TOPIC_SAMPLES] - 1
+        unit = str(msg.unit).strip()
+        try:
+            f = unit_factor("voltage", normalize_unit("voltage", unit))
+        except LogImportError:
+            raise McapFormatError(f"{self.path}: {TOPIC_SAMPLES} message {k} has unit {unit!r}; "
+                                  "expected V or mV") from None
+        x = np.asarray(msg.samples, dtype=np.float64) * f
+        period = float(msg.sample_period)
+        if not (period > 0) and x.size > 1:
+            raise McapFormatError(f"{self.path}: {TOPIC_SAMPLES} message {k} has sample_period "
+                                  f"{period!r}; expected > 0 s")
+        self.smp_t.append(ns + np.round(np.arange(x.size) * period * 1e9).astype(np.int64))
+        self.smp_u.append(x)
+
+    def log(self) -> MeasuredLog:
+        if self.smp_t:
+            tn, u, vtopic = np.concatenate(self.smp_t), np.concatenate(self.smp_u), TOPIC_SAMPLES
+        else:
+            tn, u = np.asarray(self.bat_t, dtype=np.int64), np.asarray(self.bat_u, dtype=np.float64)
+            vtopic = TOPIC_BATTERY
+        order = np.argsort(tn, kind="stable")
+        tn, u = tn[order], u[order]
+        t0 = int(tn[0])
+
+        def rel(a):
+            return (np.asarray(a, dtype=np.int64) - t0).astype(np.float64) * 1e-9
+
+        out = MeasuredLog(str(self.path), t0, rel(tn), u, voltage_topic=vtopic, info=self.info, counts=self.counts)
+        if self.bat_t:
+            ib = -np.asarray(self.bat_i, dtype=np.float64)  # BatteryState: negative when discharging
+            if np.any(np.isfinite(ib)):
+                out.t_i, out.i = rel(self.bat_t), ib
+        if self.vel_t:
+            out.t_v, out.v = rel(self.vel_t), np.asarray(self.vel_v, dtype=np.float64)
+        return out
+
+
+def read_log_mcap(path: str | Path) -> MeasuredLog:
+    """Read the measured-voltage topics of a ROS 2 MCAP (made by :func:`import_log`, a recording of the
+    live bridge, ...) into arrays. Decoding: logs.mcap_io.read_messages + mcap_ros2's CDR decoder."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    factory = DecoderFactory()
+    decoders: dict[str, Any] = {}
+    seen: dict[str, str] = {}
+    got = _Collector(path)
+    for m in read_messages(path):
+        seen.setdefault(m.topic, m.type_name)
+        if m.topic not in _WANT:
+            continue
+        if m.type_name != _WANT[m.topic]:
+            raise McapFormatError(f"{path}: topic {m.topic} has type {m.type_name}; expected {_WANT[m.topic]}")
+        dec = decoders.get(m.type_name)
+        if dec is None:
+            dec = factory.decoder_for("cdr", Schema(id=len(decoders) + 1, name=m.type_name, encoding="ros2msg",
+                                                    data=m.schema_text.encode()))
+            if dec is None:  # pragma: no cover
+                raise McapFormatError(f"{path}: no CDR decoder for {m.type_name}")
+            decoders[m.type_name] = dec
+        got.add(m.topic, dec(m.data))
+    if not got.bat_t and not got.smp_t:
+        raise McapFormatError(f"{path}: no measured voltage: neither {TOPIC_BATTERY} ({TYPE_BATTERY}) nor "
+                              f"{TOPIC_SAMPLES} ({TYPE_SAMPLES}); topics present: "
+                              f"{', '.join(f'{k} ({v})' for k, v in seen.items()) or 'none'}")
+    return got.log()

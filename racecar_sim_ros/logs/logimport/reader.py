@@ -1,0 +1,68 @@
+"""A logger file (CSV or TDMS, by extension or given) read into :class:`LoggerData`, and its start time."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from racecar_sim_ros.logs.logimport.csv_reader import read_csv
+from racecar_sim_ros.logs.logimport.logfile import FORMATS, LogImportError, LoggerData, LogMapping
+from racecar_sim_ros.logs.logimport.tdms_reader import read_tdms
+
+
+def detect_format(path: str | Path, fmt: str | None = None) -> str:
+    """``fmt`` checked, or the format the file extension says (csv/txt/tsv -> csv, tdms -> tdms)."""
+    p = Path(path)
+    if fmt is not None:
+        f = str(fmt).lower().lstrip(".")
+        if f not in FORMATS:
+            raise LogImportError(f"format {fmt!r} unknown; allowed: {', '.join(FORMATS)}")
+        return f
+    ext = p.suffix.lower().lstrip(".")
+    if ext in ("csv", "txt", "tsv"):
+        return "csv"
+    if ext in ("tdms",):
+        return "tdms"
+    raise LogImportError(f"{p}: cannot tell the format from the extension {p.suffix!r}; pass format csv or tdms")
+
+
+def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,
+                     start_time: float | str | None = None, repair: bool = False) -> LoggerData:
+    """Read a CSV or TDMS logger file into SI arrays (no validation of the samples yet).
+
+    ``start_time``: absolute time (epoch s or ISO 8601) of t = 0 of a log with relative time.
+    ``repair``: accept a TDMS file whose last segment is incomplete (reading what is there, noted).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise LogImportError(f"{p}: no such file")
+    mapping = mapping or LogMapping()
+    f = detect_format(p, fmt)
+    data = read_csv(p, mapping) if f == "csv" else read_tdms(p, mapping, repair)
+    if start_time is not None:
+        if data.absolute_time:
+            raise LogImportError(f"{p}: start_time {start_time!r} given, but the time ({data.name('time')}) is "
+                                 "already absolute")
+        data.t0_ns = parse_start_time(start_time)
+        data.absolute_time = True
+    return data
+
+
+def parse_start_time(value: float | str) -> int:
+    """Epoch seconds (number) or an ISO 8601 date-time (UTC) -> ns since the epoch."""
+    if isinstance(value, (int, float, np.floating, np.integer)):
+        v = float(value)
+        if not math.isfinite(v):
+            raise LogImportError(f"start_time = {value!r}: must be finite (s since 1970-01-01 UTC)")
+        return int(round(v * 1e9))
+    s = str(value).strip()
+    try:
+        return int(round(float(s) * 1e9))
+    except ValueError:
+        pass
+    try:
+        return int(np.datetime64(s.rstrip("Zz"), "ns").astype(np.int64))
+    except ValueError:
+        raise LogImportError(f"start_time = {value!r}: expected seconds since 1970-01-01 UTC or an ISO 8601 "
+                             "date-time like 2025-06-14T10:00:00") from None
