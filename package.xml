@@ -7,17 +7,30 @@
   <maintainer email="team@racecar-sim.example.org">racecar_sim_ros team</maintainer>
   <license>MIT</license>
 
+  <!-- every import of racecar_sim_ros/ and launch/ (test/test_package_xml.py checks both ways) -->
   <depend>rclpy</depend>
+  <depend>rcl_interfaces</depend>
   <depend>std_msgs</depend>
   <depend>sensor_msgs</depend>
+  <depend>geometry_msgs</depend>
+  <depend>nav_msgs</depend>
   <depend>std_srvs</depend>
   <depend>rosgraph_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>racecar_sim_interfaces</depend>
 
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>python3-salib-pip</exec_depend>
+  <exec_depend>python3-nptdms-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

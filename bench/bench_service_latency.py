@@ -29,7 +29,6 @@ import argparse
 import math
 import os
 import random
-import signal
 import statistics
 import subprocess
 import sys
@@ -39,6 +38,10 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+
+from racecar_sim_ros.nodes.processes import stop_process  # noqa: E402
+from ros_graph import private_graph_node  # noqa: E402  (bench/ros_graph.py)
+
 EXE = REPO / "install" / "racecar_sim_ros" / "lib" / "racecar_sim_ros" / "optimizer_node"
 TOPIC = "/racecar/optimize_gear_ratio"
 CASES = {
@@ -50,18 +53,9 @@ CASES = {
 LOWER, UPPER = 3.0, 5.0
 
 
-def stop_process(proc: subprocess.Popen, timeout: float = 15.0) -> str:
-    """SIGINT, wait; then SIGKILL. Returns how it ended."""
-    if proc.poll() is not None:
-        return f"exited {proc.returncode}"
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout)
-        return f"exited {proc.returncode} after SIGINT"
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        return f"KILLED (no exit within {timeout:g} s of SIGINT)"
+def _stop(proc: subprocess.Popen) -> str:
+    """SIGINT, 15 s, then SIGKILL; how it ended (e.g. "exited 0 after SIGINT")."""
+    return str(stop_process(proc, 15.0))
 
 
 def main(argv=None) -> int:
@@ -82,8 +76,6 @@ def main(argv=None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id if args.domain_id is not None else random.randint(150, 200))
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
 
     from racecar_sim_interfaces.srv import OptimizeGearRatio
     from racecar_sim_ros.model import load_car
@@ -97,14 +89,7 @@ def main(argv=None) -> int:
         return O.optimize_gear_ratio(car, task, None, (LOWER, UPPER), method, tol=cfg.tolerance,
                                      n_grid=cfg.grid_points, candidates=cfg.candidates, **extra)
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("bench_service_client")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    t = time.monotonic()
-    while time.monotonic() - t < 1.0:
-        executor.spin_once(timeout_sec=0.1)
-    others = sorted(set(node.get_node_names()) - {"bench_service_client"})
+    node, executor, others = private_graph_node("bench_service_client")
     print(f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (LOCALHOST); optimizer node: "
           f"{EXE if EXE.is_file() else 'python -m racecar_sim_ros.nodes.optimizer_node'}; "
           f"{os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -184,7 +169,7 @@ def main(argv=None) -> int:
         print("interrupted", file=sys.stderr)
         ok = False
     finally:
-        how = stop_process(proc)
+        how = _stop(proc)
         log.close()
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()

@@ -50,6 +50,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from racecar_sim_ros.nodes.processes import stop_process  # noqa: E402
+from ros_graph import private_graph_node  # noqa: E402  (bench/ros_graph.py)
+
 EXE = REPO / "install" / "racecar_sim_ros" / "lib" / "racecar_sim_ros" / "filter_node"
 CHANNEL = "ai0"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -166,18 +171,9 @@ def run_publisher(args) -> int:
 # the orchestrating process
 # ------------------------------------------------------------------------------------------------
 
-def stop_process(proc: subprocess.Popen, timeout: float = 15.0) -> str:
-    """SIGINT, wait; then SIGKILL. Returns how it ended."""
-    if proc.poll() is not None:
-        return f"exited {proc.returncode}"
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout)
-        return f"exited {proc.returncode} after SIGINT"
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        return f"KILLED (no exit within {timeout:g} s of SIGINT)"
+def _stop(proc: subprocess.Popen) -> str:
+    """SIGINT, 15 s, then SIGKILL; how it ended (e.g. "exited 0 after SIGINT")."""
+    return str(stop_process(proc, 15.0))
 
 
 class Monitor:
@@ -287,11 +283,11 @@ def run_mode(mode: str, args, node, executor, logdir: Path) -> dict:
                     break
         else:
             raise RuntimeError("run did not finish in time")
-        res["publisher_exit"] = stop_process(pub)
+        res["publisher_exit"] = _stop(pub)
     finally:
         if pub is not None and pub.poll() is None:
-            res["publisher_exit"] = stop_process(pub)
-        res["filter_exit"] = stop_process(filt)
+            res["publisher_exit"] = _stop(pub)
+        res["filter_exit"] = _stop(filt)
         flog.close()
         node.destroy_subscription(mon.sub)
 
@@ -385,17 +381,8 @@ def main(argv=None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id if args.domain_id is not None else random.randint(150, 200))
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("bench_ingest_monitor")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    t = time.monotonic()
-    while time.monotonic() - t < 1.0:
-        executor.spin_once(timeout_sec=0.1)
-    others = sorted(set(node.get_node_names()) - {"bench_ingest_monitor"})
+    node, executor, others = private_graph_node("bench_ingest_monitor")
     print(f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} (LOCALHOST); filter node: "
           f"{EXE if EXE.is_file() else 'python -m racecar_sim_ros.nodes.filter_node'}; "
           f"{os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -11,7 +11,7 @@ from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
-NODES = ('sim_node', 'filter_node', 'optimizer_node')
+from racecar_sim_ros.nodes.suite import NODES  # the same three nodes as the `suite` executable
 
 
 def generate_launch_description():

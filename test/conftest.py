@@ -29,7 +29,7 @@ Fixtures for ROS tests (real graph, no mocks):
   the test.
 * ``node_process``: ``node_process('sim_node', '--ros-args', ...)`` starts an installed
   executable from ``install/racecar_sim_ros/lib/racecar_sim_ros/`` (where ``ros2 run`` looks);
-  it is stopped (SIGINT, then SIGKILL) after the test.
+  it is stopped (SIGINT, then SIGKILL: ``racecar_sim_ros.nodes.processes``) after the test.
 * ``repo_root``, ``install_base``, ``ros_env``.
 """
 import os
@@ -40,6 +40,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from racecar_sim_ros.nodes.processes import stop_process
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 INSTALL_BASE = Path(os.environ.get('RACECAR_INSTALL_BASE', REPO_ROOT / 'install'))
@@ -195,17 +197,16 @@ class NodeProcess:
 
     def stop(self, sig=signal.SIGINT, timeout=15.0):
         """Send sig, wait for exit; returns the exit code (kills and fails after timeout)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-                pytest.fail(f'{self.exe.name} did not exit within {timeout} s of signal {sig!r}:\n'
-                            + self.output())
-        self._log.close()
+        if stop_process(self.proc, timeout, sig).killed:
+            pytest.fail(f'{self.exe.name} did not exit within {timeout} s of signal {sig!r}:\n'
+                        + self.output())
+        self.close()
         return self.proc.returncode
+
+    def close(self):
+        """Stop the process if it still runs (SIGINT, 10 s, then SIGKILL) and close its log."""
+        stop_process(self.proc, 10.0)
+        self._log.close()
 
 
 @pytest.fixture
@@ -221,14 +222,7 @@ def node_process(tmp_path, ros_env):
 
     yield start
     for p in procs:
-        if p.proc.poll() is None:
-            p.proc.send_signal(signal.SIGINT)
-            try:
-                p.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                p.proc.kill()
-                p.proc.wait()
-        p._log.close()
+        p.close()
 
 
 @pytest.fixture

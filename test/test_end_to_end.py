@@ -120,7 +120,8 @@ def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_
     rec = node_process("recorder", str(kpath), "--topics", "/racecar/state", "--chunk-size-kib", "16")
     sim2 = node_process("sim_node", "--ros-args", "-p", "real_time_factor:=1.0", "-p", "event.kind:=duration",
                         "-p", "event.target:=60.0", "-p", "publish_rate_hz:=500.0")
-    assert rec.wait_for_output("recording /racecar/state", timeout=30), rec.output()
+    # the subscription ("recording /racecar/state (<type>)"), not the start-up line "recording /racecar/state to ..."
+    assert rec.wait_for_output("recording /racecar/state (", timeout=30), rec.output()
     time.sleep(4.0)
     rec.proc.send_signal(signal.SIGKILL)
     rec.proc.wait(10)

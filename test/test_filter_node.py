@@ -111,20 +111,30 @@ def test_bad_samples_are_counted_and_good_ones_filtered(ros_graph, graph):
     assert recorded["/racecar/voltage_estimate"] == len(got["est"])
 
 
+def _stream(ros_graph, pub, node, stamps_s, v=46.0):
+    """Publish one BatteryState per stamp as a logger bridge does (in bursts of 500), until the
+    node has taken every one."""
+    n0 = node.accepted + node.rejected
+    for k, t in enumerate(stamps_s):
+        pub.publish(_battery(t, v))
+        if k % 500 == 499 or k == len(stamps_s) - 1:
+            assert ros_graph.spin_until(lambda: node.accepted + node.rejected >= n0 + k + 1, timeout=30)
+
+
 def test_automatic_rerun_waits_for_a_series_that_covers_the_run(ros_graph):
     """A live stream is short at first: the automatic rerun must not take the node down (the
     screen refuses a series shorter than the nominal run); it is retried and succeeds later."""
     node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
         Parameter("auto_rerun", value=True), Parameter("report_on_start", value=False),
         Parameter("rerun_min_period_s", value=0.0), Parameter("min_series_s", value=0.5)]))
-    for t in np.arange(0.0, 1.0, 0.001):  # 1 s of log time: past min_series_s, shorter than the run
-        node._on_battery(_battery(t, 46.0))
-    node._tick()  # what the 1 Hz timer does; raised SensitivityError out of the executor before
-    ros_graph.spin_for(1.5)  # and the timer itself
+    pub = ros_graph.node("logger_bridge").create_publisher(BatteryState, "/racecar/battery", DEEP)
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() > 0)
+    _stream(ros_graph, pub, node, np.arange(0.0, 1.0, 0.001))  # 1 s of log time: past min_series_s, shorter than the run
+    # the 1 Hz timer tries the rerun; a raised SensitivityError took the executor down before
+    ros_graph.spin_until(lambda: node.status()["reruns_failed"] >= 2, timeout=10)
     assert node.reports == 0 and node.status()["reruns_failed"] >= 2
     assert node.context.ok()
-    for t in np.arange(1.0, 8.0, 0.001):
-        node._on_battery(_battery(t, 46.0))
+    _stream(ros_graph, pub, node, np.arange(1.0, 8.0, 0.001))
     assert ros_graph.spin_until(lambda: node.reports >= 1, timeout=90)
     assert node.last_report.voltage_source == "measured"
     assert node.last_report.voltage == pytest.approx(46.0, abs=0.01)
@@ -133,10 +143,13 @@ def test_automatic_rerun_waits_for_a_series_that_covers_the_run(ros_graph):
 def test_lost_batches_are_counted_and_a_restarted_bridge_is_not_a_loss(ros_graph):
     node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
         Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False)]))
+    pub = ros_graph.node("logger_bridge").create_publisher(VoltageSamples, "/racecar/battery_samples", DEEP)
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() > 0)
     t = 0
     for seq in (0, 1, 3, 0, 1, 3):  # one batch lost, the bridge restarts, one more lost
         m = VoltageSamples(sequence=seq, channel="ai0", sample_period=1e-4, unit="V", samples=[46.0] * 100)
         m.header.stamp.sec = t
         t += 1
-        node._on_samples(m)
+        pub.publish(m)
+    assert ros_graph.spin_until(lambda: node.accepted == 600, timeout=10)  # every batch taken
     assert node.batches_lost == 2 and node.status()["batches_lost"] == 2

@@ -1,5 +1,8 @@
-"""Both package.xml files are valid (catkin_pkg's strict parser) and consistent with setup.py."""
+"""Both package.xml files are valid (catkin_pkg's strict parser) and consistent with setup.py;
+the root one lists exactly what the package imports."""
+import ast
 import re
+import sys
 
 import pytest
 
@@ -40,3 +43,46 @@ def test_interface_package_xml():
     assert 'rosidl_interface_packages' in {g.name for g in pkg.member_of_groups}
     from racecar_sim_ros import __version__
     assert pkg.version == __version__
+
+
+#: import root -> rosdep key, for every third-party (not ROS) import of the package
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy", "scipy": "python3-scipy", "numba": "python3-numba",
+    "matplotlib": "python3-matplotlib", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
+    # mcap-ros2-support is rosdep's (pip) key for the ROS 2 profile of mcap; it brings mcap with it
+    "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support",
+    # pip-only, no rosdep key upstream yet (rosdep's "<name>-pip" convention)
+    "SALib": "python3-salib-pip", "nptdms": "python3-nptdms-pip", "distributed": "python3-distributed-pip",
+}
+#: ROS packages the launch file needs that a PyPI ROS install has no ament index entry for
+ROS_WITHOUT_INDEX = {"launch", "launch_ros"}
+
+
+def _import_roots(*folders):
+    """Top-level names imported anywhere below the folders (function-level imports included)."""
+    roots = set()
+    for folder in folders:
+        for path in sorted(folder.rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    roots.update(a.name.split(".")[0] for a in node.names)
+                elif isinstance(node, ast.ImportFrom) and not node.level:
+                    roots.add(node.module.split(".")[0])
+    return roots - set(sys.stdlib_module_names) - {"racecar_sim_ros", "__future__"}
+
+
+def _dependency_of(root, ros_packages):
+    if root in ros_packages or root in ROS_WITHOUT_INDEX:
+        return root
+    assert root in ROSDEP_KEYS, f"import {root!r}: neither a ROS package nor in ROSDEP_KEYS (add its rosdep key)"
+    return ROSDEP_KEYS[root]
+
+
+def test_root_package_xml_lists_exactly_what_the_code_imports():
+    from ament_index_python.packages import get_packages_with_prefixes
+
+    ros_packages = set(get_packages_with_prefixes())
+    wanted = {_dependency_of(r, ros_packages) for r in _import_roots(REPO_ROOT / 'racecar_sim_ros', REPO_ROOT / 'launch')}
+    listed = {d.name for d in _parse(REPO_ROOT / 'package.xml').exec_depends}
+    assert not wanted - listed, f"imported but not an exec_depend of package.xml: {sorted(wanted - listed)}"
+    assert not listed - wanted, f"exec_depend of package.xml that nothing imports: {sorted(listed - wanted)}"

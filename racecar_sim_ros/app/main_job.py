@@ -17,17 +17,37 @@
 """
 from __future__ import annotations
 
-import json
 import os
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
 
+from racecar_sim_interfaces.msg import VoltageEstimate
+from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
+from racecar_sim_ros.model.encoding import write_json
+from racecar_sim_ros.model.published import published_figures
+from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.processes import stop_process
+from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.service_call import call_service, spin_until
+
+#: sim_node's start service (private to the node, so under its name)
+SIM_START = "/sim_node/" + topics.SIM_START.removeprefix("~/")
+#: recorded topics the report reads
+BATTERY_TOPIC = topics.full(topics.BATTERY.name)
+REPORT_TOPIC = topics.full(topics.SENSITIVITY_REPORT.name)
 
 
 def default_log() -> Path:
@@ -65,138 +85,160 @@ class Step:
             print(f"[{self.k}/{self.total} {time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
 
 
+class _Job:
+    """The running job: the child processes (output in ``logs/``) and one node of its own on a
+    private rclpy context, with the waiting and the service calls of the steps."""
+
+    #: stopped in this order: the recorder last, so it has everything the nodes still publish
+    STOP_ORDER = ("sim_node", "filter_node", "optimizer_node", "recorder")
+
+    def __init__(self, logs: Path, env: dict, timeout_s: float):
+        self.logs, self.env, self.timeout_s = logs, env, timeout_s
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node("main_job", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def start(self, name: str, *args: str) -> None:
+        """Start an executable with its output in logs/<name>.log."""
+        with open(self.logs / f"{name}.log", "wb") as f:
+            self.procs[name] = subprocess.Popen(_exe(name) + list(args), env=self.env, stdout=f,
+                                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def check(self) -> None:
+        """RuntimeError if a node (anything but the replay) has exited."""
+        for name, p in self.procs.items():
+            if p.poll() is not None and name != "replay":
+                raise RuntimeError(f"main job: {name} exited with {p.returncode}; see {self.logs / (name + '.log')}")
+
+    def wait(self, done, timeout_s: float, what: str) -> None:
+        """Spin until done(); ``what`` says what did not happen (e.g. "the replay not finished")."""
+        try:
+            spin_until(self.executor, done, timeout_s, what, check=self.check)
+        except TimeoutError as e:
+            raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
+
+    def call(self, srv_type, name: str, request):
+        """The answer of service ``name`` (60 s for it to appear, timeout_s for the answer)."""
+        try:
+            return call_service(self.node, self.executor, srv_type, name, request, self.timeout_s,
+                                ready_timeout_s=60.0, check=self.check)
+        except TimeoutError as e:
+            raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
+
+    def stop(self) -> None:
+        """Stop the nodes and the recorder (SIGINT, 30 s each, then SIGKILL); close the node."""
+        for name in self.STOP_ORDER:
+            if name in self.procs:
+                stop_process(self.procs[name], 30.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _graph_env() -> dict:
+    """This environment on a local graph (a domain of its own unless one is set), for the children too."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    return env
+
+
+def _start_suite(job: _Job, mcap: Path, car_args: list[str]) -> list:
+    """Recorder and the three nodes; returns the list the voltage estimates arrive in."""
+    job.start("recorder", str(mcap), "--topics", *topics.RECORDED)
+    job.start("filter_node", "--ros-args", "-p", "auto_rerun:=false", *car_args)
+    job.start("optimizer_node", "--ros-args", *car_args)
+    # the replay publishes /clock (the log's time); sim_node's own run time would fight it
+    job.start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
+              "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
+    job.wait(lambda: {"filter_node", "optimizer_node", "sim_node", "recorder"} <= set(job.node.get_node_names()),
+             60, "the nodes not on the graph")
+    estimates = []
+    job.node.create_subscription(VoltageEstimate, topics.full(topics.VOLTAGE_ESTIMATE.name), estimates.append,
+                                 qos_for(topics.VOLTAGE_ESTIMATE))
+    return estimates
+
+
+def _replay(job: _Job, log: Path, rate: float, estimates: list) -> str:
+    """Replay the log until its end, then wait until filter_node's estimates settle; returns the
+    replay's summary line."""
+    battery = [topics.full(topics.BATTERY.name), topics.full(topics.BATTERY_SAMPLES.name)]
+    rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
+                                            "--min-subscribers", "2"],
+                          env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    job.procs["replay"] = rp
+    job.wait(lambda: rp.poll() is not None, job.timeout_s * 4, "the replay not finished")
+    replay_out = rp.stdout.read()
+    if rp.returncode != 0:
+        raise RuntimeError(f"main job: replay failed: {replay_out}")
+    time.sleep(1.5)  # one more 1 Hz status of filter_node with the final counters
+    n_before = -1
+
+    def settled():
+        nonlocal n_before
+        n = len(estimates)
+        ok = n > 0 and n == n_before
+        n_before = n
+        time.sleep(0.1)
+        return ok
+    job.wait(settled, 60, "the voltage estimates not settled")
+    return replay_out.strip().splitlines()[-1]
+
+
+#: the optimiser queries: (report key, task, target [SI])
+QUERIES = (("40kmh", "time_to_speed", 40 / 3.6), ("100m", "time_over_distance", 100.0))
+
+
+def _ask_optimizer(job: _Job) -> dict:
+    """Every query with the exact and the sprocket search, on the measured and the Table 1 voltage."""
+    answers = {}
+    for key, task, target in QUERIES:
+        for method in ("exact", "sprocket"):
+            for measured in (True, False):
+                r = job.call(OptimizeGearRatio, topics.full(topics.OPTIMIZE_GEAR_RATIO),
+                             OptimizeGearRatio.Request(task=task, target=target, lower=3.0, upper=5.0,
+                                                       method=method, use_measured_voltage=measured))
+                answers[f"{key}_{method}_{'measured' if measured else 'table1'}"] = conversions.optimize_answer(r)
+    return answers
+
+
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
                  rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0) -> dict:
     """Run the whole job; returns the report dictionary (also written to out_dir/report.json)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
-    from std_srvs.srv import Trigger
-
-    from racecar_sim_interfaces.msg import VoltageEstimate
-    from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
-
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     log = Path(log).resolve() if log else default_log()
     mcap = out / "run.mcap"
     if mcap.exists():
         mcap.unlink()
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     step = Step(8, quiet)
     car_args = ["-p", f"car_file:={Path(car_file).resolve()}"] if car_file else []
-    logs = out / "logs"
-    logs.mkdir(exist_ok=True)
-    procs: dict[str, subprocess.Popen] = {}
-
-    def start(name, *args):
-        f = open(logs / f"{name}.log", "wb")
-        procs[name] = subprocess.Popen(_exe(name) + list(args), env=env, stdout=f, stderr=subprocess.STDOUT,
-                                       stdin=subprocess.DEVNULL)
-
-    ctx = Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    node = Node("main_job", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-
-    def spin_until(pred, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not pred():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"main job: {what} not within {timeout:.0f} s (logs in {logs})")
-            for name, p in procs.items():
-                if p.poll() is not None and name != "replay":
-                    raise RuntimeError(f"main job: {name} exited with {p.returncode}; see {logs / (name + '.log')}")
-            ex.spin_once(timeout_sec=0.05)
-
-    def call(srv_type, name, req, timeout=timeout_s):
-        cli = node.create_client(srv_type, name)
-        spin_until(cli.service_is_ready, 60, f"service {name}")
-        fut = cli.call_async(req)
-        spin_until(fut.done, timeout, f"answer of {name}")
-        return fut.result()
-
+    (out / "logs").mkdir(exist_ok=True)
+    job = _Job(out / "logs", _graph_env(), timeout_s)
     answers: dict = {}
     try:
         step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node")
-        start("recorder", str(mcap), "--topics", "/racecar/*", "/clock", "/diagnostics")
-        start("filter_node", "--ros-args", "-p", "auto_rerun:=false", *car_args)
-        start("optimizer_node", "--ros-args", *car_args)
-        # the replay publishes /clock (the log's time); sim_node's own run time would fight it
-        start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
-              "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
-        spin_until(lambda: {"filter_node", "optimizer_node", "sim_node", "recorder"} <= set(node.get_node_names()),
-                   60, "the nodes on the graph")
-        estimates = []
-        node.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", estimates.append,
-                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
-                                            history=HistoryPolicy.KEEP_ALL))
+        estimates = _start_suite(job, mcap, car_args)
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)")
-        rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", "/racecar/battery",
-                                                "/racecar/battery_samples", "--min-subscribers", "2"],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        procs["replay"] = rp
-        spin_until(lambda: rp.poll() is not None, timeout_s * 4, "the replay")
-        replay_out = rp.stdout.read()
-        if rp.returncode != 0:
-            raise RuntimeError(f"main job: replay failed: {replay_out}")
-        answers["replay"] = replay_out.strip().splitlines()[-1]
-        time.sleep(1.5)  # one more 1 Hz status of filter_node with the final counters
-        n_before = -1
-
-        def settled():
-            nonlocal n_before
-            n = len(estimates)
-            ok = n > 0 and n == n_before
-            n_before = n
-            time.sleep(0.1)
-            return ok
-        spin_until(settled, 60, "the voltage estimates")
+        answers["replay"] = _replay(job, log, rate, estimates)
         step(f"filtering process with the measured voltage ({len(estimates)} estimates)")
-        f = call(RunFilter, "/racecar/run_filter", RunFilter.Request(use_measured_voltage=True))
+        f = job.call(RunFilter, topics.full(topics.RUN_FILTER), RunFilter.Request(use_measured_voltage=True))
         if not f.success:
             raise RuntimeError(f"main job: the filtering process failed: {f.message}")
         answers["filter_message"] = f.message
         step("gear ratio and sprocket pair for 0 -> 40 km/h and 100 m (measured voltage and Table 1 battery)")
-        queries = {}
-        for task, target, key in (("time_to_speed", 40 / 3.6, "40kmh"), ("time_over_distance", 100.0, "100m")):
-            for method in ("exact", "sprocket"):
-                for measured in (True, False):
-                    r = call(OptimizeGearRatio, "/racecar/optimize_gear_ratio",
-                             OptimizeGearRatio.Request(task=task, target=target, lower=3.0, upper=5.0,
-                                                       method=method, use_measured_voltage=measured))
-                    queries[f"{key}_{method}_{'measured' if measured else 'table1'}"] = {
-                        "success": r.success, "message": r.message, "optimum_ratio": r.optimum_ratio,
-                        "z1": r.z1, "z2": r.z2, "objective_at_optimum": r.objective_at_optimum,
-                        "objective_at_present": r.objective_at_present, "present_ratio": r.present_ratio,
-                        "gain": r.gain, "unit": r.objective_unit, "evaluations": r.evaluations,
-                        "wall_time_s": r.wall_time}
-        answers["optimizer"] = queries
+        answers["optimizer"] = _ask_optimizer(job)
         step("sim_node: 100 m on the measured voltage")
-        s = call(Trigger, "/sim_node/start", Trigger.Request())
-        answers["sim"] = s.message
+        answers["sim"] = job.call(Trigger, SIM_START, Trigger.Request()).message
         time.sleep(1.0)  # sim_node publishes the run (as fast as possible by default)
     finally:
         step("stopping the nodes and finishing the recording")
-        for name in ("sim_node", "filter_node", "optimizer_node", "recorder"):
-            p = procs.get(name)
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        job.stop()
     step("reading the recording back and writing the report")
     car = load_car(car_file) if car_file else load_car()
     report = write_report(out, mcap, car, answers)
@@ -218,48 +260,66 @@ def _series_from_mcap(mcap: Path):
 
 def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     """Report folder from the recording (and the service answers, which are not on a topic)."""
-    from racecar_sim_ros.model import simulate
-    from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
-    from racecar_sim_ros.plots.optimize import plot_distance_time, plot_objective
-    from racecar_sim_ros.plots.run import plot_run
     from racecar_sim_ros.analysis.sensitivity import compare_published, screen
-    from racecar_sim_ros.plots.sensitivity import plot_a1, plot_a2, plot_band, plot_comparison
-    from racecar_sim_ros.measured.stream import measured_supply, primary_source
-    from racecar_sim_ros.nodes.recording import stamp_to_ns
+    from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
+    from racecar_sim_ros.logs.stamps import stamp_to_ns
 
     topics = _series_from_mcap(mcap)
     counts = {t: len(v) for t, v in topics.items()}
-    # the measured voltage as the nodes used it: the primary estimate series (longest source)
-    by_src: dict[str, list] = {}
+    # the measured voltage as the nodes used it: filter_node's estimates in the nodes' collector
+    collector, last_msg = EstimateCollector(), {}
     for _, m in topics.get("/racecar/voltage_estimate", []):
-        by_src.setdefault(m.source, []).append(m)
-    src = primary_source({k: (stamp_to_ns(v[-1].header.stamp) - stamp_to_ns(v[0].header.stamp), len(v)) for k, v in by_src.items()})
-    est = by_src[src]
-    t_ns = np.array([stamp_to_ns(m.header.stamp) for m in est])
-    t_est = (t_ns - t_ns[0]) * 1e-9
-    u_est = np.array([m.voltage for m in est])
-    supply = measured_supply(t_est, u_est, est[-1].uncertainty)  # t = 0 at the launch, as the nodes do
-    t_launch_ns = int(t_ns[0] + round((t_est[-1] - supply.t[-1]) * 1e9))
-    last = est[-1]
+        try:
+            collector.add(m.source, stamp_to_ns(m.header.stamp), m.voltage, m.uncertainty)
+        except VoltageSeriesError:
+            continue  # the nodes ignore it too
+        last_msg[m.source] = m
+    series = collector.series()
+    if series is None:
+        raise RuntimeError(f"main job: no voltage estimates in {mcap}")
+    src, est, supply = series.source, collector.samples, series.supply  # t = 0 at the launch, as the nodes do
+    t_launch_ns = est[-1][0] - int(round(supply.t[-1] * 1e9))
+    last = last_msg[src]
     counters = {"accepted": last.samples_accepted, "rejected_nan": last.samples_rejected_nan,
                 "rejected_range": last.samples_rejected_range, "rejected_order": last.samples_rejected_order,
                 "rejected_duplicate": last.samples_rejected_duplicate}
-    reports = [m for _, m in topics.get("/racecar/sensitivity_report", [])]
+    reports = [m for _, m in topics.get(REPORT_TOPIC, [])]
     measured_rep = [r for r in reports if r.voltage_source == "measured"][-1]
     table1_rep = [r for r in reports if r.voltage_source == "table1"]
     # offline with the same inputs: for the figures; checked against the node's report
     res = screen(car, supply=supply)
-    a1_node = dict(zip(measured_rep.inputs, measured_rep.a1_pct))
-    max_dev = max(abs(r.a1_pct - a1_node[r.name]) for r in res.rows)
     cmp = compare_published(res)
-    figs = {}
-    figs["fig6_speed_band"] = plot_band(res, out / "fig6_speed_band.png")
-    figs["fig7_a1"] = plot_a1(res, out / "fig7_a1.png")
-    figs["fig8_a2"] = plot_a2(res, out / "fig8_a2.png")
-    figs["compare_published"] = plot_comparison(cmp, out / "compare_published.png")
-    opt = answers.get("optimizer", {})
+    figs, offline = _figures(out, car, res, cmp, supply)
+    figs["voltage"] = _plot_voltage(topics, supply, t_launch_ns, out / "voltage.png")
+    rep = {
+        "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
+        "measured_voltage": {"source": src, "estimates": len(est), "mean_v": float(np.mean(supply.u)),
+                             "min_v": float(supply.u.min()), "max_v": float(supply.u.max()),
+                             "uncertainty_v": float(last.uncertainty), "duration_s": float(supply.t[-1]),
+                             "counters": counters},
+        "filtering": _filtering(res, cmp, measured_rep, table1_rep[-1] if table1_rep else None),
+        "optimizer": answers.get("optimizer", {}), "optimizer_offline_check": offline, "sim": answers.get("sim", ""),
+        "figures": {k: str(Path(v).name) for k, v in figs.items()},
+    }
+    write_json(out / "report.json", rep)
+    (out / "report.md").write_text(_markdown(rep))
+    return rep
+
+
+def _figures(out: Path, car: Car, res, cmp, supply: MeasuredVoltage) -> tuple[dict, dict]:
+    """The figures of the offline re-computation (name -> path), and the offline optima of the
+    optimiser queries (exact search; key -> i12)."""
+    from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
+    from racecar_sim_ros.model import simulate
+    from racecar_sim_ros.plots.optimize import plot_distance_time, plot_objective
+    from racecar_sim_ros.plots.run import plot_run
+    from racecar_sim_ros.plots.sensitivity import plot_a1, plot_a2, plot_band, plot_comparison
+
+    figs = {"fig6_speed_band": plot_band(res, out / "fig6_speed_band.png"),
+            "fig7_a1": plot_a1(res, out / "fig7_a1.png"), "fig8_a2": plot_a2(res, out / "fig8_a2.png"),
+            "compare_published": plot_comparison(cmp, out / "compare_published.png")}
     offline = {}
-    for key, task, target in (("40kmh", "time_to_speed", 40 / 3.6), ("100m", "time_over_distance", 100.0)):
+    for key, task, target in QUERIES:
         r = optimize_gear_ratio(car.params, task, target, (3.0, 5.0), "exact", supply=supply)
         offline[key] = r.optimum
         figs[f"objective_{key}"] = plot_objective(r, car.params, out / f"objective_{key}.png", supply=supply)
@@ -269,44 +329,36 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     run = simulate(car.params, Event.distance(100), supply=supply)
     figs["run_100m_measured_voltage"] = plot_run(run, out / "run_100m_measured_voltage.png",
                                                  title=f"100 m on the measured voltage, i12 = {car.params.i12:g}")
-    figs["voltage"] = _plot_voltage(topics, supply, t_launch_ns, out / "voltage.png")
-    rows = []
-    for r in cmp.rows:
-        rows.append({"input": r.name, "a1_ours_pct": r.a1_ours_pct, "a1_published_pct": r.a1_published_pct,
-                     "a2_ours_pct": r.a2_ours_pct, "a2_published_pct": r.a2_published_pct,
-                     "rank_ours": r.rank_ours, "rank_published": r.rank_published,
-                     "kept_ours": r.kept_ours, "kept_published": r.kept_published})
-    rep = {
-        "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
-        "measured_voltage": {"source": src, "estimates": len(est), "mean_v": float(np.mean(supply.u)),
-                             "min_v": float(supply.u.min()), "max_v": float(supply.u.max()),
-                             "uncertainty_v": float(last.uncertainty), "duration_s": float(supply.t[-1]),
-                             "counters": counters},
-        "filtering": {"voltage_source": measured_rep.voltage_source, "voltage_v": measured_rep.voltage,
-                      "voltage_uncertainty_v": measured_rep.voltage_uncertainty, "y0": measured_rep.y0,
-                      "output": measured_rep.output_name, "kept": list(measured_rep.kept),
-                      "kept_table1": list(table1_rep[-1].kept) if table1_rep else [],
-                      "delta_y": measured_rep.delta_y, "spearman_vs_published": cmp.spearman_rho,
-                      "kept_overlap_with_published": cmp.overlap, "offline_max_a1_deviation_pct": max_dev,
-                      "flagged_nonlinear": list(measured_rep.flagged_nonlinear), "table": rows},
-        "optimizer": opt, "optimizer_offline_check": offline, "sim": answers.get("sim", ""),
-        "figures": {k: str(Path(v).name) for k, v in figs.items()},
-    }
-    (out / "report.json").write_text(json.dumps(rep, indent=2, default=float))
-    (out / "report.md").write_text(_markdown(rep))
-    return rep
+    return figs, offline
+
+
+def _filtering(res, cmp, measured, table1) -> dict:
+    """The filtering part of the report: the node's measured-voltage report (``measured``), the
+    kept set of its Table 1 report (``table1``, may be None), the comparison with the published
+    tables (``cmp``) and the largest A1 difference of the offline screen ``res``."""
+    a1_node = dict(zip(measured.inputs, measured.a1_pct))
+    rows = [{"input": r.name, "a1_ours_pct": r.a1_ours_pct, "a1_published_pct": r.a1_published_pct,
+             "a2_ours_pct": r.a2_ours_pct, "a2_published_pct": r.a2_published_pct,
+             "rank_ours": r.rank_ours, "rank_published": r.rank_published,
+             "kept_ours": r.kept_ours, "kept_published": r.kept_published} for r in cmp.rows]
+    return {"voltage_source": measured.voltage_source, "voltage_v": measured.voltage,
+            "voltage_uncertainty_v": measured.voltage_uncertainty, "y0": measured.y0,
+            "output": measured.output_name, "kept": list(measured.kept),
+            "kept_table1": list(table1.kept) if table1 is not None else [],
+            "delta_y": measured.delta_y, "spearman_vs_published": cmp.spearman_rho,
+            "kept_overlap_with_published": cmp.overlap,
+            "offline_max_a1_deviation_pct": max(abs(r.a1_pct - a1_node[r.name]) for r in res.rows),
+            "flagged_nonlinear": list(measured.flagged_nonlinear), "table": rows}
 
 
 def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
     import matplotlib
 
-    from racecar_sim_ros.nodes.recording import stamp_to_ns
-
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    raw = topics.get("/racecar/battery", [])
+    raw = topics.get(BATTERY_TOPIC, [])
     if raw:
         t = np.array([(stamp_to_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw])
         u = np.array([m.voltage for _, m in raw])
@@ -325,9 +377,8 @@ def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path)
 
 
 def _markdown(rep: dict) -> str:
-    f = rep["filtering"]
+    """report.md: the voltage, the gear ratio, the filtering process and the run, with the figures."""
     mv = rep["measured_voltage"]
-    o = rep["optimizer"]
     L = [f"# Main job report: {rep['car']}", "",
          f"Recording: `{Path(rep['mcap']).name}` ({sum(rep['mcap_counts'].values())} messages on "
          f"{len(rep['mcap_counts'])} topics). Replay: {rep['log']}", "",
@@ -336,8 +387,24 @@ def _markdown(rep: dict) -> str:
          f"{mv['mean_v']:.2f} V (min {mv['min_v']:.2f}, max {mv['max_v']:.2f}), uncertainty "
          f"{mv['uncertainty_v']:.3f} V (1 sigma: noise after the low-pass + logger calibration).",
          "Samples: " + ", ".join(f"{k} {v}" for k, v in mv["counters"].items()) + ".", "",
-         "![voltage](voltage.png)", "",
-         "## Gear ratio (bounds 3..5)", "",
+         "![voltage](voltage.png)", ""]
+    L += _md_optimizer(rep["optimizer"]) + _md_filtering(rep["filtering"])
+    L += ["## Simulation on the measured voltage", "", rep["sim"], "", "![run](run_100m_measured_voltage.png)", "",
+          "## What the numbers mean", "",
+          "- *optimum i12*: the chain ratio z2/z1 that minimises the event time; *gain*: time saved against the car's "
+          "present ratio.",
+          "- *A1*: change of the output (speed at the moment the nominal run reaches 40 km/h) for a 5 % change of "
+          "one input; *A2*: the input uncertainty that keeps that input's share of a 10 % total budget.",
+          "- *kept*: inputs worth measuring precisely for this task (A1 above the threshold).",
+          f"- consistency: the figures were recomputed offline from the recorded voltage; largest A1 difference "
+          f"to the node's report {rep['filtering']['offline_max_a1_deviation_pct']:.2e} %.", ""]
+    return "\n".join(L)
+
+
+def _md_optimizer(o: dict) -> list[str]:
+    """The gear-ratio table of report.md (every answer of the optimiser) and the published optima."""
+    p = published_figures()
+    L = ["## Gear ratio (bounds 3..5)", "",
          "| task | voltage | method | optimum i12 | z1/z2 | time at optimum [s] | at present i12 [s] | gain [s] |",
          "|---|---|---|---|---|---|---|---|"]
     for key, label in (("40kmh", "0 -> 40 km/h"), ("100m", "100 m")):
@@ -352,33 +419,28 @@ def _markdown(rep: dict) -> str:
                 zz = f"{q['z1']}/{q['z2']}" if method == "sprocket" else ""
                 L.append(f"| {label} | {volt} | {method} | {q['optimum_ratio']:.4f} | {zz} | "
                          f"{q['objective_at_optimum']:.4f} | {q['objective_at_present']:.4f} | {q['gain']:+.4f} |")
-    L += ["", "Published (Table 1 battery, MATLAB simulannealbnd): 4.03 with 4.64 s for 0 -> 40 km/h; 3.871 "
-          "for 100 m.", "", "![t(i12)](objective_40kmh.png) ![t(i12)](objective_100m.png)", "",
-          "![Figure 5](fig5_distance_time.png)", "",
-          "## Filtering process (measured voltage)", "",
-          f"Output {f['output']} = {f['y0']:.4f}; U = {f['voltage_v']:.3f} +- {f['voltage_uncertainty_v']:.3f} V "
-          f"({f['voltage_source']}). Kept inputs: **{', '.join(f['kept'])}** (with the Table 1 battery: "
-          f"{', '.join(f['kept_table1'])}). Gaussian Delta y of the kept inputs: {f['delta_y']:.4f}.",
-          f"Spearman rank correlation of A1 with the published Table A1: {f['spearman_vs_published']:.3f}; kept "
-          f"inputs also kept in the paper: {', '.join(f['kept_overlap_with_published'])}. Inputs flagged as "
-          f"nonlinear: {', '.join(f['flagged_nonlinear']) or 'none'}.", "",
-          "| input | A1 ours [%] | A1 published [%] | A2 ours [%] | A2 published [%] | rank ours | rank publ. | kept |",
-          "|---|---|---|---|---|---|---|---|"]
+    return L + ["", f"Published (Table 1 battery, MATLAB simulannealbnd): {p.i12_40kmh:g} with {p.t_40kmh:g} s for "
+                f"0 -> 40 km/h; {p.i12_100m:g} for 100 m.", "",
+                "![t(i12)](objective_40kmh.png) ![t(i12)](objective_100m.png)", "",
+                "![Figure 5](fig5_distance_time.png)", ""]
+
+
+def _md_filtering(f: dict) -> list[str]:
+    """The filtering-process part of report.md: kept inputs, rank correlation, the A1/A2 table."""
+    L = ["## Filtering process (measured voltage)", "",
+         f"Output {f['output']} = {f['y0']:.4f}; U = {f['voltage_v']:.3f} +- {f['voltage_uncertainty_v']:.3f} V "
+         f"({f['voltage_source']}). Kept inputs: **{', '.join(f['kept'])}** (with the Table 1 battery: "
+         f"{', '.join(f['kept_table1'])}). Gaussian Delta y of the kept inputs: {f['delta_y']:.4f}.",
+         f"Spearman rank correlation of A1 with the published Table A1: {f['spearman_vs_published']:.3f}; kept "
+         f"inputs also kept in the paper: {', '.join(f['kept_overlap_with_published'])}. Inputs flagged as "
+         f"nonlinear: {', '.join(f['flagged_nonlinear']) or 'none'}.", "",
+         "| input | A1 ours [%] | A1 published [%] | A2 ours [%] | A2 published [%] | rank ours | rank publ. | kept |",
+         "|---|---|---|---|---|---|---|---|"]
     for r in f["table"]:
         a2o = r["a2_ours_pct"]
         L.append(f"| {r['input']} | {r['a1_ours_pct']:.4g} | {r['a1_published_pct']:.4g} | "
                  f"{a2o:.4g} | {r['a2_published_pct']:.4g} | {r['rank_ours']} | {r['rank_published']} | "
                  f"{'yes' if r['kept_ours'] else ''} |")
-    L += ["", "![Figure 6](fig6_speed_band.png)", "", "![Figure 7](fig7_a1.png) ![Figure 8](fig8_a2.png)", "",
-          "![comparison](compare_published.png)", "",
-          "## Simulation on the measured voltage", "", rep["sim"], "", "![run](run_100m_measured_voltage.png)", "",
-          "## What the numbers mean", "",
-          "- *optimum i12*: the chain ratio z2/z1 that minimises the event time; *gain*: time saved against the car's "
-          "present ratio.",
-          "- *A1*: change of the output (speed at the moment the nominal run reaches 40 km/h) for a 5 % change of "
-          "one input; *A2*: the input uncertainty that keeps that input's share of a 10 % total budget.",
-          "- *kept*: inputs worth measuring precisely for this task (A1 above the threshold).",
-          f"- consistency: the figures were recomputed offline from the recorded voltage; largest A1 difference "
-          f"to the node's report {f['offline_max_a1_deviation_pct']:.2e} %.", ""]
-    return "\n".join(L)
+    return L + ["", "![Figure 6](fig6_speed_band.png)", "", "![Figure 7](fig7_a1.png) ![Figure 8](fig8_a2.png)", "",
+                "![comparison](compare_published.png)", ""]
 

@@ -4,7 +4,7 @@ Subscribes (reliable, deep queues):
   /racecar/battery          sensor_msgs/BatteryState (voltage [V] at header.stamp)
   /racecar/battery_samples  racecar_sim_interfaces/VoltageSamples (batched logger samples)
 Every sample is validated (NaN, range, out-of-order, duplicate timestamps), counted and, if
-accepted, low-pass filtered (core.voltage_stream). Publishes:
+accepted, low-pass filtered (measured.stream). Publishes:
   /racecar/voltage_estimate    VoltageEstimate (every estimate_period_s of log time)
   /racecar/filter/status       diagnostic_msgs/DiagnosticArray (counters, 1 Hz; also /diagnostics)
   /racecar/sensitivity_report  SensitivityReport (latched): the filtering process of model.md
@@ -19,30 +19,32 @@ import math
 import sys
 import time
 
-import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples
 from racecar_sim_interfaces.srv import RunFilter
 from sensor_msgs.msg import BatteryState
 
 from racecar_sim_ros import __version__
-from racecar_sim_ros.model import Car
 from racecar_sim_ros.analysis.sensitivity import Budget, OutputSpec, screen
-from racecar_sim_ros.measured.stream import VoltageStream, primary_source
-from racecar_sim_ros.nodes.recording import Recorder, ns_to_stamp, stamp_to_ns
-from racecar_sim_ros.nodes.runner import run_node
-from racecar_sim_ros.nodes.shared import LATCHED, CarParameters, VOLTAGE_TOPIC, float_range
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.measured import VoltageStream, primary_source
+from racecar_sim_ros.model import Car, Event
+from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.recording import RecordingNode
+from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.shared import CarParameters, float_range
 
-# KEEP_ALL + reliable: a reader that falls behind slows the writer down instead of losing samples
-DEEP = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-UNIT_SCALE = {"V": 1.0, "mV": 1e-3, "": 1.0}
+BATTERY = topics.full(topics.BATTERY.name)
+BATTERY_SAMPLES = topics.full(topics.BATTERY_SAMPLES.name)
 
 
-class FilterNode(Node):
+class FilterNode(RecordingNode):
+    RECORD_DESCRIPTION = "MCAP of everything this node publishes and accepts ('' = off)"
+
     def __init__(self, **kwargs):
         super().__init__("filter_node", **kwargs)
         d = self.declare_parameter
@@ -72,25 +74,20 @@ class FilterNode(Node):
         d("output", "speed_at_t_star", ParameterDescriptor(
             description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
         d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]"))
-        d("record_path", "", ParameterDescriptor(description="MCAP of everything this node publishes and "
-                                                             "accepts ('' = off)", read_only=True))
         self.car = CarParameters(self)
-        g = lambda n: self.get_parameter(n).value  # noqa: E731
-        VoltageStream(u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
-                      estimate_period_s=g("estimate_period_s"))  # refuses bad settings now, not at the first sample
+        self._new_stream()  # refuses bad settings now, not at the first sample
         self.streams: dict[str, VoltageStream] = {}  # one per source: "battery", "samples:<channel>"
-        self.rec = Recorder(self, g("record_path"))
-        self._pub_est = self.rec.publisher(VoltageEstimate, VOLTAGE_TOPIC, DEEP)
-        self._pub_status = self.rec.publisher(DiagnosticArray, "/racecar/filter/status", QoSProfile(depth=10))
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10))
-        self._pub_report = self.rec.publisher(SensitivityReport, "/racecar/sensitivity_report", LATCHED)
+        self._pub_est = self.rec.publisher_for(VoltageEstimate, topics.VOLTAGE_ESTIMATE)
+        self._pub_status = self.rec.publisher_for(DiagnosticArray, topics.FILTER_STATUS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
+        self._pub_report = self.rec.publisher_for(SensitivityReport, topics.SENSITIVITY_REPORT)
         # what was accepted is recorded too (the raw inputs of every estimate)
-        self.rec.add_topic("/racecar/battery", BatteryState)
-        self.rec.add_topic("/racecar/battery_samples", VoltageSamples)
-        self.create_subscription(BatteryState, "/racecar/battery", self._on_battery, DEEP)
-        self.create_subscription(VoltageSamples, "/racecar/battery_samples", self._on_samples, DEEP)
-        self.create_service(RunFilter, "~/run_filter", self._on_run_filter)
-        self.create_service(RunFilter, "/racecar/run_filter", self._on_run_filter)
+        self.rec.add_topic(BATTERY, BatteryState)
+        self.rec.add_topic(BATTERY_SAMPLES, VoltageSamples)
+        self.create_subscription(BatteryState, BATTERY, self._on_battery, qos_for(topics.BATTERY))
+        self.create_subscription(VoltageSamples, BATTERY_SAMPLES, self._on_samples, qos_for(topics.BATTERY_SAMPLES))
+        self.create_service(RunFilter, f"~/{topics.RUN_FILTER}", self._on_run_filter)
+        self.create_service(RunFilter, topics.full(topics.RUN_FILTER), self._on_run_filter)
         self.create_timer(1.0, self._tick)
         self.batches_rejected = 0
         self.batches_lost = 0
@@ -102,23 +99,24 @@ class FilterNode(Node):
         self._last_auto = 0.0
         self.last_report = None
         self.get_logger().info(f"filter_node {__version__}: car {self.car.name}")
-        if g("report_on_start"):
+        if self.get_parameter("report_on_start").value:
             self.run_filter(use_measured=False)
 
-    # --- ingest -------------------------------------------------------------------------------
+    def _new_stream(self) -> VoltageStream:
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        return VoltageStream(u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
+                             estimate_period_s=g("estimate_period_s"), gain_rel=g("logger_gain_error"),
+                             offset_v=g("logger_offset_error_v"))
+
     def stream(self, source: str) -> VoltageStream:
         """The stream of one source (created on first use with the node's filter settings)."""
         if source not in self.streams:
-            g = lambda n: self.get_parameter(n).value  # noqa: E731
-            self.streams[source] = VoltageStream(
-                u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
-                estimate_period_s=g("estimate_period_s"), gain_rel=g("logger_gain_error"),
-                offset_v=g("logger_offset_error_v"))
+            self.streams[source] = self._new_stream()
         return self.streams[source]
 
     @property
     def primary(self) -> tuple[str, VoltageStream] | tuple[None, None]:
-        """The source that drives the filtering process and the simulation (core.voltage_stream.primary_source)."""
+        """The source that drives the filtering process and the simulation (measured.stream.primary_source)."""
         def span(st):
             e = st.estimates
             return (e[-1].t_ns - e[0].t_ns if len(e) > 1 else 0), st.counters.accepted
@@ -126,53 +124,37 @@ class FilterNode(Node):
         return (src, self.streams[src]) if src is not None else (None, None)
 
     def _on_battery(self, msg: BatteryState) -> None:
-        self.rec.write("/racecar/battery", msg)
+        self.rec.write(BATTERY, msg)
         st = self.stream("battery")
-        self._emit("battery", st, st.add(np.array([stamp_to_ns(msg.header.stamp)]), np.array([msg.voltage])))
+        self._emit("battery", st, st.add(*conversions.battery_sample(msg)))
 
     def _on_samples(self, msg: VoltageSamples) -> None:
-        self.rec.write("/racecar/battery_samples", msg)
+        self.rec.write(BATTERY_SAMPLES, msg)
         ch = msg.channel
         last = self._last_seq.get(ch)
         if last is not None and msg.sequence > last + 1:
             self.batches_lost += int(msg.sequence - last - 1)
         # a sequence that goes back is a restarted bridge: count from there
         self._last_seq[ch] = int(msg.sequence)
-        scale = UNIT_SCALE.get(msg.unit)
-        if scale is None or not (msg.sample_period > 0 and math.isfinite(msg.sample_period)):
+        try:
+            t_ns, u_v = conversions.samples_si(msg)
+        except RacecarError as e:
             self.batches_rejected += 1
-            self.get_logger().warn(f"batch {msg.sequence} on channel {ch!r} rejected: unit {msg.unit!r} "
-                                   f"(allowed V, mV) / sample_period {msg.sample_period!r} s (must be > 0)")
+            self.get_logger().warn(f"batch {msg.sequence} on channel {ch!r} rejected: {e}")
             return
-        n = len(msg.samples)
-        t0 = stamp_to_ns(msg.header.stamp)
-        t = t0 + np.round(np.arange(n) * msg.sample_period * 1e9).astype(np.int64)
         source = f"samples:{ch}"
         st = self.stream(source)
-        self._emit(source, st, st.add(t, np.asarray(msg.samples, dtype=np.float64) * scale))
+        self._emit(source, st, st.add(t_ns, u_v))
 
     def _emit(self, source: str, stream: VoltageStream, estimates) -> None:
         c = stream.counters
         for e in estimates:
-            m = VoltageEstimate()
-            ns_to_stamp(e.t_ns, m.header.stamp)
-            m.header.frame_id = "battery"
-            m.voltage = e.voltage
-            m.uncertainty = e.uncertainty
-            m.samples_accepted = c.accepted
-            m.samples_rejected_nan = c.rejected_nan
-            m.samples_rejected_range = c.rejected_range
-            m.samples_rejected_order = c.rejected_order
-            m.samples_rejected_duplicate = c.rejected_duplicate
             if c.restarts != self._restarts_seen.get(source, 0):
                 self._restarts_seen[source] = c.restarts
                 self.get_logger().info(f"{source}: the log time went back by more than "
                                        f"{stream.restart_jump_s} s: a new log, the series restarted")
-            m.window = stream.tau_s
-            m.source = source
-            self._pub_est.publish(m)
+            self._pub_est.publish(conversions.voltage_estimate(e, c, source, stream.tau_s))
 
-    # --- status and automatic reruns ---------------------------------------------------------
     def status(self) -> dict:
         """Counters of every source, batch losses, and the primary source's noise and mean."""
         d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports,
@@ -196,19 +178,17 @@ class FilterNode(Node):
         return sum(st.counters.accepted for st in self.streams.values())
 
     def _tick(self) -> None:
-        st = self.status()
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        ds = DiagnosticStatus()
-        ds.name = "racecar_sim: filter_node voltage stream"
-        ds.hardware_id = "battery"
+        """The 1 Hz timer: publish the status, then rerun the filtering process if the voltage moved."""
         bad = self.rejected + self.batches_rejected + self.batches_lost
-        ds.level = DiagnosticStatus.OK if bad == 0 else DiagnosticStatus.WARN
-        ds.message = f"{self.accepted} samples accepted, {bad} rejected or lost (batches: {self.batches_lost} lost)"
-        ds.values = [KeyValue(key=k, value=f"{v}") for k, v in st.items()]
-        arr.status = [ds]
+        arr = conversions.diagnostic_array(
+            self.status(), name="racecar_sim: filter_node voltage stream", hardware_id="battery", ok=bad == 0,
+            message=f"{self.accepted} samples accepted, {bad} rejected or lost (batches: {self.batches_lost} lost)",
+            stamp=self.get_clock().now().to_msg())
         self._pub_status.publish(arr)
         self._pub_diag.publish(arr)
+        self._auto_rerun()
+
+    def _auto_rerun(self) -> None:
         if not self.get_parameter("auto_rerun").value:
             return
         src, stream = self.primary
@@ -226,7 +206,6 @@ class FilterNode(Node):
                 self.get_logger().warning(f"automatic rerun of the filtering process skipped (retried every "
                                           f"rerun_min_period_s): {e}", throttle_duration_sec=30.0)
 
-    # --- the filtering process ----------------------------------------------------------------
     def _on_run_filter(self, request, response):
         try:
             res = self.run_filter(use_measured=request.use_measured_voltage, output=request.output or None,
@@ -249,19 +228,15 @@ class FilterNode(Node):
         if use_measured:
             supply = stream.supply() if stream else None
             if supply is None:
-                raise ValueError("use_measured_voltage: no measured voltage accepted yet on /racecar/battery or "
-                                 "/racecar/battery_samples (need at least 2 estimates)")
-        from racecar_sim_ros.model import Event
+                raise ValueError(f"use_measured_voltage: no measured voltage accepted yet on {BATTERY} or "
+                                 f"{BATTERY_SAMPLES} (need at least 2 estimates)")
         car = Car(self.car.params, self.car.uncertainty, self.car.name)
         res = screen(car, delta=delta if delta is not None else g("delta"),
                      budget=Budget(total=budget_total if budget_total is not None else g("budget_total")),
                      threshold_pct=threshold_pct if threshold_pct is not None else g("threshold_pct"),
                      event=Event.speed_kmh(g("event_speed_kmh")), output=OutputSpec(output or g("output")),
                      supply=supply)
-        msg = SensitivityReport()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        for k, v in res.to_report_dict().items():
-            setattr(msg, k, v)
+        msg = conversions.sensitivity_report(res, self.get_clock().now().to_msg())
         self.last_report = msg
         self._pub_report.publish(msg)
         self.reports += 1
@@ -271,12 +246,7 @@ class FilterNode(Node):
                                f"{res.summary()}")
         return res
 
-    def close(self):
-        self.rec.close()
-
-
-def main(args=None):
-    return run_node(FilterNode, args)
+main = node_main(FilterNode)
 
 
 if __name__ == "__main__":

@@ -15,14 +15,14 @@ import sys
 import time
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from racecar_sim_ros.logs.mcap_io import McapRecorder
+from racecar_sim_ros.logs.topics import NOT_RECORDED, Delivery
 from racecar_sim_ros.nodes import runner as _runner
+from racecar_sim_ros.nodes.conversions import interface_class
+from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.runner import run_node
-from racecar_sim_ros.nodes.conversions import message_class
-
-IGNORE = ("/rosout", "/parameter_events")
 
 
 class BagRecorder(Node):
@@ -37,7 +37,7 @@ class BagRecorder(Node):
         self.get_logger().info(f"recording {' '.join(self.patterns)} to {path}")
 
     def _wanted(self, topic: str) -> bool:
-        return topic not in IGNORE and any(fnmatch.fnmatchcase(topic, p) for p in self.patterns)
+        return topic not in NOT_RECORDED and any(fnmatch.fnmatchcase(topic, p) for p in self.patterns)
 
     def discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -47,7 +47,7 @@ class BagRecorder(Node):
             if not infos:
                 continue
             try:
-                cls = message_class(types[0])
+                cls = interface_class(types[0])
             except ValueError as e:
                 self.get_logger().warn(f"not recording {topic}: {e}")
                 self._subs[topic] = None
@@ -55,12 +55,10 @@ class BagRecorder(Node):
             latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
             # reliable topics: KEEP_ALL, so a busy recorder slows the writer instead of losing samples
-            qos = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            delivery = Delivery(reliable=reliable, keep_all=reliable, depth=10000, latched=latched)
             self.mcap.add_topic(topic, types[0])
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic: self.mcap.write(t, data, time.time_ns()), qos, raw=True)
+                cls, topic, lambda data, t=topic: self.mcap.write(t, data, time.time_ns()), qos(delivery), raw=True)
             self.get_logger().info(f"recording {topic} ({types[0]})")
 
     @property

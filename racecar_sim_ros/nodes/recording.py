@@ -1,4 +1,4 @@
-"""Recording what a node publishes to MCAP, and the conversions every node shares.
+"""Recording what a node publishes to MCAP.
 
 Every node has the ROS parameter ``record_path`` (string, '' = off). When set, each message the
 node publishes through :meth:`Recorder.publisher` is also written (serialized CDR, log time =
@@ -9,16 +9,15 @@ from __future__ import annotations
 
 import time
 
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
+from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.mcap_io import McapRecorder
-from racecar_sim_ros.logs.stamps import ns_to_stamp, seconds_to_stamp, stamp_to_ns  # noqa: F401 (re-exported)
-
-
-def type_name(msg_type) -> str:
-    """'pkg/msg/Type' of a generated message class."""
-    mod = msg_type.__module__.split(".")  # e.g. sensor_msgs.msg._battery_state
-    return f"{mod[0]}/msg/{msg_type.__name__}"
+from racecar_sim_ros.logs.topics import Topic
+from racecar_sim_ros.nodes.conversions import type_name
+from racecar_sim_ros.nodes.qos import qos_for
 
 
 class RecordingPublisher:
@@ -95,6 +94,10 @@ class Recorder:
         self.publishers.append(rp)
         return rp
 
+    def publisher_for(self, msg_type, topic: Topic) -> RecordingPublisher:
+        """A recording publisher on a topic of the contract (its absolute name and delivery)."""
+        return self.publisher(msg_type, topics.full(topic.name), qos_for(topic))
+
     def add_topic(self, topic: str, msg_type) -> None:
         if self._mcap is not None:
             self._mcap.add_topic(topic, type_name(msg_type))
@@ -115,3 +118,19 @@ class Recorder:
         if self._mcap is not None and not self._mcap.closed:
             self._mcap.close()
             self.node.get_logger().info(f"recording finished: {self.path} ({sum(self._mcap.counts.values())} messages)")
+
+
+class RecordingNode(Node):
+    """A node with the ``record_path`` parameter and its :class:`Recorder` (``self.rec``);
+    :meth:`close` (called by runner.run_node on shutdown) finishes the recording."""
+
+    RECORD_DESCRIPTION = "MCAP file recording everything this node publishes ('' = off)"
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.declare_parameter("record_path", "", ParameterDescriptor(description=self.RECORD_DESCRIPTION,
+                                                                      read_only=True))
+        self.rec = Recorder(self, self.get_parameter("record_path").value)
+
+    def close(self) -> None:
+        self.rec.close()

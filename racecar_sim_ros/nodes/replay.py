@@ -11,19 +11,19 @@ bridge would. Truncated, foreign or unknown-type files are refused with the reas
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from racecar_sim_ros.logs.mcap_io import McapFormatError, read_messages
+from racecar_sim_ros.logs.stamps import ns_to_stamp
+from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS
 from racecar_sim_ros.nodes import runner as _runner
-from racecar_sim_ros.nodes.conversions import message_class
-from racecar_sim_ros.nodes.recording import ns_to_stamp
+from racecar_sim_ros.nodes.conversions import interface_class
+from racecar_sim_ros.nodes.qos import qos, qos_for
 
 
 class Replayer(Node):
@@ -40,16 +40,16 @@ class Replayer(Node):
         if not self.messages:
             raise McapFormatError(f"{path}: no messages" + (f" on {', '.join(topics)}" if topics else ""))
         # KEEP_ALL + reliable: the replay waits for slow readers (flow control) instead of dropping
-        qos = QoSProfile(depth=10000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+        lossless = qos(LOSSLESS)
         self.pubs = {}
         for m in self.messages:
             if m.topic not in self.pubs:
-                self.pubs[m.topic] = self.create_publisher(message_class(m.type_name), m.topic, qos)
-        self.clock = clock and "/clock" not in self.pubs
+                self.pubs[m.topic] = self.create_publisher(interface_class(m.type_name), m.topic, lossless)
+        self.clock = clock and CLOCK.name not in self.pubs
         if self.clock:
             from rosgraph_msgs.msg import Clock
             self._clock_msg = Clock()
-            self._clock_pub = self.create_publisher(Clock, "/clock", QoSProfile(depth=100))
+            self._clock_pub = self.create_publisher(Clock, CLOCK.name, qos_for(CLOCK))
         self.sent = {t: 0 for t in self.pubs}
         self.retries = 0  # publishes repeated while a reader's queue was full
 

@@ -108,3 +108,12 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
         for s, h in old_handlers.items():
             signal.signal(s, h)
     return code
+
+
+def node_main(node_class, executor_factory=None):
+    """The ``main(args=None)`` of a node executable: :func:`run_node` of ``node_class``."""
+    def main(args=None):
+        return run_node(node_class, args, executor_factory)
+
+    main.__doc__ = f"Run {node_class.__name__} until SIGINT/SIGTERM; returns the exit code."
+    return main

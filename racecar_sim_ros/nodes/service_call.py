@@ -1,31 +1,22 @@
-"""service-call: ``ros2 service call`` for machines without the ros2 CLI (PyPI installs).
+"""Calling services from a program that is not a node executable: the main job, and
+``racecar_sim service-call`` (``ros2 service call`` for machines without the ros2 CLI).
 
     racecar_sim service-call /racecar/optimize_gear_ratio racecar_sim_interfaces/srv/OptimizeGearRatio \\
         "{task: time_to_speed, target: 11.1111, lower: 3.0, upper: 5.0, method: exact}"
 
-Same arguments and the same output as ``ros2 service call`` (request in YAML, the response
-printed as its repr), so the README's examples work with either.
+:func:`call` takes the same arguments and gives the same output as ``ros2 service call``
+(request in YAML, the response printed as its repr), so the README's examples work with either.
+:func:`spin_until` and :func:`call_service` are the waiting and the calling both use.
 """
 from __future__ import annotations
 
-import importlib
-import sys
 import time
 
-
-def service_class(type_name: str):
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "srv", parts[1]]
-    if len(parts) != 3 or parts[1] != "srv":
-        raise ValueError(f"service type {type_name!r}: expected pkg/srv/Type")
-    try:
-        return getattr(importlib.import_module(f"{parts[0]}.srv"), parts[2])
-    except (ImportError, AttributeError):
-        raise ValueError(f"service type {type_name} is not installed here") from None
+from racecar_sim_ros.nodes.conversions import interface_class
 
 
 def build_request(cls, text: str):
+    """The request of service class ``cls`` from a YAML mapping of its fields."""
     import yaml
 
     data = yaml.safe_load(text) if text else {}
@@ -49,28 +40,54 @@ def build_request(cls, text: str):
     return req
 
 
+def spin_until(executor, done, timeout_s: float, what: str, check=None, step_s: float = 0.05) -> None:
+    """Spin ``executor`` until ``done()`` is true. After ``timeout_s`` seconds: TimeoutError
+    ``"<what> within <timeout_s> s"``. ``check()``, if given, runs every step (it may raise, e.g.
+    for a child process that died)."""
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{what} within {timeout_s:g} s")
+        if check is not None:
+            check()
+        executor.spin_once(timeout_sec=step_s)
+
+
+def call_service(node, executor, srv_type, name: str, request, timeout_s: float = 60.0,
+                 ready_timeout_s: float | None = None, check=None):
+    """Call service ``name`` once from ``node`` (spun by ``executor``); returns the response.
+
+    Waits ``ready_timeout_s`` (default ``timeout_s``) for the service, then ``timeout_s`` for the
+    answer; TimeoutError naming the service otherwise. ``check`` as in :func:`spin_until`."""
+    client = node.create_client(srv_type, name)
+    try:
+        spin_until(executor, client.service_is_ready, ready_timeout_s or timeout_s,
+                   f"service {name} not available", check)
+        future = client.call_async(request)
+        spin_until(executor, future.done, timeout_s, f"no response from {name}", check)
+        return future.result()
+    finally:
+        node.destroy_client(client)
+
+
 def call(service: str, type_name: str, request_yaml: str = "", timeout_s: float = 60.0):
-    """Call a service once; returns (request, response)."""
+    """Call a service once (own rclpy context); returns (request, response)."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
 
-    cls = service_class(type_name)
+    cls = interface_class(type_name, "srv")
     req = build_request(cls, request_yaml)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Node("racecar_service_call")
-        cli = node.create_client(cls, service)
-        deadline = time.monotonic() + timeout_s
-        while not cli.wait_for_service(timeout_sec=0.2):
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"service {service} not available within {timeout_s} s")
-        fut = cli.call_async(req)
-        rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout_s)
-        if not fut.done():
-            raise TimeoutError(f"no response from {service} within {timeout_s} s")
-        node.destroy_node()
-        return req, fut.result()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            return req, call_service(node, executor, cls, service, req, timeout_s)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
     finally:
         rclpy.try_shutdown()
-

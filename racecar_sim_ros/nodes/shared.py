@@ -1,10 +1,10 @@
-"""What several nodes share: the car as described ROS parameters, QoS profiles, voltage estimates.
+"""What several nodes share: the car as described ROS parameters, voltage estimates.
 
 ``CarParameters(node)`` declares ``car_file`` and one ``car.<name>`` parameter per model
 parameter (SI, with unit, meaning and range in the descriptor), validates every change through
 the core (a refused change says why; the node keeps running) and gives the present CarParams.
-``VoltageSeries`` collects filter_node's VoltageEstimate messages into the U_term(t) series that
-replaces the battery model (``MeasuredVoltage``).
+``VoltageEstimates`` collects filter_node's VoltageEstimate messages into the measured series
+(racecar_sim_ros.measured) whose U_term(t) replaces the battery model (``MeasuredVoltage``).
 """
 from __future__ import annotations
 
@@ -12,19 +12,18 @@ import math
 from typing import Callable
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import MeasuredVoltage, load_car
-from racecar_sim_ros.measured.stream import measured_supply, primary_source
+from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
 from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
 from racecar_sim_ros.model.sim import SimulationError
-from racecar_sim_ros.nodes.recording import stamp_to_ns
+from racecar_sim_ros.nodes.qos import qos_for
 
-RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-#: measured data: a reader that falls behind slows the writer down instead of losing samples
-LOSSLESS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-VOLTAGE_TOPIC = "/racecar/voltage_estimate"
+#: filter_node's estimates, as VoltageEstimates subscribes to them
+VOLTAGE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
+LOSSLESS = qos_for(topics.VOLTAGE_ESTIMATE)
 
 
 def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
@@ -76,39 +75,34 @@ class CarParameters:
         return SetParametersResult(successful=True)
 
 
-class VoltageSeries:
-    """filter_node's voltage estimates as U_term(t), one series per estimate source (the longest
-    is used); a stamp going backwards within a source starts a new series (a new log)."""
+class VoltageEstimates:
+    """filter_node's VoltageEstimate messages, collected by the measured layer's
+    :class:`~racecar_sim_ros.measured.EstimateCollector` (one list per source, the longest used; a
+    stamp going back starts a new one): :meth:`supply` is its series' U_term(t), t = 0 at the launch."""
 
     def __init__(self, node):
         from racecar_sim_interfaces.msg import VoltageEstimate
 
         self.node = node
-        self.series: dict[str, list[tuple[int, float, float]]] = {}  # source -> (stamp ns, V, 1-sigma V)
+        self.collector = EstimateCollector()
         node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, LOSSLESS)
 
     def _on_msg(self, msg) -> None:
-        if not math.isfinite(msg.voltage) or msg.voltage <= 0:
-            self.node.get_logger().warn(f"voltage estimate {msg.voltage!r} V ignored (not a positive number)")
+        try:
+            replaced = self.collector.add(msg.source, stamp_to_ns(msg.header.stamp), msg.voltage, msg.uncertainty)
+        except VoltageSeriesError as e:
+            self.node.get_logger().warn(str(e))
             return
-        ns = stamp_to_ns(msg.header.stamp)
-        s = self.series.setdefault(msg.source, [])
-        if s and ns <= s[-1][0]:
+        if replaced:
             self.node.get_logger().info(f"voltage estimates of {msg.source!r} went back in time: a new log, "
-                                        f"the previous {len(s)} estimates are replaced")
-            s.clear()
-        s.append((ns, float(msg.voltage), float(msg.uncertainty)))
+                                        f"the previous {replaced} estimates are replaced")
 
     @property
     def samples(self) -> list[tuple[int, float, float]]:
-        """The series in use: the one covering the longest time."""
-        src = primary_source({k: ((s[-1][0] - s[0][0]) if s else -1, len(s)) for k, s in self.series.items()})
-        return self.series[src] if src is not None else []
+        """The estimates in use (stamp ns, V, 1-sigma V): the source covering the longest time."""
+        return self.collector.samples
 
     def supply(self) -> MeasuredVoltage | None:
         """The series received so far (t = 0 at the launch, as filter_node uses it), or None."""
-        s = self.samples
-        if not s:
-            return None
-        t0 = s[0][0]
-        return measured_supply([(ns - t0) * 1e-9 for ns, _, _ in s], [v for _, v, _ in s], s[-1][2])
+        series = self.collector.series()
+        return series.supply if series is not None else None

@@ -16,13 +16,10 @@ publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_p
 """
 from __future__ import annotations
 
-import json
 import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
 from geometry_msgs.msg import AccelStamped, TwistStamped
 from nav_msgs.msg import Odometry
@@ -33,19 +30,17 @@ from std_srvs.srv import Trigger
 
 from racecar_sim_interfaces.msg import VehicleState
 from racecar_sim_ros import __version__
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.logs.stamps import seconds_to_stamp
 from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
-from racecar_sim_ros.nodes.recording import Recorder, seconds_to_stamp
-from racecar_sim_ros.nodes.shared import LATCHED, LOSSLESS, CarParameters, VoltageSeries, float_range
-from racecar_sim_ros.nodes.runner import run_node
-
-#: VehicleState field <- core signal name
-STATE_FIELDS = {name.lower() if name != "I" else "current": name for name in (
-    "t", "s", "v", "a", "omega_f", "omega_b", "alpha_f", "alpha_b", "F_tf", "F_tb", "F_nf", "F_nb", "T_f", "T_b",
-    "N_f", "N_b", "M_roll_f", "M_roll_b", "M_bear_f", "M_bear_b", "slip_f", "slip_b", "F_air", "I", "M_motor",
-    "omega_motor", "E_cons", "U_term")}
+from racecar_sim_ros.model.encoding import dumps
+from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.recording import RecordingNode
+from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
 
 
-class SimNode(Node):
+class SimNode(RecordingNode):
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
         self.declare_parameter("event.kind", "speed", ParameterDescriptor(
@@ -68,23 +63,19 @@ class SimNode(Node):
         self.declare_parameter("autostart", True, ParameterDescriptor(description="run the event once at start-up"))
         self.declare_parameter("use_measured_voltage", True, ParameterDescriptor(
             description="use the filter node's voltage estimates as U_term(t) when any were received"))
-        self.declare_parameter("record_path", "", ParameterDescriptor(
-            description="MCAP file recording everything this node publishes ('' = off)", read_only=True))
         self._event = self._event_from_parameters({})
         # declared last: its on-set callback also validates event changes
         self.car = CarParameters(self, extra_check=self._event_from_parameters)
-
-        self.rec = Recorder(self, self.get_parameter("record_path").value)
-        # lossless: a recorder or plotter that falls behind slows the publishing down, nothing is lost
-        self._pub_vel = self.rec.publisher(TwistStamped, "/racecar/velocity", LOSSLESS)
-        self._pub_acc = self.rec.publisher(AccelStamped, "/racecar/acceleration", LOSSLESS)
-        self._pub_odom = self.rec.publisher(Odometry, "/racecar/odom", LOSSLESS)
-        self._pub_cur = self.rec.publisher(BatteryState, "/racecar/motor_current", LOSSLESS)
-        self._pub_state = self.rec.publisher(VehicleState, "/racecar/state", LOSSLESS)
-        self._pub_result = self.rec.publisher(String, "/racecar/run_result", LATCHED)
-        self._pub_clock = self.rec.publisher(Clock, "/clock", QoSProfile(depth=100))
-        self.voltage = VoltageSeries(self)
-        self.create_service(Trigger, "~/start", self._on_start)
+        # lossless (topics.LOSSLESS): a recorder or plotter that falls behind slows the publishing down;
+        # the standard-type views, then the full state (conversions.standard_messages, vehicle_state)
+        pub = self.rec.publisher_for
+        self._pubs = (pub(TwistStamped, topics.VELOCITY), pub(AccelStamped, topics.ACCELERATION),
+                      pub(Odometry, topics.ODOM), pub(BatteryState, topics.MOTOR_CURRENT),
+                      pub(VehicleState, topics.STATE))
+        self._pub_result = pub(String, topics.RUN_RESULT)
+        self._pub_clock = pub(Clock, topics.CLOCK)
+        self.voltage = VoltageEstimates(self)
+        self.create_service(Trigger, topics.SIM_START, self._on_start)
         self._run = None  # (SimResult, next index, wall start)
         self._timer = self.create_timer(0.01, self._publish_some)
         self.runs = 0
@@ -92,7 +83,6 @@ class SimNode(Node):
         if self.get_parameter("autostart").value:
             self.start_run()
 
-    # --- parameters -----------------------------------------------------------------------
     def _event_from_parameters(self, changes: dict) -> Event:
         """The event from the parameters (with pending changes); raises for a bad one."""
         get = lambda k: changes[k] if k in changes else self.get_parameter(k).value  # noqa: E731
@@ -111,7 +101,6 @@ class SimNode(Node):
     def measured_supply(self) -> MeasuredVoltage | None:
         return self.voltage.supply() if self.get_parameter("use_measured_voltage").value else None
 
-    # --- runs -------------------------------------------------------------------------------
     def _on_start(self, request, response):
         try:
             result = self.start_run()
@@ -141,7 +130,7 @@ class SimNode(Node):
                    "supply_covers_run": bool(supply is None or supply.t[-1] >= r.t[-1]),
                    "samples": int(r.t.size)}
         msg = String()
-        msg.data = json.dumps(summary)
+        msg.data = dumps(summary)
         self._pub_result.publish(msg)
         self._run = [r, 0, time.monotonic()]
         self.get_logger().info(f"run {self.runs}: {r.summary()} ({summary['supply']}, {r.t.size} samples)")
@@ -169,38 +158,12 @@ class SimNode(Node):
             self._run = None
 
     def _publish_sample(self, r, j: int, clock: bool) -> None:
-        t = float(r.t[j])
         if clock:
             c = Clock()
-            seconds_to_stamp(t, c.clock)
+            seconds_to_stamp(float(r.t[j]), c.clock)
             self._pub_clock.publish(c)
-        st = VehicleState()
-        seconds_to_stamp(t, st.header.stamp)
-        st.header.frame_id = "track"
-        for f, name in STATE_FIELDS.items():
-            setattr(st, f, float(r.signals[name][j]))
-        st.sliding_f = bool(r.signals["sliding_f"][j] > 0)
-        st.sliding_b = bool(r.signals["sliding_b"][j] > 0)
-        tw = TwistStamped()
-        tw.header = st.header
-        tw.twist.linear.x = st.v
-        ac = AccelStamped()
-        ac.header = st.header
-        ac.accel.linear.x = st.a
-        od = Odometry()
-        od.header = st.header
-        od.child_frame_id = "car"
-        od.pose.pose.position.x = st.s
-        od.pose.pose.orientation.w = 1.0
-        od.twist.twist.linear.x = st.v
-        bs = BatteryState()
-        bs.header = st.header
-        bs.voltage = float(st.u_term)
-        bs.current = -float(st.current)
-        bs.present = True
-        bs.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
-        for pub, m in ((self._pub_vel, tw), (self._pub_acc, ac), (self._pub_odom, od), (self._pub_cur, bs),
-                       (self._pub_state, st)):
+        st = conversions.vehicle_state(r, j)
+        for pub, m in zip(self._pubs, (*conversions.standard_messages(st), st)):
             pub.publish(m)
 
     @property
@@ -220,8 +183,7 @@ class SimNode(Node):
         self.rec.close()
 
 
-def main(args=None):
-    return run_node(SimNode, args)
+main = node_main(SimNode)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+from racecar_sim_ros.nodes.processes import stop_all
+
 NODES = ('sim_node', 'filter_node', 'optimizer_node')
 
 
@@ -29,19 +31,6 @@ def _child_setup():
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except Exception:
         pass
-
-
-def _stop(procs, sig=signal.SIGINT, timeout=10.0):
-    for proc in procs.values():
-        if proc.poll() is None:
-            proc.send_signal(sig)
-    deadline = time.monotonic() + timeout
-    for proc in procs.values():
-        try:
-            proc.wait(max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def main(argv=None):
@@ -77,12 +66,12 @@ def main(argv=None):
                 if proc.poll() is not None:
                     print(f'suite: {name} exited with code {proc.returncode}; stopping the others',
                           file=sys.stderr)
-        _stop(procs, signal.SIGTERM if stopping and stopping[0] == signal.SIGTERM
-              else signal.SIGINT)
+        stop_all(procs.values(), 10.0, signal.SIGTERM if stopping and stopping[0] == signal.SIGTERM
+                 else signal.SIGINT)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        _stop(procs, signal.SIGKILL, timeout=1.0)
+        stop_all(procs.values(), 1.0, signal.SIGKILL)
     return 0 if all(p.returncode == 0 for p in procs.values()) else 1
 
 
