@@ -16,7 +16,7 @@ model has no coasting), without a current at the highest speed; or at the given 
 
 Supply: ``"model"`` (default) runs the car's Thevenin battery (U, R_batt), so the voltage error
 says how well the battery model fits; ``"measured"`` drives the model with the logged voltage
-(cleaned with measured.series.to_measured_voltage, repair counted), the way the filter node replaces
+(cleaned with measured.VoltageSeries.from_samples(..., lowpass=False), repair counted), the way the filter node replaces
 Table 1's U; then R_batt has no effect and only I_max can be fitted.
 """
 from __future__ import annotations

@@ -37,6 +37,7 @@ from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
 from racecar_sim_ros.model.encoding import write_json
+from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.processes import stop_process
@@ -47,6 +48,11 @@ from racecar_sim_ros.nodes.service_call import call_service, spin_until
 SIM_START = "/sim_node/" + topics.SIM_START.removeprefix("~/")
 #: recorded topics the report reads
 BATTERY_TOPIC = topics.full(topics.BATTERY.name)
+ESTIMATE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
+
+
+class MainJobError(RacecarError):
+    """A step of the main job failed: names the step and where its log is."""
 REPORT_TOPIC = topics.full(topics.SENSITIVITY_REPORT.name)
 
 
@@ -111,7 +117,7 @@ class _Job:
         """RuntimeError if a node (anything but the replay) has exited."""
         for name, p in self.procs.items():
             if p.poll() is not None and name != "replay":
-                raise RuntimeError(f"main job: {name} exited with {p.returncode}; see {self.logs / (name + '.log')}")
+                raise MainJobError(f"main job: {name} exited with {p.returncode}; see {self.logs / (name + '.log')}")
 
     def wait(self, done, timeout_s: float, what: str) -> None:
         """Spin until done(); ``what`` says what did not happen (e.g. "the replay not finished")."""
@@ -174,7 +180,7 @@ def _replay(job: _Job, log: Path, rate: float, estimates: list) -> str:
     job.wait(lambda: rp.poll() is not None, job.timeout_s * 4, "the replay not finished")
     replay_out = rp.stdout.read()
     if rp.returncode != 0:
-        raise RuntimeError(f"main job: replay failed: {replay_out}")
+        raise MainJobError(f"main job: replay failed: {replay_out}")
     time.sleep(1.5)  # one more 1 Hz status of filter_node with the final counters
     n_before = -1
 
@@ -229,7 +235,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step(f"filtering process with the measured voltage ({len(estimates)} estimates)")
         f = job.call(RunFilter, topics.full(topics.RUN_FILTER), RunFilter.Request(use_measured_voltage=True))
         if not f.success:
-            raise RuntimeError(f"main job: the filtering process failed: {f.message}")
+            raise MainJobError(f"main job: the filtering process failed: {f.message}")
         answers["filter_message"] = f.message
         step("gear ratio and sprocket pair for 0 -> 40 km/h and 100 m (measured voltage and Table 1 battery)")
         answers["optimizer"] = _ask_optimizer(job)
@@ -268,7 +274,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     counts = {t: len(v) for t, v in topics.items()}
     # the measured voltage as the nodes used it: filter_node's estimates in the nodes' collector
     collector, last_msg = EstimateCollector(), {}
-    for _, m in topics.get("/racecar/voltage_estimate", []):
+    for _, m in topics.get(ESTIMATE_TOPIC, []):
         try:
             collector.add(m.source, stamp_to_ns(m.header.stamp), m.voltage, m.uncertainty)
         except VoltageSeriesError:
@@ -276,7 +282,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
         last_msg[m.source] = m
     series = collector.series()
     if series is None:
-        raise RuntimeError(f"main job: no voltage estimates in {mcap}")
+        raise MainJobError(f"main job: no voltage estimates in {mcap}")
     src, est, supply = series.source, collector.samples, series.supply  # t = 0 at the launch, as the nodes do
     t_launch_ns = est[-1][0] - int(round(supply.t[-1] * 1e9))
     last = last_msg[src]
@@ -351,29 +357,14 @@ def _filtering(res, cmp, measured, table1) -> dict:
             "flagged_nonlinear": list(measured.flagged_nonlinear), "table": rows}
 
 
-def _plot_voltage(topics, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
-    import matplotlib
+def _plot_voltage(topics_: dict, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
+    """voltage.png: the recorded battery samples against the supply the answers were computed with."""
+    from racecar_sim_ros.plots.voltage import plot_voltage
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    raw = topics.get(BATTERY_TOPIC, [])
-    if raw:
-        t = np.array([(stamp_to_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw])
-        u = np.array([m.voltage for _, m in raw])
-        ax.plot(t, u, lw=0.5, alpha=0.6, label="logged samples (as replayed)")
-    ax.plot(supply.t, supply.u, lw=1.5, label="filter_node estimate (used as U_term(t), from the launch)")
-    ax.set_xlabel("time since the launch [s]")
-    ax.set_ylabel("battery voltage [V]")
-    lo, hi = np.nanpercentile(supply.u, [0, 100])
-    ax.set_ylim(lo - 3, hi + 3)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    raw = topics_.get(BATTERY_TOPIC, [])
+    t = np.array([(stamp_to_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw]) if raw else None
+    u = np.array([m.voltage for _, m in raw]) if raw else None
+    return plot_voltage(t, u, supply, path)
 
 
 def _markdown(rep: dict) -> str:

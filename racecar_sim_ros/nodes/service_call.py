@@ -12,31 +12,62 @@ from __future__ import annotations
 
 import time
 
+from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.conversions import interface_class
+
+
+class ServiceCallError(RacecarError):
+    """A request that cannot be built: names the field, the value and what the field's type allows."""
+
+
+_INT_RANGES = {f"{s}int{b}": ((0, 2 ** b - 1) if s else (-(2 ** (b - 1)), 2 ** (b - 1) - 1))
+               for s in ("", "u") for b in (8, 16, 32, 64)}
+_INT_RANGES.update(octet=(0, 255), char=(0, 255), byte=(0, 255))
+
+
+def _field_value(name: str, typ: str, v):
+    """``v`` as a value of the ROS field type ``typ``; a value the type cannot hold is refused
+    (never wrapped: z2_max = 100000 is not 34464)."""
+    if typ in _INT_RANGES:
+        lo, hi = _INT_RANGES[typ]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v):
+            raise ServiceCallError(f"request field {name} = {v!r}: {typ} needs a whole number in [{lo}, {hi}]")
+        if not lo <= int(v) <= hi:
+            raise ServiceCallError(f"request field {name} = {v!r}: outside the range of {typ}, [{lo}, {hi}]")
+        return int(v)
+    if typ in ("double", "float"):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ServiceCallError(f"request field {name} = {v!r}: {typ} needs a number")
+        return float(v)
+    if typ == "boolean":
+        if not isinstance(v, bool):
+            raise ServiceCallError(f"request field {name} = {v!r}: boolean needs true or false")
+        return v
+    if typ == "string":
+        if not isinstance(v, str):
+            raise ServiceCallError(f"request field {name} = {v!r}: string needs text (quote it)")
+        return v
+    return v
 
 
 def build_request(cls, text: str):
     """The request of service class ``cls`` from a YAML mapping of its fields."""
     import yaml
 
-    data = yaml.safe_load(text) if text else {}
+    try:
+        data = yaml.safe_load(text) if text else {}
+    except yaml.YAMLError as e:
+        raise ServiceCallError(f"request {text!r}: not YAML ({str(e).splitlines()[0]})") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ValueError(f"request {text!r}: expected a YAML mapping like \"{{task: time_to_speed}}\"")
+        raise ServiceCallError(f"request {text!r}: expected a YAML mapping like \"{{task: time_to_speed}}\"")
     req = cls.Request()
     fields = req.get_fields_and_field_types()
     for k, v in data.items():
         if k not in fields:
-            raise ValueError(f"request field {k!r} unknown; fields: {', '.join(fields)}")
-        typ = fields[k]
-        if typ in ("double", "float"):
-            v = float(v)
-        elif typ.startswith(("uint", "int")):
-            v = int(v)
-        elif typ == "boolean":
-            v = bool(v)
-        setattr(req, k, v)
+            raise ServiceCallError(f"request field {k!r} unknown; fields: {', '.join(fields)}")
+        setattr(req, k, _field_value(k, fields[k], v))
     return req
 
 

@@ -23,7 +23,7 @@ class MeasuredLog:
     at full rate (from the batches when there are any), current (``t_i``, ``i`` [A], positive when
     discharging, NaN = not measured) and speed (``t_v``, ``v`` [m/s]); None where the log has none.
     The cleaned voltage series the model is driven with is
-    :class:`racecar_sim_ros.measured.series.MeasuredSeries`, made from ``t``, ``u``."""
+    :class:`racecar_sim_ros.measured.VoltageSeries`, made from ``t``, ``u``."""
 
     path: str
     t0_ns: int
