@@ -22,7 +22,7 @@ def run(args) -> int:
     import yaml
 
     from racecar_sim_ros.analysis.calibration import calibrate, targets_from_dict
-    from racecar_sim_ros.model import car_to_dict
+    from racecar_sim_ros.model.params import dump_car
     from racecar_sim_ros.model.params import ParameterError
 
     car = load_car_args(args)
@@ -39,8 +39,7 @@ def run(args) -> int:
         res = calibrate(car.params, targets, fit=fit, progress=bar.evals)
     print(res.table())
     if args.write:
-        d = car_to_dict(car.with_params(**res.values))
-        Path(args.write).write_text(yaml.safe_dump(d, sort_keys=False))
+        Path(args.write).write_text(dump_car(car.with_params(**res.values)))
         print(f'wrote the calibrated car to {args.write}')
     return 0 if res.success else 1
 

@@ -3,7 +3,12 @@
 SI inside. A YAML file gives every Table 1 symbol as ``{value, uncertainty, unit}``; units are
 converted to SI at load time (``mm``, ``g``, ``mH``, ``mohm`` ...) and anything unknown,
 missing, non-finite or physically impossible is refused with a :class:`ParameterError` that
-names the key, the value and what is allowed.
+starts with the file and names the key, the value and what is allowed.
+
+Car files are read by :class:`CarLoader`: YAML 1.2 numbers (``2e-5`` is a float, ``010`` is ten,
+``yes`` is text), each key once per mapping, at most :data:`MAX_DEPTH` levels, :data:`MAX_NODES`
+keys and values and :data:`MAX_FILE_BYTES` bytes (checked before reading). :func:`load_car`
+raises :class:`ParameterError` and nothing else for any content of the file.
 
 The 29 uncertain inputs of the filtering process are :data:`INPUTS`: the 30 Table 1 symbols with
 ``mu_s`` and ``mu_c`` merged into the single input ``mu_s_mu_c`` (they move together).
@@ -12,14 +17,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
+import yaml
 
-from racecar_sim_ros.model.units import UnitError, to_si as unit_to_si
 from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.units import UnitError, to_si as unit_to_si, units_of
 
 G = 9.81  # m/s^2, gravitational acceleration used by the paper
 
@@ -38,11 +45,15 @@ class Spec:
     lo_open: bool = True
     hi_open: bool = False
 
-    def check(self, value: Any, where: str = "") -> float:
-        name = f"{where}{self.symbol}"
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-            raise ParameterError(f"{name}: value {value!r} is not a number (expected {self.unit})")
-        v = float(value)
+    def check(self, value: Any, where: str = "", name: str | None = None) -> float:
+        """``value`` as a float if it is a number inside the range, else a :class:`ParameterError`
+        naming ``where`` + ``name`` (default: the symbol), the value and the allowed range."""
+        name = f"{where}{name or self.symbol}"
+        v = _as_float(value)
+        if v is None:
+            raise ParameterError(f"{name}: value {_show(value)} is not a number; allowed {self.allowed()}")
+        if math.isinf(v) and isinstance(value, (int, np.integer)):  # an integer beyond the float range
+            raise ParameterError(f"{name} = {_show(value)} is outside the allowed range {self.allowed()}")
         if math.isnan(v) or (math.isinf(v) and not (v > 0 and math.isinf(self.hi))):
             raise ParameterError(f"{name}: value {v!r} is not finite; allowed {self.allowed()}")
         below = v <= self.lo if self.lo_open else v < self.lo
@@ -115,13 +126,18 @@ PAIR = "mu_s_mu_c"
 #: the 29 uncertain inputs of the filtering process (mu_s and mu_c move together)
 INPUTS: tuple[str, ...] = tuple(n for n in TABLE1 if n not in ("mu_s", "mu_c")) + (PAIR,)
 
-def to_si(key: str, value: float, unit: str | None) -> float:
-    """Convert ``value`` given in ``unit`` to the SI unit of parameter ``key`` (model.units)."""
+
+def to_si(key: str, value: float, unit: Any, where: str | None = None) -> float:
+    """Convert ``value`` given in ``unit`` to the SI unit of parameter ``key`` (model.units);
+    errors name ``where`` (default: the key)."""
     spec = ALL_SPECS[key]
+    where = where or key
     if unit is None:
-        raise ParameterError(f"{key}: no unit given; expected {spec.unit} (or a conversion of it)")
+        raise ParameterError(f"{where}: no unit given; expected {spec.unit} (or a conversion of it)")
+    if isinstance(unit, bool) or not isinstance(unit, (str, int)):
+        raise ParameterError(f"{where}: unit {_show(unit)} is not a unit; allowed: {', '.join(units_of(spec.unit))}")
     try:
-        return unit_to_si(value, unit, spec.unit, where=key)
+        return unit_to_si(value, unit, spec.unit, where=where)
     except UnitError as e:
         raise ParameterError(str(e)) from None
 
@@ -199,12 +215,49 @@ class CarParams:
         return {n: getattr(self, n) for n in PARAM_NAMES}
 
 
-def _number(value: Any, name: str, unit: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{name}: value {value!r} is not a number (expected {unit})")
-    if math.isnan(value):
-        raise ParameterError(f"{name}: value nan is not finite")
-    return float(value)
+def _as_float(value: Any) -> float | None:
+    """``value`` as a float (+-inf for an integer beyond the float range); None if not a number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
+def _show(value: Any) -> str:
+    """``value`` for a message, short (never the whole of a big list or a huge integer)."""
+    if isinstance(value, _Beyond):
+        return value.text if len(value.text) <= 30 else f"{value.text[:12]}... ({len(value.text)} characters)"
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    if isinstance(value, (Mapping, list, tuple, set)):
+        if not value:
+            return "{}" if isinstance(value, Mapping) else "[]"
+        n = len(value)
+        kind, item = ("a mapping", "key") if isinstance(value, Mapping) else ("a list", "item")
+        return f"{kind} ({n} {item}{'s' * (n > 1)})"
+    if isinstance(value, (int, np.integer)) and abs(int(value)) >= 10 ** 16:
+        v = abs(int(value))  # (str() of an int over 4300 digits raises)
+        return f"an integer of {len(str(v))} digits" if v.bit_length() < 13000 else "an integer of over 3900 digits"
+    text = repr(float(value)) if isinstance(value, np.floating) else repr(value)
+    return text if len(text) <= 60 else text[:50] + "..." + text[-1]
+
+
+def _keys(keys: Iterable[Any]) -> str:
+    """Keys for a message, sorted, as ``['a', 'b']`` (keys of any type)."""
+    return "[" + ", ".join(sorted((_show(k) for k in keys), key=str)) + "]"
+
+
+def _number(value: Any, where: str, allowed: str) -> float:
+    """``value`` as a float, else a :class:`ParameterError` naming ``where``, the value and ``allowed``."""
+    v = _as_float(value)
+    if v is None or math.isnan(v):
+        raise ParameterError(f"{where}: value {_show(value)} is not a number; allowed {allowed}")
+    if isinstance(value, _Beyond) or (math.isinf(v) and isinstance(value, (int, np.integer))):
+        raise ParameterError(f"{where}: value {_show(value)} is beyond the range of a float (about 1.8e308); "
+                             f"allowed {allowed}")
+    return v
 
 
 def _check_name(name: str) -> str:
@@ -253,74 +306,396 @@ def default_car_path() -> Path:
     return config_path("default_car.yaml")
 
 
-def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
-    """Build a :class:`Car` from the YAML structure (see config/default_car.yaml)."""
-    if not isinstance(data, Mapping):
-        raise ParameterError(f"{source}: top level must be a mapping, got {type(data).__name__}")
-    allowed_top = {"name", "description", "parameters", "calibration", "model"}
-    unknown = set(data) - allowed_top
+# The car file: reading and checking the YAML text.
+
+#: a car file is about 4 kB; a bigger file is refused by its size (stat) before it is read
+MAX_FILE_BYTES = 64 * 1024
+#: nesting of a car file is 3 levels (section, symbol, field); deeper is refused while parsing
+MAX_DEPTH = 6
+#: keys and values (YAML nodes) of a car file; the shipped one has 267
+MAX_NODES = 5000
+
+_TAG = "tag:yaml.org,2002:"
+#: YAML 1.2 core schema scalars (PyYAML resolves YAML 1.1: there ``2e-5`` is text, ``010`` is 8, ``no`` false)
+_BOOL_12 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+_INT_12 = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
+_FLOAT_12 = re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+                       r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
+#: characters YAML does not allow in a stream (PyYAML's reader refuses the same)
+_NOT_TEXT = re.compile("[^\x09\x0a\x0d\x20-\x7e\x85\xa0-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+class _Beyond(float):
+    """+-inf read from a number written beyond the float range (``1e400``); keeps the text for messages."""
+
+    def __new__(cls, value: float, text: str) -> "_Beyond":
+        self = super().__new__(cls, value)
+        self.text = text
+        return self
+
+
+class _Refused(yaml.MarkedYAMLError):
+    """Valid YAML that is not a car file (a duplicate key, too deep, an unknown tag ...)."""
+
+    def __init__(self, problem: str, mark: Any) -> None:
+        super().__init__(problem=problem, problem_mark=mark)
+
+
+class CarLoader(yaml.SafeLoader):
+    """The YAML loader of car files: YAML 1.2 core scalars (null, true/false, decimal / 0o / 0x
+    integers, floats such as ``2e-5``, ``.5``, ``1e300``, ``.inf``; anything else is text), the
+    plain tags only (no ``!!binary``, ``!!timestamp``, ``!!set``, merge keys or aliases of
+    collections), each key once per mapping, at most :data:`MAX_DEPTH` levels and
+    :data:`MAX_NODES` nodes (refused while parsing, before recursion or memory can run away).
+    Every refusal is a ``yaml.MarkedYAMLError`` with the line."""
+
+    def __init__(self, stream: Any) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._nodes = 0
+        self._path: list[str] = []  # keys (and [list index]) from the top to the node being composed
+        self._paths: dict[Any, str] = {}  # node -> its key path, for the messages
+
+    def _here(self) -> str:
+        """The key path of the node being composed, e.g. ``parameters.R.value`` or ``a[3]``."""
+        return "".join(k if k.startswith("[") else "." + k for k in self._path).lstrip(".")
+
+    def _at(self, node: Any = None) -> str:
+        """`` at parameters.R.value``: the path of ``node`` (default: of the node being composed)."""
+        path = self._paths.get(node, "") if node is not None else self._here()
+        return f" at {path}" if path else ""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        self._nodes += 1
+        label = (index.value[:40] if isinstance(index, yaml.ScalarNode) else f"[{index}]"
+                 if isinstance(index, int) else "?" if index is not None else None)
+        if label is not None:
+            self._path.append(label)
+        try:
+            if self._nodes > MAX_NODES:
+                raise _Refused(f"more than {MAX_NODES} keys and values{self._at()}; a car file has about 270",
+                               event.start_mark)
+            target = self.anchors.get(event.anchor) if isinstance(event, yaml.AliasEvent) else None
+            if target is not None and not isinstance(target, yaml.ScalarNode):
+                raise _Refused(f"alias *{event.anchor}{self._at()} repeats a whole mapping or list; "
+                               "allowed: aliases of single values only", event.start_mark)
+            nested = isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent))
+            if nested and self._depth >= MAX_DEPTH:
+                raise _Refused(f"nested deeper than {MAX_DEPTH} levels{self._at()}; a car file has 3 "
+                               "(section, symbol, field)", event.start_mark)
+            self._depth += int(nested)
+            try:
+                node = super().compose_node(parent, index)
+            finally:
+                self._depth -= int(nested)
+            self._paths[node] = self._here()
+            return node
+        finally:
+            if label is not None:
+                self._path.pop()
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict:
+        if isinstance(node, yaml.MappingNode):
+            first: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    seen = first.setdefault(key, key_node)
+                except TypeError:  # unhashable: the base class refuses it
+                    continue
+                if seen is not key_node:
+                    raise _Refused(f"duplicate key {_show(key)} in {self._paths.get(node) or 'the top level'} "
+                                   f"(first at line {seen.start_mark.line + 1}, again at line "
+                                   f"{key_node.start_mark.line + 1}); allowed: each key once", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+    def construct_undefined(self, node: Any) -> Any:
+        raise _Refused(f"tag {node.tag.replace(_TAG, '!!')!r}{self._at(node)} is not allowed in a car file; "
+                       "allowed: plain values, mappings and lists", node.start_mark)
+
+    def construct_bool_12(self, node: Any) -> bool:
+        text = self.construct_scalar(node)
+        if not _BOOL_12.match(text):
+            raise _Refused(f"{text!r}{self._at(node)} is not a boolean; allowed: true, false", node.start_mark)
+        return text.lower() == "true"
+
+    def construct_int_12(self, node: Any) -> int:
+        text = self.construct_scalar(node)
+        if not _INT_12.match(text):
+            raise _Refused(f"{text!r}{self._at(node)} is not an integer", node.start_mark)
+        if len(text) > 400:  # beyond any float (and Python's 4300-digit limit of int())
+            return _Beyond(-math.inf if text.startswith("-") else math.inf, text)
+        base = {"0o": 8, "0x": 16}.get(text[:2], 10)
+        return int(text[2:] if base != 10 else text, base)
+
+    def construct_float_12(self, node: Any) -> float:
+        text = self.construct_scalar(node)
+        if not _FLOAT_12.match(text):
+            raise _Refused(f"{text!r}{self._at(node)} is not a number", node.start_mark)
+        low = text.lower()
+        if low.endswith((".inf", ".nan")):
+            return {".nan": math.nan, "-.inf": -math.inf}.get(low, math.inf)
+        value = float(text)
+        return _Beyond(value, text) if math.isinf(value) else value
+
+
+CarLoader.yaml_implicit_resolvers = {
+    ch: [(tag, rx) for tag, rx in resolvers if tag in (_TAG + "null", _TAG + "yaml")]
+    for ch, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+CarLoader.add_implicit_resolver(_TAG + "bool", _BOOL_12, list("tTfF"))
+CarLoader.add_implicit_resolver(_TAG + "int", _INT_12, list("-+0123456789"))
+CarLoader.add_implicit_resolver(_TAG + "float", _FLOAT_12, list("-+0123456789."))  # after int: 5 stays int
+CarLoader.yaml_constructors = {
+    t: yaml.SafeLoader.yaml_constructors[t] for t in (_TAG + "null", _TAG + "str", _TAG + "seq", _TAG + "map")}
+CarLoader.yaml_constructors.update({None: CarLoader.construct_undefined, _TAG + "bool": CarLoader.construct_bool_12,
+                                    _TAG + "int": CarLoader.construct_int_12,
+                                    _TAG + "float": CarLoader.construct_float_12})
+
+
+class CarDumper(yaml.SafeDumper):
+    """Writes YAML that :class:`CarLoader` reads back unchanged (1.2 scalars; floats as ``repr``,
+    e.g. ``2e-05``; text that would read as a number is quoted)."""
+
+
+CarDumper.yaml_implicit_resolvers = CarLoader.yaml_implicit_resolvers
+#: text PyYAML may fold or drop unless double-quoted (line breaks such as U+0085, tabs, controls)
+_QUOTE = re.compile("[^\x20-\x7e\xa0-\ud7ff\ue000-\ufffd]|[\u2028\u2029\ufeff]")
+CarDumper.add_representer(str, lambda dumper, s: dumper.represent_scalar(
+    _TAG + "str", s, style='"' if _QUOTE.search(s) else None))
+CarDumper.add_representer(float, lambda dumper, v: dumper.represent_scalar(
+    _TAG + "float", ".nan" if math.isnan(v) else {math.inf: ".inf", -math.inf: "-.inf"}.get(v, repr(v))))
+
+
+def _unreadable(p: Path, e: Exception) -> ParameterError:
+    return ParameterError(f"{p}: cannot read the car file: {getattr(e, 'strerror', None) or e}")
+
+
+def _too_big(p: Path, size: str) -> ParameterError:
+    return ParameterError(f"{p}: the file is {size}; a car file is at most {MAX_FILE_BYTES} bytes "
+                          f"({MAX_FILE_BYTES // 1024} kB; the shipped one is about 4 kB): not read")
+
+
+def _read_text(p: Path) -> str:
+    """The text of car file ``p``: its size checked (stat) before reading, UTF-8, no binary data."""
+    try:
+        size = p.stat().st_size  # pipes and devices report 0: their reading below stops at the limit
+    except (OSError, ValueError) as e:  # ValueError: a NUL byte in the path
+        raise _unreadable(p, e) from None
+    if size > MAX_FILE_BYTES:
+        raise _too_big(p, f"{size} bytes ({size / 2 ** 20:.1f} MB)")
+    try:
+        with p.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except (OSError, ValueError) as e:
+        raise _unreadable(p, e) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise _too_big(p, f"over {MAX_FILE_BYTES} bytes")
+    try:
+        text = raw.decode("utf-8").removeprefix("\ufeff")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise ParameterError(f"{p}: line {line}: byte 0x{raw[e.start]:02x} is not UTF-8 text (binary data?); "
+                             "allowed: a YAML text file in UTF-8") from None
+    bad = _NOT_TEXT.search(text)
+    if bad:
+        line = text.count("\n", 0, bad.start()) + 1
+        raise ParameterError(f"{p}: line {line}: character U+{ord(bad.group()):04X} is not text (binary data?); "
+                             "allowed: a YAML text file in UTF-8")
+    return text
+
+
+def _yaml_message(p: Path, e: yaml.YAMLError) -> str:
+    """One line: the file, the line and column, and what is wrong."""
+    if not isinstance(e, yaml.MarkedYAMLError):
+        return f"{p}: not valid YAML: {' '.join(str(e).split())}"
+    mark = e.problem_mark or e.context_mark
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+    what = " ".join(str(e.problem or e.context).split())
+    if isinstance(e, _Refused):
+        return f"{p}: {where}{what}"
+    if e.context and e.problem:
+        what += f" ({' '.join(e.context.split())}" + (f" at line {e.context_mark.line + 1})" if e.context_mark else ")")
+    return f"{p}: {where}not valid YAML: {what}"
+
+
+def read_car_yaml(path: str | Path) -> Any:
+    """The YAML data of a car file, read with :class:`CarLoader`.
+
+    Raises
+    ------
+    ParameterError
+        For anything that is not a readable car-file-shaped YAML document; the message starts
+        with the path.
+    """
+    p = Path(path)
+    loader = CarLoader(_read_text(p))
+    try:
+        return loader.get_single_data()
+    except yaml.YAMLError as e:
+        raise ParameterError(_yaml_message(p, e)) from None
+    finally:
+        loader.dispose()
+
+
+def load_car(path: str | Path | None = None) -> Car:
+    """Load a car YAML (default: the shipped Table 1 car).
+
+    Raises
+    ------
+    ParameterError
+        For every bad file (and no other exception): one line starting with the path, naming
+        the key, the value and what is allowed.
+    """
+    p = Path(path) if path is not None else default_car_path()
+    return car_from_dict(read_car_yaml(p), source=str(p))
+
+
+def dump_car(car: Car) -> str:
+    """The car as YAML text (:func:`car_to_dict`, SI units) that :func:`load_car` reads back unchanged."""
+    return yaml.dump(car_to_dict(car), Dumper=CarDumper, sort_keys=False, allow_unicode=True,
+                     default_flow_style=None)
+
+
+# The car file: from its data to a Car.
+
+_TOP = ("name", "description", "parameters", "calibration", "model")
+_MODEL_OPTIONS = ("eta_scales_rotor_inertia", "drag_height")
+#: what each section holds (for the messages), and what omitting it means
+_SECTIONS = {
+    "parameters": ("every Table 1 symbol -> {value, uncertainty, unit}", None),
+    "calibration": ("R_batt, I_max -> {value, unit}", "R_batt = 0 ohm, I_max = none"),
+    "model": ("eta_scales_rotor_inertia (true/false), drag_height (m, null = at the centre of mass)",
+              "the model.md defaults"),
+}
+
+
+def _section(data: Mapping[str, Any], name: str, source: str) -> Mapping[str, Any]:
+    """Section ``name`` of a car file: {} if omitted (the defaults), else a non-empty mapping;
+    an empty (``calibration:``, ``[]``, ``{}``) or wrong-typed section is refused, never dropped."""
+    holds, default = _SECTIONS[name]
+    if name not in data and default is not None:
+        return {}
+    sec = data.get(name)
+    if isinstance(sec, Mapping) and sec:
+        return sec
+    got = ("missing" if name not in data else "empty (null)" if sec is None else "empty ({})"
+           if isinstance(sec, Mapping) else f"{_show(sec)}, not a mapping")
+    omit = f"; omit '{name}' for {default}" if default else ""
+    raise ParameterError(f"{source}: {name}: {got}; allowed: a mapping of {holds}{omit}")
+
+
+def _text(data: Mapping[str, Any], key: str, default: str, source: str) -> str:
+    value = data.get(key, default)
+    if isinstance(value, str) or (isinstance(value, int) and not isinstance(value, bool)):
+        return str(value)
+    raise ParameterError(f"{source}: {key}: {_show(value)} is not text; allowed: a string "
+                         f"(omit '{key}' for {default!r})")
+
+
+def _quantity(entry: Any, key: str, source: str, name: str, fields: tuple[str, ...],
+              null_ok: bool = False) -> tuple[float | None, float | None]:
+    """(value, uncertainty) in SI of the entry ``name`` (e.g. ``parameters.R``) of parameter ``key``:
+    a mapping of ``fields`` (value, [uncertainty,] unit) or a bare number in SI. A null value is
+    refused unless ``null_ok`` (I_max: no limit; drag_height: at the centre of mass), then None."""
+    spec = ALL_SPECS[key]
+    where = f"{source}: {name}"
+    shape = "{" + ", ".join(fields) + "}"
+    if not isinstance(entry, Mapping):
+        if _as_float(entry) is None and entry is not None:
+            raise ParameterError(f"{where}: {_show(entry)} is not allowed; allowed: a mapping {shape} or a number "
+                                 f"in {spec.allowed()}")
+        entry = {"value": entry, "unit": spec.unit}  # bare number: SI implied
+    bad = [k for k in entry if k not in fields]
+    if bad:
+        raise ParameterError(f"{where}: unknown field(s) {_keys(bad)}; allowed: {', '.join(fields)}")
+    if "value" not in entry:
+        raise ParameterError(f"{where}: no value given; allowed: {shape} with a value in {spec.allowed()}")
+    unit = entry.get("unit")
+    if entry["value"] is None and null_ok:
+        return None, None
+    si = to_si(key, _number(entry["value"], where, spec.allowed()), unit, where=where)
+    value = spec.check(si, where=f"{source}: ", name=name)
+    raw = entry.get("uncertainty")
+    if raw is None:
+        return value, None
+    u = _as_float(raw)
+    u = to_si(key, u, unit, where=where) if u is not None and math.isfinite(u) else math.nan
+    if not (math.isfinite(u) and u >= 0.0):
+        raise ParameterError(f"{where}: uncertainty {_show(raw)} must be a finite number >= 0 ({unit})")
+    return value, u
+
+
+def _parameters(params: Mapping[str, Any], source: str) -> tuple[dict[str, float], dict[str, float]]:
+    """Values and uncertainties (SI) of the section ``parameters``."""
+    unknown = [k for k in params if k not in TABLE1]
     if unknown:
-        raise ParameterError(f"{source}: unknown top-level key(s) {sorted(unknown)}; allowed: {sorted(allowed_top)}")
-    params = data.get("parameters")
-    if not isinstance(params, Mapping):
-        raise ParameterError(f"{source}: 'parameters' must be a mapping of symbol -> {{value, uncertainty, unit}}")
-    unknown = set(params) - set(TABLE1)
-    if unknown:
-        raise ParameterError(f"{source}: unknown parameter(s) {sorted(unknown)}; known: {', '.join(TABLE1)}")
+        raise ParameterError(f"{source}: parameters: unknown parameter(s) {_keys(unknown)}; known: {', '.join(TABLE1)}")
     missing = [k for k in TABLE1 if k not in params]
     if missing:
-        raise ParameterError(f"{source}: missing parameter(s) {missing}")
+        raise ParameterError(f"{source}: parameters: missing parameter(s) {missing}; every Table 1 symbol is required")
     values: dict[str, float] = {}
     unc: dict[str, float] = {}
     for key in TABLE1:
-        entry = params[key]
-        if not isinstance(entry, Mapping):
-            entry = {"value": entry, "unit": ALL_SPECS[key].unit}  # bare number: SI implied
-        bad = set(entry) - {"value", "uncertainty", "unit"}
-        if bad:
-            raise ParameterError(f"{source}: {key}: unknown field(s) {sorted(bad)}; allowed: value, uncertainty, unit")
-        unit = entry.get("unit")
-        val = _number(entry.get("value"), f"{source}: {key}", unit)
-        values[key] = ALL_SPECS[key].check(to_si(key, val, unit), where=f"{source}: ")
-        if "uncertainty" in entry and entry["uncertainty"] is not None:
-            u = entry["uncertainty"]
-            if isinstance(u, bool) or not isinstance(u, (int, float)) or not math.isfinite(u) or u < 0:
-                raise ParameterError(f"{source}: {key}: uncertainty {u!r} must be a finite number >= 0 ({unit})")
-            unc[key] = to_si(key, float(u), unit)
-    cal = data.get("calibration") or {}
-    if not isinstance(cal, Mapping):
-        raise ParameterError(f"{source}: 'calibration' must be a mapping")
-    unknown = set(cal) - {s.symbol for s in CAL_SPECS}
+        v, u = _quantity(params[key], key, source, f"parameters.{key}", ("value", "uncertainty", "unit"))
+        values[key] = v
+        if u is not None:
+            unc[key] = u
+    return values, unc
+
+
+def _calibration(cal: Mapping[str, Any], source: str) -> dict[str, float]:
+    """Values (SI) of the section ``calibration`` (an omitted key keeps its default)."""
+    unknown = [k for k in cal if k not in ("R_batt", "I_max")]
     if unknown:
-        raise ParameterError(f"{source}: unknown calibration key(s) {sorted(unknown)}; allowed: R_batt, I_max")
+        raise ParameterError(f"{source}: calibration: unknown key(s) {_keys(unknown)}; allowed: R_batt, I_max")
+    values = {}
     for key, entry in cal.items():
-        if not isinstance(entry, Mapping):
-            entry = {"value": entry, "unit": ALL_SPECS[key].unit}
-        v = entry.get("value")
-        if v is None and key == "I_max":
-            continue
-        si = to_si(key, _number(v, f"{source}: {key}", entry.get("unit")), entry.get("unit"))
-        values[key] = ALL_SPECS[key].check(si, where=f"{source}: ")
-    model = data.get("model") or {}
-    if not isinstance(model, Mapping):
-        raise ParameterError(f"{source}: 'model' must be a mapping")
-    unknown = set(model) - {"eta_scales_rotor_inertia", "drag_height"}
+        v, _ = _quantity(entry, key, source, f"calibration.{key}", ("value", "unit"), null_ok=key == "I_max")
+        if v is not None:  # I_max: null = no current limit
+            values[key] = v
+    return values
+
+
+def _model_options(model: Mapping[str, Any], source: str) -> dict[str, float]:
+    """Values of the section ``model`` (the choices model.md leaves open)."""
+    unknown = [k for k in model if k not in _MODEL_OPTIONS]
     if unknown:
-        raise ParameterError(f"{source}: unknown model option(s) {sorted(unknown)}; allowed: "
-                             "eta_scales_rotor_inertia (true/false), drag_height (m, null = at the centre of mass)")
+        raise ParameterError(f"{source}: model: unknown model option(s) {_keys(unknown)}; "
+                             f"allowed: {_SECTIONS['model'][0]}")
+    values = {}
     if "eta_scales_rotor_inertia" in model:
         v = model["eta_scales_rotor_inertia"]
         if not isinstance(v, bool):
-            raise ParameterError(f"{source}: model.eta_scales_rotor_inertia = {v!r}: expected true or false")
+            raise ParameterError(f"{source}: model.eta_scales_rotor_inertia: value {_show(v)} is not allowed; "
+                                 "allowed: true or false")
         values["eta_rotor"] = 1.0 if v else 0.0
-    if model.get("drag_height") is not None:
-        entry = model["drag_height"]
-        if not isinstance(entry, Mapping):
-            entry = {"value": entry, "unit": "m"}
-        si = to_si("h_air", _number(entry.get("value"), f"{source}: model.drag_height", entry.get("unit")),
-                   entry.get("unit"))
-        values["h_air"] = ALL_SPECS["h_air"].check(si, where=f"{source}: model.drag_height ")
+    h, _ = _quantity(model.get("drag_height"), "h_air", source, "model.drag_height", ("value", "unit"), null_ok=True)
+    if h is not None:  # null: the drag acts at the centre of mass
+        values["h_air"] = h
         values["drag_at_cog"] = 0.0
+    return values
+
+
+def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
+    """Build a :class:`Car` from the YAML structure (see config/default_car.yaml).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``source``, the key, the value and what is allowed.
+    """
+    if not isinstance(data, Mapping):
+        got = "empty" if data is None else _show(data)
+        raise ParameterError(f"{source}: the top level is {got}; allowed: a mapping of {', '.join(_TOP)}")
+    unknown = [k for k in data if k not in _TOP]
+    if unknown:
+        raise ParameterError(f"{source}: unknown top-level key(s) {_keys(unknown)}; allowed: {', '.join(_TOP)}")
+    name = _text(data, "name", "car", source)
+    description = _text(data, "description", "", source)
+    values, unc = _parameters(_section(data, "parameters", source), source)
+    values.update(_calibration(_section(data, "calibration", source), source))
+    values.update(_model_options(_section(data, "model", source), source))
     try:
         p = CarParams(**values)
     except ParameterError as e:
@@ -329,24 +704,7 @@ def car_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Car:
     if "mu_s" in unc:
         unc[PAIR] = unc.pop("mu_s")
         unc.pop("mu_c", None)
-    return Car(params=p, uncertainty=unc, name=str(data.get("name", "car")),
-               description=str(data.get("description", "")))
-
-
-def load_car(path: str | Path | None = None) -> Car:
-    """Load a car YAML (default: the shipped Table 1 car)."""
-    import yaml
-
-    p = Path(path) if path is not None else default_car_path()
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise ParameterError(f"cannot read car file {p}: {e.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ParameterError(f"{p}: not valid YAML: {e}") from None
-    return car_from_dict(data, source=str(p))
+    return Car(params=p, uncertainty=unc, name=name, description=description)
 
 
 def car_to_dict(car: Car) -> dict[str, Any]:
@@ -358,7 +716,7 @@ def car_to_dict(car: Car) -> dict[str, Any]:
         if key in car.uncertainty:
             u = car.uncertainty[key]
             if s.symbol == "mu_c":  # same relative uncertainty as mu_s
-                u = u / car.params.mu_s * car.params.mu_c
+                u = u * (car.params.mu_c / car.params.mu_s)  # (mu_c / mu_s <= 1: no overflow)
             e["uncertainty"] = u
         params[s.symbol] = e
     cal = {"R_batt": {"value": car.params.R_batt, "unit": "ohm"},
