@@ -45,7 +45,7 @@ from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.service_call import call_service, spin_until
 
 #: sim_node's start service (private to the node, so under its name)
-SIM_START = "/sim_node/" + topics.SIM_START.removeprefix("~/")
+SIM_START = topics.full("sim_node/" + topics.SIM_START.removeprefix("~/"))
 #: recorded topics the report reads
 BATTERY_TOPIC = topics.full(topics.BATTERY.name)
 ESTIMATE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
@@ -212,12 +212,36 @@ def _ask_optimizer(job: _Job) -> dict:
     return answers
 
 
+def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> tuple[Path, Car]:
+    """The log (a readable ROS 2 MCAP with battery voltage on it), the car and the replay rate,
+    validated before the job starts anything. Returns (log path, car)."""
+    import math
+
+    from racecar_sim_ros.logs.mcap_io import summarize
+
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate >= 0):
+        raise MainJobError(f"main job: --rate {rate!r}: allowed a finite number >= 0 (0 = as fast as the nodes take it)")
+    car = load_car(car_file) if car_file else load_car()  # ParameterError: file, key, value, range
+    path = Path(log).resolve() if log else default_log()
+    if not path.is_file():
+        raise MainJobError(f"main job: --log {path}: no such file (make one with `racecar_sim import-log`)")
+    content = summarize(path)  # McapFormatError for a file that is not a complete ROS 2 MCAP
+    voltage = [tp for tp in (BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)) if content.get(tp, {}).get("count")]
+    if not voltage:
+        raise MainJobError(f"main job: --log {path}: no battery voltage on {BATTERY_TOPIC} or "
+                           f"{topics.full(topics.BATTERY_SAMPLES.name)} (topics: {', '.join(sorted(content)) or 'none'})")
+    return path, car
+
+
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
                  rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0) -> dict:
-    """Run the whole job; returns the report dictionary (also written to out_dir/report.json)."""
+    """Run the whole job; returns the report dictionary (also written to out_dir/report.json).
+
+    The car file, the log and the options are checked before any process starts: a bad one is a
+    one-line RacecarError naming the file, key, value and what is allowed."""
+    log, car = check_inputs(log, car_file, rate)
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    log = Path(log).resolve() if log else default_log()
     mcap = out / "run.mcap"
     if mcap.exists():
         mcap.unlink()
@@ -246,7 +270,6 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step("stopping the nodes and finishing the recording")
         job.stop()
     step("reading the recording back and writing the report")
-    car = load_car(car_file) if car_file else load_car()
     report = write_report(out, mcap, car, answers)
     step(f"done: {out / 'report.md'}")
     return report
