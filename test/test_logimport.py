@@ -301,7 +301,7 @@ GOOD = [f"{k * 0.001:.3f},{48 - k * 0.001:.3f},{10 + k:.1f}" for k in range(20)]
      r"line 13: time column 'time' repeats: t\[10\] = 0.009 s"),
     # values
     ("time,U,current", GOOD[:3] + ["0.003,-104.9,13"] + GOOD[4:], None,
-     r"voltage column 'U' with time column 'time'.*1 value\(s\) out of range, first u\[3\] = -104.9 V; allowed: \[0, 1000\] V"),
+     r"voltage column 'U' with time column 'time'.*1 value\(s\) out of range, first u\[3\] = -104.9 V; allowed: \[0, 100\] V"),
     ("time,U,current", GOOD[:3] + ["0.003,47.9,"] + GOOD[4:], None,
      r"line 6: current column 'current' = nan; expected a number"),
 ])
@@ -338,6 +338,20 @@ def test_bad_files(tmp_path):
         import_log(src, tmp_path / "x.mcap")
     s = import_log(src, tmp_path / "neg.mcap", start_time="2025-06-14T10:00:00")
     assert s.t0_ns == int(np.datetime64("2025-06-14T10:00:00", "ns").astype(np.int64))
+
+
+def test_log_info_records_the_voltage_range_and_the_time_outliers(tmp_path):
+    from racecar_sim_ros.measured import U_MAX_V, U_MIN_V
+
+    t = np.arange(100) * 1e-3
+    t[40] = 1e300  # one corrupt time stamp
+    src = write_csv(tmp_path / "o.csv", "time,U", [f"{x!r},48.0" for x in t.tolist()])
+    s = import_log(src, tmp_path / "o.mcap", options=ImportOptions(bad_samples="drop"))
+    assert s.time_outliers == 1 and s.n_written == 99 and s.report["out_of_order_dropped"] == 0
+    _, meta, msgs = decode_all(tmp_path / "o.mcap")
+    info = json.loads(msgs[TOPIC_INFO][0][3].data)
+    assert info["u_range_v"] == [U_MIN_V, U_MAX_V] and info["voltage_validation"]["time_outliers"] == 1
+    assert json.loads(meta["racecar_sim_log_info"]["json"]) == info
 
 
 def test_bad_tdms(tmp_path):

@@ -16,7 +16,8 @@ model has no coasting), without a current at the highest speed; or at the given 
 
 Supply: ``"model"`` (default) runs the car's Thevenin battery (U, R_batt), so the voltage error
 says how well the battery model fits; ``"measured"`` drives the model with the logged voltage
-(cleaned with measured.VoltageSeries.from_samples(..., lowpass=False), repair counted), the way the filter node replaces
+(cleaned with measured.VoltageSeries.from_samples(..., lowpass=False) over the one voltage range
+measured.U_MIN_V .. U_MAX_V unless given, repair counted), the way the filter node replaces
 Table 1's U; then R_batt has no effect and only I_max can be fitted.
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ from racecar_sim_ros.analysis.calibration import CalibrationResult, Target, cali
 from racecar_sim_ros.logs.logimport import MeasuredLog, read_log_mcap
 from racecar_sim_ros.model.params import CarParams, ParameterError
 from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, SimResult, simulate
-from racecar_sim_ros.measured import VoltageSeries
+from racecar_sim_ros.measured import U_MAX_V, U_MIN_V, VoltageSeries, VoltageSeriesError
 from racecar_sim_ros.model.errors import RacecarError
 
 SUPPLIES = ("model", "measured")
@@ -80,6 +81,7 @@ class LogComparison:
     sim_cal: SimResult | None = None
     errors_cal: dict[str, SignalResidual] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    u_range_v: tuple[float, float] = (U_MIN_V, U_MAX_V)  # the allowed voltage the measured series was cleaned with
 
     @property
     def duration(self) -> float:
@@ -89,7 +91,7 @@ class LogComparison:
         d = {"log": self.log.path, "synthetic": self.log.synthetic, "car": self.car_name, "supply": self.supply_mode,
              "t_launch_s": self.t_launch, "launch_from": self.launch_from,
              "t_end_s": self.t_end, "end_from": self.end_from, "window_s": self.duration,
-             "voltage_repair": self.voltage.report.as_dict(),
+             "voltage_repair": self.voltage.report.as_dict(), "u_range_v": list(self.u_range_v),
              "params": {"R_batt": self.params.R_batt, "I_max": self.params.I_max, "i12": self.params.i12,
                         "U": self.params.U},
              "errors": {k: e.as_dict() for k, e in self.errors.items()}, "notes": self.notes}
@@ -108,7 +110,8 @@ class LogComparison:
                  f"I_max = {self.params.I_max:.4g} A",
                  f"  launch at t = {self.t_launch:.3f} s ({self.launch_from}); compared until {self.t_end:.3f} s "
                  f"({self.end_from}): {self.duration:.3f} s",
-                 f"  measured voltage: {self.voltage.report.summary()}"]
+                 f"  measured voltage (allowed {self.u_range_v[0]:g} .. {self.u_range_v[1]:g} V): "
+                 f"{self.voltage.report.summary()}"]
         for n in self.notes:
             lines.append(f"  note: {n}")
         hdr = f"  {'signal':9s} {'unit':5s} {'RMS':>9s} {'max |err|':>10s} {'at t [s]':>9s} {'mean':>9s} {'n':>7s}"
@@ -204,9 +207,13 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
                 supply: str = "model", t_launch: float | None = None, t_end: float | None = None,
                 launch_current_a: float = 10.0, launch_speed_mps: float = 0.5, calibrate: bool = False,
                 fit: Sequence[str] | None = None, calibrate_grid: int = 9, speed_scale_mps: float = 0.1,
-                dt: float = DEFAULT_DT,
+                dt: float = DEFAULT_DT, u_min_v: float = U_MIN_V, u_max_v: float = U_MAX_V,
                 progress: Callable[[int, dict[str, float], float], None] | None = None) -> LogComparison:
     """Compare a measured log with the simulation of ``params`` (default: the default car); see the module docstring.
+
+    ``u_min_v`` / ``u_max_v`` [V]: the allowed voltage, by default the project's one range
+    (:data:`racecar_sim_ros.measured.U_MIN_V` .. :data:`~racecar_sim_ros.measured.U_MAX_V`, also
+    import-log's and filter_node's); samples outside are dropped and counted.
 
     ``t_launch`` / ``t_end``: log times (s from the first voltage sample) instead of the detected ones.
     ``fit``: what ``calibrate`` fits (default R_batt, I_max with the battery model, I_max with the
@@ -225,7 +232,12 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         raise LogCompareError(f"{log.path}: the log has neither a speed (/racecar/measured/velocity) nor a current "
                               "(/racecar/battery current); a comparison needs at least one of them")
     notes = []
-    voltage = VoltageSeries.from_samples(log.t, log.u, repair=True, align="none", lowpass=False)
+    try:
+        voltage = VoltageSeries.from_samples(log.t, log.u, repair=True, align="none", lowpass=False, u_min_v=u_min_v,
+                                             u_max_v=u_max_v)
+    except VoltageSeriesError as e:
+        raise LogCompareError(f"{log.path}: measured voltage ({log.voltage_topic}), allowed {u_min_v:g} .. "
+                              f"{u_max_v:g} V: {e}") from None
     if t_launch is None:
         t_launch, how = detect_launch(log, launch_current_a, launch_speed_mps)
     else:
@@ -253,7 +265,7 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         notes.append("supply = measured voltage: the simulated battery voltage is the measured one, so its error "
                      "only shows the cleaning; R_batt has no effect")
     cmp = LogComparison(log, params, car_name, supply, t_launch, how, t_end, end_how, voltage, sim, errors,
-                        notes=notes)
+                        notes=notes, u_range_v=(float(u_min_v), float(u_max_v)))
     if calibrate:
         res = _calibrate_on_speed(cmp, event, supply_mv, fit, calibrate_grid, speed_scale_mps, dt, progress)
         cmp.calibration = res

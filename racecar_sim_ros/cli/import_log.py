@@ -18,11 +18,20 @@ import argparse
 from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_progress_arg, load_car_args
 
 
+def add_voltage_range_arg(p: argparse.ArgumentParser) -> None:
+    """--voltage-range: the allowed battery voltage, by default the project's one range (measured.U_MIN_V, U_MAX_V)."""
+    from racecar_sim_ros.measured import U_MAX_V, U_MIN_V
+
+    p.add_argument("--voltage-range", nargs=2, type=float, default=(U_MIN_V, U_MAX_V), metavar=("MIN", "MAX"),
+                   help=f"allowed battery voltage, V (default {U_MIN_V:g} {U_MAX_V:g}: the range filter_node, "
+                   "import-log and compare-log share); a sample outside is refused, or dropped / kept, counted")
+
+
 def import_arguments(p: argparse.ArgumentParser) -> None:
     """Options of import-log."""
     p.add_argument("file", metavar="FILE", help="the logger file (CSV or NI TDMS)")
     p.add_argument("--out", required=True, metavar="LOG.mcap", help="the MCAP to write (ROS 2 profile, cdr)")
-    p.add_argument("--format", choices=("csv", "tdms"), help="file format (default: from the extension)")
+    p.add_argument("--format", choices=("csv", "tdms", "mdf"), help="file format (default: from the extension)")
     g = p.add_argument_group("columns / channels (default: recognised by name; a headerless CSV is "
                              "time, voltage[, current, speed] in this order)")
     g.add_argument("--time-column", "--tdms-time-channel", dest="time", metavar="NAME",
@@ -53,11 +62,11 @@ def import_arguments(p: argparse.ArgumentParser) -> None:
     b = p.add_argument_group("bad samples (checked by measured.series.validate_series)")
     m = b.add_mutually_exclusive_group()
     m.add_argument("--repair", action="store_true", help="drop NaN / out-of-range / out-of-order voltage samples "
-                   "(counted), accept gaps and an incomplete last TDMS segment")
+                   "and corrupt time stamps (time outliers), counted; accept gaps and an incomplete last TDMS "
+                   "segment (channels cut to the common length, counted)")
     m.add_argument("--keep-bad", action="store_true", help="write NaN / out-of-range voltage samples as logged "
                    "(counted) so that a replay shows them to the filter node")
-    b.add_argument("--voltage-range", nargs=2, type=float, default=(0.0, 1000.0), metavar=("MIN", "MAX"),
-                   help="allowed battery voltage (V, default 0 1000)")
+    add_voltage_range_arg(b)
     b.add_argument("--max-gap-s", type=float, help="a longer time step is a gap (default 10 x the sample period)")
     o = p.add_argument_group("output")
     o.add_argument("--high-rate-hz", type=float, default=2000.0, help="above this sample rate the voltage goes "
@@ -103,6 +112,7 @@ def compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-end", type=float, metavar="S", help="end of the compared drive (default: detected)")
     p.add_argument("--launch-current", type=float, default=10.0, metavar="A",
                    help="current threshold for launch / lift-off detection (A, default 10)")
+    add_voltage_range_arg(p)
     p.add_argument("--calibrate", action="store_true", help="fit R_batt / I_max to the measured speed trace "
                    "(analysis.calibration) and plot the calibrated run too")
     p.add_argument("--fit", metavar="LIST", help="what --calibrate fits (default R_batt,I_max; I_max with "
@@ -121,7 +131,7 @@ def run_compare(args) -> int:
     with Progress("calibrating", unit="eval", enabled=args.calibrate and not args.no_progress) as bar:
         cmp = compare_log(args.log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
                           t_end=args.t_end, launch_current_a=args.launch_current, calibrate=args.calibrate, fit=fit,
-                          progress=bar.evals)
+                          u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], progress=bar.evals)
     print(cmp.table())
     paths = write_comparison(cmp, args.out)
     print(f"wrote {paths['png']} and {paths['json']}")

@@ -27,12 +27,19 @@ Validation
 ----------
 The voltage series goes through :func:`racecar_sim_ros.measured.series.validate_series` (the rules
 the rest of the project uses: NaN/Inf, range ``[u_min_v, u_max_v]``, time order, duplicate
-timestamps, gaps). ``bad_samples`` decides what happens with what it finds:
+timestamps, gaps). The range is the project's one contract, ``measured.U_MIN_V .. U_MAX_V``
+(filter_node's and compare-log's too), unless given (``--voltage-range``). ``bad_samples``
+decides what happens with what it finds:
 
 * ``"error"`` (default): any problem is a :class:`LogImportError` naming the column or channel,
   the index and value, and what is allowed;
 * ``"drop"`` (``--repair``): the validator's counted repair; dropped rows are dropped from every
-  topic, gaps stay gaps (the replay and the simulation interpolate across them);
+  topic, gaps stay gaps (the replay and the simulation interpolate across them). Before it, a
+  corrupt time stamp (an isolated jump forward the next samples do not follow, e.g. ``1e300``
+  once) is one dropped sample, counted as a time outlier (:func:`.checks.time_outliers`), instead
+  of making every later sample "out of order". A TDMS file whose last segment is incomplete is
+  read as far as it goes and every channel cut to the common length (``truncated``: samples
+  dropped per channel, counted and reported);
 * ``"keep"`` (``--keep-bad``): NaN and out-of-range voltage samples are written as they are and
   counted, so that a replay exercises the filter node's own rejection exactly as a live bridge
   would. Time must still be strictly increasing.
@@ -59,6 +66,9 @@ Output topics (the filter node subscribes to them; names and types: :mod:`raceca
 * ``/racecar/log_info`` ``std_msgs/msg/String``: one JSON message (:mod:`racecar_sim_ros.model.encoding`:
   source, mapping, counts, and whatever ``info`` the caller adds, e.g. ``synthetic: true``); the
   same as an MCAP metadata record named ``racecar_sim_log_info``.
+
+The MCAP is written to ``<out>.part`` and renamed when complete: a failed write removes the
+``.part`` file and leaves a previous ``<out>`` as it was.
 
 Every message's MCAP log time (and publish time) is its header stamp in ns. Relative logger time
 ``t`` [s] becomes the stamp ``start_time + t`` (default start 0: simulated time from 0).

@@ -1,9 +1,11 @@
 """Reading a CSV logger file into :class:`LoggerData` (format: see :mod:`racecar_sim_ros.logs.logimport`)."""
 from __future__ import annotations
 
+import codecs
 import csv
 import io
 import re
+import unicodedata
 import warnings
 from pathlib import Path
 
@@ -27,13 +29,9 @@ def read_csv(p: Path, m: LogMapping) -> LoggerData:
                              f"columns found: {names}")
     idx = resolve_names(names, m, "column", f"{p}", positional=not header)
     if not body:
-        raise LogImportError(f"{p}: header only, no data rows (columns found: {names})")
-    need = max(idx.values()) + 1
-    for r, ln in zip(body, body_lines):
-        if len(r) < need:
-            missing = [f"{role} {names[k]!r}" for role, k in idx.items() if k >= len(r)]
-            raise LogImportError(f"{p} line {ln}: {len(r)} cell(s), but the {', '.join(missing)} column(s) need "
-                                 f"at least {need} (columns found: {names})")
+        raise LogImportError(f"{p}: header only, no data rows (columns found: {names}); expected one row per "
+                             "sample after the header")
+    _check_row_lengths(p, body, body_lines, names, idx, header)
     cols: dict[str, dict] = {}
     arrays: dict[str, np.ndarray] = {}
     t0_ns, absolute = 0, False
@@ -52,16 +50,36 @@ def read_csv(p: Path, m: LogMapping) -> LoggerData:
     return logger_data(str(p), "csv", arrays, cols, m, t0_ns, absolute, body_lines)
 
 
+_EXPECTED = "expected a CSV text file: a header row such as 'time [s],voltage [V]' and one row per sample"
+
+
 def _read_text(p: Path) -> str:
+    """The text of ``p``: UTF-8 (with or without a byte-order mark), UTF-16 with a byte-order mark
+    (spreadsheet "Unicode text" exports), else cp1252 / latin-1; binary data is refused."""
     raw = p.read_bytes()
+    if not raw:
+        raise LogImportError(f"{p}: empty file (0 bytes); {_EXPECTED}")
+    if raw[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE):
+        try:
+            return raw.decode("utf-16")
+        except UnicodeDecodeError as e:
+            raise LogImportError(f"{p}: starts with a UTF-16 byte-order mark but is not UTF-16 text ({e.reason} at "
+                                 f"byte {e.start}); {_EXPECTED}") from None
     if b"\x00" in raw[:4096]:
-        raise LogImportError(f"{p}: binary data (NUL bytes), not a CSV text file; a TDMS file needs format tdms")
+        raise LogImportError(f"{p}: binary data (NUL bytes), not a CSV text file; {_EXPECTED} (a TDMS file needs "
+                             "format tdms)")
     for enc in ("utf-8-sig", "cp1252", "latin-1"):
         try:
-            return raw.decode(enc)
+            text = raw.decode(enc)
+            break
         except UnicodeDecodeError:
             continue
-    raise LogImportError(f"{p}: not a text file")  # pragma: no cover (latin-1 decodes everything)
+    head = text[:4096]
+    ctrl = sum(1 for c in head if unicodedata.category(c) == "Cc" and c not in "\t\r\n")
+    if ctrl > max(2, 0.01 * len(head)):
+        raise LogImportError(f"{p}: binary data ({ctrl} control characters in the first {len(head)}), not a CSV "
+                             f"text file; {_EXPECTED} (a TDMS file needs format tdms)")
+    return text
 
 
 def _data_lines(p: Path) -> list[tuple[int, str]]:
@@ -69,7 +87,7 @@ def _data_lines(p: Path) -> list[tuple[int, str]]:
     text = _read_text(p)
     lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
-        raise LogImportError(f"{p}: no data (empty, or only comment lines)")
+        raise LogImportError(f"{p}: no data (only blank or '#' comment lines); {_EXPECTED}")
     return lines
 
 
@@ -91,6 +109,21 @@ def _header(first_row: list[str], decimal: str) -> tuple[bool, list[str]]:
     if header and all(_looks_like_datetime(c) or _is_number(c, decimal) for c in head if c):
         header = False  # first row is data with a datetime time column
     return header, (head if header else [str(k + 1) for k in range(len(head))])
+
+
+def _check_row_lengths(p: Path, body: list[list[str]], lines: np.ndarray, names: list[str], idx: dict[str, int],
+                       header: bool) -> None:
+    """Every row has the cells the mapped columns need, and (with a header) no non-empty cell beyond it."""
+    need = max(idx.values()) + 1
+    for r, ln in zip(body, lines):
+        if len(r) < need:
+            missing = [f"{role} {names[k]!r}" for role, k in idx.items() if k >= len(r)]
+            raise LogImportError(f"{p} line {ln}: {len(r)} cell(s), but the {', '.join(missing)} column(s) need "
+                                 f"at least {need} (columns found: {names})")
+        if header and len(r) > len(names) and any(c.strip() for c in r[len(names):]):
+            raise LogImportError(f"{p} line {ln}: {len(r)} cells but the header has {len(names)} columns ({names}); "
+                                 "expected one cell per column (a decimal comma in a comma-separated file? pass "
+                                 "decimal ',' with delimiter ';')")
 
 
 def _column_unit(p: Path, m: LogMapping, role: str, name: str, header: bool) -> str:
@@ -120,6 +153,7 @@ def _looks_like_datetime(c: str) -> bool:
 
 def _parse_numbers(cells: list[str], lines: np.ndarray, p: Path, name: str, role: str, unit: str,
                    decimal: str) -> np.ndarray:
+    _check_decimal_separators(cells, lines, p, name, role, decimal)
     if decimal == ",":
         cells = [c.replace(",", ".") for c in cells]
     cells = [c if c else "nan" for c in cells]
@@ -139,6 +173,27 @@ def _parse_numbers(cells: list[str], lines: np.ndarray, p: Path, name: str, role
             raise LogImportError(f"{p} line {lines[k]}: {role} column {name!r} = {c!r} is not a number; "
                                  f"expected a number in {unit}{hint}") from None
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+_POINT = re.compile(r"^[+-]?\d*\.\d+(?:[eE][+-]?\d+)?$")
+_COMMA = re.compile(r"^[+-]?\d*,\d+(?:[eE][+-]?\d+)?$")
+
+
+def _check_decimal_separators(cells: list[str], lines: np.ndarray, p: Path, name: str, role: str,
+                              decimal: str) -> None:
+    """A column whose numbers use both a decimal point and a decimal comma is refused (a logger that
+    changed locale while writing): which of them is meant cannot be told from the file."""
+    if not any(("," if decimal == "." else ".") in c for c in cells):
+        return
+    point = next((k for k, c in enumerate(cells) if _POINT.match(c)), None)
+    comma = next((k for k, c in enumerate(cells) if _COMMA.match(c)), None)
+    if point is None or comma is None:
+        return
+    a, b = sorted((point, comma))
+    raise LogImportError(f"{p} line {lines[b]}: {role} column {name!r} = {cells[b]!r} uses a decimal "
+                         f"{'comma' if b == comma else 'point'}, but line {lines[a]} ({cells[a]!r}) a decimal "
+                         f"{'point' if a == point else 'comma'}: mixed decimal separators; expected one separator "
+                         f"throughout the column (decimal '.' or ',', given {decimal!r})")
 
 
 def _parse_datetimes(cells: list[str], lines: np.ndarray, p: Path, name: str) -> np.ndarray:

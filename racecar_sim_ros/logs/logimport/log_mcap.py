@@ -29,6 +29,7 @@ TYPE_SAMPLES = topics.BATTERY_SAMPLES.type
 TYPE_VELOCITY = topics.MEASURED_VELOCITY.type
 TYPE_INFO = topics.LOG_INFO.type
 METADATA_NAME = "racecar_sim_log_info"
+_MAX_STAMP_S = 2.0 ** 63 * 1e-9  # an MCAP log time / a ROS stamp in int64 ns
 #: message stream (MCAP log time [ns], order among equal times, topic, message as a dict)
 Stream = Iterator[tuple[int, int, str, dict]]
 
@@ -54,6 +55,8 @@ class ImportSummary:
     current_nan: int = 0
     speed_nan: int = 0
     speed_block: int = 1
+    time_outliers: int = 0  # corrupt time stamps dropped (repair; logs.logimport.checks.time_outliers)
+    truncated: dict[str, int] = field(default_factory=dict)  # channel -> samples cut (incomplete TDMS, repair)
     topics: dict[str, dict] = field(default_factory=dict)  # topic -> {type, count}
     notes: list[str] = field(default_factory=list)
 
@@ -81,7 +84,7 @@ class ImportSummary:
                  f"  samples: {self.n_rows} in the file, {self.n_written} voltage samples written, "
                  f"{self.rate_hz:.6g} Hz, {self.duration_s:.4g} s (t = {self.t_first_s:.6g} .. {self.t_last_s:.6g} s"
                  + (f", start {np.datetime64(self.t0_ns, 'ns')} UTC" if self.t0_ns else "") + ")"]
-        bad = []
+        bad = [f"{self.time_outliers} time outlier(s)"] if self.time_outliers else []
         for label, key in (("NaN/Inf", "nan_dropped"), ("out of range", "out_of_range_dropped"),
                            ("out of order", "out_of_order_dropped"), ("duplicate time", "duplicate_dropped")):
             if r.get(key):
@@ -93,6 +96,8 @@ class ImportSummary:
         lines.append("  bad voltage samples: " + (("; ".join(bad) + f": {verb}") if bad else "none"))
         if self.current_nan or self.speed_nan:
             lines.append(f"  NaN cells: current {self.current_nan} (written as NaN), speed {self.speed_nan} (left out)")
+        for ch, k in self.truncated.items():
+            lines.append(f"  truncated: {k} samples of channel {ch!r} beyond the common length dropped")
         for n in self.notes:
             lines.append(f"  note: {n}")
         lines.append("  topics: " + "; ".join(f"{t} {d['type']} x {d['count']}" for t, d in self.topics.items()))
@@ -143,6 +148,12 @@ def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
     if t[0] + data.t0_ns * 1e-9 < 0:
         raise LogImportError(f"{data.source}: {data.name('time')} starts at {float(t[0])!r} s: a ROS stamp cannot be "
                              "negative; pass a start_time (the absolute time of t = 0)")
+    late = np.flatnonzero(t + data.t0_ns * 1e-9 >= _MAX_STAMP_S)
+    if late.size:
+        k = int(np.flatnonzero(mask)[late[0]])
+        raise LogImportError(f"{data.source} {data.where(k)}: {data.name('time')} = {float(data.t[k])!r} s is beyond "
+                             f"what a ROS stamp holds ({_MAX_STAMP_S:.4g} s after 1970); expected a time in s "
+                             f"({late.size} such sample(s))")
     fin = np.isfinite(t)
     period = float(np.median(np.diff(t[fin]))) if t.size > 1 else math.nan
     rate = 1.0 / period if period > 0 else math.nan
@@ -223,13 +234,16 @@ def _streams(s: _Samples, o: ImportOptions) -> tuple[list[Stream], dict[str, str
 
 
 
-def _info_message(data: LoggerData, s: _Samples, o: ImportOptions, report: dict, types: dict[str, str],
+def _info_message(data: LoggerData, s: _Samples, o: ImportOptions, summary: ImportSummary, types: dict[str, str],
                   info: dict | None) -> dict:
+    report = summary.report
     return {"synthetic": False, **(info or {}), "source": Path(data.source).name, "format": data.fmt,
             "columns": data.columns, "bad_samples": o.bad_samples,
             "voltage_validation": {k: report[k] for k in ("n_in", "nan_dropped", "out_of_range_dropped",
                                                           "out_of_order_dropped", "duplicate_dropped", "gaps",
-                                                          "gap_threshold_s")},
+                                                          "gap_threshold_s")}
+            | {"time_outliers": summary.time_outliers},
+            "truncated": summary.truncated,
             "u_range_v": [o.u_min_v, o.u_max_v], "rate_hz": s.rate, "batched": s.batched,
             "speed_block": s.block, "topics": types}
 
@@ -245,39 +259,69 @@ def _schemas(types: dict[str, str]) -> dict[str, str]:
 def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: dict, t0_ns: int,
            chunk_size: int) -> dict[str, int]:
     """Write the MCAP (to ``out``.part, then renamed): the info message first, then the streams
-    merged in time order, then the metadata record. Returns topic -> message count."""
+    merged in time order, then the metadata record. Returns topic -> message count. A failed
+    write removes the ``.part`` file and leaves a previous ``out`` as it was."""
     from mcap_ros2.writer import Writer
 
     schemas = _schemas(types)
     counts = {tp: 0 for tp in types}
-    tmp = out.with_name(out.name + ".part")
-    with open(tmp, "wb") as fh:
-        w = Writer(fh, chunk_size=chunk_size)
-        reg = {typ: w.register_msgdef(typ, txt) for typ, txt in schemas.items()}
-        text = encoding.dumps(info_msg, sort_keys=True)
-        w.write_message(TOPIC_INFO, reg[TYPE_INFO], {"data": text}, log_time=t0_ns, publish_time=t0_ns, sequence=0)
-        counts[TOPIC_INFO] = 1
-        for ns, _, tp, msg in heapq.merge(*streams, key=lambda x: (x[0], x[1])):
-            w.write_message(tp, reg[types[tp]], msg, log_time=ns, publish_time=ns, sequence=counts[tp])
-            counts[tp] += 1
-        w.add_metadata(METADATA_NAME, {"json": text, "synthetic": str(bool(info_msg.get("synthetic"))).lower(),
-                                       "source": info_msg["source"]})
-        w.finish()
-    tmp.replace(out)
+    tmp = _out_part(out)
+    done = False
+    try:
+        with open(tmp, "wb") as fh:
+            w = Writer(fh, chunk_size=chunk_size)
+            reg = {typ: w.register_msgdef(typ, txt) for typ, txt in schemas.items()}
+            text = encoding.dumps(info_msg, sort_keys=True)
+            w.write_message(TOPIC_INFO, reg[TYPE_INFO], {"data": text}, log_time=t0_ns, publish_time=t0_ns,
+                            sequence=0)
+            counts[TOPIC_INFO] = 1
+            for ns, _, tp, msg in heapq.merge(*streams, key=lambda x: (x[0], x[1])):
+                w.write_message(tp, reg[types[tp]], msg, log_time=ns, publish_time=ns, sequence=counts[tp])
+                counts[tp] += 1
+            w.add_metadata(METADATA_NAME, {"json": text, "synthetic": str(bool(info_msg.get("synthetic"))).lower(),
+                                           "source": info_msg["source"]})
+            w.finish()
+        tmp.replace(out)
+        done = True
+    except OSError as e:
+        prev = f"the previous {out} is unchanged" if out.exists() else f"{out} was not created"
+        raise LogImportError(f"{out}: writing the MCAP failed ({e.strerror or e}); the partial {tmp.name} was "
+                             f"removed and {prev}") from None
+    finally:
+        if not done:
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:  # pragma: no cover (the folder went away or became read-only meanwhile)
+                pass
     return counts
+
+
+def _out_part(out: Path) -> Path:
+    """``out``.part, after checking that ``out``'s folder can be made and written and ``out`` is no folder."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        blocker = next((a for a in (out.parent, *out.parent.parents) if a.exists()), None)
+        why = (f"{blocker} is a file, not a folder" if blocker is not None and not blocker.is_dir()
+               else e.strerror or str(e))
+        raise LogImportError(f"--out {out}: cannot make the output folder {out.parent} ({why}); expected a "
+                             "writable folder") from None
+    if out.is_dir():
+        raise LogImportError(f"--out {out}: is a folder; expected the path of the .mcap file to write")
+    return out.with_name(out.name + ".part")
 
 
 def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | None = None,
                    info: dict | None = None) -> ImportSummary:
     """Validate ``data`` (per ``options.bad_samples``) and write the MCAP ``out``; returns the summary."""
     o = options or ImportOptions()
-    mask, rep = check_samples(data, o)
+    mask, rep, n_outliers = check_samples(data, o)
     s = _samples(data, mask, o)
     streams, types = _streams(s, o)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     summary = _summary(data, s, o, rep, out)
-    counts = _write(out, streams, types, _info_message(data, s, o, summary.report, types, info), int(s.stamps[0]),
+    summary.time_outliers = n_outliers
+    counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), int(s.stamps[0]),
                     o.chunk_size)
     summary.topics = {tp: {"type": types[tp], "count": counts[tp]} for tp in types}
     return summary
@@ -291,7 +335,7 @@ def _summary(data: LoggerData, s: _Samples, o: ImportOptions, rep: RepairReport,
                          t0_ns=int(data.t0_ns), batched=s.batched, bad_samples=o.bad_samples, report=rep.as_dict(),
                          current_nan=int((~np.isfinite(s.i)).sum()) if s.i is not None else 0,
                          speed_nan=int((~np.isfinite(s.v)).sum()) if s.v is not None else 0,
-                         speed_block=s.block, notes=list(data.notes))
+                         speed_block=s.block, truncated=dict(data.truncated), notes=list(data.notes))
 
 
 def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,

@@ -16,7 +16,7 @@ import numpy as np
 from racecar_sim_ros.model import units
 from racecar_sim_ros.model.errors import RacecarError
 
-FORMATS = ("csv", "tdms")
+FORMATS = ("csv", "tdms", "mdf")
 ROLES = ("time", "voltage", "current", "speed")
 #: the SI unit of each role (the unit a value is converted to)
 ROLE_SI = {"time": "s", "voltage": "V", "current": "A", "speed": "m/s"}
@@ -252,6 +252,7 @@ class LoggerData:
     columns: dict[str, dict] = field(default_factory=dict)  # role -> {name, unit, ...}
     rows: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+    truncated: dict[str, int] = field(default_factory=dict)  # channel -> samples cut to the common length
 
     @property
     def row_kind(self) -> str:
@@ -271,7 +272,8 @@ class LoggerData:
 
 
 def logger_data(source: str, fmt: str, arrays: dict[str, np.ndarray], cols: dict[str, dict], m: LogMapping,
-                t0_ns: int, absolute: bool, rows: np.ndarray, notes: list[str] | None = None) -> LoggerData:
+                t0_ns: int, absolute: bool, rows: np.ndarray, notes: list[str] | None = None,
+                truncated: dict[str, int] | None = None) -> LoggerData:
     """The :class:`LoggerData` of SI ``arrays`` (role -> array) read from a file: the voltage divider /
     offset and the current sign of ``m`` applied and noted in ``cols``."""
     u = arrays["voltage"] * m.voltage_scale + m.voltage_offset_v
@@ -281,4 +283,4 @@ def logger_data(source: str, fmt: str, arrays: dict[str, np.ndarray], cols: dict
         i = i * m.current_sign
         cols["current"]["sign"] = m.current_sign
     return LoggerData(source, fmt, arrays["time"], u, i, arrays.get("speed"), t0_ns, absolute, cols, rows,
-                      list(notes or []))
+                      list(notes or []), dict(truncated or {}))

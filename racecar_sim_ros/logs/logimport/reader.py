@@ -8,6 +8,7 @@ import numpy as np
 
 from racecar_sim_ros.logs.logimport.csv_reader import read_csv
 from racecar_sim_ros.logs.logimport.logfile import FORMATS, LogImportError, LoggerData, LogMapping
+from racecar_sim_ros.logs.logimport.mdf_reader import read_mdf
 from racecar_sim_ros.logs.logimport.tdms_reader import read_tdms
 
 
@@ -24,7 +25,9 @@ def detect_format(path: str | Path, fmt: str | None = None) -> str:
         return "csv"
     if ext in ("tdms",):
         return "tdms"
-    raise LogImportError(f"{p}: cannot tell the format from the extension {p.suffix!r}; pass format csv or tdms")
+    if ext in ("mf4", "mf3", "mdf", "mdf4"):
+        return "mdf"
+    raise LogImportError(f"{p}: cannot tell the format from the extension {p.suffix!r}; pass format csv, tdms or mdf")
 
 
 def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,
@@ -39,7 +42,9 @@ def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMappi
         raise LogImportError(f"{p}: no such file")
     mapping = mapping or LogMapping()
     f = detect_format(p, fmt)
-    data = read_csv(p, mapping) if f == "csv" else read_tdms(p, mapping, repair)
+    readers = {"csv": lambda: read_csv(p, mapping), "tdms": lambda: read_tdms(p, mapping, repair, leave_out_empty=True),
+               "mdf": lambda: read_mdf(p, mapping, repair)}
+    data = readers[f]()
     if start_time is not None:
         if data.absolute_time:
             raise LogImportError(f"{p}: start_time {start_time!r} given, but the time ({data.name('time')}) is "

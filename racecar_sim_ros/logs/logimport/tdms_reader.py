@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +22,14 @@ class _CaptureWarnings(logging.Handler):
         self.messages.append(record.getMessage())
 
 
-def read_tdms(p: Path, m: LogMapping, repair: bool) -> LoggerData:
+def read_tdms(p: Path, m: LogMapping, repair: bool, leave_out_empty: bool = False) -> LoggerData:
     """The channels of the TDMS file ``p`` named by ``m`` (or recognised), in SI. ``repair``: accept
-    an incomplete last segment and channels a few samples apart in length (cut, noted)."""
-    f, notes = _open(p, repair)
+    an incomplete last segment (npTDMS reads what is there, so the channels differ in length: every
+    channel is cut to the common length, counted) and channels a few samples apart in length (cut,
+    counted). ``leave_out_empty`` (with ``repair``; the import, not a follower of a file still being
+    written): a current or speed channel without a readable sample is left out, noted, instead of
+    cutting everything to nothing."""
+    f, notes, incomplete = _open(p, repair)
     group = _pick_group(p, f, m)
     channels = group.channels()
     cnames = [c.name for c in channels]
@@ -33,7 +38,9 @@ def read_tdms(p: Path, m: LogMapping, repair: bool) -> LoggerData:
         raise LogImportError(f"{where} has no channels; expected a voltage channel")
     idx = _channel_roles(cnames, m, where)
     vch = channels[idx["voltage"]]
-    n = _common_length(channels, idx, where, repair, notes)
+    truncated: dict[str, int] = {}
+    n = _common_length(channels, idx, where, repair, repair and incomplete, repair and leave_out_empty, notes,
+                       truncated)
     if n == 0:
         raise LogImportError(f"{where}: voltage channel {vch.name!r} has no samples")
     cols: dict[str, dict] = {}
@@ -54,11 +61,13 @@ def read_tdms(p: Path, m: LogMapping, repair: bool) -> LoggerData:
         if wf_t0 is not None:
             t0_ns, absolute = wf_t0, True
     cols["group"] = {"name": group.name}
-    return logger_data(str(p), "tdms", arrays, cols, m, t0_ns, absolute, np.arange(n, dtype=np.int64), notes)
+    return logger_data(str(p), "tdms", arrays, cols, m, t0_ns, absolute, np.arange(n, dtype=np.int64), notes,
+                       truncated)
 
 
 def _open(p: Path, repair: bool):
-    """(the TdmsFile, notes); npTDMS's warnings about a damaged file are an error unless ``repair``."""
+    """(the TdmsFile, notes, whether npTDMS found it incomplete); npTDMS's warnings about a damaged
+    file are an error unless ``repair``."""
     try:
         from nptdms import TdmsFile
     except ImportError as e:  # pragma: no cover (pinned in requirements.txt)
@@ -66,6 +75,11 @@ def _open(p: Path, repair: bool):
     cap = _CaptureWarnings()
     lg = logging.getLogger("nptdms")
     lg.addHandler(cap)
+    propagate, lg.propagate = lg.propagate, False  # reported once, in the notes or the error, not on stderr too
+    console = getattr(getattr(sys.modules.get("nptdms.log"), "log_manager", None), "console_handler", None)
+    level = console.level if console is not None else None
+    if console is not None:
+        console.setLevel(logging.CRITICAL + 1)  # npTDMS's own stderr handler on each of its module loggers
     try:
         f = TdmsFile.read(str(p))
     except Exception as e:  # npTDMS raises ValueError/KeyError/struct.error/... for damaged files
@@ -73,6 +87,9 @@ def _open(p: Path, repair: bool):
                              "file (segments starting with 'TDSm')") from None
     finally:
         lg.removeHandler(cap)
+        lg.propagate = propagate
+        if console is not None:
+            console.setLevel(level)
     notes = []
     if cap.messages:
         msg = "; ".join(dict.fromkeys(cap.messages))
@@ -80,7 +97,7 @@ def _open(p: Path, repair: bool):
             raise LogImportError(f"{p}: the TDMS file is incomplete or damaged ({msg}); the logger may have been "
                                  "stopped while writing. Pass repair to import the readable part (reported)")
         notes.append(f"TDMS file incomplete, readable part imported: {msg}")
-    return f, notes
+    return f, notes, bool(cap.messages)
 
 
 def _pick_group(p: Path, f, m: LogMapping):
@@ -123,19 +140,38 @@ def _channel_roles(cnames: list[str], m: LogMapping, where: str) -> dict[str, in
     return {role: idx[role] for role in ROLES if role in idx}
 
 
-def _common_length(channels, idx: dict[str, int], where: str, repair: bool, notes: list[str]) -> int:
-    """The number of samples of every channel used (a truncated last segment is cut with ``repair``)."""
+def _common_length(channels, idx: dict[str, int], where: str, repair: bool, cut: bool, leave_out_empty: bool,
+                   notes: list[str], truncated: dict[str, int]) -> int:
+    """The number of samples of every channel used. ``cut`` (repair of an incomplete file): cut to the
+    common length (``leave_out_empty``: an empty current / speed channel is left out of ``idx``,
+    noted); ``repair`` of a complete file: cut only when the channels are at most a few samples
+    apart. The samples cut are counted in ``truncated`` (channel -> samples)."""
     lengths = {role: len(channels[k]) for role, k in idx.items()}
     if len(set(lengths.values())) <= 1:
         return len(channels[idx["voltage"]])
     desc = ", ".join(f"{role} {channels[k].name!r}: {lengths[role]}" for role, k in idx.items())
-    if not repair or max(lengths.values()) - min(lengths.values()) > max(2, 0.01 * max(lengths.values())):
+    close = max(lengths.values()) - min(lengths.values()) <= max(2, 0.01 * max(lengths.values()))
+    if not (cut or (repair and close)):
         raise LogImportError(f"{where}: the channels have different lengths ({desc}); expected one sample per "
                              "channel at a common rate (channels at different rates are not supported: export "
                              "them at one rate)" + ("" if repair else "; a truncated last segment can be cut "
                                                     "with repair"))
+    for role in ("current", "speed") if leave_out_empty else ():
+        if lengths.get(role) == 0 and max(lengths.values()) > 0:
+            notes.append(f"{role} channel {channels[idx[role]].name!r} has no sample in the readable part of the "
+                         f"file: imported without the {role}")
+            del idx[role], lengths[role]
     n = min(lengths.values())
-    notes.append(f"channels of different lengths ({desc}) cut to {n} samples")
+    if n == 0:
+        empty = ", ".join(f"{role} channel {channels[idx[role]].name!r}" for role in lengths if lengths[role] == 0)
+        raise LogImportError(f"{where}: the readable part of the incomplete file has no sample of the {empty} "
+                             f"({desc}); expected samples of the time and voltage channels (of the current and "
+                             "speed channels too, unless they are left out)")
+    for role, k in idx.items():
+        if lengths[role] > n:
+            truncated[channels[k].name] = lengths[role] - n
+    if truncated:
+        notes.append(f"channels of different lengths ({desc}) cut to the common length of {n} samples")
     return n
 
 
