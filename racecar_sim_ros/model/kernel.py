@@ -2,9 +2,12 @@
 
 Everything here works on the packed parameter vector (order :data:`params.PARAM_NAMES`) and a
 state vector (order :data:`STATE_NAMES`), so that one run and a batch of thousands share the same
-compiled code. The integrator is classical RK4 with a fixed step; grip/slide switches are located
-by bisection inside the step (events, no chattering); event times (target speed, distance) are
-found by cubic Hermite interpolation inside the step, not rounded to it.
+compiled code. The integrator is classical RK4 with the step dt, shortened where a step would
+break the energy balance; grip/slide switches are located by bisection inside the step (events;
+a slide is only entered where it is consistent, so modes never chatter); event times (target
+speed, distance) are found by cubic Hermite interpolation inside the step, not rounded to it.
+Every run ends: at its target, at t_max, with a reason (tips over, stuck ...) or at its step
+budget; :func:`advance` runs it in slices so that Python (Ctrl-C) regains control between them.
 
 Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip).
 """
@@ -44,6 +47,7 @@ STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
                "E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip", "E_batt")
 NS = len(STATE_NAMES)
 S_S, S_V, S_WF, S_WB, S_I, S_E = 0, 1, 2, 3, 4, 5
+SAMPLED = (S_V, S_S, S_I, S_E)  #: the states of a batch's samples (sim.BatchResult.SAMPLE_NAMES)
 
 #: every output of model.md, one column each. U_term and I are at the motor terminals (after the
 #: controller: with the current limiter active an ideal chopper lowers the motor voltage);
@@ -56,17 +60,21 @@ OUTPUT_UNITS = ("s", "m", "m/s", "m/s^2", "rad/s", "rad/s", "rad/s^2", "rad/s^2"
                 "N", "N", "N", "N", "N", "N", "N*m", "N*m", "N*m", "N*m", "m/s", "m/s", "1", "1",
                 "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1", "A/s", "V", "A")
 NOUT = len(OUTPUT_NAMES)
+#: internal slots after the outputs in the kernels' aux vectors: the tip-over margin (N)
+A_TIP = NOUT
+NAUX = NOUT + 1
 
 # event kinds
 EV_SPEED, EV_DISTANCE, EV_DURATION = 0, 1, 2
-# result codes
-R_REACHED, R_TMAX, R_CANNOT, R_STUCK = 0, 1, 2, 3
+# result codes (reasons: sim.REASONS); R_RUNNING: the run goes on (between slices of advance)
+R_REACHED, R_TMAX, R_CANNOT, R_STUCK, R_BUDGET, R_TIPPED, R_NO_CURRENT, R_DIVERGED = 0, 1, 2, 3, 4, 5, 6, 7
+R_RUNNING = -1
 
 GRIP, SLIDE = 0, 1
 FREE, LIMITED = 0, 1  # current limiter of the controller
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def supply_voltage(p, t, I, u_t, u_v):
     """Terminal voltage: Thevenin battery (U - R_batt*I), or measured U(t) interpolated."""
     if u_t.shape[0] == 0:
@@ -76,9 +84,9 @@ def supply_voltage(p, t, I, u_t, u_v):
     return np.interp(t, u_t, u_v)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _eval(p, t, y, md, u_t, u_v, dy, aux):
-    """Right-hand side. Fills dy (len NS) and aux (len NOUT, the outputs at this state).
+    """Right-hand side. Fills dy (len NS) and aux (len NAUX: the outputs at this state, then A_TIP).
 
     The body acceleration a is implicit (weight transfer moves the normal forces, which move the
     rolling, bearing and sliding forces); for fixed bearing torques everything is linear in a,
@@ -87,9 +95,6 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
     lf = p[P_LF]; lb = p[P_LB]; w = p[P_W]; m0 = p[P_M0]; mf = p[P_MF]; mb = p[P_MB]
     Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
-    # rear wheel + reflected rotor inertia (model.md eq. 6; choice: eta scales it, eta_rotor = 1)
-    etaJ = p[P_ETAJ] * eta + (1.0 - p[P_ETAJ])
-    Jbe = p[P_JB] + etaJ * i12 * i12 * Jr
     # height of the drag force above the shafts (choice: at the centre of mass, drag_at_cog = 1)
     h_air = w if p[P_DRAGCOG] >= 0.5 else p[P_HAIR]
     l = lf + lb
@@ -125,83 +130,111 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     # --- mechanics: Coulomb terms oppose forward motion; 'stuck' handled below ---
     Fair = 0.5 * p[P_RHO] * p[P_C] * p[P_A] * v * abs(v)
     Mres = p[P_MRES]
-    drive = eta * i12 * (Mm - Mres)  # torque the chain puts on the rear axle
+    X = Mm - Mres  # net rotor torque before its inertia, N*m
     mtot = m0 + mf + mb
     half_d_mu = 0.5 * p[P_D] * p[P_MUBR]
     mus = p[P_MUS]; muc = p[P_MUC]
-    Mbf = 0.0; Mbb = 0.0
-    a = 0.0
-    Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
-    af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0
-    # r(a) = mtot*a - Ftf(a) - Ftb(a) + Fair is affine in a for fixed bearing torques, with the
-    # slope c1 below (weight transfer moves rolling and sliding forces; inertias of the wheels)
     wm0l = w * m0 * invl
-    c1 = mtot
-    if mode_f == GRIP:
-        c1 -= -Jf * invR * invR + p[P_MURF] * wm0l
-    else:
-        c1 -= -muc * sg_f * wm0l
-    if mode_b == GRIP:
-        c1 -= -p[P_MURB] * wm0l - Jbe * invR * invR
-    else:
-        c1 -= muc * sg_b * wm0l
-    invc1 = 1.0 / c1
     invJf = 1.0 / Jf
-    invJbe = 1.0 / Jbe
     Nf0 = (m0 * G * lb - h_air * Fair) * invl
     Nb0 = (m0 * G * lf + h_air * Fair) * invl
-    for it in range(8):
-        # residual at a = 0 with the present bearing torques
+    a = 0.0; num = 0.0; c1 = 1.0; e = eta; etaJ = 1.0
+    Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
+    af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0; Mbf = 0.0; Mbb = 0.0
+    # The chain passes the torque M_eff = X - eta_rotor*J_r*alpha_m with efficiency e: eta when
+    # power flows to the wheel (M_eff >= 0), 1/eta when the wheel drives the rotor, so that the
+    # chain loss (1 - e)*M_eff*omega_m is never negative. Branch 0 assumes forward flow.
+    for branch in range(2):
+        e = eta if branch == 0 else 1.0 / eta
+        # rear wheel + reflected rotor inertia (model.md eq. 6; choice: eta scales it, eta_rotor = 1)
+        etaJ = p[P_ETAJ] * e + (1.0 - p[P_ETAJ])
+        Jbe = p[P_JB] + etaJ * i12 * i12 * Jr
+        drive = e * i12 * X  # torque the chain puts on the rear axle
+        # r(a) = mtot*a - Ftf(a) - Ftb(a) + Fair is affine in a for fixed bearing torques, with the
+        # slope c1 below (weight transfer moves rolling and sliding forces; inertias of the wheels)
+        c1 = mtot
         if mode_f == GRIP:
-            Ftf0 = -(p[P_MURF] * (Nf0 + mf * G) * R + Mbf) * invR
+            c1 -= -Jf * invR * invR + p[P_MURF] * wm0l
         else:
-            Ftf0 = muc * (Nf0 + mf * G) * sg_f
+            c1 -= -muc * sg_f * wm0l
         if mode_b == GRIP:
-            Ftb0 = (drive - p[P_MURB] * (Nb0 + mb * G) * R - Mbb) * invR
+            c1 -= -p[P_MURB] * wm0l - Jbe * invR * invR
         else:
-            Ftb0 = muc * (Nb0 + mb * G) * sg_b
-        a_new = (Ftf0 + Ftb0 - Fair) * invc1
-        # all forces at a_new
-        Nf = Nf0 - wm0l * a_new
-        Nb = Nb0 + wm0l * a_new
-        Fnf = Nf + mf * G
-        Fnb = Nb + mb * G
-        Mrf = p[P_MURF] * Fnf * R
-        Mrb = p[P_MURB] * Fnb * R
-        if mode_f == GRIP:
-            af = a_new * invR
-            Ftf = -(Jf * af + Mrf + Mbf) * invR
-        else:
-            Ftf = muc * Fnf * sg_f
-            af = (-Ftf * R - Mrf - Mbf) * invJf
-        if mode_b == GRIP:
-            ab = a_new * invR
-            Ftb = (drive - Mrb - Mbb - Jbe * ab) * invR
-        else:
-            Ftb = muc * Fnb * sg_b
-            ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
-        Tf = Ftf - mf * a_new  # horizontal shaft loads on the body (eq. 5, 6)
-        Tb = Ftb - mb * a_new
-        Mbf_n = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)  # eq. 8
-        Mbb_n = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
-        conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-11
-        Mbf = Mbf_n
-        Mbb = Mbb_n
-        a = a_new
-        if conv:
+            c1 -= muc * sg_b * wm0l
+        # c1 <= 0: weight transfer feeds the tyre forces faster than the car's inertia resists, no
+        # stable solution (the car tips over: aux[A_TIP] < 0); a = 0 keeps the numbers finite
+        invc1 = 1.0 / c1 if c1 > 0.0 else 0.0
+        invJbe = 1.0 / Jbe
+        Mbf = 0.0; Mbb = 0.0
+        for it in range(8):
+            # residual at a = 0 with the present bearing torques
+            if mode_f == GRIP:
+                Ftf0 = -(p[P_MURF] * (Nf0 + mf * G) * R + Mbf) * invR
+            else:
+                Ftf0 = muc * (Nf0 + mf * G) * sg_f
+            if mode_b == GRIP:
+                Ftb0 = (drive - p[P_MURB] * (Nb0 + mb * G) * R - Mbb) * invR
+            else:
+                Ftb0 = muc * (Nb0 + mb * G) * sg_b
+            num = Ftf0 + Ftb0 - Fair
+            a_new = num * invc1
+            # all forces at a_new
+            Nf = Nf0 - wm0l * a_new
+            Nb = Nb0 + wm0l * a_new
+            Fnf = Nf + mf * G
+            Fnb = Nb + mb * G
+            Mrf = p[P_MURF] * Fnf * R
+            Mrb = p[P_MURB] * Fnb * R
+            if mode_f == GRIP:
+                af = a_new * invR
+                Ftf = -(Jf * af + Mrf + Mbf) * invR
+            else:
+                Ftf = muc * Fnf * sg_f
+                af = (-Ftf * R - Mrf - Mbf) * invJf
+            if mode_b == GRIP:
+                ab = a_new * invR
+                Ftb = (drive - Mrb - Mbb - Jbe * ab) * invR
+            else:
+                Ftb = muc * Fnb * sg_b
+                ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
+            Tf = Ftf - mf * a_new  # horizontal shaft loads on the body (eq. 5, 6)
+            Tb = Ftb - mb * a_new
+            Mbf_n = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)  # eq. 8
+            Mbb_n = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
+            conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-11
+            Mbf = Mbf_n
+            Mbb = Mbb_n
+            a = a_new
+            if conv:
+                break
+        if eta >= 1.0 or X - p[P_ETAJ] * Jr * i12 * ab >= 0.0:
             break
     # static friction: at standstill the resistances hold the car instead of pushing it back
+    # (stuck: both axles rolling, all held; a sliding axle keeps its tyre force on its wheel)
     stuck = 0.0
-    if v <= 0.0 and a < 0.0 and mode_b == GRIP and mode_f == GRIP:
-        stuck = 1.0
-        a = 0.0; af = 0.0; ab = 0.0
-        Tf = 0.0; Tb = 0.0
-        Ftf = 0.0; Ftb = 0.0
+    held = v <= 0.0 and num < 0.0
+    if held:
+        stuck = 1.0 if (mode_b == GRIP and mode_f == GRIP) else 0.0
+        a = 0.0
         Nf = Nf0
         Nb = Nb0
         Fnf = Nf + mf * G
         Fnb = Nb + mb * G
-        Mrf = 0.0; Mrb = 0.0; Mbf = 0.0; Mbb = 0.0; Mres = 0.0
+        if mode_f == GRIP:
+            af = 0.0; Ftf = 0.0; Mrf = 0.0; Mbf = 0.0
+        else:
+            Ftf = muc * Fnf * sg_f
+            Mrf = p[P_MURF] * Fnf * R
+            af = (-Ftf * R - Mrf - Mbf) * invJf
+        if mode_b == GRIP:
+            ab = 0.0; Ftb = 0.0; Mrb = 0.0; Mbb = 0.0
+        else:
+            Ftb = muc * Fnb * sg_b
+            Mrb = p[P_MURB] * Fnb * R
+            ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
+        Tf = Ftf; Tb = Ftb
+        if stuck > 0.0:
+            Mres = 0.0
     if mode_b == SLIDE and wb <= 0.0 and ab < 0.0:
         ab = 0.0
     if mode_f == SLIDE and wf <= 0.0 and af < 0.0:
@@ -214,14 +247,19 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     dy[S_I] = dI
     dy[S_E] = Ut * I  # eq. 11
     am = i12 * ab
+    # losses: the Coulomb torques work against forward rotation (speeds below zero are RK4 stage
+    # overshoots that the step end clamps: they dissipate nothing)
+    wfp = max(wf, 0.0); wbp = max(wb, 0.0); wmp = max(wm, 0.0)
     dy[6] = Rm * I * I
     dy[7] = Ubr * I
-    dy[8] = Mres * wm
-    dy[9] = ((1.0 - eta) * (Mm - Mres) - (1.0 - etaJ) * Jr * am) * wm
-    dy[10] = Mrf * wf + Mrb * wb
-    dy[11] = Mbf * wf + Mbb * wb
+    dy[8] = Mres * wmp
+    dy[9] = ((1.0 - e) * (Mm - Mres) - (1.0 - etaJ) * Jr * am) * wmp  # chain loss (1 - e)*M_eff*omega_m
+    dy[10] = Mrf * wfp + Mrb * wbp
+    dy[11] = Mbf * wfp + Mbb * wbp
     dy[12] = Fair * v
-    dy[13] = Ftf * (R * wf - v) + Ftb * (R * wb - v)
+    # slip loss: the sliding friction force mu_c*F_n*sign works against the slip speed of the same
+    # sign (the switch ends the slide where the slip speed reaches zero); a rolling wheel has none
+    dy[13] = (Ftf * (R * wf - v) if mode_f == SLIDE else 0.0) + (Ftb * (R * wb - v) if mode_b == SLIDE else 0.0)
     # battery side: with the limiter, an ideal chopper draws the motor power P from the battery,
     # P = (U - R_batt*I_b)*I_b (Thevenin) or P = U_meas*I_b (measured terminal voltage)
     Ib = I
@@ -249,6 +287,9 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     aux[22] = float(mode_f); aux[23] = float(mode_b); aux[24] = Fair; aux[25] = I; aux[26] = Mm
     aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited; aux[33] = dI_free
     aux[34] = Ub; aux[35] = Ib
+    # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
+    # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
+    aux[A_TIP] = min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0
 
 
 
@@ -258,14 +299,17 @@ NMODE = len(MODE_NAMES)
 NREC = 1 + NS + NMODE
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _switch_g(p, aux, md, sw):
-    """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter).
+    """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter, 3 tip-over).
 
     It turns negative when the mode must change. GRIP: margin mu_s*F_n - |F_t| of the needed tyre
     force. SLIDE: slip speed times its sign. FREE: I_max - I. LIMITED: dI/dt the motor would have
-    without the limiter (the limiter lets go when the current would fall by itself).
+    without the limiter (the limiter lets go when the current would fall by itself). Tip-over (it
+    ends the run): the smaller tyre normal force, or -1 where the acceleration is ill-posed.
     """
+    if sw == 3:
+        return aux[A_TIP]
     if sw == 2:
         if md[4] == FREE:
             return p[P_IMAX] - aux[25]
@@ -279,31 +323,50 @@ def _switch_g(p, aux, md, sw):
     return slip * md[2 + sw]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux):
+    """GRIP -> SLIDE of axle sw (aux: its state rolling) in the direction of the needed tyre force.
+
+    Only a consistent slide is taken: its slip speed must grow in its own direction (or the car
+    tips over in it, which ends the run). Otherwise (mu_c ~ mu_s at the friction limit, rounding)
+    the axle keeps rolling, which never chatters. Returns True when the axle slides.
+    """
+    sign = 1.0 if aux[8 + sw] >= 0.0 else -1.0
+    old = md[2 + sw]
+    md[sw] = SLIDE; md[2 + sw] = sign
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    if (p[P_R] * aux[6 + sw] - aux[3]) * sign > 0.0 or aux[A_TIP] < 0.0:
+        return True
+    md[sw] = GRIP; md[2 + sw] = old
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
-    """Change the mode of switch sw at state y (in place), keeping the state consistent."""
+    """Change the mode of switch sw at state y (in place), keeping the state consistent.
+
+    Returns 1 when a mode changed, 0 when the axle keeps its mode (see _try_slide).
+    """
     if sw == 2:
-        if md[4] == FREE:
-            md[4] = LIMITED
+        md[4] = LIMITED if md[4] == FREE else FREE
+        if md[4] == LIMITED:
             y[S_I] = p[P_IMAX]
-        else:
-            md[4] = FREE
-        return
+        return 1
     if md[sw] == GRIP:
         _eval(p, t, y, md, u_t, u_v, dy, aux)
-        md[2 + sw] = 1.0 if aux[8 + sw] >= 0.0 else -1.0
-        md[sw] = SLIDE
-        return
+        return 1 if _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux) else 0
     # slip speed reached zero: roll again if static friction can hold, else slide the other way
+    old = md[2 + sw]
     y[S_WF + sw] = y[S_V] / p[P_R]
     md[sw] = GRIP
     _eval(p, t, y, md, u_t, u_v, dy, aux)
     if _switch_g(p, aux, md, sw) < 0.0:
-        md[2 + sw] = 1.0 if aux[8 + sw] >= 0.0 else -1.0
-        md[sw] = SLIDE
+        _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux)
+    return 0 if (md[sw] == SLIDE and md[2 + sw] == old) else 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     """One RK4 step from (t, y) with given k1 = f(t, y); result in out."""
     n = y.shape[0]
@@ -321,7 +384,7 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     _enforce_invariants(p, out, md)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _enforce_invariants(p, y, md):
     """No car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes);
     rolling wheels turn at v/R; a limited current is I_max."""
@@ -336,7 +399,7 @@ def _enforce_invariants(p, y, md):
         y[S_I] = p[P_IMAX]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _hermite(y0, d0, y1, d1, h, th):
     """Cubic Hermite value at fraction th of a step of length h."""
     h00 = (1 + 2 * th) * (1 - th) ** 2
@@ -346,7 +409,7 @@ def _hermite(y0, d0, y1, d1, h, th):
     return h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cross_fraction(y0, d0, y1, d1, h, target):
     """Fraction th in [0, 1] where the Hermite cubic through the step reaches target (bisection + secant)."""
     lo = 0.0; hi = 1.0
@@ -363,15 +426,7 @@ def _cross_fraction(y0, d0, y1, d1, h, target):
     return 0.5 * (lo + hi)
 
 
-@njit(cache=True)
-def _clamp_interpolated(p, y, md, y0, y1):
-    """An interpolated state keeps the invariants of the integrated ones, and its distance lies
-    between the step's ends."""
-    y[S_S] = min(max(y[S_S], y0[S_S]), y1[S_S])
-    _enforce_invariants(p, y, md)
-
-
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _record(rec, n_rec, t, y, md):
     rec[n_rec, 0] = t
     for j in range(NS):
@@ -380,67 +435,199 @@ def _record(rec, n_rec, t, y, md):
         rec[n_rec, 1 + NS + j] = md[j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _record_interpolated(p, rec, n_rec, t_row, t0, h, y0, d0, y1, d1, md, ybuf):
-    """Record row n_rec at t_row inside the step [t0, t0 + h] from its Hermite cubic."""
+    """Record row n_rec at t_row inside the step [t0, t0 + h] from its Hermite cubic (keeping the
+    invariants of the integrated states, the distance between the step's ends)."""
     th = (t_row - t0) / h if h > 0 else 1.0
     for j in range(NS):
         ybuf[j] = _hermite(y0[j], d0[j], y1[j], d1[j], h, th)
-    _clamp_interpolated(p, ybuf, md, y0, y1)
+    ybuf[S_S] = min(max(ybuf[S_S], y0[S_S]), y1[S_S])
+    _enforce_invariants(p, ybuf, md)
     _record(rec, n_rec, t_row, ybuf, md)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sample(samples, k, y):
-    samples[k, 0] = y[S_V]; samples[k, 1] = y[S_S]; samples[k, 2] = y[S_I]; samples[k, 3] = y[S_E]
+    for c, j in enumerate(SAMPLED):
+        samples[k, c] = y[j]
 
 
-@njit(cache=True)
-def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap):
-    """Integrate one run.
+#: The resumable state of one run between slices of :func:`advance` (one float64 vector):
+#: scalars, then the state y, its derivative dy, the aux vector and the modes at time W_T.
+W_T, W_TREC, W_NSW, W_NREC, W_ISAMP, W_STEP, W_CODE, W_TEVENT, W_HCTL = 0, 1, 2, 3, 4, 5, 6, 7, 8
+W_Y = 9
+W_DY = W_Y + NS
+W_AUX = W_DY + NS
+W_MD = W_AUX + NAUX
+NWORK = W_MD + NMODE
+#: RHS evaluations per slice of :func:`advance` (a few tens of ms): Python regains control
+#: (Ctrl-C) between slices
+SLICE_EVALS = 200_000
+
+
+#: relative energy residual allowed in one step (the default car stays below 2e-4 at its launch)
+ENERGY_TOL = 1e-3
+
+
+@njit(cache=True, error_model="numpy")
+def _stored(p, y):
+    """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance."""
+    i12 = p[P_I12]
+    return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
+                  + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
+
+
+@njit(cache=True, error_model="numpy")
+def _energy_ok(p, y0, y1):
+    """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
+    ENERGY_TOL of the energy it moves (plus rounding). False for non-finite states."""
+    dE = y1[S_E] - y0[S_E]
+    st1 = _stored(p, y1)
+    ds = st1 - _stored(p, y0)
+    res = dE - ds
+    act = abs(dE) + abs(ds)
+    for j in range(6, 14):  # E_ohmic .. E_slip
+        d = y1[j] - y0[j]
+        res -= d
+        act += abs(d)
+    return math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(y1[S_E]) + st1)
+
+
+@njit(cache=True, error_model="numpy")
+def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
+    """Start a run in the work vector ws (len NWORK): standstill, the first row and samples."""
+    ws[:] = 0.0
+    y = np.zeros(NS); dy = np.zeros(NS); aux = np.zeros(NAUX); md = np.zeros(NMODE)
+    md[2] = 1.0; md[3] = 1.0
+    _eval(p, 0.0, y, md, u_t, u_v, dy, aux)
+    ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
+    if rec_cap > 0:
+        _record(rec, 0, 0.0, y, md)
+        ws[W_NREC] = 1.0
+    isamp = 0
+    while isamp < sample_t.shape[0] and sample_t[isamp] <= 0.0:
+        _sample(samples, isamp, y)
+        isamp += 1
+    ws[W_ISAMP] = isamp; ws[W_CODE] = R_RUNNING; ws[W_TEVENT] = math.nan; ws[W_HCTL] = math.inf
+
+
+@njit(cache=True, error_model="numpy")
+def _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt):
+    """Bisection on the step length for the first time in (0, h] where switch sw fires."""
+    lo = 0.0; hi = h; n = 0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt)
+        _eval(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
+        n += 1
+        if _switch_g(p, auxt, md, sw) < 0.0:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo < 1e-12:
+            break
+    return hi, n
+
+
+@njit(cache=True, error_model="numpy")
+def _restore(p, t, y, ybuf, md, mdbuf, u_t, u_v, dy, aux):
+    """Put state and modes back to (ybuf, mdbuf), with their derivatives and outputs."""
+    y[:] = ybuf; md[:] = mdbuf
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+
+
+@njit(cache=True, error_model="numpy")
+def _settle_modes(p, t, y, dy, aux, md, u_t, u_v, ybuf, mdbuf):
+    """Apply the switches whose functions are negative at (t, y), up to 4 rounds.
+
+    Returns the number of mode changes, or -1 when a new mode lifts a wheel (or has no stable
+    solution): the car tips over, and y, md, dy, aux are put back to the last consistent mode.
+    """
+    ybuf[:] = y; mdbuf[:] = md
+    n = 0
+    for _ in range(4):
+        changed = 0
+        for sw in range(3):
+            if _switch_g(p, aux, md, sw) < 0.0:
+                c = _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux)
+                _eval(p, t, y, md, u_t, u_v, dy, aux)
+                changed += c
+                if _switch_g(p, aux, md, 3) < 0.0:
+                    _restore(p, t, y, ybuf, md, mdbuf, u_t, u_v, dy, aux)
+                    return -1
+        n += changed
+        if changed == 0:
+            break
+    return n
+
+
+@njit(cache=True, error_model="numpy")
+def _hopeless(p, kind, target, t_max, t, y, dy, aux, steady_supply):
+    """Result code of a run that cannot reach its target any more (the acceleration only falls
+    from here), or R_RUNNING. Before t = 1 s only a car held at standstill by a settled current
+    of a steady supply (the Thevenin battery) counts."""
+    a = dy[S_V]
+    rest = t_max - t
+    if aux[31] > 0.5 and y[S_V] <= 0.0 and abs(dy[S_I]) < 1e-3 and (t > 1.0 or steady_supply):
+        return R_NO_CURRENT if (y[S_I] <= 0.0 and aux[29] <= p[P_UBR]) else R_STUCK
+    if t <= 1.0:
+        return R_RUNNING
+    if kind == EV_SPEED and a >= 0.0 and target - y[S_V] > a * rest and a < 1e-3:
+        return R_CANNOT
+    if kind == EV_DISTANCE and a < 1e-3 and target - y[S_S] > (y[S_V] + max(a, 0.0) * rest) * rest:
+        return R_CANNOT
+    return R_RUNNING
+
+
+@njit(cache=True, error_model="numpy")
+def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
+            max_steps, max_switches, slice_evals):
+    """Integrate the run held in ws (see :func:`begin`) for about slice_evals RHS evaluations.
 
     kind/target: EV_SPEED (m/s), EV_DISTANCE (m), EV_DURATION (s). t_max: give up after (s).
     sample_t (sorted, s): times at which v, s, I, E_cons are written to samples[k, 0:4] (Hermite).
     rec (rec_cap x NREC): rows [t, state, modes] at t = 0, k*record_dt (Hermite-interpolated inside
     the step) and the end of the run (the event time); record_dt = 0: every step and every switch.
-    Returns (code, event_time, n_rec, final_state(NS), n_switches).
+    Budget: after max_steps steps or max_switches mode switches the run ends with R_BUDGET.
+    Returns True when the run has ended (its code in ws[W_CODE]), False to be called again.
     """
-    y = np.zeros(NS); dy = np.zeros(NS); yn = np.zeros(NS); dyn = np.zeros(NS)
-    k2 = np.zeros(NS); k3 = np.zeros(NS); k4 = np.zeros(NS); tmp = np.zeros(NS)
-    aux = np.zeros(NOUT); aux_n = np.zeros(NOUT)
-    ytry = np.zeros(NS); dtry = np.zeros(NS); auxt = np.zeros(NOUT)
-    md = np.zeros(NMODE)
-    md[2] = 1.0; md[3] = 1.0
-    yprev = np.zeros(NS); dprev = np.zeros(NS); yrec = np.zeros(NS); mdprev = np.zeros(NMODE)
-    t = 0.0
-    t_next_rec = record_dt
-    n_switch = 0
-    _eval(p, t, y, md, u_t, u_v, dy, aux)
-    n_rec = 0
-    if rec_cap > 0:
-        _record(rec, 0, t, y, md)
-        n_rec = 1
+    # contiguous copies (views into ws would compile the hot path for strided arrays)
+    y = ws[W_Y:W_Y + NS].copy(); dy = ws[W_DY:W_DY + NS].copy(); aux = ws[W_AUX:W_AUX + NAUX].copy()
+    md = ws[W_MD:W_MD + NMODE].copy()
+    yn = np.zeros(NS); dyn = np.zeros(NS); k2 = np.zeros(NS); k3 = np.zeros(NS); k4 = np.zeros(NS)
+    tmp = np.zeros(NS); aux_n = np.zeros(NAUX); ytry = np.zeros(NS); dtry = np.zeros(NS)
+    auxt = np.zeros(NAUX); yprev = np.zeros(NS); dprev = np.zeros(NS); yrec = np.zeros(NS)
+    mdprev = np.zeros(NMODE); keep = np.zeros(4, dtype=np.bool_)  # keep[3] (tip-over) stays False
+    t = ws[W_T]; t_next_rec = ws[W_TREC] if ws[W_TREC] > 0.0 else record_dt
+    n_switch = int(ws[W_NSW]); n_rec = int(ws[W_NREC]); isamp = int(ws[W_ISAMP]); step = int(ws[W_STEP])
+    t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]
     ns_t = sample_t.shape[0]
-    isamp = 0
-    while isamp < ns_t and sample_t[isamp] <= 0.0:
-        _sample(samples, isamp, y)
-        isamp += 1
-    code = R_TMAX
-    t_event = math.nan
-    step = 0
     t_end = t_max if kind != EV_DURATION else min(target, t_max)
-    while t < t_end - 1e-12:
-        # a mode that is already inconsistent at the start of the step switches at once
-        for _ in range(4):
-            changed = False
-            for sw in range(3):
-                if _switch_g(p, aux, md, sw) < 0.0:
-                    _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux)
-                    _eval(p, t, y, md, u_t, u_v, dy, aux)
-                    n_switch += 1
-                    changed = True
-            if not changed:
+    code = R_RUNNING
+    n_eval = 0
+    while n_eval < slice_evals:
+        if t >= t_end - 1e-12:
+            code = R_REACHED if kind == EV_DURATION else R_TMAX
+            t_event = t if kind == EV_DURATION else math.nan
+            break
+        if step >= max_steps or n_switch >= max_switches:
+            code = R_BUDGET
+            break
+        # a mode that is already inconsistent at the start of the step switches at once; a switch
+        # whose function stays negative after that keeps its mode for this step (_try_slide)
+        for sw in range(3):
+            keep[sw] = _switch_g(p, aux, md, sw) < 0.0
+        if keep[0] or keep[1] or keep[2]:
+            nc = _settle_modes(p, t, y, dy, aux, md, u_t, u_v, yprev, mdprev)
+            if nc < 0:
+                if rec_cap > 0 and record_dt <= 0.0 and n_rec > 0 and rec[n_rec - 1, 0] == t:
+                    _record(rec, n_rec - 1, t, y, md)  # the row of every step: its consistent mode
+                code = R_TIPPED
                 break
+            n_switch += nc
+            for sw in range(3):
+                keep[sw] = _switch_g(p, aux, md, sw) < 0.0
         # short steps through the launch (stuck -> rolling, current rise), then dt
         h = min(dt, 2e-5 + 0.25 * t)
         if md[4] == FREE:
@@ -450,73 +637,73 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
                    + p[P_LSR] * p[P_I12] * y[S_WB]) / (p[P_LS] + p[P_LR])
             if h * lam > 1.5:
                 h = 1.5 / lam
+        if h > h_ctl:
+            h = h_ctl
         if t + h > t_end:
             h = t_end - t
-        _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
-        _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
-        # --- mode switches: locate (bisection on the step length) the first that fires ---
+        # a step is taken when it keeps the energy balance; a failing one is shortened (stiff or
+        # unresolved dynamics), and the next steps grow back to dt
+        ok = False
+        for k in range(60):
+            _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+            _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
+            n_eval += 5
+            ok = _energy_ok(p, y, yn)
+            if ok:
+                h_ctl = h if k > 0 else h_ctl * 1.25
+                break
+            h *= 0.5
+        if not ok:
+            code = R_DIVERGED  # the run ends in its last state that kept the balance
+            break
+        # --- mode switches and tip-over: locate (bisection) the first that fires ---
         first_sw = -1
         first_h = h
-        for sw in range(3):
-            if _switch_g(p, aux_n, md, sw) < 0.0:
-                lo = 0.0; hi = h
-                for _ in range(50):
-                    mid = 0.5 * (lo + hi)
-                    _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt)
-                    _eval(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
-                    if _switch_g(p, auxt, md, sw) < 0.0:
-                        hi = mid
-                    else:
-                        lo = mid
-                    if hi - lo < 1e-12:
-                        break
+        for sw in range(4):
+            if not keep[sw] and _switch_g(p, aux_n, md, sw) < 0.0:
+                hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt)
+                n_eval += 5 * nb
                 if first_sw < 0 or hi < first_h:
-                    first_sw = sw
-                    first_h = hi
+                    first_sw = sw; first_h = hi
         if first_sw >= 0:
             h = first_h
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
             _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
-        for j in range(NS):
-            yprev[j] = y[j]
-            dprev[j] = dy[j]
-        for j in range(NMODE):
-            mdprev[j] = md[j]
+        yprev[:] = y; dprev[:] = dy; mdprev[:] = md
         # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
         while isamp < ns_t and sample_t[isamp] <= t + h:
             th = (sample_t[isamp] - t) / h if h > 0 else 1.0
-            samples[isamp, 0] = _hermite(y[S_V], dy[S_V], yn[S_V], dyn[S_V], h, th)
-            samples[isamp, 1] = _hermite(y[S_S], dy[S_S], yn[S_S], dyn[S_S], h, th)
-            samples[isamp, 2] = _hermite(y[S_I], dy[S_I], yn[S_I], dyn[S_I], h, th)
-            samples[isamp, 3] = _hermite(y[S_E], dy[S_E], yn[S_E], dyn[S_E], h, th)
+            for c, j in enumerate(SAMPLED):
+                samples[isamp, c] = _hermite(y[j], dy[j], yn[j], dyn[j], h, th)
             isamp += 1
         # --- target events ---
         done = False
-        if kind == EV_SPEED and yn[S_V] >= target and y[S_V] < target:
-            th = _cross_fraction(y[S_V], dy[S_V], yn[S_V], dyn[S_V], h, target)
-            t_event = t + th * h
-            code = R_REACHED
-            done = True
-        elif kind == EV_DISTANCE and yn[S_S] >= target and y[S_S] < target:
-            th = _cross_fraction(y[S_S], dy[S_S], yn[S_S], dyn[S_S], h, target)
-            t_event = t + th * h
+        jt = S_V if kind == EV_SPEED else S_S
+        if kind != EV_DURATION and yn[jt] >= target and y[jt] < target:
+            t_event = t + _cross_fraction(y[jt], dy[jt], yn[jt], dyn[jt], h, target) * h
             code = R_REACHED
             done = True
         t = t + h
-        for j in range(NS):
-            y[j] = yn[j]
-            dy[j] = dyn[j]
-        for j in range(NOUT):
-            aux[j] = aux_n[j]
-        if first_sw >= 0 and not done:
-            _apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
-            _eval(p, t, y, md, u_t, u_v, dy, aux)
-            n_switch += 1
+        y[:] = yn; dy[:] = dyn; aux[:] = aux_n
+        if not done:
+            if first_sw == 3:
+                code = R_TIPPED  # a tyre's normal force reached zero: the wheels lift off
+                done = True
+            elif first_sw >= 0:
+                ytry[:] = y
+                c = _apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
+                _eval(p, t, y, md, u_t, u_v, dy, aux)
+                n_switch += c
+                if _switch_g(p, aux, md, 3) < 0.0:  # the new mode lifts a wheel: end in the old one
+                    _restore(p, t, y, ytry, md, mdprev, u_t, u_v, dy, aux)
+                    n_switch -= c
+                    code = R_TIPPED
+                    done = True
         step += 1
         if rec_cap > 0:
             if record_dt > 0.0:
                 # uniform rows: the record times inside (t - h, t], from the step's Hermite cubic
-                t_stop = t_event if done else t
+                t_stop = t_event if code == R_REACHED else t
                 while n_rec < rec_cap and t_next_rec <= t_stop + 1e-12:
                     _record_interpolated(p, rec, n_rec, t_next_rec, t - h, h, yprev, dprev, yn, dyn, mdprev, yrec)
                     n_rec += 1
@@ -531,51 +718,57 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
                 n_rec += 1
         if done:
             break
-        if kind == EV_DURATION and t >= t_end - 1e-12:
-            code = R_REACHED
-            t_event = t
-            break
-        # --- hopeless runs end early: the acceleration only falls from here (a duration runs on) ---
-        if kind != EV_DURATION and t > 1.0 and step % 100 == 0:
-            a = dy[S_V]
-            rest = t_max - t
-            if aux[31] > 0.5 and y[S_V] <= 0.0 and abs(dy[S_I]) < 1e-3:
-                code = R_STUCK
+        # --- hopeless runs end early (a duration runs on) ---
+        if kind != EV_DURATION and step % 100 == 0:
+            code = _hopeless(p, kind, target, t_max, t, y, dy, aux, u_t.shape[0] == 0)
+            if code != R_RUNNING:
                 break
-            if kind == EV_SPEED and a >= 0.0 and target - y[S_V] > a * rest and a < 1e-3:
-                code = R_CANNOT
-                break
-            if kind == EV_DISTANCE and a < 1e-3 and target - y[S_S] > (y[S_V] + max(a, 0.0) * rest) * rest:
-                code = R_CANNOT
-                break
+    ws[W_T] = t; ws[W_TREC] = t_next_rec; ws[W_NSW] = n_switch; ws[W_NREC] = n_rec
+    ws[W_ISAMP] = isamp; ws[W_STEP] = step; ws[W_TEVENT] = t_event; ws[W_CODE] = code; ws[W_HCTL] = h_ctl
+    ws[W_Y:W_Y + NS] = y; ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
+    if code == R_RUNNING:
+        return False
     # a run that ended early still ends its signals with its final state
-    if rec_cap > 0 and record_dt > 0.0 and n_rec < rec_cap and code in (R_CANNOT, R_STUCK) \
+    if rec_cap > 0 and record_dt > 0.0 and n_rec < rec_cap and code != R_REACHED and code != R_TMAX \
             and t > rec[n_rec - 1, 0] + 1e-12:
         _record(rec, n_rec, t, y, md)
-        n_rec += 1
+        ws[W_NREC] = n_rec + 1
     # samples beyond the end of the run keep the final state
     while isamp < ns_t:
         _sample(samples, isamp, y)
         isamp += 1
-    return code, t_event, n_rec, y, n_switch
+    ws[W_ISAMP] = isamp
+    return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap,
+              max_steps, max_switches):
+    """Integrate one run in one call (arguments: :func:`advance`).
+
+    Returns (code, event_time, n_rec, final_state(NS), n_switches).
+    """
+    ws = np.zeros(NWORK)
+    begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws)
+    while not advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
+                      max_steps, max_switches, 1 << 62):
+        pass
+    return int(ws[W_CODE]), ws[W_TEVENT], int(ws[W_NREC]), ws[W_Y:W_Y + NS].copy(), int(ws[W_NSW])
+
+
+@njit(cache=True, error_model="numpy")
 def outputs_from_records(p, rec, n_rec, u_t, u_v):
     """All outputs (OUTPUT_NAMES) for each recorded row."""
-    out = np.zeros((n_rec, NOUT))
-    dy = np.zeros(NS)
-    aux = np.zeros(NOUT)
-    y = np.zeros(NS)
+    out = np.zeros((n_rec, NOUT)); dy = np.zeros(NS); aux = np.zeros(NAUX); y = np.zeros(NS)
     for k in range(n_rec):
         for j in range(NS):
             y[j] = rec[k, 1 + j]
         _eval(p, rec[k, 0], y, rec[k, 1 + NS:], u_t, u_v, dy, aux)
-        out[k, :] = aux
+        out[k, :] = aux[:NOUT]
     return out
 
 
-def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
+def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches):
     """Many parameter vectors (rows of P) in parallel; event times, codes, final states, samples."""
     n = P.shape[0]
     codes = np.zeros(n, dtype=np.int64)
@@ -585,15 +778,13 @@ def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t):
     switches = np.zeros(n, dtype=np.int64)
     for i in prange(n):
         rec = np.zeros((1, NREC))
-        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0)
-        codes[i] = c
-        times[i] = te
-        finals[i, :] = yf
-        switches[i] = nsw
+        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0,
+                                       max_steps, max_switches)
+        codes[i] = c; times[i] = te; finals[i, :] = yf; switches[i] = nsw
     return codes, times, finals, samples, switches
 
 
 #: many runs in parallel (numba threads over the rows) ...
-integrate_batch = njit(cache=True, parallel=True)(_integrate_batch)
+integrate_batch = njit(cache=True, parallel=True, error_model="numpy")(_integrate_batch)
 #: ... and the same body on one thread (small batches: threads cost more than they give)
-integrate_batch_serial = njit(cache=True)(_integrate_batch)
+integrate_batch_serial = njit(cache=True, error_model="numpy")(_integrate_batch)

@@ -69,7 +69,9 @@ class Event:
 
 @dataclass(frozen=True)
 class MeasuredVoltage:
-    """Measured terminal voltage U(t) (s, V), replacing the Thevenin battery model."""
+    """The model's supply input u(t): terminal voltage samples (t in s, u in V) replacing the
+    Thevenin battery, held constant outside them, with the 1-sigma uncertainty of U. A measured
+    series gives one: the ``supply`` of a ``racecar_sim_ros.measured.VoltageSeries``."""
 
     t: np.ndarray
     u: np.ndarray
@@ -81,7 +83,8 @@ class MeasuredVoltage:
         if t.ndim != 1 or u.shape != t.shape or t.size == 0:
             raise SimulationError(f"measured voltage: t and u must be equal-length 1-D arrays, got {t.shape} and {u.shape}")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
-            raise SimulationError("measured voltage: NaN or infinite samples; clean the series first (core.voltage)")
+            raise SimulationError("measured voltage: NaN or infinite samples; clean the series first "
+                                  "(racecar_sim_ros.measured)")
         if t.size > 1 and np.any(np.diff(t) <= 0):
             i = int(np.argmax(np.diff(t) <= 0))
             raise SimulationError(f"measured voltage: time not strictly increasing at index {i + 1} (t={t[i + 1]!r} s)")
@@ -92,9 +95,6 @@ class MeasuredVoltage:
 
     def scaled(self, factor: float) -> "MeasuredVoltage":
         return MeasuredVoltage(self.t, self.u * factor, self.uncertainty * factor)
-
-    def shifted(self, dv: float) -> "MeasuredVoltage":
-        return MeasuredVoltage(self.t, self.u + dv, self.uncertainty)
 
 
 _EMPTY = np.zeros(0)
@@ -119,7 +119,44 @@ REASONS = {
     K.R_TMAX: "target not reached within t_max",
     K.R_CANNOT: "target cannot be reached: the car settles below it",
     K.R_STUCK: "the car does not move: drive torque below the static resistance",
+    K.R_BUDGET: "step budget exhausted: the run needs more integration steps or mode switches than allowed "
+                "(time constants far below dt)",
+    K.R_TIPPED: "the car tips over: a wheel lifts off (w too high for l_f, l_b)",
+    K.R_NO_CURRENT: "the car does not move: the supply voltage does not exceed U_brush, no current flows",
+    K.R_DIVERGED: "numerical failure: even the shortest step breaks the energy balance (parameters at the limits "
+                  "of floating point)",
 }
+#: step budget of one run: STEP_BUDGET_PER_DT * t_max/dt + STEP_BUDGET_FIXED steps (the electrical
+#: time constant and the launch shorten steps below dt) and at most SWITCH_BUDGET mode switches
+STEP_BUDGET_PER_DT = 10
+STEP_BUDGET_FIXED = 100_000
+SWITCH_BUDGET = 10_000
+
+
+def step_budget(event: Event, dt: float) -> tuple[int, int]:
+    """(max steps, max mode switches) of one run of ``event`` with step ``dt`` (s)."""
+    return int(STEP_BUDGET_PER_DT * event.t_max / dt) + STEP_BUDGET_FIXED, SWITCH_BUDGET
+
+
+def _budget_detail(p: CarParams, final: dict[str, float], n_switches: int, dt: float, battery: bool) -> str:
+    """Why a run used up its step budget: switches, or the electrical time constant."""
+    if n_switches >= SWITCH_BUDGET:
+        return f"step budget exhausted: {n_switches} mode switches"
+    r_source = p.R_batt if battery else 0.0
+    tau = (p.L_s + p.L_r) / (p.R_s + p.R_r + p.R_wire + r_source + p.L_sr * p.i12 * final["omega_b"])
+    if 1.5 * tau < dt:
+        return (f"step budget exhausted: the electrical time constant L/(R + L_sr*omega_m) = {tau:.3g} s "
+                f"needs steps far below dt = {dt:g} s")
+    return REASONS[K.R_BUDGET]
+
+
+def _tip_detail(signals: dict[str, np.ndarray]) -> str:
+    """Which axle lifted at the end of a tipped run."""
+    if not signals["t"].size:
+        return REASONS[K.R_TIPPED]
+    front = signals["F_nf"][-1] <= signals["F_nb"][-1]
+    return ("the car tips over: the front wheels lift off (w too high for l_b)" if front else
+            "the car tips over: the rear wheels lift off (w too high for l_f)")
 
 
 @dataclass
@@ -135,6 +172,7 @@ class SimResult:
     final_state: dict[str, float]  # STATE_NAMES -> value at the end of the run (incl. loss integrals)
     n_switches: int
     dt: float
+    n_steps: int = 0  # integration steps taken (at most sim.step_budget)
 
     units = dict(zip(K.OUTPUT_NAMES, K.OUTPUT_UNITS))
 
@@ -188,15 +226,24 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
     rec = np.zeros((cap, K.NREC))
     p = params.as_array()
     samples = np.zeros((0, 4))
-    code, te, n_rec, yf, nsw = K.integrate(p, Event.KINDS[event.kind], float(event.target), float(event.t_max),
-                                           dt, u_t, u_v, _EMPTY, samples, float(record_dt or 0.0), rec, cap)
+    ws = np.zeros(K.NWORK)
+    kind, target, t_max, rdt = Event.KINDS[event.kind], float(event.target), float(event.t_max), float(record_dt or 0.0)
+    max_steps, max_switches = step_budget(event, dt)
+    K.begin(p, u_t, u_v, _EMPTY, samples, rec, cap, ws)
+    # in slices of bounded work: a compiled kernel cannot be interrupted, Python between slices can (Ctrl-C)
+    while not K.advance(p, kind, target, t_max, dt, u_t, u_v, _EMPTY, samples, rdt, rec, cap, ws,
+                        max_steps, max_switches, K.SLICE_EVALS):
+        pass
+    code, te, n_rec, nsw = int(ws[K.W_CODE]), float(ws[K.W_TEVENT]), int(ws[K.W_NREC]), int(ws[K.W_NSW])
+    yf = ws[K.W_Y:K.W_Y + K.NS]
     if n_rec >= cap and record_dt is None:
         raise SimulationError(f"more than {cap} integration steps to record; give record_dt")
     out = K.outputs_from_records(p, rec, n_rec, u_t, u_v)
     signals = {name: out[:, j].copy() for j, name in enumerate(K.OUTPUT_NAMES)}
     final = {name: float(yf[j]) for j, name in enumerate(K.STATE_NAMES)}
-    return SimResult(event, code == K.R_REACHED, float(te), int(code), REASONS[int(code)], signals, final,
-                     int(nsw), dt)
+    reason = (_tip_detail(signals) if code == K.R_TIPPED else
+              _budget_detail(params, final, nsw, dt, supply is None) if code == K.R_BUDGET else REASONS[code])
+    return SimResult(event, code == K.R_REACHED, te, code, reason, signals, final, nsw, dt, int(ws[K.W_STEP]))
 
 
 @dataclass
@@ -261,7 +308,7 @@ def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: 
     # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
     run = K.integrate_batch if P.shape[0] >= PARALLEL_MIN_ROWS else K.integrate_batch_serial
     codes, times, finals, samples, sw = run(P, Event.KINDS[event.kind], float(event.target),
-                                            float(event.t_max), dt, u_t, u_v, st)
+                                            float(event.t_max), dt, u_t, u_v, st, *step_budget(event, dt))
     return BatchResult(event, codes, times, finals, st, samples, sw)
 
 
@@ -285,7 +332,11 @@ def event_times(params: CarParams, event: Event, ratios: Iterable[float],
 
 
 def energy_balance(result: SimResult, params: CarParams) -> dict[str, float]:
-    """Supply energy against kinetic + rotational + magnetic energy + every loss (J) at the end of a run."""
+    """Supply energy against kinetic + rotational + magnetic energy + every loss (J) at the end of a run.
+
+    relative_error = (sum - supply) / |supply|; a run that drew nothing (no current) has 0 when
+    nothing was stored or lost either.
+    """
     f = result.final_state
     p = params
     v, wf, wb, I = f["v"], f["omega_f"], f["omega_b"], f["I"]
@@ -296,5 +347,10 @@ def energy_balance(result: SimResult, params: CarParams) -> dict[str, float]:
     losses = {k: f[k] for k in ("E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip")}
     stored = kinetic + rotational + magnetic
     total = stored + sum(losses.values())
-    return {"supply": f["E_cons"], "kinetic": kinetic, "rotational": rotational, "magnetic": magnetic,
-            **losses, "sum": total, "relative_error": (total - f["E_cons"]) / f["E_cons"]}
+    supply = f["E_cons"]
+    if supply != 0.0:
+        err = (total - supply) / abs(supply)
+    else:  # nothing drawn (e.g. U <= U_brush: no current): balanced when nothing was stored or lost
+        err = 0.0 if total == 0.0 else math.copysign(math.inf, total)
+    return {"supply": supply, "kinetic": kinetic, "rotational": rotational, "magnetic": magnetic,
+            **losses, "sum": total, "relative_error": err}
