@@ -43,3 +43,6 @@ def main(argv=None) -> int:
     except common.ERRORS as exc:  # bad input: one line, no traceback
         print(common.error_line(args.command, exc), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the runs stop between slices; say so in one line
+        print(f'racecar_sim {args.command}: interrupted', file=sys.stderr)
+        return 130

@@ -13,7 +13,7 @@ from racecar_sim_ros.analysis.optimize.results import History, Progress, Progres
 from racecar_sim_ros.analysis.optimize.task import OptimizationError, Task
 from racecar_sim_ros.model import kernel as K
 from racecar_sim_ros.model.params import IDX, PAIR, Car, CarParams
-from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, simulate_batch
+from racecar_sim_ros.model.sim import DEFAULT_DT, REASONS, Event, MeasuredVoltage, simulate_batch
 
 
 def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
@@ -228,10 +228,10 @@ class Objective:
 
     def failure_reason(self, lo: float | None = None, hi: float | None = None) -> str:
         """Why no point reached the target (from the result codes of every run)."""
-        names = {K.R_TMAX: f"not reached within t_max = {self.task.t_max:g} s",
-                 K.R_CANNOT: "the car settles below the target",
-                 K.R_STUCK: "the car does not move (drive torque below the static resistance)"}
-        parts = [f"{names[c]} ({n} run(s))" for c, n in sorted(self.last_codes.items()) if c in names]
+        names = {**REASONS, K.R_TMAX: f"not reached within t_max = {self.task.t_max:g} s",
+                 K.R_CANNOT: "the car settles below the target"}  # every end of a run, worded for a search
+        parts = [f"{names[c]} ({n} run(s))" for c, n in sorted(self.last_codes.items())
+                 if c in names and c != K.R_REACHED]
         where = f" for any {self.names[0]} in [{lo:g}, {hi:g}]" if lo is not None else " at any evaluated point"
         s = f"{self.task.describe()}: the target cannot be reached{where}"
         if parts:
