@@ -19,7 +19,14 @@ executor, serialization: service median - wall_time median). The optimum of both
 must agree). The machine is shared and noisy: read the ratios, not absolute times.
 
 Cases (``--cases``): ``tts-exact`` (time_to_speed, exact; the main one), ``tts-sprocket``,
-``tod-exact`` (time_over_distance), ``tod-sprocket``; default: the first three; ``all``.
+``tod-exact`` (time_over_distance), ``tod-sprocket``; default: the first three and ``busy``; ``all``.
+
+``busy`` (issue 11: responsive while computing): the round trip of ``list_parameters`` and of the
+tts-exact request (minus the node's computing time, response.wall_time: what it waited) while an
+annealing request (default budget) runs on the node, against the same calls on the idle node in
+this run: the RATIO busy / idle (before the worker pool, list_parameters waited for the whole
+annealing search: 56-104 s). Then a burst of 20 concurrent requests from 20 clients during the
+search: every one must be answered (an answer or success=false "busy"), none may vanish.
 
     source scripts/env.sh && python bench/bench_service_latency.py --repeat 15
 """
@@ -51,6 +58,7 @@ CASES = {
     "tod-sprocket": ("time_over_distance", "sprocket"),
 }
 LOWER, UPPER = 3.0, 5.0
+PARAMS = "/racecar/optimizer_node/list_parameters"
 
 
 def _stop(proc: subprocess.Popen) -> str:
@@ -63,15 +71,17 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--repeat", type=int, default=15, help="timed calls of each kind per case (default 15)")
     ap.add_argument("--warmup", type=int, default=3, help="untimed calls of each kind per case first (default 3)")
-    ap.add_argument("--cases", default="tts-exact,tts-sprocket,tod-exact",
-                    help=f"comma-separated, from {', '.join(CASES)}; or all")
+    ap.add_argument("--cases", default="tts-exact,tts-sprocket,tod-exact,busy",
+                    help=f"comma-separated, from {', '.join(CASES)}, busy; or all")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 150..200)")
     ap.add_argument("--timeout", type=float, default=120.0, help="per service call [s]")
     args = ap.parse_args(argv)
-    cases = list(CASES) if args.cases == "all" else [c.strip() for c in args.cases.split(",") if c.strip()]
+    cases = [*CASES, "busy"] if args.cases == "all" else [c.strip() for c in args.cases.split(",") if c.strip()]
     for c in cases:
-        if c not in CASES:
-            ap.error(f"unknown case {c!r}; allowed: {', '.join(CASES)}, all")
+        if c not in CASES and c != "busy":
+            ap.error(f"unknown case {c!r}; allowed: {', '.join(CASES)}, busy, all")
+    busy_case = "busy" in cases
+    cases = [c for c in cases if c != "busy"]
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id if args.domain_id is not None else random.randint(150, 200))
@@ -161,6 +171,8 @@ def main(argv=None) -> int:
                   f"{len(t_srv)} paired ratios {paired:.3f})")
             print(f"  optimum: service {r_srv.optimum_ratio:.6f}{teeth}, core {r_core.optimum:.6f}; "
                   f"{r_srv.evaluations} evaluations; agree: {'yes' if agree else 'NO'}")
+        if busy_case:
+            ok &= responsiveness(node, executor, client, args)
         print("\nsummary (medians):")
         print(f"  {'case':14s} {'core ms':>9s} {'service ms':>11s} {'ratio':>7s} {'paired':>7s}")
         for row in rows:
@@ -177,6 +189,69 @@ def main(argv=None) -> int:
     print(f"optimizer node {how}; load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}; "
           f"node log {log_path}")
     return 0 if ok else 1
+
+
+def _round_trip(executor, client, request, timeout):
+    t0 = time.perf_counter()
+    fut = client.call_async(request)
+    executor.spin_until_future_complete(fut, timeout_sec=timeout)
+    if not fut.done():
+        raise RuntimeError(f"no answer from {client.srv_name} within {timeout:g} s")
+    return time.perf_counter() - t0, fut.result()
+
+
+def responsiveness(node, executor, client, args) -> bool:
+    """The ``busy`` case (module docstring); True when every call was answered and the burst too."""
+    from rcl_interfaces.srv import ListParameters
+
+    from racecar_sim_interfaces.srv import OptimizeGearRatio
+
+    lister = node.create_client(ListParameters, PARAMS)
+    t = time.monotonic()
+    while not lister.service_is_ready() and time.monotonic() - t < 30:
+        executor.spin_once(timeout_sec=0.1)
+    exact = OptimizeGearRatio.Request(task="time_to_speed", lower=LOWER, upper=UPPER, method="exact")
+
+    def sample():
+        lp, ex = [], []
+        for _ in range(args.repeat):
+            lp.append(_round_trip(executor, lister, ListParameters.Request(), args.timeout)[0])
+            dt, r = _round_trip(executor, client, exact, args.timeout)
+            ex.append(dt - r.wall_time)  # what the request waited (transport + queue), not its computing
+        return statistics.median(lp), statistics.median(ex)
+
+    idle_lp, idle_ex = sample()
+    long = client.call_async(OptimizeGearRatio.Request(task="time_to_speed", lower=LOWER, upper=UPPER,
+                                                       method="annealing"))
+    t = time.monotonic()
+    while time.monotonic() - t < 1.0:  # the search is on its worker
+        executor.spin_once(timeout_sec=0.05)
+    busy_lp, busy_ex = sample()
+    overlapped = not long.done()
+    clients = [node.create_client(OptimizeGearRatio, TOPIC) for _ in range(20)]
+    t = time.monotonic()
+    while not all(c.service_is_ready() for c in clients) and time.monotonic() - t < 30:
+        executor.spin_once(timeout_sec=0.1)
+    t0 = time.perf_counter()
+    futs = [c.call_async(exact) for c in clients]
+    while not all(f.done() for f in futs) and time.perf_counter() - t0 < args.timeout:
+        executor.spin_once(timeout_sec=0.05)
+    t_burst = time.perf_counter() - t0
+    answers = [f.result() for f in futs if f.done()]
+    n_busy = sum(1 for a in answers if not a.success and a.message.startswith("busy:"))
+    n_ok = sum(1 for a in answers if a.success)
+    print(f"\n=== busy: an annealing request running on the node ({'still running' if overlapped else 'ENDED'} "
+          f"after the timed calls) ===")
+    print(f"  list_parameters            idle median {idle_lp * 1e3:8.2f} ms   busy median {busy_lp * 1e3:8.2f} ms"
+          f"   RATIO busy / idle {busy_lp / idle_lp:8.2f}")
+    print(f"  exact request, waiting     idle median {idle_ex * 1e3:8.2f} ms   busy median {busy_ex * 1e3:8.2f} ms"
+          f"   RATIO busy / idle {busy_ex / max(idle_ex, 1e-6):8.2f}")
+    print(f"  burst of 20 exact requests: {len(answers)} of 20 answered in {t_burst:.2f} s ({n_ok} answers, "
+          f"{n_busy} refused busy)")
+    t = time.monotonic()
+    while not long.done() and time.monotonic() - t < args.timeout:
+        executor.spin_once(timeout_sec=0.1)
+    return overlapped and len(answers) == 20
 
 
 if __name__ == "__main__":

@@ -1,5 +1,8 @@
-"""optimizer_node on a real rclpy graph: the service, progress topic, bad requests, measured voltage."""
+"""optimizer_node on a real rclpy graph: the service, progress topic, bad requests, measured voltage;
+responsive while a long search runs (issue 11); SIGTERM/SIGINT during a search (a child process)."""
 import math
+import signal
+import time
 
 import pytest
 
@@ -7,6 +10,7 @@ from conftest import require_rclpy
 
 require_rclpy()
 
+from rcl_interfaces.srv import GetParameters, ListParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from racecar_sim_interfaces.msg import OptimizerProgress, VoltageEstimate  # noqa: E402
@@ -26,7 +30,8 @@ def optimizer(ros_graph):
     progress = []
     pit.create_subscription(OptimizerProgress, "/racecar/optimizer/progress", progress.append, RELIABLE)
     client = pit.create_client(OptimizeGearRatio, "/racecar/optimize_gear_ratio")
-    return node, pit, client, progress
+    yield node, pit, client, progress
+    node.close()  # cancels a search still running (its worker thread stops within a sub-batch)
 
 
 def test_gear_ratio_query_matches_the_core(ros_graph, optimizer):
@@ -89,3 +94,103 @@ def test_measured_voltage_changes_the_answer(ros_graph, optimizer):
                                                             use_measured_voltage=True), timeout=60)
     assert base.success and meas.success, (base.message, meas.message)
     assert not math.isclose(base.objective_at_optimum, meas.objective_at_optimum, abs_tol=1e-3)
+
+
+def _latency(ros_graph, client, request, timeout=30.0):
+    """(seconds from sending to the answer, the answer), spinning the test's executor meanwhile."""
+    assert ros_graph.spin_until(client.service_is_ready, timeout)
+    t0 = time.perf_counter()
+    fut = client.call_async(request)
+    assert ros_graph.spin_until(fut.done, timeout), f"no answer from {client.srv_name} within {timeout} s"
+    return time.perf_counter() - t0, fut.result()
+
+
+def test_parameters_and_a_second_request_answer_during_a_long_search(ros_graph, optimizer):
+    """Issue 11: while an annealing request runs (default budget, 13 s unloaded), list_parameters,
+    get_parameters and a second exact request each answer within 0.5 s (measured from sending to
+    the answer; for the exact request the node's own computing time, response.wall_time, aside)."""
+    node, pit, client, progress = optimizer
+    ros_graph.spin_for(0.3)
+    long = client.call_async(OptimizeGearRatio.Request(task="time_to_speed", lower=3.0, upper=5.0, method="annealing"))
+    assert ros_graph.spin_until(lambda: any(p.request_id == 1 for p in progress), timeout=60), "annealing never started"
+    lister = pit.create_client(ListParameters, "/racecar/optimizer_node/list_parameters")
+    getter = pit.create_client(GetParameters, "/racecar/optimizer_node/get_parameters")
+    t_list, listed = _latency(ros_graph, lister, ListParameters.Request())
+    t_get, got = _latency(ros_graph, getter, GetParameters.Request(names=["max_workers", "car.i12"]))
+    t_exact, exact = _latency(ros_graph, client, OptimizeGearRatio.Request(task="time_to_speed", lower=3.0, upper=5.0))
+    assert not long.done(), "the annealing request ended before the other calls: nothing overlapped"
+    assert "max_workers" in listed.result.names and "car.i12" in listed.result.names
+    assert [v.integer_value for v in got.values[:1]] == [2] and got.values[1].double_value == pytest.approx(4.0)
+    assert exact.success, exact.message
+    waited = t_exact - exact.wall_time
+    print(f"during annealing: list_parameters {t_list:.3f} s, get_parameters {t_get:.3f} s, exact request "
+          f"{t_exact:.3f} s ({exact.wall_time:.3f} s computing, {waited:.3f} s waiting)")
+    assert t_list < 0.5 and t_get < 0.5, (t_list, t_get)
+    assert waited < 0.5, (t_exact, exact.wall_time)
+    assert len(node.pool.running) == 1  # the annealing search is still on its worker
+
+
+def _read_back(path):
+    """The recording read back with the mcap reader: (summary, message counts per topic)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        counts = {}
+        for _, channel, _ in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return summary, counts
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_a_search_ends_the_process_within_2_s_with_a_complete_recording(
+        ros_graph, node_process, tmp_path, sig):
+    """Issue 11: SIGTERM / SIGINT while an annealing request runs: the node cancels it, finishes
+    its recording (summary and index: the mcap reader's summary) and exits 0 within 2 s."""
+    mcap = tmp_path / "optimizer.mcap"
+    proc = node_process("optimizer_node", "--ros-args", "-p", f"record_path:={mcap}")
+    pit = ros_graph.node("pit_laptop")
+    progress = []
+    pit.create_subscription(OptimizerProgress, "/racecar/optimizer/progress", progress.append, RELIABLE)
+    client = pit.create_client(OptimizeGearRatio, "/racecar/optimize_gear_ratio")
+    assert ros_graph.spin_until(client.service_is_ready, timeout=60), proc.output()
+    fut = client.call_async(OptimizeGearRatio.Request(task="time_to_speed", lower=3.0, upper=5.0, method="annealing"))
+    assert ros_graph.spin_until(lambda: len(progress) >= 5, timeout=60), proc.output()
+    assert not fut.done()
+    t0 = time.monotonic()
+    proc.proc.send_signal(sig)
+    code = proc.proc.wait(timeout=30)
+    took = time.monotonic() - t0
+    out = proc.output()
+    print(f"{signal.Signals(sig).name} during annealing: exit {code} after {took:.2f} s (at {time.time():.3f})")
+    assert code == 0, out
+    assert took < 2.0, out
+    assert "the node is shutting down" in out or "cancelled" in out, out
+    summary, counts = _read_back(mcap)
+    assert summary is not None and summary.statistics is not None and summary.chunk_indexes, "recording not finished"
+    assert counts.get("/racecar/optimizer/progress", 0) >= 5
+    assert summary.statistics.message_count == sum(counts.values())
+
+
+def test_a_request_whose_client_is_gone_is_cancelled(ros_graph, optimizer):
+    """Issue 16, work dropped when its client is gone: the only client of the private service goes
+    away during an annealing request: the search is cancelled and its worker is free."""
+    from rclpy.node import Node
+
+    node = optimizer[0]
+    gone = Node("pit_laptop_gone", context=ros_graph.context)
+    ros_graph.executor.add_node(gone)
+    try:
+        client = gone.create_client(OptimizeGearRatio, "/racecar/optimizer_node/optimize_gear_ratio")
+        assert ros_graph.spin_until(client.service_is_ready, timeout=30)
+        client.call_async(OptimizeGearRatio.Request(task="time_to_speed", lower=3.0, upper=5.0, method="annealing"))
+        assert ros_graph.spin_until(lambda: node.pool.running, timeout=30)
+        ros_graph.spin_for(1.0)  # the graph shows the client (the pool only cancels after it saw one)
+        assert len(node.pool.running) == 1
+    finally:
+        ros_graph.executor.remove_node(gone)
+        gone.destroy_node()
+    t0 = time.perf_counter()
+    assert ros_graph.spin_until(lambda: not node.pool.running, timeout=20), "the search still runs"
+    print(f"client gone: search cancelled after {time.perf_counter() - t0:.2f} s")

@@ -145,26 +145,80 @@ class VoltageSeries:
                 "counters": self.counters.as_dict() if self.counters is not None else None}
 
 
+@dataclass
+class SourceHistory:
+    """What happened to one source's estimates: restarts (the stamp went back: a new log, or a
+    second publisher of the same source), publisher changes (the publisher's sequence number went
+    back), and how many estimates arrived since the last such jump."""
+
+    restarts: int = 0
+    publisher_changes: int = 0
+    interleaved_jumps: int = 0  # jumps closer than INTERLEAVE_ESTIMATES to the previous one
+    since_jump: int = -1  # estimates since the last jump (-1: none yet)
+    since_interleaved: int = -1  # estimates since the last interleaved jump (-1: none yet)
+    last_seq: int | None = None
+
+    @property
+    def interleaving(self) -> bool:
+        """Two publishers of this source seen recently (the series in use is not one stream)."""
+        return 0 <= self.since_interleaved < EstimateCollector.RECOVER_ESTIMATES
+
+
 class EstimateCollector:
     """Voltage estimates as they arrive (filter_node's VoltageEstimate messages), one list of
     (stamp ns, V, 1-sigma V) per source; a stamp going back within a source starts its list again
     (a new log). :meth:`series` is the primary source's (longest span, then most estimates)
-    :meth:`VoltageSeries.from_estimates`: what optimizer_node, sim_node and the main job use."""
+    :meth:`VoltageSeries.from_estimates`: what optimizer_node, sim_node and the main job use.
+
+    One source from two publishers (e.g. two filter_nodes with the same name fed by one log)
+    interleaves two streams: the stamps go back again and again (or, where the caller passes the
+    publisher's sequence number, that goes back). Two jumps less than :attr:`INTERLEAVE_ESTIMATES`
+    estimates apart mark the source as interleaving: its list starts again at every such jump
+    (never a mixture of two streams) and :meth:`problem` names it until
+    :attr:`RECOVER_ESTIMATES` estimates arrived without such a jump. A single jump is a new log
+    (stamp) or a restarted publisher (sequence number only: the list continues)."""
+
+    #: two jumps of one source closer than this (estimates) are two interleaved publishers
+    INTERLEAVE_ESTIMATES = 10
+    #: estimates without an interleaved jump after which the source counts as one stream again
+    RECOVER_ESTIMATES = 100
 
     def __init__(self) -> None:
         self.by_source: dict[str, list[tuple[int, float, float]]] = {}
+        self.history: dict[str, SourceHistory] = {}
 
-    def add(self, source: str, t_ns: int, voltage_v: float, uncertainty_v: float) -> int:
+    def add(self, source: str, t_ns: int, voltage_v: float, uncertainty_v: float,
+            publisher_seq: int | None = None) -> int:
         """Take one estimate; returns how many earlier estimates of ``source`` it replaced (a new
-        log), else 0. Raises :class:`VoltageSeriesError` for a voltage that is not a positive number."""
+        log, or an interleaving second publisher), else 0. ``publisher_seq``: the publisher's
+        sequence number of the message, if known (rmw message info; None or 0: unknown). Raises
+        :class:`VoltageSeriesError` for a voltage that is not a positive number."""
         v = float(voltage_v)
         if not (math.isfinite(v) and v > 0):
             raise VoltageSeriesError(f"voltage estimate {voltage_v!r} V ignored (not a positive number)")
         s = self.by_source.setdefault(source, [])
+        h = self.history.setdefault(source, SourceHistory())
+        back_t = bool(s) and t_ns <= s[-1][0]
+        seq = int(publisher_seq) if publisher_seq else None
+        back_seq = seq is not None and h.last_seq is not None and seq <= h.last_seq
         replaced = 0
-        if s and t_ns <= s[-1][0]:
-            replaced = len(s)
-            s.clear()
+        if h.since_jump >= 0:
+            h.since_jump += 1
+        if h.since_interleaved >= 0:
+            h.since_interleaved += 1
+        if back_t or back_seq:
+            close = 0 <= h.since_jump < self.INTERLEAVE_ESTIMATES
+            h.restarts += back_t
+            h.publisher_changes += back_seq
+            h.interleaved_jumps += close
+            if back_t or close:
+                replaced = len(s)
+                s.clear()
+            h.since_jump = 0
+            if close:
+                h.since_interleaved = 0
+        if seq is not None:
+            h.last_seq = seq
         s.append((int(t_ns), v, float(uncertainty_v)))
         return replaced
 
@@ -177,6 +231,21 @@ class EstimateCollector:
         """The estimates in use: the primary source's."""
         src = self.primary
         return self.by_source[src] if src is not None else []
+
+    def problem(self) -> str | None:
+        """Why the series in use is not one measured stream (two publishers of its source), or None."""
+        src = self.primary
+        h = self.history.get(src) if src is not None else None
+        if h is None or not h.interleaving:
+            return None
+        jumps = (f"went back in time {h.restarts} times" if h.restarts else "") + \
+            (" and " if h.restarts and h.publisher_changes else "") + \
+            (f"changed publisher {h.publisher_changes} times" if h.publisher_changes else "")
+        return (f"the voltage estimates of source {src!r} are inconsistent: they {jumps} "
+                f"({h.interleaved_jumps} of these within {self.INTERLEAVE_ESTIMATES} estimates of the one "
+                f"before): two publishers interleave one source (e.g. two filter_nodes with the same name); run "
+                f"one filter_node per source and replay the log again (the series counts as one stream again after "
+                f"{self.RECOVER_ESTIMATES} estimates without such a jump; {h.since_interleaved} so far)")
 
     def series(self, align: str = "launch") -> VoltageSeries | None:
         """The primary source's estimates as a :class:`VoltageSeries`, or None (no estimate yet)."""

@@ -1,30 +1,91 @@
 """optimizer_node: answers gear-ratio queries from the pit laptop.
 
-Service ~/optimize_gear_ratio and /racecar/optimize_gear_ratio (racecar_sim_interfaces/srv/
-OptimizeGearRatio): task, target (SI), bounds, method (exact | annealing | sprocket), tooth
-ranges, use_measured_voltage, seed, tolerance; zeros take config/optimization.yaml's defaults.
+Service ~/optimize_gear_ratio and optimize_gear_ratio (relative: /racecar/optimize_gear_ratio in the
+default namespace; racecar_sim_interfaces/srv/OptimizeGearRatio): task, target (SI), bounds, method
+(exact | annealing | sprocket), tooth ranges, use_measured_voltage, seed, tolerance; zeros take
+config/optimization.yaml's defaults.
 The answer carries success/message (never an exception across the wire), the optimum (and the
 tooth pair), the objective there and at the present ratio, the gain, evaluations and wall time.
-Progress of every search: /racecar/optimizer/progress (OptimizerProgress). The car: car_file and
-car.* parameters as in sim_node; measured voltage: filter_node's estimates.
+
+Action optimize_gear_ratio (racecar_sim_interfaces/action/OptimizeGearRatio, the same name as
+the service: ``ros2 action send_goal /racecar/optimize_gear_ratio ...``): goal = the
+service's request, feedback = progress (evaluations, current and best point, fraction), result =
+the service's response; cancel stops the search within a sub-batch of simulations (~0.1 s). Both
+share one implementation. Progress of every search: optimizer/progress (OptimizerProgress).
+
+Responsive while computing: every search runs on a worker thread (:class:`~.shared.WorkerPool`),
+never in the executor, so parameter services, the voltage subscription and further requests are
+served meanwhile. At most ``max_workers`` searches run at once; a service request beyond that is
+answered at once with success=false ("busy: ..."), an action goal waits for a worker (at most
+``max_queued_goals`` wait). The service's request queue is deep (nothing the node accepts is
+lost). A search is cancelled when its client is gone (action: no feedback subscriber left;
+service: no client of the service left) and on shutdown (SIGINT/SIGTERM: :meth:`close`).
+
+The car: car_file and car.* parameters as in sim_node; measured voltage: filter_node's estimates
+(:class:`~.shared.VoltageEstimates`). With use_measured_voltage the answer is success=false when
+the series is inconsistent (two publishers of its source) or does not cover the event (it must
+reach at least the event time of the present car with Table 1 U, and, for time tasks, the event
+times at the optimum and at the present ratio).
 """
 from __future__ import annotations
 
+import gc
 import math
 import sys
+import threading
 import time
+from dataclasses import dataclass
+from functools import partial
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
 
+from racecar_sim_interfaces.action import OptimizeGearRatio as OptimizeGearRatioAction
 from racecar_sim_interfaces.msg import OptimizerProgress
 from racecar_sim_interfaces.srv import OptimizeGearRatio
 from racecar_sim_ros import __version__
-from racecar_sim_ros.analysis.optimize import load_optimization_config, run_request
+from racecar_sim_ros.analysis.optimize import OptimizeRequest, load_optimization_config, make_task, run_request
 from racecar_sim_ros.logs import topics
+from racecar_sim_ros.model import MeasuredVoltage, event_times
 from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main
-from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates
+from racecar_sim_ros.nodes.shared import CarParameters, Job, VoltageEstimates, WorkerPool
+
+#: the service's and the action's request queues: deep and reliable (a burst waits, nothing is lost)
+REQUEST_QOS = qos(topics.RELIABLE)
+#: on shutdown, how long close() waits for the cancelled searches (each stops within a sub-batch,
+#: ~0.1 s) before it finishes the recording: the whole stop must take under 2 s on a busy machine
+STOP_WAIT_S = 0.5
+FEEDBACK_FIELDS = ("evaluations", "current_x", "current_f", "best_x", "best_f", "fraction", "method")
+
+
+@dataclass
+class Prepared:
+    """One request as the worker runs it: taken in the executor thread (a snapshot of the car,
+    the measured voltage and the settings), so the worker touches no node state."""
+
+    rid: int
+    kind: str  # "request" (service) or "goal" (action)
+    request: OptimizeRequest
+    params: object  # CarParams
+    supply: MeasuredVoltage | None
+    progress_every: int
+
+
+@dataclass
+class Answer:
+    """What a worker hands back: a result of the core, or a refusal (success=false, message)."""
+
+    result: object = None
+    refusal: str = ""
+
+
+def _int_param(lo: int, hi: int, description: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=True,
+                               integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)])
 
 
 class OptimizerNode(RecordingNode):
@@ -33,61 +94,257 @@ class OptimizerNode(RecordingNode):
         self.declare_parameter("optimization_file", "", ParameterDescriptor(
             description="optimiser defaults YAML (default: config/optimization.yaml)", read_only=True))
         self.declare_parameter("progress_every", 1, ParameterDescriptor(
-            description="publish every n-th progress report (1 = all)"))
+            description="publish every n-th progress report (1 = all) [1]"))
+        self.declare_parameter("max_workers", 2, _int_param(1, 64, (
+            "searches run at once, each on a worker thread [1]; a service request beyond that is answered "
+            "success=false (busy), an action goal waits")))
+        self.declare_parameter("max_queued_goals", 10, _int_param(0, 1000, (
+            "action goals waiting for a worker [1]; beyond that a goal is answered success=false (busy)")))
         self.config = load_optimization_config(self.get_parameter("optimization_file").value or None)
         self.car = CarParameters(self)
         self.voltage = VoltageEstimates(self)
         self._progress = self.rec.publisher_for(OptimizerProgress, topics.OPTIMIZER_PROGRESS)
-        self.create_service(OptimizeGearRatio, f"~/{topics.OPTIMIZE_GEAR_RATIO}", self._on_request)
-        self.create_service(OptimizeGearRatio, topics.full(topics.OPTIMIZE_GEAR_RATIO), self._on_request)
+        self._progress_lock = threading.Lock()
+        self._group = ReentrantCallbackGroup()  # requests: many at once, each awaiting its worker
+        self.pool = WorkerPool(self, self.get_parameter("max_workers").value,
+                               self.get_parameter("max_queued_goals").value)
+        for name in (f"~/{topics.OPTIMIZE_GEAR_RATIO}", topics.OPTIMIZE_GEAR_RATIO):
+            srv = self.create_service(OptimizeGearRatio, name, None, qos_profile=REQUEST_QOS,
+                                      callback_group=self._group)
+            srv.callback = partial(self._on_request, srv.service_name)  # resolved name: its clients are counted
+        self.action_name = self.resolve_service_name(topics.OPTIMIZE_GEAR_RATIO_ACTION)
+        self._action = ActionServer(
+            self, OptimizeGearRatioAction, topics.OPTIMIZE_GEAR_RATIO_ACTION, self._execute_goal,
+            callback_group=self._group, goal_callback=lambda goal: GoalResponse.ACCEPT, cancel_callback=self._on_cancel,
+            goal_service_qos_profile=REQUEST_QOS, result_service_qos_profile=REQUEST_QOS,
+            cancel_service_qos_profile=REQUEST_QOS)
+        self._goals: dict[bytes, Job] = {}
+        self._count_lock = threading.Lock()
         self.requests = 0
-        self.get_logger().info(f"optimizer_node {__version__}: car {self.car.name}")
+        self.get_logger().info(f"optimizer_node {__version__}: car {self.car.name}; max_workers "
+                               f"{self.pool.max_workers}; service and action {self.action_name}")
 
-    def _progress_callback(self, rid: int):
-        """Publishes every progress_every-th report of request ``rid`` (and the last one)."""
-        every = max(1, int(self.get_parameter("progress_every").value))
+    # -- one implementation for the service and the action ---------------------------------------
+    def _next_id(self) -> int:
+        with self._count_lock:
+            self.requests += 1
+            return self.requests
+
+    def _prepare(self, msg, rid: int, kind: str) -> Prepared | str:
+        """The request's snapshot, or why it is refused before any work (executor thread)."""
+        supply = None
+        if msg.use_measured_voltage:
+            problem = self.voltage.problem()
+            if problem is not None:
+                return f"use_measured_voltage: {problem}"
+            supply = self.voltage.supply()
+            if supply is None:
+                return (f"use_measured_voltage: no voltage estimate received on "
+                        f"{self.resolve_topic_name(topics.VOLTAGE_ESTIMATE.name)} yet (start filter_node and a "
+                        "logger bridge or replay)")
+        return Prepared(rid, kind, conversions.optimize_request(msg), self.car.params, supply,
+                        max(1, int(self.get_parameter("progress_every").value)))
+
+    def _progress_callback(self, prep: Prepared, goal_handle=None):
+        """Publishes every progress_every-th report (and the last one) of a request on the progress
+        topic and, for an action goal, as its feedback (worker thread)."""
         count = [0]
 
         def progress(p):
             count[0] += 1
-            if count[0] % every == 0 or p.phase == "done":
-                self._progress.publish(conversions.optimizer_progress(p, rid, self.get_clock().now().to_msg()))
+            if count[0] % prep.progress_every and p.phase != "done":
+                return
+            msg = conversions.optimizer_progress(p, prep.rid, self.get_clock().now().to_msg())
+            try:
+                with self._progress_lock:
+                    self._progress.publish(msg)
+                if goal_handle is not None:
+                    fb = OptimizeGearRatioAction.Feedback()
+                    for f in FEEDBACK_FIELDS:
+                        setattr(fb, f, getattr(msg, f))
+                    goal_handle.publish_feedback(fb)
+            except Exception as e:  # shutting down: the publishers are gone; the search is being cancelled
+                self.get_logger().debug(f"progress of {prep.kind} {prep.rid} not published: {e}")
         return progress
 
-    @staticmethod
-    def _refused(response, t0: float, message: str):
-        response.success = False
-        response.message = message
-        response.wall_time = time.perf_counter() - t0
-        return response
-
-    def _on_request(self, request, response):
-        self.requests += 1
-        rid = self.requests
-        t0 = time.perf_counter()
+    def _work(self, prep: Prepared, goal_handle, cancel: threading.Event) -> Answer:
+        """The search (worker thread); never raises."""
         try:
-            supply = self.voltage.supply() if request.use_measured_voltage else None
-            if request.use_measured_voltage and supply is None:
-                return self._refused(response, t0, f"use_measured_voltage: no voltage estimate received on "
-                                     f"{topics.full(topics.VOLTAGE_ESTIMATE.name)} yet (start filter_node and a "
-                                     "logger bridge or replay)")
-            res = run_request(conversions.optimize_request(request), self.car.params, supply=supply,
-                              progress=self._progress_callback(rid), config=self.config)
+            if prep.supply is not None:
+                short = coverage_problem(prep.request, prep.params, prep.supply)
+                if short:
+                    return Answer(refusal=short)
+            res = run_request(prep.request, prep.params, supply=prep.supply, config=self.config, cancel=cancel,
+                              progress=self._progress_callback(prep, goal_handle))
+            return Answer(result=res)
         except Exception as e:  # anything unexpected still answers, and the node stays up
-            self.get_logger().error(f"request {rid} failed: {type(e).__name__}: {e}")
-            return self._refused(response, t0, f"{type(e).__name__}: {e}")
-        response.success = bool(res.success)
-        response.message = res.summary() if res.success else res.message
-        if supply is not None and res.success and math.isfinite(res.objective) and res.objective_unit == "s" \
-                and supply.t[-1] < res.objective:
-            response.message += (f" (the measured voltage covers {supply.t[-1]:.2f} s of the {res.objective:.2f} s "
-                                  "event: its last value was held)")
-        conversions.fill_optimize_response(response, res)
-        response.wall_time = time.perf_counter() - t0
-        self.get_logger().info(f"request {rid} ({request.task}, {request.method or 'exact'}): {response.message}")
-        return response
+            self.get_logger().error(f"{prep.kind} {prep.rid} failed: {type(e).__name__}: {e}")
+            return Answer(refusal=f"{type(e).__name__}: {e}")
 
-main = node_main(OptimizerNode)
+    def _fill(self, out, prep: Prepared | None, answer: Answer | None, job: Job | None, t0: float, refusal: str = ""):
+        """The service response / action result ``out`` (the same fields) from the answer; ``t0``:
+        time.monotonic() when the request came in."""
+        res = answer.result if answer is not None else None
+        if res is None:
+            out.success = False
+            out.message = refusal or (answer.refusal if answer is not None else "") or \
+                f"cancelled ({job.cancel_reason if job is not None else 'no worker'})"
+            out.wall_time = time.monotonic() - t0
+            return out
+        conversions.fill_optimize_response(out, res)
+        out.success = bool(res.success)
+        out.message = res.summary() if res.success else res.message
+        if not res.success and job is not None and job.cancel.is_set() and job.cancel_reason:
+            out.message += f" ({job.cancel_reason})"
+        if res.success and prep.supply is not None:
+            short = coverage_after(res, prep.supply)
+            if short:
+                out.success = False
+                out.message = f"{short}; the search found {out.message}"
+        started = job.started if job is not None and job.started is not None else t0
+        out.wall_time = time.monotonic() - started  # the search's, not a queued goal's wait
+        return out
+
+    def _log(self, prep_or_rid, kind: str, msg, out) -> None:
+        rid = prep_or_rid.rid if isinstance(prep_or_rid, Prepared) else prep_or_rid
+        self.get_logger().info(f"{kind} {rid} ({msg.task}, {msg.method or 'exact'}): {out.message}")
+
+    # -- the service -------------------------------------------------------------------------------
+    async def _on_request(self, service_name: str, request, response):
+        rid = self._next_id()
+        t0 = time.monotonic()
+        prep = self._prepare(request, rid, "request")
+        if isinstance(prep, str):
+            out = self._fill(response, None, None, None, t0, refusal=prep)
+            self._log(rid, "request", request, out)
+            return out
+        job = Job(f"request {rid}", partial(self._work, prep, None),
+                  clients=lambda: self.count_clients(service_name))
+        if not self.pool.try_start(job):
+            out = self._fill(response, prep, None, None, t0, refusal=(
+                f"{self.pool.busy_message()}; try again or use the action {self.action_name} "
+                "(racecar_sim_interfaces/action/OptimizeGearRatio: it waits for a worker, with feedback and cancel)"))
+            self._log(rid, "request", request, out)
+            return out
+        answer = await job.future
+        out = self._fill(response, prep, answer, job, t0)
+        self._log(rid, "request", request, out)
+        return out
+
+    # -- the action --------------------------------------------------------------------------------
+    def _on_cancel(self, goal_handle) -> CancelResponse:
+        job = self._goals.get(bytes(goal_handle.goal_id.uuid))
+        if job is not None:
+            self.pool.cancel(job, "the client cancelled the goal")
+        return CancelResponse.ACCEPT
+
+    async def _execute_goal(self, goal_handle):
+        rid = self._next_id()
+        t0 = time.monotonic()
+        goal = goal_handle.request
+        result = OptimizeGearRatioAction.Result()
+        key = bytes(goal_handle.goal_id.uuid)
+        prep = self._prepare(goal, rid, "goal")
+        job = None
+        if isinstance(prep, str):
+            self._fill(result, None, None, None, t0, refusal=prep)
+        elif goal_handle.is_cancel_requested:
+            self._fill(result, prep, None, None, t0,
+                       refusal="cancelled: the client cancelled the goal before it started")
+        else:
+            job = Job(f"goal {rid}", partial(self._work, prep, goal_handle),
+                      clients=lambda: self.count_subscribers(f"{self.action_name}/_action/feedback"))
+            self._goals[key] = job
+            if self.pool.enqueue(job):
+                answer = await job.future
+                self._fill(result, prep, answer, job, t0)
+            else:
+                self._fill(result, prep, None, None, t0, refusal=(
+                    f"{self.pool.busy_message()} (max_queued_goals = {self.pool.max_queued}); try again later"))
+            self._goals.pop(key, None)
+        if goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif result.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        self._log(rid, "goal", goal, result)
+        return result
+
+    # -- shutdown ----------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Cancel every search (each stops within a sub-batch of simulations), then finish the recording."""
+        n = len(self.pool.running) + len(self.pool.queued)
+        if n and not self.pool.closed:
+            self.get_logger().info(f"cancelling {n} search(es): the node is shutting down")
+        if not self.pool.close(timeout_s=STOP_WAIT_S):
+            self.get_logger().warn(f"a search did not stop within {STOP_WAIT_S:g} s of its cancel; the recording is "
+                                   "finished anyway")
+        super().close()
+
+    def destroy_node(self):
+        self.pool.close(timeout_s=0.0)
+        self._action.destroy()
+        return super().destroy_node()
+
+
+def nominal_event_time(request: OptimizeRequest, params) -> float:
+    """The event time (s) of the request's task for the present car with Table 1 U; nan if the
+    task is invalid or the event is not reached (the search then answers why)."""
+    try:
+        task = make_task(request.task, request.target or None)
+    except Exception:
+        return math.nan
+    if task.kind == "speed_at_time":
+        return task.target
+    try:
+        t = float(event_times(params, task.event(), [params.i12])[0])
+    except Exception:
+        return math.nan
+    return t if math.isfinite(t) else math.nan
+
+
+def _covers(supply: MeasuredVoltage) -> float:
+    return float(supply.t[-1])
+
+
+def coverage_problem(request: OptimizeRequest, params, supply: MeasuredVoltage) -> str:
+    """Why the measured series is too short for the request (checked before the search), or ''."""
+    need = nominal_event_time(request, params)
+    have = _covers(supply)
+    if not math.isfinite(need) or have >= need:
+        return ""
+    return (f"use_measured_voltage: the measured voltage series covers {have:.2f} s from the launch, but the "
+            f"{request.task} event of the present car (i12 = {params.i12:g}, Table 1 U) takes {need:.2f} s: a "
+            f"series at least {need:.2f} s long is needed (record or replay the whole run)")
+
+
+def coverage_after(res, supply: MeasuredVoltage) -> str:
+    """Why the series does not cover the event at the optimum or at the present ratio (time tasks), or ''."""
+    if res.objective_unit != "s":
+        return ""
+    times = [t for t in (res.objective, res.objective_at_present) if t is not None and math.isfinite(t)]
+    have = _covers(supply)
+    if not times or have >= max(times):
+        return ""
+    return (f"use_measured_voltage: the measured voltage series covers {have:.2f} s from the launch, but the event "
+            f"takes {res.objective:.2f} s at the optimum and {res.objective_at_present:.2f} s at the present ratio: "
+            f"a series at least {max(times):.2f} s long is needed (record or replay the whole run)")
+
+
+_run = node_main(OptimizerNode)
+
+
+def main(args=None) -> int:
+    """The optimizer_node executable: run the node until SIGINT/SIGTERM; returns the exit code.
+
+    After the node has shut down (searches cancelled, recording finished, rclpy shut down) the
+    process only exits: the objects left are frozen out of the garbage collector first, so the
+    interpreter's final collections over the compiled model's (numba/llvmlite) objects do not
+    take 0.5 s (1-1.5 s on a busy machine) of the 2 s a stop may take. Not for in-process use."""
+    code = _run(args)
+    gc.freeze()
+    return code
 
 
 if __name__ == "__main__":

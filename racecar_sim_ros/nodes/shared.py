@@ -1,14 +1,19 @@
-"""What several nodes share: the car as described ROS parameters, voltage estimates.
+"""What several nodes share: the car as described ROS parameters, voltage estimates, workers.
 
 ``CarParameters(node)`` declares ``car_file`` and one ``car.<name>`` parameter per model
 parameter (SI, with unit, meaning and range in the descriptor), validates every change through
 the core (a refused change says why; the node keeps running) and gives the present CarParams.
 ``VoltageEstimates`` collects filter_node's VoltageEstimate messages into the measured series
-(racecar_sim_ros.measured) whose U_term(t) replaces the battery model (``MeasuredVoltage``).
+(racecar_sim_ros.measured) whose U_term(t) replaces the battery model (``MeasuredVoltage``), and
+says when that series is not one stream (``problem()``: two publishers of one source).
+``WorkerPool`` / ``Job`` run long requests off the executor (a coroutine callback awaits the
+job's future; the executor keeps serving parameters, topics and other requests meanwhile).
 """
 from __future__ import annotations
 
 import math
+import threading
+import time
 from typing import Callable
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
@@ -22,7 +27,7 @@ from racecar_sim_ros.model.sim import SimulationError
 from racecar_sim_ros.nodes.qos import qos_for
 
 #: filter_node's estimates, as VoltageEstimates subscribes to them
-VOLTAGE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
+VOLTAGE_TOPIC = topics.VOLTAGE_ESTIMATE.name  # relative: the node's namespace applies
 LOSSLESS = qos_for(topics.VOLTAGE_ESTIMATE)
 
 
@@ -78,31 +83,218 @@ class CarParameters:
 class VoltageEstimates:
     """filter_node's VoltageEstimate messages, collected by the measured layer's
     :class:`~racecar_sim_ros.measured.EstimateCollector` (one list per source, the longest used; a
-    stamp going back starts a new one): :meth:`supply` is its series' U_term(t), t = 0 at the launch."""
+    stamp going back starts a new one): :meth:`supply` is its series' U_term(t), t = 0 at the launch.
 
-    def __init__(self, node):
+    The collector also gets each message's publication sequence number (rmw message info), so two
+    publishers of one source (e.g. two filter_nodes with the same name) are told apart from a new
+    log; :meth:`problem` then says so (a consumer must not answer from such a series). Thread-safe
+    (the subscription and a request may run in different executor threads)."""
+
+    def __init__(self, node, callback_group=None):
         from racecar_sim_interfaces.msg import VoltageEstimate
 
         self.node = node
         self.collector = EstimateCollector()
-        node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, LOSSLESS)
+        self._lock = threading.Lock()
+        self._logged_restart: set[str] = set()
+        self.received = 0  # VoltageEstimate messages received (also those refused)
+        node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, LOSSLESS,
+                                 callback_group=callback_group)
 
-    def _on_msg(self, msg) -> None:
+    def _on_msg(self, msg, info) -> None:  # two arguments: rclpy passes the message info
+        seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
         try:
-            replaced = self.collector.add(msg.source, stamp_to_ns(msg.header.stamp), msg.voltage, msg.uncertainty)
+            with self._lock:
+                self.received += 1
+                was = self.collector.problem()
+                replaced = self.collector.add(msg.source, stamp_to_ns(msg.header.stamp), msg.voltage,
+                                              msg.uncertainty, publisher_seq=seq)
+                now = self.collector.problem()
         except VoltageSeriesError as e:
-            self.node.get_logger().warn(str(e))
+            self.node.get_logger().warn(str(e), throttle_duration_sec=10.0)
             return
-        if replaced:
-            self.node.get_logger().info(f"voltage estimates of {msg.source!r} went back in time: a new log, "
-                                        f"the previous {replaced} estimates are replaced")
+        log = self.node.get_logger()
+        if now is not None:
+            if was is None:
+                log.error(f"{VOLTAGE_TOPIC}: {now}")
+            else:
+                log.warn(f"{VOLTAGE_TOPIC}: {now}", throttle_duration_sec=10.0)
+        elif was is not None:
+            log.info(f"{VOLTAGE_TOPIC}: the estimates of {msg.source!r} are one stream again")
+        elif replaced and msg.source not in self._logged_restart:
+            self._logged_restart.add(msg.source)  # once per source: an interleaving pair would flood the log
+            log.info(f"voltage estimates of {msg.source!r} went back in time: a new log, "
+                     f"the previous {replaced} estimates are replaced")
 
     @property
     def samples(self) -> list[tuple[int, float, float]]:
         """The estimates in use (stamp ns, V, 1-sigma V): the source covering the longest time."""
-        return self.collector.samples
+        with self._lock:
+            return list(self.collector.samples)
+
+    def problem(self) -> str | None:
+        """Why the series in use is not one measured stream (two publishers of its source), or None."""
+        with self._lock:
+            return self.collector.problem()
 
     def supply(self) -> MeasuredVoltage | None:
         """The series received so far (t = 0 at the launch, as filter_node uses it), or None."""
-        series = self.collector.series()
+        with self._lock:
+            series = self.collector.series()
         return series.supply if series is not None else None
+
+
+class Job:
+    """One request's computation for a :class:`WorkerPool`: ``work(cancel)`` runs on a worker
+    thread (``cancel``: a threading.Event the work polls) and returns the answer, which
+    :attr:`future` (an rclpy Future: ``await job.future`` in a coroutine callback) then holds.
+    ``clients()`` (optional: how many clients could receive the answer, from the ROS graph) is
+    polled by the pool: 0 twice in a row, after it was seen above 0 (the graph may show a new
+    client late), cancels the job."""
+
+    def __init__(self, name: str, work: Callable[[threading.Event], object],
+                 clients: Callable[[], int] | None = None):
+        from rclpy.task import Future
+
+        self.name = name
+        self.work = work
+        self.clients = clients
+        self.cancel = threading.Event()
+        self.cancel_reason = ""
+        self.future = Future()
+        self.started: float | None = None  # monotonic time a worker took it
+        self._client_seen = False
+        self._gone_checks = 0
+
+    def request_cancel(self, reason: str) -> None:
+        if not self.cancel.is_set():
+            self.cancel_reason = reason
+            self.cancel.set()
+
+
+class WorkerPool:
+    """Runs long requests off the executor: at most ``max_workers`` jobs at once, each on its own
+    daemon worker thread, so the executor keeps serving parameters, services and topics.
+
+    :meth:`try_start` starts a job or refuses it at once (a service: answer "busy");
+    :meth:`enqueue` starts it or queues it (an action goal: it waits for a worker; at most
+    ``max_queued`` wait). A finished job's future is set and the node's executor woken, so the
+    coroutine awaiting it resumes at once. :meth:`close` (node shutdown) cancels every job and
+    waits up to ``timeout_s`` for the workers."""
+
+    WATCH_PERIOD_S = 0.5  # how often clients() of the jobs is polled
+
+    def __init__(self, node, max_workers: int, max_queued: int = 0, callback_group=None):
+        self.node = node
+        self.max_workers = int(max_workers)
+        self.max_queued = int(max_queued)
+        self._lock = threading.Lock()
+        self.running: list[Job] = []
+        self.queued: list[Job] = []
+        self._threads: list[threading.Thread] = []
+        self.closed = False
+        self._watch = node.create_timer(self.WATCH_PERIOD_S, self._watch_clients, callback_group=callback_group)
+
+    def busy_message(self) -> str:
+        with self._lock:
+            n, q = len(self.running), len(self.queued)
+        return f"busy: {n} requests running (max_workers = {self.max_workers})" + (f", {q} queued" if q else "")
+
+    def try_start(self, job: Job) -> bool:
+        """Start ``job`` on a free worker; False (nothing started) when all are busy or closed."""
+        self._check_clients(job)
+        with self._lock:
+            if self.closed or len(self.running) >= self.max_workers or self.queued:
+                return False
+            self._start_locked(job)
+        return True
+
+    def enqueue(self, job: Job) -> bool:
+        """Start ``job`` now or queue it for the next free worker; False when the queue is full."""
+        self._check_clients(job)
+        with self._lock:
+            if self.closed:
+                return False
+            if len(self.running) < self.max_workers and not self.queued:
+                self._start_locked(job)
+                return True
+            if len(self.queued) >= self.max_queued:
+                return False
+            self.queued.append(job)
+        return True
+
+    def cancel(self, job: Job, reason: str) -> None:
+        """Cancel a running job (its work stops at its next check) or drop a queued one (answered now)."""
+        job.request_cancel(reason)
+        with self._lock:
+            queued = job in self.queued
+            if queued:
+                self.queued.remove(job)
+        if queued:
+            self._finish(job, None)
+
+    def _start_locked(self, job: Job) -> None:
+        job.started = time.monotonic()
+        self.running.append(job)
+        t = threading.Thread(target=self._run, args=(job,), name=f"worker: {job.name}", daemon=True)
+        self._threads = [x for x in self._threads if x.is_alive()] + [t]
+        t.start()
+
+    def _run(self, job: Job) -> None:
+        try:
+            answer = job.work(job.cancel)
+        except BaseException as e:  # the work answers its own errors; this is a last resort
+            answer = e
+        with self._lock:
+            if job in self.running:
+                self.running.remove(job)
+            nxt = self.queued.pop(0) if self.queued and not self.closed else None
+            if nxt is not None:
+                self._start_locked(nxt)
+        self._finish(job, answer)
+
+    def _finish(self, job: Job, answer) -> None:
+        if isinstance(answer, BaseException):
+            job.future.set_exception(answer)
+        else:
+            job.future.set_result(answer)
+        executor = self.node.executor
+        if executor is not None:
+            try:
+                executor.wake()  # the awaiting coroutine resumes on the next spin, not after a timeout
+            except Exception:  # the executor is shutting down: nobody awaits the answer any more
+                pass
+
+    @staticmethod
+    def _check_clients(job: Job) -> bool:
+        """Poll ``job.clients()``; True when the client is gone (0 twice in a row after it was seen)."""
+        if job.clients is None or job.cancel.is_set():
+            return False
+        try:
+            n = job.clients()
+        except Exception:  # the node is being destroyed
+            return False
+        job._client_seen |= n > 0
+        job._gone_checks = job._gone_checks + 1 if n == 0 and job._client_seen else 0
+        return job._gone_checks >= 2
+
+    def _watch_clients(self) -> None:
+        with self._lock:
+            jobs = self.running + self.queued
+        for job in jobs:
+            if self._check_clients(job):
+                self.node.get_logger().warn(f"{job.name}: its client is gone; cancelled")
+                self.cancel(job, "its client is gone")
+
+    def close(self, timeout_s: float = 1.0) -> bool:
+        """Cancel every job (queued ones are answered at once) and wait up to ``timeout_s`` for the
+        workers; True when all stopped."""
+        with self._lock:
+            self.closed = True
+            jobs = self.running + self.queued
+        for job in jobs:
+            self.cancel(job, "the node is shutting down")
+        deadline = time.monotonic() + timeout_s
+        for t in list(self._threads):
+            t.join(max(0.0, deadline - time.monotonic()))
+        return not any(t.is_alive() for t in self._threads)
