@@ -494,7 +494,7 @@ def _energy_ok(p, y0, y1):
     return math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(y1[S_E]) + st1)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")  # entry point: releases the GIL (worker threads run in parallel)
 def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
     """Start a run in the work vector ws (len NWORK): standstill, the first row and samples."""
     ws[:] = 0.0
@@ -580,7 +580,7 @@ def _hopeless(p, kind, target, t_max, t, y, dy, aux, steady_supply):
     return R_RUNNING
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")  # entry point: releases the GIL (worker threads run in parallel)
 def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
             max_steps, max_switches, slice_evals):
     """Integrate the run held in ws (see :func:`begin`) for about slice_evals RHS evaluations.
@@ -756,7 +756,7 @@ def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt
     return int(ws[W_CODE]), ws[W_TEVENT], int(ws[W_NREC]), ws[W_Y:W_Y + NS].copy(), int(ws[W_NSW])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")  # entry point: releases the GIL (worker threads run in parallel)
 def outputs_from_records(p, rec, n_rec, u_t, u_v):
     """All outputs (OUTPUT_NAMES) for each recorded row."""
     out = np.zeros((n_rec, NOUT)); dy = np.zeros(NS); aux = np.zeros(NAUX); y = np.zeros(NS)
@@ -785,6 +785,6 @@ def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, 
 
 
 #: many runs in parallel (numba threads over the rows) ...
-integrate_batch = njit(cache=True, parallel=True, error_model="numpy")(_integrate_batch)
+integrate_batch = njit(cache=True, parallel=True, nogil=True, error_model="numpy")(_integrate_batch)
 #: ... and the same body on one thread (small batches: threads cost more than they give)
-integrate_batch_serial = njit(cache=True, error_model="numpy")(_integrate_batch)
+integrate_batch_serial = njit(cache=True, nogil=True, error_model="numpy")(_integrate_batch)
