@@ -4,7 +4,8 @@
 #   2. create .venv in the repository (if absent) and install requirements.txt into it
 #      (only when requirements.txt or the interpreter changed: stamp file in .venv);
 #   3. build msg_defs/ (racecar_sim_interfaces) and the repo root (racecar_sim_ros) with colcon
-#      into build/ install/ log/ (only when the build inputs changed: stamp file in build/).
+#      into build/ install/ log/ (only when the build inputs changed: stamp file in build/);
+#   4. fill numba's on-disk cache of the model's compiled kernels (only when it is missing or stale).
 # Afterwards: `source scripts/env.sh`.
 #
 # ROS source: if /opt/ros/jazzy/setup.bash exists (apt-installed Jazzy) it is used and the
@@ -233,4 +234,39 @@ else
   printf '%s\n' "$build_hash" > "$build_stamp"
 fi
 printf '%s\n' "$MODE" > "$VENV/.racecar_mode"
+
+# --- numba's on-disk cache of the compiled kernels ---------------------------------------
+# model/kernel.py compiles with cache=True: numba keeps the machine code next to the source
+# (racecar_sim_ros/model/__pycache__, which the symlink install shares; NUMBA_CACHE_DIR moves it).
+# Filled here (one short run, a serial and a parallel batch, the filter node's screen and the
+# optimizer node's default request: ~1-2 min the first time), so a node's first request after a
+# start only loads machine code. Again only when kernel.py (numba checks its time and size), numba
+# or the interpreter changed (stamp in build/), or the cache files are gone.
+numba_stamp="$ROOT/build/.racecar_numba.stamp"
+numba_hash="$("$VENV/bin/python" - "$ROOT" "${NUMBA_CACHE_DIR:-}" <<'EOF'
+import hashlib, os, sys
+from importlib.metadata import version
+st = os.stat(os.path.join(sys.argv[1], 'racecar_sim_ros', 'model', 'kernel.py'))
+print(hashlib.sha256(repr((st.st_mtime_ns, st.st_size, version('numba'), sys.version, sys.executable,
+                           sys.argv[2])).encode()).hexdigest())
+EOF
+)"
+numba_cached=0
+if [[ -n "${NUMBA_CACHE_DIR:-}" ]] || compgen -G "$ROOT/racecar_sim_ros/model/__pycache__/kernel.*.nbi" >/dev/null; then
+  numba_cached=1
+fi
+if [[ $numba_cached == 1 && -f "$numba_stamp" && "$(<"$numba_stamp")" == "$numba_hash" ]]; then
+  say "numba cache up to date (stamp matches), not recompiling the kernels"
+else
+  say "compiling the model's kernels into numba's cache (first time ~1-2 min)"
+  rm -f "$numba_stamp"
+  if warm_out="$(set +eu; source "$ROOT/scripts/env.sh" >/dev/null 2>&1 && python -c '
+from racecar_sim_ros.nodes.runner import warm_up_kernels
+print(f"in {warm_up_kernels(paths=True):.1f} s")' 2>&1)"; then
+    printf '%s\n' "$numba_hash" > "$numba_stamp"
+    say "numba cache filled (${warm_out##*$'\n'})"
+  else
+    say "warning: could not fill numba's cache (each node compiles at its first request): ${warm_out##*$'\n'}" >&2
+  fi
+fi
 say "done in ${SECONDS}s. Environment: source scripts/env.sh"

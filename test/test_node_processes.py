@@ -3,6 +3,7 @@ graph and exit cleanly on SIGINT/SIGTERM. (Generic process checks only: what eac
 publishes and serves is tested with the node.)"""
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -42,7 +43,12 @@ def test_suite_stopped_during_startup_exits_cleanly(node_process):
     """A stop while the nodes are still importing is handled, not fatal (signals are blocked
     in the children until their handlers are installed)."""
     proc = node_process('suite', '--only', 'sim_node,optimizer_node')
-    time.sleep(0.2)
+    # the event: the suite has started its children (they are importing now); not a fixed sleep,
+    # which on a loaded machine could hit the suite itself before its handlers are installed
+    children = Path(f'/proc/{proc.proc.pid}/task/{proc.proc.pid}/children')
+    deadline = time.monotonic() + 60
+    while proc.proc.poll() is None and time.monotonic() < deadline and len(children.read_text().split()) < 2:
+        time.sleep(0.01)
     rc = proc.stop(signal.SIGTERM)
     assert rc == 0, proc.output()
     assert 'Traceback' not in proc.output(), proc.output()
@@ -61,3 +67,19 @@ def test_suite_passes_ros_args_and_rejects_unknown_nodes(node_process, ros_graph
 
     bad = node_process('suite', '--only', 'sim_node,nav_node')
     assert bad.proc.wait(30) == 2 and "unknown node(s) ['nav_node']" in bad.output()
+
+
+def test_suite_namespace_option_and_default(node_process, ros_graph):
+    proc = node_process('suite', '--only', 'sim_node', '--namespace', '/car8', '--ros-args', '-p', 'autostart:=false')
+    probe = ros_graph.node('probe')
+    assert ros_graph.spin_until(lambda: ('sim_node', '/car8') in probe.get_node_names_and_namespaces(),
+                                timeout=60, step=0.1), f'{probe.get_node_names_and_namespaces()}\n{proc.output()}'
+    assert proc.stop() == 0, proc.output()
+
+    both = node_process('suite', '--namespace', '/a', '--ros-args', '-r', '__ns:=/b')
+    assert both.proc.wait(30) == 2 and '--namespace and a __ns remap' in both.output(), both.output()
+
+    default = node_process('suite', '--only', 'optimizer_node')
+    assert ros_graph.spin_until(lambda: ('optimizer_node', '/racecar') in probe.get_node_names_and_namespaces(),
+                                timeout=60, step=0.1), f'{probe.get_node_names_and_namespaces()}\n{default.output()}'
+    assert default.stop() == 0, default.output()

@@ -48,7 +48,7 @@ def test_run_on_demand_publishes_the_core_result(ros_graph, tmp_path):
     node = _sim(ros_graph, autostart=False, **{"event.kind": "distance", "event.target": 100.0,
                                                 "record_path": str(path), "publish_rate_hz": 50.0})
     listener, got = _listen(ros_graph)
-    client = listener.create_client(Trigger, "/sim_node/start")
+    client = listener.create_client(Trigger, "/racecar/sim_node/start")
     ros_graph.spin_for(0.5)  # discovery
     res = ros_graph.call(client, Trigger.Request())
     assert res.success, res.message
@@ -124,3 +124,28 @@ def test_measured_voltage_estimates_replace_the_battery_model(ros_graph):
     assert r.event_time == pytest.approx(expected.event_time, abs=1e-9)
     assert r.event_time != pytest.approx(simulate(load_car().params, Event.distance(100)).event_time, abs=1e-3)
     assert not math.isnan(r.event_time)
+
+
+def test_an_integer_is_taken_where_a_double_parameter_is_meant(ros_graph):
+    node = _sim(ros_graph, autostart=False, **{"car.m0": 250})  # an INTEGER override (as -p car.m0:=250 gives)
+    assert node.get_parameter("car.m0").value == 250.0 and isinstance(node.get_parameter("car.m0").value, float)
+    assert node.car.params.m0 == 250.0
+    r = node.set_parameters([Parameter("car.i12", value=4)])[0]
+    assert r.successful, r.reason
+    assert node.get_parameter("car.i12").value == 4.0 and node.car.params.i12 == 4.0
+    r = node.set_parameters([Parameter("car.i12", value=True)])[0]  # still typed: a bool is not a number here
+    assert not r.successful and node.get_parameter("car.i12").value == 4.0
+
+
+def test_in_a_namespace_topics_and_the_recording_move_with_it(ros_graph, tmp_path):
+    path = tmp_path / "car1.mcap"
+    overrides = [Parameter(k, value=v) for k, v in {"record_path": str(path), "event.kind": "distance",
+                                                    "event.target": 20.0, "publish_rate_hz": 50.0}.items()]
+    node = ros_graph.add(SimNode(context=ros_graph.context, cli_args=["--ros-args", "-r", "__ns:=/car1"],
+                                 parameter_overrides=overrides))  # autostart: runs at once
+    assert node.get_fully_qualified_name() == "/car1/sim_node"
+    assert ros_graph.spin_until(lambda: not node.busy, timeout=30)
+    node.close()
+    recorded = {m.topic for m in read_messages(path)}
+    assert {"/car1/state", "/car1/velocity", "/car1/run_result", "/clock"} <= recorded, recorded
+    assert not any(t.startswith("/racecar/") for t in recorded), recorded

@@ -32,7 +32,7 @@ RELIABLE = Delivery(reliable=True, keep_all=False, depth=1000)
 LATCHED = Delivery(reliable=True, depth=1, latched=True)
 #: status and clock: small history
 STATUS = Delivery(reliable=True, depth=10)
-CLOCK_DELIVERY = Delivery(reliable=True, depth=100)
+CLOCK_DELIVERY = Delivery(reliable=True, keep_all=True, depth=10000)  # lossless: a recorder gets every tick
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,29 @@ def full(name: str, namespace: str = NAMESPACE) -> str:
     return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
 
 
+def suite_names() -> set[str]:
+    """The relative names of every suite topic of this contract (what a namespace moves)."""
+    return {v.name for v in globals().values() if isinstance(v, Topic) and not v.name.startswith("/")}
+
+
+def relative(name: str) -> str | None:
+    """The suite-relative part of an absolute topic name (``/car1/filter/status`` ->
+    ``filter/status``; the longest match wins), or None for a global or foreign topic."""
+    hits = [r for r in suite_names() if name == "/" + r or name.endswith("/" + r)]
+    return max(hits, key=len) if hits else None
+
+
+def relocate(name: str, namespace: str | None) -> str:
+    """A recorded absolute topic name moved to ``namespace`` (replay into another car's namespace):
+    a suite topic (``<any namespace>/<relative name>``) becomes ``<namespace>/<relative name>``;
+    global and foreign topics (``/clock``, ``/diagnostics``, ``/tf``) stay. ``namespace`` None,
+    '' or '/' (a node's default namespace) keeps every name as recorded."""
+    rel = relative(name)
+    if rel is None or namespace in (None, "", "/"):
+        return name
+    return full(rel, "/" + namespace.strip("/"))
+
+
 # a measured log (logger bridge / replay -> filter_node; written by logs.logimport)
 BATTERY = Topic("battery", "sensor_msgs/msg/BatteryState", LOSSLESS)
 BATTERY_SAMPLES = Topic("battery_samples", "racecar_sim_interfaces/msg/VoltageSamples", LOSSLESS)
@@ -57,6 +80,7 @@ LOG_INFO = Topic("log_info", "std_msgs/msg/String", LOSSLESS)  # replayed like t
 # filter_node
 VOLTAGE_ESTIMATE = Topic("voltage_estimate", "racecar_sim_interfaces/msg/VoltageEstimate", LOSSLESS)
 FILTER_STATUS = Topic("filter/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS)
+BRIDGE_STATUS = Topic("logger_bridge/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS)  # logger_bridge
 SENSITIVITY_REPORT = Topic("sensitivity_report", "racecar_sim_interfaces/msg/SensitivityReport", LATCHED)
 # sim_node
 VELOCITY = Topic("velocity", "geometry_msgs/msg/TwistStamped", LOSSLESS)
@@ -79,3 +103,5 @@ SIM_START = "~/start"  # std_srvs/srv/Trigger, private to sim_node
 #: what the main job records: every suite topic and the global ones
 RECORDED = (full("*"), CLOCK.name, DIAGNOSTICS.name)
 NOT_RECORDED = ("/rosout", "/parameter_events")  # ROS's own log and parameter events: the recorder skips them
+RUN_FILTER_ACTION = RUN_FILTER  # racecar_sim_interfaces/action/RunFilter, beside the service (goal = its request)
+OPTIMIZE_GEAR_RATIO_ACTION = OPTIMIZE_GEAR_RATIO  # racecar_sim_interfaces/action/OptimizeGearRatio, beside the service (same name)

@@ -1,16 +1,24 @@
-"""Recording what a node publishes to MCAP.
+"""Recording what a node publishes to MCAP, and what every suite node shares as a Node.
 
 Every node has the ROS parameter ``record_path`` (string, '' = off). When set, each message the
 node publishes through :meth:`Recorder.publisher` is also written (serialized CDR, log time =
 publish time) to that MCAP file; :meth:`Recorder.close` finishes the file (summary + index) and
 is called from the node's ``close()`` on shutdown (SIGINT/SIGTERM).
+
+:class:`RecordingNode` is the base of the suite's nodes: it lives in ``/racecar``
+(``logs.topics.NAMESPACE``) unless a namespace is given (``namespace=``, or ``-r __ns:=/car1``,
+which wins), and its topics and services are created with relative names, so the namespace moves
+all of them; an integer is accepted where a double parameter is meant (``-p car.m0:=250``,
+``ros2 param set ... car.m0 250``); the model's compiled kernels are loaded (numba's on-disk cache)
+before the node offers anything, so its first request is as fast as later ones.
 """
 from __future__ import annotations
 
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
 from racecar_sim_ros.logs import topics
@@ -18,6 +26,7 @@ from racecar_sim_ros.logs.mcap_io import McapRecorder
 from racecar_sim_ros.logs.topics import Topic
 from racecar_sim_ros.nodes.conversions import type_name
 from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.runner import check_overrides, warm_up_kernels
 
 
 class RecordingPublisher:
@@ -77,6 +86,8 @@ class Recorder:
         self.path = path
         self._mcap = McapRecorder(path) if path else None
         self.publishers: list[RecordingPublisher] = []
+        self._resolved: dict[str, str] = {}  # relative topic name -> absolute (namespace, remaps)
+        self._checked = False
         self.publish_deadline: float | None = None  # monotonic time after which publishes do not wait
         if self._mcap is not None:
             node.get_logger().info(f"recording publications to {path}")
@@ -86,6 +97,11 @@ class Recorder:
         return self._mcap is not None and not self._mcap.closed
 
     def publisher(self, msg_type, topic: str, qos) -> RecordingPublisher:
+        if not self._checked:
+            # the nodes declare every parameter before their first publisher: a typo under one of
+            # their prefixes (-p car.no_such:=1) is refused here, before any start-up work
+            self._checked = True
+            check_overrides(self.node)
         pub = self.node.create_publisher(msg_type, topic, qos)
         full = pub.topic_name  # resolved (namespace, ~)
         if self._mcap is not None:
@@ -95,16 +111,27 @@ class Recorder:
         return rp
 
     def publisher_for(self, msg_type, topic: Topic) -> RecordingPublisher:
-        """A recording publisher on a topic of the contract (its absolute name and delivery)."""
-        return self.publisher(msg_type, topics.full(topic.name), qos_for(topic))
+        """A recording publisher on a topic of the contract (its relative name, so the node's
+        namespace applies, and its delivery)."""
+        return self.publisher(msg_type, topic.name, qos_for(topic))
+
+    def resolve(self, topic: str) -> str:
+        """The absolute name of ``topic`` as this node's publishers and subscriptions resolve it."""
+        if topic.startswith("/"):
+            return topic
+        if topic not in self._resolved:
+            self._resolved[topic] = self.node.resolve_topic_name(topic)
+        return self._resolved[topic]
 
     def add_topic(self, topic: str, msg_type) -> None:
+        """Record ``topic`` (relative names resolve in the node's namespace) as well."""
         if self._mcap is not None:
-            self._mcap.add_topic(topic, type_name(msg_type))
+            self._mcap.add_topic(self.resolve(topic), type_name(msg_type))
 
     def write(self, topic: str, msg, log_time_ns: int | None = None) -> None:
         if self.active:
-            self._mcap.write(topic, serialize_message(msg), log_time_ns if log_time_ns is not None else time.time_ns())
+            self._mcap.write(self.resolve(topic), serialize_message(msg),
+                             log_time_ns if log_time_ns is not None else time.time_ns())
 
     @property
     def counts(self) -> dict[str, int]:
@@ -122,15 +149,54 @@ class Recorder:
 
 class RecordingNode(Node):
     """A node with the ``record_path`` parameter and its :class:`Recorder` (``self.rec``);
-    :meth:`close` (called by runner.run_node on shutdown) finishes the recording."""
+    :meth:`close` (called by runner.run_node on shutdown) finishes the recording. Namespace
+    ``/racecar`` unless one is given (a ``__ns`` remap wins over both)."""
 
     RECORD_DESCRIPTION = "MCAP file recording everything this node publishes ('' = off)"
+    #: load the model's kernels (once per process) before the subclass creates its services
+    WARM_UP_KERNELS = True
 
     def __init__(self, name: str, **kwargs):
+        kwargs.setdefault("namespace", topics.NAMESPACE)
         super().__init__(name, **kwargs)
+        if self.WARM_UP_KERNELS:
+            try:
+                warm_up_kernels()
+            except Exception as e:  # the node's own first run reports it properly
+                self.get_logger().warn(f"loading the compiled kernels failed: {e}")
+        self.add_pre_set_parameters_callback(self._widen_integers)
         self.declare_parameter("record_path", "", ParameterDescriptor(description=self.RECORD_DESCRIPTION,
                                                                       read_only=True))
         self.rec = Recorder(self, self.get_parameter("record_path").value)
 
+    def declare_parameters(self, namespace, parameters, ignore_override=False):
+        """As Node's, but an integer override (params file, ``-p``) of a double parameter is taken
+        as that double instead of failing with "expecting type DOUBLE"."""
+        for p in parameters:
+            name = f"{namespace}.{p[0]}" if namespace else p[0]
+            default = p[1] if len(p) > 1 else None
+            override = self._parameter_overrides.get(name)  # rclpy keeps the overrides there (Jazzy)
+            if override is not None and (isinstance(default, float) or default is Parameter.Type.DOUBLE):
+                self._parameter_overrides[name] = _widened(override)
+        return super().declare_parameters(namespace, parameters, ignore_override)
+
+    def _widen_integers(self, params: list[Parameter]) -> list[Parameter]:
+        """Pre-set callback: an integer set on a (statically typed) double parameter becomes a double."""
+        out = []
+        for p in params:
+            if p.type_ == Parameter.Type.INTEGER and self.has_parameter(p.name):
+                d = self.describe_parameter(p.name)
+                if d.type == ParameterType.PARAMETER_DOUBLE and not d.dynamic_typing:
+                    p = _widened(p)
+            out.append(p)
+        return out
+
     def close(self) -> None:
         self.rec.close()
+
+
+def _widened(p: Parameter) -> Parameter:
+    """An INTEGER parameter as the DOUBLE of the same value (anything else unchanged)."""
+    if p.type_ == Parameter.Type.INTEGER:
+        return Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+    return p

@@ -5,6 +5,13 @@ racecar_sim_ros/<exe>``) starts through :func:`run_node`: init rclpy, build the 
 SIGINT/SIGTERM, then stop cleanly in this (the main) thread: call the node's ``close()`` hook
 (finish recordings etc.), destroy the node, ``rclpy.try_shutdown()``; exit code 0.
 
+Start-up errors are one line ``<exe>: error: ...`` on stderr and exit code 1, no traceback: a
+missing or malformed ``--params-file`` (named), a bad ``-p``/``-r`` rule or unknown ROS argument,
+a parameter of the wrong type or out of range (named, with the reason), an unknown override under
+one of the node's parameter prefixes (``-p car.no_such:=1.0``: rclpy itself ignores overrides of
+undeclared names), a bad car file, and another node of the same full name on the graph
+(:class:`NameGuard`).
+
 Why not ``rclpy.init()`` + ``rclpy.spin(node)``: rclpy's own signal handling (Jazzy) works from
 a separate thread that first wakes the executors and then shuts the contexts down. Racing with
 it, a process hung on SIGTERM (the woken executor saw the context still ok and went back into
@@ -17,16 +24,36 @@ KeyboardInterrupt (to break out of a long callback). A callback that runs long d
 shutdown until it returns: long work belongs in a MultiThreadedExecutor (``executor_factory``)
 or must poll ``stop_requested``.
 """
+import difflib
+import os
+import re
 import signal
 import sys
+import tempfile
 import threading
+import time
 
 import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.nodes.qos import qos_for
+
 #: set when SIGINT/SIGTERM was received; long-running callbacks may poll it
 stop_requested = threading.Event()
+
+#: a node of the same full name seen this soon after the start: the new node refuses to run [s]
+STARTUP_WINDOW_S = 3.0
+#: how often the graph is searched for a node of the same name [s]
+NAME_CHECK_PERIOD_S = 0.25
+
+
+class StartupError(RacecarError):
+    """A start-up input (params file, ``-p`` rule, parameter, name) is wrong: the one-line reason."""
 
 
 def _on_signal(signum, _frame):
@@ -56,34 +83,307 @@ def install_signal_handlers():
     return old_handlers
 
 
-def spin_until_shutdown(node, executor=None, period=0.1):
-    """Spin ``node`` until a stop was requested or its context was shut down."""
+def program_name(args) -> str:
+    """The executable's name for error lines (``sim_node`` for .../sim_node and .../sim_node.py)."""
+    name = os.path.basename(args[0]) if args else ""
+    return name.removesuffix(".py") or "node"
+
+
+def _ros_arg_values(args, flag: str) -> list[str]:
+    """The values of ``flag`` (e.g. --params-file) inside the ``--ros-args ... [--]`` sections."""
+    out, inside = [], False
+    for k, a in enumerate(args):
+        if a == "--ros-args":
+            inside = True
+        elif a == "--":
+            inside = False
+        elif inside and a == flag and k + 1 < len(args):
+            out.append(args[k + 1])
+    return out
+
+
+def check_params_files(args) -> None:
+    """Every ``--params-file`` exists and is YAML (StartupError naming the file and the line);
+    the ROS structure is checked by rcl at init."""
+    import yaml
+
+    for path in _ros_arg_values(args, "--params-file"):
+        if not os.path.isfile(path):
+            raise StartupError(f"params file {path}: no such file")
+        try:
+            with open(path, encoding="utf-8") as f:
+                yaml.safe_load(f)
+        except OSError as e:
+            raise StartupError(f"params file {path}: cannot be read ({e.strerror})") from None
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+            raise StartupError(f"params file {path}: not valid YAML: {problem}{where}") from None
+
+
+def _rcl_reason(exc: Exception) -> str:
+    """rcl's init error (``failed to initialize rcl: Couldn't parse ...``) as one short line."""
+    if type(exc).__name__ == "UnknownROSArgsError":  # str() is the list: "['--foo', '--bar']"
+        names = re.findall(r"'([^']*)'", str(exc))
+        return f"unknown ROS argument(s): {' '.join(names) if names else exc}"
+    msg = re.sub(r",? at /\S+:\d+", "", str(exc)).removeprefix("failed to initialize rcl: ").strip()
+    m = re.match(r"Couldn't parse params file: '--params-file (.*)'\. Error: (.*)", msg)
+    if m:
+        return f"params file {m[1]}: {m[2]} (a ROS params file: <node or /**>: ros__parameters: name: value)"
+    m = re.match(r"Couldn't parse parameter override rule: '(.*)'\. Error: .*", msg)
+    if m:
+        return f"parameter override '{m[1]}': expected -p NAME:=VALUE (VALUE in YAML, e.g. car.m0:=250.0)"
+    m = re.match(r"Couldn't parse remap rule: '(.*)'\. Error: .*", msg)
+    if m:
+        hint = " (a namespace is absolute: __ns:=/car1)" if "__ns:=" in m[1] else " (expected -r FROM:=TO)"
+        return f"remap rule '{m[1]}' is malformed{hint}"
+    return msg
+
+
+def init_rclpy(args) -> None:
+    """``rclpy.init`` without rclpy's signal handlers; a bad argument raises StartupError (one
+    line). rcl also logs "Failed to parse global arguments" to stderr: that is dropped on failure
+    and passed through on success."""
+    check_params_files(args)
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            ok = True
+        except Exception as exc:  # RCLError, UnknownROSArgsError (rclpy._rclpy_pybind11)
+            ok, error = False, exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if not ok:
+            raise StartupError(_rcl_reason(error)) from None
+        captured.seek(0)
+        text = captured.read()
+        if text:
+            os.write(2, text)
+
+
+def misplaced_sections(node, args) -> list[str]:
+    """Warnings for params-file sections named like this node without its namespace (``sim_node:``
+    means ``/sim_node``, which a node in ``/racecar`` does not read: ``/**/sim_node:`` does)."""
+    import yaml
+
+    out = []
+    if node.get_namespace() == "/":
+        return out
+    for path in _ros_arg_values(args, "--params-file"):
+        with open(path, encoding="utf-8") as f:
+            doc = yaml.safe_load(f)
+        for key in doc if isinstance(doc, dict) else ():
+            if isinstance(key, str) and key.lstrip("/") == node.get_name():
+                out.append(f"params file {path}: section '{key}' is for /{node.get_name()}, not this node "
+                           f"({node.get_fully_qualified_name()}): name it '/**/{node.get_name()}' or "
+                           f"'{node.get_fully_qualified_name()}'")
+    return out
+
+
+def startup_reason(exc: BaseException) -> str:
+    """One line for an exception raised while a node is built (parameters, car file, ...)."""
+    text = str(exc)
+    if isinstance(exc, InvalidParameterTypeException):
+        m = re.match(r"Trying to set parameter '(.*?)' to '(.*)' of type '(\w+)', expecting type '(?:Type\.)?(\w+)'",
+                     text)
+        if m:
+            return f"parameter {m[1]}: {m[2]!r} is of type {m[3].lower()}, expected a {m[4].lower()}"
+    if isinstance(exc, InvalidParameterValueException):
+        m = re.match(r"Invalid parameter value \((.*)\) for parameter\. Reason: (.*): (\S+)$", text, re.S)
+        if m:
+            r = re.match(r"Parameter \S+ out of range Min: (\S+), Max: (\S+), value", m[2])
+            why = f"out of range {r[1]} .. {r[2]}" if r else " ".join(m[2].split())
+            return f"parameter {m[3]} = {m[1]}: {why}"
+    if isinstance(exc, (ParameterException, RacecarError, ValueError, OSError)):
+        return " ".join(text.split())
+    return f"{type(exc).__name__}: {' '.join(text.split())}"
+
+
+def unknown_overrides(node) -> list[str]:
+    """Overrides (params file, ``-p``) of names the node did not declare, under one of the dotted
+    prefixes it did declare (``car.``, ``event.``): typos. Other undeclared names may be meant
+    for another node of a shared params file (``/**``) and are left alone."""
+    overrides = getattr(node, "_parameter_overrides", {})  # rclpy keeps them there (Jazzy)
+    declared = set(node._parameters)
+    prefixes = {n.rsplit(".", 1)[0] + "." for n in declared if "." in n}
+    return sorted(n for n in overrides if n not in declared and any(n.startswith(p) for p in prefixes))
+
+
+def check_overrides(node) -> None:
+    """StartupError for an unknown override under the node's prefixes, with the closest names."""
+    unknown = unknown_overrides(node)
+    if not unknown:
+        return
+    declared = sorted(node._parameters)
+    hints = []
+    for n in unknown:
+        close = difflib.get_close_matches(n, declared, n=2)
+        hints.append(n + (f" (did you mean {' or '.join(close)}?)" if close else ""))
+    raise StartupError(f"unknown parameter{'s' if len(unknown) > 1 else ''} of {node.get_fully_qualified_name()}: "
+                       + ", ".join(hints))
+
+
+class NameGuard:
+    """Watches the graph for another node of this node's full name (namespace + name).
+
+    Found within ``window_s`` of the start: :attr:`refusal` is set (run_node then exits 1 with it).
+    Found later (discovery can be slower than the window on a busy machine, or the other node
+    started later): an ERROR on ``/diagnostics`` every check while it lasts, one OK when it is gone,
+    and an error in the log. Logs once when the window passed without a duplicate."""
+
+    def __init__(self, node, window_s: float = STARTUP_WINDOW_S, period_s: float = NAME_CHECK_PERIOD_S):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node = node
+        self.name = node.get_fully_qualified_name()
+        self.window_s = window_s
+        self.refusal: str | None = None
+        self.duplicate = False
+        self._t0 = time.monotonic()
+        self._in_window = True
+        self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
+        self._timer = node.create_timer(period_s, self.check, callback_group=MutuallyExclusiveCallbackGroup())
+
+    def others(self) -> int:
+        """How many other nodes of this full name the graph shows."""
+        same = sum(1 for n, ns in self.node.get_node_names_and_namespaces()
+                   if f"{ns.rstrip('/')}/{n}" == self.name)
+        return max(0, same - 1)  # the node itself is in the list
+
+    def check(self) -> None:
+        n = self.others()
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        if self._in_window:
+            if n:
+                self.refusal = (f"another node named {self.name} is already running on this ROS graph "
+                                f"(ROS_DOMAIN_ID {domain}): stop it, or start this one under another namespace "
+                                f"(--ros-args -r __ns:=/car2) or name (-r __node:=NAME)")
+                return
+            if time.monotonic() - self._t0 < self.window_s:
+                return
+            self._in_window = False
+            self.node.get_logger().info(f"no other node named {self.name} on the graph")
+        if n and not self.duplicate:
+            self.node.get_logger().error(f"{n} other node(s) named {self.name} appeared on the graph "
+                                         f"(ROS_DOMAIN_ID {domain}): parameters, services and topics are ambiguous")
+        if n or self.duplicate:
+            self._publish(n)
+        self.duplicate = bool(n)
+
+    def _publish(self, n: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        from racecar_sim_ros.nodes.conversions import diagnostic_array
+
+        arr = diagnostic_array({"node": self.name, "others": n}, name=f"racecar_sim: {self.name} name",
+                               hardware_id="", ok=not n, stamp=self.node.get_clock().now().to_msg(),
+                               message=(f"{n} other node(s) named {self.name} on the graph" if n
+                                        else f"no other node named {self.name} any more"))
+        if n:
+            arr.status[0].level = DiagnosticStatus.ERROR
+        self._pub.publish(arr)
+
+
+_warmed_up = False
+
+
+def warm_up_kernels(paths: bool = False) -> float:
+    """Load the model's compiled kernels once per process (numba's on-disk cache, which
+    scripts/setup.sh fills; compiled and cached here if it is missing or stale): a short run, a
+    serial and a parallel batch. So the node's first request costs what later ones do (numba's
+    own first-use set-up, ~1 s, is paid here too; RecordingNode calls it before the node offers
+    any service). ``paths``: also the filter node's screen and
+    the optimizer node's default request on the default car (what setup.sh runs). Stops early
+    when a stop was requested. Returns the seconds it took."""
+    global _warmed_up
+    t0 = time.perf_counter()
+    if _warmed_up and not paths:
+        return 0.0
+    from racecar_sim_ros.model import Car, Event, load_car, simulate, simulate_batch
+    from racecar_sim_ros.model.sim import PARALLEL_MIN_ROWS
+
+    car = load_car()
+    event = Event.duration(0.05)
+    steps = [lambda: simulate(car.params, event), lambda: simulate_batch([car.params], event),
+             lambda: simulate_batch([car.params] * PARALLEL_MIN_ROWS, event, sample_t=[0.0, 0.01])]
+    if paths:
+        from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
+        from racecar_sim_ros.analysis.sensitivity import screen
+
+        steps += [lambda: screen(Car(car.params, car.uncertainty, car.name), event=Event.speed_kmh(40.0)),
+                  lambda: optimize_gear_ratio(car.params, "time_to_speed", None, (3.0, 5.0), "exact")]
+    for step in steps:
+        if stop_requested.is_set():
+            return time.perf_counter() - t0
+        step()
+    _warmed_up = True
+    return time.perf_counter() - t0
+
+
+def spin_until_shutdown(node, executor=None, period=0.1, done=None):
+    """Spin ``node`` until a stop was requested, its context was shut down or ``done()``."""
     executor = executor or SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
-        while not stop_requested.is_set() and node.context.ok():
+        while not stop_requested.is_set() and node.context.ok() and not (done and done()):
             executor.spin_once(timeout_sec=period)
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
 
 
+def _close(node) -> None:
+    """The node's close() hook (finish recordings), then destroy it."""
+    # a second Ctrl-C must not interrupt the finishing of recordings
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    close = getattr(node, 'close', None)
+    if callable(close):
+        try:
+            close()
+        except Exception as exc:  # keep shutting down
+            print(f'error while closing node: {exc}', file=sys.stderr)
+    node.destroy_node()
+
+
 def run_node(node_factory, args=None, executor_factory=None, period=0.1):
-    """Run the node returned by ``node_factory()`` until SIGINT/SIGTERM; returns an exit code.
+    """Run the node returned by ``node_factory()`` until SIGINT/SIGTERM; returns an exit code
+    (0; 1 after a start-up error, printed as one line ``<exe>: error: ...``).
 
     ``executor_factory(context)`` may give e.g. a MultiThreadedExecutor; default single-threaded.
     """
     if args is None:
         args = sys.argv
+    prog = program_name(args)
     old_handlers = install_signal_handlers()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
-        node = node_factory()
+        init_rclpy(args)
+        if stop_requested.is_set():  # stopped while starting (e.g. suite stopped at once): nothing to build
+            return code
+        try:
+            node = node_factory()
+            check_overrides(node)
+            for warning in misplaced_sections(node, args):
+                node.get_logger().warn(warning)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            raise
+        except Exception as exc:
+            raise StartupError(startup_reason(exc)) from None
+        guard = NameGuard(node)
         executor = executor_factory(node.context) if executor_factory else None
-        spin_until_shutdown(node, executor, period)
+        spin_until_shutdown(node, executor, period, done=lambda: guard.refusal is not None)
+        if guard.refusal is not None:
+            raise StartupError(guard.refusal)
         node.get_logger().info('shutting down')
+    except StartupError as exc:
+        print(f'{prog}: error: {exc}', file=sys.stderr)
+        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         if node is not None:
             node.get_logger().info('shutting down')
@@ -91,19 +391,11 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
         if node is not None and node.context.ok():
             node.get_logger().fatal(f'{type(exc).__name__}: {exc}')
         else:
-            print(f'error: {type(exc).__name__}: {exc}', file=sys.stderr)
+            print(f'{prog}: error: {type(exc).__name__}: {exc}', file=sys.stderr)
         code = 1
     finally:
         if node is not None:
-            # a second Ctrl-C must not interrupt the finishing of recordings
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            close = getattr(node, 'close', None)
-            if callable(close):
-                try:
-                    close()
-                except Exception as exc:  # keep shutting down
-                    print(f'error while closing node: {exc}', file=sys.stderr)
-            node.destroy_node()
+            _close(node)
         rclpy.try_shutdown()
         for s, h in old_handlers.items():
             signal.signal(s, h)

@@ -3,8 +3,10 @@
 PyPI has no ``ros2 launch``; this is its stand-in (launch/racecar_sim.launch.py is the launch
 file for ROS installs that have it). Each node runs in its own child process (a long service
 call in one node never blocks the others). Everything from ``--ros-args`` on (e.g.
-``--ros-args --params-file my.yaml``) is passed to every node. SIGINT/SIGTERM are forwarded;
-when one node exits, the others are stopped. Exit code: 0 if every node exited cleanly.
+``--ros-args --params-file my.yaml``) is passed to every node. The nodes and their topics and
+services live in ``--namespace`` (default ``/racecar``; ``--ros-args -r __ns:=/car1`` does the
+same), so two suites (two cars) share one graph. SIGINT/SIGTERM are forwarded; when one node
+exits, the others are stopped. Exit code: 0 if every node exited cleanly.
 """
 import argparse
 import os
@@ -13,6 +15,7 @@ import subprocess
 import sys
 import time
 
+from racecar_sim_ros.logs.topics import NAMESPACE
 from racecar_sim_ros.nodes.processes import stop_all
 
 NODES = ('sim_node', 'filter_node', 'optimizer_node')
@@ -33,11 +36,25 @@ def _child_setup():
         pass
 
 
+def namespace_args(parser, namespace, node_args) -> list:
+    """The ``--ros-args -r __ns:=NS`` to add (none when the ROS arguments remap __ns themselves)."""
+    remapped = any('__ns:=' in a for a in node_args)
+    if remapped and namespace is not None:
+        parser.error('--namespace and a __ns remap in --ros-args: give one of them')
+    if remapped:
+        return []
+    ns = '/' + (namespace if namespace is not None else NAMESPACE).strip('/')
+    return ['--ros-args', '-r', f'__ns:={ns}']
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(
         prog='suite', description='Start sim_node, filter_node and optimizer_node.')
     parser.add_argument('--only', default=','.join(NODES),
                         help='comma-separated subset of %s (default: all)' % ', '.join(NODES))
+    parser.add_argument('--namespace', metavar='NS',
+                        help=f'namespace of the nodes, their topics and services (default {NAMESPACE}; '
+                             'the same as --ros-args -r __ns:=NS)')
     parser.epilog = 'Everything from --ros-args on is passed to every node.'
     argv = list(sys.argv[1:] if argv is None else argv)
     cut = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
@@ -46,6 +63,7 @@ def main(argv=None):
     unknown = [n for n in names if n not in NODES]
     if unknown or not names:
         parser.error(f'--only: unknown node(s) {unknown}; allowed: {", ".join(NODES)}')
+    node_args += namespace_args(parser, args.namespace, node_args)
 
     procs = {}
     stopping = []
