@@ -18,6 +18,7 @@
   <depend>rosgraph_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>racecar_sim_interfaces</depend>
+  <depend>lifecycle_msgs</depend>
 
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -31,6 +32,10 @@
   <exec_depend>python3-salib-pip</exec_depend>
   <exec_depend>python3-nptdms-pip</exec_depend>
   <exec_depend>python3-distributed-pip</exec_depend>
+  <exec_depend>python3-can</exec_depend>
+  <exec_depend>python3-cantools</exec_depend>
+  <exec_depend>python3-asammdf-pip</exec_depend>
+  <exec_depend>python3-nidaqmx-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

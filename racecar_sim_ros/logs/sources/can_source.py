@@ -1,0 +1,214 @@
+"""CAN source (no ROS): frames from python-can (socketcan or any interface python-can supports),
+decoded with cantools and the team's DBC file.
+
+One DBC message (``message``: its name or frame id) carries the pack voltage (``voltage_signal``)
+and optionally the current (``current_signal``, positive when discharging; ``current_sign = -1``
+for a BMS that reports discharge as negative). Its frames are the samples: the k-th frame since
+the start is stamped ``start + k / rate``, ``start`` being the bus time stamp of the first frame
+after activation and ``rate`` the message's rate (``rate_hz``, or 1000 / the DBC's cycle time
+``GenMsgCycleTime`` [ms]); a frame with the message's id that cannot be decoded still takes its
+slot, so the stamps stay on the sender's cycle.
+
+Every received frame is accounted for, in exactly one counter:
+``decoded`` (published), ``malformed`` (the message's id, but a wrong length or undecodable
+data), ``unknown`` (an id the DBC does not know: ignored), ``other`` (another message of the DBC:
+ignored), ``error_frames`` and ``remote_frames`` (no data). ``frames`` is their sum.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from racecar_sim_ros.logs.sources.base import Block, SampleClock, Source, SourceError, check, finite
+
+#: counters whose sum is the number of frames received
+FRAME_KINDS = ("decoded", "malformed", "unknown", "other", "error_frames", "remote_frames")
+MAX_FRAMES_PER_READ = 1000
+
+
+@dataclass
+class CanConfig:
+    """Bus, DBC and signals (parameter names of the bridge: ``can.<field>``)."""
+
+    interface: str = "socketcan"
+    channel: str = "can0"
+    bitrate: int = 0  # [bit/s] 0 = as the interface is already configured (socketcan: ip link)
+    dbc_file: str = ""
+    message: str = ""  # DBC message name or frame id (decimal or 0x..)
+    voltage_signal: str = ""
+    current_signal: str = ""  # '' = no current
+    rate_hz: float = 0.0  # [Hz] 0 = from the DBC's cycle time of the message
+    voltage_scale: float = 1.0  # [1] voltage = scale * signal + offset (after the DBC's own scaling)
+    voltage_offset_v: float = 0.0  # [V]
+    current_sign: float = 1.0  # +1: the signal is positive when discharging; -1: negative
+
+    def __post_init__(self) -> None:
+        import can
+
+        self.interface = str(self.interface).strip()
+        check("can.interface", self.interface, self.interface in can.VALID_INTERFACES,
+              f"allowed (python-can {can.__version__}): {', '.join(sorted(can.VALID_INTERFACES))}")
+        check("can.channel", self.channel, bool(str(self.channel).strip()), "must name the bus, e.g. can0")
+        check("can.bitrate", self.bitrate, isinstance(self.bitrate, int) and 0 <= self.bitrate <= 10_000_000,
+              "must be 0 (as configured) or a bit rate in bit/s, e.g. 500000")
+        check("can.dbc_file", self.dbc_file, bool(str(self.dbc_file).strip()), "must name the team's DBC file")
+        check("can.message", self.message, bool(str(self.message).strip()),
+              "must name the DBC message with the pack voltage (name or frame id)")
+        check("can.voltage_signal", self.voltage_signal, bool(str(self.voltage_signal).strip()),
+              "must name the pack-voltage signal of can.message")
+        finite("can.rate_hz", self.rate_hz, 0.0, 100_000.0)
+        finite("voltage_scale", self.voltage_scale, 0.0, 1e6, lo_open=True)
+        finite("voltage_offset_v", self.voltage_offset_v, -1e6, 1e6)
+        check("current_sign", self.current_sign, self.current_sign in (1, -1, 1.0, -1.0),
+              "allowed +1 (discharge positive) or -1 (discharge negative)")
+
+
+def load_dbc(cfg: CanConfig):
+    """(the cantools database, the voltage message, its rate [Hz]); :class:`SourceError` naming the
+    parameter for a missing file, message or signal."""
+    import cantools
+
+    p = Path(cfg.dbc_file).expanduser()
+    if not p.is_file():
+        raise SourceError(f"parameter can.dbc_file = {cfg.dbc_file!r}: no such file")
+    try:
+        db = cantools.database.load_file(str(p), database_format="dbc", strict=True)
+    except Exception as e:  # cantools raises its ParseError, UnsupportedDatabaseFormatError, ...
+        raise SourceError(f"parameter can.dbc_file = {cfg.dbc_file!r}: not a readable DBC file "
+                          f"({type(e).__name__}: {' '.join(str(e).split())})") from None
+    msg = _find_message(db, str(cfg.message).strip())
+    names = [s.name for s in msg.signals]
+    for param, sig in (("can.voltage_signal", cfg.voltage_signal), ("can.current_signal", cfg.current_signal)):
+        if sig and sig not in names:
+            raise SourceError(f"parameter {param} = {sig!r}: message {msg.name} has no such signal; its signals: "
+                              f"{', '.join(names)}")
+    rate = cfg.rate_hz
+    if rate == 0:
+        if not msg.cycle_time:
+            raise SourceError(f"parameter can.rate_hz = 0: message {msg.name} has no cycle time in the DBC "
+                              "(GenMsgCycleTime); give its rate in Hz")
+        rate = 1000.0 / msg.cycle_time
+    return db, msg, float(rate)
+
+
+def _find_message(db, want: str):
+    try:
+        return db.get_message_by_name(want)
+    except KeyError:
+        pass
+    try:
+        return db.get_message_by_frame_id(int(want, 0))
+    except (KeyError, ValueError):
+        listing = ", ".join(f"{m.name} (0x{m.frame_id:X})" for m in db.messages) or "none"
+        raise SourceError(f"parameter can.message = {want!r}: not a message of the DBC; its messages: "
+                          f"{listing}") from None
+
+
+class CanSource(Source):
+    """The pack voltage (and current) of one DBC message on a python-can bus."""
+
+    kind = "can"
+
+    def __init__(self, cfg: CanConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.channel = f"{cfg.interface}:{cfg.channel}"
+        self.bus = None
+        self.db = self.msg = None
+        self.clock: SampleClock | None = None
+        self._running = False
+        self.clock_offset_s = math.nan  # receipt time - stamp of the last frame (the sender's drift)
+        for k in FRAME_KINDS:
+            self.counts.add(k, 0)
+
+    def open(self) -> None:
+        import can
+
+        self.db, self.msg, self.rate_hz = load_dbc(self.cfg)
+        self.clock = SampleClock(self.rate_hz)
+        kw = {"bitrate": self.cfg.bitrate} if self.cfg.bitrate else {}
+        try:
+            self.bus = can.Bus(interface=self.cfg.interface, channel=self.cfg.channel, **kw)
+        except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
+            raise SourceError(f"can: cannot open bus can.interface = {self.cfg.interface!r}, can.channel = "
+                              f"{self.cfg.channel!r} ({type(e).__name__}: {' '.join(str(e).split())})") from None
+
+    def start(self) -> None:
+        # frames that waited in the bus's queue while the bridge was inactive are not samples of this run
+        while self.bus.recv(timeout=0) is not None:
+            self.counts.add("discarded_inactive")
+        self.clock.restart()
+        self._running = True
+
+    def read(self, timeout_s: float) -> Block | None:
+        if not self._running:
+            return None
+        import can
+
+        stamps, u, i = [], [], []
+        try:
+            frame = self.bus.recv(timeout=timeout_s)
+            n = 0
+            while frame is not None:
+                self._frame(frame, stamps, u, i)
+                n += 1
+                frame = self.bus.recv(timeout=0) if n < MAX_FRAMES_PER_READ else None
+        except can.CanError as e:
+            self.counts.add("bus_errors")
+            raise SourceError(f"can {self.channel}: receive failed ({type(e).__name__}: {e})") from None
+        if not u:
+            return None
+        return Block(np.array(stamps, dtype=np.int64), np.array(u, dtype=np.float64),
+                     np.array(i, dtype=np.float64) if self.cfg.current_signal else None, 1.0 / self.rate_hz)
+
+    def _frame(self, frame, stamps: list, u: list, i: list) -> None:
+        """Account for one frame; a decoded voltage frame appends its sample."""
+        c = self.counts
+        c.add("frames")
+        if frame.is_error_frame:
+            c.add("error_frames")
+            return
+        if frame.is_remote_frame:
+            c.add("remote_frames")
+            return
+        fid = frame.arbitration_id
+        if fid != self.msg.frame_id or bool(frame.is_extended_id) != bool(self.msg.is_extended_frame):
+            try:
+                m = self.db.get_message_by_frame_id(fid)
+                known = bool(m.is_extended_frame) == bool(frame.is_extended_id)
+            except KeyError:
+                known = False
+            c.add("other" if known else "unknown")
+            return
+        stamp = int(self.clock.take(1, start_ns=int(round(frame.timestamp * 1e9)))[0])  # the frame's slot
+        try:
+            values = self.db.decode_message(fid, bytes(frame.data), decode_choices=False)
+            uv = float(values[self.cfg.voltage_signal]) * self.cfg.voltage_scale + self.cfg.voltage_offset_v
+            iv = float(values[self.cfg.current_signal]) * self.cfg.current_sign if self.cfg.current_signal else 0.0
+        except Exception:  # cantools DecodeError (wrong length), a signal missing from a multiplexed frame, ...
+            c.add("malformed")
+            return
+        c.add("decoded")
+        self.clock_offset_s = (frame.timestamp * 1e9 - stamp) * 1e-9
+        stamps.append(stamp)
+        u.append(uv)
+        i.append(iv)
+
+    def stop(self) -> None:
+        self._running = False
+
+    def close(self) -> None:
+        self._running = False
+        if self.bus is not None:
+            bus, self.bus = self.bus, None
+            bus.shutdown()
+
+    def status(self) -> dict:
+        d = super().status()
+        d.update(message=self.msg.name if self.msg is not None else "", dbc_file=self.cfg.dbc_file,
+                 voltage_signal=self.cfg.voltage_signal, current_signal=self.cfg.current_signal,
+                 clock_offset_s=self.clock_offset_s)
+        return d
