@@ -15,8 +15,12 @@ talks to a car or to another engineer's graph):
   (``--sample-rate`` 50 kS/s in batches of ``--batch`` 500 = 100 batches/s; float32, unit "V",
   header.stamp = time of the first sample, sequence 1, 2, ...);
   a discharge ramp (48 V -> 44 V over the run) with 20 mV of noise, stamps = the schedule;
-* this process: reads the node's own counters from /racecar/filter/status (DiagnosticArray, 1 Hz:
-  ``battery.accepted``, ``samples:<channel>.accepted``, ``*.rejected_*``, ``batches_lost``).
+* this process: reads the node's own counters from /racecar/filter/status (DiagnosticArray, 1 Hz,
+  status[0] "racecar_sim: filter_node voltage stream": ``battery.accepted``,
+  ``samples:<channel>.accepted``, ``*.rejected_*``, ``*.missing``, ``batches_lost``); with
+  ``--screen-every S`` it also asks for the filtering process (RunFilter, Table 1) every S s while
+  the stream runs, so the ingestion and the status are measured while screens run (the screen
+  runs in the node's worker process; ``--screen-dt-s`` makes each screen longer).
 
 Printed per mode: samples (and messages) sent, accepted, rejected, lost batches, loss; the
 achieved rates (publisher and node side, samples/s and msgs/s); the largest backlog seen at a
@@ -24,11 +28,15 @@ status tick (what the publisher had published by the tick's stamp, interpolated 
 progress lines 0.1 s apart, minus what the node had counted: how far the node fell behind live;
 the publisher's own lateness against its schedule, from stalls of a shared machine, is printed
 apart); CPU share of the filter process and of the publisher (from /proc/<pid>/stat, % of one
-core). Zero loss = every sample sent was accepted, none rejected, no lost batch. The machine is
-shared: the rates and shares are of this run only.
+core); with screens: how many ran, the wall time they took, the status ticks seen during them and
+the longest interval between two status ticks. ``--best-effort``: the publisher uses the
+sensor-data QoS (best effort) and the node ``input_reliability:=best_effort``. Zero loss = every
+sample sent was accepted, none rejected, none missing, no lost batch. The machine is shared: the
+rates and shares are of this run only.
 
     source scripts/env.sh && python bench/bench_voltage_ingest.py --duration 60
     python bench/bench_voltage_ingest.py --mode battery --duration 10 --auto-rerun
+    python bench/bench_voltage_ingest.py --mode battery --duration 20 --screen-every 3 --screen-dt-s 0.0002
 
 Exit code 0 when every mode run had zero loss, 1 otherwise.
 """
@@ -92,6 +100,9 @@ def run_publisher(args) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("bench_logger_bridge")
     qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    if args.best_effort:
+        from rclpy.qos import qos_profile_sensor_data
+        qos = qos_profile_sensor_data
     rng = np.random.default_rng(1)
 
     def say(**kw):
@@ -183,11 +194,12 @@ class Monitor:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         self.ticks: list[tuple[int, dict]] = []
+        self.arrivals: list[float] = []  # monotonic arrival of each tick
         self.sub = node.create_subscription(DiagnosticArray, "/racecar/filter/status", self._on,
                                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
 
     def _on(self, msg) -> None:
-        for ds in msg.status:
+        for ds in msg.status[:1]:  # status[0]: the stream counters (status[1] is the input QoS)
             vals = {}
             for kv in ds.values:
                 try:
@@ -198,10 +210,48 @@ class Monitor:
                     except ValueError:
                         vals[kv.key] = kv.value
             self.ticks.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, vals))
+            self.arrivals.append(time.monotonic())
 
     @property
     def last(self) -> dict:
         return self.ticks[-1][1] if self.ticks else {}
+
+
+class Screens:
+    """Asks for the filtering process every ``every`` s (one at a time) and keeps when each ran."""
+
+    def __init__(self, node, every: float):
+        from racecar_sim_interfaces.srv import RunFilter
+        self.every = every
+        self.client = node.create_client(RunFilter, "/racecar/run_filter") if every > 0 else None
+        self.request = RunFilter.Request() if every > 0 else None
+        self.node = node
+        self.pending = None  # (future, monotonic start)
+        self.done: list[tuple[float, float, bool]] = []  # (start, end, success)
+        self._next = time.monotonic() + every
+
+    def poll(self, start_new: bool = True) -> None:
+        if self.client is None:
+            return
+        now = time.monotonic()
+        if self.pending is not None and self.pending[0].done():
+            fut, t0 = self.pending
+            self.done.append((t0, now, bool(fut.result().success)))
+            self.pending = None
+            self._next = now + self.every
+        if start_new and self.pending is None and now >= self._next and self.client.service_is_ready():
+            self.pending = (self.client.call_async(self.request), now)
+
+    def summary(self, arrivals: list[float]) -> dict:
+        ticks = sum(1 for t in arrivals for a, b, _ in self.done if a <= t <= b)
+        wall = sum(b - a for a, b, _ in self.done)
+        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        return {"n": len(self.done), "ok": sum(ok for *_, ok in self.done), "wall_s": wall, "ticks": ticks,
+                "tick_rate": ticks / wall if wall > 0 else math.nan, "max_tick_gap_s": max(gaps, default=math.nan)}
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.node.destroy_client(self.client)
 
 
 def read_lines(stream, q: queue.Queue) -> None:
@@ -216,6 +266,11 @@ def run_mode(mode: str, args, node, executor, logdir: Path) -> dict:
     cmd = [str(EXE)] if EXE.is_file() else [sys.executable, "-m", "racecar_sim_ros.nodes.filter_node"]
     auto = "true" if args.auto_rerun else "false"
     cmd += ["--ros-args", "-p", f"auto_rerun:={auto}", "-p", f"report_on_start:={auto}"]
+    if args.best_effort:
+        cmd += ["-p", "input_reliability:=best_effort"]
+    if args.screen_dt_s:
+        cmd += ["-p", f"screen_dt_s:={args.screen_dt_s!r}"]
+    screens = Screens(node, args.screen_every)
     flog_path = logdir / f"filter_node-{mode}.log"
     flog = open(flog_path, "wb")
     filt = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=flog, stderr=subprocess.STDOUT)
@@ -231,6 +286,7 @@ def run_mode(mode: str, args, node, executor, logdir: Path) -> dict:
         res["startup_s"] = time.monotonic() - t_wait
         pcmd = [sys.executable, str(Path(__file__).resolve()), "--publisher", mode, "--duration", str(args.duration),
                 "--rate", str(args.rate), "--sample-rate", str(args.sample_rate), "--batch", str(args.batch)]
+        pcmd += ["--best-effort"] if args.best_effort else []
         pub = subprocess.Popen(pcmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                stderr=open(logdir / f"publisher-{mode}.log", "wb"), text=True)
         lines: queue.Queue = queue.Queue()
@@ -243,6 +299,8 @@ def run_mode(mode: str, args, node, executor, logdir: Path) -> dict:
         hard_deadline = time.monotonic() + args.duration + 180
         while time.monotonic() < hard_deadline:
             executor.spin_once(timeout_sec=0.05)
+            if start is not None and done is None:
+                screens.poll()
             while not eof:
                 try:
                     line = lines.get_nowait()
@@ -284,12 +342,17 @@ def run_mode(mode: str, args, node, executor, logdir: Path) -> dict:
         else:
             raise RuntimeError("run did not finish in time")
         res["publisher_exit"] = _stop(pub)
+        t1 = time.monotonic()
+        while screens.pending is not None and time.monotonic() - t1 < 120:
+            executor.spin_once(timeout_sec=0.05)
+            screens.poll(start_new=False)
     finally:
         if pub is not None and pub.poll() is None:
             res["publisher_exit"] = _stop(pub)
         res["filter_exit"] = _stop(filt)
         flog.close()
         node.destroy_subscription(mon.sub)
+        screens.close()
 
     st = mon.last
     per_msg = start["per_msg"]
@@ -329,8 +392,11 @@ def run_mode(mode: str, args, node, executor, logdir: Path) -> dict:
         filter_cpu_share=(cpu_f1 - cpu_f0) / (t_done_mono - t_start_mono),
         publisher_cpu_share=done["cpu_s"] / wall, per_msg=per_msg, target_rate_msgs=rate)
     res["lost"] = res["sent_samples"] - res["accepted"] - res["rejected"]
+    res["missing"] = st.get(f"{source}.missing", "n/a")
     res["zero_loss"] = (res["lost"] == 0 and res["rejected"] == 0 and res["batches_lost"] == 0
-                        and res["batches_rejected"] == 0 and res["accepted"] == res["sent_samples"])
+                        and res["batches_rejected"] == 0 and res["accepted"] == res["sent_samples"]
+                        and res["missing"] in (0, "n/a"))
+    res["screens"] = screens.summary(mon.arrivals)
     return res
 
 
@@ -342,7 +408,8 @@ def report(r: dict, args) -> None:
     print(f"  samples accepted    {r['accepted']:>10d}   (node counter {r['source']}.accepted)")
     rej = ", ".join(f"{k} {v}" for k, v in r["rejected_by"].items())
     print(f"  samples rejected    {r['rejected']:>10d}   ({rej})")
-    print(f"  samples lost        {r['lost']:>10d}   (sent - accepted - rejected)")
+    print(f"  samples lost        {r['lost']:>10d}   (sent - accepted - rejected; the node counted "
+          f"{r['missing']} missing against the nominal rate)")
     print(f"  batches lost        {r['batches_lost']:>10d}   (batches_lost; batches_rejected {r['batches_rejected']})")
     print(f"  estimates published {r['estimates']:>10d}   (reports of the filtering process: {r['reports']}, "
           f"automatic reruns failed: {r['reruns_failed']})")
@@ -357,6 +424,11 @@ def report(r: dict, args) -> None:
           f"(publisher {100 * r['publisher_cpu_share']:.1f} %)")
     print(f"  processes: filter node {r['filter_exit']}, publisher {r['publisher_exit']}; start-up of the node "
           f"{r['startup_s']:.1f} s")
+    sc = r["screens"]
+    if sc["n"]:
+        print(f"  screens during it   {sc['n']:>10d}   ({sc['ok']} answered success, {sc['wall_s']:.1f} s of screens; "
+              f"{sc['ticks']} status ticks during them = {sc['tick_rate']:.2f} /s; longest interval between two "
+              f"status ticks {sc['max_tick_gap_s']:.2f} s)")
     print(f"  ZERO LOSS: {'yes' if r['zero_loss'] else 'NO'}")
 
 
@@ -373,6 +445,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="runs per mode (default 1)")
     ap.add_argument("--drain", type=float, default=30.0, help="wait at most this long after the last publish [s]")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random in 150..200)")
+    ap.add_argument("--screen-every", type=float, default=0.0,
+                    help="ask for the filtering process (RunFilter) every this many s while publishing [s] (0 = never)")
+    ap.add_argument("--screen-dt-s", type=float, default=0.0,
+                    help="the node's screen_dt_s (a smaller step: a longer screen) [s] (0 = the node's default)")
+    ap.add_argument("--best-effort", action="store_true",
+                    help="publisher with the sensor-data QoS (best effort), node with input_reliability:=best_effort")
     ap.add_argument("--publisher", choices=("battery", "samples"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.publisher:

@@ -153,3 +153,54 @@ def test_lost_batches_are_counted_and_a_restarted_bridge_is_not_a_loss(ros_graph
         pub.publish(m)
     assert ros_graph.spin_until(lambda: node.accepted == 600, timeout=10)  # every batch taken
     assert node.batches_lost == 2 and node.status()["batches_lost"] == 2
+
+
+def test_missing_samples_are_counted_per_source_and_reported(ros_graph):
+    """Gaps against the nominal rate: a BatteryState stream's median spacing, a batch's
+    sample_period (a lost batch is its samples missing, beside batches_lost)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False)]))
+    bridge = ros_graph.node("logger_bridge")
+    status = []
+    bridge.create_subscription(DiagnosticArray, "/racecar/filter/status", status.append, DEEP)
+    pub_b = bridge.create_publisher(BatteryState, "/racecar/battery", DEEP)
+    pub_s = bridge.create_publisher(VoltageSamples, "/racecar/battery_samples", DEEP)
+    assert ros_graph.spin_until(lambda: pub_b.get_subscription_count() > 0 and pub_s.get_subscription_count() > 0)
+    ts = np.arange(0, 2.0, 0.001)
+    ts = np.delete(ts, [700, 701, 702, 1500, 1900, 1901, 1902, 1903])  # 8 missing in 3 gaps
+    _stream(ros_graph, pub_b, node, ts)
+    for seq in (0, 1, 3):  # batch 2 lost: 200 samples
+        m = VoltageSamples(sequence=seq, channel="ai0", sample_period=1e-4, unit="V", samples=[46.0] * 200)
+        m.header.stamp.sec, m.header.stamp.nanosec = 5, seq * 20_000_000
+        pub_s.publish(m)
+    assert ros_graph.spin_until(lambda: node.streams.get("samples:ai0") is not None
+                                and node.streams["samples:ai0"].counters.accepted == 600, timeout=20)
+    st = node.status()
+    assert (st["battery.missing"], st["battery.gaps"]) == (8, 3) and st["battery.accepted"] == ts.size
+    assert st["samples:ai0.missing"] == 200 and st["batches_lost"] == 1 and st["missing"] == 208
+    assert st["battery.nominal_period_s"] == pytest.approx(1e-3) and st["rejected"] == 0
+    # reported: the 1 Hz status says so (WARN), with the counts per source
+    n = len(status)
+    assert ros_graph.spin_until(lambda: len(status) > n, timeout=10)
+    s0 = status[-1].status[0]
+    vals = {kv.key: kv.value for kv in s0.values}
+    assert s0.level == DiagnosticStatus.WARN and "208 missing" in s0.message
+    assert vals["battery.missing"] == "8" and vals["samples:ai0.missing"] == "200" and vals["final"] == "False"
+
+
+def test_the_filter_defaults_are_the_measured_contract(ros_graph):
+    """filter_node's range and filter constants are measured's (the CLI's): they cannot disagree."""
+    from racecar_sim_ros import measured as M
+
+    node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False)]))
+    g = lambda n: node.get_parameter(n).value  # noqa: E731
+    assert (g("voltage_min_v"), g("voltage_max_v")) == (M.U_MIN_V, M.U_MAX_V)
+    assert (g("filter_time_constant_s"), g("estimate_period_s")) == (M.TAU_S, M.ESTIMATE_PERIOD_S)
+    assert (g("logger_gain_error"), g("logger_offset_error_v")) == (M.GAIN_REL, M.OFFSET_V)
+    flt, default = node.stream("battery"), M.VoltageFilter()
+    assert (flt.u_min_v, flt.u_max_v, flt.tau_s, flt.estimate_period_s, flt.gain_rel, flt.offset_v) == \
+        (default.u_min_v, default.u_max_v, default.tau_s, default.estimate_period_s, default.gain_rel, default.offset_v)
+    assert g("input_reliability") == "reliable"

@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from racecar_sim_ros.measured import VoltageFilter, VoltageSeriesError
 
@@ -104,3 +106,80 @@ def test_gaps_cost_nothing_and_a_new_log_restarts_the_series():
     for k in range(10):
         s2.add([k * 1_000_000], [48.0])
     assert s2.sample_period_s() == pytest.approx(1e-3)
+
+
+def _one_by_one(flt, t_ns, u=48.0):
+    for t in t_ns:
+        flt.add(np.array([t]), np.array([u]))
+
+
+def test_missing_samples_are_counted_against_the_median_spacing():
+    """A gap of k nominal periods between two received samples is k - 1 missing samples; the
+    other counters keep their meaning (a NaN sample arrived: rejected, not missing)."""
+    period = 1_000_000  # 1 kHz
+    t = np.arange(2000) * period
+    keep = np.ones(t.size, bool)
+    keep[3] = False  # before the period is known (judged once it is)
+    keep[500:510] = False  # 10 missing: a gap of 11 periods
+    keep[1200] = False
+    t = t[keep]
+    s = VoltageFilter()
+    _one_by_one(s, t[:1000])
+    s.add(t[1000:], np.where(np.arange(t.size - 1000) == 5, np.nan, 48.0))  # the rest in one message, one NaN
+    c = s.counters
+    assert (c.missing, c.gaps, c.jumps) == (12, 3, 0)
+    assert c.accepted == t.size - 1 and c.rejected_nan == 1 and c.rejected == 1
+    assert s.nominal_period_s() == pytest.approx(1e-3)
+    # stamp jitter of up to +-20 % of a period is no gap (spacings up to 1.4 periods); a forward
+    # jump over max_gap_s is a jump, not missing samples
+    s2 = VoltageFilter()
+    rng = np.random.default_rng(4)
+    _one_by_one(s2, np.arange(500) * period + rng.integers(-200_000, 200_000, 500) + 10**9)
+    assert s2.counters.missing == 0 and s2.counters.accepted == 500
+    s2.add(np.array([3600 * 10**9]), np.array([48.0]))
+    assert s2.counters.jumps == 1 and s2.counters.missing == 0
+    assert set(c.as_dict()) >= {"accepted", "rejected_nan", "rejected_range", "rejected_order", "rejected_duplicate",
+                                "restarts", "missing", "gaps", "jumps"}
+
+
+def test_a_lost_batch_is_missing_samples_at_the_batch_sample_period():
+    s = VoltageFilter()
+    n, dt = 500, 20_000  # 50 kS/s
+    for b in (0, 1, 3, 4):  # batch 2 lost
+        t = (b * n + np.arange(n)) * dt
+        s.add(t, np.full(n, 48.0), period_s=2e-5)
+    assert s.counters.missing == n and s.counters.gaps == 1 and s.counters.accepted == 4 * n
+    assert s.nominal_period_s() == pytest.approx(2e-5)
+    # duplicates and out-of-order samples are rejected, they do not make or fill gaps
+    s.add(np.array([0, 5 * n * dt]), np.array([48.0, 48.0]), period_s=2e-5)
+    assert s.counters.rejected_order == 1 and s.counters.missing == n
+    # a new log (the time went back by more than restart_jump_s) counts gaps from its own first sample
+    s3 = VoltageFilter()
+    _one_by_one(s3, np.arange(3000) * 1_000_000)
+    _one_by_one(s3, np.concatenate((np.arange(100), np.arange(103, 200))) * 1_000_000)
+    assert s3.counters.restarts == 1 and s3.counters.missing == 3  # 100, 101, 102
+
+
+@settings(max_examples=60, deadline=None)
+@given(drop=st.lists(st.booleans(), min_size=30, max_size=300), cuts=st.lists(st.integers(1, 40), max_size=20),
+       batch=st.booleans())
+def test_missing_equals_the_samples_dropped_between_the_first_and_the_last(drop, cuts, batch):
+    """Whatever is dropped between the first and the last received sample, and however the stream
+    is cut into messages, missing counts exactly the dropped samples (without a stated period: as
+    long as most spacings are the nominal one, so their median is the period)."""
+    if not batch:
+        assume(3 * sum(drop) < len(drop))
+    t = np.arange(len(drop) + 20) * 1_000_000
+    keep = np.array([True] * 10 + [not d for d in drop] + [True] * 10)
+    tt = t[keep]
+    s = VoltageFilter()
+    k = 0
+    for c in cuts + [tt.size]:
+        part = tt[k:k + c]
+        if part.size:
+            s.add(part, np.full(part.size, 48.0), period_s=1e-3 if batch else None)
+        k += c
+        if k >= tt.size:
+            break
+    assert s.counters.accepted == tt.size
+    assert s.counters.missing == int((~keep).sum())

@@ -12,7 +12,7 @@ from racecar_sim_ros.measured.align import (ALIGNMENTS, align_series, estimates_
 from racecar_sim_ros.measured.csvfile import load_voltage_csv  # noqa: F401
 from racecar_sim_ros.measured.series import EstimateCollector, VoltageSeries  # noqa: F401
 from racecar_sim_ros.measured.stream import (ESTIMATE_PERIOD_S, TAU_S, Estimate, StreamCounters,  # noqa: F401
-                                             VoltageFilter, VoltageStream, primary_source)
+                                             VoltageFilter, primary_source)
 from racecar_sim_ros.measured.uncertainty import (GAIN_REL, OFFSET_V, VoltageUncertainty,  # noqa: F401
                                                   calibration_v, estimate_noise_sigma, estimate_uncertainty,
                                                   time_weighted_mean)

@@ -5,6 +5,9 @@ or a batch of logger samples), with no ROS in it; :class:`~racecar_sim_ros.measu
 runs the same filter over the samples of a file, so a file and the nodes give the same series.
 Every sample is either accepted or rejected with a reason (NaN/inf, out of range, out of order,
 duplicate timestamp; the rules of :mod:`.validate`) and counted; nothing is dropped silently.
+Samples that never arrived are counted too (``missing``): against the nominal sample period (a
+batch's ``sample_period``, else the median spacing of the recent samples), a gap of k periods
+between two consecutive samples is k - 1 missing samples.
 Accepted samples pass a first-order low-pass (exact for any sample spacing: alpha = 1 -
 exp(-dt/tau)); an estimate (time, filtered voltage, 1-sigma uncertainty) is emitted every
 ``estimate_period_s`` of log time. The uncertainty combines the filtered noise (noise sigma
@@ -39,12 +42,18 @@ def primary_source(series: dict) -> str | None:
 
 @dataclass
 class StreamCounters:
+    """Counts of one stream: every sample received is accepted or rejected for one reason; samples
+    that never arrived (against the nominal rate) are ``missing``, not rejected."""
+
     accepted: int = 0
     rejected_nan: int = 0
     rejected_range: int = 0
     rejected_order: int = 0
     rejected_duplicate: int = 0
     restarts: int = 0  # the time went back by more than restart_jump_s: a new log (series restarted)
+    missing: int = 0  # samples that did not arrive: a gap of k nominal periods is k - 1 missing samples
+    gaps: int = 0  # gaps (two consecutive samples more than 1.5 nominal periods apart) counted in missing
+    jumps: int = 0  # forward jumps longer than max_gap_s (a pause of the logger, a new time base): not in missing
 
     @property
     def rejected(self) -> int:
@@ -53,7 +62,7 @@ class StreamCounters:
     def as_dict(self) -> dict:
         return {"accepted": self.accepted, "rejected_nan": self.rejected_nan, "rejected_range": self.rejected_range,
                 "rejected_order": self.rejected_order, "rejected_duplicate": self.rejected_duplicate,
-                "restarts": self.restarts}
+                "restarts": self.restarts, "missing": self.missing, "gaps": self.gaps, "jumps": self.jumps}
 
 
 @dataclass
@@ -77,10 +86,12 @@ class VoltageFilter:
     max_estimates: int = 200_000  # kept for the series (ring buffer)
     restart_jump_s: float = 1.0  # samples this far behind the series ...
     restart_after: int = 50  # ... this many in a row: a new log (those samples are counted as out of order)
+    max_gap_s: float = 60.0  # a longer forward jump is counted in ``jumps``, not as missing samples
+    period_window: int = 1000  # recent sample spacings whose median is the nominal period (no batch period)
     counters: StreamCounters = field(default_factory=StreamCounters)
 
     def __post_init__(self) -> None:
-        for name in ("tau_s", "estimate_period_s"):
+        for name in ("tau_s", "estimate_period_s", "max_gap_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise VoltageSeriesError(f"{name} = {v!r} must be > 0 s")
@@ -95,11 +106,18 @@ class VoltageFilter:
         self._dt_raw = 0.0
         self._started_ns = None
         self._order_run = 0
+        self._seen_ns: int | None = None  # the newest sample time received (any value): gaps count from it
+        self._spacings: deque = deque(maxlen=self.period_window)  # ns, between consecutive received samples
+        self._unjudged: list[np.ndarray] = []  # spacings seen before a nominal period was known
+        self._period_ns = 0.0  # nominal period from the spacings (0: not known yet)
+        self._since_period = 0
         self.estimates: deque = deque(maxlen=self.max_estimates)
 
     def reset(self) -> None:
         """Forget the series (a new log); counters are kept."""
         self._last_ns = None
+        self._seen_ns = None
+        self._unjudged.clear()
         self._started_ns = None
         self._order_run = 0
         self._y = None
@@ -140,6 +158,72 @@ class VoltageFilter:
             self._order_run = self._order_run + int(far.sum()) if far.all() else 0
         keep = ~(dup | older)
         return tt[keep], u[idx][keep]
+
+    def _count_gaps(self, t_ns: np.ndarray, period_s: float | None) -> None:
+        """Count the samples that did not arrive: over every received sample that is newer than all
+        before it (whatever its value: a NaN sample arrived, it is rejected, not missing), a spacing
+        of k nominal periods (k = round(spacing / period) >= 2) is k - 1 missing samples. The period
+        is ``period_s`` (a batch's sample_period) or the median of the recent spacings; spacings
+        seen before it is known are judged once it is. A spacing over ``max_gap_s`` is a jump."""
+        seen = self._seen_ns
+        if t_ns.size == 1:  # a BatteryState: plain integers (this runs for every message)
+            t = int(t_ns[0])
+            if seen is not None and t <= seen:
+                return
+            self._seen_ns = t
+            if seen is None:
+                return
+            sp: list[int] | np.ndarray = [t - seen]
+        else:
+            prev = np.empty_like(t_ns)
+            prev[0] = seen if seen is not None else np.iinfo(np.int64).min
+            prev[1:] = np.maximum(np.maximum.accumulate(t_ns)[:-1], prev[0])
+            ts = t_ns[t_ns > prev]
+            if ts.size == 0:
+                return
+            self._seen_ns = int(ts[-1])
+            sp = np.diff(ts) if seen is None else np.diff(ts, prepend=seen)
+            if sp.size == 0:
+                return
+        if period_s is not None and math.isfinite(period_s) and period_s > 0:
+            self._period_ns = period_s * 1e9
+        else:
+            self._spacings.extend(sp if isinstance(sp, list) else sp.tolist())
+            self._since_period += len(sp)
+            if len(self._spacings) >= 8 and (self._period_ns == 0 or self._since_period >= 64):
+                self._period_ns = float(np.median(np.fromiter(self._spacings, dtype=np.float64)))
+                self._since_period = 0
+        if not self._period_ns > 0:
+            self._unjudged.append(np.asarray(sp, dtype=np.int64))
+            return
+        if self._unjudged:
+            sp = np.concatenate((*self._unjudged, np.asarray(sp, dtype=np.int64)))
+            self._unjudged.clear()
+        self._judge(sp)
+
+    def _judge(self, sp: list[int] | np.ndarray) -> None:
+        """Count gaps, missing samples and jumps among spacings (ns) against the nominal period."""
+        c = self.counters
+        period_ns, max_ns = self._period_ns, self.max_gap_s * 1e9
+        if isinstance(sp, list):  # one spacing
+            x = sp[0]
+            if x > max_ns:
+                c.jumps += 1
+            elif x >= 1.5 * period_ns:  # round half to even, as np.rint below
+                c.gaps += 1
+                c.missing += round(x / period_ns) - 1
+            return
+        jump = sp > max_ns
+        k = np.rint(sp[~jump] / period_ns)
+        gap = k >= 2
+        c.jumps += int(jump.sum())
+        c.gaps += int(gap.sum())
+        c.missing += int((k[gap] - 1).sum())
+
+    def nominal_period_s(self) -> float:
+        """The nominal sample period the gaps are counted against (s; nan while unknown): the last
+        batch's sample_period, else the median of the recent spacings."""
+        return self._period_ns * 1e-9 if self._period_ns > 0 else math.nan
 
     def _lowpass(self, tt: np.ndarray, uu: np.ndarray) -> np.ndarray:
         """y_k = y_{k-1} + a_k (x_k - y_{k-1}), a_k = 1 - exp(-dt_k / tau), from the filter's state."""
@@ -183,8 +267,10 @@ class VoltageFilter:
             self._next_est_ns += period
         return out
 
-    def add(self, t_ns: np.ndarray, u: np.ndarray) -> list[Estimate]:
-        """Feed samples (log times in ns, voltages in V); returns the estimates they complete."""
+    def add(self, t_ns: np.ndarray, u: np.ndarray, period_s: float | None = None) -> list[Estimate]:
+        """Feed samples (log times in ns, voltages in V); returns the estimates they complete.
+        ``period_s``: the nominal sample period when the source states it (a batch's
+        sample_period, s); else the gaps are judged against the median spacing."""
         t_ns = np.asarray(t_ns, dtype=np.int64).ravel()
         u = np.asarray(u, dtype=np.float64).ravel()
         if t_ns.shape != u.shape:
@@ -192,6 +278,7 @@ class VoltageFilter:
         if t_ns.size == 0:
             return []
         tt, uu = self._accept(t_ns, u)
+        self._count_gaps(t_ns, period_s)
         if tt.size == 0:
             return []
         self.counters.accepted += int(tt.size)
@@ -240,7 +327,3 @@ class VoltageFilter:
         if not self.estimates:
             return math.nan
         return float(np.mean([e.voltage for e in self.estimates]))
-
-
-#: the old name (filter_node still uses it)
-VoltageStream = VoltageFilter

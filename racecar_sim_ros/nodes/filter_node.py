@@ -1,45 +1,279 @@
 """filter_node: measured battery voltage in, voltage estimate and the filtering process out.
 
-Subscribes (reliable, deep queues):
-  /racecar/battery          sensor_msgs/BatteryState (voltage [V] at header.stamp)
-  /racecar/battery_samples  racecar_sim_interfaces/VoltageSamples (batched logger samples)
+Subscribes (relative names, in the node's namespace, ``/racecar`` by default; the contract's
+lossless delivery with the reliability of the ``input_reliability`` parameter):
+  battery          sensor_msgs/BatteryState (voltage [V] at header.stamp)
+  battery_samples  racecar_sim_interfaces/VoltageSamples (batched logger samples)
 Every sample is validated (NaN, range, out-of-order, duplicate timestamps), counted and, if
-accepted, low-pass filtered (measured.stream). Publishes:
-  /racecar/voltage_estimate    VoltageEstimate (every estimate_period_s of log time)
-  /racecar/filter/status       diagnostic_msgs/DiagnosticArray (counters, 1 Hz; also /diagnostics)
-  /racecar/sensitivity_report  SensitivityReport (latched): the filtering process of model.md
-Service ~/run_filter and /racecar/run_filter (RunFilter) run the filtering process on request;
-it also runs by itself when the measured voltage moves by more than rerun_threshold_v.
-With the measured voltage, U is no longer the Table 1 estimate: U_term(t) is the measured
-series and its uncertainty is the measurement's.
+accepted, low-pass filtered (measured.stream.VoltageFilter); samples missing against the nominal
+rate are counted too (``missing``). Publishes:
+  voltage_estimate    VoltageEstimate (every estimate_period_s of log time)
+  filter/status       diagnostic_msgs/DiagnosticArray, 1 Hz (also on /diagnostics): status[0] the
+                      counters of every source and the running screen, status[1] the input QoS
+                      (ERROR naming topic, policy and fix while a publisher cannot match); one last
+                      status with ``final = True`` when the node shuts down: the complete counts
+  sensitivity_report  SensitivityReport (latched): the filtering process of model.md
+The service run_filter (and ~/run_filter) and the action run_filter (RunFilter: feedback runs_done,
+runs_total, fraction; cancel) run the filtering process on request, one implementation; it also
+runs by itself when the measured voltage moves by more than rerun_threshold_v.
+
+Responsive while it computes: the screen runs in a worker thread (the model's kernels release the
+GIL), one batch of ``screen_chunk_rows`` runs at a time, on all cores but one. A newer
+request supersedes a running screen (the older request answers success=false), a moved voltage
+supersedes a running automatic screen, a cancelled goal stops it, shutdown stops it; each at the
+next batch. The service and the action callbacks are coroutines in their own (reentrant)
+callback group: while they wait for the worker, the executor thread goes on taking samples in and
+publishing the status, on any executor (the SingleThreadedExecutor of ``main`` costs the least per
+message; a MultiThreadedExecutor cost about twice the CPU per BatteryState, measured).
+
+The final status is what a consumer takes the counts from (the main job): the last message on
+filter/status, status[0] (name "racecar_sim: filter_node voltage stream"), key/values
+``<source>.accepted``, ``<source>.rejected_nan|_range|_order|_duplicate``, ``<source>.missing`` per
+source (``battery``, ``samples:<channel>``), the totals ``accepted``, ``rejected``, ``missing``,
+``primary_source``, and ``final`` = "True" on the one published at shutdown. A VoltageEstimate's
+counters are those at its stamp: the samples after the last estimate are not in them.
+
+With the measured voltage, U is no longer the Table 1 estimate: U_term(t) is the measured series
+and its uncertainty is the measurement's.
 """
 from __future__ import annotations
 
 import math
+import os
+import queue
 import sys
+import threading
 import time
+from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.duration import Duration
 
+from racecar_sim_interfaces.action import RunFilter as RunFilterAction
 from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples
 from racecar_sim_interfaces.srv import RunFilter
 from sensor_msgs.msg import BatteryState
 
 from racecar_sim_ros import __version__
-from racecar_sim_ros.analysis.sensitivity import Budget, OutputSpec, screen
+from racecar_sim_ros.analysis.sensitivity import Budget, CarModel, OutputSpec, SensitivityError, screen
+from racecar_sim_ros.analysis.sensitivity.settings import check_delta
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.measured import VoltageStream, primary_source
+from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, OFFSET_V, TAU_S, U_MAX_V, U_MIN_V, VoltageFilter,
+                                      primary_source)
 from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.sim import DEFAULT_DT
 from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main
 from racecar_sim_ros.nodes.shared import CarParameters, float_range
 
-BATTERY = topics.full(topics.BATTERY.name)
-BATTERY_SAMPLES = topics.full(topics.BATTERY_SAMPLES.name)
+STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
+QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]
+INPUTS = ((topics.BATTERY, BatteryState), (topics.BATTERY_SAMPLES, VoltageSamples))
+
+
+# --- the worker thread: runs the screens -------------------------------------------------------
+
+class _Superseded(Exception):
+    """Raised from the screen's progress callback when its job is no longer the wanted one."""
+
+
+class ScreenWorker:
+    """The thread that runs the screens, one at a time. The model's kernels release the GIL
+    (model/kernel.py, nogil), so the executor thread takes samples in while a batch runs
+    (measured: the longest stall of a 1 ms loop beside a screen is ~10 ms, the whole screen while
+    the kernels held the GIL); its batches use all cores but one (numba threads of this thread).
+
+    :meth:`submit` makes a job the wanted one (a running screen of another job stops after its
+    running batch); :meth:`cancel` stops a job; ``on_event(kind, job_id, payload)`` is called in
+    the worker thread for "progress" ((runs done, runs total)), "done" (the ScreenResult), "error"
+    (the message) and "cancelled"."""
+
+    def __init__(self, on_event):
+        self._on_event = on_event
+        self._jobs: queue.Queue = queue.Queue()
+        self._wanted = 0  # the job id whose screen may run (0: none)
+        self._lock = threading.Lock()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="filter_node-screen", daemon=True)
+        self._thread.start()
+
+    def _emit(self, kind: str, job_id: int, payload=None) -> None:
+        try:
+            self._on_event(kind, job_id, payload)
+        except Exception as e:  # the node is being destroyed: nothing to tell any more
+            print(f"filter_node: screen {job_id} {kind} not delivered: {e}", file=sys.stderr)
+
+    def _run(self) -> None:
+        import numba
+
+        numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) - 1)))  # this thread
+        while True:
+            item = self._jobs.get()
+            if item is None:
+                return
+            job_id, kw = item
+            if self._wanted != job_id:
+                self._emit("cancelled", job_id, "cancelled: filter_node is shutting down" if self._closed else None)
+                continue
+            try:
+                self._emit("done", job_id, self._screen(job_id, kw))
+            except _Superseded:
+                self._emit("cancelled", job_id, "cancelled: filter_node is shutting down" if self._closed else None)
+            except Exception as e:  # a bad request, a series shorter than the run: the answer; the worker goes on
+                self._emit("error", job_id, f"{e}")
+
+    def _screen(self, job_id: int, kw: dict):
+        """One screen: progress after each batch (the runs done); stopped after the running batch
+        once another job is wanted."""
+        model = CarModel(kw["car"], event=kw["event"], output=kw["output"], supply=kw["supply"], dt=kw["dt"],
+                         chunk_rows=kw["chunk_rows"])
+        try:
+            total = 1 + 2 * len(model.names)
+            done = 0
+
+            def progress(n: int) -> None:
+                nonlocal done
+                done += n
+                self._emit("progress", job_id, (done, total))
+                if self._wanted != job_id:
+                    raise _Superseded
+
+            progress(0)
+            return screen(model, delta=kw["delta"], budget=Budget(total=kw["budget_total"]),
+                          threshold_pct=kw["threshold_pct"], progress=progress)
+        finally:
+            model.close()
+
+    def submit(self, job_id: int, kw: dict) -> None:
+        with self._lock:
+            if self._closed:
+                raise RacecarError("filter_node is shutting down: no new screen")
+            self._wanted = job_id
+            self._jobs.put((job_id, kw))
+
+    def cancel(self, job_id: int) -> None:
+        with self._lock:
+            if self._wanted == job_id:
+                self._wanted = 0
+
+    def close(self, timeout_s: float = 10.0) -> bool:
+        """Stop the running screen (after its running batch) and the thread; every job still open
+        is answered (cancelled). False if the batch did not end within ``timeout_s``."""
+        with self._lock:
+            if self._closed:
+                return True
+            self._closed = True
+            self._wanted = 0
+        self._jobs.put(None)
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+
+@dataclass
+class ScreenJob:
+    """One screen: a request, the start-up report or an automatic rerun; waited on by requests."""
+
+    id: int
+    kind: str  # "request" | "start" | "auto"
+    use_measured: bool
+    voltage_v: float = math.nan  # mean measured voltage it runs with
+    source: str = ""
+    runs_done: int = 0
+    runs_total: int = 0
+    done: bool = False
+    success: bool = False
+    message: str = ""
+    report: SensitivityReport | None = None
+    superseded_by: int = 0
+    version: int = 0  # +1 at every progress and at the end
+    cond: threading.Condition = field(default_factory=threading.Condition, repr=False)
+
+    def _changed(self, **kw) -> None:
+        with self.cond:
+            for k, v in kw.items():
+                setattr(self, k, v)
+            self.version += 1
+            self.cond.notify_all()
+
+    def progress(self, done: int, total: int) -> None:
+        self._changed(runs_done=done, runs_total=total)
+
+    def finish(self, success: bool, message: str, report=None) -> None:
+        self._changed(done=True, success=success, message=message, report=report)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block this thread until the job is done (not in a callback: there, ``await until(...)``)."""
+        with self.cond:
+            return self.cond.wait_for(lambda: self.done, timeout)
+
+
+class until:  # noqa: N801 (used like a function: ``await until(pred)``)
+    """Awaitable in an rclpy coroutine callback: ready once ``predicate()`` is true. The executor
+    resumes a waiting callback once per wait cycle; whoever makes the predicate true wakes it
+    (``executor.wake()``), so the executor thread is free meanwhile and nothing polls in a loop."""
+
+    def __init__(self, predicate):
+        self.predicate = predicate
+
+    def __await__(self):
+        while not self.predicate():
+            yield
+
+
+def _check_request(kw: dict) -> None:
+    """The settings of a screen a request can get wrong (raises SensitivityError naming the field)."""
+    OutputSpec.parse(kw["output"])
+    check_delta(kw["delta"])
+    Budget(total=kw["budget_total"])
+    t = kw["threshold_pct"]
+    if not (isinstance(t, (int, float)) and math.isfinite(t) and t >= 0):
+        raise SensitivityError(f"threshold_pct = {t!r} must be a finite number >= 0 (%)")
+
+
+def _declare(node) -> None:
+    """The node's parameters (units in the names or the descriptions); the stream and QoS
+    settings are fixed at start-up, the filter defaults are measured's (the CLI's)."""
+    d = node.declare_parameter
+    ro = dict(read_only=True)
+    d("voltage_min_v", U_MIN_V, ParameterDescriptor(description="lowest plausible sample [V]", **ro))
+    d("voltage_max_v", U_MAX_V, ParameterDescriptor(description="highest plausible sample [V]", **ro))
+    d("filter_time_constant_s", TAU_S, ParameterDescriptor(
+        description="low-pass time constant [s]", floating_point_range=float_range(1e-5, 100.0), **ro))
+    d("estimate_period_s", ESTIMATE_PERIOD_S, ParameterDescriptor(
+        description="one voltage estimate per this much log time [s]", floating_point_range=float_range(1e-4, 10.0),
+        **ro))
+    d("logger_gain_error", GAIN_REL, ParameterDescriptor(description="logger gain error, relative, 1 sigma [1]", **ro))
+    d("logger_offset_error_v", OFFSET_V, ParameterDescriptor(description="logger offset error, 1 sigma [V]", **ro))
+    d("input_reliability", "reliable", ParameterDescriptor(
+        description="QoS reliability of the voltage inputs (battery, battery_samples): reliable (nothing lost in "
+                    "transport; a best-effort publisher cannot match and is reported as an ERROR on /diagnostics) | "
+                    "best_effort (takes sensor-data publishers too; samples lost in transport count as missing)",
+        additional_constraints="reliable | best_effort", **ro))
+    d("auto_rerun", True, ParameterDescriptor(description="rerun the filtering process when the voltage moves"))
+    d("rerun_threshold_v", 0.5, ParameterDescriptor(
+        description="mean measured voltage change that reruns the filtering process [V]"))
+    d("rerun_min_period_s", 2.0, ParameterDescriptor(description="at most one automatic rerun per this wall time [s]"))
+    d("min_series_s", 0.5, ParameterDescriptor(description="log time needed before the measured voltage is used [s]"))
+    d("report_on_start", True, ParameterDescriptor(description="publish a Table 1 report at start-up"))
+    d("delta", 0.05, ParameterDescriptor(description="default relative perturbation of the screen [1]",
+                                         floating_point_range=float_range(1e-6, 0.999)))
+    d("budget_total", 0.10, ParameterDescriptor(description="default total output budget [1]",
+                                                floating_point_range=float_range(1e-6, 1.0)))
+    d("threshold_pct", 0.25, ParameterDescriptor(description="default keep threshold on A1 [%]"))
+    d("output", "speed_at_t_star", ParameterDescriptor(
+        description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
+    d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]"))
+    d("screen_dt_s", DEFAULT_DT, ParameterDescriptor(
+        description="integration step of the screen's simulations [s]", floating_point_range=float_range(1e-6, 1e-2)))
+    d("screen_chunk_rows", 8, ParameterDescriptor(
+        description="simulations per batch of the screen [1]; a superseded or cancelled screen stops after its "
+                    "running batch", integer_range=[IntegerRange(from_value=1, to_value=512, step=1)]))
 
 
 class FilterNode(RecordingNode):
@@ -47,106 +281,111 @@ class FilterNode(RecordingNode):
 
     def __init__(self, **kwargs):
         super().__init__("filter_node", **kwargs)
-        d = self.declare_parameter
-        # the stream settings are fixed at start-up (streams exist per source from the first sample on)
-        d("voltage_min_v", 0.0, ParameterDescriptor(description="lowest plausible sample [V]", read_only=True))
-        d("voltage_max_v", 100.0, ParameterDescriptor(description="highest plausible sample [V]", read_only=True))
-        d("filter_time_constant_s", 0.05, ParameterDescriptor(
-            description="low-pass time constant [s]", floating_point_range=float_range(1e-5, 100.0), read_only=True))
-        d("estimate_period_s", 0.01, ParameterDescriptor(
-            description="one voltage estimate per this much log time [s]", floating_point_range=float_range(1e-4, 10.0),
-            read_only=True))
-        d("logger_gain_error", 0.002, ParameterDescriptor(description="logger gain error, relative, 1 sigma [1]",
-                                                          read_only=True))
-        d("logger_offset_error_v", 0.01, ParameterDescriptor(description="logger offset error, 1 sigma [V]",
-                                                             read_only=True))
-        d("auto_rerun", True, ParameterDescriptor(description="rerun the filtering process when the voltage moves"))
-        d("rerun_threshold_v", 0.5, ParameterDescriptor(
-            description="mean measured voltage change that reruns the filtering process [V]"))
-        d("rerun_min_period_s", 2.0, ParameterDescriptor(description="at most one automatic rerun per this wall time [s]"))
-        d("min_series_s", 0.5, ParameterDescriptor(description="log time needed before the measured voltage is used [s]"))
-        d("report_on_start", True, ParameterDescriptor(description="publish a Table 1 report at start-up"))
-        d("delta", 0.05, ParameterDescriptor(description="default relative perturbation of the screen [1]",
-                                             floating_point_range=float_range(1e-6, 0.999)))
-        d("budget_total", 0.10, ParameterDescriptor(description="default total output budget [1]",
-                                                    floating_point_range=float_range(1e-6, 1.0)))
-        d("threshold_pct", 0.25, ParameterDescriptor(description="default keep threshold on A1 [%]"))
-        d("output", "speed_at_t_star", ParameterDescriptor(
-            description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
-        d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]"))
+        _declare(self)
         self.car = CarParameters(self)
         self._new_stream()  # refuses bad settings now, not at the first sample
-        self.streams: dict[str, VoltageStream] = {}  # one per source: "battery", "samples:<channel>"
+        reliability = self.get_parameter("input_reliability").value
+        if reliability not in RELIABILITY:
+            raise RacecarError(f"input_reliability = {reliability!r}: allowed {' | '.join(RELIABILITY)}")
+        # the streams, counters, recorder and jobs are shared by the executor and the worker thread
+        self._lock = threading.RLock()
+        self.streams: dict[str, VoltageFilter] = {}  # one per source: "battery", "samples:<channel>"
         self._pub_est = self.rec.publisher_for(VoltageEstimate, topics.VOLTAGE_ESTIMATE)
         self._pub_status = self.rec.publisher_for(DiagnosticArray, topics.FILTER_STATUS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         self._pub_report = self.rec.publisher_for(SensitivityReport, topics.SENSITIVITY_REPORT)
-        # what was accepted is recorded too (the raw inputs of every estimate)
-        self.rec.add_topic(BATTERY, BatteryState)
-        self.rec.add_topic(BATTERY_SAMPLES, VoltageSamples)
-        self.create_subscription(BatteryState, BATTERY, self._on_battery, qos_for(topics.BATTERY))
-        self.create_subscription(VoltageSamples, BATTERY_SAMPLES, self._on_samples, qos_for(topics.BATTERY_SAMPLES))
-        self.create_service(RunFilter, f"~/{topics.RUN_FILTER}", self._on_run_filter)
-        self.create_service(RunFilter, topics.full(topics.RUN_FILTER), self._on_run_filter)
+        # the requests wait (as coroutines) for the worker: a group of their own, so the ingestion and
+        # the status timer (the node's default group) are never held by a waiting request
+        requests = ReentrantCallbackGroup()
+        self.qos_monitor = IncompatibleQosMonitor(self, self._qos_fix, on_change=self.publish_status)
+        for (topic, msg_type), cb in zip(INPUTS, (self._on_battery, self._on_samples)):
+            self.rec.add_topic(topic.name, msg_type)  # what was accepted is recorded too (the raw inputs)
+            profile = input_qos(topic, reliability)
+            self.create_subscription(msg_type, topic.name, cb, profile,
+                                     event_callbacks=self.qos_monitor.event_callbacks(topic.name, profile))
+        self.create_service(RunFilter, f"~/{topics.RUN_FILTER}", self._on_run_filter, callback_group=requests)
+        self.create_service(RunFilter, topics.RUN_FILTER, self._on_run_filter, callback_group=requests)
+        self._goal_jobs: dict[bytes, ScreenJob] = {}
+        self._action = ActionServer(self, RunFilterAction, topics.RUN_FILTER_ACTION, self._execute_goal,
+                                    callback_group=requests, goal_callback=lambda _goal: GoalResponse.ACCEPT,
+                                    cancel_callback=self._cancel_goal)
         self.create_timer(1.0, self._tick)
         self.batches_rejected = 0
         self.batches_lost = 0
         self._last_seq: dict[str, int] = {}
         self._restarts_seen: dict[str, int] = {}
         self.reports = 0
-        self.reruns_failed = 0  # automatic reruns that raised (counted, logged, retried)
+        self.reruns_failed = 0  # automatic reruns that failed (counted, logged, retried)
+        self.screens_superseded = 0
+        self.screens_cancelled = 0
         self._report_voltage = math.nan
         self._last_auto = 0.0
         self.last_report = None
-        self.get_logger().info(f"filter_node {__version__}: car {self.car.name}")
+        self._job: ScreenJob | None = None  # the newest screen
+        self._jobs: dict[int, ScreenJob] = {}  # open ones
+        self._next_id = 0
+        self.worker = ScreenWorker(self._on_worker_event)
+        self.get_logger().info(f"filter_node {__version__}: car {self.car.name}, inputs {reliability}")
         if self.get_parameter("report_on_start").value:
-            self.run_filter(use_measured=False)
+            self._submit("start", use_measured=False)
 
-    def _new_stream(self) -> VoltageStream:
+    def _new_stream(self) -> VoltageFilter:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
-        return VoltageStream(u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
+        return VoltageFilter(u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
                              estimate_period_s=g("estimate_period_s"), gain_rel=g("logger_gain_error"),
                              offset_v=g("logger_offset_error_v"))
 
-    def stream(self, source: str) -> VoltageStream:
+    def _qos_fix(self, topic: str, policy: str) -> str:
+        if policy == "RELIABILITY" and self.get_parameter("input_reliability").value == "reliable":
+            return ("the publisher is best effort (e.g. the sensor-data QoS of a sensor bridge): publish reliable, or "
+                    "start filter_node with -p input_reliability:=best_effort")
+        ours = policy_name(self.qos_monitor.subscriptions[topic])
+        return f"make the publisher's {policy} policy compatible with {ours}"
+
+    # --- ingestion ----------------------------------------------------------------------------------
+    def stream(self, source: str) -> VoltageFilter:
         """The stream of one source (created on first use with the node's filter settings)."""
-        if source not in self.streams:
-            self.streams[source] = self._new_stream()
-        return self.streams[source]
+        with self._lock:
+            if source not in self.streams:
+                self.streams[source] = self._new_stream()
+            return self.streams[source]
 
     @property
-    def primary(self) -> tuple[str, VoltageStream] | tuple[None, None]:
+    def primary(self) -> tuple[str, VoltageFilter] | tuple[None, None]:
         """The source that drives the filtering process and the simulation (measured.stream.primary_source)."""
         def span(st):
             e = st.estimates
             return (e[-1].t_ns - e[0].t_ns if len(e) > 1 else 0), st.counters.accepted
-        src = primary_source({k: span(st) for k, st in self.streams.items()})
-        return (src, self.streams[src]) if src is not None else (None, None)
+        with self._lock:
+            src = primary_source({k: span(st) for k, st in self.streams.items()})
+            return (src, self.streams[src]) if src is not None else (None, None)
 
     def _on_battery(self, msg: BatteryState) -> None:
-        self.rec.write(BATTERY, msg)
-        st = self.stream("battery")
-        self._emit("battery", st, st.add(*conversions.battery_sample(msg)))
+        with self._lock:
+            self.rec.write(topics.BATTERY.name, msg)
+            st = self.stream("battery")
+            self._emit("battery", st, st.add(*conversions.battery_sample(msg)))
 
     def _on_samples(self, msg: VoltageSamples) -> None:
-        self.rec.write(BATTERY_SAMPLES, msg)
-        ch = msg.channel
-        last = self._last_seq.get(ch)
-        if last is not None and msg.sequence > last + 1:
-            self.batches_lost += int(msg.sequence - last - 1)
-        # a sequence that goes back is a restarted bridge: count from there
-        self._last_seq[ch] = int(msg.sequence)
-        try:
-            t_ns, u_v = conversions.samples_si(msg)
-        except RacecarError as e:
-            self.batches_rejected += 1
-            self.get_logger().warn(f"batch {msg.sequence} on channel {ch!r} rejected: {e}")
-            return
-        source = f"samples:{ch}"
-        st = self.stream(source)
-        self._emit(source, st, st.add(t_ns, u_v))
+        with self._lock:
+            self.rec.write(topics.BATTERY_SAMPLES.name, msg)
+            ch = msg.channel
+            last = self._last_seq.get(ch)
+            if last is not None and msg.sequence > last + 1:
+                self.batches_lost += int(msg.sequence - last - 1)
+            # a sequence that goes back is a restarted bridge: count from there
+            self._last_seq[ch] = int(msg.sequence)
+            try:
+                t_ns, u_v = conversions.samples_si(msg)
+            except RacecarError as e:
+                self.batches_rejected += 1
+                self.get_logger().warn(f"batch {msg.sequence} on channel {ch!r} rejected: {e}")
+                return
+            source = f"samples:{ch}"
+            st = self.stream(source)
+            self._emit(source, st, st.add(t_ns, u_v, period_s=msg.sample_period))
 
-    def _emit(self, source: str, stream: VoltageStream, estimates) -> None:
+    def _emit(self, source: str, stream: VoltageFilter, estimates) -> None:
         c = stream.counters
         for e in estimates:
             if c.restarts != self._restarts_seen.get(source, 0):
@@ -155,96 +394,253 @@ class FilterNode(RecordingNode):
                                        f"{stream.restart_jump_s} s: a new log, the series restarted")
             self._pub_est.publish(conversions.voltage_estimate(e, c, source, stream.tau_s))
 
-    def status(self) -> dict:
-        """Counters of every source, batch losses, and the primary source's noise and mean."""
-        d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports,
-             "reruns_failed": self.reruns_failed}
-        for src, st in self.streams.items():
-            for k, v in st.counters.as_dict().items():
-                d[f"{src}.{k}"] = v
-            d[f"{src}.estimates"] = len(st.estimates)
-        src, st = self.primary
-        d["primary_source"] = src or ""
-        d["noise_sigma_v"] = st.noise_sigma_v if st else math.nan
-        d["mean_voltage_v"] = st.mean_voltage() if st else math.nan
-        return d
+    # --- status ------------------------------------------------------------------------------------
+    def _sum(self, name: str) -> int:
+        with self._lock:
+            return sum(getattr(st.counters, name) for st in self.streams.values())
 
     @property
     def rejected(self) -> int:
-        return sum(st.counters.rejected for st in self.streams.values())
+        return self._sum("rejected")
 
     @property
     def accepted(self) -> int:
-        return sum(st.counters.accepted for st in self.streams.values())
+        return self._sum("accepted")
+
+    @property
+    def missing(self) -> int:
+        return self._sum("missing")
+
+    def status(self) -> dict:
+        """Counters of every source (``<source>.accepted``, ``.rejected_*``, ``.missing``, ...) and
+        their totals, batch losses, the screens, and the primary source's noise and mean."""
+        with self._lock:
+            d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports,
+                 "reruns_failed": self.reruns_failed, "accepted": self.accepted, "rejected": self.rejected,
+                 "missing": self.missing}
+            for src, st in self.streams.items():
+                for k, v in st.counters.as_dict().items():
+                    d[f"{src}.{k}"] = v
+                d[f"{src}.estimates"] = len(st.estimates)
+                d[f"{src}.nominal_period_s"] = st.nominal_period_s()
+            src, st = self.primary
+            d["primary_source"] = src or ""
+            d["noise_sigma_v"] = st.noise_sigma_v if st else math.nan
+            d["mean_voltage_v"] = st.mean_voltage() if st else math.nan
+            job = self._job if self._job is not None and not self._job.done else None
+            d.update(screen_running=job.kind if job else "", screen_runs_done=job.runs_done if job else 0,
+                     screen_runs_total=job.runs_total if job else 0, screens_superseded=self.screens_superseded,
+                     screens_cancelled=self.screens_cancelled,
+                     input_reliability=self.get_parameter("input_reliability").value)
+            return d
+
+    def publish_status(self, final: bool = False) -> DiagnosticArray:
+        """status[0]: the stream counters (OK, WARN when anything was rejected, lost or missing);
+        status[1]: the input QoS (ERROR while a publisher cannot match). ``final``: the last one."""
+        with self._lock:
+            values = self.status()
+            values["final"] = final
+            bad = values["rejected"] + self.batches_rejected + self.batches_lost
+            arr = conversions.diagnostic_array(
+                values, name=STREAM_STATUS, hardware_id="battery", ok=bad == 0 and values["missing"] == 0,
+                message=f"{values['accepted']} samples accepted, {bad} rejected or lost (batches: {self.batches_lost} "
+                        f"lost), {values['missing']} missing against the nominal rate" + (" (final)" if final else ""),
+                stamp=self.get_clock().now().to_msg())
+            arr.status.append(self.qos_monitor.status(QOS_STATUS, "battery"))
+            self._pub_status.publish(arr)
+            self._pub_diag.publish(arr)
+            return arr
 
     def _tick(self) -> None:
         """The 1 Hz timer: publish the status, then rerun the filtering process if the voltage moved."""
-        bad = self.rejected + self.batches_rejected + self.batches_lost
-        arr = conversions.diagnostic_array(
-            self.status(), name="racecar_sim: filter_node voltage stream", hardware_id="battery", ok=bad == 0,
-            message=f"{self.accepted} samples accepted, {bad} rejected or lost (batches: {self.batches_lost} lost)",
-            stamp=self.get_clock().now().to_msg())
-        self._pub_status.publish(arr)
-        self._pub_diag.publish(arr)
+        self.publish_status()
         self._auto_rerun()
 
+    # --- the screens -------------------------------------------------------------------------------
     def _auto_rerun(self) -> None:
         if not self.get_parameter("auto_rerun").value:
             return
-        src, stream = self.primary
-        sup = stream.supply() if stream else None
-        if sup is None or sup.t[-1] < self.get_parameter("min_series_s").value:
-            return
-        moved = not math.isfinite(self._report_voltage) or \
-            abs(stream.mean_voltage() - self._report_voltage) > self.get_parameter("rerun_threshold_v").value
-        if moved and time.monotonic() - self._last_auto >= self.get_parameter("rerun_min_period_s").value:
-            self._last_auto = time.monotonic()
-            try:
-                self.run_filter(use_measured=True)
-            except Exception as e:  # e.g. a live series still shorter than the nominal run: retried, node stays up
-                self.reruns_failed += 1
-                self.get_logger().warning(f"automatic rerun of the filtering process skipped (retried every "
-                                          f"rerun_min_period_s): {e}", throttle_duration_sec=30.0)
-
-    def _on_run_filter(self, request, response):
-        try:
-            res = self.run_filter(use_measured=request.use_measured_voltage, output=request.output or None,
-                                  delta=request.delta or None, budget_total=request.budget_total or None,
-                                  threshold_pct=request.threshold_pct or None)
-        except Exception as e:  # bad request or no data: answer, stay up
-            response.success = False
-            response.message = f"{e}"
-            return response
-        response.success = True
-        response.message = res.summary()
-        response.report = self.last_report
-        return response
-
-    def run_filter(self, use_measured: bool, output=None, delta=None, budget_total=None, threshold_pct=None):
-        """Run the screen with Table 1's U or the measured voltage; publish the report (latched)."""
         g = lambda n: self.get_parameter(n).value  # noqa: E731
-        supply = None
-        src, stream = self.primary
-        if use_measured:
-            supply = stream.supply() if stream else None
-            if supply is None:
-                raise ValueError(f"use_measured_voltage: no measured voltage accepted yet on {BATTERY} or "
-                                 f"{BATTERY_SAMPLES} (need at least 2 estimates)")
-        car = Car(self.car.params, self.car.uncertainty, self.car.name)
-        res = screen(car, delta=delta if delta is not None else g("delta"),
-                     budget=Budget(total=budget_total if budget_total is not None else g("budget_total")),
-                     threshold_pct=threshold_pct if threshold_pct is not None else g("threshold_pct"),
-                     event=Event.speed_kmh(g("event_speed_kmh")), output=OutputSpec(output or g("output")),
-                     supply=supply)
+        with self._lock:
+            src, stream = self.primary
+            sup = stream.supply() if stream else None
+            if sup is None or sup.t[-1] < g("min_series_s"):
+                return
+            mean = stream.mean_voltage()
+            running = self._job if self._job is not None and not self._job.done else None
+            ref = running.voltage_v if running is not None and running.use_measured else self._report_voltage
+            if math.isfinite(ref) and abs(mean - ref) <= g("rerun_threshold_v"):
+                return
+            if running is not None and running.kind != "auto":
+                return  # a request or the start-up report runs: the rerun waits for it
+            if time.monotonic() - self._last_auto < g("rerun_min_period_s"):
+                return
+            self._last_auto = time.monotonic()
+            self._submit("auto", use_measured=True, supply=(src, sup, mean))
+
+    def _submit(self, kind: str, use_measured: bool, output=None, delta=None, budget_total=None, threshold_pct=None,
+                supply=None) -> ScreenJob:
+        """Start a screen in the worker (it supersedes the running one); raises ValueError when it
+        cannot start (no measured voltage yet). ``supply``: (source, MeasuredVoltage, mean V)."""
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        with self._lock:
+            if use_measured and supply is None:
+                src, stream = self.primary
+                sup = stream.supply() if stream else None
+                if sup is None:
+                    raise ValueError(f"use_measured_voltage: no measured voltage accepted yet on "
+                                     f"{self.resolve_topic_name(topics.BATTERY.name)} or "
+                                     f"{self.resolve_topic_name(topics.BATTERY_SAMPLES.name)} "
+                                     "(need at least 2 estimates)")
+                supply = (src, sup, stream.mean_voltage())
+            src, sup, mean = supply if supply is not None else ("", None, math.nan)
+            kw = dict(car=Car(self.car.params, self.car.uncertainty, self.car.name),
+                      event=Event.speed_kmh(g("event_speed_kmh")), output=output or g("output"), supply=sup,
+                      delta=delta if delta is not None else g("delta"),
+                      budget_total=budget_total if budget_total is not None else g("budget_total"),
+                      threshold_pct=threshold_pct if threshold_pct is not None else g("threshold_pct"),
+                      dt=g("screen_dt_s"), chunk_rows=g("screen_chunk_rows"))
+            _check_request(kw)  # a bad request is answered at once and supersedes nothing
+            self._next_id += 1
+            job = ScreenJob(self._next_id, kind, use_measured, mean, src)
+            if self._job is not None and not self._job.done:
+                self._job.superseded_by = job.id
+            self._jobs[job.id] = job
+            self._job = job
+            self.worker.submit(job.id, kw)
+            return job
+
+    def _on_worker_event(self, kind: str, job_id: int, payload) -> None:
+        """The worker's answers (in its thread): progress, the result, an error, cancelled."""
+        with self._lock:
+            job = self._jobs.get(job_id)
+            if job is None:
+                return
+            if kind == "progress":
+                job.progress(*payload)
+                return
+            del self._jobs[job_id]
+            if kind == "done":
+                self._publish_report(job, payload)
+            elif kind == "error":
+                if job.kind == "auto":  # e.g. a live series still shorter than the nominal run: retried
+                    self.reruns_failed += 1
+                    self.get_logger().warning(f"automatic rerun of the filtering process skipped (retried every "
+                                              f"rerun_min_period_s): {payload}", throttle_duration_sec=30.0)
+                job.finish(False, payload)
+            elif job.superseded_by:
+                self.screens_superseded += 1
+                job.finish(False, f"superseded by a newer screen (screen {job.superseded_by}) before it finished; "
+                                  "no report from this one")
+            else:
+                self.screens_cancelled += 1
+                job.finish(False, payload or "cancelled before it finished; no report")
+        self._wake()
+
+    def _wake(self) -> None:
+        """Wake the executor: a request waiting for its screen goes on (called from the worker thread)."""
+        ex = self.executor
+        if ex is not None:
+            ex.wake()
+
+    def _publish_report(self, job: ScreenJob, res) -> None:
         msg = conversions.sensitivity_report(res, self.get_clock().now().to_msg())
         self.last_report = msg
         self._pub_report.publish(msg)
         self.reports += 1
-        if use_measured:
-            self._report_voltage = stream.mean_voltage()
-        self.get_logger().info(f"filtering process ({'measured ' + src if use_measured else 'Table 1'} U): "
+        if job.use_measured:
+            self._report_voltage = job.voltage_v
+        self.get_logger().info(f"filtering process ({'measured ' + job.source if job.use_measured else 'Table 1'} U): "
                                f"{res.summary()}")
-        return res
+        job.finish(True, res.summary(), msg)
+
+    def _request(self, request) -> ScreenJob:
+        """The screen of a RunFilter request or goal (0 / '' = the node's default)."""
+        return self._submit("request", use_measured=request.use_measured_voltage, output=request.output or None,
+                            delta=request.delta or None, budget_total=request.budget_total or None,
+                            threshold_pct=request.threshold_pct or None)
+
+    @staticmethod
+    def _answer(job: ScreenJob, out):
+        out.success, out.message = job.success, job.message
+        if job.report is not None:
+            out.report = job.report
+        return out
+
+    def run_filter(self, use_measured: bool, output=None, delta=None, budget_total=None, threshold_pct=None,
+                   timeout_s: float | None = None) -> ScreenJob:
+        """Run the screen with Table 1's U or the measured voltage and wait for it (published latched)."""
+        job = self._submit("request", use_measured, output, delta, budget_total, threshold_pct)
+        job.wait(timeout=timeout_s)
+        return job
+
+    async def _on_run_filter(self, request, response):
+        try:
+            job = self._request(request)
+        except Exception as e:  # bad request or no data: answer, stay up
+            response.success = False
+            response.message = f"{e}"
+            return response
+        await until(lambda: job.done)  # the executor goes on meanwhile (ingestion, status, other requests)
+        return self._answer(job, response)
+
+    def _cancel_goal(self, goal_handle) -> CancelResponse:
+        job = self._goal_jobs.get(bytes(goal_handle.goal_id.uuid))
+        if job is not None:
+            self.worker.cancel(job.id)
+        return CancelResponse.ACCEPT
+
+    async def _execute_goal(self, goal_handle):
+        result = RunFilterAction.Result()
+        try:
+            job = self._request(goal_handle.request)
+        except Exception as e:
+            goal_handle.abort()
+            result.success, result.message = False, f"{e}"
+            return result
+        key = bytes(goal_handle.goal_id.uuid)
+        self._goal_jobs[key] = job
+        try:
+            seen, cancelled = -1, False
+            while not job.done:
+                if goal_handle.is_cancel_requested and not cancelled:  # (the cancel callback did it already)
+                    self.worker.cancel(job.id)
+                    cancelled = True
+                if job.version != seen and job.runs_total:
+                    goal_handle.publish_feedback(RunFilterAction.Feedback(
+                        runs_done=job.runs_done, runs_total=job.runs_total,
+                        fraction=job.runs_done / job.runs_total))
+                seen = job.version
+                await until(lambda: job.done or job.version != seen
+                            or (goal_handle.is_cancel_requested and not cancelled))
+        finally:
+            self._goal_jobs.pop(key, None)
+        self._answer(job, result)
+        if job.success:
+            goal_handle.succeed()
+        elif goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+    # --- shutdown ----------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the running screen and the worker, publish the final status (complete counts),
+        finish the recording."""
+        self.worker.close()
+        try:
+            self.publish_status(final=True)
+            self._pub_status.wait_for_all_acked(2.0)
+            self._pub_diag.wait_for_all_acked(Duration(seconds=2.0))
+        except Exception as e:  # the context is already shut down: the counts are in the log
+            self.get_logger().warn(f"final status not published ({e}): {self.status()}")
+        super().close()
+
+    def destroy_node(self):
+        self.worker.close()
+        return super().destroy_node()
+
 
 main = node_main(FilterNode)
 
