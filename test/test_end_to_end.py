@@ -24,7 +24,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from racecar_sim_interfaces.msg import VehicleState, VoltageEstimate  # noqa: E402
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter  # noqa: E402
 from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
-from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages  # noqa: E402
+from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages, read_metadata  # noqa: E402
+from racecar_sim_ros.nodes.recorder import METADATA_NAME  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 RELIABLE = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
@@ -79,7 +80,7 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     assert est[-1].samples_rejected_nan == 0
     # the simulation now runs on the measured voltage; the filtering process and the optimiser too
     pit = ros_graph.node("pit_laptop")
-    res = ros_graph.call(pit.create_client(Trigger, "/sim_node/start"), Trigger.Request(), timeout=30)
+    res = ros_graph.call(pit.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=30)
     assert res.success and "100 m" in res.message, res.message
     f = ros_graph.call(pit.create_client(RunFilter, "/racecar/run_filter"),
                        RunFilter.Request(use_measured_voltage=True), timeout=60)
@@ -102,6 +103,13 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     assert c_filt["/racecar/battery"] == n_log  # and the filter node, which logs what it accepted
     assert c_all["/racecar/voltage_estimate"] == c_filt["/racecar/voltage_estimate"] == len(est)
     assert c_all["/racecar/sensitivity_report"] >= 1 and c_all["/racecar/optimizer/progress"] >= 1
+    # the recorder's accounting (MCAP metadata) agrees: what replay and sim_node reported published
+    meta = read_metadata(all_mcap)[METADATA_NAME]
+    assert meta["/racecar/battery.published"] == meta["/racecar/battery.received"] == str(n_log), meta
+    assert meta["/racecar/state.published"] == meta["/racecar/state.received"] == str(n_sim), meta
+    assert meta["/clock.published"] == meta["/clock.received"] == str(n_log + n_sim), meta
+    assert meta["complete"] == "true" and meta["missed_total"] == "0", meta
+    assert "recording complete" in rec.output()
 
 
 def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_path, node_process, ros_graph):

@@ -111,3 +111,80 @@ def test_foreign_and_broken_files_are_refused(tmp_path):
         list(read_messages(junk))
     with pytest.raises(McapFormatError, match="no such file"):
         list(read_messages(tmp_path / "missing.mcap"))
+
+
+def _battery_log(path, log_times_ns, first=0, chunk_size=4096):
+    """BatteryState messages; message k (file order) has voltage first + k."""
+    require_rclpy()
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import BatteryState
+
+    with McapRecorder(path, chunk_size=chunk_size) as rec:
+        rec.add_topic("/battery", "sensor_msgs/msg/BatteryState")
+        for k, ns in enumerate(log_times_ns):
+            b = BatteryState()
+            b.voltage = float(first + k)
+            rec.write("/battery", serialize_message(b), log_time_ns=ns)
+    return path
+
+
+def _voltages(msgs):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import BatteryState
+
+    return [deserialize_message(m.data, BatteryState).voltage for m in msgs]
+
+
+def test_file_order_is_the_order_of_the_file_and_log_order_sorts(tmp_path):
+    order = [0, 1, 2, 5, 3, 4, 6, 9, 7, 8] * 1 + list(range(10, 400))  # late arrivals at the start
+    path = _battery_log(tmp_path / "late.mcap", [k * 1000 for k in order], chunk_size=512)
+    assert _voltages(read_messages(path, order="file")) == [float(k) for k in range(len(order))]
+    log = list(read_messages(path))  # default: log time
+    assert [m.log_time_ns for m in log] == sorted(k * 1000 for k in order)
+    assert _voltages(log)[3:6] == [4.0, 5.0, 3.0]
+    with pytest.raises(McapFormatError, match="order 'time'"):
+        list(read_messages(path, order="time"))
+
+
+def test_a_rosbag2_folder_reads_its_files_in_the_listed_order(tmp_path):
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    _battery_log(bag / "z_0.mcap", [k * 10 for k in range(50)])  # listed first, sorts last by name
+    _battery_log(bag / "a_1.mcap", [k * 10 + 5 for k in range(50)], first=50)  # overlaps in time
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: mcap\n"
+                                       "  relative_file_paths: [z_0.mcap, a_1.mcap]\n")
+    assert _voltages(read_messages(bag, order="file")) == [float(k) for k in range(100)]
+    merged = list(read_messages(bag))
+    assert [m.log_time_ns for m in merged] == sorted(m.log_time_ns for m in merged)
+    assert _voltages(merged)[:4] == [0.0, 50.0, 1.0, 51.0]
+    assert summarize(bag)["/battery"]["count"] == 100
+
+
+@pytest.mark.parametrize("meta,fragment", [
+    (None, "without metadata.yaml is not a rosbag2 folder"),
+    ("rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  relative_file_paths: [x.db3]\n",
+     "storage 'sqlite3'; only 'mcap' is read"),
+    ("rosbag2_bagfile_information:\n  relative_file_paths: [gone.mcap]\n", "lists gone.mcap, not in the folder"),
+    ("rosbag2_bagfile_information: [\n", "not a rosbag2 metadata.yaml"),
+])
+def test_bad_rosbag2_folders_are_refused_with_the_reason(tmp_path, meta, fragment):
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    if meta is not None:
+        (bag / "metadata.yaml").write_text(meta)
+    with pytest.raises(McapFormatError, match=None) as e:
+        list(read_messages(bag))
+    assert fragment in str(e.value)
+
+
+def test_metadata_round_trip(tmp_path):
+    from racecar_sim_ros.logs.mcap_io import read_metadata
+
+    path = tmp_path / "meta.mcap"
+    with McapRecorder(path) as rec:
+        rec.add_topic("/battery", "sensor_msgs/msg/BatteryState")
+        rec.write("/battery", b"\x00\x01\x00\x00" + bytes(60), log_time_ns=1)
+        rec.add_metadata("racecar_sim_ros.recording", {"complete": "true", "/battery.received": 1})
+    assert read_metadata(path) == {"racecar_sim_ros.recording": {"complete": "true", "/battery.received": "1"}}
+    with pytest.raises(McapFormatError, match="closed"):
+        rec.add_metadata("late", {})

@@ -4,10 +4,17 @@ The nodes hand serialized CDR bytes (``rclpy.serialization.serialize_message``) 
 :class:`McapRecorder`; schemas are the concatenated .msg definitions found under the ament
 prefixes (the layout rosbag2 writes), so ``ros2 bag``, Foxglove and mcap-ros2-support read the
 files. Chunks go to disk as they fill (unbuffered file), so a killed recorder loses at most the
-last chunk; :meth:`McapRecorder.close` writes the summary and index.
+last chunk; :meth:`McapRecorder.close` writes the summary and index. A recorder can add metadata
+records (:meth:`McapRecorder.add_metadata`, e.g. what it received and missed per topic), read back
+with :func:`read_metadata`.
+
+:func:`read_messages` reads one MCAP file or a rosbag2 folder (``metadata.yaml`` + its ``.mcap``
+files, in the order the metadata lists them), in log-time order (default) or in the order the
+messages appear in the file(s) (``order="file"``: what a logger wrote, out-of-order arrivals kept).
 """
 from __future__ import annotations
 
+import heapq
 import os
 import re
 import sys
@@ -24,6 +31,8 @@ from mcap.writer import CompressionType, Writer
 
 from racecar_sim_ros.model.errors import RacecarError
 
+#: message orders of :func:`read_messages`
+ORDERS = ("log", "file")
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
               "uint32", "int64", "uint64", "string", "wstring"}
 SEPARATOR = "=" * 80
@@ -163,6 +172,13 @@ class McapRecorder:
             self._seq[topic] += 1
             self.counts[topic] += 1
 
+    def add_metadata(self, name: str, data: dict) -> None:
+        """Write a metadata record (``name``, string keys and values; other values are str()-ed)."""
+        with self._lock:
+            if self.closed:
+                raise McapFormatError(f"recording {self.path} is closed; metadata {name!r} not written")
+            self._w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     def close(self) -> None:
         """Write the summary and index; the file is then complete. Idempotent."""
         with self._lock:
@@ -196,17 +212,66 @@ def _check_ros2(schema: Schema | None, channel: Channel, path: Path) -> None:
                               f"message encoding {channel.message_encoding!r}; expected ros2msg / cdr)")
 
 
-def read_messages(path: str | Path, topics: Iterable[str] | None = None, allow_truncated: bool = False
-                  ) -> Iterator[RecordedMessage]:
-    """Messages of a ROS 2 MCAP file in log-time order (raw CDR).
+def bag_files(path: str | Path) -> list[Path]:
+    """The MCAP files of ``path``: the file itself, or the ``.mcap`` files of a rosbag2 folder in
+    the order its ``metadata.yaml`` lists them (``relative_file_paths``). Refused with the reason:
+    a missing path, a folder without ``metadata.yaml``, a bag of another storage (sqlite3), a listed
+    file that is missing."""
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if not p.exists():
+        raise McapFormatError(f"{p}: no such file or folder")
+    if not p.is_dir():
+        raise McapFormatError(f"{p}: not a file or a folder")
+    meta = p / "metadata.yaml"
+    if not meta.is_file():
+        raise McapFormatError(f"{p}: a folder without metadata.yaml is not a rosbag2 folder "
+                              "(give the .mcap file itself)")
+    import yaml
+
+    try:
+        info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information") or {}
+    except (yaml.YAMLError, AttributeError) as e:
+        raise McapFormatError(f"{meta}: not a rosbag2 metadata.yaml ({' '.join(str(e).split())})") from None
+    storage = info.get("storage_identifier", "mcap")
+    if storage != "mcap":
+        raise McapFormatError(f"{p}: rosbag2 storage {storage!r}; only 'mcap' is read "
+                              "(convert it with `ros2 bag convert`)")
+    names = info.get("relative_file_paths") or sorted(f.name for f in p.glob("*.mcap"))
+    files = [p / n for n in names]
+    missing = [str(f.name) for f in files if not f.is_file()]
+    if missing:
+        raise McapFormatError(f"{p}: metadata.yaml lists {', '.join(missing)}, not in the folder")
+    if not files:
+        raise McapFormatError(f"{p}: rosbag2 folder without .mcap files")
+    return files
+
+
+def read_messages(path: str | Path, topics: Iterable[str] | None = None, allow_truncated: bool = False,
+                  order: str = "log") -> Iterator[RecordedMessage]:
+    """Messages of a ROS 2 MCAP file or rosbag2 folder (raw CDR), in log-time order
+    (``order="log"``; several files of a folder are merged) or as they appear in the file(s)
+    (``order="file"``; the files one after the other).
 
     A file without a summary (recorder killed) is read sequentially when ``allow_truncated``;
     otherwise it is an error that says so.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise McapFormatError(f"{p}: no such file")
+    if order not in ORDERS:
+        raise McapFormatError(f"order {order!r}: allowed {' | '.join(ORDERS)}")
+    files = bag_files(path)
     wanted = set(topics) if topics is not None else None
+    readers = [_read_file(f, wanted, allow_truncated, order) for f in files]
+    if len(readers) == 1:
+        yield from readers[0]
+    elif order == "file":
+        for r in readers:
+            yield from r
+    else:
+        yield from heapq.merge(*readers, key=lambda m: m.log_time_ns)
+
+
+def _read_file(p: Path, wanted, allow_truncated: bool, order: str) -> Iterator[RecordedMessage]:
     with open(p, "rb") as f:
         head = f.read(8)
         if head != b"\x89MCAP0\r\n":
@@ -223,16 +288,31 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None, allow_t
                 raise McapFormatError(f"{p}: incomplete MCAP (no summary/index: the recorder was killed?): {err}. "
                                       "Pass allow_truncated to read what is complete.")
             f.seek(0)
-            yield from _read_stream(f, p, wanted)
+            stream = _read_stream(f, p, wanted)  # file order
+            yield from (stream if order == "file" else sorted(stream, key=lambda m: m.log_time_ns))
             return
         header = reader.get_header()
         if header.profile not in ("ros2", ""):
             raise McapFormatError(f"{p}: MCAP profile {header.profile!r} is not 'ros2'")
         for schema, channel, message in reader.iter_messages(topics=list(wanted) if wanted else None,
-                                                            log_time_order=True):
+                                                            log_time_order=order == "log"):
             _check_ros2(schema, channel, p)
             yield RecordedMessage(channel.topic, schema.name, message.log_time, message.publish_time,
                                   message.data, schema.data.decode())
+
+
+def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """The metadata records of a complete MCAP file (name -> key/value strings; for a rosbag2
+    folder, of its files merged in order)."""
+    out: dict[str, dict[str, str]] = {}
+    for p in bag_files(path):
+        with open(p, "rb") as f:
+            try:
+                for rec in make_reader(f).iter_metadata():
+                    out.setdefault(rec.name, {}).update(rec.metadata)
+            except Exception as e:  # a file without summary: read the records in sequence
+                raise McapFormatError(f"{p}: metadata not readable ({' '.join(str(e).split())})") from None
+    return out
 
 
 def _read_stream(f, p: Path, wanted) -> Iterator[RecordedMessage]:

@@ -4,37 +4,153 @@
 
 Topics are discovered as they appear (every 0.2 s); each is subscribed raw (CDR bytes, no
 decoding) with a QoS matching its publishers (latched topics are recorded from their last
-sample). Log time = receive time. SIGINT/SIGTERM finish the file (summary + index); a killed
+sample). Log time = receive time, or with ``--log-time header`` the header stamp of messages that
+have one (the source's clock, e.g. the logger bridge's sample clock; a zero stamp or a message
+without header: receive time). SIGINT/SIGTERM finish the file (summary + index); a killed
 recorder leaves a file whose complete chunks are readable.
+
+What it missed, per topic, is counted, written into the file (MCAP metadata record
+:data:`METADATA_NAME`) and logged on exit: messages the transport reported lost (DDS "message
+lost": a writer with a bounded history overran this reader), sequence gaps of messages that carry
+a counter (VoltageSamples.sequence, per channel), and the difference to what the publishers say
+they published (their delivery reports on /diagnostics: replay, sim_node; nodes.delivery), which
+also covers messages sent before this recorder had subscribed. ``complete`` is true when no
+missed message was found.
 """
 from __future__ import annotations
 
 import argparse
 import fnmatch
+import struct
 import sys
 import time
+from dataclasses import dataclass
 
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 from racecar_sim_ros.logs.mcap_io import McapRecorder
-from racecar_sim_ros.logs.topics import NOT_RECORDED, Delivery
+from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
 from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
+from racecar_sim_ros.nodes.delivery import reported_published, use_short_lease
 from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.runner import run_node
 
+#: the MCAP metadata record with the per-topic accounting
+METADATA_NAME = "racecar_sim_ros.recording"
+#: message types with a per-channel counter: type -> (counter field, channel field)
+SEQUENCED = {"racecar_sim_interfaces/msg/VoltageSamples": ("sequence", "channel")}
+
+
+@dataclass
+class TopicAccount:
+    """What the recorder knows about one topic's delivery."""
+
+    lost_in_transport: int = 0  # DDS message-lost events (total_count)
+    sequence_gaps: int = 0  # counter values skipped (messages with a sequence field)
+    sequence_resets: int = 0  # a counter that went back (the source restarted): not counted as gaps
+
+
+class Accounting:
+    """Per-topic counts of a recording: received (the MCAP's counts), lost, gaps, and what the
+    publishers reported as published (``on_diagnostics``)."""
+
+    def __init__(self, mcap: McapRecorder):
+        self.mcap = mcap
+        self.topics: dict[str, TopicAccount] = {}
+        self.reports: dict[tuple[str, str], dict[str, int]] = {}  # publisher -> topic -> published
+        self._last_seq: dict[tuple[str, str], int] = {}
+
+    def add(self, topic: str) -> TopicAccount:
+        return self.topics.setdefault(topic, TopicAccount())
+
+    def on_lost(self, topic: str, info) -> None:
+        self.add(topic).lost_in_transport = int(info.total_count)
+
+    def on_sequence(self, topic: str, channel: str, seq: int) -> None:
+        acc, key = self.add(topic), (topic, channel)
+        last = self._last_seq.get(key)
+        if last is not None:
+            if seq > last + 1:
+                acc.sequence_gaps += seq - last - 1
+            elif seq <= last:
+                acc.sequence_resets += 1
+        self._last_seq[key] = seq
+
+    def on_diagnostics(self, msg) -> None:
+        for who, counts in reported_published(msg).items():
+            self.reports.setdefault(who, {}).update(counts)
+
+    def published(self) -> dict[str, int]:
+        """Topic -> messages published, summed over the publishers that report it."""
+        out: dict[str, int] = {}
+        for counts in self.reports.values():
+            for t, n in counts.items():
+                out[t] = out.get(t, 0) + n
+        return out
+
+    def summary(self, wanted) -> dict[str, dict]:
+        """Topic -> received, published (None: no publisher reports it), missed, lost_in_transport,
+        sequence_gaps; for every recorded topic and every wanted topic a publisher reported."""
+        received = dict(self.mcap.counts)
+        published = self.published()
+        names = sorted(set(received) | {t for t in published if wanted(t)} | set(self.topics))
+        out = {}
+        for t in names:
+            acc = self.topics.get(t, TopicAccount())
+            got, pub = received.get(t, 0), published.get(t)
+            missed = max(pub - got, acc.lost_in_transport) if pub is not None else \
+                max(acc.lost_in_transport, acc.sequence_gaps)
+            out[t] = {"received": got, "published": pub, "missed": max(0, missed),
+                      "lost_in_transport": acc.lost_in_transport, "sequence_gaps": acc.sequence_gaps}
+        return out
+
+
+def metadata(summary: dict[str, dict]) -> dict[str, str]:
+    """The MCAP metadata of a summary: complete, missed_total and <topic>.<count> per topic."""
+    missed = sum(c["missed"] for c in summary.values())
+    out = {"complete": "true" if missed == 0 else "false", "missed_total": str(missed)}
+    for t, c in summary.items():
+        for k, v in c.items():
+            out[f"{t}.{k}"] = "unknown" if v is None else str(v)
+    return out
+
+
+def describe(summary: dict[str, dict]) -> tuple[str, str | None]:
+    """(the per-topic line ``topic received/published``, the missed line or None)."""
+    counts = ", ".join(f"{t} {c['received']}/{'?' if c['published'] is None else c['published']}"
+                       for t, c in summary.items())
+    missed = [f"{t} missed {c['missed']}" + (f" of {c['published']}" if c["published"] is not None else "")
+              + (f" (lost in transport {c['lost_in_transport']})" if c["lost_in_transport"] else "")
+              + (f" (sequence gaps {c['sequence_gaps']})" if c["sequence_gaps"] else "")
+              for t, c in summary.items() if c["missed"]]
+    return counts, ("; ".join(missed) if missed else None)
+
 
 class BagRecorder(Node):
-    def __init__(self, path: str, topics=None, chunk_size: int = 256 * 1024, **kwargs):
+    def __init__(self, path: str, topics=None, chunk_size: int = 256 * 1024, log_time: str = "receive", **kwargs):
         super().__init__("recorder", **kwargs)
+        self.log_time = log_time  # "receive" | "header"
         self.patterns = list(topics) if topics else ["*"]
         self.mcap = McapRecorder(path, chunk_size=chunk_size)
         self.path = path
+        self.accounting = Accounting(self.mcap)
         self._subs = {}
-        self.create_timer(0.2, self.discover)
+        self.handled = 0  # callbacks run (messages written, reports read): drain() watches it
+        # the publishers' delivery reports (what they published), whether /diagnostics is recorded or not
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diagnostics,
+                                 qos(Delivery(reliable=True, depth=1000)))
+        self._discovery = self.create_timer(0.2, self.discover)
         self.discover()
         self.get_logger().info(f"recording {' '.join(self.patterns)} to {path}")
+
+    def _on_diagnostics(self, msg) -> None:
+        self.handled += 1
+        self.accounting.on_diagnostics(msg)
 
     def _wanted(self, topic: str) -> bool:
         return topic not in NOT_RECORDED and any(fnmatch.fnmatchcase(topic, p) for p in self.patterns)
@@ -57,18 +173,88 @@ class BagRecorder(Node):
             # reliable topics: KEEP_ALL, so a busy recorder slows the writer instead of losing samples
             delivery = Delivery(reliable=reliable, keep_all=reliable, depth=10000, latched=latched)
             self.mcap.add_topic(topic, types[0])
-            self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic: self.mcap.write(t, data, time.time_ns()), qos(delivery), raw=True)
+            self.accounting.add(topic)
+            events = SubscriptionEventCallbacks(message_lost=lambda info, t=topic: self.accounting.on_lost(t, info))
+            self._subs[topic] = self.create_subscription(cls, topic, self._writer(topic, cls, types[0]), qos(delivery),
+                                                         raw=True, event_callbacks=events)
             self.get_logger().info(f"recording {topic} ({types[0]})")
+
+    def _writer(self, topic: str, cls, type_name: str):
+        """The callback of a raw subscription: write the CDR bytes (log time: receive or header
+        stamp), and follow the message's counter if its type has one."""
+        stamped = self.log_time == "header" and next(iter(cls.get_fields_and_field_types().items()), None) == \
+            ("header", "std_msgs/Header")
+        seq_fields = SEQUENCED.get(type_name)
+
+        def write(data: bytes) -> None:
+            self.handled += 1
+            self.mcap.write(topic, data, header_ns(data) if stamped else time.time_ns())
+            if seq_fields is not None:
+                m = deserialize_message(data, cls)
+                self.accounting.on_sequence(topic, getattr(m, seq_fields[1]), int(getattr(m, seq_fields[0])))
+        return write
 
     @property
     def counts(self) -> dict[str, int]:
         return dict(self.mcap.counts)
 
+    def summary(self) -> dict[str, dict]:
+        """Per topic: received, published (as its publishers reported; None: unknown), missed, ..."""
+        return self.accounting.summary(self._wanted)
+
+    def drain(self, quiet_s: float = 0.2, limit_s: float = 10.0) -> int:
+        """Take what the transport has already received and acknowledged but no callback has handled
+        yet (a stop request ends the spinning with messages still queued: they would be lost), until
+        nothing came for ``quiet_s`` (at most ``limit_s``). Returns the callbacks run."""
+        if not self.context.ok():
+            return 0
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._discovery.cancel()  # no new subscriptions now (and its wake-ups are not messages)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        start, deadline = self.handled, time.monotonic() + limit_s
+        seen, changed = start, time.monotonic()
+        try:
+            while time.monotonic() < deadline and time.monotonic() - changed < quiet_s:
+                executor.spin_once(timeout_sec=quiet_s / 4)
+                if self.handled != seen:
+                    seen, changed = self.handled, time.monotonic()
+        finally:
+            executor.remove_node(self)
+            executor.shutdown(timeout_sec=1.0)
+        return self.handled - start
+
     def close(self) -> None:
-        if not self.mcap.closed:
-            self.mcap.close()
-            self.get_logger().info(f"recording finished: {self.path} ({sum(self.mcap.counts.values())} messages)")
+        """Take what is still queued, write the accounting (metadata), finish the file, log the
+        counts and what was missed."""
+        if self.mcap.closed:
+            return
+        drained = self.drain()
+        if drained:
+            self.get_logger().info(f"{drained} messages received before the stop were still queued: written")
+        summary = self.summary()
+        self.mcap.add_metadata(METADATA_NAME, metadata(summary))
+        self.mcap.close()
+        counts, missed = describe(summary)
+        log = self.get_logger()
+        log.info(f"recording finished: {self.path} ({sum(self.mcap.counts.values())} messages); per topic "
+                 f"received/published: {counts or 'none'}")
+        if missed:
+            log.warn(f"recording INCOMPLETE: {missed}")
+        else:
+            log.info("recording complete: no message missed (of those the publishers reported)")
+
+
+def header_ns(cdr: bytes) -> int:
+    """The header stamp [ns] of a serialized message whose first field is std_msgs/Header (CDR:
+    4 bytes encapsulation, then int32 sec, uint32 nanosec); receive time when it is 0 or unreadable."""
+    try:
+        sec, nsec = struct.unpack_from("<iI" if cdr[1] & 1 else ">iI", cdr, 4)
+    except (struct.error, IndexError):
+        return time.time_ns()
+    ns = sec * 1_000_000_000 + nsec
+    return ns if ns > 0 else time.time_ns()
 
 
 def main(argv=None) -> int:
@@ -77,9 +263,13 @@ def main(argv=None) -> int:
     ap.add_argument("--topics", nargs="+", help="topic names or glob patterns (default: all)")
     ap.add_argument("--chunk-size-kib", type=int, default=256, help="MCAP chunk size; a killed recorder "
                     "loses at most the last chunk")
+    ap.add_argument("--log-time", choices=("receive", "header"), default="receive", help="MCAP log time: the "
+                    "time of receipt (default) or the header stamp (the source's clock, e.g. the logger bridge's)")
     argv, ros_args = _runner.split_ros_args(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
-    return run_node(lambda: BagRecorder(args.mcap, args.topics, args.chunk_size_kib * 1024), ["recorder"] + ros_args)
+    use_short_lease()  # a recorder that is killed does not stall the publishers (nodes.delivery)
+    return run_node(lambda: BagRecorder(args.mcap, args.topics, args.chunk_size_kib * 1024, args.log_time),
+                    ["recorder"] + ros_args)
 
 
 if __name__ == "__main__":

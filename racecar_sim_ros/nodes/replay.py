@@ -1,16 +1,33 @@
 """replay: publish a recorded MCAP log back onto the graph with its original timing.
 
-    replay LOG.mcap [--rate 1.0] [--topics /racecar/battery ...] [--no-clock] [--start-s 0]
+    replay LOG [--rate 1.0] [--order log|file] [--topics /racecar/battery ...] [--no-clock]
+               [--start-s 0] [--wait-for TOPIC ... [--min-subscribers 1] [--wait-timeout-s 30]]
 
-Messages go out in log-time order, spaced as recorded divided by --rate (0 = as fast as the
-subscribers take them, with reliable, deep queues), as raw CDR (nothing is re-encoded). /clock
-is published from the log time unless --no-clock (or the log has its own /clock). A measured
+LOG is an MCAP file or a rosbag2 folder (metadata.yaml and its .mcap files, read in the order the
+metadata lists them). Messages go out as raw CDR (nothing is re-encoded), spaced as recorded
+divided by --rate (0 = as fast as the subscribers take them), in log-time order (``--order log``,
+the default) or in the order they appear in the file (``--order file``: what the logger wrote, so
+samples that arrived out of order reach the subscribers out of order, as they did live; pacing
+and /clock follow the latest log time so far, and a message behind it goes at once). /clock is
+published from the log time unless --no-clock (or the log has its own /clock); it is lossless
+(reliable KEEP_ALL, like the data) when the rate is 0 or the replay waits for readers. A measured
 voltage log (BatteryState / VoltageSamples) then drives filter_node exactly as the live logger
 bridge would. Truncated, foreign or unknown-type files are refused with the reason.
+
+Delivery: reliable KEEP_ALL publishers, so a slow reader slows the replay instead of losing
+messages. With --wait-for, the replay starts once each named topic has --min-subscribers, and
+stops when one falls below that mid-stream (a subscriber died or left). The per-topic counts go
+to /diagnostics (nodes.delivery; 1 Hz and at the end) for recorders to compare with.
+
+Exit codes: 0 = every message published and acknowledged by every reliable reader; 2 = bad input
+(the file, an argument: one line naming it); 3 = not delivered: a --wait-for topic lost its
+subscribers mid-stream, a reader acknowledged nothing, or a publish was given up (one line with
+how many messages had been published); 130 = stopped by SIGINT/SIGTERM before the end.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -18,135 +35,292 @@ import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from racecar_sim_ros.logs.mcap_io import McapFormatError, read_messages
+from racecar_sim_ros.logs.mcap_io import ORDERS, McapFormatError, read_messages
 from racecar_sim_ros.logs.stamps import ns_to_stamp
-from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS
+from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS, relocate
+from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
+from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
 from racecar_sim_ros.nodes.qos import qos, qos_for
+
+#: subscriber counts are checked every this many messages (and while a publish waits)
+CHECK_EVERY = 100
+#: the delivery report on /diagnostics while replaying [s]
+REPORT_PERIOD_S = 1.0
+#: with --wait-for: the subscriber counts on every replayed topic hold still this long before the start [s]
+SETTLE_S = 0.5
+
+
+class DeliveryError(RacecarError):
+    """The replay could not deliver the log: a subscriber left, nothing was acknowledged, a publish
+    was given up. The message says how many messages were published before."""
+
+
+def check_number(name: str, value: float, lo: float = 0.0, lo_open: bool = False, hint: str = "") -> float:
+    """``value`` if it is a finite number >= lo (> lo when ``lo_open``), else ValueError naming it."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} {value!r}: not a number") from None
+    if not math.isfinite(v) or v < lo or (lo_open and v == lo):
+        raise ValueError(f"{name} {value!r}: must be a finite number {'>' if lo_open else '>='} {lo:g}{hint}")
+    return v
 
 
 class Replayer(Node):
-    """Publishes the messages of one MCAP log; call :meth:`run`."""
+    """Publishes the messages of one MCAP log (file or rosbag2 folder); call :meth:`run`, then
+    :meth:`finish`."""
 
     def __init__(self, path: str, rate: float = 1.0, topics=None, clock: bool = True, start_s: float = 0.0,
-                 allow_truncated: bool = False, **kwargs):
+                 allow_truncated: bool = False, order: str = "log", lossless_clock: bool | None = None, **kwargs):
         super().__init__("replay", **kwargs)
-        if rate < 0:
-            raise ValueError(f"--rate {rate!r}: must be >= 0 (0 = as fast as possible)")
-        self.path, self.rate, self.clock, self.start_s = path, rate, clock, start_s
+        rate = check_number("--rate", rate, hint=" (0 = as fast as the subscribers take it)")
+        start_s = check_number("--start-s", start_s)
+        if order not in ORDERS:
+            raise ValueError(f"--order {order!r}: allowed {' | '.join(ORDERS)}")
+        self.path, self.rate, self.start_s, self.order = path, rate, start_s, order
         # read everything first: a broken file is refused before anything is published
-        self.messages = list(read_messages(path, topics=topics, allow_truncated=allow_truncated))
-        if not self.messages:
+        messages = list(read_messages(path, topics=topics, allow_truncated=allow_truncated, order=order))
+        if not messages:
             raise McapFormatError(f"{path}: no messages" + (f" on {', '.join(topics)}" if topics else ""))
+        t_skip = min(m.log_time_ns for m in messages) + int(round(start_s * 1e9))
+        self.messages = [m for m in messages if m.log_time_ns >= t_skip]
+        if not self.messages:
+            raise McapFormatError(f"{path}: no messages after --start-s {start_s:g}")
         # KEEP_ALL + reliable: the replay waits for slow readers (flow control) instead of dropping
         lossless = qos(LOSSLESS)
-        self.pubs = {}
+        self.delivery = DeliveryReport(self)
+        self.pubs, self.names = {}, {}  # recorded topic -> publisher, and its name on the graph
         for m in self.messages:
             if m.topic not in self.pubs:
-                self.pubs[m.topic] = self.create_publisher(interface_class(m.type_name), m.topic, lossless)
+                pub = self.create_publisher(interface_class(m.type_name), relocate(m.topic, self.get_namespace()),
+                                            lossless)
+                self.pubs[m.topic], self.names[m.topic] = pub, pub.topic_name
+                self.delivery.track(pub.topic_name, pub, lambda t=m.topic: self.sent[t])
         self.clock = clock and CLOCK.name not in self.pubs
+        self._clock_pub = None
         if self.clock:
             from rosgraph_msgs.msg import Clock
             self._clock_msg = Clock()
-            self._clock_pub = self.create_publisher(Clock, CLOCK.name, qos_for(CLOCK))
-        self.sent = {t: 0 for t in self.pubs}
+            # lossless (like the data) when the replay goes as fast as the readers take it or waits for them
+            lossless_clock = rate == 0 if lossless_clock is None else lossless_clock
+            self._clock_pub = self.create_publisher(Clock, CLOCK.name,
+                                                    qos(LOSSLESS) if lossless_clock else qos_for(CLOCK))
+            self.delivery.track(CLOCK.name, self._clock_pub, lambda: self.clocks)
+        self.sent = {t: 0 for t in self.pubs}  # published per recorded topic
+        self.clocks = 0  # /clock messages published
         self.retries = 0  # publishes repeated while a reader's queue was full
+        self.published = 0  # messages of the log published so far
+        self.stopped = False  # run() ended early on a stop request
+        self.watch: dict[str, object] = {}  # --wait-for topic -> publisher, checked against min_subscribers
+        self.min_subscribers = 1
 
-    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1) -> bool:
+    def _publisher(self, topic: str):
+        """The publisher of ``topic`` as named on the graph (or as recorded)."""
+        if topic in self.pubs:
+            return self.pubs[topic]
+        return next((p for p in self.pubs.values() if p.topic_name == topic), None)
+
+    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1, stop=None) -> bool:
         """Wait until every topic in ``topics`` that is replayed has ``n`` subscribers (e.g. the
-        filter node and a recorder, which subscribes once it has seen this publisher)."""
+        filter node and a recorder, which subscribes once it has seen this publisher). Those topics
+        are then watched: :meth:`run` stops when one falls below ``n``. Then, for a moment (at most
+        2 s), until every subscriber the graph shows on any replayed topic is matched and their
+        counts held still for SETTLE_S (a recorder subscribes to every topic it discovered)."""
+        self.min_subscribers = n
+        want = {t: p for t in topics if (p := self._publisher(t)) is not None}
         deadline = time.monotonic() + timeout_s
-        want = [t for t in topics if t in self.pubs]
-        while time.monotonic() < deadline:
-            if all(self.pubs[t].get_subscription_count() >= n for t in want):
-                return True
-            time.sleep(0.05)
-        return False
-
-    def run(self, stop=None) -> int:
-        """Publish every message (pacing by log time / rate); returns the number published."""
-        t0_log = self.messages[0].log_time_ns + int(self.start_s * 1e9)
-        wall0 = time.monotonic()
-        n = 0
-        for m in self.messages:
-            if m.log_time_ns < t0_log:
-                continue
-            if stop is not None and stop():
+        ok = False
+        while not (stop is not None and stop()):
+            ok = all(p.get_subscription_count() >= n for p in want.values())
+            if ok or time.monotonic() > deadline:
                 break
-            if self.rate > 0:
-                due = wall0 + (m.log_time_ns - t0_log) * 1e-9 / self.rate
-                while time.monotonic() < due:  # in short naps: a stop request ends a long gap too
-                    if stop is not None and stop():
-                        return n
-                    time.sleep(min(0.1, max(0.0, due - time.monotonic())))
-            if self.clock:
-                ns_to_stamp(m.log_time_ns, self._clock_msg.clock)
-                self._clock_pub.publish(self._clock_msg)
-            self._publish(self.pubs[m.topic], m.data)
-            self.sent[m.topic] += 1
-            n += 1
-        return n
-
-    def wait_for_acks(self, timeout_s: float) -> bool:
-        """Block until every reliable reader has acknowledged everything published (a process that
-        exits earlier takes its unsent samples with it)."""
-        from rclpy.duration import Duration
-
-        ok = True
-        for topic, pub in self.pubs.items():
-            if not pub.wait_for_all_acked(Duration(seconds=timeout_s)):
-                print(f"replay: {topic}: not every subscriber acknowledged within {timeout_s} s", file=sys.stderr)
-                ok = False
+            time.sleep(0.05)
+        self.watch = {t: p for t, p in want.items() if p.get_subscription_count() >= n}
+        self._wait_matched(min(2.0, timeout_s), stop)
         return ok
 
-    def _publish(self, pub, data: bytes, give_up_s: float = 30.0) -> None:
+    def _wait_matched(self, timeout_s: float, stop=None) -> None:
+        """Until every subscriber the graph shows on a replayed topic is matched, and those counts
+        held still for SETTLE_S (a recorder subscribes to what it discovered every 0.2 s)."""
+        pubs = list(self.pubs.values()) + ([self._clock_pub] if self._clock_pub is not None else [])
+        deadline = time.monotonic() + timeout_s
+        seen, since = None, time.monotonic()
+        while time.monotonic() < deadline and not (stop is not None and stop()):
+            graph = [self.count_subscribers(p.topic_name) for p in pubs]
+            if graph != seen:
+                seen, since = graph, time.monotonic()
+            matched = all(p.get_subscription_count() >= g for p, g in zip(pubs, graph))
+            if matched and time.monotonic() - since >= SETTLE_S:
+                return
+            time.sleep(0.02)
+
+    def check_subscribers(self) -> None:
+        """DeliveryError when a watched topic has fewer than ``min_subscribers`` subscribers."""
+        for topic, pub in self.watch.items():
+            c = pub.get_subscription_count()
+            if c < self.min_subscribers:
+                raise DeliveryError(
+                    f"{topic}: {c} subscriber(s) left of the {self.min_subscribers} required (--min-subscribers) "
+                    f"after {self.published} of {len(self.messages)} messages were published; replay stopped")
+
+    def run(self, stop=None) -> int:
+        """Publish every message (pacing by log time / rate); returns the number published.
+        DeliveryError when a watched topic loses its subscribers; ``stopped`` after a stop request."""
+        t0_log = self.messages[0].log_time_ns
+        latest = t0_log  # the latest log time so far: pacing and /clock never go back
+        wall0 = last_report = time.monotonic()
+        paced, publish, pubs, names, sent = self.rate > 0, self._publish, self.pubs, self.names, self.sent
+        clock_pub, clock_msg = (self._clock_pub, self._clock_msg) if self.clock else (None, None)
+        for k, m in enumerate(self.messages):
+            if stop is not None and stop():
+                self.stopped = True
+                break
+            if m.log_time_ns > latest:
+                latest = m.log_time_ns
+            if paced and not self._pace(wall0 + (latest - t0_log) * 1e-9 / self.rate, stop):
+                self.stopped = True
+                break
+            if paced or k % CHECK_EVERY == 0:  # paced: every message (cheap at a paced rate)
+                self.check_subscribers()
+                if time.monotonic() - last_report >= REPORT_PERIOD_S:
+                    last_report = time.monotonic()
+                    self.delivery.publish()
+            if clock_pub is not None:
+                ns_to_stamp(latest, clock_msg.clock)
+                if not publish(clock_pub, CLOCK.name, clock_msg, stop):
+                    self.stopped = True
+                    break
+                self.clocks += 1
+            if not publish(pubs[m.topic], names[m.topic], m.data, stop):
+                self.stopped = True
+                break
+            sent[m.topic] += 1
+            self.published = k + 1
+        return self.published
+
+    def _pace(self, due: float, stop) -> bool:
+        """Sleep until ``due`` (monotonic) in short naps; False when a stop was requested."""
+        while time.monotonic() < due:  # in short naps: a stop request ends a long gap too
+            if stop is not None and stop():
+                return False
+            time.sleep(min(0.1, max(0.0, due - time.monotonic())))
+        return True
+
+    def finish(self, timeout_s: float) -> None:
+        """After :meth:`run`: wait until every reliable reader has acknowledged everything, check
+        the watched topics once more, send the final delivery report. DeliveryError when a reader
+        acknowledged nothing within ``timeout_s`` or a watched topic lost its subscribers."""
+        everyone = [(self.names[t], p) for t, p in self.pubs.items()]
+        if self._clock_pub is not None:
+            everyone.append((CLOCK.name, self._clock_pub))
+        slow = [name for name, p in everyone if not self._acked(p, timeout_s)]
+        self.check_subscribers()  # a reader that died at the end: dropped while we waited
+        self.delivery.publish()
+        self.delivery.wait_for_acked(min(2.0, timeout_s))
+        if slow:
+            raise DeliveryError(f"{', '.join(slow)}: not every subscriber acknowledged within {timeout_s:g} s "
+                                f"after all {self.published} messages were published")
+
+    @staticmethod
+    def _acked(pub, timeout_s: float) -> bool:
+        from rclpy.duration import Duration
+
+        return pub.wait_for_all_acked(Duration(seconds=timeout_s))
+
+    def wait_for_acks(self, timeout_s: float) -> bool:
+        """True when every reliable reader acknowledged everything published within ``timeout_s``."""
+        return all(self._acked(p, timeout_s) for p in self.pubs.values())
+
+    def _publish(self, pub, name: str, data, stop=None, give_up_s: float = 30.0) -> bool:
         """Publish; while a reliable reader's queue is full (KEEP_ALL blocks, then rcl reports a
-        failure), wait and retry: the log is replayed more slowly, never with holes."""
+        failure), wait and retry: the log is replayed more slowly, never with holes. A watched
+        topic losing its subscribers meanwhile, or ``give_up_s`` without progress, is a DeliveryError;
+        False (not published) when a stop was requested meanwhile."""
         deadline = None
         while True:
             try:
                 pub.publish(data)
-                return
+                return True
             except Exception as e:  # rclpy RCLError "cannot publish data"
                 now = time.monotonic()
                 deadline = deadline or now + give_up_s
+                self.check_subscribers()
+                if stop is not None and stop():
+                    return False
                 if now > deadline:
-                    raise RuntimeError(f"replay: a subscriber of {pub.topic_name} took nothing for {give_up_s} s: {e}")
+                    self.delivery.not_delivered(name)
+                    raise DeliveryError(f"{name}: a subscriber took nothing for {give_up_s:g} s after "
+                                        f"{self.published} of {len(self.messages)} messages were published "
+                                        f"({str(e).split(',')[0]}); replay stopped")
                 self.retries += 1
                 time.sleep(0.005)
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
-    ap.add_argument("mcap", help="recorded log (MCAP, ROS 2 profile)")
-    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor (0 = as fast as possible)")
+    ap.add_argument("mcap", help="recorded log: an MCAP file (ROS 2 profile) or a rosbag2 folder")
+    ap.add_argument("--rate", default="1.0", help="playback speed factor, finite >= 0 (0 = as fast as the "
+                    "subscribers take it)")
+    ap.add_argument("--order", choices=ORDERS, default="log", help="log: by log time (default); file: as the "
+                    "messages appear in the file (out-of-order arrivals stay out of order)")
     ap.add_argument("--topics", nargs="+", help="replay only these topics")
     ap.add_argument("--no-clock", action="store_true", help="do not publish /clock from the log time")
-    ap.add_argument("--start-s", type=float, default=0.0, help="skip the first seconds of the log")
+    ap.add_argument("--start-s", default="0", help="skip the first seconds of the log")
     ap.add_argument("--wait-for", nargs="*", default=[], metavar="TOPIC",
-                    help="wait until these topics have a subscriber before starting")
+                    help="wait until these topics have --min-subscribers before starting; stop (exit 3) when "
+                         "one falls below that mid-stream")
     ap.add_argument("--min-subscribers", type=int, default=1, help="subscribers each --wait-for topic needs")
-    ap.add_argument("--wait-timeout-s", type=float, default=30.0)
+    ap.add_argument("--wait-timeout-s", default="30", help="for the subscribers, and for their acknowledgements")
     ap.add_argument("--allow-truncated", action="store_true",
                     help="replay what is readable of a log whose recorder was killed")
+    return ap
+
+
+def _arguments(argv):
+    """(parsed arguments with checked numbers, ROS arguments); ValueError naming a bad value."""
     argv, ros_args = _runner.split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = ap.parse_args(argv)
+    args = _parser().parse_args(argv)
+    args.rate = check_number("--rate", args.rate, hint=" (0 = as fast as the subscribers take it)")
+    args.start_s = check_number("--start-s", args.start_s)
+    args.wait_timeout_s = check_number("--wait-timeout-s", args.wait_timeout_s, lo_open=True)
+    if args.min_subscribers < 1:
+        raise ValueError(f"--min-subscribers {args.min_subscribers}: must be >= 1")
+    return args, ros_args
+
+
+def main(argv=None) -> int:
+    try:
+        args, ros_args = _arguments(argv)
+    except ValueError as e:
+        print(f"replay: error: {e}", file=sys.stderr)
+        return 2
+    use_short_lease()
     _runner.install_signal_handlers()
     rclpy.init(args=["replay"] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    stop = _runner.stop_requested.is_set
     try:
-        node = Replayer(args.mcap, args.rate, args.topics, not args.no_clock, args.start_s, args.allow_truncated)
-        if args.wait_for and not node.wait_for_subscribers(args.wait_for, args.wait_timeout_s, args.min_subscribers):
-            print(f"replay: no subscriber on {args.wait_for} after {args.wait_timeout_s} s; replaying anyway",
-                  file=sys.stderr)
-        n = node.run(stop=_runner.stop_requested.is_set)
-        node.wait_for_acks(args.wait_timeout_s)
+        node = Replayer(args.mcap, args.rate, args.topics, not args.no_clock, args.start_s, args.allow_truncated,
+                        args.order, lossless_clock=args.rate == 0 or bool(args.wait_for))
+        if args.wait_for and not node.wait_for_subscribers(args.wait_for, args.wait_timeout_s,
+                                                           args.min_subscribers, stop):
+            print(f"replay: fewer than {args.min_subscribers} subscriber(s) on {args.wait_for} after "
+                  f"{args.wait_timeout_s:g} s; replaying anyway", file=sys.stderr)
+        n = node.run(stop=stop)
+        if node.stopped or stop():
+            print(f"replay: stopped by a signal after {n} of {len(node.messages)} messages", file=sys.stderr)
+            return 130
+        node.finish(args.wait_timeout_s)
         print(f"replay: published {n} messages from {args.mcap}: " +
               ", ".join(f"{t} {c}" for t, c in node.sent.items()) +
               (f" ({node.retries} publishes waited for a slow reader)" if node.retries else ""))
         return 0
-    except (McapFormatError, ValueError, OSError, RuntimeError) as e:
+    except DeliveryError as e:
+        print(f"replay: error: {e}", file=sys.stderr)
+        return 3
+    except (McapFormatError, ValueError, OSError) as e:
         print(f"replay: error: {e}", file=sys.stderr)
         return 2
     finally:

@@ -8,11 +8,20 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
   /racecar/state         racecar_sim_interfaces/VehicleState (every output of the model)
   /racecar/run_result    std_msgs/String (JSON summary, latched)
   /clock                 rosgraph_msgs/Clock          (publish_clock)
+  /diagnostics           diagnostic_msgs/DiagnosticArray: "racecar_sim: /racecar/sim_node delivery", per
+                         topic published / not delivered / subscribers / subscribers left (1 Hz while a
+                         run is published, at its end, on a change and at shutdown; nodes.delivery)
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
 use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
 described with its unit and range), event.kind / event.target / event.t_max_s, dt_s,
 publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_path.
+
+The signal topics are lossless (reliable KEEP_ALL): a subscriber that falls behind slows the
+publishing. A subscriber that died is dropped by Fast DDS after its participant lease; the suite's
+processes announce a short one (nodes.delivery.use_short_lease), so a SIGKILLed recorder does
+not stall the stream for the other subscribers. A message still not taken after
+RecordingPublisher.RETRY_S is given up and counted as not delivered on /diagnostics.
 """
 from __future__ import annotations
 
@@ -35,6 +44,7 @@ from racecar_sim_ros.logs.stamps import seconds_to_stamp
 from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
 from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main
 from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
@@ -74,6 +84,11 @@ class SimNode(RecordingNode):
                       pub(VehicleState, topics.STATE))
         self._pub_result = pub(String, topics.RUN_RESULT)
         self._pub_clock = pub(Clock, topics.CLOCK)
+        self.delivery = DeliveryReport(self)
+        for p in (*self._pubs, self._pub_result, self._pub_clock):
+            self.delivery.track(p.topic, p)
+        self._reported = None  # the counts last sent on /diagnostics
+        self.create_timer(1.0, self._report_delivery)
         self.voltage = VoltageEstimates(self)
         self.create_service(Trigger, topics.SIM_START, self._on_start)
         self._run = None  # (SimResult, next index, wall start)
@@ -131,7 +146,7 @@ class SimNode(RecordingNode):
                    "samples": int(r.t.size)}
         msg = String()
         msg.data = dumps(summary)
-        self._pub_result.publish(msg)
+        self._send(self._pub_result, msg)
         self._run = [r, 0, time.monotonic()]
         self.get_logger().info(f"run {self.runs}: {r.summary()} ({summary['supply']}, {r.t.size} samples)")
         if not summary["supply_covers_run"]:
@@ -156,15 +171,29 @@ class SimNode(RecordingNode):
         self._run[1] = end
         if end >= n:
             self._run = None
+            self._report_delivery(force=True)  # the run's final counts
 
     def _publish_sample(self, r, j: int, clock: bool) -> None:
         if clock:
             c = Clock()
             seconds_to_stamp(float(r.t[j]), c.clock)
-            self._pub_clock.publish(c)
+            self._send(self._pub_clock, c)
         st = conversions.vehicle_state(r, j)
         for pub, m in zip(self._pubs, (*conversions.standard_messages(st), st)):
-            pub.publish(m)
+            self._send(pub, m)
+
+    def _send(self, pub, msg) -> None:
+        """Publish (and record) one message, counted for the delivery report."""
+        pub.publish(msg)
+        self.delivery.published(pub.topic)
+
+    def _report_delivery(self, force: bool = False) -> None:
+        """The delivery counts on /diagnostics: while a run is published, when they changed (a
+        subscriber left, a message was given up) or when ``force``d."""
+        counts = self.delivery.counts()
+        if force or self._run is not None or counts != self._reported:
+            self._reported = counts
+            self.delivery.publish()
 
     @property
     def busy(self) -> bool:
@@ -180,10 +209,15 @@ class SimNode(RecordingNode):
             self._publish_some()
         for pub in self.rec.publishers:
             pub.wait_for_all_acked(max(0.1, self.rec.publish_deadline - time.monotonic()))
+        self._report_delivery(force=True)
+        self.delivery.wait_for_acked(1.0)
         self.rec.close()
 
 
-main = node_main(SimNode)
+def main(args=None) -> int:
+    """Run SimNode until SIGINT/SIGTERM (with the suite's short participant lease); the exit code."""
+    use_short_lease()
+    return node_main(SimNode)(args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,198 @@
+"""Delivery accounting: what a publisher says it published and could not deliver, what a reader
+compares it with, and how soon a process that died leaves the graph.
+
+A dead reader. The suite's lossless topics are reliable KEEP_ALL (``logs.topics.LOSSLESS``): a
+writer keeps every sample until each matched reader has acknowledged it, and Fast DDS keeps a
+reader matched until its participant's lease runs out (20 s by default). A SIGKILLed reader
+acknowledges nothing, so once the writer's history is full (5000 samples) every publish blocks:
+measured on this machine, a 1000 msg/s stream fell to 0 msg/s for 15 s for every other
+subscriber. A QoS liveliness lease does not help (it is the *writer's* liveliness; measured: the
+same 16 s stall); a short *participant* lease does (measured: no stall, nothing lost):
+:func:`use_short_lease` makes this process announce a lease of :data:`PARTICIPANT_LEASE_S`, so
+writers drop it that soon after it dies. Call it before ``rclpy.init``; the recorder, the replay
+and sim_node do. A user's own Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``) wins.
+
+Publisher side: :class:`DeliveryReport` counts per topic what the node published, what it gave up
+(not delivered to anyone: a subscriber took nothing for too long), how many subscribers are
+matched and how many left, and sends it as one ``DiagnosticStatus`` on ``/diagnostics`` (name
+``racecar_sim: <node> delivery``, hardware_id ``pid <pid>``, keys ``<topic>.published``,
+``<topic>.not_delivered``, ``<topic>.subscribers``, ``<topic>.subscribers_left``).
+Reader side: :func:`reported_published` reads those counts back out of a DiagnosticArray (the
+recorder compares them with what it received).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+from racecar_sim_ros.logs import topics
+from racecar_sim_ros.nodes.qos import qos_for
+
+#: how long after its last sign of life a participant of this process is dropped by the others [s]
+PARTICIPANT_LEASE_S = 3
+#: how often this process announces that it is alive (several announcements per lease) [s]
+LEASE_ANNOUNCEMENT_S = 0.5
+#: the environment variables Fast DDS reads its XML profile from (2.x, 3.x)
+PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+FAST_DDS_RMWS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+#: DiagnosticStatus names of delivery reports start and end so
+REPORT_PREFIX, REPORT_SUFFIX = "racecar_sim: ", " delivery"
+
+_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- racecar_sim_ros (nodes/delivery.py): a process that dies is dropped by the others after
+     {PARTICIPANT_LEASE_S} s, instead of Fast DDS's 20 s during which it blocks reliable writers -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="racecar_sim_short_lease" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>{PARTICIPANT_LEASE_S}</sec><nanosec>0</nanosec></leaseDuration>
+          <leaseAnnouncement><sec>{int(LEASE_ANNOUNCEMENT_S)}</sec>
+            <nanosec>{int(round(LEASE_ANNOUNCEMENT_S % 1 * 1e9))}</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+def use_short_lease() -> str | None:
+    """Make this process (and its children) announce a :data:`PARTICIPANT_LEASE_S` participant
+    lease: sets the Fast DDS profile variables to a profile file (written once per user into the
+    temp folder). Returns its path; None when a profile is already set or the RMW is not Fast DDS.
+    Must run before ``rclpy.init`` (the participant reads its profile when it is created)."""
+    if any(os.environ.get(v) for v in PROFILE_ENV):
+        return None
+    if os.environ.get("RMW_IMPLEMENTATION", FAST_DDS_RMWS[0]) not in FAST_DDS_RMWS:
+        return None
+    digest = hashlib.sha1(_PROFILE.encode()).hexdigest()[:10]
+    path = Path(tempfile.gettempdir()) / f"racecar_sim_ros-fastdds-{os.getuid()}-{digest}.xml"
+    if not path.is_file() or path.read_text() != _PROFILE:
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(_PROFILE)
+        os.replace(tmp, path)  # atomic: a process starting at the same time reads a whole file
+    for v in PROFILE_ENV:
+        os.environ[v] = str(path)
+    return str(path)
+
+
+@dataclass
+class _Counts:
+    publisher: object  # has get_subscription_count()
+    count: Callable[[], int] | None = None  # the messages handed to the publisher, counted by the node
+    attempted: int = 0
+    failed_extra: int = 0  # not delivered, counted here (publishers without their own count)
+    seen_subscribers: int = 0
+    subscribers_left: int = 0
+
+    def not_delivered(self) -> int:
+        return int(getattr(self.publisher, "failed", 0)) + self.failed_extra
+
+    def handed(self) -> int:
+        return (self.count() if self.count is not None else 0) + self.attempted
+
+    def poll_subscribers(self) -> int:
+        try:
+            now = self.publisher.get_subscription_count()
+        except Exception:  # the node is being destroyed
+            return self.seen_subscribers
+        if now < self.seen_subscribers:
+            self.subscribers_left += self.seen_subscribers - now
+        self.seen_subscribers = now
+        return now
+
+
+class DeliveryReport:
+    """Per-topic delivery counts of one node, published as one DiagnosticStatus on /diagnostics.
+
+    ``track(topic, publisher)`` once per publisher (a publisher with a ``failed`` attribute, e.g.
+    nodes.recording.RecordingPublisher, reports its own given-up messages), then ``published(topic)``
+    for each message handed to it (or ``not_delivered(topic)``), or ``track(topic, publisher,
+    count)`` with a function giving that number; ``publish()`` sends the counts.
+    Subscribers that left are seen when the matched count drops between two polls
+    (``poll()``: at every ``publish()``, or more often from a timer)."""
+
+    def __init__(self, node, name: str | None = None):
+        self.node = node
+        self.name = f"{REPORT_PREFIX}{name or node.get_fully_qualified_name()}{REPORT_SUFFIX}"
+        self.hardware_id = f"pid {os.getpid()}"
+        self._topics: dict[str, _Counts] = {}
+        self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
+
+    def track(self, topic: str, publisher, count: Callable[[], int] | None = None) -> None:
+        """Count ``topic`` (absolute name) published through ``publisher`` (``count()``: how many
+        messages the node handed to it, if the node counts them itself)."""
+        self._topics.setdefault(topic, _Counts(publisher, count))
+
+    def published(self, topic: str, n: int = 1) -> None:
+        """``n`` messages were handed to the publisher of ``topic`` (those it gave up are subtracted)."""
+        self._topics[topic].attempted += n
+
+    def not_delivered(self, topic: str, n: int = 1) -> None:
+        """``n`` messages of ``topic`` were given up without being published."""
+        c = self._topics[topic]
+        c.attempted += n
+        c.failed_extra += n
+
+    def poll(self) -> None:
+        for c in self._topics.values():
+            c.poll_subscribers()
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        """Topic -> published, not_delivered, subscribers, subscribers_left."""
+        out = {}
+        for t, c in self._topics.items():
+            failed = c.not_delivered()
+            out[t] = {"published": c.handed() - failed, "not_delivered": failed,
+                      "subscribers": c.poll_subscribers(), "subscribers_left": c.subscribers_left}
+        return out
+
+    def status(self) -> DiagnosticStatus:
+        counts = self.counts()
+        ds = DiagnosticStatus(name=self.name, hardware_id=self.hardware_id)
+        lost = {t: c["not_delivered"] for t, c in counts.items() if c["not_delivered"]}
+        ds.level = DiagnosticStatus.WARN if lost else DiagnosticStatus.OK
+        total = sum(c["published"] for c in counts.values())
+        ds.message = f"published {total} messages on {len(counts)} topics" + (
+            "; not delivered (a subscriber took nothing for too long): "
+            + ", ".join(f"{t} {n}" for t, n in lost.items()) if lost else "; every message delivered")
+        ds.values = [KeyValue(key=f"{t}.{k}", value=str(v)) for t, c in counts.items() for k, v in c.items()]
+        return ds
+
+    def publish(self) -> DiagnosticArray:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = [self.status()]
+        self._pub.publish(arr)
+        return arr
+
+    def wait_for_acked(self, timeout_s: float) -> bool:
+        """Until every reliable /diagnostics reader has the reports sent so far."""
+        from rclpy.duration import Duration
+
+        return self._pub.wait_for_all_acked(Duration(seconds=timeout_s))
+
+
+def reported_published(array) -> dict[tuple[str, str], dict[str, int]]:
+    """The delivery reports in a DiagnosticArray: (status name, hardware_id) -> topic -> published."""
+    out: dict[tuple[str, str], dict[str, int]] = {}
+    for st in array.status:
+        if not (st.name.startswith(REPORT_PREFIX) and st.name.endswith(REPORT_SUFFIX)):
+            continue
+        got = out.setdefault((st.name, st.hardware_id), {})
+        for kv in st.values:
+            topic, _, key = kv.key.rpartition(".")
+            if key == "published" and topic:
+                try:
+                    got[topic] = int(kv.value)
+                except ValueError:
+                    continue
+    return out
+
