@@ -49,6 +49,7 @@ SIM_START = topics.full("sim_node/" + topics.SIM_START.removeprefix("~/"))
 #: recorded topics the report reads
 BATTERY_TOPIC = topics.full(topics.BATTERY.name)
 ESTIMATE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
+STATUS_TOPIC = topics.full(topics.FILTER_STATUS.name)
 
 
 class MainJobError(RacecarError):
@@ -95,8 +96,9 @@ class _Job:
     """The running job: the child processes (output in ``logs/``) and one node of its own on a
     private rclpy context, with the waiting and the service calls of the steps."""
 
-    #: stopped in this order: the recorder last, so it has everything the nodes still publish
-    STOP_ORDER = ("sim_node", "filter_node", "optimizer_node", "recorder")
+    #: stopped in this order: the recorder last (and the live view before it), so they have everything the
+    #: nodes still publish
+    STOP_ORDER = ("sim_node", "filter_node", "optimizer_node", "foxglove_bridge", "recorder")
 
     def __init__(self, logs: Path, env: dict, timeout_s: float):
         self.logs, self.env, self.timeout_s = logs, env, timeout_s
@@ -153,15 +155,19 @@ def _graph_env() -> dict:
     return env
 
 
-def _start_suite(job: _Job, mcap: Path, car_args: list[str]) -> list:
+def _start_suite(job: _Job, mcap: Path, car_args: list[str], foxglove_port: int | None = None) -> list:
     """Recorder and the three nodes; returns the list the voltage estimates arrive in."""
     job.start("recorder", str(mcap), "--topics", *topics.RECORDED)
+    if foxglove_port is not None:  # --foxglove: the live view (nodes/foxglove_bridge.py), on this machine only
+        job.start("foxglove_bridge", "--port", str(foxglove_port))
     job.start("filter_node", "--ros-args", "-p", "auto_rerun:=false", *car_args)
     job.start("optimizer_node", "--ros-args", *car_args)
     # the replay publishes /clock (the log's time); sim_node's own run time would fight it
     job.start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
               "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
-    job.wait(lambda: {"filter_node", "optimizer_node", "sim_node", "recorder"} <= set(job.node.get_node_names()),
+    nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
+    nodes |= {"foxglove_bridge"} if foxglove_port is not None else set()
+    job.wait(lambda: nodes <= set(job.node.get_node_names()),
              60, "the nodes not on the graph")
     estimates = []
     job.node.create_subscription(VoltageEstimate, topics.full(topics.VOLTAGE_ESTIMATE.name), estimates.append,
@@ -181,7 +187,6 @@ def _replay(job: _Job, log: Path, rate: float, estimates: list) -> str:
     replay_out = rp.stdout.read()
     if rp.returncode != 0:
         raise MainJobError(f"main job: replay failed: {replay_out}")
-    time.sleep(1.5)  # one more 1 Hz status of filter_node with the final counters
     n_before = -1
 
     def settled():
@@ -234,12 +239,15 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
 
 
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
-                 rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0) -> dict:
+                 rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0,
+                 foxglove_port: int | None = None) -> dict:
     """Run the whole job; returns the report dictionary (also written to out_dir/report.json).
 
     The car file, the log and the options are checked before any process starts: a bad one is a
     one-line RacecarError naming the file, key, value and what is allowed."""
     log, car = check_inputs(log, car_file, rate)
+    if foxglove_port is not None and not 0 < foxglove_port <= 65535:
+        raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "run.mcap"
@@ -251,8 +259,9 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     job = _Job(out / "logs", _graph_env(), timeout_s)
     answers: dict = {}
     try:
-        step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node")
-        estimates = _start_suite(job, mcap, car_args)
+        step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node"
+             + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else ""))
+        estimates = _start_suite(job, mcap, car_args, foxglove_port)
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)")
         answers["replay"] = _replay(job, log, rate, estimates)
@@ -264,8 +273,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step("gear ratio and sprocket pair for 0 -> 40 km/h and 100 m (measured voltage and Table 1 battery)")
         answers["optimizer"] = _ask_optimizer(job)
         step("sim_node: 100 m on the measured voltage")
-        answers["sim"] = job.call(Trigger, SIM_START, Trigger.Request()).message
-        time.sleep(1.0)  # sim_node publishes the run (as fast as possible by default)
+        answers["sim"] = _run_sim(job)
     finally:
         step("stopping the nodes and finishing the recording")
         job.stop()
@@ -273,6 +281,21 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     report = write_report(out, mcap, car, answers)
     step(f"done: {out / 'report.md'}")
     return report
+
+
+def _run_sim(job: _Job) -> str:
+    """Start sim_node's run and wait until it has published it (its latched run_result)."""
+    from std_msgs.msg import String
+
+    results: list = []
+    sub = job.node.create_subscription(String, topics.full(topics.RUN_RESULT.name), results.append,
+                                       qos_for(topics.RUN_RESULT))
+    try:
+        message = job.call(Trigger, SIM_START, Trigger.Request()).message
+        job.wait(lambda: bool(results), job.timeout_s, "sim_node's run result not published")
+    finally:
+        job.node.destroy_subscription(sub)
+    return message
 
 
 def _series_from_mcap(mcap: Path):
@@ -285,6 +308,32 @@ def _series_from_mcap(mcap: Path):
         for _, ch, msg, ros in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             by_topic.setdefault(ch.topic, []).append((msg.log_time, ros))
     return by_topic
+
+
+COUNTER_KEYS = ("accepted", "rejected_nan", "rejected_range", "rejected_order", "rejected_duplicate", "missing")
+
+
+def _final_counters(statuses: list, source: str) -> dict:
+    """The sample counters of ``source`` from filter_node's final status (published at shutdown,
+    ``final = True``; else its last status): every sample the node took in, not only those before
+    its last estimate."""
+    if not statuses:
+        raise MainJobError(f"main job: no {STATUS_TOPIC} in the recording: filter_node's counters are unknown")
+    final = [m for _, m in statuses if m.status and any(kv.key == "final" and kv.value == "True" for kv in m.status[0].values)]
+    msg = final[-1] if final else statuses[-1][1]
+    values = {kv.key: kv.value for kv in msg.status[0].values}
+    return {k: int(values[f"{source}.{k}"]) for k in COUNTER_KEYS if f"{source}.{k}" in values}
+
+
+def _recording_check(mcap: Path) -> dict:
+    """What the recorder says of its own file (MCAP metadata racecar_sim_ros.recording): complete or
+    not, and per topic what it missed."""
+    from racecar_sim_ros.logs.mcap_io import read_metadata
+
+    meta = read_metadata(mcap).get("racecar_sim_ros.recording", {})
+    missed = {k.rsplit(".", 1)[0]: int(v) for k, v in meta.items() if k.endswith(".missed") and v not in ("", "0")}
+    return {"complete": meta.get("complete") == "true" if meta else None,
+            "missed_total": int(meta.get("missed_total", 0) or 0), "missed": missed}
 
 
 def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
@@ -309,9 +358,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     src, est, supply = series.source, collector.samples, series.supply  # t = 0 at the launch, as the nodes do
     t_launch_ns = est[-1][0] - int(round(supply.t[-1] * 1e9))
     last = last_msg[src]
-    counters = {"accepted": last.samples_accepted, "rejected_nan": last.samples_rejected_nan,
-                "rejected_range": last.samples_rejected_range, "rejected_order": last.samples_rejected_order,
-                "rejected_duplicate": last.samples_rejected_duplicate}
+    counters = _final_counters(topics.get(STATUS_TOPIC, []), src)
     reports = [m for _, m in topics.get(REPORT_TOPIC, [])]
     measured_rep = [r for r in reports if r.voltage_source == "measured"][-1]
     table1_rep = [r for r in reports if r.voltage_source == "table1"]
@@ -322,6 +369,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     figs["voltage"] = _plot_voltage(topics, supply, t_launch_ns, out / "voltage.png")
     rep = {
         "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
+        "recording": _recording_check(mcap),
         "measured_voltage": {"source": src, "estimates": len(est), "mean_v": float(np.mean(supply.u)),
                              "min_v": float(supply.u.min()), "max_v": float(supply.u.max()),
                              "uncertainty_v": float(last.uncertainty), "duration_s": float(supply.t[-1]),
@@ -390,6 +438,16 @@ def _plot_voltage(topics_: dict, supply: MeasuredVoltage, t_launch_ns: int, path
     return plot_voltage(t, u, supply, path)
 
 
+def _md_recording(rec: dict) -> str:
+    """One line: whether the recording holds every message the publishers reported."""
+    if rec["complete"] is None:
+        return "Recording: the recorder wrote no completeness record."
+    if rec["complete"]:
+        return "Recording: complete (every message the publishers reported is in run.mcap)."
+    return (f"Recording: INCOMPLETE, {rec['missed_total']} message(s) missed: "
+            + ", ".join(f"{k} {v}" for k, v in rec["missed"].items()) + ".")
+
+
 def _markdown(rep: dict) -> str:
     """report.md: the voltage, the gear ratio, the filtering process and the run, with the figures."""
     mv = rep["measured_voltage"]
@@ -400,8 +458,8 @@ def _markdown(rep: dict) -> str:
          f"Source `{mv['source']}`: {mv['estimates']} estimates, {mv['duration_s']:.2f} s from the launch, mean "
          f"{mv['mean_v']:.2f} V (min {mv['min_v']:.2f}, max {mv['max_v']:.2f}), uncertainty "
          f"{mv['uncertainty_v']:.3f} V (1 sigma: noise after the low-pass + logger calibration).",
-         "Samples: " + ", ".join(f"{k} {v}" for k, v in mv["counters"].items()) + ".", "",
-         "![voltage](voltage.png)", ""]
+         "Samples (filter_node's final status): " + ", ".join(f"{k} {v}" for k, v in mv["counters"].items()) + ".",
+         "", _md_recording(rep["recording"]), "", "![voltage](voltage.png)", ""]
     L += _md_optimizer(rep["optimizer"]) + _md_filtering(rep["filtering"])
     L += ["## Simulation on the measured voltage", "", rep["sim"], "", "![run](run_100m_measured_voltage.png)", "",
           "## What the numbers mean", "",

@@ -42,6 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.delivery import use_short_lease
 
 #: set when SIGINT/SIGTERM was received; long-running callbacks may poll it
 stop_requested = threading.Event()
@@ -363,6 +364,7 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
     node = None
     code = 0
     try:
+        use_short_lease()  # a killed peer is dropped in ~3 s: it must not stall this node's writers
         init_rclpy(args)
         if stop_requested.is_set():  # stopped while starting (e.g. suite stopped at once): nothing to build
             return code
