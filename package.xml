@@ -36,6 +36,7 @@
   <exec_depend>python3-cantools</exec_depend>
   <exec_depend>python3-asammdf-pip</exec_depend>
   <exec_depend>python3-nidaqmx-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -47,6 +47,7 @@ setup(
             'suite = racecar_sim_ros.nodes.suite:main',
             'replay = racecar_sim_ros.nodes.replay:main',
             'recorder = racecar_sim_ros.nodes.recorder:main',
+            'foxglove_bridge = racecar_sim_ros.nodes.foxglove_bridge:main',
             'logger_bridge = racecar_sim_ros.nodes.logger_bridge:main',
             'racecar_sim = racecar_sim_ros.cli.main:main',
         ],

@@ -55,6 +55,7 @@ ROSDEP_KEYS = {
     # pip-only, no rosdep key upstream yet (rosdep's "<name>-pip" convention)
     "SALib": "python3-salib-pip", "nptdms": "python3-nptdms-pip", "distributed": "python3-distributed-pip",
     "asammdf": "python3-asammdf-pip", "nidaqmx": "python3-nidaqmx-pip",
+    "foxglove": "python3-foxglove-sdk-pip",  # the live Foxglove WebSocket bridge (foxglove-sdk)
 }
 #: ROS packages the launch file needs that a PyPI ROS install has no ament index entry for
 ROS_WITHOUT_INDEX = {"launch", "launch_ros"}

@@ -13,6 +13,9 @@ def add_arguments(ap) -> None:
     ap.add_argument("--out", default="out/main_job", help="report folder (default: out/main_job)")
     ap.add_argument("--rate", type=float, default=0.0, help="replay speed factor (default 0: as fast as the "
                     "nodes take it, without loss; 1 = the log's own timing)")
+    ap.add_argument("--foxglove", nargs="?", const=8765, type=int, metavar="PORT", help="also serve the graph to "
+                    "Foxglove while the job runs (foxglove_bridge on ws://127.0.0.1:PORT, default 8765; layout: "
+                    "config/foxglove/pit_layout.json)")
     add_progress_arg(ap, help="no step-by-step progress")
 
 
@@ -20,7 +23,7 @@ def run(a) -> int:
     """The command: run the job, print where everything is and the headline numbers."""
     from racecar_sim_ros.app.main_job import run_main_job
 
-    rep = run_main_job(a.out, a.log, a.car, a.rate, a.no_progress)
+    rep = run_main_job(a.out, a.log, a.car, a.rate, a.no_progress, foxglove_port=a.foxglove)
     out = Path(a.out).resolve()
     print(f"\nreport:    {out / 'report.md'}\ndata:      {out / 'report.json'}\nrecording: {rep['mcap']}\n"
           f"plots:     " + ", ".join(rep["figures"].values()) + f"\nnode logs: {out / 'logs'}")
