@@ -6,7 +6,7 @@ import pytest
 
 from conftest import IFACE_PKG, INSTALL_BASE, PKG, installed_executable
 
-EXECUTABLES = ['sim_node', 'filter_node', 'optimizer_node', 'suite', 'racecar_sim']
+EXECUTABLES = ['sim_node', 'filter_node', 'optimizer_node', 'suite', 'racecar_sim', 'recorder', 'replay', 'logger_bridge', 'foxglove_bridge']
 
 
 @pytest.mark.parametrize('pkg', [PKG, IFACE_PKG])
