@@ -87,7 +87,7 @@ def test_simulate_target_not_reached_is_exit_3(capsys):
 
 def test_one_entry_point():
     """No `python -m` entry points besides the nodes' own executables; argparse only in cli/ and
-    the executables replay / recorder / suite."""
+    the executables with command-line options (replay / recorder / suite / foxglove_bridge)."""
     mains, parsers = [], []
     for p in sorted(PKG.rglob("*.py")):
         text = p.read_text()
@@ -97,4 +97,4 @@ def test_one_entry_point():
         if "ArgumentParser(" in text and not rel.startswith("cli/"):
             parsers.append(rel)
     assert all(m.startswith("nodes/") for m in mains), mains
-    assert set(parsers) <= {"nodes/replay.py", "nodes/recorder.py", "nodes/suite.py"}, parsers
+    assert set(parsers) <= {"nodes/replay.py", "nodes/recorder.py", "nodes/suite.py", "nodes/foxglove_bridge.py"}, parsers
