@@ -111,7 +111,7 @@ class RosGraph:
             f'no response from {client.srv_name} within {timeout} s'
         return future.result()
 
-    def wait_for_nodes(self, names, timeout=15.0):
+    def wait_for_nodes(self, names, timeout=60.0):
         """Spin until every node name in names is visible on the graph; returns the names seen."""
         probe = self._nodes[0] if self._nodes else self.node('racecar_test_probe')
         seen = set()

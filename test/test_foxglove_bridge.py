@@ -256,10 +256,11 @@ def test_forwards_the_published_cdr_unchanged_stamped_with_clock(live):
 
     # the event to start on: the bridge reports both WebSocket subscriptions and its matched
     # publishers, and this test's own subscriptions matched the publishers
-    def ready():
+    def ready():  # ... and filter_node's subscription matched this test's battery publisher (writer side)
         s = _bridge_status(diags)
-        return all(matched[t] >= 1 and int(s.get(f"{t}.ws_subscriptions", 0)) >= 1
-                   and int(s.get(f"{t}.publishers_matched", 0)) >= 1 for t in direct)
+        return battery.get_subscription_count() >= 1 and all(
+            matched[t] >= 1 and int(s.get(f"{t}.ws_subscriptions", 0)) >= 1
+            and int(s.get(f"{t}.publishers_matched", 0)) >= 1 for t in direct)
     assert graph.spin_until(ready, timeout=60), (_bridge_status(diags), matched)
 
     # voltage: a logged battery stream makes filter_node publish estimates (one per 10 ms of log time)
