@@ -10,7 +10,7 @@ from racecar_sim_ros.cli.main import MODULES, build_parser, main
 
 PKG = Path(__file__).resolve().parents[1] / "racecar_sim_ros"
 SUBCOMMANDS = ["info", "simulate", "calibrate", "optimize", "screen", "compare-published", "import-log",
-               "compare-log", "service-call", "main-job"]
+               "compare-log", "service-call", "main-job", "pit-env"]
 
 
 def _error_line(capsys, command):

@@ -27,6 +27,7 @@ COVERED_ELSEWHERE = {
     "recorder out/session.mcap": "test_end_to_end.py (recorder, SIGTERM and SIGKILL)",
     "replay out/main_job/run.mcap": "test_end_to_end.py (replay of a voltage log); below: --help",
     "racecar_sim service-call": "test_readme_service_call below",
+    "eval \"$(racecar_sim pit-env": "test_two_hosts.py (both sides' environments from exactly this line)",
     "foxglove_bridge": "test_foxglove_bridge.py (the installed executable, a real WebSocket client)",
     "logger_bridge": "test_logger_bridge_lifecycle.py (installed executable, lifecycle services)",
     "ros2 lifecycle": "test_logger_bridge_lifecycle.py (the lifecycle services ros2 lifecycle calls)",

@@ -10,10 +10,10 @@ import sys
 
 from racecar_sim_ros import __version__
 from racecar_sim_ros.cli import (calibrate, common, import_log, info, main_job, optimize, screen, service_call,
-                                 simulate)
+                                 pit_env, simulate)
 
 #: the subcommand modules, in the order ``racecar_sim --help`` lists them
-MODULES = (info, simulate, calibrate, optimize, screen, import_log, service_call, main_job)
+MODULES = (info, simulate, calibrate, optimize, screen, import_log, service_call, main_job, pit_env)
 
 
 def build_parser() -> argparse.ArgumentParser:
