@@ -42,7 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.delivery import use_short_lease
+from racecar_sim_ros.nodes.delivery import PARTICIPANT_LEASE_S, use_short_lease
 
 #: set when SIGINT/SIGTERM was received; long-running callbacks may poll it
 stop_requested = threading.Event()
@@ -51,6 +51,9 @@ stop_requested = threading.Event()
 STARTUP_WINDOW_S = 3.0
 #: how often the graph is searched for a node of the same name [s]
 NAME_CHECK_PERIOD_S = 0.25
+#: a duplicate seen at start must last this long before the node refuses: a node of that name that
+#: was just killed stays on the graph until its participant lease (delivery.PARTICIPANT_LEASE_S) runs out
+DUPLICATE_CONFIRM_S = PARTICIPANT_LEASE_S + 2.0
 
 
 class StartupError(RacecarError):
@@ -232,7 +235,8 @@ def check_overrides(node) -> None:
 class NameGuard:
     """Watches the graph for another node of this node's full name (namespace + name).
 
-    Found within ``window_s`` of the start: :attr:`refusal` is set (run_node then exits 1 with it).
+    Found within ``window_s`` of the start and still there after DUPLICATE_CONFIRM_S (a node of that
+    name killed just before is gone by then): :attr:`refusal` is set (run_node then exits 1 with it).
     Found later (discovery can be slower than the window on a busy machine, or the other node
     started later): an ERROR on ``/diagnostics`` every check while it lasts, one OK when it is gone,
     and an error in the log. Logs once when the window passed without a duplicate."""
@@ -247,6 +251,7 @@ class NameGuard:
         self.duplicate = False
         self._t0 = time.monotonic()
         self._in_window = True
+        self._dup_since: float | None = None
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         self._timer = node.create_timer(period_s, self.check, callback_group=MutuallyExclusiveCallbackGroup())
 
@@ -260,12 +265,17 @@ class NameGuard:
         n = self.others()
         domain = os.environ.get("ROS_DOMAIN_ID", "0")
         if self._in_window:
-            if n:
+            now = time.monotonic()
+            if n and self._dup_since is None:
+                self._dup_since = now  # it may be a node of this name that was just killed: wait out its lease
+            elif not n:
+                self._dup_since = None
+            if n and now - self._dup_since >= DUPLICATE_CONFIRM_S:
                 self.refusal = (f"another node named {self.name} is already running on this ROS graph "
                                 f"(ROS_DOMAIN_ID {domain}): stop it, or start this one under another namespace "
                                 f"(--ros-args -r __ns:=/car2) or name (-r __node:=NAME)")
                 return
-            if time.monotonic() - self._t0 < self.window_s:
+            if n or now - self._t0 < self.window_s:
                 return
             self._in_window = False
             self.node.get_logger().info(f"no other node named {self.name} on the graph")
