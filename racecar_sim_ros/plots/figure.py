@@ -2,7 +2,6 @@
 (no pyplot, no process-wide backend or figure registry) and the PNG save tail."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -19,14 +18,11 @@ def new_figure(width: float, height: float, dpi: float | None = None) -> Figure:
 
 
 def save_figure(fig: Figure, path: str | Path, *, dpi: float = DPI, tight: bool = True) -> Path:
-    """Lay out (``tight``), write ``fig`` as PNG at ``dpi`` (parent folders created) and release it;
-    returns the path. A pyplot figure is closed in pyplot's registry as well."""
+    """Lay out (``tight``), write ``fig`` as PNG at ``dpi`` (parent folders created);
+    returns the path."""
     if tight:
         fig.tight_layout()
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(p, dpi=dpi)
-    plt = sys.modules.get("matplotlib.pyplot")
-    if plt is not None:
-        plt.close(fig)  # no-op for a figure pyplot does not manage
     return p

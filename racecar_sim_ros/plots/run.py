@@ -1,18 +1,10 @@
-"""PNG plots of simulated runs (matplotlib Agg canvas, plots.figure: no display needed).
-
-``plt`` stays importable from here (pyplot on the Agg backend) for the plots that still use it.
-"""
+"""PNG plots of simulated runs (matplotlib Agg canvas, plots.figure: no display needed)."""
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402,F401  (re-exported for plots.logcompare)
-
-from racecar_sim_ros.model.sim import SimResult  # noqa: E402
-from racecar_sim_ros.plots.figure import new_figure, save_figure  # noqa: E402
+from racecar_sim_ros.model.sim import SimResult
+from racecar_sim_ros.plots.figure import new_figure, save_figure
 
 
 def plot_run(result: SimResult, path: str | Path, title: str = "", measured: dict | None = None) -> Path:

@@ -32,7 +32,6 @@ from racecar_sim_ros.analysis.sensitivity.screen import Band, InputResult, Scree
 from racecar_sim_ros.analysis.sensitivity.settings import OUTPUT_UNITS, Budget, OutputSpec, SensitivityError
 from racecar_sim_ros.analysis.sensitivity.sobol import SobolResult, sobol_indices, sobol_runs
 from racecar_sim_ros.model import published as _published
-from racecar_sim_ros.model.encoding import jsonable as _jsonable  # kept for cli/screen.py until it uses jsonable
 from racecar_sim_ros.model.published import default_published_path, load_published
 
 __all__ = [
