@@ -236,23 +236,22 @@ fi
 printf '%s\n' "$MODE" > "$VENV/.racecar_mode"
 
 # --- numba's on-disk cache of the compiled kernels ---------------------------------------
-# model/kernel.py compiles with cache=True: numba keeps the machine code next to the source
-# (racecar_sim_ros/model/__pycache__, which the symlink install shares; NUMBA_CACHE_DIR moves it).
+# The model's kernels compile with cache=True into one folder per version of their sources
+# (model/jitcache.py: racecar_sim_ros/model/__pycache__/numba-<hash>, or under NUMBA_CACHE_DIR).
 # Filled here (one short run, a serial and a parallel batch, the filter node's screen and the
 # optimizer node's default request: ~1-2 min the first time), so a node's first request after a
-# start only loads machine code. Again only when kernel.py (numba checks its time and size), numba
-# or the interpreter changed (stamp in build/), or the cache files are gone.
+# start only loads machine code. Again only when a kernel source, numba or the interpreter
+# changed (stamp in build/), or the cache files are gone.
 numba_stamp="$ROOT/build/.racecar_numba.stamp"
-numba_hash="$("$VENV/bin/python" - "$ROOT" "${NUMBA_CACHE_DIR:-}" <<'EOF'
-import hashlib, os, sys
-from importlib.metadata import version
-st = os.stat(os.path.join(sys.argv[1], 'racecar_sim_ros', 'model', 'kernel.py'))
-print(hashlib.sha256(repr((st.st_mtime_ns, st.st_size, version('numba'), sys.version, sys.executable,
-                           sys.argv[2])).encode()).hexdigest())
-EOF
-)"
+numba_info="$(cd "$ROOT" && "$VENV/bin/python" -c '
+import hashlib, sys
+from racecar_sim_ros.model import jitcache
+print(hashlib.sha256(repr((jitcache.kernel_hash(), sys.version, sys.executable)).encode()).hexdigest())
+print(jitcache.CACHE_DIR)')"
+numba_hash="${numba_info%%$'\n'*}"
+numba_dir="${numba_info#*$'\n'}"
 numba_cached=0
-if [[ -n "${NUMBA_CACHE_DIR:-}" ]] || compgen -G "$ROOT/racecar_sim_ros/model/__pycache__/kernel.*.nbi" >/dev/null; then
+if compgen -G "$numba_dir/kernel.*.nbi" >/dev/null; then
   numba_cached=1
 fi
 if [[ $numba_cached == 1 && -f "$numba_stamp" && "$(<"$numba_stamp")" == "$numba_hash" ]]; then

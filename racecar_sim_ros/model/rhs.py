@@ -1,0 +1,296 @@
+"""The right-hand side of the longitudinal model (docs: shared/docs/model.md, equations 1-11).
+
+The packed layouts the kernels share (parameters, state, outputs, event kinds, result codes) and
+:func:`_eval`, the derivatives and outputs at one state. The stepping (integrator, switches,
+events, batches) is in :mod:`racecar_sim_ros.model.kernel`.
+
+Everything here works on the packed parameter vector (order :data:`params.PARAM_NAMES`) and a
+state vector (order :data:`STATE_NAMES`), so that one run and a batch of thousands share the same
+compiled code. The integrator is classical RK4 with the step dt, shortened where a step would
+break the energy balance; grip/slide switches are located by bisection inside the step (events;
+a slide is only entered where it is consistent, so modes never chatter); event times (target
+speed, distance) are found by cubic Hermite interpolation inside the step, not rounded to it.
+Every run ends: at its target, at t_max, with a reason (tips over, stuck ...) or at its step
+budget; :func:`advance` runs it in slices so that Python (Ctrl-C) regains control between them.
+
+Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from racecar_sim_ros.model import jitcache  # noqa: F401 - before any @njit: the cache folder
+from racecar_sim_ros.model.params import IDX, PARAM_NAMES, G
+
+#: The packed parameter order the kernels were written for (the P_* indices below): if
+#: params.PARAM_NAMES changes, change this tuple and the code that reads the new entries.
+KERNEL_PARAM_ORDER = (
+    "l_f", "l_b", "w", "m0", "m_f", "m_b", "J_f", "J_b", "J_r", "i12", "eta", "R", "C", "A", "mu_roll_f",
+    "mu_roll_b", "mu_bearing", "d", "U", "U_brush", "R_r", "R_s", "R_wire", "M_res", "rho_air", "L_sr", "L_s",
+    "L_r", "mu_s", "mu_c", "R_batt", "I_max", "eta_rotor", "drag_at_cog", "h_air")
+if tuple(PARAM_NAMES) != KERNEL_PARAM_ORDER:  # pragma: no cover - a development error
+    raise ImportError("params.PARAM_NAMES differs from kernel.KERNEL_PARAM_ORDER: update kernel.py "
+                      "(its disk-cached machine code would read the wrong parameters)")
+G_KERNEL = 9.81
+assert G == G_KERNEL, "params.G changed: update kernel.G_KERNEL (cached machine code)"
+
+# --- parameter indices (module constants are frozen into the compiled code) -----------------
+P_LF, P_LB, P_W, P_M0, P_MF, P_MB = IDX["l_f"], IDX["l_b"], IDX["w"], IDX["m0"], IDX["m_f"], IDX["m_b"]
+P_JF, P_JB, P_JR, P_I12, P_ETA, P_R = IDX["J_f"], IDX["J_b"], IDX["J_r"], IDX["i12"], IDX["eta"], IDX["R"]
+P_C, P_A, P_MURF, P_MURB, P_MUBR, P_D = IDX["C"], IDX["A"], IDX["mu_roll_f"], IDX["mu_roll_b"], IDX["mu_bearing"], IDX["d"]
+P_U, P_UBR, P_RR, P_RS, P_RW, P_MRES = IDX["U"], IDX["U_brush"], IDX["R_r"], IDX["R_s"], IDX["R_wire"], IDX["M_res"]
+P_RHO, P_LSR, P_LS, P_LR, P_MUS, P_MUC = IDX["rho_air"], IDX["L_sr"], IDX["L_s"], IDX["L_r"], IDX["mu_s"], IDX["mu_c"]
+P_RBATT, P_IMAX = IDX["R_batt"], IDX["I_max"]
+P_ETAJ, P_DRAGCOG, P_HAIR = IDX["eta_rotor"], IDX["drag_at_cog"], IDX["h_air"]
+
+#: state vector: kinematics, current, energy and the integrated losses (all J)
+STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
+               "E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip", "E_batt")
+NS = len(STATE_NAMES)
+S_S, S_V, S_WF, S_WB, S_I, S_E = 0, 1, 2, 3, 4, 5
+SAMPLED = (S_V, S_S, S_I, S_E)  #: the states of a batch's samples (sim.BatchResult.SAMPLE_NAMES)
+
+#: every output of model.md, one column each. U_term and I are at the motor terminals (after the
+#: controller: with the current limiter active an ideal chopper lowers the motor voltage);
+#: U_batt and I_batt are the battery terminals (what a logger on the pack measures).
+OUTPUT_NAMES = ("t", "s", "v", "a", "omega_f", "omega_b", "alpha_f", "alpha_b", "F_tf", "F_tb",
+                "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_roll_f", "M_roll_b", "M_bear_f",
+                "M_bear_b", "slip_f", "slip_b", "sliding_f", "sliding_b", "F_air", "I", "M_motor",
+                "omega_motor", "E_cons", "U_term", "dI_dt", "stuck", "current_limited", "dI_dt_free", "U_batt", "I_batt")
+OUTPUT_UNITS = ("s", "m", "m/s", "m/s^2", "rad/s", "rad/s", "rad/s^2", "rad/s^2", "N", "N",
+                "N", "N", "N", "N", "N", "N", "N*m", "N*m", "N*m", "N*m", "m/s", "m/s", "1", "1",
+                "N", "A", "N*m", "rad/s", "J", "V", "A/s", "1", "1", "A/s", "V", "A")
+NOUT = len(OUTPUT_NAMES)
+#: internal slots after the outputs in the kernels' aux vectors: the tip-over margin (N)
+A_TIP = NOUT
+NAUX = NOUT + 1
+
+# event kinds
+EV_SPEED, EV_DISTANCE, EV_DURATION = 0, 1, 2
+# result codes (reasons: sim.REASONS); R_RUNNING: the run goes on (between slices of advance)
+R_REACHED, R_TMAX, R_CANNOT, R_STUCK, R_BUDGET, R_TIPPED, R_NO_CURRENT, R_DIVERGED = 0, 1, 2, 3, 4, 5, 6, 7
+R_RUNNING = -1
+
+GRIP, SLIDE = 0, 1
+FREE, LIMITED = 0, 1  # current limiter of the controller
+
+
+@njit(cache=True, error_model="numpy")
+def supply_voltage(p, t, I, u_t, u_v):
+    """Terminal voltage: Thevenin battery (U - R_batt*I), or measured U(t) interpolated."""
+    if u_t.shape[0] == 0:
+        return p[P_U] - p[P_RBATT] * I
+    if u_t.shape[0] == 1:
+        return u_v[0]
+    return np.interp(t, u_t, u_v)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _eval(p, t, y, md, u_t, u_v, dy, aux):
+    """Right-hand side. Fills dy (len NS) and aux (len NAUX: the outputs at this state, then A_TIP).
+
+    The body acceleration a is implicit (weight transfer moves the normal forces, which move the
+    rolling, bearing and sliding forces); for fixed bearing torques everything is linear in a,
+    so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
+    """
+    mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
+    lf = p[P_LF]; lb = p[P_LB]; w = p[P_W]; m0 = p[P_M0]; mf = p[P_MF]; mb = p[P_MB]
+    Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
+    # height of the drag force above the shafts (choice: at the centre of mass, drag_at_cog = 1)
+    h_air = w if p[P_DRAGCOG] >= 0.5 else p[P_HAIR]
+    l = lf + lb
+    invl = 1.0 / l
+    invR = 1.0 / R
+    v = y[S_V]; wf = y[S_WF]; wb = y[S_WB]
+    I = y[S_I]
+    if I < 0.0:
+        I = 0.0
+    # --- electrical (eq. 9, 10) ---
+    invL = 1.0 / (p[P_LS] + p[P_LR])
+    Rm = p[P_RS] + p[P_RR] + p[P_RW]
+    wm = i12 * wb
+    Ut = supply_voltage(p, t, I, u_t, u_v)
+    Ubr = p[P_UBR]
+    emf = p[P_LSR] * wm * I
+    dI = (Ut - Ubr - Rm * I - emf) * invL
+    if I <= 0.0 and dI < 0.0:
+        dI = 0.0  # series motor current never reverses; brush drop only conducts forward
+        Ubr = 0.0 if Ut < Ubr else Ubr
+    dI_free = dI
+    limited = 0.0
+    if mode_c == LIMITED:
+        # ideal chopper holds the current at I_max: the motor sees the voltage that keeps dI = 0
+        I = p[P_IMAX]
+        emf = p[P_LSR] * wm * I
+        dI_free = (Ut - p[P_UBR] - Rm * I - emf) * invL
+        Ubr = p[P_UBR]
+        dI = 0.0
+        Ut = Ubr + Rm * I + emf
+        limited = 1.0
+    Mm = p[P_LSR] * I * I
+    # --- mechanics: Coulomb terms oppose forward motion; 'stuck' handled below ---
+    Fair = 0.5 * p[P_RHO] * p[P_C] * p[P_A] * v * abs(v)
+    Mres = p[P_MRES]
+    X = Mm - Mres  # net rotor torque before its inertia, N*m
+    mtot = m0 + mf + mb
+    half_d_mu = 0.5 * p[P_D] * p[P_MUBR]
+    mus = p[P_MUS]; muc = p[P_MUC]
+    wm0l = w * m0 * invl
+    invJf = 1.0 / Jf
+    Nf0 = (m0 * G * lb - h_air * Fair) * invl
+    Nb0 = (m0 * G * lf + h_air * Fair) * invl
+    a = 0.0; num = 0.0; c1 = 1.0; e = eta; etaJ = 1.0
+    Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
+    af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0; Mbf = 0.0; Mbb = 0.0
+    # The chain passes the torque M_eff = X - eta_rotor*J_r*alpha_m with efficiency e: eta when
+    # power flows to the wheel (M_eff >= 0), 1/eta when the wheel drives the rotor, so that the
+    # chain loss (1 - e)*M_eff*omega_m is never negative. Branch 0 assumes forward flow.
+    for branch in range(2):
+        e = eta if branch == 0 else 1.0 / eta
+        # rear wheel + reflected rotor inertia (model.md eq. 6; choice: eta scales it, eta_rotor = 1)
+        etaJ = p[P_ETAJ] * e + (1.0 - p[P_ETAJ])
+        Jbe = p[P_JB] + etaJ * i12 * i12 * Jr
+        drive = e * i12 * X  # torque the chain puts on the rear axle
+        # r(a) = mtot*a - Ftf(a) - Ftb(a) + Fair is affine in a for fixed bearing torques, with the
+        # slope c1 below (weight transfer moves rolling and sliding forces; inertias of the wheels)
+        c1 = mtot
+        if mode_f == GRIP:
+            c1 -= -Jf * invR * invR + p[P_MURF] * wm0l
+        else:
+            c1 -= -muc * sg_f * wm0l
+        if mode_b == GRIP:
+            c1 -= -p[P_MURB] * wm0l - Jbe * invR * invR
+        else:
+            c1 -= muc * sg_b * wm0l
+        # c1 <= 0: weight transfer feeds the tyre forces faster than the car's inertia resists, no
+        # stable solution (the car tips over: aux[A_TIP] < 0); a = 0 keeps the numbers finite
+        invc1 = 1.0 / c1 if c1 > 0.0 else 0.0
+        invJbe = 1.0 / Jbe
+        Mbf = 0.0; Mbb = 0.0
+        for it in range(8):
+            # residual at a = 0 with the present bearing torques
+            if mode_f == GRIP:
+                Ftf0 = -(p[P_MURF] * (Nf0 + mf * G) * R + Mbf) * invR
+            else:
+                Ftf0 = muc * (Nf0 + mf * G) * sg_f
+            if mode_b == GRIP:
+                Ftb0 = (drive - p[P_MURB] * (Nb0 + mb * G) * R - Mbb) * invR
+            else:
+                Ftb0 = muc * (Nb0 + mb * G) * sg_b
+            num = Ftf0 + Ftb0 - Fair
+            a_new = num * invc1
+            # all forces at a_new
+            Nf = Nf0 - wm0l * a_new
+            Nb = Nb0 + wm0l * a_new
+            Fnf = Nf + mf * G
+            Fnb = Nb + mb * G
+            Mrf = p[P_MURF] * Fnf * R
+            Mrb = p[P_MURB] * Fnb * R
+            if mode_f == GRIP:
+                af = a_new * invR
+                Ftf = -(Jf * af + Mrf + Mbf) * invR
+            else:
+                Ftf = muc * Fnf * sg_f
+                af = (-Ftf * R - Mrf - Mbf) * invJf
+            if mode_b == GRIP:
+                ab = a_new * invR
+                Ftb = (drive - Mrb - Mbb - Jbe * ab) * invR
+            else:
+                Ftb = muc * Fnb * sg_b
+                ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
+            Tf = Ftf - mf * a_new  # horizontal shaft loads on the body (eq. 5, 6)
+            Tb = Ftb - mb * a_new
+            Mbf_n = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)  # eq. 8
+            Mbb_n = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
+            conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-11
+            Mbf = Mbf_n
+            Mbb = Mbb_n
+            a = a_new
+            if conv:
+                break
+        if eta >= 1.0 or X - p[P_ETAJ] * Jr * i12 * ab >= 0.0:
+            break
+    # static friction: at standstill the resistances hold the car instead of pushing it back
+    # (stuck: both axles rolling, all held; a sliding axle keeps its tyre force on its wheel)
+    stuck = 0.0
+    held = v <= 0.0 and num < 0.0
+    if held:
+        stuck = 1.0 if (mode_b == GRIP and mode_f == GRIP) else 0.0
+        a = 0.0
+        Nf = Nf0
+        Nb = Nb0
+        Fnf = Nf + mf * G
+        Fnb = Nb + mb * G
+        if mode_f == GRIP:
+            af = 0.0; Ftf = 0.0; Mrf = 0.0; Mbf = 0.0
+        else:
+            Ftf = muc * Fnf * sg_f
+            Mrf = p[P_MURF] * Fnf * R
+            af = (-Ftf * R - Mrf - Mbf) * invJf
+        if mode_b == GRIP:
+            ab = 0.0; Ftb = 0.0; Mrb = 0.0; Mbb = 0.0
+        else:
+            Ftb = muc * Fnb * sg_b
+            Mrb = p[P_MURB] * Fnb * R
+            ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
+        Tf = Ftf; Tb = Ftb
+        if stuck > 0.0:
+            Mres = 0.0
+    if mode_b == SLIDE and wb <= 0.0 and ab < 0.0:
+        ab = 0.0
+    if mode_f == SLIDE and wf <= 0.0 and af < 0.0:
+        af = 0.0
+    # --- derivatives ---
+    dy[S_S] = v
+    dy[S_V] = a
+    dy[S_WF] = af
+    dy[S_WB] = ab
+    dy[S_I] = dI
+    dy[S_E] = Ut * I  # eq. 11
+    am = i12 * ab
+    # losses: the Coulomb torques work against forward rotation (speeds below zero are RK4 stage
+    # overshoots that the step end clamps: they dissipate nothing)
+    wfp = max(wf, 0.0); wbp = max(wb, 0.0); wmp = max(wm, 0.0)
+    dy[6] = Rm * I * I
+    dy[7] = Ubr * I
+    dy[8] = Mres * wmp
+    dy[9] = ((1.0 - e) * (Mm - Mres) - (1.0 - etaJ) * Jr * am) * wmp  # chain loss (1 - e)*M_eff*omega_m
+    dy[10] = Mrf * wfp + Mrb * wbp
+    dy[11] = Mbf * wfp + Mbb * wbp
+    dy[12] = Fair * v
+    # slip loss: the sliding friction force mu_c*F_n*sign works against the slip speed of the same
+    # sign (the switch ends the slide where the slip speed reaches zero); a rolling wheel has none
+    dy[13] = (Ftf * (R * wf - v) if mode_f == SLIDE else 0.0) + (Ftb * (R * wb - v) if mode_b == SLIDE else 0.0)
+    # battery side: with the limiter, an ideal chopper draws the motor power P from the battery,
+    # P = (U - R_batt*I_b)*I_b (Thevenin) or P = U_meas*I_b (measured terminal voltage)
+    Ib = I
+    Ub = Ut
+    if limited > 0.0:
+        P = Ut * I
+        if u_t.shape[0] == 0:
+            Ub0 = p[P_U]
+            Rb = p[P_RBATT]
+            disc = Ub0 * Ub0 - 4.0 * Rb * P
+            if Rb > 0.0 and disc >= 0.0:
+                Ib = (Ub0 - math.sqrt(disc)) / (2.0 * Rb)
+            else:
+                Ib = P / Ub0
+            Ub = Ub0 - Rb * Ib
+        else:
+            Ub = supply_voltage(p, t, I, u_t, u_v)
+            Ib = P / Ub if Ub > 0.0 else 0.0
+    dy[14] = p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0
+    # --- outputs ---
+    aux[0] = t; aux[1] = y[S_S]; aux[2] = v; aux[3] = a; aux[4] = wf; aux[5] = wb
+    aux[6] = af; aux[7] = ab; aux[8] = Ftf; aux[9] = Ftb; aux[10] = Fnf; aux[11] = Fnb
+    aux[12] = Tf; aux[13] = Tb; aux[14] = Nf; aux[15] = Nb; aux[16] = Mrf; aux[17] = Mrb
+    aux[18] = Mbf; aux[19] = Mbb; aux[20] = R * wf - v; aux[21] = R * wb - v
+    aux[22] = float(mode_f); aux[23] = float(mode_b); aux[24] = Fair; aux[25] = I; aux[26] = Mm
+    aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited; aux[33] = dI_free
+    aux[34] = Ub; aux[35] = Ib
+    # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
+    # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
+    aux[A_TIP] = min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0
