@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
-from racecar_sim_ros.model.rhs import _eval  # noqa: F401
+from racecar_sim_ros.model.rhs import _eval, _stored  # noqa: F401
 
 #: columns of a record row: t, the state, then the discrete modes MODE_NAMES
 MODE_NAMES = ("mode_f", "mode_b", "sign_f", "sign_b", "mode_current")
@@ -199,14 +199,6 @@ ENERGY_TOL = 1e-3
 
 
 @njit(cache=True, error_model="numpy")
-def _stored(p, y):
-    """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance."""
-    i12 = p[P_I12]
-    return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
-                  + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
-
-
-@njit(cache=True, error_model="numpy")
 def _energy_ok(p, y0, y1):
     """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
     ENERGY_TOL of the energy it moves (plus rounding). False for non-finite states."""
@@ -361,8 +353,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
         if md[4] == FREE:
             # keep RK4 well inside its stability region for the electrical mode (time constant
             # L/(R + L_sr*omega_m), a few ms): matters only for cars with tiny inductance
-            lam = (p[P_RS] + p[P_RR] + p[P_RW] + (p[P_RBATT] if u_t.shape[0] == 0 else 0.0)
-                   + p[P_LSR] * p[P_I12] * y[S_WB]) / (p[P_LS] + p[P_LR])
+            lam = electrical_rate(p, y, u_t.shape[0] == 0)
             if h * lam > 1.5:
                 h = 1.5 / lam
         if h > h_ctl:

@@ -294,3 +294,19 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
     # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
     aux[A_TIP] = min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _stored(p, y):
+    """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance."""
+    i12 = p[P_I12]
+    return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
+                  + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
+
+
+@njit(cache=True, error_model="numpy")
+def electrical_rate(p, y, battery):
+    """Decay rate (1/s) of the motor current at state y, -d(dI/dt)/dI: the stiff eigenvalue that
+    bounds explicit steps (battery: the Thevenin R_batt is in the loop)."""
+    return (p[P_RS] + p[P_RR] + p[P_RW] + (p[P_RBATT] if battery else 0.0)
+            + p[P_LSR] * p[P_I12] * y[S_WB]) / (p[P_LS] + p[P_LR])
