@@ -1,0 +1,101 @@
+"""Mode switches of the model: the switching functions and the consistent change of a mode.
+
+Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip);
+the controller's current limiter: FREE or LIMITED. The integrator (:mod:`.kernel`) locates where a
+switching function turns negative and calls :func:`_apply_switch` there; :func:`_enforce_invariants`
+keeps a state consistent with its modes after every step.
+"""
+from __future__ import annotations
+
+from numba import njit
+
+from racecar_sim_ros.model.rhs import (A_TIP, FREE, GRIP, LIMITED, NS, P_IMAX, P_MUS, P_R, S_I, S_V,  # noqa: F401
+                                       S_WB, S_WF, SLIDE, _eval)
+
+
+#: columns of a record row: t, the state, then the discrete modes MODE_NAMES
+MODE_NAMES = ("mode_f", "mode_b", "sign_f", "sign_b", "mode_current")
+NMODE = len(MODE_NAMES)
+NREC = 1 + NS + NMODE
+
+
+@njit(cache=True, error_model="numpy")
+def _switch_g(p, aux, md, sw):
+    """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter, 3 tip-over).
+
+    It turns negative when the mode must change. GRIP: margin mu_s*F_n - |F_t| of the needed tyre
+    force. SLIDE: slip speed times its sign. FREE: I_max - I. LIMITED: dI/dt the motor would have
+    without the limiter (the limiter lets go when the current would fall by itself). Tip-over (it
+    ends the run): the smaller tyre normal force, or -1 where the acceleration is ill-posed.
+    """
+    if sw == 3:
+        return aux[A_TIP]
+    if sw == 2:
+        if md[4] == FREE:
+            return p[P_IMAX] - aux[25]
+        return aux[33]
+    if sw == 0:
+        F = aux[8]; Fn = aux[10]; slip = aux[20]
+    else:
+        F = aux[9]; Fn = aux[11]; slip = aux[21]
+    if md[sw] == GRIP:
+        return p[P_MUS] * Fn - abs(F)
+    return slip * md[2 + sw]
+
+
+@njit(cache=True, error_model="numpy")
+def _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux):
+    """GRIP -> SLIDE of axle sw (aux: its state rolling) in the direction of the needed tyre force.
+
+    Only a consistent slide is taken: its slip speed must grow in its own direction (or the car
+    tips over in it, which ends the run). Otherwise (mu_c ~ mu_s at the friction limit, rounding)
+    the axle keeps rolling, which never chatters. Returns True when the axle slides.
+    """
+    sign = 1.0 if aux[8 + sw] >= 0.0 else -1.0
+    old = md[2 + sw]
+    md[sw] = SLIDE; md[2 + sw] = sign
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    if (p[P_R] * aux[6 + sw] - aux[3]) * sign > 0.0 or aux[A_TIP] < 0.0:
+        return True
+    md[sw] = GRIP; md[2 + sw] = old
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
+    """Change the mode of switch sw at state y (in place), keeping the state consistent.
+
+    Returns 1 when a mode changed, 0 when the axle keeps its mode (see _try_slide).
+    """
+    if sw == 2:
+        md[4] = LIMITED if md[4] == FREE else FREE
+        if md[4] == LIMITED:
+            y[S_I] = p[P_IMAX]
+        return 1
+    if md[sw] == GRIP:
+        _eval(p, t, y, md, u_t, u_v, dy, aux)
+        return 1 if _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux) else 0
+    # slip speed reached zero: roll again if static friction can hold, else slide the other way
+    old = md[2 + sw]
+    y[S_WF + sw] = y[S_V] / p[P_R]
+    md[sw] = GRIP
+    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    if _switch_g(p, aux, md, sw) < 0.0:
+        _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux)
+    return 0 if (md[sw] == SLIDE and md[2 + sw] == old) else 1
+
+
+@njit(cache=True, error_model="numpy")
+def _enforce_invariants(p, y, md):
+    """No car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes);
+    rolling wheels turn at v/R; a limited current is I_max."""
+    for j in (S_V, S_WF, S_WB, S_I):
+        if y[j] < 0.0:
+            y[j] = 0.0
+    if md[0] == GRIP:
+        y[S_WF] = y[S_V] / p[P_R]
+    if md[1] == GRIP:
+        y[S_WB] = y[S_V] / p[P_R]
+    if md[4] == LIMITED:
+        y[S_I] = p[P_IMAX]
