@@ -1,14 +1,22 @@
-"""Benchmark: the compiled core against a straightforward solve_ivp implementation, in one process.
+"""Benchmark of the compiled core, every figure a ratio against a baseline run in the same process.
 
-Prints the speed ratio for one 100 m run (and 0->40 km/h), the event-time differences, and the
-batch throughput (runs per second for 64 and 1024 parameter sets) relative to single runs.
-Machines here are noisy: compare the ratios, not the absolute times.
+1. One run (100 m and 0 -> 40 km/h): the default integrator (exponential RK4 on the motor
+   current, longest step 20 ms) against the 0.2 integrator (classical RK4, 2 ms, steps inside its
+   stability limit for the current: ``method="rk4"``) and against an independent solve_ivp
+   implementation (bench/reference_ivp.py, rtol 1e-10): time per run, speed-up, steps, and the
+   event times' distance to the solve_ivp reference (the accuracy goal: within 1e-4 s).
+2. Batch throughput (100 m, i12 drawn in 3..5) for 64 and 1024 parameter sets against one run
+   of the same kernel (``simulate_batch`` of one set) and against one ``simulate`` call (what a
+   loop of single runs costs a user: it also records every output).
+
+Machines here are noisy: compare the ratios, not the absolute times (best of --repeat).
 
     python bench/bench_core.py [--repeat N]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -19,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from racecar_sim_ros.model import Event, load_car, simulate, simulate_batch  # noqa: E402
+from racecar_sim_ros.model.params import IDX  # noqa: E402
 from reference_ivp import ReferenceModel  # noqa: E402
 
 
@@ -32,29 +41,53 @@ def best_of(fn, repeat):
     return best, out
 
 
+def single_runs(car, ref, repeat):
+    print(f"{'run':10s} {'integrator':26s} {'ms/run':>8s} {'speed-up':>9s} {'steps':>6s} {'event t [s]':>12s} "
+          f"{'|t - ivp| [s]':>14s}")
+    for name, ev, kind in (("100 m", Event.distance(100), "distance"), ("0-40 km/h", Event.speed_kmh(40), "speed")):
+        t_ivp, (te, nfev, _) = best_of(lambda: ref.run(kind, ev.target, rtol=1e-10, atol=1e-12), 1)
+        t_old, r_old = best_of(lambda: simulate(car, ev, dt=2e-3, method="rk4"), repeat)
+        t_new, r_new = best_of(lambda: simulate(car, ev), repeat)
+        t_kernel, b = best_of(lambda: simulate_batch(car, ev), repeat)
+        rows = (("solve_ivp rtol 1e-10", t_ivp, nfev, te),
+                ("rk4 2 ms (0.2, baseline)", t_old, r_old.n_steps, r_old.event_time),
+                ("exp4 20 ms (default)", t_new, r_new.n_steps, r_new.event_time),
+                ("exp4, no outputs (batch 1)", t_kernel, r_new.n_steps, float(b.event_time[0])))
+        for label, t, steps, tev in rows:
+            print(f"{name:10s} {label:26s} {t * 1e3:8.2f} {t_old / t:8.1f}x {steps:6d} {tev:12.6f} {abs(tev - te):14.2e}")
+        ok = abs(r_new.event_time - te) <= 1e-4 and t_old / t_new >= 3.0
+        print(f"{name:10s} default vs 0.2: {t_old / t_new:.1f}x faster, |dt_event| {abs(r_new.event_time - te):.1e} s "
+              f"(goal >= 3x within 1e-4 s: {'PASS' if ok else 'FAIL'})\n")
+
+
+def batches(car, repeat):
+    e100 = Event.distance(100)
+    t_sim, _ = best_of(lambda: simulate(car, e100), repeat)
+    t_one, _ = best_of(lambda: simulate_batch(car, e100), repeat)
+    print(f"batch throughput (100 m), against one run of the same kernel ({1 / t_one:.0f} runs/s) and one "
+          f"simulate call ({1 / t_sim:.0f} runs/s); load average {os.getloadavg()[0]:.2f}:")
+    rng = np.random.default_rng(1)
+    for n in (64, 1024):
+        P = np.repeat(car.as_array()[None, :], n, axis=0)
+        P[:, IDX["i12"]] = rng.uniform(3.0, 5.0, n)
+        t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, repeat // 2))
+        print(f"  {n:5d} sets: {n / t_b:8.0f} runs/s = {n / t_b * t_one:5.2f} x one kernel run, "
+              f"{n / t_b * t_sim:5.2f} x one simulate call")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="repetitions per measurement (best is kept)")
     args = ap.parse_args(argv)
     car = load_car().params
     ref = ReferenceModel(car)
-    e40, e100 = Event.speed_kmh(40), Event.distance(100)
-    simulate(car, e100)  # compile (cached on disk after the first process)
-    simulate_batch([car, car], e100)
-    print(f"{'run':12s} {'core [ms]':>10s} {'solve_ivp [ms]':>15s} {'ratio':>8s} {'t core [s]':>12s} {'t ivp [s]':>12s} {'|dt| [ms]':>10s}")
-    for name, ev, kind in (("100 m", e100, "distance"), ("0-40 km/h", e40, "speed")):
-        t_core, r = best_of(lambda: simulate(car, ev), args.repeat)
-        t_ivp, (te, nfev, _) = best_of(lambda: ref.run(kind, ev.target, rtol=1e-8), max(1, args.repeat // 2))
-        print(f"{name:12s} {t_core * 1e3:10.2f} {t_ivp * 1e3:15.1f} {t_ivp / t_core:8.1f} {r.event_time:12.6f} {te:12.6f} "
-              f"{abs(r.event_time - te) * 1e3:10.5f}")
-    t_one, _ = best_of(lambda: simulate_batch(car, e100), args.repeat)
-    print(f"\nbatch throughput (100 m), relative to one run ({1 / t_one:.0f} runs/s):")
-    rng = np.random.default_rng(1)
-    for n in (64, 1024):
-        P = np.repeat(car.as_array()[None, :], n, axis=0)
-        P[:, 9] = rng.uniform(3.0, 5.0, n)  # i12 column
-        t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, args.repeat // 2))
-        print(f"  {n:5d} sets: {n / t_b:8.0f} runs/s = {n / t_b * t_one:5.2f} x single-run throughput")
+    for ev in (Event.distance(100), Event.speed_kmh(40)):  # load the compiled kernels (disk cache)
+        simulate(car, ev)
+        simulate(car, ev, dt=2e-3, method="rk4")
+        simulate_batch([car] * 8, ev)
+        simulate_batch(car, ev)
+    single_runs(car, ref, args.repeat)
+    batches(car, args.repeat)
     return 0
 
 

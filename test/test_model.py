@@ -47,14 +47,16 @@ def test_energy_balance_with_measured_voltage():
 
 
 def test_step_size_convergence():
-    # the event times settle as the step shrinks; the default step is far inside the 1 ms goal
+    # the event times settle as the step shrinks, for both integrators, to the same time; the
+    # default (exponential RK4, 20 ms) is within 3e-5 s of it (the accuracy goal: 1e-4 s)
     dts = [4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4]
     for ev in (E40, E100):
         ts = np.array([simulate(CAR, ev, dt=dt).event_time for dt in dts])
         diffs = np.abs(np.diff(ts))
         print(ev.describe(), ts, diffs)
         assert np.all(diffs < 2e-6)
-        assert abs(simulate(CAR, ev).event_time - ts[-1]) < 1e-6
+        assert abs(simulate(CAR, ev).event_time - ts[-1]) < 3e-5
+        assert abs(simulate(CAR, ev, dt=1e-3, method="rk4").event_time - ts[-1]) < 2e-6
     # and so do the signals along the run
     a, b = simulate(CAR, E100, dt=4e-3), simulate(CAR, E100, dt=2.5e-4)
     assert np.max(np.abs(np.interp(b.t, a.t, a["v"]) - b["v"])) < 1e-3

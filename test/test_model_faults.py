@@ -108,13 +108,17 @@ def test_chain_loss_is_never_negative_when_the_wheel_drives_the_rotor():
 # ----------------------------------------------------------------------------- budget and Ctrl-C
 
 def test_step_budget_ends_a_stiff_run_with_a_reason():
-    # a tiny inductance: the electrical time constant L/R (~2e-9 s) needs steps of nanoseconds
-    # (the RK4 stability limit of the electrical mode); the run ends at its budget, saying so
+    # a tiny inductance: the electrical time constant L/R (~2e-9 s). Classical RK4 needs steps of
+    # nanoseconds (its stability limit): the run ends at its budget, saying so. The exponential
+    # integrator (the default) takes the current's relaxation exactly: ordinary steps, a balance.
     p = CAR.replace(L_s=0.0, L_r=1e-9, R_batt=0.5, I_max=math.inf)
     event = Event.distance(100, t_max=2.0)
-    r, _ = check_run(p, event)
+    r = simulate(p, event, method="rk4")
     assert r.code == K.R_BUDGET and r.n_steps == step_budget(event, r.dt)[0]
     assert "budget" in r.reason and "time constant" in r.reason
+    r, b = check_run(p, event)
+    assert r.code == K.R_TMAX and r.n_steps < 1000
+    assert abs(b["relative_error"]) < 1e-3
 
 
 def test_slices_resume_exactly(monkeypatch):

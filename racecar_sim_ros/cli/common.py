@@ -104,7 +104,7 @@ def add_step_arg(p, default: float | None = None) -> None:
     from racecar_sim_ros.model import DEFAULT_DT
 
     dt = DEFAULT_DT if default is None else default
-    p.add_argument("--dt-s", type=float, default=dt, metavar="S", help=f"integration step, s (default {dt:g})")
+    p.add_argument("--dt-s", type=float, default=dt, metavar="S", help=f"longest integration step, s (default {dt:g})")
     p.add_argument("--dt", dest="dt_s", type=float, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
 
 

@@ -19,25 +19,97 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
-from racecar_sim_ros.model.rhs import _eval, _stored  # noqa: F401
+from racecar_sim_ros.model.rhs import _eval, _stored, electrical_rate  # noqa: F401
 from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, _apply_switch, _enforce_invariants,  # noqa: F401
                                              _switch_g, _try_slide)
 
+#: integrators (:func:`_rk4`): exponential RK4 on the current (default), classical RK4 (reference)
+M_EXP4, M_RK4 = 0, 1
+
+
 @njit(cache=True, error_model="numpy")
-def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
-    """One RK4 step from (t, y) with given k1 = f(t, y); result in out."""
+def _phi123(z):
+    """phi_1, phi_2, phi_3 of z (phi_k(z) = sum_j z^j / (j + k)!): series near 0, closed forms beyond."""
+    if abs(z) < 1.0:
+        p1 = 0.0; p2 = 0.0; p3 = 0.0
+        term = 1.0  # z^j / j!
+        for j in range(18):
+            p1 += term / (j + 1)
+            p2 += term / ((j + 1) * (j + 2))
+            p3 += term / ((j + 1) * (j + 2) * (j + 3))
+            term *= z / (j + 1)
+        return p1, p2, p3
+    e = math.exp(z)
+    p1 = (e - 1.0) / z
+    p2 = (p1 - 1.0) / z
+    p3 = (p2 - 0.5) / z
+    return p1, p2, p3
+
+
+@njit(cache=True, error_model="numpy")
+def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
+    """One step from (t, y) with given k1 = f(t, y); result in out.
+
+    Exponential RK4 (Krogstad 2005, J. Comput. Phys. 203; stiff order 3, where Cox & Matthews'
+    ETDRK4 lost two orders here: 3e-4 s against 2e-6 s at 10 ms) with the linear part -lam*I on the
+    motor current only: lam = rhs.electrical_rate, the current's decay rate (a few
+    ms time constant that would otherwise bound explicit steps to ~1.5/lam). The current equation
+    is linear in I (lam is exact for the Thevenin battery; it is frozen at the step's midpoint, the rest is
+    in the non-linear part), so its fast relaxation is integrated exactly and the step follows
+    the slow mechanics. Every other state gets classical RK4: ETDRK4 with lam = 0 is exactly
+    RK4, which is also what a LIMITED current (dI = 0) gets. method M_RK4: classical RK4 throughout
+    (the integrator before 0.3, kept as the reference of bench/bench_core.py).
+    """
     n = y.shape[0]
+    lam = 0.0
+    if md[4] == FREE and method == M_EXP4:
+        # frozen at the step's midpoint (the rate moves with the rotor speed during the step)
+        for j in range(n):
+            tmp[j] = y[j] + 0.5 * h * k1[j]
+        lam = electrical_rate(p, tmp, u_t.shape[0] == 0)
+    if lam <= 0.0:  # classical RK4
+        for j in range(n):
+            tmp[j] = y[j] + 0.5 * h * k1[j]
+        _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
+        for j in range(n):
+            tmp[j] = y[j] + 0.5 * h * k2[j]
+        _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
+        for j in range(n):
+            tmp[j] = y[j] + h * k3[j]
+        _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
+        for j in range(n):
+            out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        _enforce_invariants(p, out, md)
+        return
+    # the current: u' = L u + N(u) with L = -lam; N = f + lam*I (k's below hold f, N = k + lam*I).
+    # Krogstad's stages (stiff order 3; Hochbruck & Ostermann 2005, Table 5.2):
+    # U2 = e^{z/2} u + h/2 phi1(z/2) N1, U3 = e^{z/2} u + h[(phi1(z/2)/2 - phi2(z/2)) N1 + phi2(z/2) N2],
+    # U4 = e^z u + h[(phi1(z) - 2 phi2(z)) N1 + 2 phi2(z) N3]
+    z = -lam * h
+    e1 = math.exp(z); e2 = math.exp(0.5 * z)
+    h1, h2, _ = _phi123(0.5 * z)
+    p1, p2, p3 = _phi123(z)
+    I0 = y[S_I]
+    n1 = k1[S_I] + lam * I0
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k1[j]
+    tmp[S_I] = e2 * I0 + h * 0.5 * h1 * n1
     _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
+    n2 = k2[S_I] + lam * tmp[S_I]
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k2[j]
+    tmp[S_I] = e2 * I0 + h * ((0.5 * h1 - h2) * n1 + h2 * n2)
     _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
+    n3 = k3[S_I] + lam * tmp[S_I]
     for j in range(n):
         tmp[j] = y[j] + h * k3[j]
+    tmp[S_I] = e1 * I0 + h * ((p1 - 2.0 * p2) * n1 + 2.0 * p2 * n3)
     _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
+    n4 = k4[S_I] + lam * tmp[S_I]
     for j in range(n):
         out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    out[S_I] = e1 * I0 + h * ((p1 - 3.0 * p2 + 4.0 * p3) * n1 + (2.0 * p2 - 4.0 * p3) * (n2 + n3)
+                             + (4.0 * p3 - p2) * n4)
     _enforce_invariants(p, out, md)
 
 
@@ -97,8 +169,8 @@ def _sample(samples, k, y):
 
 #: The resumable state of one run between slices of :func:`advance` (one float64 vector):
 #: scalars, then the state y, its derivative dy, the aux vector and the modes at time W_T.
-W_T, W_TREC, W_NSW, W_NREC, W_ISAMP, W_STEP, W_CODE, W_TEVENT, W_HCTL = 0, 1, 2, 3, 4, 5, 6, 7, 8
-W_Y = 9
+W_T, W_TREC, W_NSW, W_NREC, W_ISAMP, W_STEP, W_CODE, W_TEVENT, W_HCTL, W_METHOD = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
+W_Y = 10
 W_DY = W_Y + NS
 W_AUX = W_DY + NS
 W_MD = W_AUX + NAUX
@@ -147,12 +219,12 @@ def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
 
 
 @njit(cache=True, error_model="numpy")
-def _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt):
+def _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt, method):
     """Bisection on the step length for the first time in (0, h] where switch sw fires."""
     lo = 0.0; hi = h; n = 0
     for _ in range(50):
         mid = 0.5 * (lo + hi)
-        _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt)
+        _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt, method)
         _eval(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
         n += 1
         if _switch_g(p, auxt, md, sw) < 0.0:
@@ -235,7 +307,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
     mdprev = np.zeros(NMODE); keep = np.zeros(4, dtype=np.bool_)  # keep[3] (tip-over) stays False
     t = ws[W_T]; t_next_rec = ws[W_TREC] if ws[W_TREC] > 0.0 else record_dt
     n_switch = int(ws[W_NSW]); n_rec = int(ws[W_NREC]); isamp = int(ws[W_ISAMP]); step = int(ws[W_STEP])
-    t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]
+    t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]; method = int(ws[W_METHOD])
     ns_t = sample_t.shape[0]
     t_end = t_max if kind != EV_DURATION else min(target, t_max)
     code = R_RUNNING
@@ -264,9 +336,8 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
                 keep[sw] = _switch_g(p, aux, md, sw) < 0.0
         # short steps through the launch (stuck -> rolling, current rise), then dt
         h = min(dt, 2e-5 + 0.25 * t)
-        if md[4] == FREE:
-            # keep RK4 well inside its stability region for the electrical mode (time constant
-            # L/(R + L_sr*omega_m), a few ms): matters only for cars with tiny inductance
+        if method == M_RK4 and md[4] == FREE:
+            # classical RK4 must stay inside its stability region for the electrical mode
             lam = electrical_rate(p, y, u_t.shape[0] == 0)
             if h * lam > 1.5:
                 h = 1.5 / lam
@@ -278,7 +349,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
         # unresolved dynamics), and the next steps grow back to dt
         ok = False
         for k in range(60):
-            _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+            _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
             n_eval += 5
             ok = _energy_ok(p, y, yn)
@@ -294,13 +365,13 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
         first_h = h
         for sw in range(4):
             if not keep[sw] and _switch_g(p, aux_n, md, sw) < 0.0:
-                hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt)
+                hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt, method)
                 n_eval += 5 * nb
                 if first_sw < 0 or hi < first_h:
                     first_sw = sw; first_h = hi
         if first_sw >= 0:
             h = first_h
-            _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux)
+            _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
         yprev[:] = y; dprev[:] = dy; mdprev[:] = md
         # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
@@ -350,9 +421,19 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
                 _record(rec, n_rec, t, y, md)
                 n_rec += 1
         if done:
+            if code == R_REACHED:
+                # the run ends AT its event: the final state (energies, speed at the distance ...)
+                # from the step's Hermite cubics, not the step end up to dt later
+                th = (t_event - (t - h)) / h if h > 0 else 1.0
+                for j in range(NS):
+                    y[j] = _hermite(yprev[j], dprev[j], yn[j], dyn[j], h, th)
+                y[S_S] = min(max(y[S_S], yprev[S_S]), yn[S_S])
+                _enforce_invariants(p, y, md)
+                t = t_event
+                _eval(p, t, y, md, u_t, u_v, dy, aux)
             break
         # --- hopeless runs end early (a duration runs on) ---
-        if kind != EV_DURATION and step % 100 == 0:
+        if kind != EV_DURATION and step % 10 == 0:
             code = _hopeless(p, kind, target, t_max, t, y, dy, aux, u_t.shape[0] == 0)
             if code != R_RUNNING:
                 break
@@ -376,13 +457,14 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
 
 @njit(cache=True, error_model="numpy")
 def integrate(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap,
-              max_steps, max_switches):
+              max_steps, max_switches, method):
     """Integrate one run in one call (arguments: :func:`advance`).
 
     Returns (code, event_time, n_rec, final_state(NS), n_switches).
     """
     ws = np.zeros(NWORK)
     begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws)
+    ws[W_METHOD] = method
     while not advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
                       max_steps, max_switches, 1 << 62):
         pass
@@ -401,7 +483,7 @@ def outputs_from_records(p, rec, n_rec, u_t, u_v):
     return out
 
 
-def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches):
+def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method):
     """Many parameter vectors (rows of P) in parallel; event times, codes, final states, samples."""
     n = P.shape[0]
     codes = np.zeros(n, dtype=np.int64)
@@ -412,7 +494,7 @@ def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, 
     for i in prange(n):
         rec = np.zeros((1, NREC))
         c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0,
-                                       max_steps, max_switches)
+                                       max_steps, max_switches, method)
         codes[i] = c; times[i] = te; finals[i, :] = yf; switches[i] = nsw
     return codes, times, finals, samples, switches
 

@@ -17,7 +17,10 @@ from racecar_sim_ros.model.params import CarParams, ParameterError, NPARAM
 from racecar_sim_ros.model.errors import RacecarError
 
 PARALLEL_MIN_ROWS = 4  # batches smaller than this run on one thread
-DEFAULT_DT = 2e-3  # s, RK4 step (capped for the electrical mode, refined through the launch); see test_model.py
+DEFAULT_DT = 2e-2  # s, the longest step (refined through the launch and at switches); see bench/bench_core.py
+#: integrators: exponential RK4 on the motor current (default: steps follow the slow mechanics),
+#: classical RK4 with steps inside its stability limit for the current (the reference up to 0.2)
+METHODS = {"exp4": K.M_EXP4, "rk4": K.M_RK4}
 
 
 class SimulationError(RacecarError):
@@ -108,10 +111,22 @@ def _supply_arrays(supply: MeasuredVoltage | None) -> tuple[np.ndarray, np.ndarr
     return supply.t, supply.u
 
 
-def _check_dt(dt: float) -> float:
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
-        raise SimulationError(f"dt = {dt!r} s outside the allowed range [1e-6, 1e-2] s")
+#: the allowed range of the longest step dt (s)
+DT_RANGE = (1e-6, 5e-2)
+
+
+def check_dt(dt: float, error: type[Exception] = SimulationError) -> float:
+    """dt as a float, or ``error`` naming the value and DT_RANGE."""
+    lo, hi = DT_RANGE
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and lo <= dt <= hi):
+        raise error(f"dt = {dt!r} s outside the allowed range [{lo:g}, {hi:g}] s")
     return float(dt)
+
+
+def _method(method: str) -> int:
+    if method not in METHODS:
+        raise SimulationError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
+    return METHODS[method]
 
 
 REASONS = {
@@ -203,8 +218,10 @@ class SimResult:
 
 
 def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = None,
-             dt: float = DEFAULT_DT, record_dt: float | None = 0.01) -> SimResult:
+             dt: float = DEFAULT_DT, record_dt: float | None = 0.01, method: str = "exp4") -> SimResult:
     """Simulate one run of ``event``.
+
+    ``dt`` (s) is the longest step; ``method`` the integrator (:data:`METHODS`).
 
     Outputs on a uniform grid t = 0, record_dt, 2 record_dt, ... plus the last row at the end of
     the run (the event time), interpolated inside the steps; ``record_dt=None`` gives every
@@ -212,7 +229,8 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
     """
     if not isinstance(params, CarParams):
         raise SimulationError(f"params must be a CarParams, got {type(params).__name__}")
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
+    meth = _method(method)
     if record_dt is not None and not (math.isfinite(record_dt) and record_dt > 0):
         raise SimulationError(f"record_dt = {record_dt!r} s must be > 0 (or None for every step)")
     u_t, u_v = _supply_arrays(supply)
@@ -230,6 +248,7 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
     kind, target, t_max, rdt = Event.KINDS[event.kind], float(event.target), float(event.t_max), float(record_dt or 0.0)
     max_steps, max_switches = step_budget(event, dt)
     K.begin(p, u_t, u_v, _EMPTY, samples, rec, cap, ws)
+    ws[K.W_METHOD] = meth
     # in slices of bounded work: a compiled kernel cannot be interrupted, Python between slices can (Ctrl-C)
     while not K.advance(p, kind, target, t_max, dt, u_t, u_v, _EMPTY, samples, rdt, rec, cap, ws,
                         max_steps, max_switches, K.SLICE_EVALS):
@@ -293,14 +312,15 @@ def as_param_matrix(params: CarParams | Sequence[CarParams] | np.ndarray) -> np.
 
 def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: Event,
                    supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
-                   sample_t: Iterable[float] | None = None) -> BatchResult:
+                   sample_t: Iterable[float] | None = None, method: str = "exp4") -> BatchResult:
     """Simulate many parameter sets in one call (numba, parallel over the machine's cores).
 
     Matrix rows are not re-validated element by element (build them from validated CarParams,
     e.g. with :func:`gear_ratio_matrix` or ``CarParams.as_array``).
     """
     P = as_param_matrix(params)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
+    meth = _method(method)
     u_t, u_v = _supply_arrays(supply)
     st = np.ascontiguousarray(np.zeros(0) if sample_t is None else np.asarray(list(sample_t) if not isinstance(sample_t, np.ndarray) else sample_t, dtype=np.float64))
     if st.size and np.any(np.diff(st) < 0):
@@ -308,7 +328,7 @@ def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: 
     # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
     run = K.integrate_batch if P.shape[0] >= PARALLEL_MIN_ROWS else K.integrate_batch_serial
     codes, times, finals, samples, sw = run(P, Event.KINDS[event.kind], float(event.target),
-                                            float(event.t_max), dt, u_t, u_v, st, *step_budget(event, dt))
+                                            float(event.t_max), dt, u_t, u_v, st, *step_budget(event, dt), meth)
     return BatchResult(event, codes, times, finals, st, samples, sw)
 
 

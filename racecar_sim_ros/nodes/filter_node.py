@@ -65,7 +65,7 @@ from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, OFFSET_V, TAU
                                       primary_source)
 from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.model.sim import DEFAULT_DT
+from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.recording import RecordingNode
@@ -270,7 +270,7 @@ def _declare(node) -> None:
         description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
     d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]"))
     d("screen_dt_s", DEFAULT_DT, ParameterDescriptor(
-        description="integration step of the screen's simulations [s]", floating_point_range=float_range(1e-6, 1e-2)))
+        description="longest integration step of the screen's simulations [s]", floating_point_range=float_range(*DT_RANGE)))
     d("screen_chunk_rows", 8, ParameterDescriptor(
         description="simulations per batch of the screen [1]; a superseded or cancelled screen stops after its "
                     "running batch", integer_range=[IntegerRange(from_value=1, to_value=512, step=1)]))

@@ -42,6 +42,7 @@ from racecar_sim_ros import __version__
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import seconds_to_stamp
 from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
+from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
@@ -61,8 +62,8 @@ class SimNode(RecordingNode):
             floating_point_range=float_range(1e-3, 1e5)))
         self.declare_parameter("event.t_max_s", 120.0, ParameterDescriptor(
             description="give up after this simulated time [s]", floating_point_range=float_range(0.1, 3600.0)))
-        self.declare_parameter("dt_s", 2e-3, ParameterDescriptor(
-            description="integration step [s]", floating_point_range=float_range(1e-6, 1e-2)))
+        self.declare_parameter("dt_s", DEFAULT_DT, ParameterDescriptor(
+            description="longest integration step [s]", floating_point_range=float_range(*DT_RANGE)))
         self.declare_parameter("publish_rate_hz", 100.0, ParameterDescriptor(
             description="samples per simulated second published on the topics [Hz]",
             floating_point_range=float_range(1.0, 10000.0)))

@@ -13,7 +13,7 @@ from racecar_sim_ros.analysis.optimize.results import History, Progress, Progres
 from racecar_sim_ros.analysis.optimize.task import OptimizationError, Task
 from racecar_sim_ros.model import kernel as K
 from racecar_sim_ros.model.params import IDX, PAIR, Car, CarParams
-from racecar_sim_ros.model.sim import DEFAULT_DT, REASONS, Event, MeasuredVoltage, simulate_batch
+from racecar_sim_ros.model.sim import DEFAULT_DT, REASONS, Event, MeasuredVoltage, check_dt, simulate_batch
 
 
 def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
@@ -46,9 +46,7 @@ class Objective:
         if supply is not None and not isinstance(supply, MeasuredVoltage):
             raise OptimizationError(f"supply must be None (Thevenin battery) or MeasuredVoltage, got {type(supply).__name__}")
         self.supply = supply
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
-            raise OptimizationError(f"dt = {dt!r} s outside the allowed range [1e-6, 1e-2] s")
-        self.dt = float(dt)
+        self.dt = check_dt(dt, OptimizationError)
         self.progress = progress
         self._cancel = cancel_check(cancel)
         self.cancelled = ""  # who stopped the search ("" = nobody)
