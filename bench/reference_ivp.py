@@ -16,31 +16,71 @@ G = 9.81
 
 
 class ReferenceModel:
+    """The model options of model/structure.py are written here from their documented formulas
+    (structure.py's Choice docs), not from the numba code: brush U_b(I), saturation phi(I) with the
+    dynamic inductance L_s*phi'(I) + L_r, the battery EMF, the launch ramps."""
+
     def __init__(self, p):
         self.p = p  # a CarParams
 
-    def forces(self, y, mode):
-        """Derivatives and the switching quantities at state y = [s, v, wf, wb, I] in mode."""
+    # --- the options ---
+    def brush(self, I):
+        p = self.p
+        if round(p.brush_model) == 1:
+            return p.U_brush * (1.0 - math.exp(-I / p.I_brush))
+        if round(p.brush_model) == 2:
+            return p.U_brush * I / p.I_brush_ref
+        return p.U_brush
+
+    def flux(self, I):
+        """(phi, dphi/dI) of the series field."""
+        p = self.p
+        if round(p.saturation_model) == 1:  # Froelich: phi = I_sat*I/(I_sat + I)
+            return p.I_sat * I / (p.I_sat + I), (p.I_sat / (p.I_sat + I)) ** 2
+        if round(p.saturation_model) == 2:
+            return p.I_sat * math.tanh(I / p.I_sat), 1.0 / math.cosh(I / p.I_sat) ** 2
+        return I, 1.0
+
+    def emf_battery(self):
+        p = self.p
+        return p.U + p.R_batt * p.I_U_ref if round(p.battery_model) == 1 else p.U
+
+    def duty(self, t):
+        p = self.p
+        return min(1.0, t / p.T_throttle) if round(p.launch_model) == 2 else 1.0
+
+    def limit(self, t):
+        """(I_lim, dI_lim/dt) of the controller."""
+        p = self.p
+        if round(p.launch_model) == 1 and p.I_ramp * t < p.I_max:
+            return p.I_ramp * t, p.I_ramp
+        return p.I_max, 0.0
+
+    def forces(self, y, mode, t=0.0):
+        """Derivatives and the switching quantities at state y = [s, v, wf, wb, I] in mode at time t."""
         p = self.p
         s, v, wf, wb, I = y
         I = max(I, 0.0)
         grip_f, grip_b, sign_f, sign_b, limited = mode
         l = p.l_f + p.l_b
-        L = p.L_s + p.L_r
         Rm = p.R_s + p.R_r + p.R_wire
         wm = p.i12 * wb
+        D = self.duty(t)
+        I_lim, rate = self.limit(t)
         if limited:
-            I = p.I_max
-            u = p.U_brush + Rm * I + p.L_sr * wm * I
-            dI = 0.0
-            dI_free = (p.U - p.R_batt * I - p.U_brush - Rm * I - p.L_sr * wm * I) / L
+            I = I_lim
+        phi, dphi = self.flux(I)
+        L = p.L_s * dphi + p.L_r
+        u_driver = D * (self.emf_battery() - p.R_batt * D * I)  # ideal chopper of duty D
+        if limited:
+            dI = rate
+            dI_free = (u_driver - self.brush(I) - Rm * I - p.L_sr * wm * phi) / L
         else:
-            u = p.U - p.R_batt * I
-            dI = (u - p.U_brush - Rm * I - p.L_sr * wm * I) / L
+            dI = (u_driver - self.brush(I) - Rm * I - p.L_sr * wm * phi) / L
             if I <= 0 and dI < 0:
                 dI = 0.0
             dI_free = dI
-        M_motor = p.L_sr * I * I
+        M_motor = p.L_sr * phi * I
         F_air = 0.5 * p.rho_air * p.C * p.A * v * abs(v)
         m_tot = p.m0 + p.m_f + p.m_b
         Jb_eff = p.J_b + p.eta * p.i12 ** 2 * p.J_r
@@ -77,7 +117,7 @@ class ReferenceModel:
         d = np.array([v, a, alpha_f, alpha_b, dI])
         sw = (p.mu_s * Fn_f - abs(F_tf) if grip_f else (p.R * wf - v) * sign_f,
               p.mu_s * Fn_b - abs(F_tb) if grip_b else (p.R * wb - v) * sign_b,
-              dI_free if limited else p.I_max - I)
+              dI_free - rate if limited else I_lim - I)
         return d, sw, (F_tf, F_tb)
 
     def run(self, kind: str, target: float, t_max: float = 60.0, rtol: float = 1e-8, atol: float = 1e-10):
@@ -91,8 +131,8 @@ class ReferenceModel:
         while t < t_max:
             m = tuple(mode)
 
-            def rhs(_t, yy):
-                return self.forces(yy, m)[0]
+            def rhs(tt, yy):
+                return self.forces(yy, m, tt)[0]
 
             def ev_target(_t, yy):
                 return yy[idx] - target
@@ -100,13 +140,22 @@ class ReferenceModel:
             ev_target.direction = 1
             evs = [ev_target]
             for k in range(3):
-                def g(_t, yy, k=k):
-                    return self.forces(yy, m)[1][k]
+                def g(tt, yy, k=k):
+                    return self.forces(yy, m, tt)[1][k]
                 g.terminal = True
                 g.direction = -1
                 evs.append(g)
-            if math.isinf(self.p.I_max):
+            if math.isinf(self.p.I_max) and round(self.p.launch_model) != 1:
                 evs.pop()
+            elif round(self.p.launch_model) == 1 and m[4]:  # the soft start's limit reaches I_max: a switch
+                t_end_ramp = self.p.I_max / self.p.I_ramp
+
+                def ramp_end(tt, yy):
+                    return t_end_ramp - tt
+                ramp_end.terminal = True
+                ramp_end.direction = -1
+                if t < t_end_ramp:
+                    evs.append(ramp_end)
             sol = solve_ivp(rhs, (t, t_max), y, method="RK45", rtol=rtol, atol=atol, events=evs)
             nfev += sol.nfev
             if sol.t_events[0].size:
@@ -118,19 +167,21 @@ class ReferenceModel:
             t = float(sol.t_events[k + 1][0])
             y = sol.y_events[k + 1][0].copy()
             nsw += 1
-            if k == 2:
+            if k == 3:  # ramp end: the limit holds I_max from here (limit() knows it by the time)
+                y[4] = self.p.I_max
+            elif k == 2:
                 mode[4] = not mode[4]
                 if mode[4]:
-                    y[4] = self.p.I_max
+                    y[4] = self.limit(t)[0]
             elif mode[k]:
-                F = self.forces(y, tuple(mode))[2][k]
+                F = self.forces(y, tuple(mode), t)[2][k]
                 mode[k] = False
                 mode[2 + k] = 1.0 if F >= 0 else -1.0
             else:
                 mode[k] = True
                 y[2 + k] = y[1] / self.p.R
-                if self.forces(y, tuple(mode))[1][k] < 0:
-                    F = self.forces(y, tuple(mode))[2][k]
+                if self.forces(y, tuple(mode), t)[1][k] < 0:
+                    F = self.forces(y, tuple(mode), t)[2][k]
                     mode[k] = False
                     mode[2 + k] = 1.0 if F >= 0 else -1.0
         return math.nan, nfev, nsw

@@ -25,14 +25,11 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import yaml
 
-from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model import structure
+from racecar_sim_ros.model.structure import ParameterError  # noqa: F401 - its home is here (params.ParameterError)
 from racecar_sim_ros.model.units import UnitError, to_si as unit_to_si, units_of
 
 G = 9.81  # m/s^2, gravitational acceleration used by the paper
-
-
-class ParameterError(RacecarError):
-    """A car parameter (or a YAML file describing one) is invalid."""
 
 
 @dataclass(frozen=True)
@@ -116,9 +113,25 @@ OPTION_SPECS: tuple[Spec, ...] = (
     Spec("h_air", "m", "height of the aerodynamic force above the shaft line (used when drag_at_cog = 0)",
          0.0, 10.0, lo_open=False),
 )
+#: the model options of model/structure.py (YAML ``model: {brush: ..., ...}``): one flag per option
+#: (the number of its choice, rounded to the nearest; 0 = the model.md model) and the free parameters of the choices (their
+#: physical range here; their meaning, source and the study's range: model/structure.py)
+STRUCTURE_SPECS: tuple[Spec, ...] = (
+    Spec("brush_model", "1", "brush voltage: 0 constant, 1 saturating, 2 linear in I", 0.0, 2.0, lo_open=False),
+    Spec("saturation_model", "1", "magnetic saturation: 0 none, 1 Froelich, 2 tanh", 0.0, 2.0, lo_open=False),
+    Spec("battery_model", "1", "meaning of U: 0 the EMF, 1 the terminal voltage at I_U_ref", 0.0, 1.0, lo_open=False),
+    Spec("launch_model", "1", "controller at launch: 0 hard limit, 1 current ramp, 2 throttle ramp", 0.0, 2.0,
+         lo_open=False),
+    Spec("I_brush", "A", "current scale of the saturating brush voltage", 0.0, 1e5),
+    Spec("I_brush_ref", "A", "current at which the linear brush voltage equals U_brush", 0.0, 1e5),
+    Spec("I_sat", "A", "saturation current of the series motor's magnetic circuit", 0.0, 1e6),
+    Spec("I_U_ref", "A", "battery current at which the terminal voltage U was measured", 0.0, 1e5, lo_open=False),
+    Spec("I_ramp", "A/s", "rate at which the controller's current limit rises from 0 to I_max", 0.0, 1e8),
+    Spec("T_throttle", "s", "time over which the driver's throttle (duty) rises from 0 to 1", 0.0, 100.0),
+)
 TABLE1 = tuple(s.symbol for s in SPECS)
-ALL_SPECS = {s.symbol: s for s in SPECS + CAL_SPECS + OPTION_SPECS}
-PARAM_NAMES: tuple[str, ...] = TABLE1 + tuple(s.symbol for s in CAL_SPECS + OPTION_SPECS)
+ALL_SPECS = {s.symbol: s for s in SPECS + CAL_SPECS + OPTION_SPECS + STRUCTURE_SPECS}
+PARAM_NAMES: tuple[str, ...] = TABLE1 + tuple(s.symbol for s in CAL_SPECS + OPTION_SPECS + STRUCTURE_SPECS)
 #: index of each parameter in the packed vector the numerical kernels use
 IDX = {n: i for i, n in enumerate(PARAM_NAMES)}
 NPARAM = len(PARAM_NAMES)
@@ -181,6 +194,17 @@ class CarParams:
     eta_rotor: float = 1.0
     drag_at_cog: float = 1.0
     h_air: float = 0.0
+    # model options (model/structure.py): flags (0 = the model.md model) and their free parameters
+    brush_model: float = 0.0
+    saturation_model: float = 0.0
+    battery_model: float = 0.0
+    launch_model: float = 0.0
+    I_brush: float = 10.0
+    I_brush_ref: float = 50.0
+    I_sat: float = 200.0
+    I_U_ref: float = 50.0
+    I_ramp: float = 1000.0
+    T_throttle: float = 0.5
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -564,9 +588,10 @@ _MODEL_OPTIONS = ("eta_scales_rotor_inertia", "drag_height")
 #: what each section holds (for the messages), and what omitting it means
 _SECTIONS = {
     "parameters": ("every Table 1 symbol -> {value, uncertainty, unit}", None),
-    "calibration": ("R_batt, I_max -> {value, unit}", "R_batt = 0 ohm, I_max = none"),
-    "model": ("eta_scales_rotor_inertia (true/false), drag_height (m, null = at the centre of mass)",
-              "the model.md defaults"),
+    "calibration": ("R_batt, I_max (and the free parameters of the model options) -> {value, unit}",
+                    "R_batt = 0 ohm, I_max = none"),
+    "model": ("eta_scales_rotor_inertia (true/false), drag_height (m, null = at the centre of mass) and the "
+              "model options of model/structure.py", "the model.md defaults"),
 }
 
 
@@ -646,9 +671,10 @@ def _parameters(params: Mapping[str, Any], source: str) -> tuple[dict[str, float
 
 def _calibration(cal: Mapping[str, Any], source: str) -> dict[str, float]:
     """Values (SI) of the section ``calibration`` (an omitted key keeps its default)."""
-    unknown = [k for k in cal if k not in ("R_batt", "I_max")]
+    allowed = ("R_batt", "I_max") + tuple(f.name for f in structure.ALL_FREE)
+    unknown = [k for k in cal if k not in allowed]
     if unknown:
-        raise ParameterError(f"{source}: calibration: unknown key(s) {_keys(unknown)}; allowed: R_batt, I_max")
+        raise ParameterError(f"{source}: calibration: unknown key(s) {_keys(unknown)}; allowed: {', '.join(allowed)}")
     values = {}
     for key, entry in cal.items():
         v, _ = _quantity(entry, key, source, f"calibration.{key}", ("value", "unit"), null_ok=key == "I_max")
@@ -659,11 +685,12 @@ def _calibration(cal: Mapping[str, Any], source: str) -> dict[str, float]:
 
 def _model_options(model: Mapping[str, Any], source: str) -> dict[str, float]:
     """Values of the section ``model`` (the choices model.md leaves open)."""
-    unknown = [k for k in model if k not in _MODEL_OPTIONS]
+    unknown = [k for k in model if k not in _MODEL_OPTIONS + tuple(o.key for o in structure.OPTIONS)]
     if unknown:
-        raise ParameterError(f"{source}: model: unknown model option(s) {_keys(unknown)}; "
-                             f"allowed: {_SECTIONS['model'][0]}")
-    values = {}
+        raise ParameterError(f"{source}: model: unknown model option(s) {_keys(unknown)}; allowed: "
+                             f"eta_scales_rotor_inertia (true/false), drag_height (m, null = at the centre of "
+                             f"mass), {structure.yaml_keys()}")
+    values = structure.flags_from_yaml(model, source)
     if "eta_scales_rotor_inertia" in model:
         v = model["eta_scales_rotor_inertia"]
         if not isinstance(v, bool):
@@ -723,5 +750,18 @@ def car_to_dict(car: Car) -> dict[str, Any]:
            "I_max": {"value": None if math.isinf(car.params.I_max) else car.params.I_max, "unit": "A"}}
     model = {"eta_scales_rotor_inertia": car.params.eta_rotor >= 0.5,
              "drag_height": None if car.params.drag_at_cog >= 0.5 else {"value": car.params.h_air, "unit": "m"}}
+    choices, free = structure.yaml_of(car.params)
+    model.update(choices)
+    cal.update({k: {"value": v, "unit": ALL_SPECS[k].unit} for k, v in free.items()})
     return {"name": car.name, "description": car.description, "parameters": params, "calibration": cal,
             "model": model}
+
+
+# the option registry (structure.py) agrees with the packed vector and CarParams
+for _f in structure.BASE_FREE + structure.ALL_FREE:
+    assert _f.name in IDX and ALL_SPECS[_f.name].unit == _f.unit, _f
+for _f in structure.ALL_FREE:  # CarParams' default is the study default, the study range is legal
+    assert CarParams.__dataclass_fields__[_f.name].default == _f.default, _f
+    assert ALL_SPECS[_f.name].check(_f.lo) == _f.lo and ALL_SPECS[_f.name].check(_f.hi) == _f.hi, _f
+for _o in structure.OPTIONS:
+    assert _o.choices[0].flag == 0.0 and ALL_SPECS[_o.param].hi >= max(c.flag for c in _o.choices), _o.key

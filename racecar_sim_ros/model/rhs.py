@@ -30,7 +30,9 @@ from racecar_sim_ros.model.params import IDX, PARAM_NAMES, G
 KERNEL_PARAM_ORDER = (
     "l_f", "l_b", "w", "m0", "m_f", "m_b", "J_f", "J_b", "J_r", "i12", "eta", "R", "C", "A", "mu_roll_f",
     "mu_roll_b", "mu_bearing", "d", "U", "U_brush", "R_r", "R_s", "R_wire", "M_res", "rho_air", "L_sr", "L_s",
-    "L_r", "mu_s", "mu_c", "R_batt", "I_max", "eta_rotor", "drag_at_cog", "h_air")
+    "L_r", "mu_s", "mu_c", "R_batt", "I_max", "eta_rotor", "drag_at_cog", "h_air",
+    "brush_model", "saturation_model", "battery_model", "launch_model",
+    "I_brush", "I_brush_ref", "I_sat", "I_U_ref", "I_ramp", "T_throttle")
 if tuple(PARAM_NAMES) != KERNEL_PARAM_ORDER:  # pragma: no cover - a development error
     raise ImportError("params.PARAM_NAMES differs from kernel.KERNEL_PARAM_ORDER: update kernel.py "
                       "(its disk-cached machine code would read the wrong parameters)")
@@ -45,6 +47,10 @@ P_U, P_UBR, P_RR, P_RS, P_RW, P_MRES = IDX["U"], IDX["U_brush"], IDX["R_r"], IDX
 P_RHO, P_LSR, P_LS, P_LR, P_MUS, P_MUC = IDX["rho_air"], IDX["L_sr"], IDX["L_s"], IDX["L_r"], IDX["mu_s"], IDX["mu_c"]
 P_RBATT, P_IMAX = IDX["R_batt"], IDX["I_max"]
 P_ETAJ, P_DRAGCOG, P_HAIR = IDX["eta_rotor"], IDX["drag_at_cog"], IDX["h_air"]
+# model options (structure.py): flags (0 = model.md) and their free parameters
+P_BRM, P_SATM, P_BATM, P_LAUM = IDX["brush_model"], IDX["saturation_model"], IDX["battery_model"], IDX["launch_model"]
+P_IBR, P_IBRREF, P_ISAT, P_IUREF, P_IRAMP, P_TTHR = (IDX["I_brush"], IDX["I_brush_ref"], IDX["I_sat"],
+                                                      IDX["I_U_ref"], IDX["I_ramp"], IDX["T_throttle"])
 
 #: state vector: kinematics, current, energy and the integrated losses (all J)
 STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
@@ -75,17 +81,127 @@ R_REACHED, R_TMAX, R_CANNOT, R_STUCK, R_BUDGET, R_TIPPED, R_NO_CURRENT, R_DIVERG
 R_RUNNING = -1
 
 GRIP, SLIDE = 0, 1
-FREE, LIMITED = 0, 1  # current limiter of the controller
+#: current limiter of the controller: FREE, LIMITED (held at I_max), RAMPING (the soft start's
+#: rising limit I_ramp*t, launch option current_ramp; it ends at I_max/I_ramp, a switch)
+FREE, LIMITED, RAMPING = 0, 1, 2
+
+
+# --- the model options (structure.py; equations, sources and parameters documented there) ----
+
+@njit(cache=True, error_model="numpy")
+def choice(flag):
+    """The choice number of an option flag: the nearest whole number (0 = the model.md model)."""
+    return math.floor(flag + 0.5)
+
+
+@njit(cache=True, error_model="numpy")
+def battery_emf(p):
+    """EMF V_batt of the Thevenin battery (V). Option 'battery': emf (U itself, model.md) or
+    terminal (U is the terminal voltage measured at the current I_U_ref: V_batt = U + R_batt*I_U_ref)."""
+    if choice(p[P_BATM]) == 1.0:
+        return p[P_U] + p[P_RBATT] * p[P_IUREF]
+    return p[P_U]
 
 
 @njit(cache=True, error_model="numpy")
 def supply_voltage(p, t, I, u_t, u_v):
-    """Terminal voltage: Thevenin battery (U - R_batt*I), or measured U(t) interpolated."""
+    """Battery terminal voltage at battery current I: Thevenin (V_batt - R_batt*I), or measured U(t)."""
     if u_t.shape[0] == 0:
+        if choice(p[P_BATM]) == 1.0:
+            return battery_emf(p) - p[P_RBATT] * I
         return p[P_U] - p[P_RBATT] * I
     if u_t.shape[0] == 1:
         return u_v[0]
     return np.interp(t, u_t, u_v)
+
+
+@njit(cache=True, error_model="numpy")
+def brush_voltage(p, I):
+    """(U_b, dU_b/dI) at motor current I >= 0. Option 'brush': constant U_brush (model.md),
+    saturating U_brush*(1 - exp(-I/I_brush)), linear U_brush*I/I_brush_ref."""
+    f = choice(p[P_BRM])
+    if f == 1.0:
+        e = math.exp(-I / p[P_IBR])
+        return p[P_UBR] * (1.0 - e), p[P_UBR] * e / p[P_IBR]
+    if f == 2.0:
+        k = p[P_UBR] / p[P_IBRREF]
+        return k * I, k
+    return p[P_UBR], 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def field_flux(p, I):
+    """(phi, dphi/dI) at motor current I >= 0: the normalised flux of the series field (A; the
+    flux linkage of the mutual inductance is L_sr*phi). Option 'saturation': none (phi = I),
+    froelich (I/(1 + I/I_sat)), tanh (I_sat*tanh(I/I_sat))."""
+    f = choice(p[P_SATM])
+    if f == 1.0:
+        x = 1.0 + I / p[P_ISAT]
+        return I / x, 1.0 / (x * x)
+    if f == 2.0:
+        th = math.tanh(I / p[P_ISAT])
+        return p[P_ISAT] * th, 1.0 - th * th
+    return I, 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def dynamic_inductance(p, I):
+    """L_d = dpsi/dI of the series circuit (H): L_s*phi'(I) + L_r (the armature's own flux crosses
+    the air gap in the quadrature axis: unsaturated)."""
+    return p[P_LS] * field_flux(p, I)[1] + p[P_LR]
+
+
+@njit(cache=True, error_model="numpy")
+def magnetic_energy(p, I):
+    """W(I) = integral of i dpsi = integral_0^I i*L_d(i) di (J), closed form for each phi."""
+    I = max(I, 0.0)
+    f = choice(p[P_SATM])
+    if f == 0.0:
+        return 0.5 * (p[P_LS] + p[P_LR]) * I * I
+    Is = p[P_ISAT]
+    x = I / Is
+    if f == 1.0:  # int_0^x u/(1+u)^2 du = ln(1+x) - x/(1+x)
+        wphi = Is * Is * (math.log1p(x) - x / (1.0 + x))
+    else:  # int_0^x u*sech^2(u) du = x*tanh(x) - ln(cosh(x)), ln cosh x = x + ln(1 + e^-2x) - ln 2
+        wphi = Is * Is * (x * math.tanh(x) - (x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)))
+    return p[P_LS] * wphi + 0.5 * p[P_LR] * I * I
+
+
+@njit(cache=True, error_model="numpy")
+def throttle(p, t):
+    """Duty of the driver's throttle (option 'launch' = throttle_ramp: min(1, t/T_throttle); else 1)."""
+    if choice(p[P_LAUM]) == 2.0 and t < p[P_TTHR]:
+        return t / p[P_TTHR]
+    return 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def current_limit(p, t):
+    """(I_lim, dI_lim/dt) of the controller at time t (option 'launch' = current_ramp: the limit
+    rises as I_ramp*t up to I_max; else the constant I_max)."""
+    if choice(p[P_LAUM]) == 1.0:
+        r = p[P_IRAMP] * t
+        if r < p[P_IMAX]:
+            return r, p[P_IRAMP]
+    return p[P_IMAX], 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def next_kink(p, t):
+    """The first time after t (s) where the supply's forcing has a kink (inf: none): the end of
+    the throttle ramp (launch option throttle_ramp). A step that lands on it keeps its order."""
+    if choice(p[P_LAUM]) == 2.0 and t < p[P_TTHR]:
+        return p[P_TTHR]
+    return math.inf
+
+
+@njit(cache=True, error_model="numpy")
+def ramp_end(p):
+    """Time (s) at which the soft start's limit reaches I_max (0 without the soft start: the limit
+    is I_max from the start; inf with a soft start and no I_max)."""
+    if choice(p[P_LAUM]) == 1.0:
+        return p[P_IMAX] / p[P_IRAMP]
+    return 0.0
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -108,29 +224,45 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     I = y[S_I]
     if I < 0.0:
         I = 0.0
-    # --- electrical (eq. 9, 10) ---
-    invL = 1.0 / (p[P_LS] + p[P_LR])
+    # --- electrical (eq. 9, 10 and the options of structure.py) ---
+    # the series motor's flux phi(I): torque L_sr*phi*I and back-EMF L_sr*phi*omega_m, dynamic
+    # inductance L_d(I) (saturation option); a throttle duty D < 1 (launch option) is an ideal
+    # chopper: the motor sees D*U_b and the battery gives the current D*I
+    phi, dphi = field_flux(p, I)
+    invL = 1.0 / (p[P_LS] * dphi + p[P_LR])
     Rm = p[P_RS] + p[P_RR] + p[P_RW]
     wm = i12 * wb
-    Ut = supply_voltage(p, t, I, u_t, u_v)
-    Ubr = p[P_UBR]
-    emf = p[P_LSR] * wm * I
+    D = throttle(p, t)
+    Ut = supply_voltage(p, t, I, u_t, u_v) if D >= 1.0 else D * supply_voltage(p, t, D * I, u_t, u_v)
+    Ubr, dUbr = brush_voltage(p, I)
+    emf = p[P_LSR] * wm * phi
     dI = (Ut - Ubr - Rm * I - emf) * invL
     if I <= 0.0 and dI < 0.0:
         dI = 0.0  # series motor current never reverses; brush drop only conducts forward
         Ubr = 0.0 if Ut < Ubr else Ubr
     dI_free = dI
     limited = 0.0
-    if mode_c == LIMITED:
-        # ideal chopper holds the current at I_max: the motor sees the voltage that keeps dI = 0
+    if mode_c != FREE:
+        # ideal chopper holds the current at the limit (I_max, or the rising limit of a soft start):
+        # the motor sees the voltage that makes dI/dt the limit's rate
         I = p[P_IMAX]
-        emf = p[P_LSR] * wm * I
-        dI_free = (Ut - p[P_UBR] - Rm * I - emf) * invL
-        Ubr = p[P_UBR]
         dI = 0.0
+        if mode_c == RAMPING:
+            I = p[P_IRAMP] * t
+            dI = p[P_IRAMP]
+        if choice(p[P_LAUM]) == 1.0:  # (a hard limit: the state's current is I_max already)
+            Ut = supply_voltage(p, t, I, u_t, u_v)
+        phi, dphi = field_flux(p, I)
+        Ld = p[P_LS] * dphi + p[P_LR]
+        invL = 1.0 / Ld
+        emf = p[P_LSR] * wm * phi
+        Ubr, dUbr = brush_voltage(p, I)
+        dI_free = (Ut - Ubr - Rm * I - emf) * invL
         Ut = Ubr + Rm * I + emf
+        if dI != 0.0:
+            Ut += Ld * dI
         limited = 1.0
-    Mm = p[P_LSR] * I * I
+    Mm = p[P_LSR] * phi * I
     # --- mechanics: Coulomb terms oppose forward motion; 'stuck' handled below ---
     Fair = 0.5 * p[P_RHO] * p[P_C] * p[P_A] * v * abs(v)
     Mres = p[P_MRES]
@@ -239,6 +371,8 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         Tf = Ftf; Tb = Ftb
         if stuck > 0.0:
             Mres = 0.0
+        if choice(p[P_LAUM]) == 2.0 and t < p[P_TTHR]:
+            stuck = 0.0  # held only until the opening throttle lifts the drive: not stuck for good
     if mode_b == SLIDE and wb <= 0.0 and ab < 0.0:
         ab = 0.0
     if mode_f == SLIDE and wf <= 0.0 and af < 0.0:
@@ -268,10 +402,13 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     # P = (U - R_batt*I_b)*I_b (Thevenin) or P = U_meas*I_b (measured terminal voltage)
     Ib = I
     Ub = Ut
+    if D < 1.0 and limited == 0.0:
+        Ib = D * I
+        Ub = supply_voltage(p, t, Ib, u_t, u_v)
     if limited > 0.0:
         P = Ut * I
         if u_t.shape[0] == 0:
-            Ub0 = p[P_U]
+            Ub0 = battery_emf(p)
             Rb = p[P_RBATT]
             disc = Ub0 * Ub0 - 4.0 * Rb * P
             if Rb > 0.0 and disc >= 0.0:
@@ -300,13 +437,36 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
 def _stored(p, y):
     """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance."""
     i12 = p[P_I12]
+    if choice(p[P_SATM]) == 0.0:
+        return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
+                      + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
     return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
-                  + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
+                  + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB]) + magnetic_energy(p, y[S_I])
+
+
+@njit(cache=True, error_model="numpy")
+def electrical_rate_at(p, t, y, battery):
+    """:func:`electrical_rate` at time t: a throttle duty D(t) < 1 (launch option throttle_ramp)
+    puts only D^2*R_batt of the battery in the motor's loop."""
+    if choice(p[P_LAUM]) == 2.0 and battery:
+        D = throttle(p, t)
+        if D < 1.0:
+            I = max(y[S_I], 0.0)
+            dphi = field_flux(p, I)[1]
+            dUbr = brush_voltage(p, I)[1]
+            return (p[P_RS] + p[P_RR] + p[P_RW] + D * D * p[P_RBATT] + dUbr
+                    + p[P_LSR] * p[P_I12] * y[S_WB] * dphi) / (p[P_LS] * dphi + p[P_LR])
+    return electrical_rate(p, y, battery)
 
 
 @njit(cache=True, error_model="numpy")
 def electrical_rate(p, y, battery):
     """Decay rate (1/s) of the motor current at state y, -d(dI/dt)/dI: the stiff eigenvalue that
-    bounds explicit steps (battery: the Thevenin R_batt is in the loop)."""
-    return (p[P_RS] + p[P_RR] + p[P_RW] + (p[P_RBATT] if battery else 0.0)
-            + p[P_LSR] * p[P_I12] * y[S_WB]) / (p[P_LS] + p[P_LR])
+    bounds explicit steps (battery: the Thevenin R_batt is in the loop). With the options: the brush
+    voltage's slope dU_b/dI, the back-EMF's L_sr*phi'(I)*omega_m and the dynamic inductance L_d(I)
+    (an upper bound: saturation's falling L_d only slows the decay)."""
+    I = max(y[S_I], 0.0)
+    dphi = field_flux(p, I)[1]
+    dUbr = brush_voltage(p, I)[1]
+    return (p[P_RS] + p[P_RR] + p[P_RW] + (p[P_RBATT] if battery else 0.0) + dUbr
+            + p[P_LSR] * p[P_I12] * y[S_WB] * dphi) / (p[P_LS] * dphi + p[P_LR])

@@ -363,7 +363,7 @@ def energy_balance(result: SimResult, params: CarParams) -> dict[str, float]:
     wm = p.i12 * wb
     kinetic = 0.5 * (p.m0 + p.m_f + p.m_b) * v * v
     rotational = 0.5 * p.J_f * wf * wf + 0.5 * p.J_b * wb * wb + 0.5 * p.J_r * wm * wm
-    magnetic = 0.5 * (p.L_s + p.L_r) * I * I
+    magnetic = float(K.magnetic_energy(p.as_array(), I))  # integral of I dpsi (saturation option: rhs.py)
     losses = {k: f[k] for k in ("E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip")}
     stored = kinetic + rotational + magnetic
     total = stored + sum(losses.values())

@@ -1,7 +1,7 @@
 """Mode switches of the model: the switching functions and the consistent change of a mode.
 
 Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip);
-the controller's current limiter: FREE or LIMITED. The integrator (:mod:`.kernel`) locates where a
+the controller's current limiter: FREE, LIMITED or RAMPING (a soft start's rising limit). The integrator (:mod:`.kernel`) locates where a
 switching function turns negative and calls :func:`_apply_switch` there; :func:`_enforce_invariants`
 keeps a state consistent with its modes after every step.
 """
@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from numba import njit
 
-from racecar_sim_ros.model.rhs import (A_TIP, FREE, GRIP, LIMITED, NS, P_IMAX, P_MUS, P_R, S_I, S_V,  # noqa: F401
-                                       S_WB, S_WF, SLIDE, _eval)
+from racecar_sim_ros.model.rhs import (A_TIP, FREE, GRIP, LIMITED, NS, P_IMAX, P_IRAMP, P_LAUM, P_MUS,  # noqa: F401
+                                       P_R, RAMPING, S_I, S_V, S_WB, S_WF, SLIDE, _eval, choice, current_limit,
+                                       ramp_end)
 
 
 #: columns of a record row: t, the state, then the discrete modes MODE_NAMES
@@ -24,15 +25,19 @@ def _switch_g(p, aux, md, sw):
     """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter, 3 tip-over).
 
     It turns negative when the mode must change. GRIP: margin mu_s*F_n - |F_t| of the needed tyre
-    force. SLIDE: slip speed times its sign. FREE: I_max - I. LIMITED: dI/dt the motor would have
-    without the limiter (the limiter lets go when the current would fall by itself). Tip-over (it
+    force. SLIDE: slip speed times its sign. FREE: I_lim(t) - I (I_max, or the rising limit of the
+    soft start). LIMITED: dI/dt the motor would have without the limiter (the limiter lets go when
+    the current would fall by itself). RAMPING: that dI/dt minus the ramp's rate, or the time left
+    until the ramp reaches I_max (then LIMITED), whichever is smaller. Tip-over (it
     ends the run): the smaller tyre normal force, or -1 where the acceleration is ill-posed.
     """
     if sw == 3:
         return aux[A_TIP]
     if sw == 2:
         if md[4] == FREE:
-            return p[P_IMAX] - aux[25]
+            return current_limit(p, aux[0])[0] - aux[25]  # (I_max unless the soft start is on)
+        if md[4] == RAMPING:  # ends where the motor falls behind the rising limit, or at I_max
+            return min(aux[33] - p[P_IRAMP], (ramp_end(p) - aux[0]) * p[P_IRAMP])
         return aux[33]
     if sw == 0:
         F = aux[8]; Fn = aux[10]; slip = aux[20]
@@ -69,9 +74,14 @@ def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
     Returns 1 when a mode changed, 0 when the axle keeps its mode (see _try_slide).
     """
     if sw == 2:
-        md[4] = LIMITED if md[4] == FREE else FREE
-        if md[4] == LIMITED:
+        if md[4] == FREE:
+            md[4] = RAMPING if t < ramp_end(p) else LIMITED
+            y[S_I] = p[P_IRAMP] * t if md[4] == RAMPING else p[P_IMAX]
+        elif md[4] == RAMPING and t >= ramp_end(p):  # the soft start's limit reached I_max
+            md[4] = LIMITED
             y[S_I] = p[P_IMAX]
+        else:
+            md[4] = FREE
         return 1
     if md[sw] == GRIP:
         _eval(p, t, y, md, u_t, u_v, dy, aux)
@@ -89,7 +99,7 @@ def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
 @njit(cache=True, error_model="numpy")
 def _enforce_invariants(p, y, md):
     """No car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes);
-    rolling wheels turn at v/R; a limited current is I_max."""
+    rolling wheels turn at v/R; a limited current is I_max (a ramping one integrates its rate)."""
     for j in (S_V, S_WF, S_WB, S_I):
         if y[j] < 0.0:
             y[j] = 0.0
