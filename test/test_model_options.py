@@ -156,7 +156,8 @@ def test_options_keep_the_energy_balance(structure):
     ({"battery": "terminal"}, {}), ({"launch": "current_ramp"}, {}),
     # the limit ramps all the way (dt: exp4 at 20 ms is 2.1e-5 s off here, as 1.6e-5 s for the default car)
     ({"launch": "current_ramp"}, {"I_ramp": 300.0, "I_max": math.inf, "dt": 5e-3}),
-    ({"launch": "throttle_ramp"}, {"method": "rk4"}),  # (exp4 until kernel.py steps onto rhs.next_kink)
+    ({"launch": "throttle_ramp"}, {}),  # (steps land on the ramp's end, rhs.next_kink)
+    ({"launch": "throttle_ramp"}, {"method": "rk4", "dt": 2e-3}),
     ({"saturation": "froelich", "brush": "linear"}, {"R_batt": 0.02, "I_max": math.inf}),  # violent: slips
 ])
 def test_options_agree_with_independent_solve_ivp_implementation(structure, changes):

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
-from racecar_sim_ros.model.rhs import _eval, _stored, electrical_rate  # noqa: F401
+from racecar_sim_ros.model.rhs import _eval, _stored, electrical_rate, electrical_rate_at, next_kink  # noqa: F401
 from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, _apply_switch, _enforce_invariants,  # noqa: F401
                                              _switch_g, _try_slide)
 
@@ -66,7 +66,7 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
         # frozen at the step's midpoint (the rate moves with the rotor speed during the step)
         for j in range(n):
             tmp[j] = y[j] + 0.5 * h * k1[j]
-        lam = electrical_rate(p, tmp, u_t.shape[0] == 0)
+        lam = electrical_rate_at(p, t + 0.5 * h, tmp, u_t.shape[0] == 0)
     if lam <= 0.0:  # classical RK4
         for j in range(n):
             tmp[j] = y[j] + 0.5 * h * k1[j]
@@ -343,6 +343,9 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
                 h = 1.5 / lam
         if h > h_ctl:
             h = h_ctl
+        t_kink = next_kink(p, t)  # a step ends on a kink of the forcing (the throttle ramp's end)
+        if t + h > t_kink > t + 1e-12:
+            h = t_kink - t
         if t + h > t_end:
             h = t_end - t
         # a step is taken when it keeps the energy balance; a failing one is shortened (stiff or
