@@ -18,7 +18,12 @@ G = 9.81
 class ReferenceModel:
     """The model options of model/structure.py are written here from their documented formulas
     (structure.py's Choice docs), not from the numba code: brush U_b(I), saturation phi(I) with the
-    dynamic inductance L_s*phi'(I) + L_r, the battery EMF, the launch ramps."""
+    dynamic inductance L_s*phi'(I) + L_r, the battery EMF, the launch ramps, the tyre's slip curve
+    (Pacejka's magic formula with E = 0; solved with LSODA, the wheels being stiff: Radau and BDF stumble on
+    the Coulomb torques that hold a wheel at rest at the launch)."""
+
+    #: slip regularisation at standstill (m/s), structure.py's tyre option
+    V_EPS = 0.5
 
     def __init__(self, p):
         self.p = p  # a CarParams
@@ -55,6 +60,17 @@ class ReferenceModel:
         if round(p.launch_model) == 1 and p.I_ramp * t < p.I_max:
             return p.I_ramp * t, p.I_ramp
         return p.I_max, 0.0
+
+    def curve(self):
+        return round(getattr(self.p, "tyre_model", 0.0)) == 1
+
+    def mu(self, omega, v):
+        """Friction factor of the slip curve at wheel speed omega, body speed v."""
+        p = self.p
+        kappa = (omega * p.R - v) / max(abs(v), self.V_EPS)
+        C = 1.0 + (1.0 - 2.0 / math.pi * math.asin(p.mu_c / p.mu_s))  # Pacejka: C = 1 + (1 - 2/pi asin(y_a/D))
+        B = p.slip_stiffness / (C * p.mu_s)  # BCD = slope at zero slip
+        return p.mu_s * math.sin(C * math.atan(B * kappa))
 
     def forces(self, y, mode, t=0.0):
         """Derivatives and the switching quantities at state y = [s, v, wf, wb, I] in mode at time t."""
@@ -94,13 +110,19 @@ class ReferenceModel:
             Mb_f = p.mu_bearing * p.d / 2 * math.hypot(T_f, N_f)
             Mb_b = p.mu_bearing * p.d / 2 * math.hypot(T_b, N_b)
             drive = p.eta * p.i12 * (M_motor - p.M_res)
-            if grip_f:
+            if self.curve():  # slip curve: both wheels free, F = mu(kappa)*F_n
+                F_tf, F_tb = self.mu(wf, v) * Fn_f, self.mu(wb, v) * Fn_b
+                alpha_f = (-F_tf * p.R - Mr_f - Mb_f) / p.J_f
+                alpha_b = (drive - F_tb * p.R - Mr_b - Mb_b) / Jb_eff
+            elif grip_f:
                 F_tf = -(p.J_f * a / p.R + Mr_f + Mb_f) / p.R
                 alpha_f = a / p.R
             else:
                 F_tf = p.mu_c * Fn_f * sign_f
                 alpha_f = (-F_tf * p.R - Mr_f - Mb_f) / p.J_f
-            if grip_b:
+            if self.curve():
+                pass
+            elif grip_b:
                 F_tb = (drive - Mr_b - Mb_b - Jb_eff * a / p.R) / p.R
                 alpha_b = a / p.R
             else:
@@ -114,6 +136,9 @@ class ReferenceModel:
             a = a_new
         if v <= 0 and a < 0 and grip_f and grip_b:  # static friction holds the car
             a = alpha_f = alpha_b = 0.0
+        if self.curve():  # a wheel at rest stays there while its net torque is backwards (Coulomb torques)
+            alpha_f = 0.0 if wf <= 0 and alpha_f < 0 else alpha_f
+            alpha_b = 0.0 if wb <= 0 and alpha_b < 0 else alpha_b
         d = np.array([v, a, alpha_f, alpha_b, dI])
         sw = (p.mu_s * Fn_f - abs(F_tf) if grip_f else (p.R * wf - v) * sign_f,
               p.mu_s * Fn_b - abs(F_tb) if grip_b else (p.R * wb - v) * sign_b,
@@ -124,7 +149,7 @@ class ReferenceModel:
         """Event time of 'speed' (m/s) or 'distance' (m); returns (t_event, n_rhs_evaluations, n_switches)."""
         y = np.zeros(5)
         t = 0.0
-        mode = [True, True, 1.0, 1.0, False]
+        mode = [not self.curve(), not self.curve(), 1.0, 1.0, False]
         nfev = 0
         nsw = 0
         idx = 1 if kind == "speed" else 0
@@ -140,8 +165,12 @@ class ReferenceModel:
             ev_target.direction = 1
             evs = [ev_target]
             for k in range(3):
-                def g(tt, yy, k=k):
-                    return self.forces(yy, m, tt)[1][k]
+                if k < 2 and self.curve():
+                    def g(tt, yy):  # no grip/slide switch on the slip curve
+                        return 1.0
+                else:
+                    def g(tt, yy, k=k):
+                        return self.forces(yy, m, tt)[1][k]
                 g.terminal = True
                 g.direction = -1
                 evs.append(g)
@@ -156,7 +185,8 @@ class ReferenceModel:
                 ramp_end.direction = -1
                 if t < t_end_ramp:
                     evs.append(ramp_end)
-            sol = solve_ivp(rhs, (t, t_max), y, method="RK45", rtol=rtol, atol=atol, events=evs)
+            sol = solve_ivp(rhs, (t, t_max), y, method="LSODA" if self.curve() else "RK45", rtol=rtol, atol=atol,
+                            events=evs)
             nfev += sol.nfev
             if sol.t_events[0].size:
                 return float(sol.t_events[0][0]), nfev, nsw

@@ -44,7 +44,7 @@ def _with_model_keys(tmp_path, keys: dict, calibration: dict | None = None) -> P
 
 
 def test_structure_api():
-    assert [o.key for o in S.OPTIONS] == ["brush", "saturation", "battery", "launch"]
+    assert [o.key for o in S.OPTIONS] == ["brush", "saturation", "battery", "launch", "tyre"]
     assert S.structure_of(CAR) == {o.key: o.choices[0].name for o in S.OPTIONS}
     assert S.free_params({}) == S.BASE_FREE
     p = S.with_structure(CAR, {"saturation": "froelich"}, {"I_sat": 150.0, "R_batt": 0.05})
@@ -97,6 +97,7 @@ def test_yaml_key_round_trips(key, name, tmp_path):
 
 @pytest.mark.parametrize("key, value, shown", [("brush", "quadratic", "'quadratic'"), ("saturation", 1, "1"),
                                                ("battery", None, "null"), ("launch", True, "true"),
+                                               ("tyre", "pacejka", "'pacejka'"),
                                                ("tyre_model", "x", None)])
 def test_bad_model_key_is_one_parameter_error(key, value, shown, tmp_path):
     import yaml
@@ -137,8 +138,9 @@ def test_saturation_flux_inductance_and_energy_agree():
 
 @pytest.mark.parametrize("structure", [{"brush": "saturating"}, {"brush": "linear"}, {"saturation": "froelich"},
                                        {"saturation": "tanh"}, {"battery": "terminal"}, {"launch": "current_ramp"},
-                                       {"launch": "throttle_ramp"},
-                                       {"brush": "linear", "saturation": "froelich", "launch": "current_ramp"}])
+                                       {"launch": "throttle_ramp"}, {"tyre": "slip_curve"},
+                                       {"brush": "linear", "saturation": "froelich", "launch": "current_ramp"},
+                                       {"tyre": "slip_curve", "saturation": "froelich", "launch": "throttle_ramp"}])
 def test_options_keep_the_energy_balance(structure):
     p = S.with_structure(CAR, structure)
     for ev in (E40, E100):
@@ -159,6 +161,10 @@ def test_options_keep_the_energy_balance(structure):
     ({"launch": "throttle_ramp"}, {}),  # (steps land on the ramp's end, rhs.next_kink)
     ({"launch": "throttle_ramp"}, {"method": "rk4", "dt": 2e-3}),
     ({"saturation": "froelich", "brush": "linear"}, {"R_batt": 0.02, "I_max": math.inf}),  # violent: slips
+    # the slip curve (exp4 at 20 ms: 1.1e-4 s off, order ~2 from 10 ms down; classical RK4 keeps its
+    # stability bound 1.5/lam of the wheels' slip rates)
+    ({"tyre": "slip_curve"}, {"dt": 2e-3}), ({"tyre": "slip_curve"}, {"method": "rk4"}),
+    ({"tyre": "slip_curve"}, {"slip_stiffness": 5.0, "R_batt": 0.02, "I_max": math.inf, "dt": 2e-3}),  # spins
 ])
 def test_options_agree_with_independent_solve_ivp_implementation(structure, changes):
     changes = dict(changes)
@@ -185,3 +191,25 @@ def test_brush_and_saturation_keep_the_balance_over_their_ranges(pick, u, i12):
     p = S.with_structure(CAR, {key: name}, {f.name: value}).replace(i12=i12)
     r = simulate(p, E100)
     assert r.reached and abs(energy_balance(r, p)["relative_error"]) < 0.005
+
+
+def test_slip_curve_shape_and_slip_loss():
+    """mu(kappa): slope slip_stiffness at 0, peak mu_s, mu_c at large slip, odd; the run's slip loss is
+    F*(omega*R - v) >= 0 on both axles and the wheels turn faster (rear) / slower (front) than v/R."""
+    p = S.with_structure(CAR, {"tyre": "slip_curve"}).as_array()
+    mu, dmu = rhs.tyre_curve(p, 0.0)
+    assert mu == 0.0 and dmu == pytest.approx(CAR.slip_stiffness)
+    ks = np.linspace(0.0, 5.0, 20001)
+    mus = np.array([rhs.tyre_curve(p, k)[0] for k in ks])
+    assert mus.max() == pytest.approx(CAR.mu_s, rel=1e-6) and 0.05 < ks[mus.argmax()] < 0.3
+    assert rhs.tyre_curve(p, 1e6)[0] == pytest.approx(CAR.mu_c, rel=1e-4)
+    assert rhs.tyre_curve(p, -0.1)[0] == -rhs.tyre_curve(p, 0.1)[0]
+    h = 1e-7
+    assert rhs.tyre_curve(p, 0.2)[1] == pytest.approx((rhs.tyre_curve(p, 0.2 + h)[0] - rhs.tyre_curve(p, 0.2)[0]) / h,
+                                                      rel=1e-5)
+    car = S.with_structure(CAR, {"tyre": "slip_curve"})
+    r = simulate(car, E100)
+    assert r.n_switches == 2  # the current limiter's only: no grip/slide switches
+    assert np.all(r["slip_b"][1:] > 0) and np.all(r["slip_f"][1:] <= 0)
+    assert np.all(r["F_tb"][1:] * r["slip_b"][1:] >= 0) and np.all(r["F_tf"] * r["slip_f"] >= 0)
+    assert energy_balance(r, car)["E_slip"] > 100.0

@@ -19,12 +19,15 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
-from racecar_sim_ros.model.rhs import _eval, _stored, electrical_rate, electrical_rate_at, next_kink  # noqa: F401
+from racecar_sim_ros.model.rhs import (_eval, _stored, electrical_rate, electrical_rate_at, next_kink,  # noqa: F401
+                                       slip_rates)
 from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, _apply_switch, _enforce_invariants,  # noqa: F401
-                                             _switch_g, _try_slide)
+                                             _switch_g, _try_slide, initial_modes)
 
 #: integrators (:func:`_rk4`): exponential RK4 on the current (default), classical RK4 (reference)
 M_EXP4, M_RK4 = 0, 1
+#: longest step (s) with the tyre option slip_curve (its stiff wheels cost the step accuracy)
+CURVE_DT = 5e-3
 
 
 @njit(cache=True, error_model="numpy")
@@ -47,6 +50,92 @@ def _phi123(z):
 
 
 @njit(cache=True, error_model="numpy")
+def _put_exp(p, tmp, lam, x):
+    """Put the exponential components x = (I, s_f, s_b) into the classical RK4 stage tmp, keeping
+    its momentum P = m_tot*v + (J_f*omega_f + J_be*omega_b)/R: the wheel speeds follow from the slip
+    speeds s = omega*R - v and v from P (the tyre forces cancel in P' (the body's and the wheels'
+    shares), so P is slow and classical RK4 suits it, as v itself would not: v' = F/m_tot with F on
+    the stiff slip)."""
+    R = p[P_R]
+    if lam[0] > 0.0:
+        tmp[S_I] = x[0]
+    Jf = p[P_JF]
+    Jbe = p[P_JB] + (p[P_ETAJ] * p[P_ETA] + 1.0 - p[P_ETAJ]) * p[P_I12] * p[P_I12] * p[P_JR]
+    mtot = p[P_M0] + p[P_MF] + p[P_MB]
+    P = mtot * tmp[S_V] + (Jf * tmp[S_WF] + Jbe * tmp[S_WB]) / R
+    v = (P - (Jf * x[1] + Jbe * x[2]) / (R * R)) / (mtot + (Jf + Jbe) / (R * R))
+    tmp[S_V] = v
+    tmp[S_WF] = (x[1] + v) / R
+    tmp[S_WB] = (x[2] + v) / R
+
+
+@njit(cache=True, error_model="numpy")
+def _exp_parts(p, y, k, lam, x, nk):
+    """The components x = (I, s_f, s_b) of y and their non-linear parts N = f + lam*x (f from k)."""
+    R = p[P_R]
+    x[0] = y[S_I]; x[1] = R * y[S_WF] - y[S_V]; x[2] = R * y[S_WB] - y[S_V]
+    nk[0] = k[S_I] + lam[0] * x[0]
+    nk[1] = R * k[S_WF] - k[S_V] + lam[1] * x[1]
+    nk[2] = R * k[S_WB] - k[S_V] + lam[2] * x[2]
+
+
+@njit(cache=True, error_model="numpy")
+def _rk4_curve(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
+    """:func:`_rk4`'s Krogstad step for the tyre option slip_curve: the linear part is diagonal in
+    (I, s_f, s_b), the current and the slip speeds s = omega*R - v of both axles, with the rates
+    lam = (rhs.electrical_rate_at when FREE, rhs.slip_rates) frozen at the step's midpoint. The wheels
+    on the slip curve are stiff (J*v/(R^2*dF/dkappa) ~ 0.1 ms at launch): in slip speeds the stiffness
+    is one diagonal term per axle (the body's own coupling, 1/m_tot against R^2/J, is in the rate),
+    and the body's speed comes from the slow momentum P (:func:`_put_exp`), which gets classical RK4
+    as every other state. A rate 0 is
+    classical RK4 for that component (Krogstad's weights at z = 0)."""
+    n = y.shape[0]
+    for j in range(n):
+        tmp[j] = y[j] + 0.5 * h * k1[j]
+    lam = np.zeros(3)
+    if md[4] == FREE:
+        lam[0] = max(electrical_rate_at(p, t + 0.5 * h, tmp, u_t.shape[0] == 0), 0.0)
+    lam[1], lam[2] = slip_rates(p, tmp, k1[S_V])
+    e1 = np.empty(3); e2 = np.empty(3); h1 = np.empty(3); h2 = np.empty(3)
+    p1 = np.empty(3); p2 = np.empty(3); p3 = np.empty(3)
+    for c in range(3):
+        z = -lam[c] * h
+        e1[c] = math.exp(z); e2[c] = math.exp(0.5 * z)
+        h1[c], h2[c], _ = _phi123(0.5 * z)
+        p1[c], p2[c], p3[c] = _phi123(z)
+    x0 = np.empty(3); n1 = np.empty(3); n2 = np.empty(3); n3 = np.empty(3); n4 = np.empty(3)
+    xs = np.empty(3); xd = np.empty(3)
+    _exp_parts(p, y, k1, lam, x0, n1)
+    # stage 2 (tmp = y + h/2 k1 already)
+    for c in range(3):
+        xs[c] = e2[c] * x0[c] + h * 0.5 * h1[c] * n1[c]
+    _put_exp(p, tmp, lam, xs)
+    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
+    _exp_parts(p, tmp, k2, lam, xd, n2)
+    for j in range(n):
+        tmp[j] = y[j] + 0.5 * h * k2[j]
+    for c in range(3):
+        xs[c] = e2[c] * x0[c] + h * ((0.5 * h1[c] - h2[c]) * n1[c] + h2[c] * n2[c])
+    _put_exp(p, tmp, lam, xs)
+    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
+    _exp_parts(p, tmp, k3, lam, xd, n3)
+    for j in range(n):
+        tmp[j] = y[j] + h * k3[j]
+    for c in range(3):
+        xs[c] = e1[c] * x0[c] + h * ((p1[c] - 2.0 * p2[c]) * n1[c] + 2.0 * p2[c] * n3[c])
+    _put_exp(p, tmp, lam, xs)
+    _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
+    _exp_parts(p, tmp, k4, lam, xd, n4)
+    for j in range(n):
+        out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    for c in range(3):
+        xs[c] = e1[c] * x0[c] + h * ((p1[c] - 3.0 * p2[c] + 4.0 * p3[c]) * n1[c]
+                                     + (2.0 * p2[c] - 4.0 * p3[c]) * (n2[c] + n3[c]) + (4.0 * p3[c] - p2[c]) * n4[c])
+    _put_exp(p, out, lam, xs)
+    _enforce_invariants(p, out, md)
+
+
+@njit(cache=True, error_model="numpy")
 def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
     """One step from (t, y) with given k1 = f(t, y); result in out.
 
@@ -58,8 +147,13 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
     in the non-linear part), so its fast relaxation is integrated exactly and the step follows
     the slow mechanics. Every other state gets classical RK4: ETDRK4 with lam = 0 is exactly
     RK4, which is also what a LIMITED current (dI = 0) gets. method M_RK4: classical RK4 throughout
-    (the integrator before 0.3, kept as the reference of bench/bench_core.py).
+    (the integrator before 0.3, kept as the reference of bench/bench_core.py). With the tyre option
+    slip_curve the exponential part is diagonal over the current and the two slip speeds
+    (:func:`_rk4_curve`).
     """
+    if md[0] == CURVE and method == M_EXP4:
+        _rk4_curve(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux)
+        return
     n = y.shape[0]
     lam = 0.0
     if md[4] == FREE and method == M_EXP4:
@@ -205,7 +299,7 @@ def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
     """Start a run in the work vector ws (len NWORK): standstill, the first row and samples."""
     ws[:] = 0.0
     y = np.zeros(NS); dy = np.zeros(NS); aux = np.zeros(NAUX); md = np.zeros(NMODE)
-    md[2] = 1.0; md[3] = 1.0
+    initial_modes(p, md)
     _eval(p, 0.0, y, md, u_t, u_v, dy, aux)
     ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
     if rec_cap > 0:
@@ -341,8 +435,14 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
             lam = electrical_rate(p, y, u_t.shape[0] == 0)
             if h * lam > 1.5:
                 h = 1.5 / lam
+        if method == M_RK4 and md[0] == CURVE:  # ... and for the wheels on the slip curve
+            lf, lb = slip_rates(p, y, dy[S_V])
+            if h * max(lf, lb) > 1.5:
+                h = 1.5 / max(lf, lb)
         if h > h_ctl:
             h = h_ctl
+        if choice(p[P_TYRE]) == 1.0 and h > CURVE_DT:
+            h = CURVE_DT  # the slip curve's wheels: 1e-4 s at 20 ms, 8e-6 s at 5 ms (goal 1e-4 s)
         t_kink = next_kink(p, t)  # a step ends on a kink of the forcing (the throttle ramp's end)
         if t + h > t_kink > t + 1e-12:
             h = t_kink - t

@@ -128,6 +128,8 @@ STRUCTURE_SPECS: tuple[Spec, ...] = (
     Spec("I_U_ref", "A", "battery current at which the terminal voltage U was measured", 0.0, 1e5, lo_open=False),
     Spec("I_ramp", "A/s", "rate at which the controller's current limit rises from 0 to I_max", 0.0, 1e8),
     Spec("T_throttle", "s", "time over which the driver's throttle (duty) rises from 0 to 1", 0.0, 100.0),
+    Spec("tyre_model", "1", "tyre force: 0 grip/slide, 1 slip curve mu(kappa)", 0.0, 1.0, lo_open=False),
+    Spec("slip_stiffness", "1", "slip curve's slope dmu/dkappa at zero slip", 0.0, 1e4),
 )
 TABLE1 = tuple(s.symbol for s in SPECS)
 ALL_SPECS = {s.symbol: s for s in SPECS + CAL_SPECS + OPTION_SPECS + STRUCTURE_SPECS}
@@ -205,6 +207,8 @@ class CarParams:
     I_U_ref: float = 50.0
     I_ramp: float = 1000.0
     T_throttle: float = 0.5
+    tyre_model: float = 0.0
+    slip_stiffness: float = 20.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

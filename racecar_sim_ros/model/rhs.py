@@ -13,7 +13,8 @@ speed, distance) are found by cubic Hermite interpolation inside the step, not r
 Every run ends: at its target, at t_max, with a reason (tips over, stuck ...) or at its step
 budget; :func:`advance` runs it in slices so that Python (Ctrl-C) regains control between them.
 
-Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip).
+Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip),
+2 = CURVE (tyre option slip_curve: F = mu(kappa)*F_n, the wheel speed a free state; no switches).
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ KERNEL_PARAM_ORDER = (
     "mu_roll_b", "mu_bearing", "d", "U", "U_brush", "R_r", "R_s", "R_wire", "M_res", "rho_air", "L_sr", "L_s",
     "L_r", "mu_s", "mu_c", "R_batt", "I_max", "eta_rotor", "drag_at_cog", "h_air",
     "brush_model", "saturation_model", "battery_model", "launch_model",
-    "I_brush", "I_brush_ref", "I_sat", "I_U_ref", "I_ramp", "T_throttle")
+    "I_brush", "I_brush_ref", "I_sat", "I_U_ref", "I_ramp", "T_throttle", "tyre_model", "slip_stiffness")
 if tuple(PARAM_NAMES) != KERNEL_PARAM_ORDER:  # pragma: no cover - a development error
     raise ImportError("params.PARAM_NAMES differs from kernel.KERNEL_PARAM_ORDER: update kernel.py "
                       "(its disk-cached machine code would read the wrong parameters)")
@@ -51,6 +52,7 @@ P_ETAJ, P_DRAGCOG, P_HAIR = IDX["eta_rotor"], IDX["drag_at_cog"], IDX["h_air"]
 P_BRM, P_SATM, P_BATM, P_LAUM = IDX["brush_model"], IDX["saturation_model"], IDX["battery_model"], IDX["launch_model"]
 P_IBR, P_IBRREF, P_ISAT, P_IUREF, P_IRAMP, P_TTHR = (IDX["I_brush"], IDX["I_brush_ref"], IDX["I_sat"],
                                                       IDX["I_U_ref"], IDX["I_ramp"], IDX["T_throttle"])
+P_TYRE, P_KSLIP = IDX["tyre_model"], IDX["slip_stiffness"]
 
 #: state vector: kinematics, current, energy and the integrated losses (all J)
 STATE_NAMES = ("s", "v", "omega_f", "omega_b", "I", "E_cons",
@@ -80,7 +82,12 @@ EV_SPEED, EV_DISTANCE, EV_DURATION = 0, 1, 2
 R_REACHED, R_TMAX, R_CANNOT, R_STUCK, R_BUDGET, R_TIPPED, R_NO_CURRENT, R_DIVERGED = 0, 1, 2, 3, 4, 5, 6, 7
 R_RUNNING = -1
 
-GRIP, SLIDE = 0, 1
+GRIP, SLIDE, CURVE = 0, 1, 2
+#: slip regularisation at standstill (m/s, tyre option slip_curve): kappa = (omega*R - v)/max(|v|,
+#: V_SLIP_EPS); below it the slip speed itself (per 0.5 m/s) is the measure of slip, so the force
+#: stays finite and smooth through the launch (the common fix of the 0/0 slip at standstill; Pacejka
+#: treats low speeds with a relaxation length instead. 0.5 m/s: a walking pace, far below the targets)
+V_SLIP_EPS = 0.5
 #: current limiter of the controller: FREE, LIMITED (held at I_max), RAMPING (the soft start's
 #: rising limit I_ramp*t, launch option current_ramp; it ends at I_max/I_ramp, a switch)
 FREE, LIMITED, RAMPING = 0, 1, 2
@@ -204,6 +211,48 @@ def ramp_end(p):
     return 0.0
 
 
+@njit(cache=True, error_model="numpy")
+def tyre_curve(p, kappa):
+    """(mu, dmu/dkappa) of the slip curve (tyre option slip_curve, structure.TYRE): Pacejka's magic
+    formula with E = 0, mu = D*sin(C*atan(B*kappa)), D = mu_s, C = 2 - (2/pi)*asin(mu_c/mu_s) (so
+    mu -> mu_c at large slip), B = slip_stiffness/(C*D) (the slope at kappa = 0). Odd in kappa."""
+    D = p[P_MUS]
+    C = 2.0 - (2.0 / math.pi) * math.asin(min(p[P_MUC] / D, 1.0))
+    B = p[P_KSLIP] / (C * D)
+    x = B * kappa
+    th = C * math.atan(x)
+    return D * math.sin(th), D * math.cos(th) * C * B / (1.0 + x * x)
+
+
+@njit(cache=True, error_model="numpy")
+def tyre_slip(v, omega, R):
+    """(kappa, dkappa/d(omega*R - v) at fixed v) of a wheel: kappa = (omega*R - v)/max(|v|, V_SLIP_EPS)."""
+    den = max(abs(v), V_SLIP_EPS)
+    return (omega * R - v) / den, 1.0 / den
+
+
+@njit(cache=True, error_model="numpy")
+def slip_rates(p, y, a):
+    """Decay rates (1/s) of the slip speeds s = omega*R - v of the two axles on the slip curve, at
+    state y and body acceleration a: -ds'/ds = dF/ds*(R^2/J + 1/m_tot), dF/ds = F_n*mu'(kappa)/
+    max(|v|, v_eps) (F_n with the static load, the drag's and a's weight transfer; the rear J with the
+    reflected rotor). The stiff eigenvalues of the wheels (J*v/(R^2*dF/dkappa) ~ 0.1 ms at launch);
+    a falling curve past the peak gives 0 (not stiff)."""
+    R = p[P_R]; v = y[S_V]
+    l = p[P_LF] + p[P_LB]
+    h_air = p[P_W] if p[P_DRAGCOG] >= 0.5 else p[P_HAIR]
+    Fair = 0.5 * p[P_RHO] * p[P_C] * p[P_A] * v * abs(v)
+    mtot = p[P_M0] + p[P_MF] + p[P_MB]
+    Fnf = (p[P_M0] * G * p[P_LB] - h_air * Fair - p[P_W] * p[P_M0] * a) / l + p[P_MF] * G
+    Fnb = (p[P_M0] * G * p[P_LF] + h_air * Fair + p[P_W] * p[P_M0] * a) / l + p[P_MB] * G
+    Jbe = p[P_JB] + (p[P_ETAJ] * p[P_ETA] + 1.0 - p[P_ETAJ]) * p[P_I12] * p[P_I12] * p[P_JR]
+    kf, dkf = tyre_slip(v, y[S_WF], R)
+    kb, dkb = tyre_slip(v, y[S_WB], R)
+    lf = max(Fnf, 0.0) * tyre_curve(p, kf)[1] * dkf * (R * R / p[P_JF] + 1.0 / mtot)
+    lb = max(Fnb, 0.0) * tyre_curve(p, kb)[1] * dkb * (R * R / Jbe + 1.0 / mtot)
+    return max(lf, 0.0), max(lb, 0.0)
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _eval(p, t, y, md, u_t, u_v, dy, aux):
     """Right-hand side. Fills dy (len NS) and aux (len NAUX: the outputs at this state, then A_TIP).
@@ -213,6 +262,16 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
     """
     mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
+    muc = p[P_MUC]
+    curve = mode_f == CURVE
+    if curve:
+        # tyre option slip_curve: F = mu(kappa)*F_n is computed by the sliding axle's formulas
+        # muc*F_n*sg with muc = 1 and sg = mu(kappa) (the same expressions: the grip/slide model
+        # compiles to the same arithmetic, bit for bit)
+        muc = 1.0
+        sg_f = tyre_curve(p, tyre_slip(y[S_V], y[S_WF], p[P_R])[0])[0]
+        sg_b = tyre_curve(p, tyre_slip(y[S_V], y[S_WB], p[P_R])[0])[0]
+        mode_f = SLIDE; mode_b = SLIDE
     lf = p[P_LF]; lb = p[P_LB]; w = p[P_W]; m0 = p[P_M0]; mf = p[P_MF]; mb = p[P_MB]
     Jf = p[P_JF]; Jr = p[P_JR]; i12 = p[P_I12]; eta = p[P_ETA]; R = p[P_R]
     # height of the drag force above the shafts (choice: at the centre of mass, drag_at_cog = 1)
@@ -269,7 +328,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     X = Mm - Mres  # net rotor torque before its inertia, N*m
     mtot = m0 + mf + mb
     half_d_mu = 0.5 * p[P_D] * p[P_MUBR]
-    mus = p[P_MUS]; muc = p[P_MUC]
+    mus = p[P_MUS]
     wm0l = w * m0 * invl
     invJf = 1.0 / Jf
     Nf0 = (m0 * G * lb - h_air * Fair) * invl
@@ -425,7 +484,11 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     aux[6] = af; aux[7] = ab; aux[8] = Ftf; aux[9] = Ftb; aux[10] = Fnf; aux[11] = Fnb
     aux[12] = Tf; aux[13] = Tb; aux[14] = Nf; aux[15] = Nb; aux[16] = Mrf; aux[17] = Mrb
     aux[18] = Mbf; aux[19] = Mbb; aux[20] = R * wf - v; aux[21] = R * wb - v
-    aux[22] = float(mode_f); aux[23] = float(mode_b); aux[24] = Fair; aux[25] = I; aux[26] = Mm
+    aux[22] = float(mode_f); aux[23] = float(mode_b)
+    if curve:  # sliding: past the peak of the slip curve (its force falls with the slip)
+        aux[22] = 1.0 if tyre_curve(p, tyre_slip(v, wf, R)[0])[1] < 0.0 else 0.0
+        aux[23] = 1.0 if tyre_curve(p, tyre_slip(v, wb, R)[0])[1] < 0.0 else 0.0
+    aux[24] = Fair; aux[25] = I; aux[26] = Mm
     aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited; aux[33] = dI_free
     aux[34] = Ub; aux[35] = Ib
     # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode

@@ -9,6 +9,7 @@ about the original model, chosen by a key of the car file's ``model:`` section::
       saturation: froelich   # none | froelich | tanh
       battery: terminal      # emf | terminal
       launch: current_ramp   # limit | current_ramp | throttle_ramp
+      tyre: slip_curve       # grip_slide | slip_curve
     calibration:
       I_brush_ref: {value: 40, unit: A}   # a free parameter of a chosen option
 
@@ -21,7 +22,7 @@ inputs: the 29 inputs of Table 1 stay the inputs. Table 1 values are never chang
 
 The equations of each choice are in the ``doc`` of its :class:`Choice` and in :mod:`.rhs`
 (``brush_voltage``, ``field_flux``, ``dynamic_inductance``, ``magnetic_energy``, ``battery_emf``,
-``throttle``, ``current_limit``).
+``throttle``, ``current_limit``, ``tyre_curve``, ``tyre_slip``, ``slip_rates``).
 """
 from __future__ import annotations
 
@@ -148,8 +149,28 @@ LAUNCH = ModelOption("launch", "launch_model", (
            "the current D*I); the current limit I_max stays on top"),
 ), "how the controller and the driver launch the car")
 
+_SLIP_STIFFNESS = FreeParam(
+    "slip_stiffness", "1", 5.0, 60.0, 20.0,
+    "longitudinal slip stiffness per unit normal load, dmu/dkappa at kappa = 0 (Pacejka's B*C*D; "
+    "C_Fkappa/F_z ~ 15-30 for car tyres): with Table 1's mu_s, mu_c it puts the peak of the slip curve "
+    "at kappa_peak = C*mu_s*tan(pi/(2C))/slip_stiffness (0.13 at the default)")
+
+TYRE = ModelOption("tyre", "tyre_model", (
+    Choice("grip_slide", 0.0, (), "model.md: an axle rolls (omega*R = v, static friction up to mu_s*F_n) or "
+           "slides (F = mu_c*F_n against the slip), with switches between the two"),
+    Choice("slip_curve", 1.0, (_SLIP_STIFFNESS,),
+           "F = mu(kappa)*F_n on each axle, the longitudinal slip kappa = (omega*R - v)/max(|v|, v_eps) "
+           "(v_eps = rhs.V_SLIP_EPS = 0.5 m/s: the usual regularisation of the slip at standstill, below it the slip speed "
+           "itself is the measure), the wheel speeds are free states (the unpowered front axle rolls by the "
+           "same curve). mu is the magic formula with E = 0 (Pacejka, 'Tyre and Vehicle Dynamics', 3rd ed. "
+           "2012, sect. 4.3.2): mu = D*sin(C*atan(B*kappa)), peak D = mu_s, the sliding value mu_c at large "
+           "slip (C = 2 - (2/pi)*asin(mu_c/mu_s), Pacejka's shape factor from the asymptote y_a), "
+           "B = slip_stiffness/(C*D). The slip loss is F*(omega*R - v) >= 0. No grip/slide switches: an "
+           "axle's output sliding_f/b is 1 past the curve's peak"),
+), "how a tyre transmits its longitudinal force: the model.md grip/slide switch or a continuous slip curve")
+
 #: every option with working physics, in the order the study sees them
-OPTIONS: tuple[ModelOption, ...] = (BRUSH, SATURATION, BATTERY, LAUNCH)
+OPTIONS: tuple[ModelOption, ...] = (BRUSH, SATURATION, BATTERY, LAUNCH, TYRE)
 _BY_KEY = {o.key: o for o in OPTIONS}
 #: every free parameter of every choice (a name once)
 ALL_FREE: tuple[FreeParam, ...] = tuple({f.name: f for o in OPTIONS for c in o.choices for f in c.free}.values())

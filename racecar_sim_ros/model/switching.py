@@ -1,6 +1,7 @@
 """Mode switches of the model: the switching functions and the consistent change of a mode.
 
-Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip);
+Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip), 2 = CURVE
+(tyre option slip_curve: F = mu(kappa)*F_n for good, no switch);
 the controller's current limiter: FREE, LIMITED or RAMPING (a soft start's rising limit). The integrator (:mod:`.kernel`) locates where a
 switching function turns negative and calls :func:`_apply_switch` there; :func:`_enforce_invariants`
 keeps a state consistent with its modes after every step.
@@ -9,8 +10,8 @@ from __future__ import annotations
 
 from numba import njit
 
-from racecar_sim_ros.model.rhs import (A_TIP, FREE, GRIP, LIMITED, NS, P_IMAX, P_IRAMP, P_LAUM, P_MUS,  # noqa: F401
-                                       P_R, RAMPING, S_I, S_V, S_WB, S_WF, SLIDE, _eval, choice, current_limit,
+from racecar_sim_ros.model.rhs import (A_TIP, CURVE, FREE, GRIP, LIMITED, NS, P_IMAX, P_IRAMP, P_LAUM,  # noqa: F401
+                                       P_MUS, P_R, P_TYRE, RAMPING, S_I, S_V, S_WB, S_WF, SLIDE, _eval, choice, current_limit,
                                        ramp_end)
 
 
@@ -39,6 +40,8 @@ def _switch_g(p, aux, md, sw):
         if md[4] == RAMPING:  # ends where the motor falls behind the rising limit, or at I_max
             return min(aux[33] - p[P_IRAMP], (ramp_end(p) - aux[0]) * p[P_IRAMP])
         return aux[33]
+    if md[sw] == CURVE:
+        return 1.0  # the slip curve has no grip/slide switch
     if sw == 0:
         F = aux[8]; Fn = aux[10]; slip = aux[20]
     else:
@@ -46,6 +49,15 @@ def _switch_g(p, aux, md, sw):
     if md[sw] == GRIP:
         return p[P_MUS] * Fn - abs(F)
     return slip * md[2 + sw]
+
+
+@njit(cache=True, error_model="numpy")
+def initial_modes(p, md):
+    """The modes at the start of a run (md zeroed): both axles GRIP with a forward slide sign, or
+    CURVE with the tyre option slip_curve; the current FREE."""
+    md[2] = 1.0; md[3] = 1.0
+    if choice(p[P_TYRE]) == 1.0:
+        md[0] = CURVE; md[1] = CURVE
 
 
 @njit(cache=True, error_model="numpy")
