@@ -11,3 +11,7 @@ field, the value and what is allowed, so the command line and the nodes print it
 
 class RacecarError(ValueError):
     """Bad input to racecar_sim_ros: the message names the field, the value and what is allowed."""
+
+
+class ParameterError(RacecarError):
+    """A car parameter (or a YAML file describing one) is invalid (params, structure)."""

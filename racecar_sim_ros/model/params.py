@@ -26,7 +26,7 @@ import numpy as np
 import yaml
 
 from racecar_sim_ros.model import structure
-from racecar_sim_ros.model.structure import ParameterError  # noqa: F401 - its home is here (params.ParameterError)
+from racecar_sim_ros.model.errors import ParameterError  # noqa: F401 - re-exported: params.ParameterError
 from racecar_sim_ros.model.units import UnitError, to_si as unit_to_si, units_of
 
 G = 9.81  # m/s^2, gravitational acceleration used by the paper

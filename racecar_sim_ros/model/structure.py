@@ -31,12 +31,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from racecar_sim_ros.model.errors import RacecarError
-
-
-class ParameterError(RacecarError):
-    """A car parameter (or a YAML file describing one) is invalid. (Defined here, below params.py,
-    which imports it from here: params.ParameterError is this class.)"""
+from racecar_sim_ros.model.errors import ParameterError
 
 
 @dataclass(frozen=True)
