@@ -70,7 +70,9 @@ def test_bad_samples_are_counted_and_good_ones_filtered(ros_graph, graph):
     bad.header.stamp.sec = 8
     pub_s.publish(bad)
     n_expected = ts.size + 2 + 5000
-    assert ros_graph.spin_until(lambda: node.accepted + node.rejected >= n_expected, timeout=30)
+    # (the bad batch is a callback of its own, after the good one's samples are counted)
+    assert ros_graph.spin_until(lambda: node.accepted + node.rejected >= n_expected and node.batches_rejected >= 1,
+                                timeout=30)
     c = node.streams["battery"].counters  # each source is its own stream
     assert (c.rejected_nan, c.rejected_range, c.rejected_order, c.rejected_duplicate) == (1, 1, 1, 1)
     assert c.accepted == ts.size - 2

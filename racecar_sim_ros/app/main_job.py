@@ -4,7 +4,9 @@
 
 1. starts the node suite (sim_node, filter_node, optimizer_node) and a recorder as processes on a
    local ROS graph; everything published goes into ONE MCAP file (``run.mcap``);
-2. replays the measured battery-voltage log onto the graph (as the logger bridge would);
+2. replays the measured battery-voltage log onto the graph (as the logger bridge would), as fast
+   as the nodes take it in (the replay process starts with the nodes and reads the log meanwhile;
+   it publishes once they are all subscribed);
 3. asks filter_node for the filtering process with the measured voltage (and keeps its start-up
    Table 1 report for comparison);
 4. asks optimizer_node for the best gear ratio and the best sprocket pair for 0 -> 40 km/h and
@@ -13,7 +15,11 @@
 6. stops everything (the MCAP is finished), reads the MCAP back and writes the report folder:
    ``report.md`` (tables: our Table A1/A2 beside the published ones, optima, times, kept set),
    ``report.json`` and the PNG plots. Offline re-computations with the same inputs (for the
-   plots) are checked against what the nodes answered.
+   plots) are checked against what the nodes answered; they run while the nodes stop, on the
+   estimates the job received live, and are used only when the recording holds the same series.
+
+Each stage is timed (start, replay, filtering, optimizer, sim, stop, report): the ``stages:``
+line at the end of the progress output, ``timing_s`` in report.json, one line in report.md.
 """
 from __future__ import annotations
 
@@ -40,7 +46,7 @@ from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.processes import stop_process
+from racecar_sim_ros.nodes.processes import stop_all, stop_process
 from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.service_call import call_service, spin_until
 
@@ -81,23 +87,41 @@ def _exe(name: str) -> list[str]:
 
 
 class Step:
-    """Prints one numbered step with its duration (the command line progress display)."""
+    """Prints one numbered step with the time since the start (the command line progress display)
+    and keeps how long each stage took: ``timing`` (stage -> s, in order), ``total_s``."""
 
     def __init__(self, total: int, quiet: bool = False):
         self.total, self.k, self.quiet, self.t0 = total, 0, quiet, time.monotonic()
+        self.timing: dict[str, float] = {}
+        self._stage: str | None = None
+        self._since = self.t0
 
-    def __call__(self, text: str) -> None:
+    def __call__(self, text: str, stage: str | None = None) -> None:
+        """Start step ``text``; it belongs to ``stage`` (None: the end, nothing more is timed)."""
+        now = time.monotonic()
+        if self._stage is not None:
+            self.timing[self._stage] = self.timing.get(self._stage, 0.0) + now - self._since
+        self._stage, self._since = stage, now
         self.k += 1
         if not self.quiet:
-            print(f"[{self.k}/{self.total} {time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
+            print(f"[{self.k}/{self.total} {now - self.t0:6.1f} s] {text}", flush=True)
+
+    @property
+    def total_s(self) -> float:
+        return sum(self.timing.values())
+
+    def line(self) -> str:
+        """``stages: start 4.1 s, replay 2.0 s, ...; total 15.2 s``: what bench/bench_main_job.py reads."""
+        return ("stages: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.timing.items())
+                + f"; total {self.total_s:.1f} s")
 
 
 class _Job:
     """The running job: the child processes (output in ``logs/``) and one node of its own on a
     private rclpy context, with the waiting and the service calls of the steps."""
 
-    #: stopped in this order: the recorder last (and the live view before it), so they have everything the
-    #: nodes still publish
+    #: stopped in this order (the three nodes together): the recorder last (and the live view before it),
+    #: so they have everything the nodes still publish
     STOP_ORDER = ("sim_node", "filter_node", "optimizer_node", "foxglove_bridge", "recorder")
 
     def __init__(self, logs: Path, env: dict, timeout_s: float):
@@ -137,8 +161,11 @@ class _Job:
             raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
 
     def stop(self) -> None:
-        """Stop the nodes and the recorder (SIGINT, 30 s each, then SIGKILL); close the node."""
-        for name in self.STOP_ORDER:
+        """Stop the nodes together (SIGINT, 30 s, then SIGKILL), then the live view, then the
+        recorder (so it has everything the nodes still publish); close the node."""
+        nodes = [self.procs[n] for n in self.STOP_ORDER[:3] if n in self.procs]
+        stop_all(nodes, 30.0)
+        for name in self.STOP_ORDER[3:]:
             if name in self.procs:
                 stop_process(self.procs[name], 30.0)
         self.executor.shutdown()
@@ -155,8 +182,16 @@ def _graph_env() -> dict:
     return env
 
 
-def _start_suite(job: _Job, mcap: Path, car_args: list[str], foxglove_port: int | None = None) -> list:
-    """Recorder and the three nodes; returns the list the voltage estimates arrive in."""
+#: who must be subscribed to the voltage estimates before the replay starts (they collect the series)
+ESTIMATE_READERS = ("optimizer_node", "sim_node", "recorder", "main_job")
+
+
+def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: float,
+                 foxglove_port: int | None = None) -> list:
+    """Recorder, the three nodes and the replay process (it reads the log while the nodes start,
+    and publishes once filter_node and the recorder take the battery voltage and every reader of
+    the estimates is subscribed); waits until the nodes are ready. Returns the list the voltage
+    estimates arrive in."""
     job.start("recorder", str(mcap), "--topics", *topics.RECORDED)
     if foxglove_port is not None:  # --foxglove: the live view (nodes/foxglove_bridge.py), on this machine only
         job.start("foxglove_bridge", "--port", str(foxglove_port))
@@ -165,24 +200,29 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], foxglove_port: int 
     # the replay publishes /clock (the log's time); sim_node's own run time would fight it
     job.start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
               "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
+    estimates: list = []
+    ready_s = 60 + job.timeout_s  # for the nodes to start (the replay waits longer: the job fails first)
+    job.node.create_subscription(VoltageEstimate, ESTIMATE_TOPIC, estimates.append, qos_for(topics.VOLTAGE_ESTIMATE))
+    battery = [BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)]
+    rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
+                                            "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
+                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={len(ESTIMATE_READERS)}"],
+                          env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    job.procs["replay"] = rp
     nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
     nodes |= {"foxglove_bridge"} if foxglove_port is not None else set()
-    job.wait(lambda: nodes <= set(job.node.get_node_names()),
-             60, "the nodes not on the graph")
-    estimates = []
-    job.node.create_subscription(VoltageEstimate, topics.full(topics.VOLTAGE_ESTIMATE.name), estimates.append,
-                                 qos_for(topics.VOLTAGE_ESTIMATE))
+
+    def readers(topic: str) -> set:
+        return {i.node_name for i in job.node.get_subscriptions_info_by_topic(topic)}
+    job.wait(lambda: nodes <= set(job.node.get_node_names()) and "filter_node" in readers(BATTERY_TOPIC)
+             and set(ESTIMATE_READERS) <= readers(ESTIMATE_TOPIC), ready_s, "the nodes not ready")
     return estimates
 
 
-def _replay(job: _Job, log: Path, rate: float, estimates: list) -> str:
-    """Replay the log until its end, then wait until filter_node's estimates settle; returns the
-    replay's summary line."""
-    battery = [topics.full(topics.BATTERY.name), topics.full(topics.BATTERY_SAMPLES.name)]
-    rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
-                                            "--min-subscribers", "2"],
-                          env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    job.procs["replay"] = rp
+def _replay(job: _Job, estimates: list) -> str:
+    """Wait until the replay (started by _start_suite) has published the log, then until
+    filter_node's estimates settle; returns the replay's summary line."""
+    rp = job.procs["replay"]
     job.wait(lambda: rp.poll() is not None, job.timeout_s * 4, "the replay not finished")
     replay_out = rp.stdout.read()
     if rp.returncode != 0:
@@ -258,28 +298,37 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     (out / "logs").mkdir(exist_ok=True)
     job = _Job(out / "logs", _graph_env(), timeout_s)
     answers: dict = {}
+    pre = None
     try:
         step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node"
-             + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else ""))
-        estimates = _start_suite(job, mcap, car_args, foxglove_port)
+             + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else "")
+             + ", and the replay", "start")
+        estimates = _start_suite(job, mcap, car_args, log, rate, foxglove_port)
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
-             + " (the logger bridge's battery voltage)")
-        answers["replay"] = _replay(job, log, rate, estimates)
-        step(f"filtering process with the measured voltage ({len(estimates)} estimates)")
+             + " (the logger bridge's battery voltage)", "replay")
+        answers["replay"] = _replay(job, estimates)
+        step(f"filtering process with the measured voltage ({len(estimates)} estimates)", "filtering")
         f = job.call(RunFilter, topics.full(topics.RUN_FILTER), RunFilter.Request(use_measured_voltage=True))
         if not f.success:
             raise MainJobError(f"main job: the filtering process failed: {f.message}")
         answers["filter_message"] = f.message
-        step("gear ratio and sprocket pair for 0 -> 40 km/h and 100 m (measured voltage and Table 1 battery)")
+        step("gear ratio and sprocket pair for 0 -> 40 km/h and 100 m (measured voltage and Table 1 battery)",
+             "optimizer")
         answers["optimizer"] = _ask_optimizer(job)
-        step("sim_node: 100 m on the measured voltage")
+        step("sim_node: 100 m on the measured voltage", "sim")
         answers["sim"] = _run_sim(job)
+        pre = start_offline(out, car, estimates)  # the figures are drawn while the nodes stop
     finally:
-        step("stopping the nodes and finishing the recording")
+        step("stopping the nodes and finishing the recording", "stop")
         job.stop()
-    step("reading the recording back and writing the report")
-    report = write_report(out, mcap, car, answers)
+    step("reading the recording back and writing the report", "report")
+    report = write_report(out, mcap, car, answers, offline=pre)
     step(f"done: {out / 'report.md'}")
+    report["timing_s"] = dict(step.timing, total=step.total_s)  # with the report stage's own time
+    write_json(out / "report.json", report)
+    (out / "report.md").write_text(_markdown(report))
+    if not quiet:
+        print(step.line(), flush=True)
     return report
 
 
@@ -298,16 +347,26 @@ def _run_sim(job: _Job) -> str:
     return message
 
 
-def _series_from_mcap(mcap: Path):
-    """Decoded messages of the recording, grouped by topic."""
+def _series_from_mcap(mcap: Path, decoded=(ESTIMATE_TOPIC, STATUS_TOPIC, REPORT_TOPIC)):
+    """(messages of the ``decoded`` topics of the recording, grouped by topic; the battery samples
+    as (stamp ns, V) arrays read straight from their CDR bytes, no decoding; the message count of
+    every topic, from the file's summary)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    from racecar_sim_ros.nodes.filter_node import battery_cdr
+
     by_topic: dict[str, list] = {}
     with open(mcap, "rb") as f:
-        for _, ch, msg, ros in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        per_channel = summary.statistics.channel_message_counts
+        counts = {ch.topic: int(per_channel[cid]) for cid, ch in summary.channels.items() if per_channel.get(cid)}
+        for _, ch, msg, ros in reader.iter_decoded_messages(topics=list(decoded)):
             by_topic.setdefault(ch.topic, []).append((msg.log_time, ros))
-    return by_topic
+        samples = [battery_cdr(m.data) for _, _, m in reader.iter_messages(topics=[BATTERY_TOPIC])]
+    battery = tuple(np.array(x, dtype=float) for x in zip(*samples)) if samples else None
+    return by_topic, battery, counts
 
 
 COUNTER_KEYS = ("accepted", "rejected_nan", "rejected_range", "rejected_order", "rejected_duplicate", "missing")
@@ -336,22 +395,57 @@ def _recording_check(mcap: Path) -> dict:
             "missed_total": int(meta.get("missed_total", 0) or 0), "missed": missed}
 
 
-def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
-    """Report folder from the recording (and the service answers, which are not on a topic)."""
-    from racecar_sim_ros.analysis.sensitivity import compare_published, screen
+def _collect(estimates):
+    """filter_node's VoltageEstimate messages in the nodes' collector: (collector, last message per source)."""
     from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
-    from racecar_sim_ros.logs.stamps import stamp_to_ns
 
-    topics = _series_from_mcap(mcap)
-    counts = {t: len(v) for t, v in topics.items()}
-    # the measured voltage as the nodes used it: filter_node's estimates in the nodes' collector
     collector, last_msg = EstimateCollector(), {}
-    for _, m in topics.get(ESTIMATE_TOPIC, []):
+    for m in estimates:
         try:
             collector.add(m.source, stamp_to_ns(m.header.stamp), m.voltage, m.uncertainty)
         except VoltageSeriesError:
             continue  # the nodes ignore it too
         last_msg[m.source] = m
+    return collector, last_msg
+
+
+def _offline(out: Path, car: Car, supply: MeasuredVoltage):
+    """The offline re-computation with the measured voltage: the screen, its comparison with the
+    published tables, the figures and the offline optima: (supply, screen, comparison, figures, optima)."""
+    from racecar_sim_ros.analysis.sensitivity import compare_published, screen
+
+    res = screen(car, supply=supply)
+    cmp = compare_published(res)
+    figs, optima = _figures(out, car, res, cmp, supply)
+    return supply, res, cmp, figs, optima
+
+
+def start_offline(out: Path, car: Car, estimates: list):
+    """:func:`_offline` in a thread of its own on the estimates the job received live (a Future, or
+    None without estimates): it runs while the nodes stop; write_report uses it only when the
+    recording's voltage is the same series."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    series = _collect(estimates)[0].series()
+    if series is None:
+        return None
+    pool = ThreadPoolExecutor(1, thread_name_prefix="main_job-offline")
+    try:
+        return pool.submit(_offline, out, car, series.supply)
+    finally:
+        pool.shutdown(wait=False)
+
+
+def _same_supply(a: MeasuredVoltage, b: MeasuredVoltage) -> bool:
+    return np.array_equal(a.t, b.t) and np.array_equal(a.u, b.u) and a.uncertainty == b.uncertainty
+
+
+def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -> dict:
+    """Report folder from the recording (and the service answers, which are not on a topic).
+    ``offline``: a :func:`start_offline` Future, used when its voltage is the recording's."""
+    topics, battery, counts = _series_from_mcap(mcap)
+    # the measured voltage as the nodes used it: filter_node's estimates in the nodes' collector
+    collector, last_msg = _collect([m for _, m in topics.get(ESTIMATE_TOPIC, [])])
     series = collector.series()
     if series is None:
         raise MainJobError(f"main job: no voltage estimates in {mcap}")
@@ -362,11 +456,13 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict) -> dict:
     reports = [m for _, m in topics.get(REPORT_TOPIC, [])]
     measured_rep = [r for r in reports if r.voltage_source == "measured"][-1]
     table1_rep = [r for r in reports if r.voltage_source == "table1"]
-    # offline with the same inputs: for the figures; checked against the node's report
-    res = screen(car, supply=supply)
-    cmp = compare_published(res)
-    figs, offline = _figures(out, car, res, cmp, supply)
-    figs["voltage"] = _plot_voltage(topics, supply, t_launch_ns, out / "voltage.png")
+    # offline with the same inputs (the recorded voltage): for the figures; checked against the node's report
+    pre = offline.result() if offline is not None else None
+    if pre is not None and _same_supply(pre[0], supply):
+        _, res, cmp, figs, offline = pre
+    else:
+        _, res, cmp, figs, offline = _offline(out, car, supply)
+    figs["voltage"] = _plot_voltage(battery, supply, t_launch_ns, out / "voltage.png")
     rep = {
         "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
         "recording": _recording_check(mcap),
@@ -428,14 +524,13 @@ def _filtering(res, cmp, measured, table1) -> dict:
             "flagged_nonlinear": list(measured.flagged_nonlinear), "table": rows}
 
 
-def _plot_voltage(topics_: dict, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
-    """voltage.png: the recorded battery samples against the supply the answers were computed with."""
+def _plot_voltage(battery, supply: MeasuredVoltage, t_launch_ns: int, path: Path) -> Path:
+    """voltage.png: the recorded battery samples ((stamp ns, V) arrays, or None) against the supply
+    the answers were computed with."""
     from racecar_sim_ros.plots.voltage import plot_voltage
 
-    raw = topics_.get(BATTERY_TOPIC, [])
-    t = np.array([(stamp_to_ns(m.header.stamp) - t_launch_ns) * 1e-9 for _, m in raw]) if raw else None
-    u = np.array([m.voltage for _, m in raw]) if raw else None
-    return plot_voltage(t, u, supply, path)
+    t = (battery[0] - t_launch_ns) * 1e-9 if battery is not None else None
+    return plot_voltage(t, battery[1] if battery is not None else None, supply, path)
 
 
 def _md_recording(rec: dict) -> str:
@@ -460,6 +555,8 @@ def _markdown(rep: dict) -> str:
          f"{mv['uncertainty_v']:.3f} V (1 sigma: noise after the low-pass + logger calibration).",
          "Samples (filter_node's final status): " + ", ".join(f"{k} {v}" for k, v in mv["counters"].items()) + ".",
          "", _md_recording(rep["recording"]), "", "![voltage](voltage.png)", ""]
+    if rep.get("timing_s"):
+        L[2] += " Time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in rep["timing_s"].items()) + "."
     L += _md_optimizer(rep["optimizer"]) + _md_filtering(rep["filtering"])
     L += ["## Simulation on the measured voltage", "", rep["sim"], "", "![run](run_100m_measured_voltage.png)", "",
           "## What the numbers mean", "",

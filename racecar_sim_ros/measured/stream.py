@@ -21,7 +21,6 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 
 from racecar_sim_ros.measured.align import estimates_supply
 from racecar_sim_ros.measured.uncertainty import GAIN_REL, OFFSET_V, calibration_v, estimate_noise_sigma
@@ -65,11 +64,18 @@ class StreamCounters:
                 "restarts": self.restarts, "missing": self.missing, "gaps": self.gaps, "jumps": self.jumps}
 
 
+#: the sample counters an estimate carries (those of its stream when it was completed)
+SNAPSHOT_FIELDS = ("accepted", "rejected_nan", "rejected_range", "rejected_order", "rejected_duplicate")
+
+
 @dataclass
 class Estimate:
     t_ns: int  # log time of the estimate
     voltage: float  # V, low-passed
     uncertainty: float  # V, 1 sigma
+    #: the stream's counters when the sample completing it came in (SNAPSHOT_FIELDS; the other
+    #: counters as at the end of its message); None: as ``counters`` now
+    counters: StreamCounters | None = None
 
 
 @dataclass
@@ -157,6 +163,10 @@ class VoltageFilter:
             far = tt < self._last_ns - int(self.restart_jump_s * 1e9)
             self._order_run = self._order_run + int(far.sum()) if far.all() else 0
         keep = ~(dup | older)
+        code = np.where(bad_nan, 1, np.where(bad_rng, 2, 0))  # per input: 0 accepted, 1..4 the reason
+        code[idx[older]] = 3
+        code[idx[dup]] = 4
+        self._codes, self._src = code, idx[keep]
         return tt[keep], u[idx][keep]
 
     def _count_gaps(self, t_ns: np.ndarray, period_s: float | None) -> None:
@@ -237,35 +247,51 @@ class VoltageFilter:
         if spacing.size:
             self._dt_raw = float(np.median(spacing))
         a = 1.0 - np.exp(-dts / self.tau_s)
-        if np.allclose(a, a[0], rtol=1e-9, atol=0):
-            y, _ = lfilter([a[0]], [1.0, -(1.0 - a[0])], uu, zi=[(1.0 - a[0]) * self._y])
-        else:
-            y = np.empty_like(uu)
-            prev_y = self._y
-            for k in range(uu.size):
-                prev_y = prev_y + a[k] * (uu[k] - prev_y)
-                y[k] = prev_y
+        y = _varying_lowpass(tt, uu, a, self._y, self._last_ns, self.tau_s)
         self._y = float(y[-1])
         self._last_ns = int(tt[-1])
         return y
 
-    def _decimate(self, tt: np.ndarray, y: np.ndarray) -> list[Estimate]:
-        """One estimate at each period boundary reached (none for the boundaries inside a gap)."""
-        out: list[Estimate] = []
+    def _decimate(self, tt: np.ndarray, y: np.ndarray, t_before: int | None, y_before: float | None) -> list[Estimate]:
+        """One estimate at each period boundary b reached: stamped b, the filtered value of the
+        last sample at or before b (``t_before``/``y_before``: the sample before this message);
+        none for the boundaries inside a gap (more than one period before the next sample). So
+        each sample completes at most one boundary (the last one at or before it, if no earlier
+        sample did): all of a message's at once, and how the samples are split into messages
+        (one BatteryState each, or a drained queue of them) does not change the estimates."""
         period = int(round(self.estimate_period_s * 1e9))
-        if self._next_est_ns < int(tt[0]) - period:  # a gap: no estimates for the boundaries inside it
-            self._next_est_ns += (int(tt[0]) - self._next_est_ns) // period * period
-        while self._next_est_ns is not None and self._next_est_ns <= tt[-1]:
-            j = int(np.searchsorted(tt, self._next_est_ns, side="right")) - 1
-            if j < 0:  # boundary before this message's first sample: use the first
-                j = 0
-            e = Estimate(int(tt[j]) if tt[j] >= self._next_est_ns else self._next_est_ns, float(y[j]),
-                         self.uncertainty(float(y[j])))
-            if not self.estimates or e.t_ns > self.estimates[-1].t_ns:
-                self.estimates.append(e)
-                out.append(e)
-            self._next_est_ns += period
+        nxt = self._next_est_ns
+        if nxt > int(tt[-1]):
+            return []
+        b = nxt + (tt - nxt) // period * period  # the last boundary at or before each sample
+        prev = np.empty_like(tt)
+        prev[0] = t_before if t_before is not None else np.iinfo(np.int64).min
+        prev[1:] = tt[:-1]
+        first = (tt >= nxt) & (b > prev)  # the first sample at or after its boundary
+        self._next_est_ns = int(b[-1]) + period
+        k = np.flatnonzero(first)
+        bounds = b[k]
+        j = np.where(tt[k] == bounds, k, k - 1)  # the last sample at or before b (-1: the one before)
+        if y_before is None:
+            bounds, j = bounds[j >= 0], j[j >= 0]
+        if self.estimates and bounds.size:
+            later = bounds > self.estimates[-1].t_ns
+            bounds, j = bounds[later], j[later]
+        v = np.where(j >= 0, y[np.maximum(j, 0)], y_before if y_before is not None else np.nan)
+        snaps = self._snapshots(np.searchsorted(tt, bounds, side="left"))  # the sample completing each
+        out = [Estimate(t, x, self.uncertainty(x), sn) for t, x, sn in zip(bounds.tolist(), v.tolist(), snaps)]
+        self.estimates.extend(out)
         return out
+
+    def _snapshots(self, k: np.ndarray) -> list[StreamCounters]:
+        """The counters as they were when accepted sample ``k`` of this message came in: those
+        before the message plus this message's inputs up to it (accepted or rejected by reason)."""
+        if k.size == 0:
+            return []
+        upto = self._src[k]  # input positions
+        cum = np.cumsum(self._codes[:, None] == np.arange(5), axis=0)[upto]  # (n, 5) in SNAPSHOT_FIELDS order
+        rest = {f: getattr(self.counters, f) for f in ("restarts", "missing", "gaps", "jumps")}
+        return [StreamCounters(*(b + x for b, x in zip(self._base, row)), **rest) for row in cum.tolist()]
 
     def add(self, t_ns: np.ndarray, u: np.ndarray, period_s: float | None = None) -> list[Estimate]:
         """Feed samples (log times in ns, voltages in V); returns the estimates they complete.
@@ -277,6 +303,7 @@ class VoltageFilter:
             raise VoltageSeriesError(f"times and voltages differ in length: {t_ns.size} vs {u.size}")
         if t_ns.size == 0:
             return []
+        self._base = tuple(getattr(self.counters, f) for f in SNAPSHOT_FIELDS)
         tt, uu = self._accept(t_ns, u)
         self._count_gaps(t_ns, period_s)
         if tt.size == 0:
@@ -284,12 +311,13 @@ class VoltageFilter:
         self.counters.accepted += int(tt.size)
         self._raw.extend(uu.tolist())
         self._since_sigma += tt.size
+        t_before, y_before = self._last_ns, self._y
         y = self._lowpass(tt, uu)
         if self._since_sigma >= 200 or not math.isfinite(self._sigma_noise):
             if len(self._raw) >= 8:
                 self._sigma_noise = estimate_noise_sigma(np.fromiter(self._raw, dtype=np.float64))
             self._since_sigma = 0
-        return self._decimate(tt, y)
+        return self._decimate(tt, y, t_before, y_before)
 
     def uncertainty(self, voltage: float) -> float:
         """1-sigma of a filtered value: noise through the low-pass plus logger calibration."""
@@ -327,3 +355,27 @@ class VoltageFilter:
         if not self.estimates:
             return math.nan
         return float(np.mean([e.voltage for e in self.estimates]))
+
+
+#: a segment of the varying-coefficient low-pass spans at most this many time constants (exp stays finite)
+_SEGMENT_TAUS = 400.0
+
+
+def _varying_lowpass(tt: np.ndarray, uu: np.ndarray, a: np.ndarray, y0: float, t_prev_ns: int,
+                     tau_s: float) -> np.ndarray:
+    """y_k = (1 - a_k) y_{k-1} + a_k x_k for any sample spacing (times ``tt`` [ns], the state
+    ``y0`` at ``t_prev_ns``), without a loop per sample: since prod_{i=j+1..k} (1 - a_i) =
+    exp(-(t_k - t_j) / tau), y_k = exp(-(t_k - t_{s-1}) / tau) y_{s-1} + exp(-(t_k - t_s) / tau)
+    cumsum_j(exp((t_j - t_s) / tau) a_j x_j), over segments s.. spanning at most _SEGMENT_TAUS
+    time constants (the exponentials stay finite); one numpy pass per segment (no scipy.signal: its
+    import alone cost every node ~1 s of start-up)."""
+    rel = (tt - t_prev_ns) * (1e-9 / tau_s)  # time since the state's sample [tau]
+    y = np.empty_like(uu)
+    prev_rel, s, n = 0.0, 0, uu.size
+    while s < n:
+        e = int(np.searchsorted(rel, rel[s] + _SEGMENT_TAUS, side="right"))
+        r = rel[s:e] - rel[s]
+        acc = np.cumsum(np.exp(r) * a[s:e] * uu[s:e])
+        y[s:e] = np.exp(-r) * acc + np.exp(-(rel[s:e] - prev_rel)) * y0
+        y0, prev_rel, s = float(y[e - 1]), rel[e - 1], e
+    return y

@@ -6,7 +6,11 @@ lossless delivery with the reliability of the ``input_reliability`` parameter):
   battery_samples  racecar_sim_interfaces/VoltageSamples (batched logger samples)
 Every sample is validated (NaN, range, out-of-order, duplicate timestamps), counted and, if
 accepted, low-pass filtered (measured.stream.VoltageFilter); samples missing against the nominal
-rate are counted too (``missing``). Publishes:
+rate are counted too (``missing``). The battery subscription is raw: its callback takes every
+BatteryState already queued behind the one it got (recording.take_pending), reads stamp and
+voltage from the CDR bytes (:func:`battery_cdr`) and hands them to the filter as one array, so a
+burst (a replay at --rate 0) costs a few callbacks and numpy passes, not one of each per sample;
+the estimates do not depend on how the samples were grouped. Publishes:
   voltage_estimate    VoltageEstimate (every estimate_period_s of log time)
   filter/status       diagnostic_msgs/DiagnosticArray, 1 Hz (also on /diagnostics): status[0] the
                       counters of every source and the running screen, status[1] the input QoS
@@ -41,6 +45,7 @@ from __future__ import annotations
 import math
 import os
 import queue
+import struct
 import sys
 import threading
 import time
@@ -54,7 +59,9 @@ from rclpy.duration import Duration
 
 from racecar_sim_interfaces.action import RunFilter as RunFilterAction
 from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate, VoltageSamples
+import numpy as np
 from racecar_sim_interfaces.srv import RunFilter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import BatteryState
 
 from racecar_sim_ros import __version__
@@ -68,13 +75,28 @@ from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
-from racecar_sim_ros.nodes.recording import RecordingNode
+from racecar_sim_ros.nodes.recording import RecordingNode, take_pending
 from racecar_sim_ros.nodes.runner import node_main
 from racecar_sim_ros.nodes.shared import CarParameters, float_range
 
 STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
 QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]
 INPUTS = ((topics.BATTERY, BatteryState), (topics.BATTERY_SAMPLES, VoltageSamples))
+
+
+def battery_cdr(data: bytes) -> tuple[int, float]:
+    """(header.stamp [ns], voltage [V]) of a serialized sensor_msgs/BatteryState: CDR encapsulation
+    (4 bytes), stamp (int32 sec, uint32 nanosec), frame_id (uint32 length with the NUL, the
+    bytes), then float32 voltage aligned to 4; conversions.battery_sample of the same message."""
+    fmt = "<" if data[1] & 1 else ">"
+    try:
+        sec, nsec, n = struct.unpack_from(fmt + "iII", data, 4)
+        at = 4 + ((16 + n - 4 + 3) & ~3)
+        (volts,) = struct.unpack_from(fmt + "f", data, at)
+    except struct.error:  # not the layout above: let rclpy read it
+        msg = deserialize_message(data, BatteryState)
+        return int(conversions.battery_sample(msg)[0][0]), float(msg.voltage)
+    return sec * 1_000_000_000 + nsec, volts
 
 
 # --- the worker thread: runs the screens -------------------------------------------------------
@@ -298,11 +320,14 @@ class FilterNode(RecordingNode):
         # the status timer (the node's default group) are never held by a waiting request
         requests = ReentrantCallbackGroup()
         self.qos_monitor = IncompatibleQosMonitor(self, self._qos_fix, on_change=self.publish_status)
+        self._subs = {}
+        self.battery_callbacks = 0  # callbacks of the battery subscription (each takes what is queued)
         for (topic, msg_type), cb in zip(INPUTS, (self._on_battery, self._on_samples)):
             self.rec.add_topic(topic.name, msg_type)  # what was accepted is recorded too (the raw inputs)
             profile = input_qos(topic, reliability)
-            self.create_subscription(msg_type, topic.name, cb, profile,
-                                     event_callbacks=self.qos_monitor.event_callbacks(topic.name, profile))
+            self._subs[topic.name] = self.create_subscription(
+                msg_type, topic.name, cb, profile, raw=msg_type is BatteryState,
+                event_callbacks=self.qos_monitor.event_callbacks(topic.name, profile))
         self.create_service(RunFilter, f"~/{topics.RUN_FILTER}", self._on_run_filter, callback_group=requests)
         self.create_service(RunFilter, topics.RUN_FILTER, self._on_run_filter, callback_group=requests)
         self._goal_jobs: dict[bytes, ScreenJob] = {}
@@ -360,11 +385,17 @@ class FilterNode(RecordingNode):
             src = primary_source({k: span(st) for k, st in self.streams.items()})
             return (src, self.streams[src]) if src is not None else (None, None)
 
-    def _on_battery(self, msg: BatteryState) -> None:
+    def _on_battery(self, data: bytes) -> None:
+        """A serialized BatteryState and every one queued behind it: one filter pass for all."""
+        batch = [data] + take_pending(self._subs[topics.BATTERY.name])
+        self.battery_callbacks += 1
+        stamps_volts = [battery_cdr(d) for d in batch]
         with self._lock:
-            self.rec.write(topics.BATTERY.name, msg)
+            for d in batch:
+                self.rec.write_serialized(topics.BATTERY.name, d)
             st = self.stream("battery")
-            self._emit("battery", st, st.add(*conversions.battery_sample(msg)))
+            t_ns, u_v = zip(*stamps_volts)
+            self._emit("battery", st, st.add(np.array(t_ns, dtype=np.int64), np.array(u_v, dtype=np.float64)))
 
     def _on_samples(self, msg: VoltageSamples) -> None:
         with self._lock:
@@ -392,7 +423,8 @@ class FilterNode(RecordingNode):
                 self._restarts_seen[source] = c.restarts
                 self.get_logger().info(f"{source}: the log time went back by more than "
                                        f"{stream.restart_jump_s} s: a new log, the series restarted")
-            self._pub_est.publish(conversions.voltage_estimate(e, c, source, stream.tau_s))
+            self._pub_est.publish(conversions.voltage_estimate(e, c if e.counters is None else e.counters, source,
+                                                                stream.tau_s))
 
     # --- status ------------------------------------------------------------------------------------
     def _sum(self, name: str) -> int:
@@ -631,8 +663,9 @@ class FilterNode(RecordingNode):
         self.worker.close()
         try:
             self.publish_status(final=True)
+            deadline = time.monotonic() + 2.0  # both acknowledged within one 2 s window (they go out together)
             self._pub_status.wait_for_all_acked(2.0)
-            self._pub_diag.wait_for_all_acked(Duration(seconds=2.0))
+            self._pub_diag.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
         except Exception as e:  # the context is already shut down: the counts are in the log
             self.get_logger().warn(f"final status not published ({e}): {self.status()}")
         super().close()

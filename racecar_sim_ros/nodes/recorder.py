@@ -4,7 +4,10 @@
 
 Topics are discovered as they appear (every 0.2 s); each is subscribed raw (CDR bytes, no
 decoding) with a QoS matching its publishers (latched topics are recorded from their last
-sample). Log time = receive time, or with ``--log-time header`` the header stamp of messages that
+sample). A callback takes every message already queued behind the one it got
+(recording.take_pending) and only queues them: a writer thread of its own writes the file
+(recording.BackgroundWriter), so a chunk being compressed or a slow disk does not hold up the
+subscriptions, and a burst (a replay at --rate 0) costs a few callbacks, not one per message. Log time = receive time, or with ``--log-time header`` the header stamp of messages that
 have one (the source's clock, e.g. the logger bridge's sample clock; a zero stamp or a message
 without header: receive time). SIGINT/SIGTERM finish the file (summary + index); a killed
 recorder leaves a file whose complete chunks are readable.
@@ -38,6 +41,7 @@ from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
 from racecar_sim_ros.nodes.delivery import reported_published, use_short_lease
 from racecar_sim_ros.nodes.qos import qos
+from racecar_sim_ros.nodes.recording import BackgroundWriter, take_pending
 from racecar_sim_ros.nodes.runner import run_node
 
 #: the MCAP metadata record with the per-topic accounting
@@ -56,10 +60,10 @@ class TopicAccount:
 
 
 class Accounting:
-    """Per-topic counts of a recording: received (the MCAP's counts), lost, gaps, and what the
+    """Per-topic counts of a recording: received (the writer's counts), lost, gaps, and what the
     publishers reported as published (``on_diagnostics``)."""
 
-    def __init__(self, mcap: McapRecorder):
+    def __init__(self, mcap):
         self.mcap = mcap
         self.topics: dict[str, TopicAccount] = {}
         self.reports: dict[tuple[str, str], dict[str, int]] = {}  # publisher -> topic -> published
@@ -136,7 +140,7 @@ class BagRecorder(Node):
         super().__init__("recorder", **kwargs)
         self.log_time = log_time  # "receive" | "header"
         self.patterns = list(topics) if topics else ["*"]
-        self.mcap = McapRecorder(path, chunk_size=chunk_size)
+        self.mcap = BackgroundWriter(McapRecorder(path, chunk_size=chunk_size), "recorder-writer")
         self.path = path
         self.accounting = Accounting(self.mcap)
         self._subs = {}
@@ -180,18 +184,22 @@ class BagRecorder(Node):
             self.get_logger().info(f"recording {topic} ({types[0]})")
 
     def _writer(self, topic: str, cls, type_name: str):
-        """The callback of a raw subscription: write the CDR bytes (log time: receive or header
-        stamp), and follow the message's counter if its type has one."""
+        """The callback of a raw subscription: queue the CDR bytes of the message and of those
+        queued behind it (log time: receive or header stamp), and follow the messages' counter if
+        their type has one."""
         stamped = self.log_time == "header" and next(iter(cls.get_fields_and_field_types().items()), None) == \
             ("header", "std_msgs/Header")
         seq_fields = SEQUENCED.get(type_name)
 
         def write(data: bytes) -> None:
-            self.handled += 1
-            self.mcap.write(topic, data, header_ns(data) if stamped else time.time_ns())
-            if seq_fields is not None:
-                m = deserialize_message(data, cls)
-                self.accounting.on_sequence(topic, getattr(m, seq_fields[1]), int(getattr(m, seq_fields[0])))
+            batch = [data] + take_pending(self._subs[topic])
+            self.handled += len(batch)
+            now = time.time_ns()
+            for d in batch:
+                self.mcap.write(topic, d, header_ns(d) if stamped else now)
+                if seq_fields is not None:
+                    m = deserialize_message(d, cls)
+                    self.accounting.on_sequence(topic, getattr(m, seq_fields[1]), int(getattr(m, seq_fields[0])))
         return write
 
     @property
@@ -238,6 +246,8 @@ class BagRecorder(Node):
         self.mcap.close()
         counts, missed = describe(summary)
         log = self.get_logger()
+        if self.mcap.failed:
+            log.error(f"{self.mcap.failed} writes to {self.path} failed: {self.mcap.error}")
         log.info(f"recording finished: {self.path} ({sum(self.mcap.counts.values())} messages); per topic "
                  f"received/published: {counts or 'none'}")
         if missed:

@@ -11,9 +11,19 @@ which wins), and its topics and services are created with relative names, so the
 all of them; an integer is accepted where a double parameter is meant (``-p car.m0:=250``,
 ``ros2 param set ... car.m0 250``); the model's compiled kernels are loaded (numba's on-disk cache)
 before the node offers anything, so its first request is as fast as later ones.
+
+Writing never blocks a callback: :class:`BackgroundWriter` (used by :class:`Recorder` and by the
+``recorder`` node) queues each serialized message and a thread of its own writes them (an MCAP
+chunk is compressed and written to disk while the callbacks go on); nothing queued is dropped,
+:meth:`BackgroundWriter.close` writes the rest and finishes the file. :func:`take_pending` lets
+a subscription's callback take the messages already queued behind the one it got, in one go
+(rclpy's executor costs about a millisecond per callback on a busy machine; a burst of a
+thousand messages is then a handful of callbacks).
 """
 from __future__ import annotations
 
+import queue
+import threading
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -22,11 +32,93 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.logs.mcap_io import McapRecorder
+from racecar_sim_ros.logs.mcap_io import McapRecorder, ros2_schema_text
 from racecar_sim_ros.logs.topics import Topic
 from racecar_sim_ros.nodes.conversions import type_name
 from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.runner import check_overrides, warm_up_kernels
+
+
+#: at most this many queued messages are taken by one callback (the timers and services get a turn)
+TAKE_LIMIT = 2000
+
+
+def take_pending(sub, limit: int = TAKE_LIMIT) -> list:
+    """The messages already received on subscription ``sub`` that no callback has had yet (up to
+    ``limit``), taken at once (raw bytes for a raw subscription), in order. Called from the
+    subscription's own callback, after the message the executor handed it."""
+    out: list = []
+    take, msg_type, raw = sub.handle.take_message, sub.msg_type, sub.raw
+    with sub.handle:
+        while len(out) < limit:
+            got = take(msg_type, raw)
+            if got is None:
+                break
+            out.append(got[0])
+    return out
+
+
+class BackgroundWriter:
+    """An :class:`~racecar_sim_ros.logs.mcap_io.McapRecorder` written by a thread of its own: the
+    callers only queue (topic registrations, serialized messages, metadata, in order), so a chunk
+    being compressed or a slow disk never holds up a subscription. ``counts`` are the messages
+    queued per topic (every one of them is written); :meth:`flush` waits until the queue is
+    written, :meth:`close` writes the rest and finishes the file (summary + index). A write that
+    fails (disk full) is counted in ``failed`` and its error kept in ``error``; the thread goes on."""
+
+    def __init__(self, mcap, name: str = "mcap-writer"):
+        self.mcap = mcap
+        self.path = mcap.path
+        self.counts: dict[str, int] = {}
+        self.failed = 0
+        self.error: Exception | None = None
+        self.closed = False
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def add_topic(self, topic: str, type_name: str) -> None:
+        """Register a topic: its schema is looked up here (an unknown type is refused at once), the
+        registration is queued like the messages (a stalled disk holds up no caller)."""
+        if topic not in self.counts:
+            schema = ros2_schema_text(type_name)
+            self.counts[topic] = 0
+            self._q.put((self.mcap.add_topic, (topic, type_name, schema)))
+
+    def write(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
+        """Queue one serialized message (``topic`` registered before) at ``log_time_ns`` (now if None)."""
+        self.counts[topic] += 1
+        self._q.put((self.mcap.write, (topic, data, log_time_ns if log_time_ns is not None else time.time_ns())))
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        self._q.put((self.mcap.add_metadata, (name, data)))
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            fn, args = item
+            try:
+                fn(*args)
+            except Exception as e:  # a full disk: counted, the callers are told at close
+                self.failed += 1
+                self.error = e
+
+    def flush(self, timeout_s: float | None = None) -> bool:
+        """Wait until everything queued so far is written; False after ``timeout_s``."""
+        done = threading.Event()
+        self._q.put((done.set, ()))
+        return done.wait(timeout_s)
+
+    def close(self) -> None:
+        """Write what is queued, finish the file. Idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        self._q.put(None)
+        self._thread.join()
+        self.mcap.close()
 
 
 class RecordingPublisher:
@@ -84,7 +176,7 @@ class Recorder:
     def __init__(self, node, path: str):
         self.node = node
         self.path = path
-        self._mcap = McapRecorder(path) if path else None
+        self._mcap = BackgroundWriter(McapRecorder(path), f"{node.get_name()}-recording") if path else None
         self.publishers: list[RecordingPublisher] = []
         self._resolved: dict[str, str] = {}  # relative topic name -> absolute (namespace, remaps)
         self._checked = False
@@ -129,9 +221,15 @@ class Recorder:
             self._mcap.add_topic(self.resolve(topic), type_name(msg_type))
 
     def write(self, topic: str, msg, log_time_ns: int | None = None) -> None:
+        """Record ``msg`` (serialized now, written by the writer thread)."""
         if self.active:
             self._mcap.write(self.resolve(topic), serialize_message(msg),
                              log_time_ns if log_time_ns is not None else time.time_ns())
+
+    def write_serialized(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
+        """Record a message that is serialized already (a raw subscription's CDR bytes)."""
+        if self.active:
+            self._mcap.write(self.resolve(topic), data, log_time_ns)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -145,6 +243,8 @@ class Recorder:
         if self._mcap is not None and not self._mcap.closed:
             self._mcap.close()
             self.node.get_logger().info(f"recording finished: {self.path} ({sum(self._mcap.counts.values())} messages)")
+            if self._mcap.failed:
+                self.node.get_logger().error(f"{self._mcap.failed} writes to {self.path} failed: {self._mcap.error}")
 
 
 class RecordingNode(Node):

@@ -2,6 +2,7 @@
 
     replay LOG [--rate 1.0] [--order log|file] [--topics /racecar/battery ...] [--no-clock]
                [--start-s 0] [--wait-for TOPIC ... [--min-subscribers 1] [--wait-timeout-s 30]]
+               [--wait-for-readers TOPIC=N ...]
 
 LOG is an MCAP file or a rosbag2 folder (metadata.yaml and its .mcap files, read in the order the
 metadata lists them). Messages go out as raw CDR (nothing is re-encoded), spaced as recorded
@@ -15,7 +16,16 @@ voltage log (BatteryState / VoltageSamples) then drives filter_node exactly as t
 bridge would. Truncated, foreign or unknown-type files are refused with the reason.
 
 Delivery: reliable KEEP_ALL publishers, so a slow reader slows the replay instead of losing
-messages. With --wait-for, the replay starts once each named topic has --min-subscribers, and
+messages. At --rate 0 the messages go out back to back, without sleeps: the writer's history
+(10000 per topic) and each reader's queue are the burst, and the suite's readers take what is
+queued in one callback (nodes.recording.take_pending), so in the common case no publish waits.
+Only when a reader's queue is full (Fast DDS keeps at most 5000 untaken samples per reader) does
+a publish block: the samples it refused are sent again after the writer's next heartbeat, and a
+publish that still finds the history full after Fast DDS's blocking time (100 ms) is retried
+(counted in ``retries``; never a hole). Waiting for the acknowledgements after every burst
+instead was measured slower: a reader acknowledges on a heartbeat, due every 3 s when no data
+flows. The replay's line says how fast it went (messages/s, times the log's real time).
+With --wait-for, the replay starts once each named topic has --min-subscribers, and
 stops when one falls below that mid-stream (a subscriber died or left). The per-topic counts go
 to /diagnostics (nodes.delivery; 1 Hz and at the end) for recorders to compare with.
 
@@ -111,6 +121,7 @@ class Replayer(Node):
         self.sent = {t: 0 for t in self.pubs}  # published per recorded topic
         self.clocks = 0  # /clock messages published
         self.retries = 0  # publishes repeated while a reader's queue was full
+        self.wall_s = 0.0  # publishing time of run() [s]
         self.published = 0  # messages of the log published so far
         self.stopped = False  # run() ended early on a stop request
         self.watch: dict[str, object] = {}  # --wait-for topic -> publisher, checked against min_subscribers
@@ -122,18 +133,21 @@ class Replayer(Node):
             return self.pubs[topic]
         return next((p for p in self.pubs.values() if p.topic_name == topic), None)
 
-    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1, stop=None) -> bool:
+    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1, stop=None, readers=None) -> bool:
         """Wait until every topic in ``topics`` that is replayed has ``n`` subscribers (e.g. the
         filter node and a recorder, which subscribes once it has seen this publisher). Those topics
         are then watched: :meth:`run` stops when one falls below ``n``. Then, for a moment (at most
         2 s), until every subscriber the graph shows on any replayed topic is matched and their
-        counts held still for SETTLE_S (a recorder subscribes to every topic it discovered)."""
+        counts held still for SETTLE_S (a recorder subscribes to every topic it discovered).
+        ``readers``: {topic: count} of other topics of the graph to wait for too (not watched)."""
         self.min_subscribers = n
         want = {t: p for t in topics if (p := self._publisher(t)) is not None}
+        readers = dict(readers or {})
         deadline = time.monotonic() + timeout_s
         ok = False
         while not (stop is not None and stop()):
-            ok = all(p.get_subscription_count() >= n for p in want.values())
+            ok = all(p.get_subscription_count() >= n for p in want.values()) and \
+                all(self.count_subscribers(t) >= c for t, c in readers.items())
             if ok or time.monotonic() > deadline:
                 break
             time.sleep(0.05)
@@ -173,32 +187,45 @@ class Replayer(Node):
         wall0 = last_report = time.monotonic()
         paced, publish, pubs, names, sent = self.rate > 0, self._publish, self.pubs, self.names, self.sent
         clock_pub, clock_msg = (self._clock_pub, self._clock_msg) if self.clock else (None, None)
-        for k, m in enumerate(self.messages):
-            if stop is not None and stop():
-                self.stopped = True
-                break
-            if m.log_time_ns > latest:
-                latest = m.log_time_ns
-            if paced and not self._pace(wall0 + (latest - t0_log) * 1e-9 / self.rate, stop):
-                self.stopped = True
-                break
-            if paced or k % CHECK_EVERY == 0:  # paced: every message (cheap at a paced rate)
-                self.check_subscribers()
-                if time.monotonic() - last_report >= REPORT_PERIOD_S:
-                    last_report = time.monotonic()
-                    self.delivery.publish()
-            if clock_pub is not None:
-                ns_to_stamp(latest, clock_msg.clock)
-                if not publish(clock_pub, CLOCK.name, clock_msg, stop):
+        try:
+            for k, m in enumerate(self.messages):
+                if stop is not None and stop():
                     self.stopped = True
                     break
-                self.clocks += 1
-            if not publish(pubs[m.topic], names[m.topic], m.data, stop):
-                self.stopped = True
-                break
-            sent[m.topic] += 1
-            self.published = k + 1
+                if m.log_time_ns > latest:
+                    latest = m.log_time_ns
+                if paced and not self._pace(wall0 + (latest - t0_log) * 1e-9 / self.rate, stop):
+                    self.stopped = True
+                    break
+                if paced or k % CHECK_EVERY == 0:  # paced: every message (cheap at a paced rate)
+                    self.check_subscribers()
+                    if time.monotonic() - last_report >= REPORT_PERIOD_S:
+                        last_report = time.monotonic()
+                        self.delivery.publish()
+                if clock_pub is not None:
+                    ns_to_stamp(latest, clock_msg.clock)
+                    if not publish(clock_pub, CLOCK.name, clock_msg, stop):
+                        self.stopped = True
+                        break
+                    self.clocks += 1
+                if not publish(pubs[m.topic], names[m.topic], m.data, stop):
+                    self.stopped = True
+                    break
+                sent[m.topic] += 1
+                self.published = k + 1
+        finally:
+            self.wall_s = time.monotonic() - wall0
         return self.published
+
+    def log_span_s(self) -> float:
+        """The log time the replayed messages span [s] (the replay's real time at --rate 1)."""
+        return (max(m.log_time_ns for m in self.messages) - self.messages[0].log_time_ns) * 1e-9
+
+    def rate_line(self) -> str:
+        """How fast run() went: messages/s and times the log's real time."""
+        wall = max(self.wall_s, 1e-9)
+        return (f"{self.published / wall:.0f} messages/s, {self.log_span_s() / wall:.2f} x the log's real time "
+                f"({self.log_span_s():.2f} s of log in {self.wall_s:.2f} s)")
 
     def _pace(self, due: float, stop) -> bool:
         """Sleep until ``due`` (monotonic) in short naps; False when a stop was requested."""
@@ -272,6 +299,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="wait until these topics have --min-subscribers before starting; stop (exit 3) when "
                          "one falls below that mid-stream")
     ap.add_argument("--min-subscribers", type=int, default=1, help="subscribers each --wait-for topic needs")
+    ap.add_argument("--wait-for-readers", nargs="*", default=[], metavar="TOPIC=N",
+                    help="also wait until these topics of the graph (replayed or not) have N subscribers; not "
+                         "watched afterwards")
     ap.add_argument("--wait-timeout-s", default="30", help="for the subscribers, and for their acknowledgements")
     ap.add_argument("--allow-truncated", action="store_true",
                     help="replay what is readable of a log whose recorder was killed")
@@ -287,6 +317,13 @@ def _arguments(argv):
     args.wait_timeout_s = check_number("--wait-timeout-s", args.wait_timeout_s, lo_open=True)
     if args.min_subscribers < 1:
         raise ValueError(f"--min-subscribers {args.min_subscribers}: must be >= 1")
+    readers = {}
+    for item in args.wait_for_readers:
+        topic, _, n = item.rpartition("=")
+        if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
+            raise ValueError(f"--wait-for-readers {item!r}: allowed /TOPIC=N with N >= 1")
+        readers[topic] = int(n)
+    args.wait_for_readers = readers
     return args, ros_args
 
 
@@ -304,17 +341,18 @@ def main(argv=None) -> int:
     try:
         node = Replayer(args.mcap, args.rate, args.topics, not args.no_clock, args.start_s, args.allow_truncated,
                         args.order, lossless_clock=args.rate == 0 or bool(args.wait_for))
-        if args.wait_for and not node.wait_for_subscribers(args.wait_for, args.wait_timeout_s,
-                                                           args.min_subscribers, stop):
-            print(f"replay: fewer than {args.min_subscribers} subscriber(s) on {args.wait_for} after "
-                  f"{args.wait_timeout_s:g} s; replaying anyway", file=sys.stderr)
+        if (args.wait_for or args.wait_for_readers) and not node.wait_for_subscribers(
+                args.wait_for, args.wait_timeout_s, args.min_subscribers, stop, args.wait_for_readers):
+            print(f"replay: fewer than {args.min_subscribers} subscriber(s) on {args.wait_for} (or fewer readers "
+                  f"than {args.wait_for_readers}) after {args.wait_timeout_s:g} s; replaying anyway",
+                  file=sys.stderr)
         n = node.run(stop=stop)
         if node.stopped or stop():
             print(f"replay: stopped by a signal after {n} of {len(node.messages)} messages", file=sys.stderr)
             return 130
         node.finish(args.wait_timeout_s)
         print(f"replay: published {n} messages from {args.mcap}: " +
-              ", ".join(f"{t} {c}" for t, c in node.sent.items()) +
+              ", ".join(f"{t} {c}" for t, c in node.sent.items()) + f"; {node.rate_line()}" +
               (f" ({node.retries} publishes waited for a slow reader)" if node.retries else ""))
         return 0
     except DeliveryError as e:
