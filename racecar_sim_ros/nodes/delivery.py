@@ -38,6 +38,8 @@ from racecar_sim_ros.nodes.qos import qos_for
 PARTICIPANT_LEASE_S = 3
 #: how often this process announces that it is alive (several announcements per lease) [s]
 LEASE_ANNOUNCEMENT_S = 0.5
+#: heartbeat period of every reliable writer of this process [ms]
+HEARTBEAT_MS = 100
 #: the environment variables Fast DDS reads its XML profile from (2.x, 3.x)
 PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 FAST_DDS_RMWS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
@@ -59,6 +61,14 @@ _PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
       </builtin>
     </rtps>
   </participant>
+  <!-- reliable writers announce what they hold every {HEARTBEAT_MS} ms (Fast DDS: 3 s), so a writer whose
+       readers' queues were full learns of their acknowledgements at once: a replay at rate 0 and
+       a node's shutdown no longer wait up to 3 s for the next heartbeat -->
+  <data_writer profile_name="racecar_sim_fast_heartbeat" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{HEARTBEAT_MS * 1000000}</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
 """
 
