@@ -4,8 +4,31 @@
 #   bash scripts/test.sh -k roundtrip -x
 # Exit code: pytest's, except that "no tests collected" (pytest exit 5) is a failure too.
 # RACECAR_SKIP_SETUP=1 skips the set-up step (when you know it is done).
+#
+# Under load: RACECAR_TEST_BUSY=N (or `--busy N`, taken out before the rest goes to pytest) starts
+# N CPU-burning loops beside the suite, e.g. `RACECAR_TEST_BUSY=2 bash .ci/run` or
+#   bash scripts/test.sh --busy 2 -x -q
+# The tests wait for events, not wall time, so they must pass like that. The loops are plain
+# processes (sh), printed with their PIDs, killed by PID when pytest ends (pass, failure, Ctrl-C);
+# each one also ends by itself once this script is gone (killed hard).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+
+busy="${RACECAR_TEST_BUSY:-0}"
+pytest_args=()
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --busy) [[ $# -ge 2 ]] || { echo "test.sh: --busy needs a number of loops, e.g. --busy 2" >&2; exit 2; }
+            busy="$2"; shift 2 ;;
+    --busy=*) busy="${1#--busy=}"; shift ;;
+    --) pytest_args+=("$@"); break ;;  # the rest is pytest's, untouched
+    *) pytest_args+=("$1"); shift ;;
+  esac
+done
+if ! [[ "$busy" =~ ^[0-9]+$ ]] || (( busy > 64 )); then
+  echo "test.sh: busy loops (RACECAR_TEST_BUSY / --busy) = '$busy': must be a whole number 0..64" >&2
+  exit 2
+fi
 
 if [[ "${RACECAR_SKIP_SETUP:-0}" != 1 ]]; then
   bash "$ROOT/scripts/setup.sh"
@@ -25,11 +48,35 @@ export ROS_DOMAIN_ID="${RACECAR_TEST_DOMAIN_ID:-$(( (RANDOM + $$) % 100 + 1 ))}"
 export ROS_PYTHON_CHECK_FIELDS="${ROS_PYTHON_CHECK_FIELDS:-1}"
 echo "test.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
 
+# The busy loops: count to 100000, check that this script still runs, again. Killed by PID below.
+busy_pids=()
+stop_busy() {
+  if [[ ${#busy_pids[@]} -gt 0 ]]; then
+    kill "${busy_pids[@]}" 2>/dev/null || true
+    wait "${busy_pids[@]}" 2>/dev/null || true
+    echo "test.sh: busy loops stopped (PIDs ${busy_pids[*]})"
+    busy_pids=()
+  fi
+}
+trap stop_busy EXIT
+trap 'stop_busy; exit 130' INT
+trap 'stop_busy; exit 143' TERM
+for (( i = 0; i < busy; i++ )); do
+  sh -c 'while kill -0 "$1" 2>/dev/null; do i=0; while [ "$i" -lt 100000 ]; do i=$((i + 1)); done; done' \
+    racecar-test-busy "$$" &
+  busy_pids+=("$!")
+done
+if [[ $busy -gt 0 ]]; then
+  echo "test.sh: $busy busy loops running beside the tests (PIDs ${busy_pids[*]})"
+fi
+export RACECAR_TEST_BUSY_PIDS="${busy_pids[*]}"
+
 cd "$ROOT"
 set +e
-python -m pytest test "$@"
+python -m pytest test "${pytest_args[@]}"
 rc=$?
 set -e
+stop_busy
 if [[ $rc -eq 5 ]]; then
   echo "test.sh: pytest collected no tests (exit 5): failing" >&2
   exit 1

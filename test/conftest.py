@@ -88,8 +88,9 @@ class RosGraph:
         self._nodes.append(node)
         return node
 
-    def spin_until(self, predicate, timeout=10.0, step=0.02):
-        """Spin the executor until predicate() is true; returns its last value."""
+    def spin_until(self, predicate, timeout=60.0, step=0.02):
+        """Spin the executor until predicate() is true; returns its last value. ``timeout`` [s] is
+        only a failure bound (generous: the suite must pass on a busy machine), never the condition."""
         deadline = time.monotonic() + timeout
         while not predicate():
             if time.monotonic() > deadline:
@@ -102,7 +103,7 @@ class RosGraph:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.02)
 
-    def call(self, client, request, timeout=10.0):
+    def call(self, client, request, timeout=60.0):
         """Wait for the service, call it, spin until the response; returns the response."""
         assert self.spin_until(client.service_is_ready, timeout), \
             f'service {client.srv_name} not available after {timeout} s'
@@ -123,6 +124,18 @@ class RosGraph:
 
         self.spin_until(all_seen, timeout, step=0.1)
         return set(seen)
+
+    def wait_for_nodes_gone(self, full_names, timeout=120.0):
+        """Spin until no node of ``full_names`` ('/racecar/filter_node') is on the graph (the
+        previous test's process may linger there until its participant lease runs out, longer on
+        a busy machine); returns True when they are gone."""
+        probe = self._nodes[0] if self._nodes else self.node('racecar_test_probe')
+
+        def gone():
+            seen = {f"{ns.rstrip('/')}/{n}" for n, ns in probe.get_node_names_and_namespaces()}
+            return not seen & set(full_names)
+
+        return self.spin_until(gone, timeout, step=0.1)
 
     def close(self):
         for node in reversed(self._nodes):
@@ -185,7 +198,7 @@ class NodeProcess:
     def output(self):
         return self.log_path.read_text(errors='replace')
 
-    def wait_for_output(self, text, timeout=15.0):
+    def wait_for_output(self, text, timeout=60.0):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if text in self.output():
@@ -195,7 +208,7 @@ class NodeProcess:
             time.sleep(0.05)
         return False
 
-    def stop(self, sig=signal.SIGINT, timeout=15.0):
+    def stop(self, sig=signal.SIGINT, timeout=30.0):
         """Send sig, wait for exit; returns the exit code (kills and fails after timeout)."""
         if stop_process(self.proc, timeout, sig).killed:
             pytest.fail(f'{self.exe.name} did not exit within {timeout} s of signal {sig!r}:\n'

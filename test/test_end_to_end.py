@@ -2,9 +2,9 @@
 runs with the measured voltage, optimizer_node answers; everything is recorded to MCAP and read
 back with mcap-ros2-support; SIGTERM finishes recordings, SIGKILL loses at most a chunk."""
 import json
+import re
 import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -27,7 +27,7 @@ from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages, read_metadata  # noqa: E402
 from racecar_sim_ros.nodes.recorder import METADATA_NAME  # noqa: E402
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(480)  # a failure bound only: the tests wait for events
 RELIABLE = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -67,9 +67,15 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     assert set(ros_graph.wait_for_nodes(["filter_node", "sim_node", "optimizer_node", "recorder"], timeout=30)) >= \
         {"filter_node", "sim_node", "optimizer_node", "recorder"}
     spy = ros_graph.node("spy")
-    est = []
-    spy.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", est.append, RELIABLE)
-    time.sleep(1.0)  # the recorder discovers the topics
+    est, states = [], []
+    est_sub = spy.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", est.append, RELIABLE)
+    state_sub = spy.create_subscription(VehicleState, "/racecar/state", states.append, RELIABLE)
+    # the events, not a pause: the recorder has subscribed to what the test counts exactly, and the
+    # spy is matched to the publishers it counts (replay waits for the /racecar/battery readers itself)
+    for topic in ("/racecar/voltage_estimate", "/racecar/state", "/clock", "/racecar/optimizer/progress"):
+        assert rec.wait_for_output(f"recording {topic} (", timeout=120), rec.output()
+    assert ros_graph.spin_until(lambda: est_sub.get_publisher_count() >= 1 and state_sub.get_publisher_count() >= 1,
+                                timeout=120), (est_sub.get_publisher_count(), state_sub.get_publisher_count())
     replay = subprocess.run([str(installed_executable("replay")), str(log), "--rate", "2",  # 1000 msg/s
                              "--wait-for", "/racecar/battery", "--min-subscribers", "2"], env=ros_env, capture_output=True, text=True,
                             timeout=120)
@@ -80,8 +86,10 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     assert est[-1].samples_rejected_nan == 0
     # the simulation now runs on the measured voltage; the filtering process and the optimiser too
     pit = ros_graph.node("pit_laptop")
-    res = ros_graph.call(pit.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=30)
+    res = ros_graph.call(pit.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=60)
     assert res.success and "100 m" in res.message, res.message
+    assert sim.wait_for_output(" samples)", timeout=60), sim.output()
+    n_run = int(re.search(r"run 1: .*, (\d+) samples\)", sim.output()).group(1))
     f = ros_graph.call(pit.create_client(RunFilter, "/racecar/run_filter"),
                        RunFilter.Request(use_measured_voltage=True), timeout=60)
     assert f.success and f.report.voltage_source == "measured", f.message
@@ -89,7 +97,9 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
                        OptimizeGearRatio.Request(task="time_over_distance", target=100.0, lower=3.0, upper=5.0,
                                                  use_measured_voltage=True), timeout=60)
     assert o.success and 3.0 < o.optimum_ratio < 5.0, o.message
-    time.sleep(2.0)  # the paced run finishes publishing
+    # the run is published to the end (every sample reached the spy), not "2 s have passed"
+    assert ros_graph.spin_until(lambda: len(states) >= n_run, timeout=120), (len(states), n_run, sim.output()[-2000:])
+    spy.destroy_subscription(state_sub)
     for p in (sim, filt, opt):
         assert p.stop(signal.SIGTERM) == 0, p.output()
     assert rec.stop(signal.SIGTERM) == 0, rec.output()
@@ -116,8 +126,13 @@ def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_
     path = tmp_path / "paced.mcap"
     sim = node_process("sim_node", "--ros-args", "-p", f"record_path:={path}", "-p", "real_time_factor:=1.0",
                        "-p", "event.kind:=duration", "-p", "event.target:=60.0", "-p", "publish_rate_hz:=200.0")
-    assert sim.wait_for_output("run 1:", timeout=30), sim.output()
-    time.sleep(2.0)
+    assert sim.wait_for_output("run 1:", timeout=60), sim.output()
+    # mid-run: 1 s of the 60 s paced run has been published (a count, not a pause)
+    spy = ros_graph.node("spy")
+    states = []
+    sub = spy.create_subscription(VehicleState, "/racecar/state", states.append, RELIABLE)
+    assert ros_graph.spin_until(lambda: len(states) >= 200, timeout=120), (len(states), sim.output()[-2000:])
+    spy.destroy_subscription(sub)
     assert sim.stop(signal.SIGTERM) == 0, sim.output()
     counts = decoded_counts(path)  # no allow_truncated: summary and index are there
     result = json.loads(deserialize_message(next(read_messages(path, ["/racecar/run_result"])).data, String).data)
@@ -129,8 +144,17 @@ def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_
     sim2 = node_process("sim_node", "--ros-args", "-p", "real_time_factor:=1.0", "-p", "event.kind:=duration",
                         "-p", "event.target:=60.0", "-p", "publish_rate_hz:=500.0")
     # the subscription ("recording /racecar/state (<type>)"), not the start-up line "recording /racecar/state to ..."
-    assert rec.wait_for_output("recording /racecar/state (", timeout=30), rec.output()
-    time.sleep(4.0)
+    assert rec.wait_for_output("recording /racecar/state (", timeout=60), rec.output()
+    # the event: the recorder has written complete chunks holding >= 1000 messages (the file grew),
+    # however long that takes on this machine; then it is killed in the middle of its next chunk
+    seen = []
+
+    def readable(n):
+        seen[:] = [len(list(read_messages(kpath, allow_truncated=True)))] if kpath.exists() else [0]
+        return seen[0] >= n
+
+    assert ros_graph.spin_until(lambda: readable(1000), timeout=120, step=0.2), (seen, rec.output()[-2000:])
+    assert rec.proc.poll() is None, rec.output()
     rec.proc.send_signal(signal.SIGKILL)
     rec.proc.wait(10)
     sim2.stop(signal.SIGINT)
@@ -139,8 +163,8 @@ def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_
     got = list(read_messages(kpath, allow_truncated=True))
     size = len(got[0].data) if got else 300
     per_chunk = 16 * 1024 // size + 1
-    print(f"killed recorder: {len(got)} messages readable, ~{per_chunk} per chunk")
-    assert len(got) >= 1000  # at least 2 of the 4 s at 500 Hz
+    print(f"killed recorder: {len(got)} messages readable (>= {seen[0]} before the kill), ~{per_chunk} per chunk")
+    assert len(got) >= seen[0] >= 1000  # the kill loses nothing already in a complete chunk
     # no hole anywhere: consecutive samples of the run, 2 ms apart; only the open chunk is lost
     ts = np.array([deserialize_message(m.data, VehicleState).t for m in got])
     assert np.allclose(np.diff(ts), 0.002, atol=1e-9)

@@ -131,7 +131,7 @@ def _publish_until_received(ros_graph, node, pairs):
         m.header.stamp.sec, m.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9))
         n = node.voltage.received
         pub.publish(m)
-        assert ros_graph.spin_until(lambda: node.voltage.received > n, timeout=10)
+        assert ros_graph.spin_until(lambda: node.voltage.received > n, timeout=60)
 
 
 @pytest.fixture
@@ -151,7 +151,8 @@ def two_filter_nodes(ros_graph):
 def test_two_publishers_of_one_source_never_give_success(ros_graph, optimizer, two_filter_nodes, offset_s):
     node, pit, client = optimizer
     a, b = two_filter_nodes
-    ros_graph.spin_until(lambda: node.count_publishers("/racecar/voltage_estimate") == 2, timeout=10)
+    # matched, not only seen on the graph: the first message published must arrive
+    assert ros_graph.spin_until(lambda: a.get_subscription_count() >= 1 and b.get_subscription_count() >= 1, timeout=60)
     stamps = [k * 0.05 for k in range(200)]  # 10 s of estimates: covers the 4.6 s event
     _publish_until_received(ros_graph, node, [x for t in stamps for x in ((a, t, 44.0), (b, t + offset_s, 52.0))])
     res = ros_graph.call(client, OptimizeGearRatio.Request(use_measured_voltage=True, **TTS), timeout=60)
@@ -172,7 +173,7 @@ def test_two_publishers_of_one_source_never_give_success(ros_graph, optimizer, t
 def test_a_measured_series_shorter_than_the_event_never_gives_success(ros_graph, optimizer):
     node, pit, client = optimizer
     pub = ros_graph.node("filter_stand_in").create_publisher(VoltageEstimate, "/racecar/voltage_estimate", RELIABLE)
-    ros_graph.spin_until(lambda: node.count_publishers("/racecar/voltage_estimate") == 1, timeout=10)
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() >= 1, timeout=60)  # matched: nothing lost
     _publish_until_received(ros_graph, node, [(pub, k * 0.05, 46.0) for k in range(40)])  # 1.95 s
     res = ros_graph.call(client, OptimizeGearRatio.Request(use_measured_voltage=True, **TTS), timeout=60)
     print(f"short series: success={res.success}: {res.message}")

@@ -24,7 +24,7 @@ from racecar_sim_ros.logs.sources import FRAME_KINDS, CanConfig, CanSource, Sour
 from racecar_sim_ros.nodes.filter_node import FilterNode  # noqa: E402
 from racecar_sim_ros.nodes.logger_bridge import LoggerBridge  # noqa: E402
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = pytest.mark.timeout(600)  # a failure bound only
 DBC = REPO_ROOT / "test" / "data" / "bms.dbc"
 N_SLOTS = 300  # BMS_Pack cycles sent (3 s at 100 Hz)
 STEP_AT = 150  # the pack voltage steps from 48 V to 44 V at this cycle
@@ -103,16 +103,16 @@ def test_can_frames_into_a_live_filter_node(ros_graph):
     assert life.set("configure") and life.state() == "inactive"
     assert life.set("activate") and life.state() == "active"
     # the filter node and the probe matched to the bridge's publisher before the car starts sending
-    assert ros_graph.spin_until(lambda: bridge.pub_battery.get_subscription_count() >= 2, timeout=20)
+    assert ros_graph.spin_until(lambda: bridge.pub_battery.get_subscription_count() >= 2, timeout=180)
 
     frames, volts, slots, expect = _frames()
     sender = threading.Thread(target=_send_at_100hz, args=(channel, frames))
     sender.start()
     try:
         # events: every good frame published, and the status shows every frame sent
-        assert ros_graph.spin_until(lambda: len(battery) >= len(volts), timeout=60), len(battery)
+        assert ros_graph.spin_until(lambda: len(battery) >= len(volts), timeout=180), len(battery)
         assert ros_graph.spin_until(lambda: status and int(status_values(status[-1]).get("frames", -1)) == len(frames),
-                                    timeout=30), status_values(status[-1]) if status else None
+                                    timeout=120), status_values(status[-1]) if status else None
     finally:
         sender.join()
     s = status_values(status[-1])
@@ -134,7 +134,7 @@ def test_can_frames_into_a_live_filter_node(ros_graph):
 
     # the live filter node: every published sample accepted, the estimate follows the step
     last = ns[-1]
-    assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last - 20_000_000, timeout=30)
+    assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last - 20_000_000, timeout=120)
     assert estimates[-1].samples_accepted == len(volts)
     t_step = ns[slots.index(STEP_AT)]
     before = [e for e in estimates if t_step - 200_000_000 < stamp_ns(e) < t_step]

@@ -118,7 +118,7 @@ def test_csv_written_row_by_row_rotated_and_truncated(ros_graph, tmp_path):
     ok = [j for j, k in enumerate(expected) if k != 30]
     np.testing.assert_allclose(u[ok], [_u(expected[j]) for j in ok], atol=1e-9)
     np.testing.assert_allclose([m.current for m in battery], [-_i(k) for k in expected], atol=1e-9)
-    assert ros_graph.spin_until(lambda: status_values(status[-1]).get("rows") == str(len(expected)), timeout=10)
+    assert ros_graph.spin_until(lambda: status_values(status[-1]).get("rows") == str(len(expected)), timeout=60)
     s = status_values(status[-1])
     print("status:", {k: s[k] for k in ("rows", "malformed", "rotations", "truncations", "published", "rate_hz")})
     assert (s["rows"], s["malformed"], s["rotations"], s["truncations"]) == ("119", "1", "1", "1")
@@ -178,7 +178,7 @@ def test_tdms_written_segment_by_segment_and_rotated(ros_graph, tmp_path):
     assert [stamp_ns(m) for m in battery] == [T0_NS + k * PERIOD_NS for k in range(n)]
     np.testing.assert_allclose([m.voltage for m in battery], [_u(k) for k in range(n)], atol=1e-9)
     np.testing.assert_allclose([m.current for m in battery], [-_i(k) for k in range(n)], atol=1e-9)  # mA -> A
-    assert ros_graph.spin_until(lambda: status_values(status[-1]).get("rows") == str(n), timeout=10)
+    assert ros_graph.spin_until(lambda: status_values(status[-1]).get("rows") == str(n), timeout=60)
     s = status_values(status[-1])
     assert s["rotations"] == "1" and s["published"] == str(n) and s["channel"] == "U_batt"
 

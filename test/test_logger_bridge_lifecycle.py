@@ -24,7 +24,7 @@ from sensor_msgs.msg import BatteryState  # noqa: E402
 from logger_bridge_helpers import BRIDGE, NS, Lifecycle, collect, collect_status, stamp_ns, status_values  # noqa: E402
 from racecar_sim_ros.nodes.logger_bridge import LoggerBridge  # noqa: E402
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = pytest.mark.timeout(600)  # a failure bound only
 CAR2 = "/car2"  # the executable runs in its own namespace (the in-process bridges above may linger on the graph)
 
 
@@ -43,7 +43,7 @@ def _string_param(name, value):
 def _fresh_status(ros_graph, status, n=3):
     """Wait for n more status messages (the bridge publishes one per status_period_s)."""
     k = len(status)
-    assert ros_graph.spin_until(lambda: len(status) >= k + n, timeout=30)
+    assert ros_graph.spin_until(lambda: len(status) >= k + n, timeout=120)
     return status_values(status[-1])
 
 
@@ -74,9 +74,9 @@ def test_lifecycle_transitions_from_ros2_lifecycle_set(ros_graph, tmp_path):
     res = ros_graph.call(setp, SetParameters.Request(parameters=[_string_param("file.path", "/tmp/other.csv")]))
     assert not res.results[0].successful and "cleanup first" in res.results[0].reason
 
-    assert ros_graph.spin_until(lambda: bridge.pub_battery.get_subscription_count() >= 1, timeout=20)
+    assert ros_graph.spin_until(lambda: bridge.pub_battery.get_subscription_count() >= 1, timeout=180)
     assert life.set("activate") and life.state() == "active"
-    assert ros_graph.spin_until(lambda: len(battery) >= 10, timeout=30)
+    assert ros_graph.spin_until(lambda: len(battery) >= 10, timeout=120)
     assert [stamp_ns(m) for m in battery] == [k * 500_000_000 for k in range(10)]
 
     assert life.set("deactivate") and life.state() == "inactive"
@@ -84,12 +84,12 @@ def test_lifecycle_transitions_from_ros2_lifecycle_set(ros_graph, tmp_path):
     s = _fresh_status(ros_graph, status)
     assert s["state"] == "inactive" and s["published"] == "10" and len(battery) == 10
     assert life.set("activate")  # the rows written meanwhile follow, once each
-    assert ros_graph.spin_until(lambda: len(battery) >= 20, timeout=30)
+    assert ros_graph.spin_until(lambda: len(battery) >= 20, timeout=120)
     assert [m.voltage for m in battery] == [40.0 + k for k in range(20)]
 
     assert life.set("deactivate") and life.set("cleanup") and life.state() == "unconfigured"
     assert bridge.source is None and bridge.pub_battery is None
-    assert ros_graph.spin_until(lambda: probe.count_publishers(f"{NS}/battery") == 0, timeout=20)
+    assert ros_graph.spin_until(lambda: probe.count_publishers(f"{NS}/battery") == 0, timeout=180)
     res = ros_graph.call(setp, SetParameters.Request(parameters=[_string_param("file.voltage_column", "u_batt")]))
     assert res.results[0].successful  # unconfigured: parameters may change
     assert life.set("configure") and life.set("cleanup")
@@ -124,7 +124,7 @@ def test_bad_parameter_fails_configure_with_the_reason(ros_graph, tmp_path, para
     life = Lifecycle(ros_graph, probe)
     assert life.set("configure") is False  # `ros2 lifecycle set` prints "Transitioning failed"
     assert life.state() == "unconfigured" and bridge.source is None
-    assert ros_graph.spin_until(lambda: status and status_values(status[-1])["last_error"], timeout=20)
+    assert ros_graph.spin_until(lambda: status and status_values(status[-1])["last_error"], timeout=180)
     s = status_values(status[-1])
     print(s["last_error"])
     assert s["last_error"].startswith("configure failed: ") and reason in s["last_error"]
@@ -139,7 +139,7 @@ def test_installed_executable_autostarts_and_stops_on_sigint(ros_graph, node_pro
     battery = collect(probe, BatteryState, "battery")
     proc = node_process("logger_bridge", "--ros-args", "-r", f"__ns:={CAR2}", "-p", "source:=file",
                         "-p", f"file.path:={path}", "-p", "autostart:=true")
-    assert proc.wait_for_output("active: reading source file", timeout=60), proc.output()
+    assert proc.wait_for_output("active: reading source file", timeout=180), proc.output()
     # the writer's side of the match (a reader sees the writer first): the bridge's delivery report
     diag = collect(probe, DiagnosticArray, "/diagnostics")
 
@@ -147,9 +147,9 @@ def test_installed_executable_autostarts_and_stops_on_sigint(ros_graph, node_pro
         return any(kv.key == f"{CAR2}/battery.subscribers" and int(kv.value) >= 1
                    for a in diag for st in a.status for kv in st.values)
 
-    assert ros_graph.spin_until(matched, timeout=30), proc.output()
+    assert ros_graph.spin_until(matched, timeout=120), proc.output()
     _rows(path, range(5, 8))  # rows 0..4 may have gone out before the probe matched; these follow
-    assert ros_graph.spin_until(lambda: battery and stamp_ns(battery[-1]) == 7 * 500_000_000, timeout=30), \
+    assert ros_graph.spin_until(lambda: battery and stamp_ns(battery[-1]) == 7 * 500_000_000, timeout=120), \
         proc.output()
     assert [stamp_ns(m) for m in battery][-3:] == [k * 500_000_000 for k in (5, 6, 7)]
     assert proc.stop(signal.SIGINT) == 0

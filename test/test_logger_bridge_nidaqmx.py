@@ -27,7 +27,7 @@ from racecar_sim_ros.logs.sources.nidaqmx_source import OVERFLOW, TIMEOUT  # noq
 from racecar_sim_ros.nodes.filter_node import FilterNode  # noqa: E402
 from racecar_sim_ros.nodes.logger_bridge import LoggerBridge  # noqa: E402
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = pytest.mark.timeout(600)  # a failure bound only
 
 
 def reading(k):
@@ -136,9 +136,9 @@ def test_nidaqmx_bridge_publishes_batches_into_the_filter_node(ros_graph):
     status = collect_status(probe)
     life = Lifecycle(ros_graph, probe)
     assert life.set("configure")
-    assert ros_graph.spin_until(lambda: bridge.pub_samples.get_subscription_count() >= 2, timeout=20)
+    assert ros_graph.spin_until(lambda: bridge.pub_samples.get_subscription_count() >= 2, timeout=180)
     assert life.set("activate")
-    assert ros_graph.spin_until(lambda: sum(len(b.samples) for b in batches) >= total, timeout=90)
+    assert ros_graph.spin_until(lambda: sum(len(b.samples) for b in batches) >= total, timeout=180)
     assert [b.sequence for b in batches] == list(range(len(batches))) and len(batches) == 20
     assert all(b.sample_period == 2e-5 and b.unit == "V" and b.channel == "cDAQ9Mod1/ai0" for b in batches)
     t0 = stamp_ns(batches[0])
@@ -146,7 +146,7 @@ def test_nidaqmx_bridge_publishes_batches_into_the_filter_node(ros_graph):
     u = np.concatenate([np.asarray(b.samples) for b in batches])
     np.testing.assert_allclose(u, 10.0 * reading(np.arange(total)), rtol=2e-7)  # float32 on the wire
     last = t0 + (total - 1) * 20_000
-    assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last - 20_000_000, timeout=60)
+    assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last - 20_000_000, timeout=180)
     assert estimates[-1].samples_accepted == total and abs(estimates[-1].voltage - 48.0) < 0.2
     assert ros_graph.spin_until(lambda: status and status_values(status[-1]).get("published") == str(total))
     s = status_values(status[-1])

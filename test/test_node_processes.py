@@ -17,10 +17,14 @@ pytestmark = pytest.mark.timeout(90)
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 @pytest.mark.parametrize('name', ['sim_node', 'filter_node', 'optimizer_node'])
 def test_node_starts_joins_graph_and_exits_cleanly(name, sig, node_process, ros_graph):
+    # an earlier test's node of that name must be gone first, or seeing the name proves nothing
+    assert ros_graph.wait_for_nodes_gone([f'/racecar/{name}'])
     proc = node_process(name)
     seen = ros_graph.wait_for_nodes([name])
     assert name in seen, f'{name} not discovered on the graph (saw {sorted(seen)}):\n' \
         + proc.output()
+    # the event: this process is up (its name guard passed, its signal handlers are in place)
+    assert proc.wait_for_output(f'no other node named /racecar/{name} on the graph', timeout=180), proc.output()
     assert proc.proc.poll() is None, f'{name} exited early:\n{proc.output()}'
     rc = proc.stop(sig)
     assert rc == 0, f'{name} exited with {rc} on {sig!r}:\n{proc.output()}'

@@ -40,6 +40,9 @@ def _listen(ros_graph):
     n.create_subscription(BatteryState, "/racecar/motor_current", got["cur"].append, RELIABLE)
     n.create_subscription(Clock, "/clock", got["clock"].append, QoSProfile(depth=5000))
     n.create_subscription(String, "/racecar/run_result", got["result"].append, LATCHED)
+    # discovery as an event: every subscription is matched to its publisher (not "0.5 s passed")
+    assert ros_graph.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in n.subscriptions), timeout=60), \
+        {s.topic_name: s.get_publisher_count() for s in n.subscriptions}
     return n, got
 
 
@@ -49,14 +52,13 @@ def test_run_on_demand_publishes_the_core_result(ros_graph, tmp_path):
                                                 "record_path": str(path), "publish_rate_hz": 50.0})
     listener, got = _listen(ros_graph)
     client = listener.create_client(Trigger, "/racecar/sim_node/start")
-    ros_graph.spin_for(0.5)  # discovery
-    res = ros_graph.call(client, Trigger.Request())
+    res = ros_graph.call(client, Trigger.Request(), timeout=60)
     assert res.success, res.message
     assert "100 m:" in res.message
     expected = simulate(load_car().params, Event.distance(100), record_dt=0.02)
     n = expected.t.size
     assert ros_graph.spin_until(lambda: min(len(got[k]) for k in ("state", "vel", "cur", "clock")) >= n
-                                and len(got["result"]) >= 1, timeout=30)
+                                and len(got["result"]) >= 1, timeout=120)
     ros_graph.spin_for(0.2)  # nothing more may arrive
     states = got["state"]
     assert len(states) == n and len(got["vel"]) == n and len(got["cur"]) == n
@@ -103,7 +105,7 @@ def test_parameters_are_validated_and_the_node_stays_up(ros_graph):
 def test_measured_voltage_estimates_replace_the_battery_model(ros_graph):
     node = _sim(ros_graph, autostart=False, **{"event.kind": "distance", "event.target": 100.0})
     pub = ros_graph.node("filter_stand_in").create_publisher(VoltageEstimate, "/racecar/voltage_estimate", RELIABLE)
-    ros_graph.spin_for(0.5)
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() >= 1, timeout=60)  # sim_node is matched
     ts = np.arange(0.0, 12.0, 0.1)
     us = 46.0 - 3.0 * ts / 12.0
     for t, u in zip(ts, us):
@@ -115,7 +117,7 @@ def test_measured_voltage_estimates_replace_the_battery_model(ros_graph):
         pub.publish(m)
     bad = VoltageEstimate()
     bad.voltage = float("nan")
-    assert ros_graph.spin_until(lambda: len(node.voltage.samples) == ts.size, timeout=10)
+    assert ros_graph.spin_until(lambda: len(node.voltage.samples) == ts.size, timeout=60)
     pub.publish(bad)  # ignored with a warning, not fatal
     ros_graph.spin_for(0.3)
     assert len(node.voltage.samples) == ts.size
@@ -144,7 +146,7 @@ def test_in_a_namespace_topics_and_the_recording_move_with_it(ros_graph, tmp_pat
     node = ros_graph.add(SimNode(context=ros_graph.context, cli_args=["--ros-args", "-r", "__ns:=/car1"],
                                  parameter_overrides=overrides))  # autostart: runs at once
     assert node.get_fully_qualified_name() == "/car1/sim_node"
-    assert ros_graph.spin_until(lambda: not node.busy, timeout=30)
+    assert ros_graph.spin_until(lambda: not node.busy, timeout=120)
     node.close()
     recorded = {m.topic for m in read_messages(path)}
     assert {"/car1/state", "/car1/velocity", "/car1/run_result", "/clock"} <= recorded, recorded

@@ -103,6 +103,8 @@ def test_an_integer_is_taken_where_a_double_is_meant(node_process, ros_graph, tm
 
 
 def test_a_second_node_of_the_same_name_refuses_to_start(node_process, ros_graph):
+    # the event, not luck: an earlier test's filter_node has left the graph before the first starts
+    assert ros_graph.wait_for_nodes_gone(['/racecar/filter_node'])
     first = node_process('filter_node', '--ros-args', '-p', 'report_on_start:=false')
     assert first.wait_for_output('no other node named /racecar/filter_node on the graph', timeout=120), \
         first.output()
@@ -136,7 +138,7 @@ def test_name_guard_refuses_within_the_window_and_reports_a_late_duplicate(ros_g
     early = ros_graph.node('guarded', namespace='/t1')
     ros_graph.node('guarded', namespace='/t1')
     guard = NameGuard(early, window_s=600.0)
-    assert ros_graph.spin_until(lambda: guard.refusal is not None, timeout=10)
+    assert ros_graph.spin_until(lambda: guard.refusal is not None, timeout=60)
     assert '/t1/guarded' in guard.refusal and '__ns' in guard.refusal
 
     node = ros_graph.node('guarded', namespace='/t2')
@@ -146,15 +148,15 @@ def test_name_guard_refuses_within_the_window_and_reports_a_late_duplicate(ros_g
     probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name,
                               lambda m: levels.extend(s.level for s in m.status if s.name.endswith('/t2/guarded name')),
                               qos_for(topics.DIAGNOSTICS))
-    assert ros_graph.spin_until(lambda: not late._in_window, timeout=10)
-    assert ros_graph.spin_until(lambda: probe.count_publishers(topics.DIAGNOSTICS.name) >= 1, timeout=10)
+    assert ros_graph.spin_until(lambda: not late._in_window, timeout=60)
+    assert ros_graph.spin_until(lambda: probe.count_publishers(topics.DIAGNOSTICS.name) >= 1, timeout=60)
     dup = ros_graph.node('guarded', namespace='/t2')
-    assert ros_graph.spin_until(lambda: DiagnosticStatus.ERROR in levels, timeout=10), levels
+    assert ros_graph.spin_until(lambda: DiagnosticStatus.ERROR in levels, timeout=60), levels
     assert late.refusal is None and late.duplicate
     ros_graph.executor.remove_node(dup)
     ros_graph._nodes.remove(dup)
     dup.destroy_node()
-    assert ros_graph.spin_until(lambda: levels and levels[-1] == DiagnosticStatus.OK, timeout=10), levels
+    assert ros_graph.spin_until(lambda: levels and levels[-1] == DiagnosticStatus.OK, timeout=60), levels
     assert not late.duplicate
 
 

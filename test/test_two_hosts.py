@@ -728,7 +728,7 @@ class MainJob:
         assert seen["ok"], f"the pit does not see the car namespace's control participant: {seen}"
         # an absence is shown over a bounded window: several participant announcements after the control was seen
         hidden = pit.ask("wait_nodes", names=SUITE_NODES[:1], timeout=5)
-        still = self.probe.ask("wait_nodes", names=SUITE_NODES, timeout=10)
+        still = self.probe.ask("wait_nodes", names=SUITE_NODES, timeout=60)
         assert still["ok"] and self.job.proc.poll() is None, (still, self.job.output()[-3000:])
         leaked = set(SUITE_NODES + ["/main_job", "/recorder"]) & set(hidden["nodes"])
         if leaked:

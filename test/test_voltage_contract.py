@@ -145,12 +145,15 @@ def test_the_real_nodes_use_the_same_supply(tmp_path, ros_graph):
     opt = ros_graph.add(OptimizerNode(context=ros_graph.context))
     pub = ros_graph.node("logger_bridge").create_publisher(
         VoltageSamples, "/racecar/battery_samples", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    ros_graph.spin_for(0.5)
+    # matched both ways (filter_node reads the samples, optimizer_node its estimates): events, not 0.5 s
+    est_in = [s for s in opt.subscriptions if s.topic_name == "/racecar/voltage_estimate"]
+    matched = lambda: pub.get_subscription_count() >= 1 and est_in[0].get_publisher_count() >= 1  # noqa: E731
+    assert est_in and ros_graph.spin_until(matched, timeout=60)
     m = VoltageSamples()
     ns_to_stamp(int(round(t[0] * 1e9)), m.header.stamp)
     m.sequence, m.channel, m.sample_period, m.unit = 1, "ai0", 1.0 / RATE_HZ, "V"
     m.samples = u.astype(np.float32).tolist()
     pub.publish(m)
     n = len(filtered(t, u).estimates)
-    assert ros_graph.spin_until(lambda: len(opt.voltage.samples) == n, timeout=30)
+    assert ros_graph.spin_until(lambda: len(opt.voltage.samples) == n, timeout=60)
     assert_same(opt.voltage.supply(), cli)
