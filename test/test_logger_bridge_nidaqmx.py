@@ -147,7 +147,10 @@ def test_nidaqmx_bridge_publishes_batches_into_the_filter_node(ros_graph):
     np.testing.assert_allclose(u, 10.0 * reading(np.arange(total)), rtol=2e-7)  # float32 on the wire
     last = t0 + (total - 1) * 20_000
     assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last - 20_000_000, timeout=180)
-    assert estimates[-1].samples_accepted == total and abs(estimates[-1].voltage - 48.0) < 0.2
+    # an estimate's counters are those at its stamp: every sample up to it accepted, none lost
+    # (the last 999 samples wait in the window that the next estimate would close)
+    e = estimates[-1]
+    assert e.samples_accepted == (stamp_ns(e) - t0) // 20_000 + 1 > total - 1000 and abs(e.voltage - 48.0) < 0.2
     assert ros_graph.spin_until(lambda: status and status_values(status[-1]).get("published") == str(total))
     s = status_values(status[-1])
     assert s["samples_read"] == str(total) and s["dropped"] == "0" and float(s["rate_hz"]) == 50000.0

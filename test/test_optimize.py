@@ -535,9 +535,13 @@ def test_cli_optimize(tmp_path, capsys):
     rc = cli.main(["optimize", "--voltage-csv", str(csv), "--json", "--no-progress"])
     out = capsys.readouterr().out
     d = json.loads(out[out.index("{"):])
-    r = optimize_gear_ratio(load_car().params, "time_to_speed",
-                            supply=O.MeasuredVoltage(t, 44.0 + 0 * t))
+    from racecar_sim_ros.measured import VoltageSeries  # the one measured series (issue 10)
+
+    r = optimize_gear_ratio(load_car().params, "time_to_speed", supply=VoltageSeries.from_csv(csv).supply)
     assert rc == 0 and d["optimum"] == pytest.approx(r.optimum, abs=1e-12)
+    # and the same voltage given raw: the same optimum to the integrator's accuracy
+    raw = optimize_gear_ratio(load_car().params, "time_to_speed", supply=O.MeasuredVoltage(t, 44.0 + 0 * t))
+    assert raw.optimum == pytest.approx(r.optimum, abs=1e-3)
 
 
 def test_parse_target():

@@ -38,6 +38,8 @@ from racecar_sim_ros.model.errors import RacecarError
 
 SUPPLIES = ("model", "measured")
 SIGNALS = (("speed", "m/s", "v"), ("current", "A", "I_batt"), ("voltage", "V", "U_batt"))
+#: the simulated signals are compared on a 1 ms grid (interpolated inside the steps): the logs' scale
+COMPARE_RECORD_DT_S = 1e-3
 
 
 class LogCompareError(RacecarError):
@@ -259,7 +261,7 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         sel = tv >= -0.5
         supply_mv = MeasuredVoltage(tv[sel], voltage.supply.u[sel], voltage.supply.uncertainty)
     event = Event.duration(window)
-    sim = simulate(params, event, supply_mv, dt=dt, record_dt=dt)
+    sim = simulate(params, event, supply_mv, dt=dt, record_dt=COMPARE_RECORD_DT_S)
     errors = _residuals(log, voltage, sim, t_launch, window)
     if supply == "measured":
         notes.append("supply = measured voltage: the simulated battery voltage is the measured one, so its error "
@@ -269,7 +271,7 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
     if calibrate:
         res = _calibrate_on_speed(cmp, event, supply_mv, fit, calibrate_grid, speed_scale_mps, dt, progress)
         cmp.calibration = res
-        cmp.sim_cal = simulate(res.params, event, supply_mv, dt=dt, record_dt=dt)
+        cmp.sim_cal = simulate(res.params, event, supply_mv, dt=dt, record_dt=COMPARE_RECORD_DT_S)
         cmp.errors_cal = _residuals(log, voltage, cmp.sim_cal, t_launch, window)
     return cmp
 

@@ -123,6 +123,15 @@ def check_dt(dt: float, error: type[Exception] = SimulationError) -> float:
     return float(dt)
 
 
+def _supply_dt(dt: float, u_t: np.ndarray) -> float:
+    """The longest step with a measured supply: no longer than its samples' spacing. The voltage is
+    interpolated linearly between samples; a step across several of them would see it at its
+    stage times only (aliasing the pack's noise into the current), so steps follow the samples."""
+    if u_t.size > 1:
+        return min(dt, max(float(np.min(np.diff(u_t))), DT_RANGE[0]))
+    return dt
+
+
 def _method(method: str) -> int:
     if method not in METHODS:
         raise SimulationError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
@@ -234,6 +243,7 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
     if record_dt is not None and not (math.isfinite(record_dt) and record_dt > 0):
         raise SimulationError(f"record_dt = {record_dt!r} s must be > 0 (or None for every step)")
     u_t, u_v = _supply_arrays(supply)
+    dt = _supply_dt(dt, u_t)
     if record_dt is None:
         cap = int(event.t_max / dt) * 2 + 20000
     else:
@@ -322,6 +332,7 @@ def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: 
     dt = check_dt(dt)
     meth = _method(method)
     u_t, u_v = _supply_arrays(supply)
+    dt = _supply_dt(dt, u_t)
     st = np.ascontiguousarray(np.zeros(0) if sample_t is None else np.asarray(list(sample_t) if not isinstance(sample_t, np.ndarray) else sample_t, dtype=np.float64))
     if st.size and np.any(np.diff(st) < 0):
         raise SimulationError("sample_t must be sorted")
