@@ -250,6 +250,11 @@ print(hashlib.sha256(repr((jitcache.kernel_hash(), sys.version, sys.executable))
 print(jitcache.CACHE_DIR)')"
 numba_hash="${numba_info%%$'\n'*}"
 numba_dir="${numba_info#*$'\n'}"
+# folders of earlier kernel sources (and the pre-0.3 files beside the sources) are dead weight
+for d in "$ROOT"/racecar_sim_ros/model/__pycache__/numba-*; do
+  [[ -d "$d" && "$d" != "$numba_dir" ]] && rm -rf "$d"
+done
+rm -f "$ROOT"/racecar_sim_ros/model/__pycache__/*.nbi "$ROOT"/racecar_sim_ros/model/__pycache__/*.nbc
 numba_cached=0
 if compgen -G "$numba_dir/kernel.*.nbi" >/dev/null; then
   numba_cached=1

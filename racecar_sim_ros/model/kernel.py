@@ -586,23 +586,40 @@ def outputs_from_records(p, rec, n_rec, u_t, u_v):
     return out
 
 
-def _integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method):
-    """Many parameter vectors (rows of P) in parallel; event times, codes, final states, samples."""
+@njit(cache=True, error_model="numpy")
+def _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
+               codes, times, finals, samples, switches):
+    """Row i of a batch: one run of P[i], its results into the batch's arrays."""
+    rec = np.zeros((1, NREC))
+    c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0,
+                                   max_steps, max_switches, method)
+    codes[i] = c; times[i] = te; finals[i, :] = yf; switches[i] = nsw
+
+
+# The parallel and the serial batch are two functions, not one body compiled twice: numba's disk
+# cache keys an entry by the function's name and line, not by its parallel flag, so one body
+# compiled both ways loads whichever was cached first for both (measured: the "parallel" batch
+# ran on one thread whenever a serial batch had been compiled first).
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
+def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method):
+    """Many parameter vectors (rows of P) in parallel (numba threads over the rows); event times,
+    codes, final states, samples."""
     n = P.shape[0]
-    codes = np.zeros(n, dtype=np.int64)
-    times = np.full(n, np.nan)
-    finals = np.zeros((n, NS))
-    samples = np.zeros((n, sample_t.shape[0], 4))
-    switches = np.zeros(n, dtype=np.int64)
+    codes = np.zeros(n, dtype=np.int64); times = np.full(n, np.nan); finals = np.zeros((n, NS))
+    samples = np.zeros((n, sample_t.shape[0], 4)); switches = np.zeros(n, dtype=np.int64)
     for i in prange(n):
-        rec = np.zeros((1, NREC))
-        c, te, nr, yf, nsw = integrate(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0,
-                                       max_steps, max_switches, method)
-        codes[i] = c; times[i] = te; finals[i, :] = yf; switches[i] = nsw
+        _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
+                   codes, times, finals, samples, switches)
     return codes, times, finals, samples, switches
 
 
-#: many runs in parallel (numba threads over the rows) ...
-integrate_batch = njit(cache=True, parallel=True, nogil=True, error_model="numpy")(_integrate_batch)
-#: ... and the same body on one thread (small batches: threads cost more than they give)
-integrate_batch_serial = njit(cache=True, nogil=True, error_model="numpy")(_integrate_batch)
+@njit(cache=True, nogil=True, error_model="numpy")
+def integrate_batch_serial(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method):
+    """:func:`integrate_batch` on one thread (small batches: threads cost more than they give)."""
+    n = P.shape[0]
+    codes = np.zeros(n, dtype=np.int64); times = np.full(n, np.nan); finals = np.zeros((n, NS))
+    samples = np.zeros((n, sample_t.shape[0], 4)); switches = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
+                   codes, times, finals, samples, switches)
+    return codes, times, finals, samples, switches
