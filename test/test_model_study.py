@@ -4,15 +4,18 @@ its reason; bad options are one error line (exit 2); the README's comparison tab
 study renders for the default car today. (A full study is too long for the suite: these use one
 or two structures and a few evaluations.)"""
 import csv
+import math
 from pathlib import Path
 
 import pytest
 
-from racecar_sim_ros.analysis.model_study import (BEGIN, END, car_structure, comparison_table, enumerate_structures,
-                                                  readme_block, run_study)
+from racecar_sim_ros.analysis.model_study import (BEGIN, END, StudyRow, car_structure, comparison_table,
+                                                  enumerate_structures, readme_block, run_study)
+from racecar_sim_ros.analysis.model_study.study import _rank
 from racecar_sim_ros.cli.main import main
 from racecar_sim_ros.model import load_car
 from racecar_sim_ros.model import structure as model_structure
+from racecar_sim_ros.model.published import published_kept
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = ["--starts", "1", "--local-fits", "1", "--max-evals", "4", "--no-progress"]
@@ -97,3 +100,19 @@ def test_readme_comparison_table_is_the_default_cars_study_row():
     assert not res.rows[0].failed, res.rows[0].reason
     assert block == comparison_table(res.rows[0]), \
         "README comparison table is stale: run `racecar_sim model-study --readme-table --write-readme`"
+    # "kept" is the paper's kept set against our top 8 by A1 (its kept set is its top 8; no threshold given)
+    row, kept = res.rows[0], published_kept()
+    assert len(row.top) == len(kept) and row.figures["kept"] == len(set(row.top) & set(kept))
+    assert row.figures["kept_thr"] == len(set(row.kept) & set(kept))
+
+
+def _row(name, fitted, predicted, failed=False):
+    return StudyRow(name, name, 2, {}, {}, "", not failed, failed, "x" if failed else "", 1, 0.0,
+                    fitted_error=fitted, predicted_error=predicted)
+
+
+def test_ranking_puts_structures_that_miss_their_fitted_figures_after_those_that_meet_them():
+    rows = _rank([_row("missed", 1.5, 0.5), _row("met_worse", 0.9, 2.0), _row("met_better", 0.0, 1.0),
+                  _row("failed", math.nan, math.inf, failed=True), _row("unfitted", math.nan, 1.5)])
+    assert [r.name for r in rows] == ["met_better", "unfitted", "met_worse", "missed", "failed"]
+    assert [r.rank for r in rows] == [1, 2, 3, 4, 5]

@@ -10,6 +10,20 @@ that says what has to run for it:
   Table A1's ranking against the paper's (Spearman, :func:`~racecar_sim_ros.analysis.sensitivity.compare_published`),
   the kept set, and Figure 6's speed band (the Gaussian propagation of the Table 1 uncertainties,
   relative, over 1..40 km/h; the paper: "5 to 9 %").
+* ``screen_t``: the same screen with the time to 40 km/h as the output (not scored; shown because
+  the paper's Table A1 magnitudes match the time better than the speed at t*, see below).
+
+How the screen figures follow the paper (Section 4.2, Tables A1/A2): x_i <- 1.05 x_i one at a
+time (forward difference), mu_s and mu_c moved together, the car at Table 1's i12 = 4 with its
+calibrated battery, A1 = |y_i - y_0| / y_0 in %; y = the speed at the moment the nominal run
+reaches 40 km/h (the paper's words, "the simulated maximum vehicle speed (40 km/h)"). The paper
+gives no threshold for its kept set: it is its top 8 by A1 (R_r 0.294 % kept, m_b 0.232 % not).
+So ``kept`` (scored) is the number of the published kept inputs among our top 8 by A1 -- the
+ranking the paper filters by, independent of the A1 magnitudes; ``kept_thr`` is the count in the
+screen's own kept set (A1 >= 0.25 %, a threshold that sits between the paper's own values and so
+also asks for the paper's magnitudes; shown, not scored). ``a1_ratio`` is the median of our A1
+over the paper's: with the speed at t* today's model gives about 0.5, with the time to 40 km/h
+about 1.0 for the small resistive inputs (R_s, R_r, R_wire, rolling, drag, i12, m_f).
 """
 from __future__ import annotations
 
@@ -24,6 +38,7 @@ import numpy as np
 from racecar_sim_ros.analysis.calibration import scan_optimum
 from racecar_sim_ros.analysis.model_study.structures import StudyError
 from racecar_sim_ros.analysis.sensitivity import compare_published, screen
+from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.params import Car, CarParams
 from racecar_sim_ros.model.published import published_a1_a2, published_figures, published_kept
 from racecar_sim_ros.model.sim import DEFAULT_DT, Event, event_times
@@ -41,7 +56,7 @@ class FigureSpec:
     unit: str
     published: float  # nan: the paper gives none (shown, never scored)
     tolerance: float  # residual that counts as one unit of error (the target)
-    group: str  # "40", "100" or "screen": what must run to get it
+    group: str  # "40", "100", "screen" or "screen_t": what must run to get it
     fittable: bool = True  # a smooth function of the free parameters (ranks and counts are not)
     scored: bool = True  # counts in the prediction error
     paper_text: str = ""  # how the paper states it ("about 0.3 s")
@@ -69,13 +84,26 @@ def figure_specs() -> tuple[FigureSpec, ...]:
                    paper_text="about 10 s"),
         FigureSpec("spearman", "Table A1 ranking (Spearman rho)", "-", 1.0, 0.1, "screen", fittable=False,
                    paper_text="1 (the paper's own)"),
-        FigureSpec("kept", f"published kept inputs we keep (of {len(kept)})", "-", float(len(kept)), 1.0, "screen",
-                   fittable=False, paper_text=", ".join(kept)),
-        FigureSpec("kept_extra", "inputs we keep that the paper does not", "-", 0.0, 1.0, "screen", fittable=False),
+        FigureSpec("kept", f"published kept inputs in our top {len(kept)} by A1 (of {len(kept)})", "-",
+                   float(len(kept)), 1.0, "screen", fittable=False, paper_text=", ".join(kept)),
+        FigureSpec("kept_thr", f"published kept inputs with our A1 >= threshold (of {len(kept)})", "-",
+                   float(len(kept)), 1.0, "screen", fittable=False, scored=False),
+        FigureSpec("kept_extra", "inputs with our A1 >= threshold that the paper does not keep", "-", 0.0, 1.0,
+                   "screen", fittable=False, scored=False),
         FigureSpec("rank_U_brush", "rank of U_brush in Table A1", "-", float(rank_ub), 2.0, "screen", fittable=False,
+                   scored=False),
+        FigureSpec("a1_ratio", "median of our Table A1 over the paper's", "-", 1.0, 0.2, "screen", fittable=False,
                    scored=False),
         FigureSpec("band_lo", "speed band over 1..40 km/h, lowest (Figure 6)", "%", band[0], 1.0, "screen"),
         FigureSpec("band_hi", "speed band over 1..40 km/h, highest (Figure 6)", "%", band[1], 1.0, "screen"),
+        FigureSpec("spearman_t", "Table A1 ranking, output = time to 40 km/h (Spearman rho)", "-", 1.0, 0.1,
+                   "screen_t", fittable=False, scored=False),
+        FigureSpec("kept_t", f"published kept inputs in our top {len(kept)}, output = time to 40 km/h", "-",
+                   float(len(kept)), 1.0, "screen_t", fittable=False, scored=False),
+        FigureSpec("kept_thr_t", "published kept inputs with A1 >= threshold, output = time to 40 km/h", "-",
+                   float(len(kept)), 1.0, "screen_t", fittable=False, scored=False),
+        FigureSpec("a1_ratio_t", "median of our Table A1 over the paper's, output = time to 40 km/h", "-", 1.0, 0.2,
+                   "screen_t", fittable=False, scored=False),
     )
 
 
@@ -114,10 +142,12 @@ class FigureSettings:
 @dataclass
 class Evaluation:
     """The model's figures for one car: ``values`` (key -> value, nan where not computed or not
-    reached) and what the screen said (``kept``, ``a1``: our Table A1 by input)."""
+    reached) and what the screen said (``kept``: A1 >= threshold, ``top``: our top 8 by A1, ``a1``:
+    our Table A1 by input)."""
 
     values: dict[str, float]
-    kept: list[str] = dataclasses.field(default_factory=list)
+    kept: list[str] = dataclasses.field(default_factory=list)  # the screen's kept set (A1 >= threshold)
+    top: list[str] = dataclasses.field(default_factory=list)  # our top len(published kept) inputs by A1
     a1: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
@@ -132,17 +162,37 @@ def _group_100(params: CarParams, s: FigureSettings) -> dict[str, float]:
     return {"opt100": x, "t100": t, "loss3": float(t3) - t, "loss5": float(t5) - t}
 
 
-def _group_screen(car: Car, s: FigureSettings, ev: Evaluation) -> None:
-    res = screen(car, dt=s.dt, threshold_pct=s.threshold_pct)
+def _screen_figures(car: Car, s: FigureSettings, output: str) -> tuple[dict[str, float], list[str], list[str],
+                                                                      dict[str, float]]:
+    """Spearman, kept (top 8 by A1), kept_thr (A1 >= threshold), kept_extra, U_brush's rank, the A1
+    ratio and the band of the screen with ``output``; the kept set, our top 8, our Table A1 by input."""
+    res = screen(car, dt=s.dt, threshold_pct=s.threshold_pct, output=output)
     cmp_ = compare_published(res)
     lo, hi = res.band.relative_range() if res.band is not None else (math.nan, math.nan)
     pk = set(cmp_.kept_published)
-    ev.kept = list(res.kept)
-    ev.a1 = {r.name: r.a1_pct for r in res.rows}
-    ev.values.update(spearman=cmp_.spearman_rho, kept=float(cmp_.overlap_count),
-                     kept_extra=float(sum(1 for n in res.kept if n not in pk)),
-                     rank_U_brush=float(next(r.rank_ours for r in cmp_.rows if r.name == "U_brush")),
-                     band_lo=lo, band_hi=hi)
+    pub = {n: a for n, a, _ in published_a1_a2()}
+    ratio = [r.a1_pct / pub[r.name] for r in res.rows if pub.get(r.name, 0.0) > 0]
+    vals = dict(spearman=cmp_.spearman_rho, kept=float(len(cmp_.top_overlap)), kept_thr=float(cmp_.overlap_count),
+                kept_extra=float(sum(1 for n in res.kept if n not in pk)),
+                rank_U_brush=float(next(r.rank_ours for r in cmp_.rows if r.name == "U_brush")),
+                a1_ratio=float(np.median(ratio)) if ratio else math.nan, band_lo=lo, band_hi=hi)
+    top = [r.name for r in res.rows][:len(cmp_.kept_published)]  # rows are in our rank order
+    return vals, list(res.kept), top, {r.name: r.a1_pct for r in res.rows}
+
+
+def _group_screen(car: Car, s: FigureSettings, ev: Evaluation) -> None:
+    vals, ev.kept, ev.top, ev.a1 = _screen_figures(car, s, "speed_at_t_star")
+    ev.values.update(vals)
+
+
+def _group_screen_t(car: Car, s: FigureSettings, ev: Evaluation) -> None:
+    """The screen on the time to 40 km/h (shown only: a failure leaves these figures nan)."""
+    try:
+        vals, _, _, _ = _screen_figures(car, s, "event_time")
+    except RacecarError:
+        return
+    ev.values.update(spearman_t=vals["spearman"], kept_t=vals["kept"], kept_thr_t=vals["kept_thr"],
+                     a1_ratio_t=vals["a1_ratio"])
 
 
 def evaluate(car: Car, keys: Iterable[str] | None = None, settings: FigureSettings | None = None) -> Evaluation:
@@ -160,6 +210,8 @@ def evaluate(car: Car, keys: Iterable[str] | None = None, settings: FigureSettin
         ev.values["gap"] = ev.values["opt100"] - ev.values["opt40"]
     if "screen" in groups:
         _group_screen(car, s, ev)
+    if "screen_t" in groups:
+        _group_screen_t(car, s, ev)
     ev.values = {k: float(ev.values[k]) for k in keys}
     return ev
 

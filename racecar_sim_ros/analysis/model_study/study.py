@@ -42,7 +42,8 @@ class StudyRow:
     evaluations: int
     wall_time_s: float
     figures: dict[str, float] = field(default_factory=dict)  # key -> model value
-    kept: list[str] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)  # the screen's kept set (A1 >= threshold)
+    top: list[str] = field(default_factory=list)  # our top 8 inputs by A1 (what "kept" counts against the paper's)
     fitted_error: float = math.nan  # normalised RMS of the fitted figures
     predicted_error: float = math.inf  # normalised RMS of the scored predicted figures
     rank: int = 0
@@ -70,7 +71,7 @@ def study_task(car: Car, structure: Structure, fit_keys: Sequence[str], predict_
         else:
             fitted = dataclasses.replace(car, params=structure.car_params(car.params, fit.values))
             ev = evaluate(fitted, [*fit_keys, *predict_keys], fs)
-            row.figures, row.kept = ev.values, ev.kept
+            row.figures, row.kept, row.top = ev.values, ev.kept, ev.top
             row.fitted_error = rms(residuals(ev.values, fit_keys))
             scored = [k for k in predict_keys if spec(k).scored]
             row.predicted_error = rms(residuals(ev.values, scored))
@@ -111,14 +112,14 @@ class StudyResult:
         head = ["rank", "structure", "description", "n_free", "free_values", "fitted_error", "predicted_error"]
         for k in self.keys:
             head += [f"{k}_{self.role(k)}", f"{k}_paper"]
-        head += ["kept", "status", "evaluations", "wall_time_s"]
+        head += ["kept_set", "top8", "status", "evaluations", "wall_time_s"]
         rows = []
         for r in self.rows:
             vals = "; ".join(f"{k}={v:.6g}" for k, v in {**r.values, **r.fixed}.items())
             line = [r.rank, r.name, r.description, r.n_free, vals, r.fitted_error, r.predicted_error]
             for k in self.keys:
                 line += [float(r.figures.get(k, math.nan)), spec(k).published]
-            line += [" ".join(r.kept), r.reason or r.fit_message, r.evaluations, r.wall_time_s]
+            line += [" ".join(r.kept), " ".join(r.top), r.reason or r.fit_message, r.evaluations, r.wall_time_s]
             rows.append(line)
         return table_csv(head, rows, path, digits=6)
 
@@ -138,7 +139,8 @@ class StudyResult:
                   for k in keys]
         notes = [f"- {r.name}: {r.reason}" for r in self.rows if r.failed]
         return "\n".join(["# Model-structure study", "", f"Fitted on {', '.join(self.fit_keys) or 'nothing'} (*); "
-                          "errors are RMS of (model - paper) / tolerance; ✗ = outside the tolerance.", "",
+                          "errors are RMS of (model - paper) / tolerance; ✗ = outside the tolerance; a structure "
+                          "with fit error > 1 misses its fitted figures and ranks after those that meet them.", "",
                           *lines, "", *legend, *(["", "Failed:", *notes] if notes else []), ""])
 
     def to_dict(self) -> dict:
@@ -150,7 +152,7 @@ class StudyResult:
         return result_json(self.to_dict(), path)
 
 
-COUNTS = ("kept", "kept_extra", "rank_U_brush")  # figures that are whole numbers
+COUNTS = ("kept", "kept_thr", "kept_extra", "rank_U_brush", "kept_t", "kept_thr_t")  # figures that are whole numbers
 
 
 def _fmt(x: float, key: str = "") -> str:
@@ -164,10 +166,13 @@ def _fmt(x: float, key: str = "") -> str:
 
 
 def _rank(rows: list[StudyRow]) -> list[StudyRow]:
+    """Best prediction first; a structure whose fit misses its fitted figures (fit error > 1) ranks
+    after every one that meets them (it is no candidate, however it predicts), a failed one last."""
     def key(r: StudyRow):
         e = r.predicted_error
-        return (r.failed, e if math.isfinite(e) else math.inf, r.fitted_error if math.isfinite(r.fitted_error) else 0.0,
-                r.n_free, r.name)
+        missed = math.isfinite(r.fitted_error) and r.fitted_error > 1.0
+        return (r.failed, missed, e if math.isfinite(e) else math.inf,
+                r.fitted_error if math.isfinite(r.fitted_error) else 0.0, r.n_free, r.name)
     rows = sorted(rows, key=key)
     for i, r in enumerate(rows, start=1):
         r.rank = i
