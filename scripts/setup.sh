@@ -236,8 +236,8 @@ fi
 printf '%s\n' "$MODE" > "$VENV/.racecar_mode"
 
 # --- numba's on-disk cache of the compiled kernels ---------------------------------------
-# The model's kernels compile with cache=True into one folder per version of their sources
-# (model/jitcache.py: racecar_sim_ros/model/__pycache__/numba-<hash>, or under NUMBA_CACHE_DIR).
+# The model's kernels compile with cache=True into racecar_sim_ros/model/__pycache__ (or under
+# NUMBA_CACHE_DIR); model/jitcache.py empties it when any kernel source changed.
 # Filled here (one short run, a serial and a parallel batch, the filter node's screen and the
 # optimizer node's default request: ~1-2 min the first time), so a node's first request after a
 # start only loads machine code. Again only when a kernel source, numba or the interpreter
@@ -250,13 +250,10 @@ print(hashlib.sha256(repr((jitcache.kernel_hash(), sys.version, sys.executable))
 print(jitcache.CACHE_DIR)')"
 numba_hash="${numba_info%%$'\n'*}"
 numba_dir="${numba_info#*$'\n'}"
-# folders of earlier kernel sources (and the pre-0.3 files beside the sources) are dead weight
-for d in "$ROOT"/racecar_sim_ros/model/__pycache__/numba-*; do
-  [[ -d "$d" && "$d" != "$numba_dir" ]] && rm -rf "$d"
-done
-rm -f "$ROOT"/racecar_sim_ros/model/__pycache__/*.nbi "$ROOT"/racecar_sim_ros/model/__pycache__/*.nbc
+# folders of the 0.3 development cache layout (numba-<hash>) are dead weight
+rm -rf "$ROOT"/racecar_sim_ros/model/__pycache__/numba-*
 numba_cached=0
-if compgen -G "$numba_dir/kernel.*.nbi" >/dev/null; then
+if compgen -G "$numba_dir/kernel.*.nbi" >/dev/null || compgen -G "$numba_dir/*/kernel.*.nbi" >/dev/null; then
   numba_cached=1
 fi
 if [[ $numba_cached == 1 && -f "$numba_stamp" && "$(<"$numba_stamp")" == "$numba_hash" ]]; then

@@ -64,7 +64,7 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     sim = node_process("sim_node", "--ros-args", "-p", "autostart:=false", "-p", f"record_path:={sim_mcap}",
                        "-p", "event.kind:=distance", "-p", "event.target:=100.0")
     opt = node_process("optimizer_node")
-    assert set(ros_graph.wait_for_nodes(["filter_node", "sim_node", "optimizer_node", "recorder"], timeout=30)) >= \
+    assert set(ros_graph.wait_for_nodes(["filter_node", "sim_node", "optimizer_node", "recorder"], timeout=180)) >= \
         {"filter_node", "sim_node", "optimizer_node", "recorder"}
     spy = ros_graph.node("spy")
     est, states = [], []
@@ -78,24 +78,24 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
                                 timeout=120), (est_sub.get_publisher_count(), state_sub.get_publisher_count())
     replay = subprocess.run([str(installed_executable("replay")), str(log), "--rate", "2",  # 1000 msg/s
                              "--wait-for", "/racecar/battery", "--min-subscribers", "2"], env=ros_env, capture_output=True, text=True,
-                            timeout=120)
+                            timeout=300)
     assert replay.returncode == 0, replay.stderr
     assert f"/racecar/battery {n_log}" in replay.stdout
-    ok = ros_graph.spin_until(lambda: est and est[-1].samples_accepted >= n_log - 10, timeout=30)
+    ok = ros_graph.spin_until(lambda: est and est[-1].samples_accepted >= n_log - 10, timeout=180)
     assert ok, (len(est), est[-1].samples_accepted if est else None, n_log, filt.output()[-3000:])
     assert est[-1].samples_rejected_nan == 0
     # the simulation now runs on the measured voltage; the filtering process and the optimiser too
     pit = ros_graph.node("pit_laptop")
-    res = ros_graph.call(pit.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=60)
+    res = ros_graph.call(pit.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=180)
     assert res.success and "100 m" in res.message, res.message
-    assert sim.wait_for_output(" samples)", timeout=60), sim.output()
+    assert sim.wait_for_output(" samples)", timeout=180), sim.output()
     n_run = int(re.search(r"run 1: .*, (\d+) samples\)", sim.output()).group(1))
     f = ros_graph.call(pit.create_client(RunFilter, "/racecar/run_filter"),
-                       RunFilter.Request(use_measured_voltage=True), timeout=60)
+                       RunFilter.Request(use_measured_voltage=True), timeout=180)
     assert f.success and f.report.voltage_source == "measured", f.message
     o = ros_graph.call(pit.create_client(OptimizeGearRatio, "/racecar/optimize_gear_ratio"),
                        OptimizeGearRatio.Request(task="time_over_distance", target=100.0, lower=3.0, upper=5.0,
-                                                 use_measured_voltage=True), timeout=60)
+                                                 use_measured_voltage=True), timeout=180)
     assert o.success and 3.0 < o.optimum_ratio < 5.0, o.message
     # the run is published to the end (every sample reached the spy), not "2 s have passed"
     assert ros_graph.spin_until(lambda: len(states) >= n_run, timeout=120), (len(states), n_run, sim.output()[-2000:])

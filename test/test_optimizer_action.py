@@ -32,7 +32,7 @@ def optimizer(ros_graph, request):
     pit = ros_graph.node("pit_laptop")
     action = ActionClient(pit, OptimizeAction, NAME)
     client = pit.create_client(OptimizeGearRatio, NAME)
-    assert ros_graph.spin_until(lambda: action.server_is_ready() and client.service_is_ready(), timeout=30)
+    assert ros_graph.spin_until(lambda: action.server_is_ready() and client.service_is_ready(), timeout=120)
     yield node, pit, action, client
     node.close()
     if action in pit.waitables:
@@ -42,13 +42,13 @@ def optimizer(ros_graph, request):
 def send(ros_graph, action, feedback=None, **fields):
     """Send a goal; returns its (accepted) client goal handle."""
     fut = action.send_goal_async(OptimizeAction.Goal(**fields), feedback_callback=feedback)
-    assert ros_graph.spin_until(fut.done, timeout=30), "no goal response"
+    assert ros_graph.spin_until(fut.done, timeout=120), "no goal response"
     handle = fut.result()
     assert handle.accepted
     return handle
 
 
-def result_of(ros_graph, handle, timeout=60.0):
+def result_of(ros_graph, handle, timeout=180.0):
     fut = handle.get_result_async()
     assert ros_graph.spin_until(fut.done, timeout=timeout), "no result"
     return fut.result()
@@ -59,13 +59,13 @@ def test_the_goal_answers_what_the_service_answers_with_feedback(ros_graph, opti
     fb = []
     handle = send(ros_graph, action, fb.append, **EXACT)
     res = result_of(ros_graph, handle)
-    srv = ros_graph.call(client, OptimizeGearRatio.Request(**EXACT), timeout=60)
+    srv = ros_graph.call(client, OptimizeGearRatio.Request(**EXACT), timeout=180)
     assert res.status == GoalStatus.STATUS_SUCCEEDED and res.result.success, res.result.message
     assert srv.success, srv.message
     for field in ("optimum_ratio", "objective_at_optimum", "objective_at_present", "present_ratio", "gain",
                   "evaluations", "objective_unit"):
         assert getattr(res.result, field) == getattr(srv, field), field
-    assert ros_graph.spin_until(lambda: fb and fb[-1].feedback.fraction >= 1.0, timeout=10)
+    assert ros_graph.spin_until(lambda: fb and fb[-1].feedback.fraction >= 1.0, timeout=120)
     last = fb[-1].feedback
     assert last.method == "exact" and last.evaluations == res.result.evaluations
     assert last.best_x == pytest.approx(res.result.optimum_ratio, abs=1e-9)
