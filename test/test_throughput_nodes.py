@@ -130,7 +130,8 @@ def test_the_recorder_takes_every_message_while_its_disk_stalls(ros_graph, tmp_p
         pub.publish(_battery(k * 10**6, 40.0 + k * 1e-3))
     # every message taken by the subscription while the disk holds the writer (not one written)
     assert ros_graph.spin_until(lambda: rec.counts.get(topic, 0) == n, timeout=120), rec.counts
-    assert disk.blocked.is_set() and rec.mcap.mcap.counts[topic] < n
+    assert disk.blocked.wait(timeout=120)  # the writer thread reached the stalled disk (an event, not a moment)
+    assert rec.mcap.mcap.counts[topic] < n  # and holds there, while the subscription took every message
     disk.release()
     rec.close()
     with open(path, "rb") as f:
