@@ -2,7 +2,9 @@
 
 Everything here works on the packed parameter vector (order :data:`params.PARAM_NAMES`) and a
 state vector (order :data:`rhs.STATE_NAMES`), so that one run and a batch of thousands share the same
-compiled code. The integrator is classical RK4 with the step dt, shortened where a step would
+compiled code. The integrator is an exponential RK4 (:func:`_rk4`: the motor current's fast
+relaxation taken exactly, classical RK4 for the other states; method M_RK4 is classical RK4
+throughout) with the longest step dt, refined through the launch and shortened where a step would
 break the energy balance; grip/slide switches are located by bisection inside the step (events;
 a slide is only entered where it is consistent, so modes never chatter); event times (target
 speed, distance) are found by cubic Hermite interpolation inside the step, not rounded to it.

@@ -5,13 +5,7 @@ The packed layouts the kernels share (parameters, state, outputs, event kinds, r
 events, batches) is in :mod:`racecar_sim_ros.model.kernel`.
 
 Everything here works on the packed parameter vector (order :data:`params.PARAM_NAMES`) and a
-state vector (order :data:`STATE_NAMES`), so that one run and a batch of thousands share the same
-compiled code. The integrator is classical RK4 with the step dt, shortened where a step would
-break the energy balance; grip/slide switches are located by bisection inside the step (events;
-a slide is only entered where it is consistent, so modes never chatter); event times (target
-speed, distance) are found by cubic Hermite interpolation inside the step, not rounded to it.
-Every run ends: at its target, at t_max, with a reason (tips over, stuck ...) or at its step
-budget; :func:`advance` runs it in slices so that Python (Ctrl-C) regains control between them.
+state vector (order :data:`STATE_NAMES`), so that one run and a batch share the same compiled code.
 
 Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip),
 2 = CURVE (tyre option slip_curve: F = mu(kappa)*F_n, the wheel speed a free state; no switches).
