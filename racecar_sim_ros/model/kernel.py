@@ -598,6 +598,13 @@ def _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max
     codes[i] = c; times[i] = te; finals[i, :] = yf; switches[i] = nsw
 
 
+@njit(cache=True, error_model="numpy")
+def _batch_arrays(n, n_samples):
+    """The result arrays of a batch of n runs: codes, event times (nan), final states, samples, switches."""
+    return (np.zeros(n, dtype=np.int64), np.full(n, np.nan), np.zeros((n, NS)), np.zeros((n, n_samples, 4)),
+            np.zeros(n, dtype=np.int64))
+
+
 # The parallel and the serial batch are two functions, not one body compiled twice: numba's disk
 # cache keys an entry by the function's name and line, not by its parallel flag, so one body
 # compiled both ways loads whichever was cached first for both (measured: the "parallel" batch
@@ -607,8 +614,7 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, m
     """Many parameter vectors (rows of P) in parallel (numba threads over the rows); event times,
     codes, final states, samples."""
     n = P.shape[0]
-    codes = np.zeros(n, dtype=np.int64); times = np.full(n, np.nan); finals = np.zeros((n, NS))
-    samples = np.zeros((n, sample_t.shape[0], 4)); switches = np.zeros(n, dtype=np.int64)
+    codes, times, finals, samples, switches = _batch_arrays(n, sample_t.shape[0])
     for i in prange(n):
         _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
                    codes, times, finals, samples, switches)
@@ -619,8 +625,7 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, m
 def integrate_batch_serial(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method):
     """:func:`integrate_batch` on one thread (small batches: threads cost more than they give)."""
     n = P.shape[0]
-    codes = np.zeros(n, dtype=np.int64); times = np.full(n, np.nan); finals = np.zeros((n, NS))
-    samples = np.zeros((n, sample_t.shape[0], 4)); switches = np.zeros(n, dtype=np.int64)
+    codes, times, finals, samples, switches = _batch_arrays(n, sample_t.shape[0])
     for i in range(n):
         _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
                    codes, times, finals, samples, switches)
