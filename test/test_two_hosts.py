@@ -467,6 +467,26 @@ def foxglove_bridge_problem() -> str | None:
     return None
 
 
+#: annealing evaluations of the car's searches (test config): ~25 s on this 2-core machine (6 s to abort), so a
+#: goal is still running through the link drop (DROP_S) and the lease lapse (the tests check it)
+LONG_SEARCH_EVALUATIONS = 12000
+
+
+def long_search_config(tmp: Path) -> Path:
+    """The shipped optimiser config with a search long enough to outlast the fault (the 0.3 kernel
+    ends the default 2000-evaluation annealing in about 2 s: before the lease had lapsed)."""
+    import yaml
+
+    from racecar_sim_ros.analysis.optimize import default_config_path
+
+    cfg = yaml.safe_load(default_config_path().read_text())
+    cfg["annealing"].update(maxiter=LONG_SEARCH_EVALUATIONS // 2, max_evaluations=LONG_SEARCH_EVALUATIONS)
+    cfg["limits"]["simulations"] = 2 * LONG_SEARCH_EVALUATIONS
+    path = tmp / "optimization_long_search.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
 class Car:
     """The running two-host set-up of the module."""
 
@@ -478,7 +498,8 @@ class Car:
 
         self.recorder = net.start("car", "recorder", [installed_executable("recorder"), self.mcap, "--topics",
                                                       *topics.RECORDED], self.env["car"])
-        self.suite = net.start("car", "suite", [installed_executable("suite"), *SUITE_ARGS], self.env["car"])
+        self.suite = net.start("car", "suite", [installed_executable("suite"), *SUITE_ARGS, "-p",
+                                                f"optimization_file:={long_search_config(tmp)}"], self.env["car"])
         self.bridge, self.bridge_problem = None, foxglove_bridge_problem()
         if self.bridge_problem is None:
             self.bridge = net.start("car", "foxglove_bridge", [sys.executable, "-m", "racecar_sim_ros.nodes.foxglove_bridge",
@@ -559,8 +580,6 @@ def drop_link(net: TwoHosts) -> tuple[float, float, int, int]:
     return t_down, t_up, wall_down, wall_up
 
 
-@pytest.mark.xfail(strict=False, reason="0.3 regression, open in issue 12: the 6-10x faster kernel lets the "
-                   "annealing goal finish before the link drop takes effect (the test needs a longer search)")
 @pytest.mark.parametrize("other_client", [True, False], ids=["another-client-stays", "the-only-client"])
 def test_a_link_drop_during_a_gear_ratio_action_ends_with_the_servers_word(car, other_client):
     """The pit's goal survives the outage while another client of the action (the car's console) is
@@ -580,6 +599,9 @@ def test_a_link_drop_during_a_gear_ratio_action_ends_with_the_servers_word(car, 
     assert not [t for t in r["feedback"] if t_down + 0.5 < t < t_up], "feedback arrived while the link was down"
     if other_client:
         assert r["status"] == "SUCCEEDED", r
+        # the search outlasted the fault: it still sent feedback after the link was back
+        assert [t for t in r["feedback"] if t > t_up], ("the search ended before the link was back: "
+                                                        "raise LONG_SEARCH_EVALUATIONS", r["result"])
         car_r = car.car.ask("call", name=SERVICE, type=SRV_TYPE, request=ANNEALING, timeout=180)
         assert comparable(r["result"]) == comparable(car_r["response"])  # the same search as on the car
     else:
@@ -588,8 +610,6 @@ def test_a_link_drop_during_a_gear_ratio_action_ends_with_the_servers_word(car, 
     assert car.suite.proc.poll() is None and car.recorder.proc.poll() is None
 
 
-@pytest.mark.xfail(strict=False, reason="0.3 regression, open in issue 12: with replay publishing back to back "
-                   "(no per-message retries) a 5 s link drop cost the car's recording 41 messages in one fresh-clone run")
 def test_a_link_drop_during_a_streaming_replay(car):
     log = write_log(car.tmp / "measured.mcap")
     for a in (car.pit, car.car):
@@ -694,6 +714,8 @@ def _graph_env_of(pid: int) -> dict | None:
 
 
 def _until(pred, timeout: float, step: float = 0.1):
+    """pred()'s first true value within timeout (s); else its last (false) value. (The agents have
+    their own ``until``: they run AGENT, a separate script.)"""
     deadline = time.monotonic() + timeout
     while not (value := pred()) and time.monotonic() < deadline:
         time.sleep(step)
@@ -702,6 +724,12 @@ def _until(pred, timeout: float, step: float = 0.1):
 
 class GraphLeak(AssertionError):
     """The main job's nodes were seen from the pit namespace."""
+
+
+#: the main job's replay speed here: its 14 s sample log then takes 140 s, so the job outlives the
+#: three privacy checks that share it (at --rate 1 the 0.3 job ended within ~40 s, before the third
+#: one; close() interrupts it)
+MAIN_JOB_RATE = 0.1
 
 
 class MainJob:
@@ -715,7 +743,7 @@ class MainJob:
         self.net, self.pids = net, set()
         self.env = {k: v for k, v in os.environ.items() if k not in self.STRIP}
         self.job = net.start("car", "main_job", [installed_executable("racecar_sim"), "main-job", "--out", tmp / "out",
-                                                 "--rate", "1", "--no-progress"], self.env)
+                                                 "--rate", str(MAIN_JOB_RATE), "--no-progress"], self.env)
         self.graph = _until(lambda: _graph_env_of(self.job.proc.pid), 120)  # what its nodes were given
         assert self.graph, f"the main job started no node\n{self.job.output()[-3000:]}"
         self.probe = net.agent("car", "job_probe", {**self.env, **self.graph})  # on the job's own graph
