@@ -58,6 +58,10 @@ def test_the_goal_answers_what_the_service_answers_with_feedback(ros_graph, opti
     node, pit, action, client = optimizer
     fb = []
     handle = send(ros_graph, action, fb.append, **EXACT)
+    # the final feedback before asking for the result: rclpy's ActionClient drops a goal's feedback
+    # callback once its result is in, and feedback (a topic) may arrive after the result (a
+    # service response) on a busy machine (seen in a CI run with two busy loops)
+    assert ros_graph.spin_until(lambda: fb and fb[-1].feedback.fraction >= 1.0, timeout=120)
     res = result_of(ros_graph, handle)
     srv = ros_graph.call(client, OptimizeGearRatio.Request(**EXACT), timeout=180)
     assert res.status == GoalStatus.STATUS_SUCCEEDED and res.result.success, res.result.message
@@ -65,7 +69,6 @@ def test_the_goal_answers_what_the_service_answers_with_feedback(ros_graph, opti
     for field in ("optimum_ratio", "objective_at_optimum", "objective_at_present", "present_ratio", "gain",
                   "evaluations", "objective_unit"):
         assert getattr(res.result, field) == getattr(srv, field), field
-    assert ros_graph.spin_until(lambda: fb and fb[-1].feedback.fraction >= 1.0, timeout=120)
     last = fb[-1].feedback
     assert last.method == "exact" and last.evaluations == res.result.evaluations
     assert last.best_x == pytest.approx(res.result.optimum_ratio, abs=1e-9)
@@ -118,9 +121,11 @@ def test_a_goal_waits_for_a_worker_where_a_service_request_is_refused(ros_graph,
     assert not fb_next  # it has not started
     long.cancel_goal_async()
     assert result_of(ros_graph, long).status == GoalStatus.STATUS_CANCELED
+    # its feedback before its result (rclpy drops a goal's feedback once the result is in)
+    assert ros_graph.spin_until(lambda: fb_next and fb_next[-1].feedback.fraction >= 1.0, timeout=120)
     res = result_of(ros_graph, queued)
     assert res.status == GoalStatus.STATUS_SUCCEEDED and res.result.success, res.result.message
-    assert fb_next and 3.0 < res.result.optimum_ratio < 5.0
+    assert 3.0 < res.result.optimum_ratio < 5.0
 
 
 def test_a_goal_whose_client_is_gone_is_cancelled(ros_graph, optimizer):
