@@ -5,9 +5,11 @@
    stability limit for the current: ``method="rk4"``) and against an independent solve_ivp
    implementation (bench/reference_ivp.py, rtol 1e-10): time per run, speed-up, steps, and the
    event times' distance to the solve_ivp reference (the accuracy goal: within 1e-4 s).
-2. Batch throughput (100 m, i12 drawn in 3..5) for 64 and 1024 parameter sets against one run
-   of the same kernel (``simulate_batch`` of one set) and against one ``simulate`` call (what a
-   loop of single runs costs a user: it also records every output).
+2. Batch throughput (100 m, i12 drawn in 3..5) for 64 and 1024 parameter sets: the lockstep
+   batch (``simulate_batch``, model/lanes.py) and 0.3.0's one-run-per-thread batch
+   (``kernel.integrate_batch``), against one run of the same kernel (``simulate_batch`` of one
+   set) and against one ``simulate`` call (what a loop of single runs costs a user: it also
+   records every output).
 
 Machines here are noisy: compare the ratios, not the absolute times (best of --repeat).
 
@@ -27,7 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from racecar_sim_ros.model import Event, load_car, simulate, simulate_batch  # noqa: E402
+from racecar_sim_ros.model import kernel as K  # noqa: E402
 from racecar_sim_ros.model.params import IDX  # noqa: E402
+from racecar_sim_ros.model.sim import DEFAULT_DT, step_budget  # noqa: E402
 from reference_ivp import ReferenceModel  # noqa: E402
 
 
@@ -67,12 +71,18 @@ def batches(car, repeat):
     print(f"batch throughput (100 m), against one run of the same kernel ({1 / t_one:.0f} runs/s) and one "
           f"simulate call ({1 / t_sim:.0f} runs/s); load average {os.getloadavg()[0]:.2f}:")
     rng = np.random.default_rng(1)
+    u = np.zeros(0)
     for n in (64, 1024):
         P = np.repeat(car.as_array()[None, :], n, axis=0)
         P[:, IDX["i12"]] = rng.uniform(3.0, 5.0, n)
+        # 0.3.0's batch, one scalar run per thread (kernel.integrate_batch), beside the lockstep one
+        t_thr, _ = best_of(lambda: K.integrate_batch(P, K.EV_DISTANCE, 100.0, float(e100.t_max), DEFAULT_DT, u, u, u,
+                                                       *step_budget(e100, DEFAULT_DT), K.M_EXP4), max(1, repeat // 2))
         t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, repeat // 2))
-        print(f"  {n:5d} sets: {n / t_b:8.0f} runs/s = {n / t_b * t_one:5.2f} x one kernel run, "
-              f"{n / t_b * t_sim:5.2f} x one simulate call")
+        ratio = n / t_b * t_one
+        print(f"  {n:5d} sets: lockstep {n / t_b:8.0f} runs/s = {ratio:5.2f} x one kernel run, "
+              f"{n / t_b * t_sim:5.2f} x one simulate call; one run per thread {n / t_thr:8.0f} runs/s "
+              f"({n / t_thr * t_one:4.2f} x); goal >= 4x one kernel run: {'PASS' if ratio >= 4.0 else 'FAIL'}")
 
 
 def main(argv=None) -> int:

@@ -10,13 +10,16 @@ import math
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
+import numba
 import numpy as np
 
 from racecar_sim_ros.model import kernel as K
+from racecar_sim_ros.model.lanes import LANES, integrate_batch_lanes
 from racecar_sim_ros.model.params import CarParams, ParameterError, NPARAM
 from racecar_sim_ros.model.errors import RacecarError
 
 PARALLEL_MIN_ROWS = 4  # batches smaller than this run on one thread
+LANES_MIN_ROWS = LANES  # batches of at least this many rows run in lockstep (model/lanes.py)
 DEFAULT_DT = 2e-2  # s, the longest step (refined through the launch and at switches); see bench/bench_core.py
 #: integrators: exponential RK4 on the motor current (default: steps follow the slow mechanics),
 #: classical RK4 with steps inside its stability limit for the current (the reference up to 0.2)
@@ -336,10 +339,13 @@ def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: 
     st = np.ascontiguousarray(np.zeros(0) if sample_t is None else np.asarray(list(sample_t) if not isinstance(sample_t, np.ndarray) else sample_t, dtype=np.float64))
     if st.size and np.any(np.diff(st) < 0):
         raise SimulationError("sample_t must be sorted")
-    # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
-    run = K.integrate_batch if P.shape[0] >= PARALLEL_MIN_ROWS else K.integrate_batch_serial
-    codes, times, finals, samples, sw = run(P, Event.KINDS[event.kind], float(event.target),
-                                            float(event.t_max), dt, u_t, u_v, st, *step_budget(event, dt), meth)
+    args = (P, Event.KINDS[event.kind], float(event.target), float(event.t_max), dt, u_t, u_v, st,
+            *step_budget(event, dt), meth)
+    if P.shape[0] >= LANES_MIN_ROWS:  # lockstep: the common steps of LANES rows at once (model/lanes.py)
+        codes, times, finals, samples, sw = integrate_batch_lanes(*args, numba.get_num_threads())
+    else:  # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
+        run = K.integrate_batch if P.shape[0] >= PARALLEL_MIN_ROWS else K.integrate_batch_serial
+        codes, times, finals, samples, sw = run(*args)
     return BatchResult(event, codes, times, finals, st, samples, sw)
 
 

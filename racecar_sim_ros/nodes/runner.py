@@ -306,7 +306,7 @@ _warmed_up = False
 def warm_up_kernels(paths: bool = False) -> float:
     """Load the model's compiled kernels once per process (numba's on-disk cache, which
     scripts/setup.sh fills; compiled and cached here if it is missing or stale): a short run, a
-    serial and a parallel batch. So the node's first request costs what later ones do (numba's
+    serial, a parallel and a lockstep batch. So the node's first request costs what later ones do (numba's
     own first-use set-up, ~1 s, is paid here too; RecordingNode calls it before the node offers
     any service). ``paths``: also the filter node's screen and
     the optimizer node's default request on the default car (what setup.sh runs). Stops early
@@ -316,12 +316,13 @@ def warm_up_kernels(paths: bool = False) -> float:
     if _warmed_up and not paths:
         return 0.0
     from racecar_sim_ros.model import Car, Event, load_car, simulate, simulate_batch
-    from racecar_sim_ros.model.sim import PARALLEL_MIN_ROWS
+    from racecar_sim_ros.model.sim import LANES_MIN_ROWS, PARALLEL_MIN_ROWS
 
     car = load_car()
     event = Event.duration(0.05)
     steps = [lambda: simulate(car.params, event), lambda: simulate_batch([car.params], event),
-             lambda: simulate_batch([car.params] * PARALLEL_MIN_ROWS, event, sample_t=[0.0, 0.01])]
+             lambda: simulate_batch([car.params] * PARALLEL_MIN_ROWS, event, sample_t=[0.0, 0.01]),
+             lambda: simulate_batch([car.params] * LANES_MIN_ROWS, event)]
     if paths:
         from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
         from racecar_sim_ros.analysis.sensitivity import screen

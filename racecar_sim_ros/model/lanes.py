@@ -1,0 +1,552 @@
+"""The lockstep batch: LANES parameter sets stepped together, the common step vectorised across them.
+
+:func:`integrate_batch_lanes` gives what :func:`kernel.integrate_batch` gives (codes, event times,
+final states, samples, switches), to rounding (test/test_lanes.py). Each thread takes a block of
+rows and keeps LANES of them in flight; a lane whose run ends takes the block's next row. Every
+step of every lane is either
+
+- the common step, computed for all lanes at once (:func:`_step_lanes`, :func:`_eval_lanes`):
+  both axles GRIP, the current FREE (exponential RK4) or LIMITED (classical RK4, as the scalar
+  kernel takes it), the model.md options, the Thevenin battery, the exponential integrator; or
+- one step of the scalar kernel (:func:`kernel.advance` with a one-evaluation slice) from the
+  lane's own work vector: for everything else, and whenever the common step of a lane does not
+  pass a check the scalar step makes (energy balance, a switch function turned negative, the
+  event inside the step, a standstill hold, power flowing back through the chain).
+  That lane's step is then redone by the scalar kernel from the same state.
+
+So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
+carries only the arithmetic of the common case: :func:`rhs._eval`'s equations for it, written
+branch-free over lanes.
+
+Layout: every lane array is one flat float64 vector of rows of LANES values (row r of lane l at
+``r * LANES + l``): the compiler then sees accesses a whole row apart, and vectorises the lane
+loops (AVX2: measured ~4x per evaluation against the same loop over 2-D arrays, which LLVM
+refused for "too many memory checks"). One input block per evaluation (parameters, state, time,
+limiter flag: :data:`I_Y` ...) and one output block (derivatives, outputs, the common-case flag).
+
+Why: a batch that is one scalar run per thread is bounded by the cores (issue 12: 2.3x one run
+on 2 cores). ``bench/bench_core.py`` prints the lockstep batch against both.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
+                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _energy_ok,
+                                          _hermite, _hopeless, _phi123, _sample, _switch_g, advance, begin)
+from racecar_sim_ros.model.params import PARAM_NAMES
+from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP, LIMITED, NAUX, NS, P_A, P_BATM,
+                                       P_BRM, P_C, P_D, P_DRAGCOG, P_ETA, P_ETAJ, P_HAIR, P_I12, P_IMAX, P_JB, P_JF,
+                                       P_JR, P_LAUM, P_LB, P_LF, P_LR, P_LS, P_LSR, P_M0, P_MB, P_MF, P_MRES, P_MUBR,
+                                       P_MURB, P_MURF, P_MUS, P_R, P_RBATT, P_RHO, P_RR, P_RS, P_RW, P_SATM, P_TYRE, P_U,
+                                       P_UBR, P_W, R_RUNNING, SAMPLED, S_E, S_I, S_S, S_V, S_WB, S_WF, G, choice)
+
+#: parameter sets in flight per thread (the length of every lane row)
+LANES = 16
+#: fixed bearing-torque iterations of the common step (rhs._eval iterates to 1e-11 N*m; each
+#: iteration shrinks the change by ~1e-5 on cars like the published one, so it stops after 3)
+BEARING_ITERATIONS = 4
+NPAR = len(PARAM_NAMES)
+#: rows of an evaluation's input block: parameters 0..NPAR-1, then the state, the time, the limiter flag
+I_Y = NPAR
+I_T = I_Y + NS
+I_LIM = I_T + 1
+NIN = I_LIM + 1
+#: rows of an evaluation's output block: derivatives 0..NS-1, the outputs (rhs.OUTPUT_NAMES, A_TIP),
+#: the flag "not the common case here" (1: the lane's step goes to the scalar kernel)
+E_AUX = NS
+E_BAD = E_AUX + NAUX
+NEV = E_BAD + 1
+#: rows of the step's coefficients (_step_lanes)
+NPH = 11
+
+
+@njit(inline="always")
+def _at(A, row, l):
+    return A[row * LANES + l]
+
+
+@njit(inline="always")
+def _put(A, row, l, value):
+    A[row * LANES + l] = value
+
+
+@njit(cache=True, error_model="numpy")
+def lane_options_ok(p):
+    """Whether the model options of parameter vector p are the model.md ones (the common step's)."""
+    return (choice(p[P_BRM]) == 0.0 and choice(p[P_SATM]) == 0.0 and choice(p[P_BATM]) == 0.0
+            and choice(p[P_LAUM]) == 0.0 and choice(p[P_TYRE]) == 0.0)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _eval_lanes(IN, E):
+    """rhs._eval of every lane in the common case (both axles GRIP, model.md options, Thevenin
+    battery; input row I_LIM = 1 where the current is LIMITED), from input block IN into output
+    block E. Row E_BAD is 1 where the common case does not hold at this state (standstill hold,
+    power flowing back through the chain, an ill-posed acceleration, a current at zero falling)."""
+    for l in range(LANES):
+        lf = _at(IN, P_LF, l); lb = _at(IN, P_LB, l); w = _at(IN, P_W, l); m0 = _at(IN, P_M0, l)
+        mf = _at(IN, P_MF, l); mb = _at(IN, P_MB, l); Jf = _at(IN, P_JF, l); Jr = _at(IN, P_JR, l)
+        i12 = _at(IN, P_I12, l); eta = _at(IN, P_ETA, l); R = _at(IN, P_R, l); etaj = _at(IN, P_ETAJ, l)
+        murf = _at(IN, P_MURF, l); murb = _at(IN, P_MURB, l)
+        h_air = w if _at(IN, P_DRAGCOG, l) >= 0.5 else _at(IN, P_HAIR, l)
+        invl = 1.0 / (lf + lb)
+        invR = 1.0 / R
+        v = _at(IN, I_Y + S_V, l); wf = _at(IN, I_Y + S_WF, l); wb = _at(IN, I_Y + S_WB, l)
+        lim = _at(IN, I_LIM, l) > 0.5
+        # --- electrical: phi = I, constant brush drop, supply U - R_batt*I (rhs.supply_voltage) ---
+        Iy = max(_at(IN, I_Y + S_I, l), 0.0)
+        Rm = _at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l)
+        invL = 1.0 / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
+        Lsr = _at(IN, P_LSR, l); Ubr = _at(IN, P_UBR, l); U = _at(IN, P_U, l); Rb = _at(IN, P_RBATT, l)
+        wm = i12 * wb
+        Us = U - Rb * Iy
+        dIf = (Us - Ubr - Rm * Iy - Lsr * wm * Iy) * invL
+        Il = _at(IN, P_IMAX, l)
+        dIl = (Us - Ubr - Rm * Il - Lsr * wm * Il) * invL
+        # LIMITED: the chopper holds I_max; the motor sees the voltage that keeps it there
+        I = Il if lim else Iy
+        dI = 0.0 if lim else dIf
+        dI_free = dIl if lim else dIf
+        Ut = (Ubr + Rm * Il + Lsr * wm * Il) if lim else Us
+        bad = (not lim) and Iy <= 0.0 and dIf < 0.0
+        Mm = Lsr * I * I
+        # --- mechanics: both axles rolling, power flowing forward (branch 0 of rhs._eval) ---
+        Fair = 0.5 * _at(IN, P_RHO, l) * _at(IN, P_C, l) * _at(IN, P_A, l) * v * abs(v)
+        Mres = _at(IN, P_MRES, l)
+        X = Mm - Mres
+        mtot = m0 + mf + mb
+        half_d_mu = 0.5 * _at(IN, P_D, l) * _at(IN, P_MUBR, l)
+        wm0l = w * m0 * invl
+        Nf0 = (m0 * G * lb - h_air * Fair) * invl
+        Nb0 = (m0 * G * lf + h_air * Fair) * invl
+        etaJ = etaj * eta + (1.0 - etaj)
+        Jbe = _at(IN, P_JB, l) + etaJ * i12 * i12 * Jr
+        drive = eta * i12 * X
+        c1 = mtot
+        c1 -= -Jf * invR * invR + murf * wm0l
+        c1 -= -murb * wm0l - Jbe * invR * invR
+        bad = bad or c1 <= 0.0
+        invc1 = 1.0 / c1
+        Mbf = 0.0; Mbb = 0.0; num = 0.0; a = 0.0
+        Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0; Tf = 0.0; Tb = 0.0
+        for it in range(BEARING_ITERATIONS):
+            Ftf0 = -(murf * (Nf0 + mf * G) * R + Mbf) * invR
+            Ftb0 = (drive - murb * (Nb0 + mb * G) * R - Mbb) * invR
+            num = Ftf0 + Ftb0 - Fair
+            a = num * invc1
+            Nf = Nf0 - wm0l * a
+            Nb = Nb0 + wm0l * a
+            Fnf = Nf + mf * G
+            Fnb = Nb + mb * G
+            Mrf = murf * Fnf * R
+            Mrb = murb * Fnb * R
+            Ftf = -(Jf * a * invR + Mrf + Mbf) * invR
+            Ftb = (drive - Mrb - Mbb - Jbe * a * invR) * invR
+            Tf = Ftf - mf * a
+            Tb = Ftb - mb * a
+            Mbf = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)
+            Mbb = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
+        ab = a * invR  # both wheels roll: alpha = a/R
+        bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs._eval's branch 1 (1/eta)
+        bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
+        # --- derivatives ---
+        _put(E, S_S, l, v); _put(E, S_V, l, a); _put(E, S_WF, l, ab); _put(E, S_WB, l, ab); _put(E, S_I, l, dI)
+        _put(E, S_E, l, Ut * I)
+        wmp = max(wm, 0.0); wfp = max(wf, 0.0); wbp = max(wb, 0.0)
+        _put(E, 6, l, Rm * I * I)
+        _put(E, 7, l, Ubr * I)
+        _put(E, 8, l, Mres * wmp)
+        _put(E, 9, l, ((1.0 - eta) * (Mm - Mres) - (1.0 - etaJ) * Jr * i12 * ab) * wmp)
+        _put(E, 10, l, Mrf * wfp + Mrb * wbp)
+        _put(E, 11, l, Mbf * wfp + Mbb * wbp)
+        _put(E, 12, l, Fair * v)
+        _put(E, 13, l, 0.0)
+        # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
+        P = Ut * I
+        disc = U * U - 4.0 * Rb * P
+        Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
+        Ib = Ibl if lim else I
+        _put(E, 14, l, Rb * Ib * Ib)
+        # --- outputs (rhs.OUTPUT_NAMES) ---
+        _put(E, E_AUX + 0, l, _at(IN, I_T, l)); _put(E, E_AUX + 1, l, _at(IN, I_Y + S_S, l))
+        _put(E, E_AUX + 2, l, v); _put(E, E_AUX + 3, l, a); _put(E, E_AUX + 4, l, wf)
+        _put(E, E_AUX + 5, l, wb); _put(E, E_AUX + 6, l, ab); _put(E, E_AUX + 7, l, ab)
+        _put(E, E_AUX + 8, l, Ftf); _put(E, E_AUX + 9, l, Ftb); _put(E, E_AUX + 10, l, Fnf)
+        _put(E, E_AUX + 11, l, Fnb); _put(E, E_AUX + 12, l, Tf); _put(E, E_AUX + 13, l, Tb)
+        _put(E, E_AUX + 14, l, Nf); _put(E, E_AUX + 15, l, Nb); _put(E, E_AUX + 16, l, Mrf)
+        _put(E, E_AUX + 17, l, Mrb); _put(E, E_AUX + 18, l, Mbf); _put(E, E_AUX + 19, l, Mbb)
+        _put(E, E_AUX + 20, l, R * wf - v); _put(E, E_AUX + 21, l, R * wb - v)
+        _put(E, E_AUX + 22, l, 0.0); _put(E, E_AUX + 23, l, 0.0); _put(E, E_AUX + 24, l, Fair)
+        _put(E, E_AUX + 25, l, I); _put(E, E_AUX + 26, l, Mm); _put(E, E_AUX + 27, l, wm)
+        _put(E, E_AUX + 28, l, _at(IN, I_Y + S_E, l)); _put(E, E_AUX + 29, l, Ut)
+        _put(E, E_AUX + 30, l, dI); _put(E, E_AUX + 31, l, 0.0)
+        _put(E, E_AUX + 32, l, 1.0 if lim else 0.0); _put(E, E_AUX + 33, l, dI_free)
+        _put(E, E_AUX + 34, l, (U - Rb * Ibl) if lim else Ut); _put(E, E_AUX + 35, l, Ib)
+        _put(E, E_AUX + A_TIP, l, min(Fnf, Fnb))
+        _put(E, E_BAD, l, 1.0 if bad else 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _phis(z, e):
+    """kernel._phi123(z) given e = exp(z) (the same numbers: its closed forms use exp(z) too)."""
+    if abs(z) < 1.0:
+        return _phi123(z)
+    p1 = (e - 1.0) / z
+    p2 = (p1 - 1.0) / z
+    return p1, p2, (p2 - 0.5) / z
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _stage(IN, Y0, K, H, f, T, fT):
+    """Input rows of a stage: state Y0 + f*H*K, time T + fT*H (the current's row is set after)."""
+    for j in range(NS):
+        for l in range(LANES):
+            IN[(I_Y + j) * LANES + l] = Y0[j * LANES + l] + f * H[l] * K[j * LANES + l]
+    for l in range(LANES):
+        IN[I_T * LANES + l] = T[l] + fT * H[l]
+
+
+@njit(cache=True, error_model="numpy")
+def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
+    """kernel._rk4 of every lane from (T, Y0) with K1 = f(T, Y0) (rows of NS) and steps H: the
+    exponential RK4 on the current (lam = rhs.electrical_rate at the midpoint), classical RK4 for
+    a LIMITED current (lam = 0: its current stays I_max exactly); the new state in OUT, with
+    kernel._enforce_invariants of two rolling axles. Stage outputs in E2, E3, E4 (their E_BAD
+    rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD)."""
+    _stage(IN, Y0, K1, H, 0.5, T, 0.5)
+    # rates and phi functions (scalar loop: exp has no vector form here); PH rows: lam e1 e2 h1 h2 p1 p2 p3,
+    # then the stage currents of stages 2, 3, 4
+    bad_lam = np.zeros(LANES)
+    for l in range(LANES):
+        lam = 0.0
+        if _at(IN, I_LIM, l) < 0.5:
+            lam = (_at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l) + _at(IN, P_RBATT, l)
+                   + _at(IN, P_LSR, l) * _at(IN, P_I12, l) * _at(IN, I_Y + S_WB, l)) / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
+            if lam <= 0.0:  # the scalar step takes classical RK4 there
+                bad_lam[l] = 1.0
+                lam = 0.0
+        z = -lam * H[l]
+        e1 = math.exp(z); e2 = math.exp(0.5 * z)
+        h1, h2, _ = _phis(0.5 * z, e2)
+        p1, p2, p3 = _phis(z, e1)
+        for r, x in enumerate((lam, e1, e2, h1, h2, p1, p2, p3)):
+            _put(PH, r, l, x)
+    _current_stage(IN, Y0, K1, H, PH, E2, E3, 2)
+    _eval_lanes(IN, E2)
+    for l in range(LANES):
+        if bad_lam[l] > 0.0:
+            _put(E2, E_BAD, l, 1.0)
+    _stage(IN, Y0, E2, H, 0.5, T, 0.5)
+    _current_stage(IN, Y0, K1, H, PH, E2, E3, 3)
+    _eval_lanes(IN, E3)
+    _stage(IN, Y0, E3, H, 1.0, T, 1.0)
+    _current_stage(IN, Y0, K1, H, PH, E2, E3, 4)
+    _eval_lanes(IN, E4)
+    _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _current_stage(IN, Y0, K1, H, PH, E2, E3, stage):
+    """The current's row of stage 2, 3 or 4 of Krogstad's scheme (kernel._rk4), N = f + lam*I."""
+    for l in range(LANES):
+        lam = _at(PH, 0, l); h = H[l]; I0 = _at(Y0, S_I, l)
+        n1 = _at(K1, S_I, l) + lam * I0
+        if stage == 2:
+            x = _at(PH, 2, l) * I0 + h * 0.5 * _at(PH, 3, l) * n1
+        elif stage == 3:
+            n2 = _at(E2, S_I, l) + lam * _at(PH, 8, l)
+            x = _at(PH, 2, l) * I0 + h * ((0.5 * _at(PH, 3, l) - _at(PH, 4, l)) * n1 + _at(PH, 4, l) * n2)
+        else:
+            n3 = _at(E3, S_I, l) + lam * _at(PH, 9, l)
+            x = _at(PH, 1, l) * I0 + h * ((_at(PH, 5, l) - 2.0 * _at(PH, 6, l)) * n1 + 2.0 * _at(PH, 6, l) * n3)
+        if _at(IN, I_LIM, l) < 0.5:  # (a LIMITED current: the stage's own I_max, as classical RK4 leaves it)
+            _put(IN, I_Y + S_I, l, x)
+        _put(PH, 6 + stage, l, _at(IN, I_Y + S_I, l))  # the stage's current, for its N = f + lam*I
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT):
+    """The step's end: classical RK4 weights, the current's exponential weights, the invariants."""
+    for j in range(NS):
+        for l in range(LANES):
+            OUT[j * LANES + l] = Y0[j * LANES + l] + H[l] / 6.0 * (
+                K1[j * LANES + l] + 2.0 * E2[j * LANES + l] + 2.0 * E3[j * LANES + l] + E4[j * LANES + l])
+    for l in range(LANES):
+        lam = _at(PH, 0, l); I0 = _at(Y0, S_I, l)
+        p1 = _at(PH, 5, l); p2 = _at(PH, 6, l); p3 = _at(PH, 7, l)
+        n1 = _at(K1, S_I, l) + lam * I0
+        n2 = _at(E2, S_I, l) + lam * _at(PH, 8, l)
+        n3 = _at(E3, S_I, l) + lam * _at(PH, 9, l)
+        n4 = _at(E4, S_I, l) + lam * _at(PH, 10, l)
+        lim = _at(IN, I_LIM, l) > 0.5
+        if not lim:
+            _put(OUT, S_I, l, _at(PH, 1, l) * I0 + H[l] * ((p1 - 3.0 * p2 + 4.0 * p3) * n1
+                                                           + (2.0 * p2 - 4.0 * p3) * (n2 + n3) + (4.0 * p3 - p2) * n4))
+        # kernel._enforce_invariants: nothing runs backwards, both axles roll, a limited current is I_max
+        for j in (S_V, S_WF, S_WB, S_I):
+            if _at(OUT, j, l) < 0.0:
+                _put(OUT, j, l, 0.0)
+        _put(OUT, S_WF, l, _at(OUT, S_V, l) / _at(IN, P_R, l))
+        _put(OUT, S_WB, l, _at(OUT, S_V, l) / _at(IN, P_R, l))
+        if lim:
+            _put(OUT, S_I, l, _at(IN, P_IMAX, l))
+
+
+@njit(cache=True, error_model="numpy")
+def _finish_row(ws, i, samples, sample_t, codes, times, finals, switches):
+    """A lane's run has ended (its code in ws): its samples beyond the end keep the final state
+    (as kernel.advance does), its results into the batch's arrays."""
+    y = ws[W_Y:W_Y + NS].copy()
+    isamp = int(ws[W_ISAMP])
+    while isamp < sample_t.shape[0]:
+        _sample(samples[i], isamp, y)
+        isamp += 1
+    ws[W_ISAMP] = isamp
+    codes[i] = int(ws[W_CODE]); times[i] = ws[W_TEVENT]; finals[i, :] = y; switches[i] = int(ws[W_NSW])
+
+
+@njit(cache=True, error_model="numpy")
+def _common_start(p, ws, t_end, max_steps, max_switches):
+    """Whether a lane whose state is in its work vector (after a scalar step) can take the common
+    step now: modes (GRIP, GRIP, FREE or LIMITED), no switch function already negative, the run
+    and its budget not at their end."""
+    md = ws[W_MD:W_MD + 5]
+    if md[0] != GRIP or md[1] != GRIP or (md[4] != FREE and md[4] != LIMITED):
+        return False
+    if ws[W_CODE] != R_RUNNING or ws[W_T] >= t_end - 1e-12 or ws[W_STEP] >= max_steps or ws[W_NSW] >= max_switches:
+        return False
+    aux = ws[W_AUX:W_AUX + NAUX]
+    for sw in range(3):
+        if _switch_g(p, aux, md, sw) < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
+    """Where each lane's common step passes the scalar step's checks (ok[l] = 1): the energy balance
+    (kernel._energy_ok with rhs._stored of the model.md options), no switch function negative at
+    the step's end (switching._switch_g of GRIP, GRIP, FREE/LIMITED and the tip-over margin), no
+    target crossed inside the step, the common case at every stage."""
+    jt = S_V if kind == EV_SPEED else S_S
+    for l in range(LANES):
+        i12 = _at(IN, P_I12, l)
+        mtot = _at(IN, P_M0, l) + _at(IN, P_MF, l) + _at(IN, P_MB, l)
+        Jf = _at(IN, P_JF, l); Jbr = _at(IN, P_JB, l) + _at(IN, P_JR, l) * i12 * i12
+        Ld = _at(IN, P_LS, l) + _at(IN, P_LR, l)
+        st0 = 0.5 * (mtot * _at(Y, S_V, l) ** 2 + Jf * _at(Y, S_WF, l) ** 2 + Jbr * _at(Y, S_WB, l) ** 2
+                     + Ld * _at(Y, S_I, l) ** 2)
+        st1 = 0.5 * (mtot * _at(OUT, S_V, l) ** 2 + Jf * _at(OUT, S_WF, l) ** 2 + Jbr * _at(OUT, S_WB, l) ** 2
+                     + Ld * _at(OUT, S_I, l) ** 2)
+        dE = _at(OUT, S_E, l) - _at(Y, S_E, l)
+        ds = st1 - st0
+        res = dE - ds
+        act = abs(dE) + abs(ds)
+        for j in range(6, 14):
+            d = _at(OUT, j, l) - _at(Y, j, l)
+            res -= d
+            act += abs(d)
+        good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1)
+        mus = _at(IN, P_MUS, l)
+        good = good and mus * _at(EN, E_AUX + 10, l) - abs(_at(EN, E_AUX + 8, l)) >= 0.0
+        good = good and mus * _at(EN, E_AUX + 11, l) - abs(_at(EN, E_AUX + 9, l)) >= 0.0
+        lim = _at(IN, I_LIM, l) > 0.5
+        g2 = _at(EN, E_AUX + 33, l) if lim else _at(IN, P_IMAX, l) - _at(EN, E_AUX + 25, l)
+        good = good and g2 >= 0.0 and _at(EN, E_AUX + A_TIP, l) >= 0.0
+        if kind != EV_DURATION:
+            good = good and not (_at(OUT, jt, l) >= target and _at(Y, jt, l) < target)
+        good = good and _at(E2, E_BAD, l) + _at(E3, E_BAD, l) + _at(E4, E_BAD, l) + _at(EN, E_BAD, l) == 0.0
+        ok[l] = 1.0 if good else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _samples_in_step(ws, samples, sample_t, l, t, h, Y, DA, OUT, EN):
+    """kernel.advance's samples inside the kept step [t, t + h] of lane l (Hermite on each
+    sampled state with the derivatives at both ends)."""
+    isamp = int(ws[W_ISAMP])
+    while isamp < sample_t.shape[0] and sample_t[isamp] <= t + h:
+        th = (sample_t[isamp] - t) / h if h > 0 else 1.0
+        for c, j in enumerate(SAMPLED):
+            samples[isamp, c] = _hermite(_at(Y, j, l), _at(DA, j, l), _at(OUT, j, l), _at(EN, j, l), h, th)
+        isamp += 1
+    ws[W_ISAMP] = isamp
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP):
+    """Kept lanes (ok[l] = 1) move to the step's end: state, derivatives and outputs, t, the step
+    control (kernel.advance: a first-try step lets the next grow by 1.25), the step count."""
+    for j in range(NS):
+        for l in range(LANES):
+            Y[j * LANES + l] = OUT[j * LANES + l] if ok[l] > 0.5 else Y[j * LANES + l]
+    for j in range(NEV):
+        for l in range(LANES):
+            DA[j * LANES + l] = EN[j * LANES + l] if ok[l] > 0.5 else DA[j * LANES + l]
+    for l in range(LANES):
+        if ok[l] > 0.5:
+            T[l] = T[l] + H[l]
+            HCTL[l] = HCTL[l] * 1.25
+            STEP[l] = STEP[l] + 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN):
+    """A lane's state from its work vector into the lane rows."""
+    for j in range(NS):
+        Y[j * LANES + l] = ws[W_Y + j]; DA[j * LANES + l] = ws[W_DY + j]
+    for j in range(NAUX):
+        DA[(E_AUX + j) * LANES + l] = ws[W_AUX + j]
+    T[l] = ws[W_T]; HCTL[l] = ws[W_HCTL]; STEP[l] = ws[W_STEP]
+    IN[I_LIM * LANES + l] = 1.0 if ws[W_MD + 4] == LIMITED else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _to_ws(ws, l, Y, DA, T, HCTL, STEP):
+    """A lane's state from the lane rows back into its work vector (the rest of it did not change:
+    common steps switch no mode and pass no sample)."""
+    for j in range(NS):
+        ws[W_Y + j] = Y[j * LANES + l]; ws[W_DY + j] = DA[j * LANES + l]
+    for j in range(NAUX):
+        ws[W_AUX + j] = DA[(E_AUX + j) * LANES + l]
+    ws[W_T] = T[l]; ws[W_HCTL] = HCTL[l]; ws[W_STEP] = STEP[l]
+
+
+@njit(cache=True, error_model="numpy")
+def _begin_lane(P, i, l, WS, IN, u_t, u_v, sample_t, samples, rec, method):
+    """Begin row i's run in lane l (its work vector, its parameter rows); whether its steps can be
+    common ones (the exponential integrator, the Thevenin battery, the model.md options)."""
+    begin(P[i], u_t, u_v, sample_t, samples[i], rec, 0, WS[l])
+    WS[l, W_METHOD] = method
+    for k in range(NPAR):
+        IN[k * LANES + l] = P[i, k]
+    return method == M_EXP4 and u_t.shape[0] == 0 and lane_options_ok(P[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
+               codes, times, finals, samples, switches):
+    """Rows lo..hi-1 of P, LANES at a time (a lane whose run ends takes the next row). A lane's
+    state lives in the lane rows while it takes common steps (inlane[l]) and in its work vector
+    while the scalar kernel steps it."""
+    WS = np.zeros((LANES, NWORK)); row = np.full(LANES, -1); common = np.zeros(LANES, dtype=np.bool_)
+    inlane = np.zeros(LANES, dtype=np.bool_); act = np.zeros(LANES, dtype=np.bool_)
+    IN = np.zeros(NIN * LANES); Y = np.zeros(NS * LANES); DA = np.zeros(NEV * LANES); OUT = np.zeros(NS * LANES)
+    E2 = np.zeros(NEV * LANES); E3 = np.zeros(NEV * LANES); E4 = np.zeros(NEV * LANES); EN = np.zeros(NEV * LANES)
+    PH = np.zeros(NPH * LANES); T = np.zeros(LANES); H = np.zeros(LANES); HCTL = np.zeros(LANES)
+    STEP = np.zeros(LANES); ok = np.zeros(LANES)
+    rec = np.zeros((1, NREC))
+    t_end = t_max if kind != EV_DURATION else min(target, t_max)
+    ns_t = sample_t.shape[0]
+    for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
+        for k in range(NPAR):
+            IN[k * LANES + l] = P[lo, k]
+    nxt = lo
+    for l in range(min(LANES, hi - lo)):
+        row[l] = nxt
+        common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
+        nxt += 1
+    while True:
+        # --- each lane: its common step's length, or scalar steps until it can take one or ends ---
+        running = 0
+        for l in range(LANES):
+            act[l] = False
+            while row[l] >= 0:
+                i = row[l]
+                ws = WS[l]
+                if not inlane[l] and common[l] and _common_start(P[i], ws, t_end, max_steps, max_switches):
+                    _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
+                    inlane[l] = True
+                if inlane[l]:
+                    # kernel.advance's step: short through the launch, the step control, the end
+                    h = min(dt, 2e-5 + 0.25 * T[l], HCTL[l])
+                    if T[l] + h > t_end:
+                        h = t_end - T[l]
+                    if T[l] < t_end - 1e-12 and STEP[l] < max_steps:
+                        H[l] = h
+                        act[l] = True
+                        running += 1
+                        break
+                    _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                    inlane[l] = False
+                # one scalar step (a lane that can never take a common step: its whole run)
+                slice_evals = 1 if common[l] else 1 << 62
+                if ws[W_CODE] != R_RUNNING or advance(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i],
+                                                      0.0, rec, 0, ws, max_steps, max_switches, slice_evals):
+                    _finish_row(ws, i, samples, sample_t, codes, times, finals, switches)
+                    row[l] = nxt if nxt < hi else -1
+                    if nxt < hi:
+                        common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
+                    nxt += 1
+        if running == 0:
+            break
+        # --- the common step of every lane (inactive ones compute on their last numbers) ---
+        _step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH)
+        for j in range(NS):
+            for l in range(LANES):
+                IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
+        for l in range(LANES):
+            IN[I_T * LANES + l] = T[l] + H[l]
+        _eval_lanes(IN, EN)
+        _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target)
+        for l in range(LANES):
+            if not act[l]:
+                ok[l] = 0.0
+            elif ok[l] > 0.5 and ns_t > 0:
+                _samples_in_step(WS[l], samples[row[l]], sample_t, l, T[l], H[l], Y, DA, OUT, EN)
+        _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
+        # --- a lane that failed a check: the scalar kernel redoes its step; hopeless runs end ---
+        for l in range(LANES):
+            if not act[l]:
+                continue
+            i = row[l]
+            ws = WS[l]
+            done = False
+            if ok[l] < 0.5:
+                _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                inlane[l] = False
+                done = advance(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0, ws,
+                               max_steps, max_switches, 1)
+            elif kind != EV_DURATION and int(STEP[l]) % 10 == 0:
+                _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                code = _hopeless(P[i], kind, target, t_max, ws[W_T], ws[W_Y:W_Y + NS], ws[W_DY:W_DY + NS],
+                                 ws[W_AUX:W_AUX + NAUX], True)
+                if code != R_RUNNING:
+                    ws[W_CODE] = code
+                    inlane[l] = False
+                    done = True
+            if done:
+                _finish_row(ws, i, samples, sample_t, codes, times, finals, switches)
+                row[l] = nxt if nxt < hi else -1
+                if nxt < hi:
+                    common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
+                nxt += 1
+
+
+#: blocks per thread of a parallel lockstep batch (load balance: blocks end at different times)
+BLOCKS_PER_THREAD = 4
+#: the fewest rows a block is given while there are more rows than threads x LANES
+ROWS_PER_BLOCK = 4 * LANES
+
+
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
+def integrate_batch_lanes(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
+                          n_threads):
+    """kernel.integrate_batch in lockstep: blocks of rows in parallel (n_threads: numba's thread
+    count, passed in), LANES rows in flight per block."""
+    n = P.shape[0]
+    codes, times, finals, samples, switches = _batch_arrays(n, sample_t.shape[0])
+    # blocks of at least ROWS_PER_BLOCK rows (lanes refill from their block: fewer idle lanes at its
+    # end), at most BLOCKS_PER_THREAD per thread, and one per thread wherever there are rows for it
+    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // ROWS_PER_BLOCK), min(n_threads, n // LANES))
+    per = (n + nb - 1) // nb
+    for b in prange(nb):
+        lo = b * per
+        hi = min(n, lo + per)
+        if lo < hi:
+            _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
+                       codes, times, finals, samples, switches)
+    return codes, times, finals, samples, switches
