@@ -16,7 +16,8 @@ step of every lane is either
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
 carries only the arithmetic of the common case: :func:`rhs._eval`'s equations for it, written
-branch-free over lanes.
+branch-free over lanes (a change to that case in rhs._eval must be made here too:
+test/test_lanes.py compares the two).
 
 Layout: every lane array is one flat float64 vector of rows of LANES values (row r of lane l at
 ``r * LANES + l``): the compiler then sees accesses a whole row apart, and vectorises the lane

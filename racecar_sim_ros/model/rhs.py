@@ -254,6 +254,10 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     The body acceleration a is implicit (weight transfer moves the normal forces, which move the
     rolling, bearing and sliding forces); for fixed bearing torques everything is linear in a,
     so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
+
+    The common case (both axles GRIP, FREE or LIMITED current, the model.md options, the Thevenin
+    battery) is written again, branch-free over lanes, in :func:`lanes._eval_lanes` (the lockstep
+    batch): change both (test/test_lanes.py compares them).
     """
     mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
     muc = p[P_MUC]
