@@ -33,8 +33,9 @@ CURVE_DT = 5e-3
 
 
 @njit(cache=True, error_model="numpy")
-def _phi123(z):
-    """phi_1, phi_2, phi_3 of z (phi_k(z) = sum_j z^j / (j + k)!): series near 0, closed forms beyond."""
+def _phi123(z, e):
+    """phi_1, phi_2, phi_3 of z (phi_k(z) = sum_j z^j / (j + k)!) given e = exp(z), which every
+    caller has computed for its step already: series near 0, closed forms in e beyond."""
     if abs(z) < 1.0:
         p1 = 0.0; p2 = 0.0; p3 = 0.0
         term = 1.0  # z^j / j!
@@ -44,7 +45,6 @@ def _phi123(z):
             p3 += term / ((j + 1) * (j + 2) * (j + 3))
             term *= z / (j + 1)
         return p1, p2, p3
-    e = math.exp(z)
     p1 = (e - 1.0) / z
     p2 = (p1 - 1.0) / z
     p3 = (p2 - 0.5) / z
@@ -103,8 +103,8 @@ def _rk4_curve(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     for c in range(3):
         z = -lam[c] * h
         e1[c] = math.exp(z); e2[c] = math.exp(0.5 * z)
-        h1[c], h2[c], _ = _phi123(0.5 * z)
-        p1[c], p2[c], p3[c] = _phi123(z)
+        h1[c], h2[c], _ = _phi123(0.5 * z, e2[c])
+        p1[c], p2[c], p3[c] = _phi123(z, e1[c])
     x0 = np.empty(3); n1 = np.empty(3); n2 = np.empty(3); n3 = np.empty(3); n4 = np.empty(3)
     xs = np.empty(3); xd = np.empty(3)
     _exp_parts(p, y, k1, lam, x0, n1)
@@ -183,8 +183,8 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
     # U4 = e^z u + h[(phi1(z) - 2 phi2(z)) N1 + 2 phi2(z) N3]
     z = -lam * h
     e1 = math.exp(z); e2 = math.exp(0.5 * z)
-    h1, h2, _ = _phi123(0.5 * z)
-    p1, p2, p3 = _phi123(z)
+    h1, h2, _ = _phi123(0.5 * z, e2)
+    p1, p2, p3 = _phi123(z, e1)
     I0 = y[S_I]
     n1 = k1[S_I] + lam * I0
     for j in range(n):

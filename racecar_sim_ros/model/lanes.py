@@ -36,8 +36,8 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
-                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _energy_ok,
-                                          _hermite, _hopeless, _phi123, _sample, _switch_g, advance, begin)
+                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _hermite,
+                                          _hopeless, _phi123, _sample, _switch_g, advance, begin)
 from racecar_sim_ros.model.params import PARAM_NAMES
 from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP, LIMITED, NAUX, NS, P_A, P_BATM,
                                        P_BRM, P_C, P_D, P_DRAGCOG, P_ETA, P_ETAJ, P_HAIR, P_I12, P_IMAX, P_JB, P_JF,
@@ -191,16 +191,6 @@ def _eval_lanes(IN, E):
         _put(E, E_BAD, l, 1.0 if bad else 0.0)
 
 
-@njit(cache=True, error_model="numpy")
-def _phis(z, e):
-    """kernel._phi123(z) given e = exp(z) (the same numbers: its closed forms use exp(z) too)."""
-    if abs(z) < 1.0:
-        return _phi123(z)
-    p1 = (e - 1.0) / z
-    p2 = (p1 - 1.0) / z
-    return p1, p2, (p2 - 0.5) / z
-
-
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _stage(IN, Y0, K, H, f, T, fT):
     """Input rows of a stage: state Y0 + f*H*K, time T + fT*H (the current's row is set after)."""
@@ -232,8 +222,8 @@ def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
                 lam = 0.0
         z = -lam * H[l]
         e1 = math.exp(z); e2 = math.exp(0.5 * z)
-        h1, h2, _ = _phis(0.5 * z, e2)
-        p1, p2, p3 = _phis(z, e1)
+        h1, h2, _ = _phi123(0.5 * z, e2)
+        p1, p2, p3 = _phi123(z, e1)
         for r, x in enumerate((lam, e1, e2, h1, h2, p1, p2, p3)):
             _put(PH, r, l, x)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 2)
@@ -428,6 +418,18 @@ def _begin_lane(P, i, l, WS, IN, u_t, u_v, sample_t, samples, rec, method):
 
 
 @njit(cache=True, error_model="numpy")
+def _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method):
+    """Lane l takes row nxt of its block and begins its run (row[l] = -1 once the block's rows are
+    all taken); returns the next row."""
+    if nxt < hi:
+        row[l] = nxt
+        common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
+    else:
+        row[l] = -1
+    return nxt + 1
+
+
+@njit(cache=True, error_model="numpy")
 def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
                codes, times, finals, samples, switches):
     """Rows lo..hi-1 of P, LANES at a time (a lane whose run ends takes the next row). A lane's
@@ -446,10 +448,8 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
         for k in range(NPAR):
             IN[k * LANES + l] = P[lo, k]
     nxt = lo
-    for l in range(min(LANES, hi - lo)):
-        row[l] = nxt
-        common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
-        nxt += 1
+    for l in range(LANES):
+        nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
     while True:
         # --- each lane: its common step's length, or scalar steps until it can take one or ends ---
         running = 0
@@ -478,10 +478,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                 if ws[W_CODE] != R_RUNNING or advance(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i],
                                                       0.0, rec, 0, ws, max_steps, max_switches, slice_evals):
                     _finish_row(ws, i, samples, sample_t, codes, times, finals, switches)
-                    row[l] = nxt if nxt < hi else -1
-                    if nxt < hi:
-                        common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
-                    nxt += 1
+                    nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
         if running == 0:
             break
         # --- the common step of every lane (inactive ones compute on their last numbers) ---
@@ -521,10 +518,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                     done = True
             if done:
                 _finish_row(ws, i, samples, sample_t, codes, times, finals, switches)
-                row[l] = nxt if nxt < hi else -1
-                if nxt < hi:
-                    common[l] = _begin_lane(P, nxt, l, WS, IN, u_t, u_v, sample_t, samples, rec, method)
-                nxt += 1
+                nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
 
 
 #: blocks per thread of a parallel lockstep batch (load balance: blocks end at different times)
