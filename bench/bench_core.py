@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from racecar_sim_ros.model import Event, load_car, simulate, simulate_batch  # noqa: E402
 from racecar_sim_ros.model import kernel as K  # noqa: E402
 from racecar_sim_ros.model.params import IDX  # noqa: E402
-from racecar_sim_ros.model.sim import DEFAULT_DT, step_budget  # noqa: E402
+from racecar_sim_ros.model.sim import batch_arguments  # noqa: E402
 from reference_ivp import ReferenceModel  # noqa: E402
 
 
@@ -71,13 +71,11 @@ def batches(car, repeat):
     print(f"batch throughput (100 m), against one run of the same kernel ({1 / t_one:.0f} runs/s) and one "
           f"simulate call ({1 / t_sim:.0f} runs/s); load average {os.getloadavg()[0]:.2f}:")
     rng = np.random.default_rng(1)
-    u = np.zeros(0)
     for n in (64, 1024):
         P = np.repeat(car.as_array()[None, :], n, axis=0)
         P[:, IDX["i12"]] = rng.uniform(3.0, 5.0, n)
         # 0.3.0's batch, one scalar run per thread (kernel.integrate_batch), beside the lockstep one
-        t_thr, _ = best_of(lambda: K.integrate_batch(P, K.EV_DISTANCE, 100.0, float(e100.t_max), DEFAULT_DT, u, u, u,
-                                                       *step_budget(e100, DEFAULT_DT), K.M_EXP4), max(1, repeat // 2))
+        t_thr, _ = best_of(lambda: K.integrate_batch(*batch_arguments(P, e100)), max(1, repeat // 2))
         t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, repeat // 2))
         ratio = n / t_b * t_one
         print(f"  {n:5d} sets: lockstep {n / t_b:8.0f} runs/s = {ratio:5.2f} x one kernel run, "

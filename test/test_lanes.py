@@ -21,7 +21,7 @@ from racecar_sim_ros.model import Event, MeasuredVoltage, load_car, simulate_bat
 from racecar_sim_ros.model import kernel as K
 from racecar_sim_ros.model import lanes as LN
 from racecar_sim_ros.model.params import IDX
-from racecar_sim_ros.model.sim import LANES_MIN_ROWS, _supply_arrays, step_budget
+from racecar_sim_ros.model.sim import LANES_MIN_ROWS, batch_arguments
 
 CAR = load_car().params
 
@@ -53,12 +53,9 @@ def matrix(changes: list[dict]) -> np.ndarray:
     return P
 
 
-def both(P, event: Event, sample_t=(), supply=None, method=K.M_EXP4):
+def both(P, event: Event, sample_t=(), supply=None, method="exp4"):
     """(scalar batch, lockstep batch) of the same rows."""
-    u_t, u_v = _supply_arrays(supply)
-    st_ = np.asarray(sample_t, dtype=np.float64)
-    args = (P, Event.KINDS[event.kind], float(event.target), float(event.t_max), 0.02, u_t, u_v, st_,
-            *step_budget(event, 0.02), method)
+    args = batch_arguments(P, event, supply, sample_t=np.asarray(sample_t, dtype=np.float64), method=method)
     return K.integrate_batch(*args), LN.integrate_batch_lanes(*args, numba.get_num_threads())
 
 
@@ -87,7 +84,7 @@ def test_many_rows_with_every_kind_of_lane_and_the_classical_integrator():
                 "option": [None, ("launch_model", 2.0), ("saturation_model", 1.0)][k % 3]} for k in range(100)]
     P = matrix(changes)
     assert_same(*both(P, EVENTS["distance"]))
-    assert_same(*both(P[:20], EVENTS["speed"], method=K.M_RK4))
+    assert_same(*both(P[:20], EVENTS["speed"], method="rk4"))
 
 
 def test_a_measured_supply_takes_the_scalar_path_with_the_same_results():

@@ -323,14 +323,11 @@ def as_param_matrix(params: CarParams | Sequence[CarParams] | np.ndarray) -> np.
     return np.stack([r.as_array() for r in rows])
 
 
-def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: Event,
-                   supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
-                   sample_t: Iterable[float] | None = None, method: str = "exp4") -> BatchResult:
-    """Simulate many parameter sets in one call (numba, parallel over the machine's cores).
-
-    Matrix rows are not re-validated element by element (build them from validated CarParams,
-    e.g. with :func:`gear_ratio_matrix` or ``CarParams.as_array``).
-    """
+def batch_arguments(params: CarParams | Sequence[CarParams] | np.ndarray, event: Event,
+                    supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
+                    sample_t: Iterable[float] | None = None, method: str = "exp4") -> tuple:
+    """The checked arguments of the batch kernels (kernel.integrate_batch, lanes.integrate_batch_lanes
+    without its thread count) for :func:`simulate_batch`'s arguments."""
     P = as_param_matrix(params)
     dt = check_dt(dt)
     meth = _method(method)
@@ -339,8 +336,20 @@ def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: 
     st = np.ascontiguousarray(np.zeros(0) if sample_t is None else np.asarray(list(sample_t) if not isinstance(sample_t, np.ndarray) else sample_t, dtype=np.float64))
     if st.size and np.any(np.diff(st) < 0):
         raise SimulationError("sample_t must be sorted")
-    args = (P, Event.KINDS[event.kind], float(event.target), float(event.t_max), dt, u_t, u_v, st,
+    return (P, Event.KINDS[event.kind], float(event.target), float(event.t_max), dt, u_t, u_v, st,
             *step_budget(event, dt), meth)
+
+
+def simulate_batch(params: CarParams | Sequence[CarParams] | np.ndarray, event: Event,
+                   supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
+                   sample_t: Iterable[float] | None = None, method: str = "exp4") -> BatchResult:
+    """Simulate many parameter sets in one call (numba, parallel over the machine's cores).
+
+    Matrix rows are not re-validated element by element (build them from validated CarParams,
+    e.g. with :func:`gear_ratio_matrix` or ``CarParams.as_array``).
+    """
+    args = batch_arguments(params, event, supply, dt, sample_t, method)
+    P, st = args[0], args[7]
     if P.shape[0] >= LANES_MIN_ROWS:  # lockstep: the common steps of LANES rows at once (model/lanes.py)
         codes, times, finals, samples, sw = integrate_batch_lanes(*args, numba.get_num_threads())
     else:  # a parallel region costs more than it gives for a few rows (measured: bench/bench_optimize.py)
