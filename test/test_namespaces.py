@@ -106,7 +106,10 @@ def test_two_suites_in_two_namespaces_each_filter_sees_only_its_own_voltage(node
         assert n - 10 <= last.samples_accepted <= n, (ns, last)
         assert last.samples_rejected_duplicate == last.samples_rejected_order == last.samples_rejected_nan == 0, last
         assert all(abs(e.voltage - u) < 0.5 for e in est), (ns, [e.voltage for e in est][:5])
-    # the other services of each suite are in its namespace too
+    # the other services of each suite are in its namespace too (waited for: a node is on the graph
+    # before its services are; optimizer_node offers them once its kernels are loaded)
+    expected = {f'{ns}/{s}' for ns in volts for s in (topics.OPTIMIZE_GEAR_RATIO, topics.RUN_FILTER, 'sim_node/start')}
+    ros_graph.spin_until(lambda: expected <= {s for s, _ in probe.get_service_names_and_types()}, timeout=120)
     services = {s for s, _ in probe.get_service_names_and_types()}
     for ns in volts:
         for s in (topics.OPTIMIZE_GEAR_RATIO, topics.RUN_FILTER, 'sim_node/start'):
