@@ -174,7 +174,11 @@ class _Job:
 
 
 def _graph_env() -> dict:
-    """This environment on a local graph (a domain of its own unless one is set), for the children too."""
+    """This environment on a local graph (a domain of its own unless one is set), for the children
+    too. Unless a discovery range or a Fast DDS profile is set, the graph is this host's alone: the
+    job and its children use delivery's host-only profile (UDP on 127.0.0.1 + shared memory)."""
+    if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ:
+        use_short_lease(host_only=True)  # sets the profile variables (a profile already set is kept)
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))

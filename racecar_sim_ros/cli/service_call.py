@@ -12,10 +12,17 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    """The request and the response printed as ``ros2 service call`` does; 1 if the answer has success=false."""
+    """The request and the response printed as ``ros2 service call`` does. Exit codes: 0 answered,
+    1 no answer within ``--timeout-s`` (one line) or an answer with success=false, 2 bad input."""
+    import sys
+
     from racecar_sim_ros.nodes.service_call import call
 
-    req, res = call(args.service, args.type, args.request, args.timeout_s)
+    try:
+        req, res = call(args.service, args.type, args.request, args.timeout_s)
+    except TimeoutError as e:  # an OSError, which the CLI answers as bad input (2): no answer is 1
+        print(f"racecar_sim service-call: error: {e}", file=sys.stderr)
+        return 1
     print(f"requester: making request: {req!r}\n\nresponse:\n{res!r}\n")
     return 0 if getattr(res, "success", True) else 1
 

@@ -49,9 +49,9 @@ REPORT_PREFIX, REPORT_SUFFIX = "racecar_sim: ", " delivery"
 _PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
 <!-- racecar_sim_ros (nodes/delivery.py): a process that dies is dropped by the others after
      {PARTICIPANT_LEASE_S} s, instead of Fast DDS's 20 s during which it blocks reliable writers -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">@TRANSPORTS@
   <participant profile_name="racecar_sim_short_lease" is_default_profile="true">
-    <rtps>
+    <rtps>@USER_TRANSPORTS@
       <builtin>
         <discovery_config>
           <leaseDuration><sec>{PARTICIPANT_LEASE_S}</sec><nanosec>0</nanosec></leaseDuration>
@@ -73,20 +73,51 @@ _PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
-def use_short_lease() -> str | None:
+#: this host only: UDPv4 bound to the loopback interface, plus shared memory, and no built-in
+#: transports (so no socket on another interface: a host naming this one in ROS_STATIC_PEERS gets no answer)
+_HOST_ONLY = ("""
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>racecar_sim_udp_loopback</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>racecar_sim_shm</transport_id>
+      <type>SHM</type>
+    </transport_descriptor>
+  </transport_descriptors>""", """
+      <userTransports>
+        <transport_id>racecar_sim_udp_loopback</transport_id>
+        <transport_id>racecar_sim_shm</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>""")
+
+
+def profile_text(host_only: bool = False) -> str:
+    """The Fast DDS profile of :func:`use_short_lease`; ``host_only``: also this host's transports only."""
+    transports, user = _HOST_ONLY if host_only else ("", "")
+    return _PROFILE.replace("@TRANSPORTS@", transports).replace("@USER_TRANSPORTS@", user)
+
+
+def use_short_lease(host_only: bool = False) -> str | None:
     """Make this process (and its children) announce a :data:`PARTICIPANT_LEASE_S` participant
     lease: sets the Fast DDS profile variables to a profile file (written once per user into the
-    temp folder). Returns its path; None when a profile is already set or the RMW is not Fast DDS.
-    Must run before ``rclpy.init`` (the participant reads its profile when it is created)."""
+    temp folder). ``host_only`` (the main job's private graph): the participants also use only
+    UDP on 127.0.0.1 and shared memory, so no other host can discover them, whatever its
+    ROS_STATIC_PEERS and domain id. Returns the path; None when a profile is already set or the
+    RMW is not Fast DDS. Must run before ``rclpy.init`` (the participant reads its profile when it
+    is created)."""
     if any(os.environ.get(v) for v in PROFILE_ENV):
         return None
     if os.environ.get("RMW_IMPLEMENTATION", FAST_DDS_RMWS[0]) not in FAST_DDS_RMWS:
         return None
-    digest = hashlib.sha1(_PROFILE.encode()).hexdigest()[:10]
+    text = profile_text(host_only)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:10]
     path = Path(tempfile.gettempdir()) / f"racecar_sim_ros-fastdds-{os.getuid()}-{digest}.xml"
-    if not path.is_file() or path.read_text() != _PROFILE:
+    if not path.is_file() or path.read_text() != text:
         tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(_PROFILE)
+        tmp.write_text(text)
         os.replace(tmp, path)  # atomic: a process starting at the same time reads a whole file
     for v in PROFILE_ENV:
         os.environ[v] = str(path)

@@ -76,12 +76,14 @@ from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.recording import RecordingNode, take_pending
-from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.shared import CarParameters, float_range
 
 STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
 QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]
 INPUTS = ((topics.BATTERY, BatteryState), (topics.BATTERY_SAMPLES, VoltageSamples))
+#: the range of event_speed_kmh [km/h]: a target speed the screen's runs can reach
+EVENT_SPEED_KMH = (0.1, 300.0)
 
 
 def battery_cdr(data: bytes) -> tuple[int, float]:
@@ -290,7 +292,8 @@ def _declare(node) -> None:
     d("threshold_pct", 0.25, ParameterDescriptor(description="default keep threshold on A1 [%]"))
     d("output", "speed_at_t_star", ParameterDescriptor(
         description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
-    d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]"))
+    d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]",
+                                                   floating_point_range=float_range(*EVENT_SPEED_KMH)))
     d("screen_dt_s", DEFAULT_DT, ParameterDescriptor(
         description="longest integration step of the screen's simulations [s]", floating_point_range=float_range(*DT_RANGE)))
     d("screen_chunk_rows", 8, ParameterDescriptor(
@@ -351,8 +354,8 @@ class FilterNode(RecordingNode):
         self._next_id = 0
         self.worker = ScreenWorker(self._on_worker_event)
         self.get_logger().info(f"filter_node {__version__}: car {self.car.name}, inputs {reliability}")
-        if self.get_parameter("report_on_start").value:
-            self._submit("start", use_measured=False)
+        if self.get_parameter("report_on_start").value:  # once the name is its own (runner.when_name_checked)
+            when_name_checked(lambda: self._submit("start", use_measured=False))
 
     def _new_stream(self) -> VoltageFilter:
         g = lambda n: self.get_parameter(n).value  # noqa: E731

@@ -1,6 +1,6 @@
 """logger_bridge: the car's logger into the graph, as a managed (lifecycle) node.
 
-    logger_bridge --ros-args -r __ns:=/racecar -p source:=can -p can.dbc_file:=bms.dbc ...
+    logger_bridge --ros-args -p source:=can -p can.dbc_file:=bms.dbc ...
     ros2 lifecycle set /racecar/logger_bridge configure    # opens the source (bad parameter: fails, says why)
     ros2 lifecycle set /racecar/logger_bridge activate     # starts reading and publishing
     ros2 lifecycle set /racecar/logger_bridge deactivate   # stops reading (the source stays open)
@@ -101,6 +101,8 @@ PARAMETERS = {
     "file.start_time": ("", "epoch s or ISO 8601 (UTC) of t = 0 of a relative time column; '' = 0", False),
     "file.poll_period_s": (0.05, "how often the file is checked for new rows [s]", True),
 }
+#: text parameters that also take a number (file.start_time: epoch seconds, -p file.start_time:=1766540000)
+ANY_TYPE = ("file.start_time",)
 READ_TIMEOUT_S = 0.1  # [s] one read of the source: how quickly the reader thread sees a stop
 PUBLISH_RETRY_S = 5.0  # [s] a lossless publisher that cannot deliver retries this long, then counts a drop
 
@@ -109,9 +111,11 @@ class LoggerBridge(LifecycleNode):
     """The lifecycle node; ``nidaqmx_task`` replaces the NI task (tests: a sample generator)."""
 
     def __init__(self, nidaqmx_task=NiTask, **kwargs):
+        kwargs.setdefault("namespace", topics.NAMESPACE)  # /racecar, as every node of the suite; __ns wins
         super().__init__("logger_bridge", **kwargs)
         for name, (default, desc, numeric) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=desc, **(NUMBER if numeric else {})))
+            dynamic = numeric or name in ANY_TYPE
+            self.declare_parameter(name, default, ParameterDescriptor(description=desc, **(NUMBER if dynamic else {})))
         self.declare_parameter("status_period_s", 1.0, ParameterDescriptor(
             description="status every this many seconds [s]", read_only=True, **NUMBER))
         self.declare_parameter("autostart", False, ParameterDescriptor(
@@ -393,13 +397,15 @@ class LoggerBridge(LifecycleNode):
     def publish_status(self) -> None:
         d = self.status()
         bad = self.counts["dropped"] + self.counts["read_errors"] + int(d.get("malformed", 0))
-        ok = bad == 0 and not self.last_error
+        ok = bad == 0 and not self.last_error and not d.get("problem")
         msg = f"{self.state}: {self._describe()}; {self.counts['published']} samples published"
         if "unknown" in d:
             msg += f", {d['unknown']} unknown and {d['malformed']} malformed frames"
         elif "malformed" in d:
             msg += f", {d['malformed']} malformed rows"
         msg += f", {self.counts['dropped']} dropped, {self.counts['read_errors']} read errors"
+        if d.get("problem"):
+            msg += f"; {d['problem']}"
         if self.last_error:
             msg += f"; last error: {self.last_error}"
         arr = conversions.diagnostic_array(d, name="racecar_sim: logger_bridge", hardware_id=d.get("channel", "logger"),

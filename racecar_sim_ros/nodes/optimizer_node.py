@@ -52,7 +52,7 @@ from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main
-from racecar_sim_ros.nodes.shared import CarParameters, Job, VoltageEstimates, WorkerPool
+from racecar_sim_ros.nodes.shared import CarParameters, Job, VoltageEstimates, WorkerPool, float_range
 
 #: the service's and the action's request queues: deep and reliable (a burst waits, nothing is lost)
 REQUEST_QOS = qos(topics.RELIABLE)
@@ -60,6 +60,8 @@ REQUEST_QOS = qos(topics.RELIABLE)
 #: ~0.1 s) before it finishes the recording: the whole stop must take under 2 s on a busy machine
 STOP_WAIT_S = 0.5
 FEEDBACK_FIELDS = ("evaluations", "current_x", "current_f", "best_x", "best_f", "fraction", "method")
+#: default and range of feedback_max_hz [Hz]: an annealing goal evaluates ~2000 times in a few seconds
+FEEDBACK_MAX_HZ, FEEDBACK_HZ_RANGE = 10.0, (0.1, 1000.0)
 
 
 @dataclass
@@ -73,6 +75,7 @@ class Prepared:
     params: object  # CarParams
     supply: MeasuredVoltage | None
     progress_every: int
+    feedback_period_s: float = 1.0 / FEEDBACK_MAX_HZ
 
 
 @dataclass
@@ -95,6 +98,9 @@ class OptimizerNode(RecordingNode):
             description="optimiser defaults YAML (default: config/optimization.yaml)", read_only=True))
         self.declare_parameter("progress_every", 1, ParameterDescriptor(
             description="publish every n-th progress report (1 = all) [1]"))
+        self.declare_parameter("feedback_max_hz", FEEDBACK_MAX_HZ, ParameterDescriptor(
+            description="at most this many action feedback messages per second per goal [Hz]; the last report "
+                        "of a search is always sent", floating_point_range=float_range(*FEEDBACK_HZ_RANGE)))
         self.declare_parameter("max_workers", 2, _int_param(1, 64, (
             "searches run at once, each on a worker thread [1]; a service request beyond that is answered "
             "success=false (busy), an action goal waits")))
@@ -143,29 +149,8 @@ class OptimizerNode(RecordingNode):
                         f"{self.resolve_topic_name(topics.VOLTAGE_ESTIMATE.name)} yet (start filter_node and a "
                         "logger bridge or replay)")
         return Prepared(rid, kind, conversions.optimize_request(msg), self.car.params, supply,
-                        max(1, int(self.get_parameter("progress_every").value)))
-
-    def _progress_callback(self, prep: Prepared, goal_handle=None):
-        """Publishes every progress_every-th report (and the last one) of a request on the progress
-        topic and, for an action goal, as its feedback (worker thread)."""
-        count = [0]
-
-        def progress(p):
-            count[0] += 1
-            if count[0] % prep.progress_every and p.phase != "done":
-                return
-            msg = conversions.optimizer_progress(p, prep.rid, self.get_clock().now().to_msg())
-            try:
-                with self._progress_lock:
-                    self._progress.publish(msg)
-                if goal_handle is not None:
-                    fb = OptimizeGearRatioAction.Feedback()
-                    for f in FEEDBACK_FIELDS:
-                        setattr(fb, f, getattr(msg, f))
-                    goal_handle.publish_feedback(fb)
-            except Exception as e:  # shutting down: the publishers are gone; the search is being cancelled
-                self.get_logger().debug(f"progress of {prep.kind} {prep.rid} not published: {e}")
-        return progress
+                        max(1, int(self.get_parameter("progress_every").value)),
+                        1.0 / self.get_parameter("feedback_max_hz").value)
 
     def _work(self, prep: Prepared, goal_handle, cancel: threading.Event) -> Answer:
         """The search (worker thread); never raises."""
@@ -174,8 +159,10 @@ class OptimizerNode(RecordingNode):
                 short = coverage_problem(prep.request, prep.params, prep.supply)
                 if short:
                     return Answer(refusal=short)
+            progress = _Progress(self, prep, goal_handle)
             res = run_request(prep.request, prep.params, supply=prep.supply, config=self.config, cancel=cancel,
-                              progress=self._progress_callback(prep, goal_handle))
+                              progress=progress)
+            progress.flush()
             return Answer(result=res)
         except Exception as e:  # anything unexpected still answers, and the node stays up
             self.get_logger().error(f"{prep.kind} {prep.rid} failed: {type(e).__name__}: {e}")
@@ -286,6 +273,50 @@ class OptimizerNode(RecordingNode):
         self.pool.close(timeout_s=0.0)
         self._action.destroy()
         return super().destroy_node()
+
+
+class _Progress:
+    """A search's progress callback (worker thread): every progress_every-th report (and the last)
+    on the progress topic; for an action goal, feedback at most once per ``feedback_period_s``
+    (the newest report then), the last report always (:meth:`flush` after the search)."""
+
+    def __init__(self, node: OptimizerNode, prep: Prepared, goal_handle=None):
+        self.node, self.prep, self.goal_handle = node, prep, goal_handle
+        self.count = 0
+        self.next_feedback = 0.0  # monotonic time the next feedback may go out
+        self.held = None  # the newest report not sent as feedback yet
+
+    def __call__(self, p) -> None:
+        self.count += 1
+        last = p.phase == "done"
+        if self.count % self.prep.progress_every and not last:
+            return
+        node = self.node
+        msg = conversions.optimizer_progress(p, self.prep.rid, node.get_clock().now().to_msg())
+        try:
+            with node._progress_lock:
+                node._progress.publish(msg)
+            if self.goal_handle is not None:
+                self.held = msg
+                now = time.monotonic()
+                if last or now >= self.next_feedback:
+                    self.next_feedback = now + self.prep.feedback_period_s
+                    self.flush()
+        except Exception as e:  # shutting down: the publishers are gone; the search is being cancelled
+            node.get_logger().debug(f"progress of {self.prep.kind} {self.prep.rid} not published: {e}")
+
+    def flush(self) -> None:
+        """Send the held report as feedback (the search's last one, when called after it)."""
+        msg, self.held = self.held, None
+        if msg is None or self.goal_handle is None:
+            return
+        fb = OptimizeGearRatioAction.Feedback()
+        for f in FEEDBACK_FIELDS:
+            setattr(fb, f, getattr(msg, f))
+        try:
+            self.goal_handle.publish_feedback(fb)
+        except Exception as e:  # shutting down
+            self.node.get_logger().debug(f"feedback of goal {self.prep.rid} not published: {e}")
 
 
 def nominal_event_time(request: OptimizeRequest, params) -> float:

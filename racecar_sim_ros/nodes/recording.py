@@ -36,7 +36,8 @@ from racecar_sim_ros.logs.mcap_io import McapRecorder, ros2_schema_text
 from racecar_sim_ros.logs.topics import Topic
 from racecar_sim_ros.nodes.conversions import type_name
 from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.runner import check_overrides, warm_up_kernels
+from racecar_sim_ros.nodes.param_checks import RangeRefusals
+from racecar_sim_ros.nodes.runner import check_overrides, describing, warm_up_kernels
 
 
 #: at most this many queued messages are taken by one callback (the timers and services get a turn)
@@ -247,7 +248,7 @@ class Recorder:
                 self.node.get_logger().error(f"{self._mcap.failed} writes to {self.path} failed: {self._mcap.error}")
 
 
-class RecordingNode(Node):
+class RecordingNode(RangeRefusals, Node):
     """A node with the ``record_path`` parameter and its :class:`Recorder` (``self.rec``);
     :meth:`close` (called by runner.run_node on shutdown) finishes the recording. Namespace
     ``/racecar`` unless one is given (a ``__ns`` remap wins over both)."""
@@ -259,7 +260,7 @@ class RecordingNode(Node):
     def __init__(self, name: str, **kwargs):
         kwargs.setdefault("namespace", topics.NAMESPACE)
         super().__init__(name, **kwargs)
-        if self.WARM_UP_KERNELS:
+        if self.WARM_UP_KERNELS and not describing():  # --help: the parameters only
             try:
                 warm_up_kernels()
             except Exception as e:  # the node's own first run reports it properly

@@ -56,6 +56,28 @@ NAME_CHECK_PERIOD_S = 0.25
 DUPLICATE_CONFIRM_S = PARTICIPANT_LEASE_S + 2.0
 
 
+#: actions a node defers until its name is known to be its own (None: not started by run_node)
+_after_name_check: list | None = None
+#: run_node is building the node only to print its parameters (--help)
+_describing = False
+HELP_FLAGS = ("-h", "--help")
+
+
+def describing() -> bool:
+    """True while a node is built only for its ``--help`` (it must not load kernels or act)."""
+    return _describing
+
+
+def when_name_checked(action) -> None:
+    """Run ``action()`` once this process's node is known to be the only one of its name: when
+    run_node's :class:`NameGuard` passed its start-up window (a duplicate refuses and never runs
+    it). At once for a node built outside run_node (in-process tests); never under ``--help``."""
+    if _after_name_check is None:
+        action()
+    else:
+        _after_name_check.append(action)
+
+
 class StartupError(RacecarError):
     """A start-up input (params file, ``-p`` rule, parameter, name) is wrong: the one-line reason."""
 
@@ -109,21 +131,26 @@ def _ros_arg_values(args, flag: str) -> list[str]:
 def check_params_files(args) -> None:
     """Every ``--params-file`` exists and is YAML (StartupError naming the file and the line);
     the ROS structure is checked by rcl at init."""
+    for path in _ros_arg_values(args, "--params-file"):
+        check_params_file(path)
+
+
+def check_params_file(path: str) -> None:
+    """``path`` exists and is YAML, else StartupError naming the file (and the line)."""
     import yaml
 
-    for path in _ros_arg_values(args, "--params-file"):
-        if not os.path.isfile(path):
-            raise StartupError(f"params file {path}: no such file")
-        try:
-            with open(path, encoding="utf-8") as f:
-                yaml.safe_load(f)
-        except OSError as e:
-            raise StartupError(f"params file {path}: cannot be read ({e.strerror})") from None
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-            raise StartupError(f"params file {path}: not valid YAML: {problem}{where}") from None
+    if not os.path.isfile(path):
+        raise StartupError(f"params file {path}: no such file")
+    try:
+        with open(path, encoding="utf-8") as f:
+            yaml.safe_load(f)
+    except OSError as e:
+        raise StartupError(f"params file {path}: cannot be read ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise StartupError(f"params file {path}: not valid YAML: {problem}{where}") from None
 
 
 def _rcl_reason(exc: Exception) -> str:
@@ -198,6 +225,9 @@ def startup_reason(exc: BaseException) -> str:
         if m:
             return f"parameter {m[1]}: {m[2]!r} is of type {m[3].lower()}, expected a {m[4].lower()}"
     if isinstance(exc, InvalidParameterValueException):
+        m = re.search(r"Reason: (parameter .*): \S+$", text, re.S)
+        if m:  # param_checks' one line (a range refusal)
+            return " ".join(m[1].split())
         m = re.match(r"Invalid parameter value \((.*)\) for parameter\. Reason: (.*): (\S+)$", text, re.S)
         if m:
             r = re.match(r"Parameter \S+ out of range Min: (\S+), Max: (\S+), value", m[2])
@@ -254,6 +284,14 @@ class NameGuard:
         self._dup_since: float | None = None
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         self._timer = node.create_timer(period_s, self.check, callback_group=MutuallyExclusiveCallbackGroup())
+        global _after_name_check
+        self._deferred, _after_name_check = _after_name_check or [], None
+
+    def _run_deferred(self) -> None:
+        """What the node deferred until its name was checked (when_name_checked), in order."""
+        deferred, self._deferred = self._deferred, []
+        for action in deferred:
+            action()
 
     def others(self) -> int:
         """How many other nodes of this full name the graph shows."""
@@ -279,6 +317,7 @@ class NameGuard:
                 return
             self._in_window = False
             self.node.get_logger().info(f"no other node named {self.name} on the graph")
+            self._run_deferred()
         if n and not self.duplicate:
             self.node.get_logger().error(f"{n} other node(s) named {self.name} appeared on the graph "
                                          f"(ROS_DOMAIN_ID {domain}): parameters, services and topics are ambiguous")
@@ -371,6 +410,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
     if args is None:
         args = sys.argv
     prog = program_name(args)
+    if any(a in HELP_FLAGS for a in split_ros_args(list(args))[0][1:]):
+        return print_usage(node_factory, args, prog)
     old_handlers = install_signal_handlers()
     node = None
     code = 0
@@ -379,6 +420,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
         init_rclpy(args)
         if stop_requested.is_set():  # stopped while starting (e.g. suite stopped at once): nothing to build
             return code
+        global _after_name_check
+        _after_name_check = []  # the node's actions wait for the NameGuard below
         try:
             node = node_factory()
             check_overrides(node)
@@ -407,12 +450,58 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
             print(f'{prog}: error: {type(exc).__name__}: {exc}', file=sys.stderr)
         code = 1
     finally:
+        _after_name_check = None
         if node is not None:
             _close(node)
         rclpy.try_shutdown()
         for s, h in old_handlers.items():
             signal.signal(s, h)
     return code
+
+
+def usage_text(node, prog: str) -> str:
+    """``<prog> --help``: how to run it and every parameter of ``node`` with its default, its
+    description (unit) and its range."""
+    from rclpy.parameter import parameter_value_to_python
+
+    lines = [f"usage: {prog} [-h] [--ros-args [-r __ns:=/NAMESPACE] [-p NAME:=VALUE ...] [--params-file FILE]]",
+             "", f"{node.get_fully_qualified_name()}: parameters (name = default: description [unit], range):"]
+    for name in sorted(node._parameters):
+        if name == "use_sim_time":
+            continue
+        d = node.describe_parameter(name)
+        value = parameter_value_to_python(node.get_parameter(name).get_parameter_value())
+        text = f"  {name} = {value!r}: {' '.join(d.description.split())}"
+        for r in (*d.floating_point_range, *d.integer_range):
+            text += f"; {r.from_value} .. {r.to_value}"
+        if d.read_only:
+            text += "; read at start-up"
+        lines.append(text)
+    return "\n".join(lines)
+
+
+def print_usage(node_factory, args, prog: str) -> int:
+    """Build the node on a graph of its own (no discovery), print :func:`usage_text`, exit 0;
+    the node neither loads kernels nor acts. A bad ROS argument is the usual one-line error."""
+    global _describing, _after_name_check
+    _describing, _after_name_check = True, []
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    node = None
+    try:
+        init_rclpy([a for a in args if a not in HELP_FLAGS] + ["--ros-args", "--log-level", "fatal"])
+        node = node_factory()
+        print(usage_text(node, prog))
+        return 0
+    except Exception as exc:
+        reason = exc if isinstance(exc, StartupError) else startup_reason(exc)
+        print(f"{prog}: error: {reason}", file=sys.stderr)
+        return 1
+    finally:
+        _describing, _after_name_check = False, None
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def node_main(node_class, executor_factory=None):

@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import re
 import time
 
 from racecar_sim_ros.model.errors import RacecarError
@@ -50,8 +51,41 @@ def _field_value(name: str, typ: str, v):
     return v
 
 
+_SEQUENCE = re.compile(r"^sequence<([^,>]+)(?:, \d+)?>$|^([^\[]+)\[\d*\]$")
+
+
+def _value(name: str, typ: str, v):
+    """``v`` as a value of the field type ``typ``: a nested message from a mapping, a sequence or
+    array from a list (element by element), a bounded string as a string, else :func:`_field_value`."""
+    m = _SEQUENCE.match(typ)
+    if m:
+        if not isinstance(v, (list, tuple)):
+            raise ServiceCallError(f"request field {name} = {v!r}: {typ} needs a list, e.g. [1, 2]")
+        return [_value(f"{name}[{k}]", m[1] or m[2], x) for k, x in enumerate(v)]
+    if typ.startswith("string<="):
+        typ = "string"
+    if "/" in typ:
+        return _fill(interface_class(typ, "msg")(), v, name)  # 'pkg/Type' of a nested message
+    return _field_value(name, typ, v)
+
+
+def _fill(msg, data, prefix: str = ""):
+    """``msg`` with the fields of the YAML mapping ``data`` (nested mappings for nested messages,
+    as ``ros2 service call`` takes them); a field it does not have is refused with its fields."""
+    where = f"{prefix}." if prefix else ""
+    if not isinstance(data, dict):
+        raise ServiceCallError(f"request field {prefix} = {data!r}: a message needs a mapping like {{field: value}}")
+    fields = msg.get_fields_and_field_types()
+    for k, v in data.items():
+        if k not in fields:
+            raise ServiceCallError(f"request field {where}{k!r} unknown; fields: {', '.join(fields)}")
+        setattr(msg, k, _value(f"{where}{k}", fields[k], v))
+    return msg
+
+
 def build_request(cls, text: str):
-    """The request of service class ``cls`` from a YAML mapping of its fields."""
+    """The request of service class ``cls`` from a YAML mapping of its fields (nested mappings
+    for nested messages, lists for sequences)."""
     import yaml
 
     try:
@@ -62,13 +96,7 @@ def build_request(cls, text: str):
         data = {}
     if not isinstance(data, dict):
         raise ServiceCallError(f"request {text!r}: expected a YAML mapping like \"{{task: time_to_speed}}\"")
-    req = cls.Request()
-    fields = req.get_fields_and_field_types()
-    for k, v in data.items():
-        if k not in fields:
-            raise ServiceCallError(f"request field {k!r} unknown; fields: {', '.join(fields)}")
-        setattr(req, k, _field_value(k, fields[k], v))
-    return req
+    return _fill(cls.Request(), data)
 
 
 def spin_until(executor, done, timeout_s: float, what: str, check=None, step_s: float = 0.05) -> None:

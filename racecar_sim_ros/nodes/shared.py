@@ -36,7 +36,8 @@ def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
 
 
 class CarParameters:
-    """The car of a node as ROS parameters (``car.<name>``, SI), validated by the core."""
+    """The car of a node as ROS parameters (``car.<name>``, SI): validated by the core in the
+    on-set callback (with ``extra_check``, the node's own checks), applied in the post-set one."""
 
     def __init__(self, node, extra_check: Callable[[dict], None] | None = None):
         self.node = node
@@ -58,6 +59,7 @@ class CarParameters:
         self._extra_check = extra_check
         self.params = self.from_parameters({})
         node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._on_applied)
 
     def from_parameters(self, changes: dict) -> CarParams:
         vals = {}
@@ -76,8 +78,12 @@ class CarParameters:
         except (ParameterError, SimulationError, TypeError, ValueError) as e:
             self.node.get_logger().warn(f"parameter change refused: {e}")
             return SetParametersResult(successful=False, reason=str(e))
-        self.params = car
         return SetParametersResult(successful=True)
+
+    def _on_applied(self, params) -> None:
+        """Post-set: the accepted car becomes the present one."""
+        if any(p.name.startswith("car.") for p in params):
+            self.params = self.from_parameters({})
 
 
 class VoltageEstimates:

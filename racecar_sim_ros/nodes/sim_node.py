@@ -47,7 +47,7 @@ from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
 from racecar_sim_ros.nodes.recording import RecordingNode
-from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
 
 
@@ -75,8 +75,9 @@ class SimNode(RecordingNode):
         self.declare_parameter("use_measured_voltage", True, ParameterDescriptor(
             description="use the filter node's voltage estimates as U_term(t) when any were received"))
         self._event = self._event_from_parameters({})
-        # declared last: its on-set callback also validates event changes
+        # declared last: its on-set callback also validates event changes (applied in post-set)
         self.car = CarParameters(self, extra_check=self._event_from_parameters)
+        self.add_post_set_parameters_callback(self._on_applied)
         # lossless (topics.LOSSLESS): a recorder or plotter that falls behind slows the publishing down;
         # the standard-type views, then the full state (conversions.standard_messages, vehicle_state)
         pub = self.rec.publisher_for
@@ -97,10 +98,20 @@ class SimNode(RecordingNode):
         self.runs = 0
         self.get_logger().info(f"sim_node {__version__}: car {self.car.name}, event {self._event.describe()}")
         if self.get_parameter("autostart").value:
+            when_name_checked(self._autostart)  # a refused duplicate publishes no run_result
+
+    def _autostart(self) -> None:
+        try:
             self.start_run()
+        except Exception as e:  # the node stays up; ~/start runs it again
+            self.get_logger().error(f"autostart run failed: {type(e).__name__}: {e}")
+
+    def _on_applied(self, params) -> None:
+        """Post-set: the accepted event becomes the present one."""
+        self._event = self._event_from_parameters({})
 
     def _event_from_parameters(self, changes: dict) -> Event:
-        """The event from the parameters (with pending changes); raises for a bad one."""
+        """The event from the parameters (with pending changes); raises for a bad one. Sets nothing."""
         get = lambda k: changes[k] if k in changes else self.get_parameter(k).value  # noqa: E731
         kind = get("event.kind")
         horizon = get("event.target") if kind == "duration" else get("event.t_max_s")
@@ -111,7 +122,6 @@ class SimNode(RecordingNode):
             event = Event.duration(float(get("event.target")))
         else:
             event = Event(kind, float(get("event.target")), float(get("event.t_max_s")))
-        self._event = event
         return event
 
     def measured_supply(self) -> MeasuredVoltage | None:

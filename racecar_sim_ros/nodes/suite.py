@@ -21,6 +21,19 @@ from racecar_sim_ros.nodes.processes import stop_all
 NODES = ('sim_node', 'filter_node', 'optimizer_node')
 
 
+def launch_nodes(params_file: str = '', namespace: str = NAMESPACE) -> list[dict]:
+    """What launch/racecar_sim.launch.py starts: one ``launch_ros.actions.Node`` keyword set per
+    node of the suite. A ``params_file`` that is given but missing or not YAML raises
+    :class:`~racecar_sim_ros.nodes.runner.StartupError` naming it (``ros2 launch`` then stops with
+    that one line instead of starting every node on its defaults)."""
+    if params_file:
+        from racecar_sim_ros.nodes.runner import check_params_file
+
+        check_params_file(params_file)
+    return [dict(package='racecar_sim_ros', executable=name, name=name, namespace=namespace or NAMESPACE,
+                 output='screen', parameters=[params_file] if params_file else []) for name in NODES]
+
+
 def _child_setup():
     """In the child: own process group (a terminal Ctrl-C reaches the nodes once, through
     the suite, not twice); SIGINT/SIGTERM blocked until the node's run_node() has installed

@@ -224,8 +224,11 @@ class FileSource(Source):
             self.counts.add(k, 0)
 
     def open(self) -> None:
-        """Check the mapping against the file if it is already there (a logger may start it later)."""
-        self._follow_current()
+        """Check the mapping against the file if it is already there (a logger may start it later:
+        :attr:`last_problem` then says the source waits for it); a folder that is not there is refused."""
+        if not self._follow_current() and not self.path.parent.is_dir():
+            raise SourceError(f"parameter file.path = {str(self.path)!r}: no folder {str(self.path.parent)!r} "
+                              "(the logger's file must be in an existing folder)")
         if self._follower is not None:
             probe = _Rows()
             self._follower.rows(probe)  # raises SourceError for a header that does not fit the mapping
@@ -322,7 +325,9 @@ class FileSource(Source):
 
     @property
     def last_problem(self) -> str:
-        return (self._follower.broken or "") if self._follower is not None else ""
+        if self._follower is None:
+            return f"waiting for {self.path}: no such file yet"
+        return self._follower.broken or ""
 
     def status(self) -> dict:
         d = super().status()
