@@ -29,8 +29,9 @@ COVERED_ELSEWHERE = {
     "racecar_sim service-call": "test_readme_service_call below",
     "eval \"$(racecar_sim pit-env": "test_two_hosts.py (both sides' environments from exactly this line)",
     "foxglove_bridge": "test_foxglove_bridge.py (the installed executable, a real WebSocket client)",
-    "logger_bridge": "test_logger_bridge_lifecycle.py (installed executable, lifecycle services)",
-    "ros2 lifecycle": "test_logger_bridge_lifecycle.py (the lifecycle services ros2 lifecycle calls)",
+    "logger_bridge": "test_readme_logger_bridge_lifecycle below (the README's line, on python-can's virtual bus)",
+    "ros2 lifecycle": "test_readme_logger_bridge_lifecycle below (the services ros2 lifecycle calls, by the "
+                      "README's service-call line)",
 }
 
 
@@ -93,3 +94,38 @@ def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process
     assert float(got.group(1)) == pytest.approx(float(shown.group(1)), abs=1e-6)
     assert float(got.group(2)) == pytest.approx(float(shown.group(2)), abs=1e-6)
     assert opt.stop(signal.SIGINT) == 0
+
+
+def test_readme_logger_bridge_lifecycle(tmp_path, ros_graph, ros_env):
+    """The README's logger_bridge line as written (its DBC from test/data, python-can's virtual bus
+    instead of the car's can0: two -p appended) is /racecar/logger_bridge, the node `ros2 lifecycle
+    set /racecar/logger_bridge ...` names; the README's service-call line configures it, the same
+    line with `activate` activates it (what the ros2 lifecycle lines do)."""
+    from lifecycle_msgs.srv import GetState
+
+    require_rclpy()
+    line = next(c for c in readme_commands() if c.startswith("logger_bridge "))
+    lifecycle = [c for c in readme_commands() if c.startswith("ros2 lifecycle set ")]
+    assert [c.split()[3] for c in lifecycle] == ["/racecar/logger_bridge"] * 2, lifecycle
+    call = next(x for x in README.split("`") if x.startswith("racecar_sim service-call /racecar/logger_bridge/"))
+    env = dict(ros_env)
+    env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"
+    assert ros_graph.wait_for_nodes_gone(["/racecar/logger_bridge"])  # an earlier test's bridge has left the graph
+    log = open(tmp_path / "bridge.log", "wb")
+    bridge = subprocess.Popen(f"{line} -p can.interface:=virtual -p can.channel:=readme_{os.getpid()}", shell=True,
+                              cwd=REPO / "test" / "data", env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        probe = ros_graph.node("readme_probe")
+        client = probe.create_client(GetState, "/racecar/logger_bridge/get_state")
+        assert ros_graph.call(client, GetState.Request(), timeout=120).current_state.label == "unconfigured"
+        for label, state in (("configure", "inactive"), ("activate", "active")):
+            out = _run(call.replace("{label: configure}", f"{{label: {label}}}"), tmp_path, env, timeout=120)
+            assert "success=True" in out, out
+            assert ros_graph.call(client, GetState.Request()).current_state.label == state
+        # active, it publishes where filter_node listens
+        assert ros_graph.spin_until(lambda: probe.count_publishers("/racecar/battery") >= 1, timeout=60)
+    finally:
+        bridge.send_signal(signal.SIGINT)
+        rc = bridge.wait(60)
+        log.close()
+    assert rc == 0, (tmp_path / "bridge.log").read_text()

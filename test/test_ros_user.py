@@ -56,24 +56,6 @@ def _one_line_exit_1(exe: str, *args, env) -> str:
     return out.removeprefix(f"{exe}: error: ")
 
 
-# item 1 (and 10): the bridge is /racecar/logger_bridge by default; the README's service-call drives it
-def test_logger_bridge_lives_in_racecar_and_service_call_builds_the_nested_transition(node_process, ros_graph,
-                                                                                      ros_env, tmp_path):
-    csv = _csv(tmp_path / "log.csv")
-    proc = node_process("logger_bridge", "--ros-args", "-p", "source:=file", "-p", f"file.path:={csv}")
-    probe = ros_graph.node("user_probe")
-    life = Lifecycle(ros_graph, probe)
-    assert life.state() == "unconfigured", proc.output()
-    readme = (REPO / "README.md").read_text()
-    line = next(x for x in readme.split("`") if x.startswith("racecar_sim service-call /racecar/logger_bridge/"))
-    env = {**ros_env, "PATH": f"{installed_executable('racecar_sim').parent}{os.pathsep}{ros_env.get('PATH', '')}"}
-    p = subprocess.run(line, shell=True, env=env, capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0 and "success=True" in p.stdout, (line, p.stdout, p.stderr)
-    assert "label='configure'" in p.stdout
-    assert life.state() == "inactive"
-    assert proc.stop() == 0, proc.output()
-
-
 # item 10: a time-out is exit 1 (no answer), one line; bad input stays 2 (test_fault_service_call)
 def test_service_call_time_out_is_exit_1(ros_env):
     p = subprocess.run([str(installed_executable("racecar_sim")), "service-call", "/racecar/no_such_service",

@@ -20,7 +20,8 @@ Checked:
   outage) and filter_node's counters are those of the log, unchanged by the pit's absence;
 * the link goes down for 5 s during a gear-ratio action: the pit's client ends with the server's
   word (the result, or the search cancelled because its client was gone), never hangs;
-* the main job's default graph stays private (LOCALHOST, its own domain id): its suite is not
+* the main job's default graph stays private (LOCALHOST, its own domain id, a Fast DDS profile with
+  UDP on 127.0.0.1 and shared memory only): its suite is not
   visible from the pit namespace, even with its domain id, while a participant of that domain in
   the car namespace with the pit-env settings is.
 
@@ -709,7 +710,8 @@ def _graph_env_of(pid: int) -> dict | None:
         except OSError:
             continue
         if "ROS_DOMAIN_ID" in env:
-            return {k: env.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+            return {k: env.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                            "FASTRTPS_DEFAULT_PROFILES_FILE") if k in env}
     return None
 
 
@@ -796,6 +798,8 @@ def test_the_main_job_defaults_to_localhost_and_a_domain_of_its_own(main_job):
     assert main_job.graph["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST", main_job.graph
     domain = int(main_job.graph["ROS_DOMAIN_ID"])
     assert domain != DOMAIN and not 0 <= domain <= MAX_DOMAIN  # never one a pit-env set-up uses
+    profile = Path(main_job.graph["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text()  # what its nodes were given
+    assert "<address>127.0.0.1</address>" in profile and "<useBuiltinTransports>false" in profile, profile
 
 
 def test_a_pit_set_up_with_pit_env_does_not_see_the_main_jobs_suite(main_job):
@@ -804,12 +808,11 @@ def test_a_pit_set_up_with_pit_env_does_not_see_the_main_jobs_suite(main_job):
     main_job.check_hidden(main_job.net.side_env("car"), main_job.net.side_env("pit"), "team")
 
 
-@pytest.mark.xfail(strict=True, raises=GraphLeak, reason=(
-    "LOCALHOST (Jazzy) only limits whom a participant looks for: it still answers unicast discovery from a host "
-    "that has it in ROS_STATIC_PEERS (the ROS docs' discovery table says so), so a pit that uses the job's own "
-    "domain id sees the job's suite. Private needs a Fast DDS profile for the job and its children with UDPv4 "
-    "on interfaceWhiteList 127.0.0.1 (+ SHM): app/main_job.py / nodes/delivery.py"))
 def test_the_main_jobs_suite_is_not_visible_even_with_its_domain_id(main_job):
+    """LOCALHOST (Jazzy) only limits whom a participant looks for: it still answers unicast discovery
+    from a host that has it in ROS_STATIC_PEERS. The job's Fast DDS profile (nodes.delivery, host_only:
+    UDP on 127.0.0.1 + shared memory) leaves nothing to answer on the veth: a pit with the job's own
+    domain id sees nothing of it."""
     domain = main_job.graph["ROS_DOMAIN_ID"]
 
     def two_host(side):  # pit-env's settings, but the job's domain (which pit-env refuses: above 101)

@@ -22,10 +22,10 @@ _UNIT = re.compile(r"\[([^\[\]]+)\]")
 
 
 def unit_of(description: str) -> str:
-    """The unit a description names in brackets (its last ``[...]``); '' for none or ``[1]``."""
-    found = _UNIT.findall(description or "")
-    unit = found[-1].strip() if found else ""
-    return "" if unit == "1" else unit
+    """The unit a description names in brackets (its first ``[...]`` that is not a range like
+    ``[0, 20]``); '' for none or ``[1]``."""
+    units = [u.strip() for u in _UNIT.findall(description or "") if "," not in u]
+    return "" if not units or units[0] == "1" else units[0]
 
 
 def range_refusal(name: str, value, descriptor) -> str | None:

@@ -473,8 +473,8 @@ def usage_text(node, prog: str) -> str:
         value = parameter_value_to_python(node.get_parameter(name).get_parameter_value())
         text = f"  {name} = {value!r}: {' '.join(d.description.split())}"
         for r in (*d.floating_point_range, *d.integer_range):
-            text += f"; {r.from_value} .. {r.to_value}"
-        if d.read_only:
+            text += "" if "allowed" in d.description else f"; {r.from_value} .. {r.to_value}"
+        if d.read_only and "start-up" not in d.description:
             text += "; read at start-up"
         lines.append(text)
     return "\n".join(lines)
