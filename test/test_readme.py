@@ -107,12 +107,13 @@ def test_readme_logger_bridge_lifecycle(tmp_path, ros_graph, ros_env):
     line = next(c for c in readme_commands() if c.startswith("logger_bridge "))
     lifecycle = [c for c in readme_commands() if c.startswith("ros2 lifecycle set ")]
     assert [c.split()[3] for c in lifecycle] == ["/racecar/logger_bridge"] * 2, lifecycle
-    call = next(x for x in README.split("`") if x.startswith("racecar_sim service-call /racecar/logger_bridge/"))
+    call = " ".join(next(x for x in README.split("`")  # inline code: a line break reads as a space
+                         if x.startswith("racecar_sim service-call /racecar/logger_bridge/")).split())
     env = dict(ros_env)
     env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"
     assert ros_graph.wait_for_nodes_gone(["/racecar/logger_bridge"])  # an earlier test's bridge has left the graph
     log = open(tmp_path / "bridge.log", "wb")
-    bridge = subprocess.Popen(f"{line} -p can.interface:=virtual -p can.channel:=readme_{os.getpid()}", shell=True,
+    bridge = subprocess.Popen(f"exec {line} -p can.interface:=virtual -p can.channel:=readme_{os.getpid()}", shell=True,
                               cwd=REPO / "test" / "data", env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         probe = ros_graph.node("readme_probe")

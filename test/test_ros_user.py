@@ -29,7 +29,7 @@ from racecar_sim_ros.nodes.logger_bridge import LoggerBridge  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
 from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.runner import StartupError  # noqa: E402
-from racecar_sim_ros.nodes.suite import NODES, launch_nodes  # noqa: E402
+from racecar_sim_ros.nodes.suite import NODES  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.timeout(300)
@@ -218,6 +218,8 @@ def test_action_feedback_is_bounded_and_ends_with_the_last_report(ros_graph):
 
 # item 7: the launch file's nodes and its params-file check (launch itself is not on PyPI)
 def test_launch_refuses_a_missing_params_file_and_passes_a_good_one(tmp_path):
+    from racecar_sim_ros.nodes.suite import launch_nodes
+
     missing = tmp_path / "nope.yaml"
     with pytest.raises(StartupError) as e:
         launch_nodes(str(missing), "/racecar")

@@ -337,7 +337,6 @@ class FilterNode(RecordingNode):
         self._action = ActionServer(self, RunFilterAction, topics.RUN_FILTER_ACTION, self._execute_goal,
                                     callback_group=requests, goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                     cancel_callback=self._cancel_goal)
-        self.create_timer(1.0, self._tick)
         self.batches_rejected = 0
         self.batches_lost = 0
         self._last_seq: dict[str, int] = {}
@@ -354,8 +353,13 @@ class FilterNode(RecordingNode):
         self._next_id = 0
         self.worker = ScreenWorker(self._on_worker_event)
         self.get_logger().info(f"filter_node {__version__}: car {self.car.name}, inputs {reliability}")
-        if self.get_parameter("report_on_start").value:  # once the name is its own (runner.when_name_checked)
-            when_name_checked(lambda: self._submit("start", use_measured=False))
+        when_name_checked(self._begin)  # a refused duplicate publishes no report and no status
+
+    def _begin(self) -> None:
+        """Once the name is this node's own: the 1 Hz status (and reruns), the start-up report."""
+        self.create_timer(1.0, self._tick)
+        if self.get_parameter("report_on_start").value:
+            self._submit("start", use_measured=False)
 
     def _new_stream(self) -> VoltageFilter:
         g = lambda n: self.get_parameter(n).value  # noqa: E731

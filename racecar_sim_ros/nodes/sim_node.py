@@ -90,17 +90,19 @@ class SimNode(RecordingNode):
         for p in (*self._pubs, self._pub_result, self._pub_clock):
             self.delivery.track(p.topic, p)
         self._reported = None  # the counts last sent on /diagnostics
-        self.create_timer(1.0, self._report_delivery)
         self.voltage = VoltageEstimates(self)
         self.create_service(Trigger, topics.SIM_START, self._on_start)
         self._run = None  # (SimResult, next index, wall start)
         self._timer = self.create_timer(0.01, self._publish_some)
         self.runs = 0
         self.get_logger().info(f"sim_node {__version__}: car {self.car.name}, event {self._event.describe()}")
-        if self.get_parameter("autostart").value:
-            when_name_checked(self._autostart)  # a refused duplicate publishes no run_result
+        when_name_checked(self._begin)  # a refused duplicate publishes no run_result, no delivery report
 
-    def _autostart(self) -> None:
+    def _begin(self) -> None:
+        """Once the name is this node's own: the 1 Hz delivery report, then the autostart run."""
+        self.create_timer(1.0, self._report_delivery)
+        if not self.get_parameter("autostart").value:
+            return
         try:
             self.start_run()
         except Exception as e:  # the node stays up; ~/start runs it again
