@@ -23,7 +23,8 @@ COVERED_ELSEWHERE = {
     "source scripts/env.sh": "scripts/test.sh sources it before pytest",
     "ros2 run racecar_sim_ros sim_node": "test_node_processes.py (the installed lib/ executable)",
     "suite": "test_node_processes.py::test_suite_starts_all_three_nodes",
-    "ros2 launch racecar_sim_ros racecar_sim.launch.py": "test_install_layout.py (installed launch file)",
+    "ros2 launch racecar_sim_ros racecar_sim.launch.py": "test_install_layout.py (installed launch file); "
+                                                         "test_ros_user.py (its nodes and params-file check)",
     "recorder out/session.mcap": "test_end_to_end.py (recorder, SIGTERM and SIGKILL)",
     "replay out/main_job/run.mcap": "test_end_to_end.py (replay of a voltage log); below: --help",
     "racecar_sim service-call": "test_readme_service_call below",
