@@ -46,6 +46,7 @@ from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.delivery import use_short_lease
 from racecar_sim_ros.nodes.processes import stop_all, stop_process
 from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.service_call import call_service, spin_until

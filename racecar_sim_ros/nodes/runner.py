@@ -10,7 +10,10 @@ missing or malformed ``--params-file`` (named), a bad ``-p``/``-r`` rule or unkn
 a parameter of the wrong type or out of range (named, with the reason), an unknown override under
 one of the node's parameter prefixes (``-p car.no_such:=1.0``: rclpy itself ignores overrides of
 undeclared names), a bad car file, and another node of the same full name on the graph
-(:class:`NameGuard`).
+(:class:`NameGuard`). What a node does on its own (an autostart run, a start-up report, periodic
+status) waits for that check (:func:`when_name_checked`), so a refused duplicate publishes nothing
+of it. ``<exe> --help`` / ``-h`` prints the usage with every parameter (default, unit, range) and
+exits 0 (:func:`print_usage`: the node is built on a graph of its own and does nothing).
 
 Why not ``rclpy.init()`` + ``rclpy.spin(node)``: rclpy's own signal handling (Jazzy) works from
 a separate thread that first wakes the executors and then shuts the contexts down. Racing with
