@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from conftest import installed_executable, require_rclpy
+from racecar_sim_ros.nodes.processes import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
@@ -127,7 +128,6 @@ def test_readme_logger_bridge_lifecycle(tmp_path, ros_graph, ros_env):
         # active, it publishes where filter_node listens
         assert ros_graph.spin_until(lambda: probe.count_publishers("/racecar/battery") >= 1, timeout=60)
     finally:
-        bridge.send_signal(signal.SIGINT)
-        rc = bridge.wait(60)
+        stopped = stop_process(bridge, 60.0, signal.SIGINT)  # SIGKILL after that: nothing left behind
         log.close()
-    assert rc == 0, (tmp_path / "bridge.log").read_text()
+    assert bridge.returncode == 0 and not stopped.killed, (tmp_path / "bridge.log").read_text()
