@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from conftest import installed_executable, require_rclpy
+from racecar_sim_ros.nodes.processes import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
@@ -23,14 +24,16 @@ COVERED_ELSEWHERE = {
     "source scripts/env.sh": "scripts/test.sh sources it before pytest",
     "ros2 run racecar_sim_ros sim_node": "test_node_processes.py (the installed lib/ executable)",
     "suite": "test_node_processes.py::test_suite_starts_all_three_nodes",
-    "ros2 launch racecar_sim_ros racecar_sim.launch.py": "test_install_layout.py (installed launch file)",
+    "ros2 launch racecar_sim_ros racecar_sim.launch.py": "test_install_layout.py (installed launch file); "
+                                                         "test_ros_user.py (its nodes and params-file check)",
     "recorder out/session.mcap": "test_end_to_end.py (recorder, SIGTERM and SIGKILL)",
     "replay out/main_job/run.mcap": "test_end_to_end.py (replay of a voltage log); below: --help",
     "racecar_sim service-call": "test_readme_service_call below",
     "eval \"$(racecar_sim pit-env": "test_two_hosts.py (both sides' environments from exactly this line)",
     "foxglove_bridge": "test_foxglove_bridge.py (the installed executable, a real WebSocket client)",
-    "logger_bridge": "test_logger_bridge_lifecycle.py (installed executable, lifecycle services)",
-    "ros2 lifecycle": "test_logger_bridge_lifecycle.py (the lifecycle services ros2 lifecycle calls)",
+    "logger_bridge": "test_readme_logger_bridge_lifecycle below (the README's line, on python-can's virtual bus)",
+    "ros2 lifecycle": "test_readme_logger_bridge_lifecycle below (the services ros2 lifecycle calls, by the "
+                      "README's service-call line)",
 }
 
 
@@ -93,3 +96,38 @@ def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process
     assert float(got.group(1)) == pytest.approx(float(shown.group(1)), abs=1e-6)
     assert float(got.group(2)) == pytest.approx(float(shown.group(2)), abs=1e-6)
     assert opt.stop(signal.SIGINT) == 0
+
+
+def test_readme_logger_bridge_lifecycle(tmp_path, ros_graph, ros_env):
+    """The README's logger_bridge line as written (its DBC from test/data, python-can's virtual bus
+    instead of the car's can0: two -p appended) is /racecar/logger_bridge, the node `ros2 lifecycle
+    set /racecar/logger_bridge ...` names; the README's service-call line configures it, the same
+    line with `activate` activates it (what the ros2 lifecycle lines do)."""
+    from lifecycle_msgs.srv import GetState
+
+    require_rclpy()
+    line = next(c for c in readme_commands() if c.startswith("logger_bridge "))
+    lifecycle = [c for c in readme_commands() if c.startswith("ros2 lifecycle set ")]
+    assert [c.split()[3] for c in lifecycle] == ["/racecar/logger_bridge"] * 2, lifecycle
+    call = " ".join(next(x for x in README.split("`")  # inline code: a line break reads as a space
+                         if x.startswith("racecar_sim service-call /racecar/logger_bridge/")).split())
+    env = dict(ros_env)
+    env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"
+    assert ros_graph.wait_for_nodes_gone(["/racecar/logger_bridge"])  # an earlier test's bridge has left the graph
+    log = open(tmp_path / "bridge.log", "wb")
+    bridge = subprocess.Popen(f"exec {line} -p can.interface:=virtual -p can.channel:=readme_{os.getpid()}", shell=True,
+                              cwd=REPO / "test" / "data", env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        probe = ros_graph.node("readme_probe")
+        client = probe.create_client(GetState, "/racecar/logger_bridge/get_state")
+        assert ros_graph.call(client, GetState.Request(), timeout=120).current_state.label == "unconfigured"
+        for label, state in (("configure", "inactive"), ("activate", "active")):
+            out = _run(call.replace("{label: configure}", f"{{label: {label}}}"), tmp_path, env, timeout=120)
+            assert "success=True" in out, out
+            assert ros_graph.call(client, GetState.Request()).current_state.label == state
+        # active, it publishes where filter_node listens
+        assert ros_graph.spin_until(lambda: probe.count_publishers("/racecar/battery") >= 1, timeout=60)
+    finally:
+        stopped = stop_process(bridge, 60.0, signal.SIGINT)  # SIGKILL after that: nothing left behind
+        log.close()
+    assert bridge.returncode == 0 and not stopped.killed, (tmp_path / "bridge.log").read_text()

@@ -46,6 +46,7 @@ from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.delivery import use_short_lease
 from racecar_sim_ros.nodes.processes import stop_all, stop_process
 from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.service_call import call_service, spin_until
@@ -174,7 +175,11 @@ class _Job:
 
 
 def _graph_env() -> dict:
-    """This environment on a local graph (a domain of its own unless one is set), for the children too."""
+    """This environment on a local graph (a domain of its own unless one is set), for the children
+    too. Unless a discovery range or a Fast DDS profile is set, the graph is this host's alone: the
+    job and its children use delivery's host-only profile (UDP on 127.0.0.1 + shared memory)."""
+    if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ:
+        use_short_lease(host_only=True)  # sets the profile variables (a profile already set is kept)
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
