@@ -44,6 +44,7 @@ from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
 from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.outputs import write_text
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.processes import stop_all, stop_process
@@ -326,7 +327,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     step(f"done: {out / 'report.md'}")
     report["timing_s"] = dict(step.timing, total=step.total_s)  # with the report stage's own time
     write_json(out / "report.json", report)
-    (out / "report.md").write_text(_markdown(report))
+    write_text(out / "report.md", _markdown(report))
     if not quiet:
         print(step.line(), flush=True)
     return report
@@ -475,7 +476,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -
         "figures": {k: str(Path(v).name) for k, v in figs.items()},
     }
     write_json(out / "report.json", rep)
-    (out / "report.md").write_text(_markdown(rep))
+    write_text(out / "report.md", _markdown(rep))
     return rep
 
 

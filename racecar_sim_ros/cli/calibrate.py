@@ -5,6 +5,7 @@ Exit codes: 0 fitted, 1 the fit did not converge (printed), 2 bad input.
 from __future__ import annotations
 
 from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_progress_arg, load_car_args
+from racecar_sim_ros.model.outputs import write_text
 
 
 def add_arguments(p) -> None:
@@ -39,7 +40,7 @@ def run(args) -> int:
         res = calibrate(car.params, targets, fit=fit, progress=bar.evals)
     print(res.table())
     if args.write:
-        Path(args.write).write_text(dump_car(car.with_params(**res.values)))
+        write_text(args.write, dump_car(car.with_params(**res.values)))
         print(f'wrote the calibrated car to {args.write}')
     return 0 if res.success else 1
 

@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
+from racecar_sim_ros.model import outputs
 from racecar_sim_ros.model.errors import RacecarError
 
 #: what the command line reports as bad input (one line, exit code 2) instead of a traceback
@@ -29,6 +31,31 @@ class Command:
     run: Callable[[argparse.Namespace], int]
     description: str | None = None  # --help text above the options (default: help)
     defaults: dict[str, Any] = field(default_factory=dict)  # preset option values (compare-published)
+
+
+#: options that name what a command writes (the rest that name existing files are its inputs)
+OUTPUT_OPTIONS = ("out", "write", "write_readme", "json")
+
+
+def _paths(value) -> list[str]:
+    items = value if isinstance(value, (list, tuple)) else [value]
+    return [str(v) for v in items if isinstance(v, (str, Path)) and v not in ("", "-")]
+
+
+def input_paths(args: argparse.Namespace) -> list[str]:
+    """The existing files and folders the options of ``args`` name, except the outputs
+    (:data:`OUTPUT_OPTIONS`): what the command reads and must never write over."""
+    return [p for k, v in vars(args).items() if k not in OUTPUT_OPTIONS and k != "func"
+            for p in _paths(v) if Path(p).exists()]
+
+
+def check_outputs(args: argparse.Namespace, inputs: list[str]) -> None:
+    """Refuse, before any work, an output option that names one of the input files ``inputs``
+    (an output folder is checked file by file as it is written)."""
+    for k in OUTPUT_OPTIONS:
+        for p in _paths(getattr(args, k, None)):
+            if not Path(p).is_dir():
+                outputs.check_output(p, inputs)
 
 
 def error_line(command: str | None, exc: BaseException) -> str:

@@ -11,6 +11,7 @@ import sys
 from racecar_sim_ros import __version__
 from racecar_sim_ros.cli import (calibrate, common, import_log, info, main_job, model_study, optimize, screen,
                                  service_call, pit_env, simulate)
+from racecar_sim_ros.model import outputs
 
 #: the subcommand modules, in the order ``racecar_sim --help`` lists them
 MODULES = (info, simulate, calibrate, optimize, screen, model_study, import_log, service_call, main_job, pit_env)
@@ -39,7 +40,10 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return args.func(args)
+        inputs = common.input_paths(args)
+        common.check_outputs(args, inputs)
+        with outputs.reading(inputs):
+            return args.func(args)
     except common.ERRORS as exc:  # bad input: one line, no traceback
         print(common.error_line(args.command, exc), file=sys.stderr)
         return 2

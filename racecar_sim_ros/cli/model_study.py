@@ -113,13 +113,14 @@ def _readme(args, car, fs) -> int:
 
 def _write(out: Path, res, args) -> None:
     from racecar_sim_ros.analysis.model_study import comparison_table
+    from racecar_sim_ros.model.outputs import write_text
 
     out.mkdir(parents=True, exist_ok=True)
     res.to_csv(out / "model_study.csv")
-    (out / "model_study.md").write_text(res.to_markdown())
+    write_text(out / "model_study.md", res.to_markdown())
     res.to_json(out / "model_study.json")
     if res.best is not None:
-        (out / "comparison_best.md").write_text(comparison_table(res.best, res.fit_keys) + "\n")
+        write_text(out / "comparison_best.md", comparison_table(res.best, res.fit_keys) + "\n")
     if not args.no_plots:
         from racecar_sim_ros.plots.model_study import save_all
 

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from racecar_sim_ros.model import outputs
+
 
 def jsonable(x: Any) -> Any:
     """``x`` as plain JSON values (dict, list, str, int, float, bool, None) by the rules above."""
@@ -55,6 +57,4 @@ def dumps(x: Any, **kw) -> str:
 
 def write_json(path: str | Path, x: Any, indent: int | None = 2) -> Path:
     """Write ``x`` as JSON (the rules above) to ``path``; returns the path."""
-    p = Path(path)
-    p.write_text(dumps(x, indent=indent) + "\n")
-    return p
+    return outputs.write_text(path, dumps(x, indent=indent) + "\n")

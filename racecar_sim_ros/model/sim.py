@@ -13,7 +13,7 @@ from typing import Iterable, Sequence
 import numba
 import numpy as np
 
-from racecar_sim_ros.model import kernel as K
+from racecar_sim_ros.model import kernel as K, outputs
 from racecar_sim_ros.model.lanes import LANES, integrate_batch_lanes
 from racecar_sim_ros.model.params import CarParams, ParameterError, NPARAM
 from racecar_sim_ros.model.errors import RacecarError
@@ -218,8 +218,9 @@ class SimResult:
         """Every signal as one CSV column (header: name [unit])."""
         names = list(K.OUTPUT_NAMES)
         header = ",".join(f"{n} [{self.units[n]}]" for n in names)
-        np.savetxt(path, np.column_stack([self.signals[n] for n in names]), delimiter=",", header=header,
-                   comments="", fmt="%.9g")
+        with outputs.replacing(path) as tmp:
+            np.savetxt(tmp, np.column_stack([self.signals[n] for n in names]), delimiter=",", header=header,
+                       comments="", fmt="%.9g")
 
     def summary(self) -> str:
         fs = self.final_state

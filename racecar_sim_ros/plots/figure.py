@@ -7,6 +7,8 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from racecar_sim_ros.model import outputs
+
 DPI = 110  # dots per inch of every PNG of the package
 
 
@@ -22,7 +24,6 @@ def save_figure(fig: Figure, path: str | Path, *, dpi: float = DPI, tight: bool 
     returns the path."""
     if tight:
         fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=dpi)
-    return p
+    with outputs.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
+    return Path(path)

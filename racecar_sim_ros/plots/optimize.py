@@ -21,6 +21,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from racecar_sim_ros.analysis.optimize import MultiParamResult, Objective, OptimizationResult, SprocketResult, make_task
+from racecar_sim_ros.model import outputs
 from racecar_sim_ros.model.params import Car, CarParams
 from racecar_sim_ros.model.sim import DEFAULT_DT, Event, MeasuredVoltage, simulate
 from racecar_sim_ros.plots.figure import DPI, new_figure, save_figure
@@ -172,14 +173,14 @@ def save_outputs(result: OptimizationResult, params: CarParams | Car, folder: st
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     p = folder / f"{prefix}.json"
-    p.write_text(result.to_json(with_history=True))
+    outputs.write_text(p, result.to_json(with_history=True))
     out.append(p)
     p = folder / f"{prefix}_history.csv"
-    p.write_text(result.history.to_csv())
+    outputs.write_text(p, result.history.to_csv())
     out.append(p)
     if isinstance(result, SprocketResult):
         p = folder / f"{prefix}_pairs.csv"
-        p.write_text(result.pairs_csv())
+        outputs.write_text(p, result.pairs_csv())
         out.append(p)
     if plots and len(result.history):
         out.append(plot_history(result, folder / f"{prefix}_history.png"))

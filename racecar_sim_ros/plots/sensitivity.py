@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from racecar_sim_ros.model import outputs
 from racecar_sim_ros.model.published import published_figures
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -30,11 +31,10 @@ PAPER = "paper"  # plot_band's published_pct: the paper's band (published_figure
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(p, dpi=110)
-    return p
+    with outputs.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    return Path(path)
 
 
 def _finish(fig: Figure, ax, path: str | Path, title: str, grid_axis: str | None = "y",

@@ -8,12 +8,13 @@ from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from racecar_sim_ros.model import outputs
 from racecar_sim_ros.model.encoding import dumps
 
 
 def _text(s: str, path: str | Path | None) -> str:
     if path is not None:
-        Path(path).write_text(s)
+        outputs.write_text(path, s)
     return s
 
 

@@ -18,7 +18,7 @@ from racecar_sim_ros.logs.logimport.reader import read_logger_file
 from racecar_sim_ros.logs.mcap_io import McapFormatError, ros2_schema_text
 from racecar_sim_ros.logs.stamps import ns_to_dict
 from racecar_sim_ros.measured import RepairReport
-from racecar_sim_ros.model import encoding
+from racecar_sim_ros.model import encoding, outputs
 
 TOPIC_BATTERY = topics.full(topics.BATTERY.name)
 TOPIC_SAMPLES = topics.full(topics.BATTERY_SAMPLES.name)
@@ -318,7 +318,7 @@ def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | N
     mask, rep, n_outliers = check_samples(data, o)
     s = _samples(data, mask, o)
     streams, types = _streams(s, o)
-    out = Path(out)
+    out = outputs.check_output(out, [data.source], magic=outputs.MCAP_MAGIC)
     summary = _summary(data, s, o, rep, out)
     summary.time_outliers = n_outliers
     counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), int(s.stamps[0]),
@@ -343,5 +343,6 @@ def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mappin
                info: dict | None = None) -> ImportSummary:
     """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`)."""
     o = options or ImportOptions()
+    outputs.check_output(out, [path], magic=outputs.MCAP_MAGIC)  # never over the raw log, before reading it
     data = read_logger_file(path, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
     return write_log_mcap(data, out, o, info)
