@@ -7,7 +7,7 @@ from pathlib import Path
 from racecar_sim_ros.analysis.executor import get_executor
 from racecar_sim_ros.analysis.sensitivity import (OUTPUT_UNITS, Budget, CarModel, OutputSpec, compare_published,
                                                    default_published_path, monte_carlo, morris_screen, screen,
-                                                   sobol_indices)
+                                                   screen_limits, sobol_indices, sobol_runs)
 from racecar_sim_ros.cli.common import Command, Progress, add_voltage_args, voltage_series_from_args, \
     add_car_args, add_event_args, add_progress_arg, \
     add_step_arg, event_from_args, load_car_args
@@ -78,6 +78,19 @@ def _screen(model, args):
     return res, cmp_
 
 
+def _check_work(args, k: int, band_points: int) -> None:
+    """Refuse, before the screen runs, a --monte-carlo / --morris / --sobol-* over the work limits
+    (config/sensitivity.yaml), by the option's name."""
+    lim = screen_limits()
+    lim.check("monte_carlo_samples", "--monte-carlo", args.monte_carlo, "Monte Carlo draws")
+    lim.check("output_values", f"--monte-carlo {args.monte_carlo}: values held", args.monte_carlo * (1 + band_points),
+              f"draws x (1 + {band_points} band points)")
+    lim.check("morris_trajectories", "--morris", args.morris, f"trajectories of {k + 1} runs")
+    lim.check("sobol_runs", "--sobol-max-runs", args.sobol_max_runs)
+    if args.sobol_n:
+        lim.check("sobol_runs", f"--sobol-n {args.sobol_n}: runs N (k + 2)", sobol_runs(args.sobol_n, k))
+
+
 def _monte_carlo(model, res, args):
     """--monte-carlo N: the nonlinear check against the linear screen ``res`` (None when off)."""
     if not args.monte_carlo:
@@ -123,6 +136,7 @@ def _sobol(model, args):
 def _write(out: Path, args, names, res, measured, cmp_, mc, mo, so) -> None:
     """--out: every result as CSV / JSON (and PNG unless --no-plots)."""
     from racecar_sim_ros.model.encoding import write_json
+    from racecar_sim_ros.model.outputs import write_text
 
     out.mkdir(parents=True, exist_ok=True)
     res.to_csv(out / "screen.csv")
@@ -134,7 +148,7 @@ def _write(out: Path, args, names, res, measured, cmp_, mc, mo, so) -> None:
     if cmp_ is not None:
         cmp_.to_csv(out / "compare_published.csv")
         cmp_.to_json(out / "compare_published.json")
-        (out / "compare_published.txt").write_text(cmp_.text() + "\n")
+        write_text(out / "compare_published.txt", cmp_.text() + "\n")
     if mc is not None:
         mc.to_csv(out / "monte_carlo_inputs.csv")
         mc.to_json(out / "monte_carlo.json")
@@ -162,6 +176,7 @@ def run(args) -> int:
         measured = voltage_series_from_args(args)
         supply = measured.supply if measured is not None else None
         model = CarModel(car, event, output, supply=supply, inputs=inputs, dt=args.dt_s, executor=executor)
+        _check_work(args, len(model.names), len(model.band_t))
         res, cmp_ = _screen(model, args)
         mc, mo, so = _monte_carlo(model, res, args), _morris(model, args), _sobol(model, args)
         if args.out:

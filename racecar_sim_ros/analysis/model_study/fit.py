@@ -24,6 +24,7 @@ from scipy.stats import qmc
 
 from racecar_sim_ros.analysis.model_study.figures import FigureSettings, evaluate, residuals, rms
 from racecar_sim_ros.analysis.model_study.structures import Structure, StudyError
+from racecar_sim_ros.analysis.sensitivity.limits import screen_limits
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.params import Car
 
@@ -52,6 +53,9 @@ class FitSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise StudyError(f"fit setting {name} = {v!r} must be an integer >= {lo}")
+        lim = screen_limits()
+        lim.check("study_starts", "starts", self.starts, "fit start points")
+        lim.check("study_evaluations", "max_evals", self.max_evals, "evaluations per structure")
         if not (0 < self.diff_step < 0.5):
             raise StudyError(f"fit setting diff_step = {self.diff_step!r} must be in (0, 0.5) (unit box)")
 

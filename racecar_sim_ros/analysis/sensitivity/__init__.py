@@ -13,7 +13,8 @@ carries its unit in its name or docstring. No ROS. One module per method:
 * :mod:`.models` -- the :class:`Model` interface, :class:`CarModel` (the simulated car, also in
   the measured-voltage case), :class:`FunctionModel` (an analytic function, for checking the
   methods); :mod:`.runs` what a worker runs; :mod:`.settings` :class:`OutputSpec`,
-  :class:`Budget`, :class:`SensitivityError`; :mod:`.results` the CSV/JSON writing.
+  :class:`Budget`, :class:`SensitivityError`; :mod:`.results` the CSV/JSON writing; :mod:`.limits`
+  the work limits of a request (config/sensitivity.yaml).
 
 The output y (:class:`OutputSpec`): ``speed_at_t_star`` (default; speed at the moment t* at which
 the nominal run completes the event, e.g. reaches 40 km/h), ``event_time``, ``speed_at_distance``
@@ -23,6 +24,7 @@ batches through an :mod:`executor <racecar_sim_ros.analysis.executor>` (local, o
 from __future__ import annotations
 
 from racecar_sim_ros.analysis.sensitivity.compare import ComparisonRow, PublishedComparison, compare_published
+from racecar_sim_ros.analysis.sensitivity.limits import ScreenLimits, load_screen_limits, screen_limits
 from racecar_sim_ros.analysis.sensitivity.models import CarModel, FunctionModel, Model
 from racecar_sim_ros.analysis.sensitivity.montecarlo import (MonteCarloInput, MonteCarloResult,
                                                              jcgm_numerical_tolerance, monte_carlo)
@@ -37,9 +39,10 @@ from racecar_sim_ros.model.published import default_published_path, load_publish
 __all__ = [
     "OUTPUT_UNITS", "PUBLISHED_A1_A2", "PUBLISHED_BAND_PCT", "PUBLISHED_KEPT", "Band", "Budget", "CarModel",
     "ComparisonRow", "FunctionModel", "InputResult", "Model", "MonteCarloInput", "MonteCarloResult",
-    "MorrisResult", "OutputSpec", "PublishedComparison", "ScreenResult", "SensitivityError", "SobolResult",
-    "compare_published", "crossing_interp", "default_published_path", "jcgm_numerical_tolerance",
-    "load_published", "monte_carlo", "morris_screen", "screen", "sobol_indices", "sobol_runs",
+    "MorrisResult", "OutputSpec", "PublishedComparison", "ScreenLimits", "ScreenResult", "SensitivityError",
+    "SobolResult", "compare_published", "crossing_interp", "default_published_path", "jcgm_numerical_tolerance",
+    "load_published", "load_screen_limits", "monte_carlo", "morris_screen", "screen", "screen_limits",
+    "sobol_indices", "sobol_runs",
 ]
 
 

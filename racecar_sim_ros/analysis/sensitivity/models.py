@@ -15,6 +15,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from racecar_sim_ros.analysis.executor import Executor, get_executor, split_rows
+from racecar_sim_ros.analysis.sensitivity.limits import screen_limits
 from racecar_sim_ros.analysis.sensitivity.runs import RunSpec, car_task
 from racecar_sim_ros.analysis.sensitivity.settings import (OutputSpec, SensitivityError, check_delta,
                                                            check_choice, check_inputs, is_int, is_number)
@@ -176,6 +177,7 @@ class CarModel(Model):
         self.supply = supply
         self.names = check_inputs(inputs)
         _check_settings(n_band, chunk_rows, dense_dt, margin, u_levels)
+        screen_limits().check("band_points", "n_band", n_band, "points of the speed band")
         self.dt = float(dt)
         self.chunk_rows = chunk_rows
         self.executor: Executor = get_executor(executor)

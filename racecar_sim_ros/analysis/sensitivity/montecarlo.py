@@ -15,6 +15,7 @@ import numpy as np
 from racecar_sim_ros.analysis.sensitivity.models import Model, session
 from racecar_sim_ros.analysis.sensitivity.results import field_dict, result_json, rows_csv, table_csv
 from racecar_sim_ros.analysis.sensitivity.screen import ScreenResult, screen_model
+from racecar_sim_ros.analysis.sensitivity.limits import ScreenLimits, screen_limits
 from racecar_sim_ros.analysis.sensitivity.settings import SensitivityError, check_choice, check_seed, is_int
 from racecar_sim_ros.model.encoding import jsonable
 from racecar_sim_ros.model.params import Car
@@ -267,7 +268,8 @@ def _input_rows(model: Model, reference: ScreenResult, slope: np.ndarray, slope_
 def monte_carlo(model: Car | Model, *, n_samples: int = 10000, seed: int = 0, distribution: str = "normal",
                 reference: ScreenResult | None = None, tolerance: float = 0.1, coverage: float = 0.95,
                 z_flag: float = 3.0, contribution_floor: float = 0.02, jcgm_digits: int = 2, with_band: bool = True,
-                delta: float = 0.05, progress: Callable[[int], None] | None = None, **model_kw) -> MonteCarloResult:
+                delta: float = 0.05, progress: Callable[[int], None] | None = None, limits: ScreenLimits | None = None,
+                **model_kw) -> MonteCarloResult:
     """Propagate the input uncertainties by Monte Carlo (JCGM 101) and compare with the linear result.
 
     Inputs are drawn independently: ``distribution`` "normal" (standard uncertainty = Table 1
@@ -281,12 +283,19 @@ def monte_carlo(model: Car | Model, *, n_samples: int = 10000, seed: int = 0, di
     than ``tolerance`` (relative), or a coverage-interval endpoint by more than ``tolerance`` x
     the half-width; an input, when its MC regression slope differs from the finite-difference
     derivative by more than ``tolerance`` x max(its contribution, ``contribution_floor`` x
-    Delta y) and by more than ``z_flag`` standard errors.
+    Delta y) and by more than ``z_flag`` standard errors. ``limits`` (default: config/sensitivity.yaml)
+    caps ``n_samples`` and the values held (draws x band points): over them, refused at once.
     """
     t0 = time.perf_counter()
     _check_settings(n_samples, seed, distribution, tolerance, coverage, z_flag)
+    lim = screen_limits(limits)
+    lim.check("monte_carlo_samples", "n_samples", n_samples, "Monte Carlo draws")
     with session(model, model_kw) as s:
         model = s.model
+        band = getattr(model, "band_t", None)
+        columns = 1 + (len(band) if with_band and band is not None else 0)
+        lim.check("output_values", "n_samples x (1 + band points)", n_samples * columns,
+                  f"{n_samples:,} draws x {columns} values")
         if reference is None:
             reference = screen_model(model, delta=delta)
         elif list(sorted(reference.names)) != list(sorted(model.names)):

@@ -8,6 +8,7 @@ from typing import Callable
 
 import numpy as np
 
+from racecar_sim_ros.analysis.sensitivity.limits import ScreenLimits, screen_limits
 from racecar_sim_ros.analysis.sensitivity.models import Model, output_values, session, span_bounds
 from racecar_sim_ros.analysis.sensitivity.results import RankedResult
 from racecar_sim_ros.analysis.sensitivity.settings import SensitivityError, check_seed, is_int
@@ -64,11 +65,14 @@ class MorrisResult(RankedResult):
 
 def morris_screen(model: Car | Model, *, trajectories: int = 20, levels: int = 4, span: str = "uncertainty",
                   delta: float = 0.05, seed: int = 0, optimal_trajectories: int | None = None,
-                  progress: Callable[[int], None] | None = None, **model_kw) -> MorrisResult:
-    """Morris elementary effects with SALib over uniform ranges (see ``span``): trajectories x (k + 1) runs."""
+                  progress: Callable[[int], None] | None = None, limits: ScreenLimits | None = None,
+                  **model_kw) -> MorrisResult:
+    """Morris elementary effects with SALib over uniform ranges (see ``span``): trajectories x (k + 1)
+    runs; ``limits`` (default: config/sensitivity.yaml) caps ``trajectories``."""
     t0 = time.perf_counter()
     if not is_int(trajectories) or trajectories < 2:
         raise SensitivityError(f"trajectories = {trajectories!r} must be an integer >= 2")
+    screen_limits(limits).check("morris_trajectories", "trajectories", trajectories)
     if not is_int(levels) or levels < 2 or levels % 2:
         raise SensitivityError(f"levels = {levels!r} must be an even integer >= 2")
     check_seed(seed)

@@ -9,6 +9,7 @@ from typing import Callable
 
 import numpy as np
 
+from racecar_sim_ros.analysis.sensitivity.limits import ScreenLimits, screen_limits
 from racecar_sim_ros.analysis.sensitivity.models import Model, output_values, session, span_bounds
 from racecar_sim_ros.analysis.sensitivity.results import RankedResult
 from racecar_sim_ros.analysis.sensitivity.settings import SensitivityError, check_choice, check_seed, is_int
@@ -99,19 +100,21 @@ def _problem(model: Model, distribution: str, delta: float) -> tuple[dict, list[
 
 def sobol_indices(model: Car | Model, *, n_base: int | None = None, max_runs: int = 20000,
                   distribution: str = "normal", delta: float = 0.05, seed: int = 0, calc_second_order: bool = False,
-                  num_resamples: int = 100, progress: Callable[[int], None] | None = None, **model_kw) -> SobolResult:
+                  num_resamples: int = 100, progress: Callable[[int], None] | None = None,
+                  limits: ScreenLimits | None = None, **model_kw) -> SobolResult:
     """Sobol indices with SALib (Saltelli/Sobol' sequence sampling) within a run budget.
 
     ``distribution``: "normal" (Table 1 standard uncertainties, truncated to the physical range,
     as in the Monte Carlo), "uniform" (x0 +- sqrt(3) u) or "delta" (uniform x0 (1 +- delta)).
     ``n_base`` (a power of 2) defaults to the largest that fits ``max_runs``; a budget below 8 base
-    samples is refused.
+    samples is refused, and so is a ``max_runs`` over ``limits`` (default: config/sensitivity.yaml).
     """
     t0 = time.perf_counter()
     check_choice("distribution", distribution, ("normal", "uniform", "delta"))
     check_seed(seed)
     if not is_int(max_runs) or max_runs < 1:
         raise SensitivityError(f"max_runs = {max_runs!r} must be an integer >= 1")
+    screen_limits(limits).check("sobol_runs", "max_runs", max_runs, "runs of the Sobol design")
     from SALib.analyze import sobol as sobol_analyze
     from SALib.sample import sobol as sobol_sample
 
