@@ -20,6 +20,7 @@ import re
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -29,6 +30,7 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
+from racecar_sim_ros.model import outputs
 from racecar_sim_ros.model.errors import RacecarError
 
 #: message orders of :func:`read_messages`
@@ -40,6 +42,15 @@ SEPARATOR = "=" * 80
 
 class McapFormatError(RacecarError):
     """An MCAP file cannot be used (missing, truncated, not ROS 2, unknown schema...)."""
+
+
+class RecordingWriteError(RacecarError):
+    """The disk refused a write of a recording (full, quota, file size limit): names the file and why."""
+
+
+def describe_os_error(e: OSError) -> str:
+    """``[Errno 28] No space left on device`` without the file name (the caller names the file)."""
+    return f"[Errno {e.errno}] {e.strerror}" if e.errno is not None and e.strerror else str(e)
 
 
 def _prefixes() -> list[Path]:
@@ -58,6 +69,61 @@ def find_msg_file(type_name: str) -> Path:
         if p.is_file():
             return p
     raise McapFormatError(f"message definition {pkg}/msg/{name}.msg not found under AMENT_PREFIX_PATH")
+
+
+#: the messages rosidl generates from an .action file: name suffix -> definition ({b}: pkg/Base)
+ACTION_PARTS = {
+    "Goal": 0, "Result": 1, "Feedback": 2,
+    "FeedbackMessage": "unique_identifier_msgs/UUID goal_id\n{b}_Feedback feedback\n",
+    "SendGoal_Request": "unique_identifier_msgs/UUID goal_id\n{b}_Goal goal\n",
+    "SendGoal_Response": "bool accepted\nbuiltin_interfaces/Time stamp\n",
+    "GetResult_Request": "unique_identifier_msgs/UUID goal_id\n",
+    "GetResult_Response": "int8 status\n{b}_Result result\n",
+    "SendGoal_Event": "service_msgs/ServiceEventInfo info\n{b}_SendGoal_Request[<=1] request\n"
+                      "{b}_SendGoal_Response[<=1] response\n",
+    "GetResult_Event": "service_msgs/ServiceEventInfo info\n{b}_GetResult_Request[<=1] request\n"
+                       "{b}_GetResult_Response[<=1] response\n",
+}
+#: the messages rosidl generates from a .srv file
+SERVICE_PARTS = {"Request": 0, "Response": 1,
+                 "Event": "service_msgs/ServiceEventInfo info\n{b}_Request[<=1] request\n{b}_Response[<=1] response\n"}
+
+
+def _share_file(pkg: str, sub: str, name: str) -> Path | None:
+    for prefix in _prefixes():
+        p = prefix / "share" / pkg / sub / name
+        if p.is_file():
+            return p
+    return None
+
+
+def _sections(path: Path) -> list[str]:
+    """The parts of an .action / .srv file (between the ``---`` lines)."""
+    parts, cur = [], []
+    for line in path.read_text().splitlines():
+        if line.strip() == "---":
+            parts.append("\n".join(cur) + "\n")
+            cur = []
+        else:
+            cur.append(line)
+    return parts + ["\n".join(cur) + "\n"]
+
+
+def definition_text(type_name: str) -> str:
+    """The .msg text of a message type: its .msg file, or for the messages rosidl makes from an
+    action or a service (``pkg/action/Base_FeedbackMessage``, ``pkg/srv/Base_Event``, ...) the
+    part of the .action / .srv file or the fields rosidl gives them."""
+    pkg, _, name = _split(type_name)
+    found = _share_file(pkg, "msg", f"{name}.msg")
+    if found is not None:
+        return found.read_text()
+    base, _, suffix = name.partition("_")
+    for sub, parts in (("action", ACTION_PARTS), ("srv", SERVICE_PARTS)):
+        src = _share_file(pkg, sub, f"{base}.{sub}")
+        if src is not None and suffix in parts:
+            part = parts[suffix]
+            return _sections(src)[part] if isinstance(part, int) else part.format(b=f"{pkg}/{base}")
+    return find_msg_file(type_name).read_text()  # raises: not found
 
 
 def _split(type_name: str) -> tuple[str, str, str]:
@@ -92,7 +158,7 @@ def _dependencies(text: str, pkg: str) -> list[str]:
 def ros2_schema_text(type_name: str) -> str:
     """The ros2msg schema text of a message type with all its dependencies (as rosbag2 writes it)."""
     pkg, _, name = _split(type_name)
-    main = find_msg_file(type_name).read_text()
+    main = definition_text(type_name)
     seen: dict[str, str] = {}
     todo = _dependencies(main, pkg)
     while todo:
@@ -101,7 +167,7 @@ def ros2_schema_text(type_name: str) -> str:
         key = f"{dp}/{dn}"
         if key in seen:
             continue
-        text = find_msg_file(key).read_text()
+        text = definition_text(key)
         seen[key] = text
         todo += _dependencies(text, dp)
     parts = [main.rstrip("\n")]
@@ -111,16 +177,30 @@ def ros2_schema_text(type_name: str) -> str:
 
 
 class _FlushingFile:
-    """An unbuffered file: what the MCAP writer writes (whole chunks) is on disk at once."""
+    """An unbuffered file: what the MCAP writer writes (whole records) is on disk at once. A write
+    is written whole or not at all: when the disk refuses it (full, quota, file size limit) the
+    file is cut back to the end of the previous write, so it ends with complete records, and the
+    OSError is raised."""
 
     def __init__(self, path: Path):
         self._f = open(path, "wb", buffering=0)
+        self._pos = 0
 
     def write(self, data) -> int:
-        return self._f.write(data)
+        view = memoryview(data)
+        try:
+            done = 0
+            while done < len(view):
+                done += self._f.write(view[done:])  # a short write on a nearly full disk: write the rest
+        except OSError:
+            self._f.truncate(self._pos)
+            self._f.seek(self._pos)
+            raise
+        self._pos += done
+        return done
 
     def tell(self) -> int:
-        return self._f.tell()
+        return self._pos
 
     def flush(self) -> None:
         pass
@@ -130,31 +210,55 @@ class _FlushingFile:
 
 
 class McapRecorder:
-    """Thread-safe MCAP writer for serialized ROS 2 messages. Use as a context manager or close()."""
+    """Thread-safe MCAP writer for serialized ROS 2 messages. Use as a context manager or close().
+
+    The output is checked first (:func:`~racecar_sim_ros.model.outputs.check_output`): a FIFO,
+    device or folder, or an existing file that is not an MCAP (a raw log) is refused before
+    anything is opened. A write the disk refuses (``OSError``: full, quota, size limit) ends the
+    writing: the error is kept in ``error``, the file keeps the complete records written before
+    it (no summary: read it as a truncated file), and every later write raises
+    :class:`RecordingWriteError` naming the file and the first error."""
 
     def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, compression: str = "zstd"):
-        self.path = Path(path)
+        self.path = outputs.check_output(path, magic=outputs.MCAP_MAGIC)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _FlushingFile(self.path)
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self._w = Writer(self._file, chunk_size=chunk_size, compression=comp)
-        self._w.start(profile="ros2", library="racecar_sim_ros")
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self.counts: dict[str, int] = {}
         self.closed = False
+        self.error: OSError | None = None
+        with self._writing("the header"):
+            self._w.start(profile="ros2", library="racecar_sim_ros")
+
+    @contextmanager
+    def _writing(self, what: str):
+        """Run a write of the MCAP writer; a refused write becomes :attr:`error` (the first one)
+        and a :class:`RecordingWriteError`, and so does any write after it."""
+        if self.error is not None:
+            raise RecordingWriteError(f"{self.path}: {what} not written: writing stopped at the earlier error "
+                                      f"({describe_os_error(self.error)})")
+        try:
+            yield
+        except OSError as e:
+            self.error = e
+            raise RecordingWriteError(f"{self.path}: writing {what} failed ({describe_os_error(e)}); the file keeps "
+                                      "the complete chunks written before, without summary") from None
 
     def add_topic(self, topic: str, type_name: str, schema_text: str | None = None) -> None:
         """Register a topic with its type ('pkg/msg/Type'); the schema is looked up if not given."""
         with self._lock:
             if topic in self._channels:
                 return
-            if type_name not in self._schemas:
-                text = schema_text if schema_text is not None else ros2_schema_text(type_name)
-                self._schemas[type_name] = self._w.register_schema(type_name, "ros2msg", text.encode())
-            self._channels[topic] = self._w.register_channel(topic, "cdr", self._schemas[type_name])
+            with self._writing(f"the channel of {topic}"):
+                if type_name not in self._schemas:
+                    text = schema_text if schema_text is not None else ros2_schema_text(type_name)
+                    self._schemas[type_name] = self._w.register_schema(type_name, "ros2msg", text.encode())
+                self._channels[topic] = self._w.register_channel(topic, "cdr", self._schemas[type_name])
             self._seq[topic] = 0
             self.counts[topic] = 0
 
@@ -166,9 +270,10 @@ class McapRecorder:
             if self.closed:
                 raise McapFormatError(f"recording {self.path} is closed; message on {topic} not written")
             ch = self._channels[topic]
-            self._w.add_message(ch, log_time=log_time_ns, data=bytes(data),
-                                publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
-                                sequence=self._seq[topic])
+            with self._writing(f"a message on {topic}"):
+                self._w.add_message(ch, log_time=log_time_ns, data=bytes(data),
+                                    publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
+                                    sequence=self._seq[topic])
             self._seq[topic] += 1
             self.counts[topic] += 1
 
@@ -177,16 +282,23 @@ class McapRecorder:
         with self._lock:
             if self.closed:
                 raise McapFormatError(f"recording {self.path} is closed; metadata {name!r} not written")
-            self._w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+            with self._writing(f"the metadata {name!r}"):
+                self._w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def close(self) -> None:
-        """Write the summary and index; the file is then complete. Idempotent."""
+        """Write the summary and index; the file is then complete. After a refused write the file
+        is only closed (it ends with the complete records written before; no summary).
+        Idempotent; raises :class:`RecordingWriteError` when the summary cannot be written."""
         with self._lock:
             if self.closed:
                 return
-            self._w.finish()
-            self._file.close()
             self.closed = True
+            try:
+                if self.error is None:
+                    with self._writing("the summary"):
+                        self._w.finish()
+            finally:
+                self._file.close()
 
     def __enter__(self) -> "McapRecorder":
         return self

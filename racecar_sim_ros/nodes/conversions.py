@@ -40,8 +40,9 @@ class InterfaceTypeError(RacecarError):
 
 def interface_class(type_name: str, kind: str = "msg"):
     """The generated class of ``'pkg/<kind>/Type'``; ``kind`` is ``msg`` or ``srv``, ``'pkg/Type'``
-    means that kind. As a message, any ``'pkg/<sub>/Type'`` is taken (action and service-event
-    messages are messages too). Raises :class:`InterfaceTypeError` for another form or a missing
+    means that kind. As a message, any ``'pkg/<sub>/Type'`` is taken: action feedback and
+    service-event messages are messages too (``pkg/action/Base_FeedbackMessage``, found in the
+    module of ``Base``). Raises :class:`InterfaceTypeError` for another form or a missing
     package."""
     parts = type_name.split("/")
     if len(parts) == 2:
@@ -49,7 +50,13 @@ def interface_class(type_name: str, kind: str = "msg"):
     if len(parts) != 3 or (kind != "msg" and parts[1] != kind):
         raise InterfaceTypeError(f"type name {type_name!r} is not a ROS 2 {kind} type (pkg/{kind}/Type)")
     try:
-        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+        module = importlib.import_module(f"{parts[0]}.{parts[1]}")
+        if hasattr(module, parts[2]):
+            return getattr(module, parts[2])
+        # the messages rosidl makes from an action or service (Base_FeedbackMessage, Base_Event, ...)
+        # live in Base's own module; the package exports only Base
+        base = getattr(module, parts[2].partition("_")[0])
+        return getattr(importlib.import_module(base.__module__), parts[2])
     except (ImportError, AttributeError):
         raise InterfaceTypeError(f"{kind} type {type_name} is not available here (package {parts[0]} "
                                  "not installed or built)") from None

@@ -29,23 +29,30 @@ import sys
 import time
 from dataclasses import dataclass
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from std_msgs.msg import Header
 
 from racecar_sim_ros.logs.mcap_io import McapRecorder
 from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
 from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
 from racecar_sim_ros.nodes.delivery import reported_published, use_short_lease
-from racecar_sim_ros.nodes.qos import qos
+from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.outputs import MCAP_MAGIC, check_output
+from racecar_sim_ros.nodes.qos import qos, qos_for
 from racecar_sim_ros.nodes.recording import BackgroundWriter, take_pending
 from racecar_sim_ros.nodes.runner import run_node
 
 #: the MCAP metadata record with the per-topic accounting
 METADATA_NAME = "racecar_sim_ros.recording"
+#: the allowed MCAP chunk sizes [KiB] and the default
+CHUNK_SIZE_KIB = (1, 65536)
+DEFAULT_CHUNK_SIZE_KIB = 256
 #: message types with a per-channel counter: type -> (counter field, channel field)
 SEQUENCED = {"racecar_sim_interfaces/msg/VoltageSamples": ("sequence", "channel")}
 
@@ -135,12 +142,32 @@ def describe(summary: dict[str, dict]) -> tuple[str, str | None]:
     return counts, ("; ".join(missed) if missed else None)
 
 
+def check_chunk_size_kib(value) -> int:
+    """``--chunk-size-kib`` checked against :data:`CHUNK_SIZE_KIB` (a chunk is what a kill loses)."""
+    lo, hi = CHUNK_SIZE_KIB
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise RacecarError(f"--chunk-size-kib {value!r}: allowed an integer from {lo} to {hi} KiB "
+                           f"(a killed recorder loses at most one chunk; default {DEFAULT_CHUNK_SIZE_KIB})")
+    return value
+
+
 class BagRecorder(Node):
-    def __init__(self, path: str, topics=None, chunk_size: int = 256 * 1024, log_time: str = "receive", **kwargs):
+    """The recorder node (module docstring). A write the disk refuses stops it at once: an ERROR
+    line and a /diagnostics status name the file and the reason, ``failure`` is set (run_node
+    then closes it and exits 1), and :meth:`close` prints the accounting as for any stop."""
+
+    def __init__(self, path: str, topics=None, chunk_size: int = DEFAULT_CHUNK_SIZE_KIB * 1024,
+                 log_time: str = "receive", **kwargs):
+        lo, hi = (k * 1024 for k in CHUNK_SIZE_KIB)
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or not lo <= chunk_size <= hi:
+            raise RacecarError(f"chunk_size {chunk_size!r} bytes: allowed an integer from {lo} to {hi}")
+        mcap = McapRecorder(path, chunk_size=chunk_size)  # a FIFO, device or raw log is refused here
         super().__init__("recorder", **kwargs)
         self.log_time = log_time  # "receive" | "header"
         self.patterns = list(topics) if topics else ["*"]
-        self.mcap = BackgroundWriter(McapRecorder(path, chunk_size=chunk_size), "recorder-writer")
+        self.failure: str | None = None  # the reason the recording stopped (a refused write)
+        self._status = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name, qos_for(DIAGNOSTICS))
+        self.mcap = BackgroundWriter(mcap, "recorder-writer", on_error=self._write_failed)
         self.path = path
         self.accounting = Accounting(self.mcap)
         self._subs = {}
@@ -151,6 +178,16 @@ class BagRecorder(Node):
         self._discovery = self.create_timer(0.2, self.discover)
         self.discover()
         self.get_logger().info(f"recording {' '.join(self.patterns)} to {path}")
+
+    def _write_failed(self, e: Exception) -> None:
+        """The writer thread's first refused write: say it at once (log, /diagnostics) and stop."""
+        self.failure = str(e)
+        self.get_logger().error(f"recording stopped: {e}")
+        st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=f"{self.get_fully_qualified_name()}: recording",
+                              hardware_id=str(self.path), message=f"writing {self.path} failed: {e}",
+                              values=[KeyValue(key="path", value=str(self.path)),
+                                      KeyValue(key="error", value=str(getattr(self.mcap.mcap, "error", "") or e))])
+        self._status.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[st]))
 
     def _on_diagnostics(self, msg) -> None:
         self.handled += 1
@@ -238,7 +275,7 @@ class BagRecorder(Node):
         counts and what was missed."""
         if self.mcap.closed:
             return
-        drained = self.drain()
+        drained = self.drain() if self.failure is None else 0  # after a refused write nothing more is written
         if drained:
             self.get_logger().info(f"{drained} messages received before the stop were still queued: written")
         summary = self.summary()
@@ -247,11 +284,14 @@ class BagRecorder(Node):
         counts, missed = describe(summary)
         log = self.get_logger()
         if self.mcap.failed:
-            log.error(f"{self.mcap.failed} writes to {self.path} failed: {self.mcap.error}")
-        log.info(f"recording finished: {self.path} ({sum(self.mcap.counts.values())} messages); per topic "
+            self.failure = self.failure or str(self.mcap.error)
+            log.error(f"recording FAILED: {self.failure}; lost: the unfinished chunk and {self.mcap.failed - 1} "
+                      "later writes")
+            self._status.wait_for_all_acked(Duration(seconds=2.0))  # the /diagnostics ERROR reaches its readers
+        log.info(f"recording finished: {self.path} ({sum(self.mcap.counts.values())} messages received); per topic "
                  f"received/published: {counts or 'none'}")
-        if missed:
-            log.warn(f"recording INCOMPLETE: {missed}")
+        if missed or self.mcap.failed:
+            log.warn(f"recording INCOMPLETE: {missed or 'the disk refused the writes (above)'}")
         else:
             log.info("recording complete: no message missed (of those the publishers reported)")
 
@@ -271,12 +311,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="recorder", description=__doc__.splitlines()[0])
     ap.add_argument("mcap", help="output file")
     ap.add_argument("--topics", nargs="+", help="topic names or glob patterns (default: all)")
-    ap.add_argument("--chunk-size-kib", type=int, default=256, help="MCAP chunk size; a killed recorder "
+    ap.add_argument("--chunk-size-kib", type=int, default=DEFAULT_CHUNK_SIZE_KIB,
+                    help=f"MCAP chunk size, KiB ({CHUNK_SIZE_KIB[0]} to {CHUNK_SIZE_KIB[1]}); a killed recorder "
                     "loses at most the last chunk")
     ap.add_argument("--log-time", choices=("receive", "header"), default="receive", help="MCAP log time: the "
                     "time of receipt (default) or the header stamp (the source's clock, e.g. the logger bridge's)")
     argv, ros_args = _runner.split_ros_args(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
+    try:
+        check_chunk_size_kib(args.chunk_size_kib)
+        check_output(args.mcap, magic=MCAP_MAGIC)
+    except RacecarError as e:
+        print(f"recorder: error: {e}", file=sys.stderr)
+        return 1
     use_short_lease()  # a recorder that is killed does not stall the publishers (nodes.delivery)
     return run_node(lambda: BagRecorder(args.mcap, args.topics, args.chunk_size_kib * 1024, args.log_time),
                     ["recorder"] + ros_args)

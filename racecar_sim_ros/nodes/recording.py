@@ -63,16 +63,20 @@ class BackgroundWriter:
     callers only queue (topic registrations, serialized messages, metadata, in order), so a chunk
     being compressed or a slow disk never holds up a subscription. ``counts`` are the messages
     queued per topic (every one of them is written); :meth:`flush` waits until the queue is
-    written, :meth:`close` writes the rest and finishes the file (summary + index). A write that
-    fails (disk full) is counted in ``failed`` and its error kept in ``error``; the thread goes on."""
+    written, :meth:`close` writes the rest and finishes the file (summary + index). A write the
+    disk refuses (full) ends the writing (:class:`~racecar_sim_ros.logs.mcap_io.McapRecorder`):
+    its error is kept in ``error`` and given at once to ``on_error`` (called once, from the writer
+    thread); what is queued after it is counted in ``failed``, not written."""
 
-    def __init__(self, mcap, name: str = "mcap-writer"):
+    def __init__(self, mcap, name: str = "mcap-writer", on_error=None):
         self.mcap = mcap
         self.path = mcap.path
         self.counts: dict[str, int] = {}
         self.failed = 0
         self.error: Exception | None = None
         self.closed = False
+        self._on_error = on_error
+        self._writes = (mcap.add_topic, mcap.write, mcap.add_metadata)
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
@@ -99,11 +103,16 @@ class BackgroundWriter:
             if item is None:
                 return
             fn, args = item
+            if self.error is not None and fn in self._writes:
+                self.failed += 1  # writing stopped at the first refused write
+                continue
             try:
                 fn(*args)
-            except Exception as e:  # a full disk: counted, the callers are told at close
+            except Exception as e:  # a full disk: the first error is reported at once, the rest counted
                 self.failed += 1
                 self.error = e
+                if self._on_error is not None:
+                    self._on_error(e)
 
     def flush(self, timeout_s: float | None = None) -> bool:
         """Wait until everything queued so far is written; False after ``timeout_s``."""
@@ -112,13 +121,18 @@ class BackgroundWriter:
         return done.wait(timeout_s)
 
     def close(self) -> None:
-        """Write what is queued, finish the file. Idempotent."""
+        """Write what is queued, finish the file (as far as the disk lets it: a summary it refuses
+        is one more ``failed``, its error in ``error`` if there was none). Idempotent."""
         if self.closed:
             return
         self.closed = True
         self._q.put(None)
         self._thread.join()
-        self.mcap.close()
+        try:
+            self.mcap.close()
+        except Exception as e:
+            self.failed += 1
+            self.error = self.error or e
 
 
 class RecordingPublisher:
@@ -176,13 +190,17 @@ class Recorder:
     def __init__(self, node, path: str):
         self.node = node
         self.path = path
-        self._mcap = BackgroundWriter(McapRecorder(path), f"{node.get_name()}-recording") if path else None
+        self._mcap = BackgroundWriter(McapRecorder(path), f"{node.get_name()}-recording",
+                                      on_error=self._write_failed) if path else None
         self.publishers: list[RecordingPublisher] = []
         self._resolved: dict[str, str] = {}  # relative topic name -> absolute (namespace, remaps)
         self._checked = False
         self.publish_deadline: float | None = None  # monotonic time after which publishes do not wait
         if self._mcap is not None:
             node.get_logger().info(f"recording publications to {path}")
+
+    def _write_failed(self, e: Exception) -> None:
+        self.node.get_logger().error(f"recording {self.path} stopped: {e}")
 
     @property
     def active(self) -> bool:

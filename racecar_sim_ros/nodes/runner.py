@@ -364,7 +364,9 @@ def _close(node) -> None:
 
 def run_node(node_factory, args=None, executor_factory=None, period=0.1):
     """Run the node returned by ``node_factory()`` until SIGINT/SIGTERM; returns an exit code
-    (0; 1 after a start-up error, printed as one line ``<exe>: error: ...``).
+    (0; 1 after a start-up error, printed as one line ``<exe>: error: ...``). A node that sets its
+    attribute ``failure`` (a reason, e.g. the recorder's disk is full) is stopped and closed as on
+    SIGINT, and the exit code is 1 (also when ``close()`` sets it).
 
     ``executor_factory(context)`` may give e.g. a MultiThreadedExecutor; default single-threaded.
     """
@@ -390,7 +392,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
             raise StartupError(startup_reason(exc)) from None
         guard = NameGuard(node)
         executor = executor_factory(node.context) if executor_factory else None
-        spin_until_shutdown(node, executor, period, done=lambda: guard.refusal is not None)
+        spin_until_shutdown(node, executor, period,
+                            done=lambda: guard.refusal is not None or getattr(node, 'failure', None) is not None)
         if guard.refusal is not None:
             raise StartupError(guard.refusal)
         node.get_logger().info('shutting down')
@@ -409,6 +412,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
     finally:
         if node is not None:
             _close(node)
+            if getattr(node, 'failure', None) is not None and code == 0:
+                code = 1
         rclpy.try_shutdown()
         for s, h in old_handlers.items():
             signal.signal(s, h)
