@@ -112,3 +112,14 @@ def test_replacing_renames_on_success_only_and_keeps_the_usual_mode(tmp_path):
         with pytest.raises(outputs.OutputError, match="is the input"):
             outputs.write_text(out, "over the input")
     assert out.read_text() == "t [s]\n0\n"
+
+
+def test_main_job_does_not_record_over_the_log_it_replays(tmp_path, capsys):
+    job = tmp_path / "job"
+    job.mkdir()
+    log = job / "run.mcap"  # the previous job's recording, replayed again into the same folder
+    shutil.copy(REPO / "data" / "sample_voltage_log.mcap", log)
+    before = _digest(log)
+    _refused(capsys, ["main-job", "--log", str(log), "--out", str(job), "--no-progress"],
+             f"output {log} is the input")
+    assert _digest(log) == before and sorted(p.name for p in job.iterdir()) == ["run.mcap"]

@@ -41,10 +41,9 @@ from racecar_sim_interfaces.msg import VoltageEstimate
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import stamp_to_ns
-from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
+from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car, outputs
 from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.model.outputs import write_text
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.processes import stop_all, stop_process
@@ -291,8 +290,8 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    mcap = out / "run.mcap"
-    if mcap.exists():
+    mcap = outputs.check_output(out / "run.mcap", [log, *([car_file] if car_file else [])], magic=outputs.MCAP_MAGIC)
+    if mcap.exists():  # the previous job's recording (never the log this job replays: checked above)
         mcap.unlink()
     step = Step(8, quiet)
     car_args = ["-p", f"car_file:={Path(car_file).resolve()}"] if car_file else []
@@ -327,7 +326,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     step(f"done: {out / 'report.md'}")
     report["timing_s"] = dict(step.timing, total=step.total_s)  # with the report stage's own time
     write_json(out / "report.json", report)
-    write_text(out / "report.md", _markdown(report))
+    outputs.write_text(out / "report.md", _markdown(report))
     if not quiet:
         print(step.line(), flush=True)
     return report
@@ -476,7 +475,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -
         "figures": {k: str(Path(v).name) for k, v in figs.items()},
     }
     write_json(out / "report.json", rep)
-    write_text(out / "report.md", _markdown(rep))
+    outputs.write_text(out / "report.md", _markdown(rep))
     return rep
 
 
