@@ -547,6 +547,18 @@ def _yaml_message(p: Path, e: yaml.YAMLError) -> str:
     return f"{p}: {where}not valid YAML: {what}"
 
 
+def read_config_yaml(path: str | Path, error: type[Exception], what: str) -> Any:
+    """The YAML document of a config file (plain ``yaml.safe_load``); ``error`` with one line
+    naming ``what`` and the file when it cannot be read or parsed."""
+    p = Path(path)
+    try:
+        return yaml.safe_load(p.read_text())
+    except OSError as e:
+        raise error(f"cannot read {what} {p}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise error(_yaml_message(p, e)) from None
+
+
 def read_car_yaml(path: str | Path) -> Any:
     """The YAML data of a car file, read with :class:`CarLoader`.
 

@@ -19,8 +19,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from racecar_sim_ros.model import outputs
 from racecar_sim_ros.model.published import published_figures
+from racecar_sim_ros.plots.figure import save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
     from racecar_sim_ros.analysis.sensitivity import (MonteCarloResult, MorrisResult, PublishedComparison,
@@ -32,9 +32,7 @@ PAPER = "paper"  # plot_band's published_pct: the paper's band (published_figure
 
 def _save(fig: Figure, path: str | Path) -> Path:
     FigureCanvasAgg(fig)
-    with outputs.replacing(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    return Path(path)
+    return save_figure(fig, path, dpi=110, tight=False)
 
 
 def _finish(fig: Figure, ax, path: str | Path, title: str, grid_axis: str | None = "y",

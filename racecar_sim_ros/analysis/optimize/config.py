@@ -14,7 +14,7 @@ from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.limits import WorkLimits
 from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL,
                                                     OptimizationError)
-from racecar_sim_ros.model.params import ALL_SPECS, PAIR, ParameterError, config_path, to_si
+from racecar_sim_ros.model.params import ALL_SPECS, PAIR, ParameterError, config_path, read_config_yaml, to_si
 
 
 @dataclass(frozen=True)
@@ -173,13 +173,6 @@ def config_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Optimiz
 
 def load_optimization_config(path: str | Path | None = None) -> OptimizationConfig:
     """Load the optimiser configuration (default: the shipped config/optimization.yaml)."""
-    import yaml
-
     p = Path(path) if path is not None else default_config_path()
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise OptimizationError(f"cannot read optimisation config {p}: {e.strerror}") from None
-    except yaml.YAMLError as e:
-        raise OptimizationError(f"{p}: not valid YAML: {e}") from None
+    data = read_config_yaml(p, OptimizationError, "optimisation config")
     return config_from_dict(data or {}, source=str(p))

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from racecar_sim_ros.analysis.sensitivity.settings import SensitivityError, is_int
-from racecar_sim_ros.model.params import config_path
+from racecar_sim_ros.model.params import config_path, read_config_yaml
 
 #: Monte Carlo draws: the default is 10,000 (JCGM 101's usual 1e4..1e6 for two significant digits)
 MAX_MONTE_CARLO_SAMPLES = 100_000
@@ -87,16 +87,8 @@ def limits_from_dict(data: Mapping[str, Any] | None, source: str = "<dict>") -> 
 
 def load_screen_limits(path: str | Path | None = None) -> ScreenLimits:
     """The limits of ``path`` (default: the shipped config/sensitivity.yaml)."""
-    import yaml
-
     p = Path(path) if path is not None else config_path("sensitivity.yaml")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise SensitivityError(f"cannot read the sensitivity limits {p}: {e.strerror}") from None
-    except yaml.YAMLError as e:
-        raise SensitivityError(f"{p}: not valid YAML: {' '.join(str(e).split())}") from None
-    return limits_from_dict(data, str(p))
+    return limits_from_dict(read_config_yaml(p, SensitivityError, "the sensitivity limits"), str(p))
 
 
 @functools.lru_cache(maxsize=1)
