@@ -184,3 +184,20 @@ def test_action_feedback_and_status_are_recorded_and_replayed(tmp_path, node_pro
     assert f"{feedback_topic} {len(fbs)}" in text and f"{status_topic} {len(sts)}" in text, text
     assert [bytes(m.goal_id.uuid) for m in replayed] == [bytes(d.goal_id.uuid) for d in decoded]
     assert [m.feedback.fraction for m in replayed] == [d.feedback.fraction for d in decoded]
+
+
+@pytest.mark.parametrize("type_name", [
+    f"racecar_sim_interfaces/action/{a}_{part}" for a in ("RunFilter", "OptimizeGearRatio")
+    for part in ("Goal", "Result", "Feedback", "FeedbackMessage", "SendGoal_Request", "SendGoal_Response",
+                 "GetResult_Request", "GetResult_Response", "SendGoal_Event", "GetResult_Event")
+] + [f"racecar_sim_interfaces/srv/{s}_{part}" for s in ("RunFilter", "OptimizeGearRatio")
+     for part in ("Request", "Response", "Event")])
+def test_the_schema_of_every_action_and_service_message_has_the_generated_fields(type_name):
+    """The ros2msg text written for the messages rosidl makes from .action / .srv files names the
+    fields of the generated class, in its order (what a reader decodes the CDR bytes with)."""
+    from racecar_sim_ros.logs.mcap_io import SEPARATOR, ros2_schema_text
+
+    text = ros2_schema_text(type_name).split(SEPARATOR)[0]
+    fields = [line.split("#")[0].split() for line in text.splitlines()]
+    names = [f[1] for f in fields if len(f) >= 2 and "=" not in f[1] and not (len(f) > 2 and f[2].startswith("="))]
+    assert names == list(interface_class(type_name).get_fields_and_field_types()), text

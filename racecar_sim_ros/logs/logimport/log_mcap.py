@@ -296,6 +296,13 @@ def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: di
     return counts
 
 
+def _check_out(out: str | Path, source: str | Path) -> Path:
+    """``out`` as a Path, refused when it is the logger file ``source`` or an existing file that is
+    not an MCAP (a raw log); a folder is left to :func:`_out_part`, which names the option."""
+    out = Path(out)
+    return out if out.is_dir() else outputs.check_output(out, [source], magic=outputs.MCAP_MAGIC)
+
+
 def _out_part(out: Path) -> Path:
     """``out``.part, after checking that ``out``'s folder can be made and written and ``out`` is no folder."""
     try:
@@ -318,7 +325,7 @@ def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | N
     mask, rep, n_outliers = check_samples(data, o)
     s = _samples(data, mask, o)
     streams, types = _streams(s, o)
-    out = outputs.check_output(out, [data.source], magic=outputs.MCAP_MAGIC)
+    out = _check_out(out, data.source)
     summary = _summary(data, s, o, rep, out)
     summary.time_outliers = n_outliers
     counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), int(s.stamps[0]),
@@ -343,6 +350,6 @@ def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mappin
                info: dict | None = None) -> ImportSummary:
     """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`)."""
     o = options or ImportOptions()
-    outputs.check_output(out, [path], magic=outputs.MCAP_MAGIC)  # never over the raw log, before reading it
+    _check_out(out, path)  # never over the raw log, before reading it
     data = read_logger_file(path, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
     return write_log_mcap(data, out, o, info)
