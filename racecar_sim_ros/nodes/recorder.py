@@ -10,7 +10,12 @@ sample). A callback takes every message already queued behind the one it got
 subscriptions, and a burst (a replay at --rate 0) costs a few callbacks, not one per message. Log time = receive time, or with ``--log-time header`` the header stamp of messages that
 have one (the source's clock, e.g. the logger bridge's sample clock; a zero stamp or a message
 without header: receive time). SIGINT/SIGTERM finish the file (summary + index); a killed
-recorder leaves a file whose complete chunks are readable.
+recorder leaves a file whose complete chunks are readable. The output must be a regular file (or a
+new path) and not a file of another kind (a raw log); ``--chunk-size-kib`` is within
+:data:`CHUNK_SIZE_KIB`; both are refused in one line before anything starts. A write the disk
+refuses (full) stops the recorder at once: an ERROR line and a /diagnostics ERROR name the file
+and the reason, the accounting below is printed, the exit code is 1, and the file keeps the
+complete chunks written before (no summary: a truncated file).
 
 What it missed, per topic, is counted, written into the file (MCAP metadata record
 :data:`METADATA_NAME`) and logged on exit: messages the transport reported lost (DDS "message
@@ -39,11 +44,11 @@ from std_msgs.msg import Header
 
 from racecar_sim_ros.logs.mcap_io import McapRecorder
 from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
+from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.outputs import MCAP_MAGIC, check_output
 from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
 from racecar_sim_ros.nodes.delivery import reported_published, use_short_lease
-from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.model.outputs import MCAP_MAGIC, check_output
 from racecar_sim_ros.nodes.qos import qos, qos_for
 from racecar_sim_ros.nodes.recording import BackgroundWriter, take_pending
 from racecar_sim_ros.nodes.runner import run_node

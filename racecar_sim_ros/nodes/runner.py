@@ -2,8 +2,9 @@
 
 Every node executable (``ros2 run racecar_sim_ros <exe>`` or ``install/racecar_sim_ros/lib/
 racecar_sim_ros/<exe>``) starts through :func:`run_node`: init rclpy, build the node, spin until
-SIGINT/SIGTERM, then stop cleanly in this (the main) thread: call the node's ``close()`` hook
-(finish recordings etc.), destroy the node, ``rclpy.try_shutdown()``; exit code 0.
+SIGINT/SIGTERM (or until the node sets ``failure``: the recorder's disk refused a write), then
+stop cleanly in this (the main) thread: call the node's ``close()`` hook (finish recordings etc.),
+destroy the node, ``rclpy.try_shutdown()``; exit code 0 (1 when ``failure`` was set).
 
 Start-up errors are one line ``<exe>: error: ...`` on stderr and exit code 1, no traceback: a
 missing or malformed ``--params-file`` (named), a bad ``-p``/``-r`` rule or unknown ROS argument,
