@@ -41,7 +41,7 @@ from racecar_sim_interfaces.msg import VoltageEstimate
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import stamp_to_ns
-from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
+from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car, outputs
 from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
@@ -295,8 +295,8 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    mcap = out / "run.mcap"
-    if mcap.exists():
+    mcap = outputs.check_output(out / "run.mcap", [log, *([car_file] if car_file else [])], magic=outputs.MCAP_MAGIC)
+    if mcap.exists():  # the previous job's recording (never the log this job replays: checked above)
         mcap.unlink()
     step = Step(8, quiet)
     car_args = ["-p", f"car_file:={Path(car_file).resolve()}"] if car_file else []
@@ -331,7 +331,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     step(f"done: {out / 'report.md'}")
     report["timing_s"] = dict(step.timing, total=step.total_s)  # with the report stage's own time
     write_json(out / "report.json", report)
-    (out / "report.md").write_text(_markdown(report))
+    outputs.write_text(out / "report.md", _markdown(report))
     if not quiet:
         print(step.line(), flush=True)
     return report
@@ -480,7 +480,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -
         "figures": {k: str(Path(v).name) for k, v in figs.items()},
     }
     write_json(out / "report.json", rep)
-    (out / "report.md").write_text(_markdown(rep))
+    outputs.write_text(out / "report.md", _markdown(rep))
     return rep
 
 

@@ -2,8 +2,9 @@
 
 Every node executable (``ros2 run racecar_sim_ros <exe>`` or ``install/racecar_sim_ros/lib/
 racecar_sim_ros/<exe>``) starts through :func:`run_node`: init rclpy, build the node, spin until
-SIGINT/SIGTERM, then stop cleanly in this (the main) thread: call the node's ``close()`` hook
-(finish recordings etc.), destroy the node, ``rclpy.try_shutdown()``; exit code 0.
+SIGINT/SIGTERM (or until the node sets ``failure``: the recorder's disk refused a write), then
+stop cleanly in this (the main) thread: call the node's ``close()`` hook (finish recordings etc.),
+destroy the node, ``rclpy.try_shutdown()``; exit code 0 (1 when ``failure`` was set).
 
 Start-up errors are one line ``<exe>: error: ...`` on stderr and exit code 1, no traceback: a
 missing or malformed ``--params-file`` (named), a bad ``-p``/``-r`` rule or unknown ROS argument,
@@ -406,7 +407,9 @@ def _close(node) -> None:
 
 def run_node(node_factory, args=None, executor_factory=None, period=0.1):
     """Run the node returned by ``node_factory()`` until SIGINT/SIGTERM; returns an exit code
-    (0; 1 after a start-up error, printed as one line ``<exe>: error: ...``).
+    (0; 1 after a start-up error, printed as one line ``<exe>: error: ...``). A node that sets its
+    attribute ``failure`` (a reason, e.g. the recorder's disk is full) is stopped and closed as on
+    SIGINT, and the exit code is 1 (also when ``close()`` sets it).
 
     ``executor_factory(context)`` may give e.g. a MultiThreadedExecutor; default single-threaded.
     """
@@ -436,7 +439,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
             raise StartupError(startup_reason(exc)) from None
         guard = NameGuard(node)
         executor = executor_factory(node.context) if executor_factory else None
-        spin_until_shutdown(node, executor, period, done=lambda: guard.refusal is not None)
+        spin_until_shutdown(node, executor, period,
+                            done=lambda: guard.refusal is not None or getattr(node, 'failure', None) is not None)
         if guard.refusal is not None:
             raise StartupError(guard.refusal)
         node.get_logger().info('shutting down')
@@ -456,6 +460,8 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
         _after_name_check = None
         if node is not None:
             _close(node)
+            if getattr(node, 'failure', None) is not None and code == 0:
+                code = 1
         rclpy.try_shutdown()
         for s, h in old_handlers.items():
             signal.signal(s, h)

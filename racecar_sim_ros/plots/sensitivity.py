@@ -20,6 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from racecar_sim_ros.model.published import published_figures
+from racecar_sim_ros.plots.figure import save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
     from racecar_sim_ros.analysis.sensitivity import (MonteCarloResult, MorrisResult, PublishedComparison,
@@ -30,11 +31,8 @@ PAPER = "paper"  # plot_band's published_pct: the paper's band (published_figure
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(p, dpi=110)
-    return p
+    return save_figure(fig, path, dpi=110, tight=False)
 
 
 def _finish(fig: Figure, ax, path: str | Path, title: str, grid_axis: str | None = "y",
