@@ -2,6 +2,7 @@
 # The project's test command (README): set up (idempotent), then run pytest over test/ in the
 # built environment on a private ROS graph. Extra arguments are passed to pytest, e.g.
 #   bash scripts/test.sh -k roundtrip -x
+#   bash scripts/test.sh test/test_mcap.py -x      (a path: only what it names)
 # Exit code: pytest's, except that "no tests collected" (pytest exit 5) is a failure too.
 # RACECAR_SKIP_SETUP=1 skips the set-up step (when you know it is done).
 #
@@ -72,8 +73,13 @@ fi
 export RACECAR_TEST_BUSY_PIDS="${busy_pids[*]}"
 
 cd "$ROOT"
+# `bash scripts/test.sh test/test_x.py::name` runs what it names; without a path, the whole of test/
+targets=(test)
+for a in "${pytest_args[@]}"; do
+  [[ "$a" != -* && -e "${a%%::*}" ]] && { targets=(); break; }
+done
 set +e
-python -m pytest test "${pytest_args[@]}"
+python -m pytest "${targets[@]}" "${pytest_args[@]}"
 rc=$?
 set -e
 stop_busy

@@ -88,6 +88,14 @@ def test_failing_test_exit_code_propagates(tmp_path):
     assert '1 failed' in out.stdout
 
 
+def test_a_path_runs_only_what_it_names(tmp_path):
+    one = tmp_path / 'test_zz_only_this.py'
+    one.write_text('def test_zz_only_this():\n    pass\n')
+    out = run_test_sh('-p', 'no:cacheprovider', f'{one}::test_zz_only_this')
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert 'collected 1 item' in out.stdout and '1 passed' in out.stdout, out.stdout
+
+
 def test_busy_loops_run_beside_pytest_and_are_stopped_after(tmp_path):
     probe, seen = tmp_path / 'test_zz_busy_probe.py', tmp_path / 'seen'
     probe.write_text(PROBE)
