@@ -46,8 +46,9 @@ from racecar_sim_interfaces.msg import VoltageSamples
 from racecar_sim_ros import __version__
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.logimport import LogMapping
-from racecar_sim_ros.logs.sources import (SOURCES, Block, CanConfig, CanSource, FileConfig, FileSource,
-                                          NidaqmxConfig, NidaqmxSource, NiTask, Source, SourceError, uniform_runs)
+from racecar_sim_ros.logs.sources import (BAD_KINDS, SOURCES, Block, CanConfig, CanSource, FileConfig, FileSource,
+                                          NidaqmxConfig, NidaqmxSource, NiTask, Source, SourceError, frame_summary,
+                                          uniform_runs)
 from racecar_sim_ros.logs.stamps import ns_to_stamp
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
@@ -86,6 +87,7 @@ PARAMETERS = {
     "can.voltage_signal": ("", "signal of can.message with the pack voltage [V after the DBC scaling]", False),
     "can.current_signal": ("", "signal of can.message with the pack current [A]; '' = none", False),
     "can.rate_hz": (0.0, "rate of can.message [Hz]; 0 = 1000 / its GenMsgCycleTime [ms] in the DBC", True),
+    "can.mux_value": (-1, "multiplexer value of can.message's frames with the voltage; -1 = every one", True),
     "file.path": ("", "the CSV or TDMS file the logger writes", False),
     "file.format": ("", "csv | tdms; '' = from the extension", False),
     "file.time_column": ("", "time column / TDMS channel ('' = recognised by name; TDMS: waveform "
@@ -184,6 +186,8 @@ class LoggerBridge(LifecycleNode):
             bitrate = self._p("can.bitrate")
             integral = isinstance(bitrate, (int, float)) and math.isfinite(bitrate) and float(bitrate).is_integer()
             c["bitrate"] = int(bitrate) if integral else bitrate
+            mux = self._p("can.mux_value")
+            c["mux_value"] = int(mux) if isinstance(mux, (int, float)) and float(mux).is_integer() else mux
             return CanSource(CanConfig(**c, current_sign=self._num("current_sign"), **common))
         return FileSource(self._file_config())
 
@@ -392,11 +396,11 @@ class LoggerBridge(LifecycleNode):
 
     def publish_status(self) -> None:
         d = self.status()
-        bad = self.counts["dropped"] + self.counts["read_errors"] + int(d.get("malformed", 0))
+        bad = self.counts["dropped"] + self.counts["read_errors"] + sum(int(d.get(k, 0)) for k in BAD_KINDS)
         ok = bad == 0 and not self.last_error
         msg = f"{self.state}: {self._describe()}; {self.counts['published']} samples published"
         if "unknown" in d:
-            msg += f", {d['unknown']} unknown and {d['malformed']} malformed frames"
+            msg += f", {frame_summary(d)}"
         elif "malformed" in d:
             msg += f", {d['malformed']} malformed rows"
         msg += f", {self.counts['dropped']} dropped, {self.counts['read_errors']} read errors"

@@ -4,13 +4,15 @@ every sample stamped by the source's own clock.
 
 * ``nidaqmx``: NI-DAQmx, continuous hardware-timed acquisition of one analog input
   (:mod:`.nidaqmx_source`);
-* ``can``: python-can + cantools with the team's DBC (:mod:`.can_source`);
+* ``can``: python-can + cantools with the team's DBC (:mod:`.can_source`; what the DBC's
+  signals mean: :mod:`.dbc`);
 * ``file``: a CSV or TDMS file a logger is still writing, import-log's mapping (:mod:`.file_source`).
 
 ``nodes/logger_bridge.py`` turns the blocks into ROS messages.
 """
 from racecar_sim_ros.logs.sources.base import Block, Counts, SampleClock, Source, SourceError, uniform_runs
-from racecar_sim_ros.logs.sources.can_source import FRAME_KINDS, CanConfig, CanSource
+from racecar_sim_ros.logs.sources.can_source import CanConfig, CanSource
+from racecar_sim_ros.logs.sources.dbc import BAD_KINDS, FRAME_KINDS, frame_summary
 from racecar_sim_ros.logs.sources.file_source import FileConfig, FileSource
 from racecar_sim_ros.logs.sources.nidaqmx_source import (DRIVER_MISSING, AcquisitionTask, NidaqmxConfig,
                                                          NidaqmxSource, NiTask)
@@ -18,6 +20,6 @@ from racecar_sim_ros.logs.sources.nidaqmx_source import (DRIVER_MISSING, Acquisi
 #: the values of the bridge's ``source`` parameter
 SOURCES = ("nidaqmx", "can", "file")
 
-__all__ = ["DRIVER_MISSING", "FRAME_KINDS", "SOURCES", "AcquisitionTask", "Block", "CanConfig", "CanSource",
+__all__ = ["BAD_KINDS", "DRIVER_MISSING", "FRAME_KINDS", "SOURCES", "AcquisitionTask", "Block", "CanConfig", "CanSource",
            "Counts", "FileConfig", "FileSource", "NiTask", "NidaqmxConfig", "NidaqmxSource", "SampleClock",
-           "Source", "SourceError", "uniform_runs"]
+           "Source", "SourceError", "frame_summary", "uniform_runs"]

@@ -6,13 +6,17 @@ and optionally the current (``current_signal``, positive when discharging; ``cur
 for a BMS that reports discharge as negative). Its frames are the samples: the k-th frame since
 the start is stamped ``start + k / rate``, ``start`` being the bus time stamp of the first frame
 after activation and ``rate`` the message's rate (``rate_hz``, or 1000 / the DBC's cycle time
-``GenMsgCycleTime`` [ms]); a frame with the message's id that cannot be decoded still takes its
-slot, so the stamps stay on the sender's cycle.
+``GenMsgCycleTime`` [ms]); a frame with the message's id that is not a sample (undecodable, a
+fault value, another multiplexer value) still takes its slot, so the stamps stay on the sender's
+cycle (a multiplexed message: ``rate`` is that of its frames, all banks together).
 
 Every received frame is accounted for, in exactly one counter:
-``decoded`` (published), ``malformed`` (the message's id, but a wrong length or undecodable
-data), ``unknown`` (an id the DBC does not know: ignored), ``other`` (another message of the DBC:
-ignored), ``error_frames`` and ``remote_frames`` (no data). ``frames`` is their sum.
+``decoded`` (published); ``malformed``, ``value_table``, ``out_of_range``, ``invalid_mux`` and
+``other_mux`` (the message's id, but not a measurement: see :mod:`.dbc`; never published, each
+with a counter ``<kind>:<detail>`` beside it, e.g. ``value_table:PackVoltage=Fault``, except
+``other_mux``, the frames of other banks); ``unknown`` (an id the DBC does not know: ignored),
+``other`` (another message of the DBC: ignored), ``error_frames`` and ``remote_frames`` (no
+data). ``frames`` is their sum.
 """
 from __future__ import annotations
 
@@ -22,10 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from racecar_sim_ros.logs.sources import dbc
 from racecar_sim_ros.logs.sources.base import Block, SampleClock, Source, SourceError, check, finite
-
-#: counters whose sum is the number of frames received
-FRAME_KINDS = ("decoded", "malformed", "unknown", "other", "error_frames", "remote_frames")
+from racecar_sim_ros.logs.sources.dbc import FRAME_KINDS, PackMessage
 MAX_FRAMES_PER_READ = 1000
 
 
@@ -44,6 +47,7 @@ class CanConfig:
     voltage_scale: float = 1.0  # [1] voltage = scale * signal + offset (after the DBC's own scaling)
     voltage_offset_v: float = 0.0  # [V]
     current_sign: float = 1.0  # +1: the signal is positive when discharging; -1: negative
+    mux_value: int = -1  # the multiplexer value of the voltage signal's frames; -1 = every one that carries it
 
     def __post_init__(self) -> None:
         import can
@@ -62,49 +66,30 @@ class CanConfig:
         finite("can.rate_hz", self.rate_hz, 0.0, 100_000.0)
         finite("voltage_scale", self.voltage_scale, 0.0, 1e6, lo_open=True)
         finite("voltage_offset_v", self.voltage_offset_v, -1e6, 1e6)
+        check("can.mux_value", self.mux_value, isinstance(self.mux_value, int) and not isinstance(self.mux_value, bool)
+              and self.mux_value >= -1, "must be -1 (every multiplexer value) or a multiplexer value >= 0")
         check("current_sign", self.current_sign, self.current_sign in (1, -1, 1.0, -1.0),
               "allowed +1 (discharge positive) or -1 (discharge negative)")
 
 
 def load_dbc(cfg: CanConfig):
-    """(the cantools database, the voltage message, its rate [Hz]); :class:`SourceError` naming the
-    parameter for a missing file, message or signal."""
-    import cantools
-
-    p = Path(cfg.dbc_file).expanduser()
-    if not p.is_file():
-        raise SourceError(f"parameter can.dbc_file = {cfg.dbc_file!r}: no such file")
-    try:
-        db = cantools.database.load_file(str(p), database_format="dbc", strict=True)
-    except Exception as e:  # cantools raises its ParseError, UnsupportedDatabaseFormatError, ...
-        raise SourceError(f"parameter can.dbc_file = {cfg.dbc_file!r}: not a readable DBC file "
-                          f"({type(e).__name__}: {' '.join(str(e).split())})") from None
-    msg = _find_message(db, str(cfg.message).strip())
+    """(the cantools database, the mapped message as a :class:`PackMessage`, its rate [Hz]);
+    :class:`SourceError` naming the parameter for a missing file, message or signal."""
+    db, msg = dbc.load_dbc(cfg.dbc_file, str(cfg.message).strip())
     names = [s.name for s in msg.signals]
     for param, sig in (("can.voltage_signal", cfg.voltage_signal), ("can.current_signal", cfg.current_signal)):
         if sig and sig not in names:
             raise SourceError(f"parameter {param} = {sig!r}: message {msg.name} has no such signal; its signals: "
                               f"{', '.join(names)}")
+    pack = PackMessage(msg, [cfg.voltage_signal] + ([cfg.current_signal] if cfg.current_signal else []),
+                       None if cfg.mux_value < 0 else cfg.mux_value)
     rate = cfg.rate_hz
     if rate == 0:
         if not msg.cycle_time:
             raise SourceError(f"parameter can.rate_hz = 0: message {msg.name} has no cycle time in the DBC "
                               "(GenMsgCycleTime); give its rate in Hz")
         rate = 1000.0 / msg.cycle_time
-    return db, msg, float(rate)
-
-
-def _find_message(db, want: str):
-    try:
-        return db.get_message_by_name(want)
-    except KeyError:
-        pass
-    try:
-        return db.get_message_by_frame_id(int(want, 0))
-    except (KeyError, ValueError):
-        listing = ", ".join(f"{m.name} (0x{m.frame_id:X})" for m in db.messages) or "none"
-        raise SourceError(f"parameter can.message = {want!r}: not a message of the DBC; its messages: "
-                          f"{listing}") from None
+    return db, pack, float(rate)
 
 
 class CanSource(Source):
@@ -117,7 +102,7 @@ class CanSource(Source):
         self.cfg = cfg
         self.channel = f"{cfg.interface}:{cfg.channel}"
         self.bus = None
-        self.db = self.msg = None
+        self.db = self.msg = self.pack = None
         self.clock: SampleClock | None = None
         self._running = False
         self.clock_offset_s = math.nan  # receipt time - stamp of the last frame (the sender's drift)
@@ -127,7 +112,8 @@ class CanSource(Source):
     def open(self) -> None:
         import can
 
-        self.db, self.msg, self.rate_hz = load_dbc(self.cfg)
+        self.db, self.pack, self.rate_hz = load_dbc(self.cfg)
+        self.msg = self.pack.msg
         self.clock = SampleClock(self.rate_hz)
         kw = {"bitrate": self.cfg.bitrate} if self.cfg.bitrate else {}
         try:
@@ -184,14 +170,14 @@ class CanSource(Source):
             c.add("other" if known else "unknown")
             return
         stamp = int(self.clock.take(1, start_ns=int(round(frame.timestamp * 1e9)))[0])  # the frame's slot
-        try:
-            values = self.db.decode_message(fid, bytes(frame.data), decode_choices=False)
-            uv = float(values[self.cfg.voltage_signal]) * self.cfg.voltage_scale + self.cfg.voltage_offset_v
-            iv = float(values[self.cfg.current_signal]) * self.cfg.current_sign if self.cfg.current_signal else 0.0
-        except Exception:  # cantools DecodeError (wrong length), a signal missing from a multiplexed frame, ...
-            c.add("malformed")
+        verdict = self.pack.judge(bytes(frame.data))
+        c.add(verdict.kind)
+        if verdict.kind != "decoded":
+            if verdict.kind != "other_mux":
+                c.add(f"{verdict.kind}:{verdict.detail}")
             return
-        c.add("decoded")
+        uv = verdict.values[0] * self.cfg.voltage_scale + self.cfg.voltage_offset_v
+        iv = verdict.values[1] * self.cfg.current_sign if self.cfg.current_signal else 0.0
         self.clock_offset_s = (frame.timestamp * 1e9 - stamp) * 1e-9
         stamps.append(stamp)
         u.append(uv)
