@@ -89,23 +89,74 @@ def test_gaps_cost_nothing_and_a_new_log_restarts_the_series():
     s = VoltageFilter(estimate_period_s=0.01)
     s.add(np.arange(100) * 1_000_000, np.full(100, 48.0))
     n = len(s.estimates)
-    s.add(np.array([3600 * 10**9]), np.array([47.0]))  # an hour's gap: one sample, at most one estimate
-    assert len(s.estimates) <= n + 1
-    s.add(np.array([10**18]), np.array([47.0]))  # a jump to epoch time returns at once
-    assert s.counters.accepted == 102
+    # an hour's gap, then the log goes on: at most one estimate for the gap (a stamp far ahead is
+    # held until the next sample confirms it, measured.clock)
+    s.add(np.array([3600 * 10**9, 3600 * 10**9 + 1_000_000]), np.array([47.0, 47.0]))
+    assert len(s.estimates) <= n + 2
+    s.add(np.array([10**18]), np.array([47.0]))  # a jump to epoch time, confirmed by the next sample
+    s.add(np.array([10**18 + 1_000_000]), np.array([47.0]))
+    assert s.counters.accepted == 104
     s.add(np.array([5_000_000]), np.array([46.0]))  # one stray old sample: rejected, nothing else
     assert s.counters.rejected_order == 1 and s.counters.restarts == 0
     for k in range(100):  # the log again from its start, sample by sample: after 50 a new series
         s.add(np.array([k * 1_000_000]), np.array([46.0]))
     # the stray one and the first 49 of the new log were out of order; the 50th starts the new series
     assert s.counters.restarts == 1 and s.counters.rejected_order == 50
-    assert s.counters.accepted == 102 + 51
+    assert s.counters.accepted == 104 + 51
     assert s.estimates[0].t_ns == 49 * 1_000_000 and s.estimates[-1].voltage < 47.0
     # single-sample messages (BatteryState) still know the sample spacing
     s2 = VoltageFilter()
     for k in range(10):
         s2.add([k * 1_000_000], [48.0])
     assert s2.sample_period_s() == pytest.approx(1e-3)
+
+
+def _clock_log(stray: dict[int, int], n=1000, period=10_000_000):
+    """A 100 Hz log's stamps [ns, from today's epoch] with stamp k moved by ``stray[k]`` ns."""
+    t = 1_766_000_000 * 10**9 + np.arange(n, dtype=np.int64) * period
+    for k, d in stray.items():
+        t[k] += d
+    return t
+
+
+@pytest.mark.parametrize("shift_ns", [5 * 10**9, 2**61, -5 * 10**9], ids=["5s_ahead", "bitflip_68y_ahead", "5s_behind"])
+@pytest.mark.parametrize("batch", [False, True], ids=["battery_state", "batch"])
+def test_a_lone_stray_stamp_costs_that_sample_only(shift_ns, batch):
+    """One stamp 5 s ahead, 68 years ahead (a flipped bit) or 5 s behind, in the middle of a log:
+    that sample is rejected (out of order), the series goes on; no restart, no jump, one missing."""
+    t = _clock_log({500: shift_ns})
+    s = VoltageFilter()
+    if batch:
+        s.add(t, np.full(t.size, 48.0), period_s=0.01)
+    else:
+        _one_by_one(s, t)
+    c = s.counters
+    assert (c.accepted, c.rejected_order, c.restarts, c.jumps, c.missing) == (999, 1, 0, 0, 1), c.as_dict()
+    assert c.outliers == (1 if shift_ns > 0 else 0)
+    assert s.estimates[-1].t_ns > t[-2] - 20_000_000 and s.estimates[-1].t_ns < t[-1] + 1
+
+
+def test_a_sustained_jump_ahead_keeps_every_sample():
+    """The stamps jump 5 s ahead and stay there (a logger pause, a new time base): all accepted."""
+    t = _clock_log({k: 5 * 10**9 for k in range(500, 1000)})
+    s = VoltageFilter()
+    _one_by_one(s, t)
+    c = s.counters
+    assert (c.accepted, c.rejected, c.restarts, c.outliers) == (1000, 0, 0, 0), c.as_dict()
+    s2 = VoltageFilter()  # the jump's first sample ends a message: held, decided by the next one
+    s2.add(t[:501], np.full(501, 48.0))
+    assert s2.counters.accepted == 500
+    s2.add(t[501:], np.full(499, 48.0))
+    assert s2.counters.accepted == 1000 and s2.counters.rejected == 0
+
+
+def test_series_repair_drops_a_lone_stamp_ahead_alone():
+    """validate_series (a file's series) judges the stamps as the stream does."""
+    from racecar_sim_ros.measured import validate_series
+
+    t = _clock_log({500: 5 * 10**9}).astype(np.float64) * 1e-9
+    tc, _, rep = validate_series(t, np.full(t.size, 48.0), repair=True)
+    assert rep.out_of_order_dropped == 1 and tc.size == 999 and np.all(np.diff(tc) > 0)
 
 
 def _one_by_one(flt, t_ns, u=48.0):
@@ -137,9 +188,10 @@ def test_missing_samples_are_counted_against_the_median_spacing():
     _one_by_one(s2, np.arange(500) * period + rng.integers(-200_000, 200_000, 500) + 10**9)
     assert s2.counters.missing == 0 and s2.counters.accepted == 500
     s2.add(np.array([3600 * 10**9]), np.array([48.0]))
-    assert s2.counters.jumps == 1 and s2.counters.missing == 0
+    s2.add(np.array([3600 * 10**9 + period]), np.array([48.0]))  # the log goes on after the jump
+    assert s2.counters.jumps == 1 and s2.counters.missing == 0 and s2.counters.accepted == 502
     assert set(c.as_dict()) >= {"accepted", "rejected_nan", "rejected_range", "rejected_order", "rejected_duplicate",
-                                "restarts", "missing", "gaps", "jumps"}
+                                "restarts", "missing", "gaps", "jumps", "outliers"}
 
 
 def test_a_lost_batch_is_missing_samples_at_the_batch_sample_period():

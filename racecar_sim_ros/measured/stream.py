@@ -4,7 +4,8 @@
 or a batch of logger samples), with no ROS in it; :class:`~racecar_sim_ros.measured.series.VoltageSeries`
 runs the same filter over the samples of a file, so a file and the nodes give the same series.
 Every sample is either accepted or rejected with a reason (NaN/inf, out of range, out of order,
-duplicate timestamp; the rules of :mod:`.validate`) and counted; nothing is dropped silently.
+duplicate timestamp; the rules of :mod:`.validate`, time order as :mod:`.clock` judges a logger's
+clock) and counted; nothing is dropped silently.
 Samples that never arrived are counted too (``missing``): against the nominal sample period (a
 batch's ``sample_period``, else the median spacing of the recent samples), a gap of k periods
 between two consecutive samples is k - 1 missing samples.
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from racecar_sim_ros.measured.align import estimates_supply
+from racecar_sim_ros.measured.clock import AHEAD, DUPLICATE, HELD, KEEP, OLDER, ahead_threshold_s, order_codes
 from racecar_sim_ros.measured.uncertainty import GAIN_REL, OFFSET_V, calibration_v, estimate_noise_sigma
 from racecar_sim_ros.measured.validate import U_MAX_V, U_MIN_V, VoltageSeriesError
 from racecar_sim_ros.model.sim import MeasuredVoltage
@@ -53,6 +55,7 @@ class StreamCounters:
     missing: int = 0  # samples that did not arrive: a gap of k nominal periods is k - 1 missing samples
     gaps: int = 0  # gaps (two consecutive samples more than 1.5 nominal periods apart) counted in missing
     jumps: int = 0  # forward jumps longer than max_gap_s (a pause of the logger, a new time base): not in missing
+    outliers: int = 0  # lone stamps far ahead of the series (in rejected_order; see measured.clock)
 
     @property
     def rejected(self) -> int:
@@ -61,7 +64,8 @@ class StreamCounters:
     def as_dict(self) -> dict:
         return {"accepted": self.accepted, "rejected_nan": self.rejected_nan, "rejected_range": self.rejected_range,
                 "rejected_order": self.rejected_order, "rejected_duplicate": self.rejected_duplicate,
-                "restarts": self.restarts, "missing": self.missing, "gaps": self.gaps, "jumps": self.jumps}
+                "restarts": self.restarts, "missing": self.missing, "gaps": self.gaps, "jumps": self.jumps,
+                "outliers": self.outliers}
 
 
 #: the sample counters an estimate carries (those of its stream when it was completed)
@@ -90,7 +94,7 @@ class VoltageFilter:
     gain_rel: float = GAIN_REL  # logger gain error (relative, 1 sigma)
     offset_v: float = OFFSET_V  # logger offset error (V, 1 sigma)
     max_estimates: int = 200_000  # kept for the series (ring buffer)
-    restart_jump_s: float = 1.0  # samples this far behind the series ...
+    restart_jump_s: float = 1.0  # samples this far behind the series (and a stamp this far ahead: held) ...
     restart_after: int = 50  # ... this many in a row: a new log (those samples are counted as out of order)
     max_gap_s: float = 60.0  # a longer forward jump is counted in ``jumps``, not as missing samples
     period_window: int = 1000  # recent sample spacings whose median is the nominal period (no batch period)
@@ -112,12 +116,17 @@ class VoltageFilter:
         self._dt_raw = 0.0
         self._started_ns = None
         self._order_run = 0
+        self._held = (np.zeros(0, dtype=np.int64), np.zeros(0))  # a stamp far ahead awaiting the next sample
         self._seen_ns: int | None = None  # the newest sample time received (any value): gaps count from it
         self._spacings: deque = deque(maxlen=self.period_window)  # ns, between consecutive received samples
         self._unjudged: list[np.ndarray] = []  # spacings seen before a nominal period was known
         self._period_ns = 0.0  # nominal period from the spacings (0: not known yet)
         self._since_period = 0
         self.estimates: deque = deque(maxlen=self.max_estimates)
+
+    def _ahead_ns(self) -> int:
+        """A stamp this far after the series is held until the next sample confirms it (:mod:`.clock`)."""
+        return int(ahead_threshold_s(self._period_ns * 1e-9, self.restart_jump_s) * 1e9)
 
     def reset(self) -> None:
         """Forget the series (a new log); counters are kept."""
@@ -132,8 +141,9 @@ class VoltageFilter:
         self.estimates.clear()
 
     def _accept(self, t_ns: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The samples accepted (counted by reason in ``counters``): finite, in range, newer than
-        the last accepted one (running maximum within the message too)."""
+        """The samples accepted (counted by reason in ``counters``): finite, in range, in time order
+        as :mod:`.clock` judges it (a lone stamp far ahead rejected alone; one still undecided at
+        the message's end is held, and counted with the next message)."""
         c = self.counters
         bad_nan = ~np.isfinite(u)
         bad_rng = ~bad_nan & ((u < self.u_min_v) | (u > self.u_max_v))
@@ -141,6 +151,8 @@ class VoltageFilter:
         c.rejected_nan += int(bad_nan.sum())
         c.rejected_range += int(bad_rng.sum())
         idx = np.flatnonzero(ok)
+        self._held = (t_ns[:0], u[:0])
+        self._codes, self._src, self._gap_mask = np.where(bad_nan, 1, 2), idx, np.ones(t_ns.size, dtype=bool)
         if idx.size == 0:
             return t_ns[:0], u[:0]
         if self._order_run >= self.restart_after:
@@ -149,24 +161,25 @@ class VoltageFilter:
             self.reset()
             c.restarts += 1
         tt = t_ns[idx]
-        prev = np.empty_like(tt)
-        prev[0] = self._last_ns if self._last_ns is not None else np.iinfo(np.int64).min
-        if tt.size > 1:
-            prev[1:] = np.maximum.accumulate(tt)[:-1]
-            if self._last_ns is not None:
-                prev[1:] = np.maximum(prev[1:], self._last_ns)
-        dup = tt == prev
-        older = tt < prev
+        oc = order_codes(tt, self._last_ns, self._ahead_ns())
+        older = (oc == OLDER) | (oc == AHEAD)
+        dup = oc == DUPLICATE
         c.rejected_duplicate += int(dup.sum())
         c.rejected_order += int(older.sum())
+        c.outliers += int((oc == AHEAD).sum())
         if self._last_ns is not None:
             far = tt < self._last_ns - int(self.restart_jump_s * 1e9)
             self._order_run = self._order_run + int(far.sum()) if far.all() else 0
-        keep = ~(dup | older)
-        code = np.where(bad_nan, 1, np.where(bad_rng, 2, 0))  # per input: 0 accepted, 1..4 the reason
+        keep = oc == KEEP
+        held = np.flatnonzero(oc == HELD)
+        self._held = (t_ns[idx[held]], u[idx[held]])
+        code = np.where(bad_nan, 1, np.where(bad_rng, 2, 0))  # per input: 0 accepted, 1..4 the reason, 6 held
         code[idx[older]] = 3
         code[idx[dup]] = 4
+        code[idx[held]] = 6
         self._codes, self._src = code, idx[keep]
+        self._gap_mask = code < 5
+        self._gap_mask[idx[oc == AHEAD]] = False
         return tt[keep], u[idx][keep]
 
     def _count_gaps(self, t_ns: np.ndarray, period_s: float | None) -> None:
@@ -290,7 +303,7 @@ class VoltageFilter:
             return []
         upto = self._src[k]  # input positions
         cum = np.cumsum(self._codes[:, None] == np.arange(5), axis=0)[upto]  # (n, 5) in SNAPSHOT_FIELDS order
-        rest = {f: getattr(self.counters, f) for f in ("restarts", "missing", "gaps", "jumps")}
+        rest = {f: getattr(self.counters, f) for f in ("restarts", "missing", "gaps", "jumps", "outliers")}
         return [StreamCounters(*(b + x for b, x in zip(self._base, row)), **rest) for row in cum.tolist()]
 
     def add(self, t_ns: np.ndarray, u: np.ndarray, period_s: float | None = None) -> list[Estimate]:
@@ -304,8 +317,11 @@ class VoltageFilter:
         if t_ns.size == 0:
             return []
         self._base = tuple(getattr(self.counters, f) for f in SNAPSHOT_FIELDS)
+        if self._held[0].size:  # a stamp far ahead held from the last message: the first input now
+            t_ns, u = np.concatenate((self._held[0], t_ns)), np.concatenate((self._held[1], u))
         tt, uu = self._accept(t_ns, u)
-        self._count_gaps(t_ns, period_s)
+        if self._gap_mask.any():
+            self._count_gaps(t_ns[self._gap_mask], period_s)
         if tt.size == 0:
             return []
         self.counters.accepted += int(tt.size)

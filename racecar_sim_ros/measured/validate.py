@@ -16,7 +16,8 @@ the field, the index, the value and what is allowed, and lists every kind of pro
 With ``repair=True`` the documented repairs are applied and counted in a :class:`RepairReport`:
 NaN/Inf, out-of-range, out-of-order and duplicate samples are *dropped* (never clipped or
 invented); out-of-order uses stream semantics: a sample is accepted only if it is newer than the
-last accepted one (what the streaming filter does, so the counts are the filter's). Gaps are
+last accepted one, and a lone stamp far ahead is rejected alone (:mod:`.clock`: what the
+streaming filter does, so the counts are the filter's). Gaps are
 *bridged by linear interpolation* (which is what the simulation does between samples) and
 reported with their start, end and total length. A repair is refused (error) when more than
 ``max_drop_fraction`` of the samples would be dropped, when a gap is longer than
@@ -29,6 +30,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from racecar_sim_ros.measured.clock import AHEAD, DUPLICATE, KEEP, OLDER, series_order_codes
 from racecar_sim_ros.model.errors import RacecarError
 
 #: the plausible range of one voltage sample (V): everything outside is refused or dropped, counted
@@ -139,13 +141,15 @@ def _drop_bad_values(t, u, u_min_v, u_max_v, rep: RepairReport, problems: list[s
 
 
 def _drop_out_of_order(t, keep: np.ndarray, rep: RepairReport, problems: list[str]) -> None:
-    """Stream semantics: a sample is kept only if newer than the last kept one (``keep`` updated)."""
+    """Stream semantics (:mod:`.clock`): a sample is kept only if newer than the last kept one, and
+    a lone stamp far ahead is rejected alone (``keep`` updated)."""
     idx = np.flatnonzero(keep)
     tk = t[idx]
-    running = np.maximum.accumulate(tk)
+    codes = series_order_codes(tk)
+    running = np.maximum.accumulate(np.where(codes == KEEP, tk, -np.inf))
     prev = np.concatenate(([-np.inf], running[:-1]))
-    older = tk < prev
-    dup = tk == prev
+    older = (codes == OLDER) | (codes == AHEAD)
+    dup = codes == DUPLICATE
     if older.any():
         j = _first(older)
         problems.append(f"{int(older.sum())} sample(s) out of time order, first t[{idx[j]}] = {tk[j]!r} s "

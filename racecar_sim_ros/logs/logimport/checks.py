@@ -24,6 +24,7 @@ import numpy as np
 
 from racecar_sim_ros.logs.logimport.logfile import LogImportError, LoggerData
 from racecar_sim_ros.measured import U_MAX_V, U_MIN_V, RepairReport, VoltageSeriesError, validate_series
+from racecar_sim_ros.measured.clock import KEEP, series_order_codes
 
 BAD_SAMPLES = ("error", "drop", "keep")
 #: the longest run of consecutive corrupt time stamps taken as outliers (longer: a step in time)
@@ -172,10 +173,7 @@ def _kept_mask(t: np.ndarray, u: np.ndarray, u_min: float, u_max: float) -> np.n
     with np.errstate(invalid="ignore"):
         keep &= ~((u < u_min) | (u > u_max))
     idx = np.flatnonzero(keep)
-    tk = t[idx]
-    if tk.size:
-        prev = np.concatenate(([-np.inf], np.maximum.accumulate(tk)[:-1]))
-        keep[idx[tk <= prev]] = False
+    keep[idx[series_order_codes(t[idx]) != KEEP]] = False
     return keep
 
 
