@@ -137,3 +137,18 @@ def test_two_messages_on_one_id_by_name_or_refused(tmp_path):
         _run(dbc, frames, message="0x100")
     assert str(ei.value) == ("parameter can.message = '0x100': messages BMS_Pack, VCU_Cmd of the DBC share "
                              "frame id 0x100: name the one the BMS sends")
+
+
+def test_a_negative_value_table_entry_of_an_unsigned_signal_is_its_all_ones_raw(tmp_path):
+    """opendbc's Ford DBCs write "-1 Faulty_FFFFFFFFFFFF" for an unsigned signal: the sender sends
+    all bits set, and that is the fault value, not a measurement."""
+    from cantools.database.can import Database, Message, Signal
+    from cantools.database.conversion import BaseConversion
+
+    conv = BaseConversion.factory(scale=0.1, offset=0.0, choices={-1: "Faulty_FFFF"}, is_float=False)
+    msg = Message(0x100, "BMS_Pack", 8, [Signal("PackVoltage", 0, 16, conversion=conv)], cycle_time=10)
+    dbc = tmp_path / "ford_style.dbc"
+    dbc.write_text(Database([msg]).as_dbc_string())
+    frames = [_frame(0x100, bytes([0xC4, 0x09]) + bytes(6)), _frame(0x100, bytes([0xFF, 0xFF]) + bytes(6))]
+    _, u, _, c = _run(dbc, frames, current_signal="")
+    assert list(u) == [250.0] and c["value_table:PackVoltage=Faulty_FFFF"] == 1

@@ -46,6 +46,7 @@ class PackMessage:
     def __init__(self, msg, signals: list[str], mux_value: int | None = None):
         self.msg = msg
         self.signals = [msg.get_signal_by_name(s) for s in signals]
+        self.choices = [value_table(s) for s in self.signals]
         self.mux = self._mux_conditions(mux_value)
 
     def _mux_conditions(self, mux_value: int | None) -> dict[str, set[int]]:
@@ -88,20 +89,27 @@ class PackMessage:
             if raw.get(m) not in ids:
                 return Verdict("other_mux", f"{m}={raw.get(m)}")
         values = []
-        for sig in self.signals:
+        for sig, choices in zip(self.signals, self.choices):
             r = raw[sig.name]
-            if sig.choices and r in sig.choices:
-                return Verdict("value_table", f"{sig.name}={sig.choices[r]}")
+            if r in choices:
+                return Verdict("value_table", f"{sig.name}={choices[r]}")
             if sig.raw_invalid is not None and r == sig.raw_invalid:
                 return Verdict("value_table", f"{sig.name}=invalid")
             v = float(sig.conversion.raw_to_scaled(r, decode_choices=False))
-            tol = 1e-9 * max(abs(v), 1.0) + abs(float(sig.conversion.scale)) * 1e-6
+            tol = min(0.5 * abs(float(sig.conversion.scale)), 1e-9 * max(abs(v), 1.0))  # float rounding only
             if sig.minimum is not None and v < sig.minimum - tol:
                 return Verdict("out_of_range", f"{sig.name}<min")
             if sig.maximum is not None and v > sig.maximum + tol:
                 return Verdict("out_of_range", f"{sig.name}>max")
             values.append(v)
         return Verdict("decoded", values=tuple(values))
+
+
+def value_table(sig) -> dict:
+    """Raw value -> name of the signal's value table; a negative entry of an unsigned signal (a
+    vendor's -1 = "Faulty_FFFF") is the raw value with all its bits set, as the sender sends it."""
+    return {(int(k) + (1 << sig.length) if k < 0 and not sig.is_signed else k): str(v)
+            for k, v in (sig.choices or {}).items()}
 
 
 def load_dbc(dbc_file: str, message: str):
@@ -119,6 +127,13 @@ def load_dbc(dbc_file: str, message: str):
         raise SourceError(f"parameter can.dbc_file = {dbc_file!r}: not a readable DBC file "
                           f"({type(e).__name__}: {' '.join(str(e).split())})") from None
     msg, by_name = _find_message(db, message)
+    check_message(db, msg, message, by_name, p.name)
+    return db, msg
+
+
+def check_message(db, msg, message: str, by_name: bool, file_name: str) -> None:
+    """:class:`SourceError` if the mapped ``msg`` shares its id with another message and was not
+    named by name, or fails cantools' strict checks."""
     twins = [m.name for m in db.messages if m is not msg and m.frame_id == msg.frame_id
              and bool(m.is_extended_frame) == bool(msg.is_extended_frame)]
     if twins and not by_name:
@@ -127,9 +142,8 @@ def load_dbc(dbc_file: str, message: str):
     try:
         msg.refresh(strict=True)
     except Exception as e:  # cantools Error: overlapping signals, a signal beyond the message's length ...
-        raise SourceError(f"parameter can.message = {message!r}: message {msg.name} of {p.name} is not usable: "
+        raise SourceError(f"parameter can.message = {message!r}: message {msg.name} of {file_name} is not usable: "
                           f"{' '.join(str(e).split())}") from None
-    return db, msg
 
 
 def _find_message(db, want: str):
