@@ -121,8 +121,9 @@ def test_mdf_errors_name_the_channel_and_what_was_expected(tmp_path):
         import_log(p, tmp_path / "x.mcap", mapping=LogMapping(voltage="ai7"))
     with pytest.raises(LogImportError, match=r"voltage 'ai0' declares unit 'V' but 'mV' was given"):
         import_log(p, tmp_path / "x.mcap", mapping=LogMapping(voltage="ai0", voltage_unit="mV"))
-    with pytest.raises(LogImportError, match=r"start_time '2025-01-01' given, but the time .* is already absolute"):
-        import_log(p, tmp_path / "x.mcap", mapping=LogMapping(voltage="ai0"), start_time="2025-01-01")
+    # a start_time replaces the header's start (noted); only date-times in the time channel refuse it
+    data = read_logger_file(p, mapping=LogMapping(voltage="ai0"), start_time="2025-01-01")
+    assert data.t0_ns == 1_735_689_600 * 10**9 and any("replaced by start_time" in n for n in data.notes)
     with pytest.raises(LogImportError, match=r"MDF channel group 'Battery' not found; groups present .*0 \('Logger'\)"):
         import_log(p, tmp_path / "x.mcap", mapping=LogMapping(voltage="ai0", tdms_group="Battery"))
     q = write_mdf(tmp_path / "two.mf4", t, {"U": (np.full(50, 48.0), "V")},

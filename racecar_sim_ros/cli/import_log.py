@@ -54,8 +54,9 @@ def import_arguments(p: argparse.ArgumentParser) -> None:
     u.add_argument("--voltage-offset", type=float, default=0.0, metavar="V", help="offset added after the scale (V)")
     u.add_argument("--current-sign", type=float, default=1.0, choices=(1.0, -1.0),
                    help="+1: the logger logs discharge as positive (default); -1: as negative")
-    u.add_argument("--start-time", metavar="T", help="absolute time of t = 0 for a relative time column "
-                   "(epoch seconds or ISO 8601, UTC); default 0 (stamps = log time)")
+    u.add_argument("--start-time", metavar="T", help="absolute time of t = 0 for a relative time column, or "
+                   "replacing the file's start (TDMS wf_start_time, MDF header) (epoch seconds or ISO 8601, UTC); "
+                   "default 0 (stamps = log time)")
     c = p.add_argument_group("CSV")
     c.add_argument("--delimiter", metavar="C", help="cell separator (default: detected among , ; tab)")
     c.add_argument("--decimal", default=".", choices=(".", ","), help="decimal separator (default .)")

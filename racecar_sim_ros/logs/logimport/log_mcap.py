@@ -141,13 +141,24 @@ class _Samples:
     frame: str
 
 
+def _before_1970(data: LoggerData, t0: float) -> str:
+    """The one refusal of a series that would start before 1970 (a ROS stamp cannot be negative)."""
+    if not data.absolute_time:
+        return (f"{data.source}: {data.name('time')} starts at {t0!r} s: a ROS stamp cannot be negative; pass a "
+                "start_time (--start-time: the absolute time of t = 0)")
+    start = str(np.datetime64(int(data.t0_ns + round(t0 * 1e9)), "ns").astype("datetime64[us]"))
+    if data.columns.get("time", {}).get("unit") == "datetime":
+        return f"{data.source}: {data.name('time')} starts at {start}, before 1970: a ROS stamp cannot be negative"
+    return (f"{data.source}: the file's start time is {start}, before 1970: a ROS stamp cannot be negative; pass a "
+            "start_time (--start-time: the absolute time of t = 0) to replace it")
+
+
 def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
     t, u = data.t[mask], data.u[mask]
     i = data.i[mask] if data.i is not None else None
     v = data.v[mask] if data.v is not None else None
     if t[0] + data.t0_ns * 1e-9 < 0:
-        raise LogImportError(f"{data.source}: {data.name('time')} starts at {float(t[0])!r} s: a ROS stamp cannot be "
-                             "negative; pass a start_time (the absolute time of t = 0)")
+        raise LogImportError(_before_1970(data, float(t[0])))
     late = np.flatnonzero(t + data.t0_ns * 1e-9 >= _MAX_STAMP_S)
     if late.size:
         k = int(np.flatnonzero(mask)[late[0]])

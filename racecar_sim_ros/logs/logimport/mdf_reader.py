@@ -5,8 +5,10 @@ An MDF file holds channel groups; each group has a master channel (the time [s] 
 and data channels with a unit each. The mapping is the one of TDMS: the voltage (and optional
 current / speed / time) channel is named by ``LogMapping`` or recognised by name, the group by
 ``LogMapping.tdms_group`` (its acquisition name or its number, 0-based as asammdf counts) or found
-as the only group with a matching voltage channel. Every channel used must be in that group (one
-sample per channel at a common rate, as for TDMS). Without a time channel the time is the group's
+as the only group with a matching voltage channel. The channels used are in that group (one
+sample per channel at a common rate, as for TDMS), except a named current or speed channel in
+another group (another raster): it is aligned onto the voltage's time stamps
+(:mod:`.mdf_rasters`: linear interpolation over the span both cover). Without a time channel the time is the group's
 master channel; the file header's start time is the absolute time of t = 0, as TDMS's
 ``wf_start_time``. Channel units (``V``, ``mV``, ...) are read from the file; a given unit that
 contradicts one is an error. Values are the physical ones (the channel conversions applied).
@@ -15,12 +17,14 @@ from __future__ import annotations
 
 import datetime as _dt
 import gc
+from dataclasses import replace
 import logging
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from racecar_sim_ros.logs.logimport import mdf_rasters
 from racecar_sim_ros.logs.logimport.logfile import (ROLES, LogImportError, LoggerData, LogMapping, logger_data,
                                                     normalize_unit, resolve_names, role_units, unit_factor, unit_for)
 
@@ -38,7 +42,8 @@ def read_mdf(p: Path, m: LogMapping, repair: bool = False) -> LoggerData:
         names = _group_names(mdf, g)
         where = f"{p}: MDF channel group {_group_label(mdf, g)}"
         master = mdf.masters_db.get(g)
-        idx = _channel_roles(names, master, m, where)
+        elsewhere = mdf_rasters.find_elsewhere(mdf, g, names, m)
+        idx = _channel_roles(names, master, replace(m, **dict.fromkeys(elsewhere)), where)
         if master is not None and idx.get("time") == master:
             del idx["time"]  # the master channel (named like a time): read as the master
         cols: dict[str, dict] = {}
@@ -49,15 +54,28 @@ def read_mdf(p: Path, m: LogMapping, repair: bool = False) -> LoggerData:
             cols[role] = {"name": names[k], "unit": unit}
             if role == "voltage" and "time" not in idx:
                 arrays["time"], cols["time"] = _master_time(mdf, g, master, sig.timestamps, where)
+        rows = np.arange(arrays["voltage"].size, dtype=np.int64)
+        if elsewhere and arrays["voltage"].size:
+            rows = mdf_rasters.align(mdf, elsewhere, arrays, cols, lambda *a: _other_raster(mdf, m, where, *a),
+                                     where, notes)
         n = arrays["voltage"].size
         if n == 0:
             raise LogImportError(f"{where}: voltage channel {names[idx['voltage']]!r} has no samples")
         t0_ns = _start_ns(mdf)
         cols["group"] = {"name": _group_label(mdf, g), "index": g}
-        return logger_data(str(p), "mdf", arrays, cols, m, t0_ns or 0, t0_ns is not None,
-                           np.arange(n, dtype=np.int64), notes)
+        return logger_data(str(p), "mdf", arrays, cols, m, t0_ns or 0, t0_ns is not None, rows, notes)
     finally:
         mdf.close()
+
+
+def _other_raster(mdf, m: LogMapping, where: str, role: str, g: int, k: int):
+    """(samples in SI, master time [s], unit) of channel ``k`` of another group ``g``."""
+    ch = mdf.groups[g].channels[k]
+    there = f"{where} ({role} channel {ch.name!r} in group {_group_label(mdf, g)})"
+    sig = mdf.get(ch.name, group=g, index=k)
+    x, unit = _numeric(role, ch.name, sig.samples, sig.unit, m, there)
+    t, _ = _master_time(mdf, g, mdf.masters_db.get(g), sig.timestamps, there)
+    return x, t, unit
 
 
 def _open(p: Path, repair: bool):
@@ -136,9 +154,10 @@ def _pick_group(p: Path, mdf, m: LogMapping) -> int:
     if len(groups) == 1:
         return groups[0]
     fits = []
-    for g in groups:
+    for g in groups:  # by the voltage (and time): current and speed may be in other groups (mdf_rasters)
         try:
-            resolve_names(_group_names(mdf, g), m, "channel", "", required=("voltage",))
+            resolve_names(_group_names(mdf, g), replace(m, current=None, speed=None), "channel", "",
+                          required=("voltage",))
             fits.append(g)
         except LogImportError:
             pass

@@ -46,12 +46,18 @@ def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMappi
                "mdf": lambda: read_mdf(p, mapping, repair)}
     data = readers[f]()
     if start_time is not None:
-        if data.absolute_time:
+        if data.absolute_time and data.columns.get("time", {}).get("unit") == "datetime":
             raise LogImportError(f"{p}: start_time {start_time!r} given, but the time ({data.name('time')}) is "
-                                 "already absolute")
+                                 "already absolute: it holds date-times")
+        if data.absolute_time:  # the file's start (TDMS wf_start_time, the MDF header): replaced, noted
+            data.notes.append(f"the file's start time {_iso(data.t0_ns)} replaced by start_time {start_time!r}")
         data.t0_ns = parse_start_time(start_time)
         data.absolute_time = True
     return data
+
+
+def _iso(ns: int) -> str:
+    return str(np.datetime64(int(ns), "ns").astype("datetime64[us]"))
 
 
 def parse_start_time(value: float | str) -> int:

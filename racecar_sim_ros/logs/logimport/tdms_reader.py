@@ -1,5 +1,6 @@
 """Reading an NI TDMS logger file (npTDMS) into :class:`LoggerData` (format: see
-:mod:`racecar_sim_ros.logs.logimport`)."""
+:mod:`racecar_sim_ros.logs.logimport`). A waveform whose ``wf_start_time`` is LabVIEW's unset
+start (1904-01-01, the TDMS epoch) has relative time, as a CSV without a start."""
 from __future__ import annotations
 
 import logging
@@ -11,6 +12,9 @@ import numpy as np
 
 from racecar_sim_ros.logs.logimport.logfile import (ROLES, LogImportError, LoggerData, LogMapping, logger_data,
                                                     normalize_unit, resolve_names, role_units, unit_factor, unit_for)
+
+#: a TDMS time stamp of zero: the waveform start LabVIEW writes when none was set
+LABVIEW_UNSET = np.datetime64("1904-01-01T00:00:00", "us")
 
 
 class _CaptureWarnings(logging.Handler):
@@ -60,6 +64,9 @@ def read_tdms(p: Path, m: LogMapping, repair: bool, leave_out_empty: bool = Fals
         arrays["time"], cols["time"], wf_t0 = _waveform_time(vch, n, cnames, where)
         if wf_t0 is not None:
             t0_ns, absolute = wf_t0, True
+        elif cols["time"]["labview_unset"]:
+            notes.append(f"voltage channel {vch.name!r}: wf_start_time is 1904-01-01T00:00:00, LabVIEW's unset start "
+                         "time: the time is relative (pass a start_time for absolute stamps)")
     cols["group"] = {"name": group.name}
     return logger_data(str(p), "tdms", arrays, cols, m, t0_ns, absolute, np.arange(n, dtype=np.int64), notes,
                        truncated)
@@ -230,8 +237,8 @@ def _waveform_time(vch, n: int, cnames: list[str], where: str) -> tuple[np.ndarr
     t = off + inc * np.arange(n, dtype=np.float64)
     st = props.get("wf_start_time")
     t0_ns = None
-    if isinstance(st, np.datetime64) and not np.isnat(st):
+    if isinstance(st, np.datetime64) and not np.isnat(st) and st != LABVIEW_UNSET:
         t0_ns = int(st.astype("datetime64[ns]").astype(np.int64))
     col = {"name": None, "source": "waveform properties", "wf_increment": inc, "wf_start_offset": off,
-           "wf_start_time": None if t0_ns is None else str(st)}
+           "wf_start_time": None if t0_ns is None else str(st), "labview_unset": st == LABVIEW_UNSET}
     return t, col, t0_ns
