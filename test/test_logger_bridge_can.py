@@ -180,3 +180,56 @@ def test_can_configure_refuses_what_does_not_fit_the_dbc():
         assert "\n" not in str(ei.value)
     with pytest.raises(SourceError, match="not a readable DBC file"):
         opened(dbc_file=str(REPO_ROOT / "package.xml"))
+
+
+def test_fault_codes_never_reach_a_live_filter_node(ros_graph, tmp_path):
+    """An EV pack range (filter_node voltage_max_v 600): the DBC's "Fault" / "Unknown" codes (511.5 V /
+    511 V as numbers) and values beyond the declared 500 V are counted by the bridge under their own
+    names, never published; the filter node accepts exactly the good samples, its estimate is theirs."""
+    from can_corpus import bank_data, bms_database, pack_data, write_bms_dbc
+
+    dbc = write_bms_dbc(tmp_path / "ev.dbc")
+    db = bms_database()
+    channel = f"racecar_can_fault_{os.getpid()}"
+    filt = ros_graph.add(FilterNode(context=ros_graph.context, namespace=NS, parameter_overrides=[
+        Parameter("report_on_start", value=False), Parameter("auto_rerun", value=False),
+        Parameter("voltage_max_v", value=600.0)]))
+    bridge = ros_graph.add(LoggerBridge(context=ros_graph.context, namespace=NS, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {"source": "can", "can.interface": "virtual", "can.channel": channel,
+                                            "can.dbc_file": str(dbc), "can.message": "BMS_Pack",
+                                            "can.voltage_signal": "PackVoltage"}.items()]))
+    probe = ros_graph.node("can_fault_probe", namespace=NS)
+    battery = collect(probe, BatteryState, "battery")
+    estimates = collect(probe, VoltageEstimate, "voltage_estimate")
+    status = collect_status(probe)
+    life = Lifecycle(ros_graph, probe)
+    assert life.set("configure") and life.set("activate")
+    assert ros_graph.spin_until(lambda: bridge.pub_battery.get_subscription_count() >= 2, timeout=180)
+    raws = [890] * 100
+    for k in (20, 40, 60):
+        raws[k] = 1023  # Fault
+    raws[50] = 1022  # Unknown
+    raws[70] = 1010  # 505 V > the declared 500 V
+    frames = [can.Message(arbitration_id=0x100, data=pack_data(db, r), is_extended_id=False) for r in raws]
+    frames += [can.Message(arbitration_id=0x200, data=bank_data(db, k % 3, 40.0), is_extended_id=False)
+               for k in range(6)]  # another message of the DBC, multiplexed
+    sender = threading.Thread(target=_send_at_100hz, args=(channel, frames))
+    sender.start()
+    try:
+        assert ros_graph.spin_until(lambda: status and int(status_values(status[-1]).get("frames", -1)) == len(frames),
+                                    timeout=180), status_values(status[-1]) if status else None
+    finally:
+        sender.join()
+    good = [r * 0.5 for r in raws if r == 890]
+    assert ros_graph.spin_until(lambda: len(battery) >= len(good), timeout=120)
+    assert ros_graph.spin_until(lambda: estimates and estimates[-1].samples_accepted == len(good), timeout=120), \
+        estimates[-1].samples_accepted if estimates else None
+    s = status_values(status[-1])
+    print("status:", s["_message"])
+    assert [m.voltage for m in battery] == good
+    assert int(s["value_table"]) == 4 and int(s["value_table:PackVoltage=Fault"]) == 3
+    assert int(s["value_table:PackVoltage=Unknown"]) == 1 and int(s["out_of_range:PackVoltage>max"]) == 1
+    assert int(s["other"]) == 6 and s["_level"] == 1 and "4 value table, 1 out of range" in s["_message"]
+    assert estimates[-1].samples_rejected_range == 0 and abs(estimates[-1].voltage - 445.0) < 0.01
+    assert filt.get_parameter("voltage_max_v").value == 600.0
+    assert life.set("deactivate") and life.set("cleanup")
