@@ -2,7 +2,6 @@
 waveform start (1904-01-01, the TDMS epoch) is relative time that --start-time places; an MDF file
 with the voltage and the speed in different channel groups (rasters) is aligned onto the voltage's
 raster, or refused with the real reason. Read back with an independent reader (mcap + mcap_ros2)."""
-import datetime as dt
 
 import numpy as np
 import pytest
@@ -122,4 +121,3 @@ def test_start_time_on_a_datetime_time_channel_is_refused_once(tmp_path, capsys)
                          ChannelObject("Battery", "PackVoltage", np.full(100, 48.0))])
     rc, _, err = _cli(capsys, "import-log", path, "--out", tmp_path / "x.mcap", "--start-time", START_ISO)
     assert rc == 2 and "already absolute" in err and "date-times" in err, err
-    assert dt.datetime.fromisoformat(START_ISO)
