@@ -133,8 +133,8 @@ def test_can_frames_into_a_live_filter_node(ros_graph):
     assert all(m.location == f"virtual:{channel}" for m in battery)
 
     # the live filter node: every published sample accepted, the estimate follows the step
-    last = ns[-1]
-    assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last - 20_000_000, timeout=120)
+    last = ns[-1]  # the last sample completes the estimate stamped at it (the 10 ms grid of the stamps)
+    assert ros_graph.spin_until(lambda: estimates and stamp_ns(estimates[-1]) >= last, timeout=120)
     assert estimates[-1].samples_accepted == len(volts)
     t_step = ns[slots.index(STEP_AT)]
     before = [e for e in estimates if t_step - 200_000_000 < stamp_ns(e) < t_step]
