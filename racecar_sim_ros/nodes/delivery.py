@@ -16,9 +16,13 @@ Publisher side: :class:`DeliveryReport` counts per topic what the node published
 (not delivered to anyone: a subscriber took nothing for too long), how many subscribers are
 matched and how many left, and sends it as one ``DiagnosticStatus`` on ``/diagnostics`` (name
 ``racecar_sim: <node> delivery``, hardware_id ``pid <pid>``, keys ``<topic>.published``,
-``<topic>.not_delivered``, ``<topic>.subscribers``, ``<topic>.subscribers_left``).
-Reader side: :func:`reported_published` reads those counts back out of a DiagnosticArray (the
-recorder compares them with what it received).
+``<topic>.not_delivered``, ``<topic>.subscribers``, ``<topic>.subscribers_left``, and ``final``:
+"True" on the report a node sends when it will publish no more, its final count).
+``<topic>.subscribers`` is the writer's matched count: a sender-side confirmation that a reader
+will get what is published from then on (docs/handoffs.md).
+Reader side: :func:`reported_published` reads the counts back out of a DiagnosticArray (the
+recorder compares them with what it received), :func:`reported_final` which reports were final
+and :func:`reported_key` any other key (e.g. the matched subscribers).
 """
 from __future__ import annotations
 
@@ -164,7 +168,8 @@ class DeliveryReport:
                       "subscribers": c.poll_subscribers(), "subscribers_left": c.subscribers_left}
         return out
 
-    def status(self) -> DiagnosticStatus:
+    def status(self, final: bool = False) -> DiagnosticStatus:
+        """The counts as one DiagnosticStatus; ``final``: the node will publish no more."""
         counts = self.counts()
         ds = DiagnosticStatus(name=self.name, hardware_id=self.hardware_id)
         lost = {t: c["not_delivered"] for t, c in counts.items() if c["not_delivered"]}
@@ -174,12 +179,14 @@ class DeliveryReport:
             "; not delivered (a subscriber took nothing for too long): "
             + ", ".join(f"{t} {n}" for t, n in lost.items()) if lost else "; every message delivered")
         ds.values = [KeyValue(key=f"{t}.{k}", value=str(v)) for t, c in counts.items() for k, v in c.items()]
+        ds.values.append(KeyValue(key="final", value=str(bool(final))))
         return ds
 
-    def publish(self) -> DiagnosticArray:
+    def publish(self, final: bool = False) -> DiagnosticArray:
+        """Send the counts (``final``: the last report, the node publishes nothing more)."""
         arr = DiagnosticArray()
         arr.header.stamp = self.node.get_clock().now().to_msg()
-        arr.status = [self.status()]
+        arr.status = [self.status(final)]
         self._pub.publish(arr)
         return arr
 
@@ -193,9 +200,7 @@ class DeliveryReport:
 def reported_published(array) -> dict[tuple[str, str], dict[str, int]]:
     """The delivery reports in a DiagnosticArray: (status name, hardware_id) -> topic -> published."""
     out: dict[tuple[str, str], dict[str, int]] = {}
-    for st in array.status:
-        if not (st.name.startswith(REPORT_PREFIX) and st.name.endswith(REPORT_SUFFIX)):
-            continue
+    for st in _reports(array):
         got = out.setdefault((st.name, st.hardware_id), {})
         for kv in st.values:
             topic, _, key = kv.key.rpartition(".")
@@ -206,3 +211,25 @@ def reported_published(array) -> dict[tuple[str, str], dict[str, int]]:
                     continue
     return out
 
+
+def _reports(array):
+    return [st for st in array.status if st.name.startswith(REPORT_PREFIX) and st.name.endswith(REPORT_SUFFIX)]
+
+
+def reported_final(array) -> set[tuple[str, str]]:
+    """The (status name, hardware_id) of the delivery reports in ``array`` that are final."""
+    return {(st.name, st.hardware_id) for st in _reports(array)
+            if any(kv.key == "final" and kv.value == "True" for kv in st.values)}
+
+
+def reported_key(array, topic: str, key: str) -> dict[tuple[str, str], int]:
+    """``<topic>.<key>`` of each delivery report in ``array`` that has it: (name, hardware_id) -> int."""
+    out = {}
+    for st in _reports(array):
+        for kv in st.values:
+            if kv.key == f"{topic}.{key}":
+                try:
+                    out[(st.name, st.hardware_id)] = int(kv.value)
+                except ValueError:
+                    pass
+    return out

@@ -34,8 +34,12 @@ The final status is what a consumer takes the counts from (the main job): the la
 filter/status, status[0] (name "racecar_sim: filter_node voltage stream"), key/values
 ``<source>.accepted``, ``<source>.rejected_nan|_range|_order|_duplicate``, ``<source>.missing`` per
 source (``battery``, ``samples:<channel>``), the totals ``accepted``, ``rejected``, ``missing``,
-``primary_source``, and ``final`` = "True" on the one published at shutdown. A VoltageEstimate's
-counters are those at its stamp: the samples after the last estimate are not in them.
+``primary_source``, ``received.battery`` / ``received.battery_samples`` (messages taken in per
+input topic), ``estimates_published``, and ``final`` = "True" on the one published at shutdown. A
+VoltageEstimate's counters are those at its stamp: the samples after the last estimate are not in
+them. Its delivery report on /diagnostics (nodes.delivery: ``<voltage_estimate>.published`` and
+``.subscribers``, the matched readers; ``final`` at shutdown) goes out with every status: the
+sender's count a collector of the estimates compares with (docs/handoffs.md).
 
 With the measured voltage, U is no longer the Table 1 estimate: U_term(t) is the measured series
 and its uncertainty is the measurement's.
@@ -74,10 +78,11 @@ from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.nodes import conversions
+from racecar_sim_ros.nodes.delivery import DeliveryReport
 from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.recording import RecordingNode, take_pending
 from racecar_sim_ros.nodes.runner import node_main
-from racecar_sim_ros.nodes.shared import CarParameters, float_range
+from racecar_sim_ros.nodes.shared import CarParameters, float_range, until
 
 STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
 QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]
@@ -235,19 +240,6 @@ class ScreenJob:
             return self.cond.wait_for(lambda: self.done, timeout)
 
 
-class until:  # noqa: N801 (used like a function: ``await until(pred)``)
-    """Awaitable in an rclpy coroutine callback: ready once ``predicate()`` is true. The executor
-    resumes a waiting callback once per wait cycle; whoever makes the predicate true wakes it
-    (``executor.wake()``), so the executor thread is free meanwhile and nothing polls in a loop."""
-
-    def __init__(self, predicate):
-        self.predicate = predicate
-
-    def __await__(self):
-        while not self.predicate():
-            yield
-
-
 def _check_request(kw: dict) -> None:
     """The settings of a screen a request can get wrong (raises SensitivityError naming the field)."""
     OutputSpec.parse(kw["output"])
@@ -316,6 +308,10 @@ class FilterNode(RecordingNode):
         self._pub_status = self.rec.publisher_for(DiagnosticArray, topics.FILTER_STATUS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         self._pub_report = self.rec.publisher_for(SensitivityReport, topics.SENSITIVITY_REPORT)
+        self.received = {topics.BATTERY.name: 0, topics.BATTERY_SAMPLES.name: 0}  # messages taken in per input
+        self.estimates_published = 0
+        self.delivery = DeliveryReport(self)
+        self.delivery.track(self._pub_est.topic, self._pub_est, lambda: self.estimates_published)
         # the requests wait (as coroutines) for the worker: a group of their own, so the ingestion and
         # the status timer (the node's default group) are never held by a waiting request
         requests = ReentrantCallbackGroup()
@@ -391,6 +387,7 @@ class FilterNode(RecordingNode):
         self.battery_callbacks += 1
         stamps_volts = [battery_cdr(d) for d in batch]
         with self._lock:
+            self.received[topics.BATTERY.name] += len(batch)
             for d in batch:
                 self.rec.write_serialized(topics.BATTERY.name, d)
             st = self.stream("battery")
@@ -400,6 +397,7 @@ class FilterNode(RecordingNode):
     def _on_samples(self, msg: VoltageSamples) -> None:
         with self._lock:
             self.rec.write(topics.BATTERY_SAMPLES.name, msg)
+            self.received[topics.BATTERY_SAMPLES.name] += 1
             ch = msg.channel
             last = self._last_seq.get(ch)
             if last is not None and msg.sequence > last + 1:
@@ -425,6 +423,7 @@ class FilterNode(RecordingNode):
                                        f"{stream.restart_jump_s} s: a new log, the series restarted")
             self._pub_est.publish(conversions.voltage_estimate(e, c if e.counters is None else e.counters, source,
                                                                 stream.tau_s))
+            self.estimates_published += 1
 
     # --- status ------------------------------------------------------------------------------------
     def _sum(self, name: str) -> int:
@@ -449,7 +448,8 @@ class FilterNode(RecordingNode):
         with self._lock:
             d = {"batches_rejected": self.batches_rejected, "batches_lost": self.batches_lost, "reports": self.reports,
                  "reruns_failed": self.reruns_failed, "accepted": self.accepted, "rejected": self.rejected,
-                 "missing": self.missing}
+                 "missing": self.missing, "estimates_published": self.estimates_published}
+            d.update({f"received.{t}": n for t, n in self.received.items()})
             for src, st in self.streams.items():
                 for k, v in st.counters.as_dict().items():
                     d[f"{src}.{k}"] = v
@@ -481,6 +481,7 @@ class FilterNode(RecordingNode):
             arr.status.append(self.qos_monitor.status(QOS_STATUS, "battery"))
             self._pub_status.publish(arr)
             self._pub_diag.publish(arr)
+            self.delivery.publish(final)
             return arr
 
     def _tick(self) -> None:
@@ -666,6 +667,7 @@ class FilterNode(RecordingNode):
             deadline = time.monotonic() + 2.0  # both acknowledged within one 2 s window (they go out together)
             self._pub_status.wait_for_all_acked(2.0)
             self._pub_diag.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+            self.delivery.wait_for_acked(max(0.0, deadline - time.monotonic()))
         except Exception as e:  # the context is already shut down: the counts are in the log
             self.get_logger().warn(f"final status not published ({e}): {self.status()}")
         super().close()

@@ -5,7 +5,8 @@ parameter (SI, with unit, meaning and range in the descriptor), validates every 
 the core (a refused change says why; the node keeps running) and gives the present CarParams.
 ``VoltageEstimates`` collects filter_node's VoltageEstimate messages into the measured series
 (racecar_sim_ros.measured) whose U_term(t) replaces the battery model (``MeasuredVoltage``), and
-says when that series is not one stream (``problem()``: two publishers of one source).
+says when that series is not one stream (``problem()``: two publishers of one source) or has holes
+(``missing()``: against the publisher's sequence numbers and its delivery report's count).
 ``WorkerPool`` / ``Job`` run long requests off the executor (a coroutine callback awaits the
 job's future; the executor keeps serving parameters, topics and other requests meanwhile).
 """
@@ -24,6 +25,7 @@ from racecar_sim_ros.model import MeasuredVoltage, load_car
 from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
 from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
 from racecar_sim_ros.model.sim import SimulationError
+from racecar_sim_ros.nodes.handoff import SequenceLedger, received_name
 from racecar_sim_ros.nodes.qos import qos_for
 
 #: filter_node's estimates, as VoltageEstimates subscribes to them
@@ -87,25 +89,74 @@ class VoltageEstimates:
 
     The collector also gets each message's publication sequence number (rmw message info), so two
     publishers of one source (e.g. two filter_nodes with the same name) are told apart from a new
-    log; :meth:`problem` then says so (a consumer must not answer from such a series). Thread-safe
-    (the subscription and a request may run in different executor threads)."""
+    log; :meth:`problem` then says so (a consumer must not answer from such a series). The same
+    numbers and filter_node's delivery report on /diagnostics (how many estimates it published) say
+    what never arrived: :meth:`missing`. What was received is reported on /diagnostics every
+    second (:data:`RECEIVED_STATUS`), so the main job can confirm the handoff before it asks.
+    Thread-safe (the subscription and a request may run in different executor threads)."""
 
     def __init__(self, node, callback_group=None):
+        from diagnostic_msgs.msg import DiagnosticArray
         from racecar_sim_interfaces.msg import VoltageEstimate
 
         self.node = node
         self.collector = EstimateCollector()
+        self.ledger = SequenceLedger()
         self._lock = threading.Lock()
         self._logged_restart: set[str] = set()
         self.received = 0  # VoltageEstimate messages received (also those refused)
+        self.topic = node.resolve_topic_name(VOLTAGE_TOPIC)
         node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, LOSSLESS,
                                  callback_group=callback_group)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
+                                 qos_for(topics.DIAGNOSTICS), callback_group=callback_group)
+        self._pub_status = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
+        node.create_timer(1.0, self.publish_status, callback_group=callback_group)
+
+    def _on_diagnostics(self, msg) -> None:
+        from racecar_sim_ros.nodes.delivery import reported_published
+
+        for counts in reported_published(msg).values():
+            if self.topic in counts:
+                with self._lock:
+                    self.ledger.sent(counts[self.topic])
+
+    def missing(self) -> str | None:
+        """What of the sender's series never arrived (holes, a missed start, a tail not yet here),
+        or None when every estimate the publisher numbered and reported is here."""
+        with self._lock:
+            return self.ledger.missing(self.topic)
+
+    def describe(self) -> str:
+        """``measured voltage: R of P estimates received (source 'battery', N from the launch)``."""
+        with self._lock:
+            led = self.ledger
+            total = led.sender_published if led.sender_published is not None else "?"
+            src, n = self.collector.primary, len(self.collector.samples)
+        return f"measured voltage: {led.received} of {total} estimates received (source {src!r}, {n} in use)"
+
+    def publish_status(self) -> None:
+        """``<node> voltage estimates received``: received, holes, last_seq, sender_published."""
+        from racecar_sim_ros.nodes.conversions import diagnostic_array
+
+        with self._lock:
+            values = self.ledger.as_dict()
+            problem = self.ledger.missing(self.topic)
+        arr = diagnostic_array(values, name=received_name(self.node.get_fully_qualified_name()),
+                               hardware_id=self.topic, ok=problem is None,
+                               message=problem or f"{values['received']} estimates, no hole",
+                               stamp=self.node.get_clock().now().to_msg())
+        try:
+            self._pub_status.publish(arr)
+        except Exception:  # the node is being destroyed
+            pass
 
     def _on_msg(self, msg, info) -> None:  # two arguments: rclpy passes the message info
         seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
         try:
             with self._lock:
                 self.received += 1
+                self.ledger.take(seq)
                 was = self.collector.problem()
                 replaced = self.collector.add(msg.source, stamp_to_ns(msg.header.stamp), msg.voltage,
                                               msg.uncertainty, publisher_seq=seq)
@@ -142,6 +193,19 @@ class VoltageEstimates:
         with self._lock:
             series = self.collector.series()
         return series.supply if series is not None else None
+
+
+class until:  # noqa: N801 (used like a function: ``await until(pred)``)
+    """Awaitable in an rclpy coroutine callback: ready once ``predicate()`` is true. The executor
+    resumes a waiting callback once per wait cycle; whoever makes the predicate true wakes it
+    (``executor.wake()``), so the executor thread is free meanwhile and nothing polls in a loop."""
+
+    def __init__(self, predicate):
+        self.predicate = predicate
+
+    def __await__(self):
+        while not self.predicate():
+            yield
 
 
 class Job:
