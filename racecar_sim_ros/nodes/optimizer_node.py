@@ -23,9 +23,15 @@ service: no client of the service left) and on shutdown (SIGINT/SIGTERM: :meth:`
 
 The car: car_file and car.* parameters as in sim_node; measured voltage: filter_node's estimates
 (:class:`~.shared.VoltageEstimates`). With use_measured_voltage the answer is success=false when
-the series is inconsistent (two publishers of its source) or does not cover the event (it must
-reach at least the event time of the present car with Table 1 U, and, for time tasks, the event
-times at the optimum and at the present ratio).
+the series is inconsistent (two publishers of its source), has holes (estimates filter_node
+numbered or reported that never arrived: it waits up to SERIES_WAIT_S for those still on the way,
+then refuses and says which are missing) or does not cover the event (it must reach at least the
+event time of the present car with Table 1 U, and, for time tasks, the event times at the optimum
+and at the present ratio). A measured-voltage answer's message ends with the series it used
+("measured voltage: R of P estimates received, ...").
+
+An action's status agrees with its result: a search that finished before its cancel took effect
+is SUCCEEDED with its answer; a cancelled goal is CANCELED with success=false and no answer.
 """
 from __future__ import annotations
 
@@ -52,13 +58,15 @@ from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main
-from racecar_sim_ros.nodes.shared import CarParameters, Job, VoltageEstimates, WorkerPool
+from racecar_sim_ros.nodes.shared import CarParameters, Job, VoltageEstimates, WorkerPool, until
 
 #: the service's and the action's request queues: deep and reliable (a burst waits, nothing is lost)
 REQUEST_QOS = qos(topics.RELIABLE)
 #: on shutdown, how long close() waits for the cancelled searches (each stops within a sub-batch,
 #: ~0.1 s) before it finishes the recording: the whole stop must take under 2 s on a busy machine
 STOP_WAIT_S = 0.5
+#: a measured-voltage request waits this long for estimates the sender reported that are still on the way [s]
+SERIES_WAIT_S = 10.0
 FEEDBACK_FIELDS = ("evaluations", "current_x", "current_f", "best_x", "best_f", "fraction", "method")
 
 
@@ -73,6 +81,7 @@ class Prepared:
     params: object  # CarParams
     supply: MeasuredVoltage | None
     progress_every: int
+    series: str = ""  # the measured series used, for the answer's message
 
 
 @dataclass
@@ -137,13 +146,24 @@ class OptimizerNode(RecordingNode):
             problem = self.voltage.problem()
             if problem is not None:
                 return f"use_measured_voltage: {problem}"
+            missing = self.voltage.missing()
+            if missing is not None:
+                return f"use_measured_voltage: not answered from a series with holes: {missing}"
             supply = self.voltage.supply()
             if supply is None:
                 return (f"use_measured_voltage: no voltage estimate received on "
                         f"{self.resolve_topic_name(topics.VOLTAGE_ESTIMATE.name)} yet (start filter_node and a "
                         "logger bridge or replay)")
         return Prepared(rid, kind, conversions.optimize_request(msg), self.car.params, supply,
-                        max(1, int(self.get_parameter("progress_every").value)))
+                        max(1, int(self.get_parameter("progress_every").value)),
+                        self.voltage.describe() if supply is not None else "")
+
+    async def _series_arrived(self, msg) -> None:
+        """With use_measured_voltage: until no estimate the sender reported is still on the way
+        (at most SERIES_WAIT_S; what is still missing then is refused by _prepare)."""
+        if msg.use_measured_voltage and self.voltage.missing() is not None:
+            deadline = time.monotonic() + SERIES_WAIT_S
+            await until(lambda: self.voltage.missing() is None or time.monotonic() > deadline)
 
     def _progress_callback(self, prep: Prepared, goal_handle=None):
         """Publishes every progress_every-th report (and the last one) of a request on the progress
@@ -201,6 +221,7 @@ class OptimizerNode(RecordingNode):
             if short:
                 out.success = False
                 out.message = f"{short}; the search found {out.message}"
+            out.message += f" ({prep.series})"
         started = job.started if job is not None and job.started is not None else t0
         out.wall_time = time.monotonic() - started  # the search's, not a queued goal's wait
         return out
@@ -213,6 +234,7 @@ class OptimizerNode(RecordingNode):
     async def _on_request(self, service_name: str, request, response):
         rid = self._next_id()
         t0 = time.monotonic()
+        await self._series_arrived(request)
         prep = self._prepare(request, rid, "request")
         if isinstance(prep, str):
             out = self._fill(response, None, None, None, t0, refusal=prep)
@@ -244,6 +266,7 @@ class OptimizerNode(RecordingNode):
         goal = goal_handle.request
         result = OptimizeGearRatioAction.Result()
         key = bytes(goal_handle.goal_id.uuid)
+        await self._series_arrived(goal)
         prep = self._prepare(goal, rid, "goal")
         job = None
         if isinstance(prep, str):
@@ -262,10 +285,12 @@ class OptimizerNode(RecordingNode):
                 self._fill(result, prep, None, None, t0, refusal=(
                     f"{self.pool.busy_message()} (max_queued_goals = {self.pool.max_queued}); try again later"))
             self._goals.pop(key, None)
-        if goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        elif result.success:
+        if result.success:  # finished before its cancel took effect: the answer stands
             goal_handle.succeed()
+        elif goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+            result = OptimizeGearRatioAction.Result(success=False, message=result.message or "cancelled",
+                                                    wall_time=result.wall_time)  # a cancelled goal has no answer
         else:
             goal_handle.abort()
         self._log(rid, "goal", goal, result)

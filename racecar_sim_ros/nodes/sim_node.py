@@ -44,6 +44,7 @@ from racecar_sim_ros.logs.stamps import seconds_to_stamp
 from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.model.encoding import dumps
+from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
 from racecar_sim_ros.nodes.recording import RecordingNode
@@ -115,7 +116,13 @@ class SimNode(RecordingNode):
         return event
 
     def measured_supply(self) -> MeasuredVoltage | None:
-        return self.voltage.supply() if self.get_parameter("use_measured_voltage").value else None
+        """The measured series (None: not used or none received); RacecarError for one with holes."""
+        if not self.get_parameter("use_measured_voltage").value:
+            return None
+        missing = self.voltage.missing()
+        if missing is not None:
+            raise RacecarError(f"use_measured_voltage: not run on a series with holes: {missing}")
+        return self.voltage.supply()
 
     def _on_start(self, request, response):
         try:
@@ -129,6 +136,8 @@ class SimNode(RecordingNode):
         sup = self.measured_supply()
         if sup is not None and sup.t[-1] < result.t[-1]:
             response.message += f" (measured voltage covers only {sup.t[-1]:.2f} s: last value held)"
+        if sup is not None:
+            response.message += f" ({self.voltage.describe()})"
         return response
 
     def start_run(self):
@@ -188,13 +197,13 @@ class SimNode(RecordingNode):
         pub.publish(msg)
         self.delivery.published(pub.topic)
 
-    def _report_delivery(self, force: bool = False) -> None:
+    def _report_delivery(self, force: bool = False, final: bool = False) -> None:
         """The delivery counts on /diagnostics: while a run is published, when they changed (a
-        subscriber left, a message was given up) or when ``force``d."""
+        subscriber left, a message was given up) or when ``force``d (``final``: at shutdown)."""
         counts = self.delivery.counts()
-        if force or self._run is not None or counts != self._reported:
+        if force or final or self._run is not None or counts != self._reported:
             self._reported = counts
-            self.delivery.publish()
+            self.delivery.publish(final)
 
     @property
     def busy(self) -> bool:
@@ -210,7 +219,7 @@ class SimNode(RecordingNode):
             self._publish_some()
         for pub in self.rec.publishers:
             pub.wait_for_all_acked(max(0.1, self.rec.publish_deadline - time.monotonic()))
-        self._report_delivery(force=True)
+        self._report_delivery(final=True)
         self.delivery.wait_for_acked(1.0)
         self.rec.close()
 
