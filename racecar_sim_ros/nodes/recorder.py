@@ -17,8 +17,12 @@ What it missed, per topic, is counted, written into the file (MCAP metadata reco
 lost": a writer with a bounded history overran this reader), sequence gaps of messages that carry
 a counter (VoltageSamples.sequence, per channel), and the difference to what the publishers say
 they published (their delivery reports on /diagnostics: replay, sim_node; nodes.delivery), which
-also covers messages sent before this recorder had subscribed. ``complete`` is true when no
-missed message was found.
+also covers messages sent before this recorder had subscribed. ``complete`` is "false" when a
+missed message was found, "true" only when every topic a publisher counts was compared with that
+publisher's *final* count (the report it sends when it will publish no more, nodes.delivery) and
+nothing was missed, and "unknown" otherwise: a count that is not final may be stale (a recorder
+stopped for a while gets the reports again late, or never). Per topic ``<topic>.complete`` says
+the same (topics no publisher counts, e.g. status and latched reports: "unknown").
 """
 from __future__ import annotations
 
@@ -39,7 +43,7 @@ from racecar_sim_ros.logs.mcap_io import McapRecorder
 from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
 from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
-from racecar_sim_ros.nodes.delivery import reported_published, use_short_lease
+from racecar_sim_ros.nodes.delivery import reported_final, reported_published, use_short_lease
 from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.recording import BackgroundWriter, take_pending
 from racecar_sim_ros.nodes.runner import run_node
@@ -67,6 +71,7 @@ class Accounting:
         self.mcap = mcap
         self.topics: dict[str, TopicAccount] = {}
         self.reports: dict[tuple[str, str], dict[str, int]] = {}  # publisher -> topic -> published
+        self.final: dict[tuple[str, str], bool] = {}  # publisher -> its newest report was its final one
         self._last_seq: dict[tuple[str, str], int] = {}
 
     def add(self, topic: str) -> TopicAccount:
@@ -86,8 +91,15 @@ class Accounting:
         self._last_seq[key] = seq
 
     def on_diagnostics(self, msg) -> None:
+        final = reported_final(msg)
         for who, counts in reported_published(msg).items():
             self.reports.setdefault(who, {}).update(counts)
+            self.final[who] = who in final
+
+    def counted_finally(self, topic: str) -> bool | None:
+        """Whether every publisher that counts ``topic`` sent its final count (None: none counts it)."""
+        finals = [self.final.get(who, False) for who, counts in self.reports.items() if topic in counts]
+        return all(finals) if finals else None
 
     def published(self) -> dict[str, int]:
         """Topic -> messages published, summed over the publishers that report it."""
@@ -109,18 +121,25 @@ class Accounting:
             got, pub = received.get(t, 0), published.get(t)
             missed = max(pub - got, acc.lost_in_transport) if pub is not None else \
                 max(acc.lost_in_transport, acc.sequence_gaps)
+            final = self.counted_finally(t)
+            complete = "false" if missed > 0 else ("true" if final else "unknown")
             out[t] = {"received": got, "published": pub, "missed": max(0, missed),
-                      "lost_in_transport": acc.lost_in_transport, "sequence_gaps": acc.sequence_gaps}
+                      "lost_in_transport": acc.lost_in_transport, "sequence_gaps": acc.sequence_gaps,
+                      "final_count": final, "complete": complete}
         return out
 
 
 def metadata(summary: dict[str, dict]) -> dict[str, str]:
     """The MCAP metadata of a summary: complete, missed_total and <topic>.<count> per topic."""
     missed = sum(c["missed"] for c in summary.values())
-    out = {"complete": "true" if missed == 0 else "false", "missed_total": str(missed)}
+    counted = [c for c in summary.values() if c["final_count"] is not None]
+    known = bool(counted) and all(c["final_count"] for c in counted)
+    out = {"complete": "false" if missed else ("true" if known else "unknown"), "missed_total": str(missed),
+           "not_final": ",".join(t for t, c in summary.items() if c["final_count"] is False)}
     for t, c in summary.items():
         for k, v in c.items():
-            out[f"{t}.{k}"] = "unknown" if v is None else str(v)
+            if k != "final_count":
+                out[f"{t}.{k}"] = "unknown" if v is None else str(v)
     return out
 
 
@@ -242,7 +261,8 @@ class BagRecorder(Node):
         if drained:
             self.get_logger().info(f"{drained} messages received before the stop were still queued: written")
         summary = self.summary()
-        self.mcap.add_metadata(METADATA_NAME, metadata(summary))
+        meta = metadata(summary)
+        self.mcap.add_metadata(METADATA_NAME, meta)
         self.mcap.close()
         counts, missed = describe(summary)
         log = self.get_logger()
@@ -252,8 +272,12 @@ class BagRecorder(Node):
                  f"received/published: {counts or 'none'}")
         if missed:
             log.warn(f"recording INCOMPLETE: {missed}")
+        elif meta["complete"] == "true":
+            log.info("recording complete: no message missed (compared with every publisher's final count)")
         else:
-            log.info("recording complete: no message missed (of those the publishers reported)")
+            why = (f"no final count from the publishers of {meta['not_final']} (a count that is not final may be "
+                   "stale)") if meta["not_final"] else "no publisher reported a count"
+            log.warn(f"recording completeness unknown: {why}; no missed message found in the counts it had")
 
 
 def header_ns(cdr: bytes) -> int:
