@@ -25,9 +25,14 @@ publish that still finds the history full after Fast DDS's blocking time (100 ms
 (counted in ``retries``; never a hole). Waiting for the acknowledgements after every burst
 instead was measured slower: a reader acknowledges on a heartbeat, due every 3 s when no data
 flows. The replay's line says how fast it went (messages/s, times the log's real time).
-With --wait-for, the replay starts once each named topic has --min-subscribers, and
-stops when one falls below that mid-stream (a subscriber died or left). The per-topic counts go
-to /diagnostics (nodes.delivery; 1 Hz and at the end) for recorders to compare with.
+With --wait-for, the replay starts once each named topic has --min-subscribers matched to this
+replay's publisher (the sending side's count, not the graph's), and stops when one falls below
+that mid-stream (a subscriber died or left). --wait-for-readers TOPIC=N waits for N readers
+matched by TOPIC's sender: this replay's publisher for a replayed topic, else the matched count
+(``<topic>.subscribers``) the topic's publisher reports on /diagnostics (e.g. filter_node's for
+the voltage estimates), so the readers of what the replay causes are confirmed too
+(docs/handoffs.md). The per-topic counts go to /diagnostics (nodes.delivery; 1 Hz, and a final
+one at the end) for recorders to compare with.
 
 Exit codes: 0 = every message published and acknowledged by every reliable reader; 2 = bad input
 (the file, an argument: one line naming it); 3 = not delivered: a --wait-for topic lost its
@@ -51,7 +56,7 @@ from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS, relocate
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
-from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
+from racecar_sim_ros.nodes.delivery import DeliveryReport, reported_key, use_short_lease
 from racecar_sim_ros.nodes.qos import qos, qos_for
 
 #: subscriber counts are checked every this many messages (and while a publish waits)
@@ -126,6 +131,27 @@ class Replayer(Node):
         self.stopped = False  # run() ended early on a stop request
         self.watch: dict[str, object] = {}  # --wait-for topic -> publisher, checked against min_subscribers
         self.min_subscribers = 1
+        self.reported_matched: dict[str, dict] = {}  # topic -> its senders' reported matched readers
+        self._diag_sub = None
+
+    def matched_readers(self, topic: str) -> int:
+        """Readers matched by ``topic``'s sender: this replay's publisher, else what the topic's
+        publishers last reported on /diagnostics (0 before a report)."""
+        pub = self._publisher(topic)
+        if pub is not None:
+            return pub.get_subscription_count()
+        return max(self.reported_matched.get(topic, {}).values(), default=0)
+
+    def _listen_for_matches(self, topics) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from racecar_sim_ros.logs.topics import DIAGNOSTICS
+
+        def on_diag(arr) -> None:
+            for t in topics:
+                self.reported_matched.setdefault(t, {}).update(reported_key(arr, t, "subscribers"))
+        if self._diag_sub is None and topics:
+            self._diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, on_diag, qos_for(DIAGNOSTICS))
 
     def _publisher(self, topic: str):
         """The publisher of ``topic`` as named on the graph (or as recorded)."""
@@ -139,19 +165,26 @@ class Replayer(Node):
         are then watched: :meth:`run` stops when one falls below ``n``. Then, for a moment (at most
         2 s), until every subscriber the graph shows on any replayed topic is matched and their
         counts held still for SETTLE_S (a recorder subscribes to every topic it discovered).
-        ``readers``: {topic: count} of other topics of the graph to wait for too (not watched)."""
+        ``readers``: {topic: count} of readers matched by each topic's sender to wait for too
+        (:meth:`matched_readers`; not watched)."""
+        import rclpy
+
         self.min_subscribers = n
         want = {t: p for t in topics if (p := self._publisher(t)) is not None}
         readers = dict(readers or {})
+        self._listen_for_matches([t for t in readers if self._publisher(t) is None])
         deadline = time.monotonic() + timeout_s
         ok = False
         while not (stop is not None and stop()):
             ok = all(p.get_subscription_count() >= n for p in want.values()) and \
-                all(self.count_subscribers(t) >= c for t, c in readers.items())
+                all(self.matched_readers(t) >= c for t, c in readers.items())
             if ok or time.monotonic() > deadline:
                 break
-            time.sleep(0.05)
+            rclpy.spin_once(self, timeout_sec=0.05)  # the senders' delivery reports
         self.watch = {t: p for t, p in want.items() if p.get_subscription_count() >= n}
+        if self._diag_sub is not None:
+            self.destroy_subscription(self._diag_sub)
+            self._diag_sub = None
         self._wait_matched(min(2.0, timeout_s), stop)
         return ok
 
@@ -244,7 +277,7 @@ class Replayer(Node):
             everyone.append((CLOCK.name, self._clock_pub))
         slow = [name for name, p in everyone if not self._acked(p, timeout_s)]
         self.check_subscribers()  # a reader that died at the end: dropped while we waited
-        self.delivery.publish()
+        self.delivery.publish(final=True)
         self.delivery.wait_for_acked(min(2.0, timeout_s))
         if slow:
             raise DeliveryError(f"{', '.join(slow)}: not every subscriber acknowledged within {timeout_s:g} s "
@@ -300,7 +333,8 @@ def _parser() -> argparse.ArgumentParser:
                          "one falls below that mid-stream")
     ap.add_argument("--min-subscribers", type=int, default=1, help="subscribers each --wait-for topic needs")
     ap.add_argument("--wait-for-readers", nargs="*", default=[], metavar="TOPIC=N",
-                    help="also wait until these topics of the graph (replayed or not) have N subscribers; not "
+                    help="also wait until N readers are matched by each TOPIC's sender (this replay for a "
+                         "replayed topic, else the matched count its publisher reports on /diagnostics); not "
                          "watched afterwards")
     ap.add_argument("--wait-timeout-s", default="30", help="for the subscribers, and for their acknowledgements")
     ap.add_argument("--allow-truncated", action="store_true",
