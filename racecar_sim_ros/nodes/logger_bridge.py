@@ -24,7 +24,11 @@ Publishes what filter_node consumes (relative names: the node lives in the suite
   logger_bridge/status and /diagnostics  diagnostic_msgs/DiagnosticArray every status_period_s
                    and after every transition: lifecycle state, source, counters, last error
 Stamps come from the source's sample clock (start + k / rate, or the file's time column), never
-from the time of receipt. The source is read in a thread (never on the executor); parameters
+from the time of receipt. Nothing is published into the void: before its first message on a topic
+after each activate, the bridge waits until ``min_subscribers`` readers are matched to that
+publisher (the sending side's count; default 1: filter_node), so an autostarted bridge whose
+readers are still starting delivers every sample (docs/handoffs.md). Its delivery report on
+/diagnostics (nodes.delivery) is marked final at shutdown. The source is read in a thread (never on the executor); parameters
 change only while unconfigured (they are read at configure).
 """
 from __future__ import annotations
@@ -38,7 +42,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import State
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
@@ -116,6 +120,10 @@ class LoggerBridge(LifecycleNode):
             description="status every this many seconds [s]", read_only=True, **NUMBER))
         self.declare_parameter("autostart", False, ParameterDescriptor(
             description="configure and activate at start-up (as `ros2 lifecycle set` would)", read_only=True))
+        self.declare_parameter("min_subscribers", 1, ParameterDescriptor(
+            description="readers matched to a topic before its first message after activate [1] (0 = publish at "
+                        "once: what is sent before a reader matches is lost to it)", read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)]))
         self._nidaqmx_task = nidaqmx_task
         self.state = "unconfigured"
         self.source: Source | None = None
@@ -126,6 +134,7 @@ class LoggerBridge(LifecycleNode):
         self._sequence = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._matched: set[str] = set()  # topics whose readers were matched since the last activate
         self.pub_battery = self.pub_samples = None
         self._pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS.name,
                                                  qos_for(topics.BRIDGE_STATUS))
@@ -223,6 +232,7 @@ class LoggerBridge(LifecycleNode):
             super().on_deactivate(state)
             return self._failed("activate", e)
         self._stop.clear()
+        self._matched.clear()
         self._thread = threading.Thread(target=self._read_loop, name="logger_bridge_reader", daemon=True)
         self._thread.start()
         return self._entered("active", f"active: reading {self._describe()}")
@@ -288,9 +298,28 @@ class LoggerBridge(LifecycleNode):
         self.pub_battery = self.pub_samples = None
 
     def close(self) -> None:
-        """On process shutdown (runner.run_node): stop reading, release the source."""
+        """On process shutdown (runner.run_node): stop reading, send the final delivery report,
+        release the source."""
         self._stop_reading()
+        try:
+            self.delivery.publish(final=True)
+            self.delivery.wait_for_acked(1.0)
+        except Exception as e:  # the context is already shut down: the counts are in the log
+            self.get_logger().warning(f"final delivery report not sent ({e}): {self.counts}")
         self._release()
+
+    def _wait_for_readers(self, pub) -> bool:
+        """Until ``min_subscribers`` readers are matched to ``pub`` (once per activate); False on stop."""
+        want = int(self._p("min_subscribers"))
+        if pub.topic_name in self._matched or want <= 0:
+            return True
+        if pub.get_subscription_count() < want:
+            self.get_logger().info(f"{pub.topic_name}: waiting for {want} matched reader(s) before the first sample")
+        while pub.get_subscription_count() < want:
+            if self._stop.wait(0.02):
+                return False
+        self._matched.add(pub.topic_name)
+        return True
 
     # ------------------------------------------------------------------------------ reading, publishing
 
@@ -361,6 +390,10 @@ class LoggerBridge(LifecycleNode):
         """Publish; a lossless publisher whose reader fell behind is retried (PUBLISH_RETRY_S), then the
         samples are counted as dropped."""
         first = None
+        if not self._wait_for_readers(pub):
+            self.counts["dropped"] += max(samples, 1)  # stopped while no reader was there: counted, not sent
+            self.delivery.not_delivered(pub.topic_name)
+            return
         while True:
             try:
                 pub.publish(msg)
