@@ -6,7 +6,11 @@
    local ROS graph; everything published goes into ONE MCAP file (``run.mcap``);
 2. replays the measured battery-voltage log onto the graph (as the logger bridge would), as fast
    as the nodes take it in (the replay process starts with the nodes and reads the log meanwhile;
-   it publishes once they are all subscribed);
+   it publishes once its own readers are matched and filter_node reports every reader of the
+   estimates matched); then confirms every handoff by counts (app/handoffs.py, docs/handoffs.md):
+   filter_node took in every message of the log, and the job, optimizer_node and sim_node each
+   hold every estimate filter_node published, without a hole; a handoff that does not complete is
+   one line naming it, received and expected (the logs stay in ``logs/``);
 3. asks filter_node for the filtering process with the measured voltage (and keeps its start-up
    Table 1 report for comparison);
 4. asks optimizer_node for the best gear ratio and the best sprocket pair for 0 -> 40 km/h and
@@ -37,8 +41,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
-from racecar_sim_interfaces.msg import VoltageEstimate
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
+from racecar_sim_ros.app import handoffs
+from racecar_sim_ros.app.handoffs import HandoffWatch, confirm
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car
@@ -182,16 +187,18 @@ def _graph_env() -> dict:
     return env
 
 
-#: who must be subscribed to the voltage estimates before the replay starts (they collect the series)
+#: who must be matched to filter_node's estimates before the replay starts (they collect the series)
 ESTIMATE_READERS = ("optimizer_node", "sim_node", "recorder", "main_job")
+#: the collectors whose received series is confirmed before the nodes are asked (the recorder's is in its file)
+ESTIMATE_COLLECTORS = ("main_job", "optimizer_node", "sim_node")
 
 
 def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: float,
-                 foxglove_port: int | None = None) -> list:
+                 foxglove_port: int | None = None) -> HandoffWatch:
     """Recorder, the three nodes and the replay process (it reads the log while the nodes start,
-    and publishes once filter_node and the recorder take the battery voltage and every reader of
-    the estimates is subscribed); waits until the nodes are ready. Returns the list the voltage
-    estimates arrive in."""
+    and publishes once filter_node and the recorder are matched to its battery publishers and
+    filter_node reports every reader of the estimates matched); waits until the nodes are ready.
+    Returns the watch the estimates and the handoff counts arrive in."""
     job.start("recorder", str(mcap), "--topics", *topics.RECORDED)
     if foxglove_port is not None:  # --foxglove: the live view (nodes/foxglove_bridge.py), on this machine only
         job.start("foxglove_bridge", "--port", str(foxglove_port))
@@ -200,13 +207,13 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     # the replay publishes /clock (the log's time); sim_node's own run time would fight it
     job.start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
               "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
-    estimates: list = []
     ready_s = 60 + job.timeout_s  # for the nodes to start (the replay waits longer: the job fails first)
-    job.node.create_subscription(VoltageEstimate, ESTIMATE_TOPIC, estimates.append, qos_for(topics.VOLTAGE_ESTIMATE))
+    watch = HandoffWatch(job.node)
     battery = [BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)]
+    readers = len(ESTIMATE_READERS) + (foxglove_port is not None)
     rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
-                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={len(ESTIMATE_READERS)}"],
+                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={readers}"],
                           env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     job.procs["replay"] = rp
     nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
@@ -216,28 +223,21 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
         return {i.node_name for i in job.node.get_subscriptions_info_by_topic(topic)}
     job.wait(lambda: nodes <= set(job.node.get_node_names()) and "filter_node" in readers(BATTERY_TOPIC)
              and set(ESTIMATE_READERS) <= readers(ESTIMATE_TOPIC), ready_s, "the nodes not ready")
-    return estimates
+    return watch
 
 
-def _replay(job: _Job, estimates: list) -> str:
-    """Wait until the replay (started by _start_suite) has published the log, then until
-    filter_node's estimates settle; returns the replay's summary line."""
+def _replay(job: _Job, watch: HandoffWatch, sent: dict[str, int]) -> tuple[str, dict]:
+    """Wait until the replay (started by _start_suite) has published the log (``sent``: absolute
+    topic -> messages in it), then confirm the handoffs by counts (app/handoffs.confirm). Returns
+    the replay's summary line and the handoffs (sent / received per stream)."""
     rp = job.procs["replay"]
     job.wait(lambda: rp.poll() is not None, job.timeout_s * 4, "the replay not finished")
     replay_out = rp.stdout.read()
     if rp.returncode != 0:
-        raise MainJobError(f"main job: replay failed: {replay_out}")
-    n_before = -1
-
-    def settled():
-        nonlocal n_before
-        n = len(estimates)
-        ok = n > 0 and n == n_before
-        n_before = n
-        time.sleep(0.1)
-        return ok
-    job.wait(settled, 60, "the voltage estimates not settled")
-    return replay_out.strip().splitlines()[-1]
+        last = replay_out.strip().splitlines()[-1] if replay_out.strip() else f"exit {rp.returncode}"
+        raise MainJobError(f"main job: handoff replay -> filter_node failed: {last} (logs in {job.logs})")
+    confirmed = confirm(job, watch, sent, ESTIMATE_COLLECTORS, job.timeout_s)
+    return replay_out.strip().splitlines()[-1], confirmed
 
 
 #: the optimiser queries: (report key, task, target [SI])
@@ -257,9 +257,9 @@ def _ask_optimizer(job: _Job) -> dict:
     return answers
 
 
-def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> tuple[Path, Car]:
+def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> tuple[Path, Car, dict]:
     """The log (a readable ROS 2 MCAP with battery voltage on it), the car and the replay rate,
-    validated before the job starts anything. Returns (log path, car)."""
+    validated before the job starts anything. Returns (log path, car, battery topic -> messages)."""
     import math
 
     from racecar_sim_ros.logs.mcap_io import summarize
@@ -275,7 +275,7 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
     if not voltage:
         raise MainJobError(f"main job: --log {path}: no battery voltage on {BATTERY_TOPIC} or "
                            f"{topics.full(topics.BATTERY_SAMPLES.name)} (topics: {', '.join(sorted(content)) or 'none'})")
-    return path, car
+    return path, car, {tp: int(content[tp]["count"]) for tp in voltage}
 
 
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
@@ -285,7 +285,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
 
     The car file, the log and the options are checked before any process starts: a bad one is a
     one-line RacecarError naming the file, key, value and what is allowed."""
-    log, car = check_inputs(log, car_file, rate)
+    log, car, sent = check_inputs(log, car_file, rate)
     if foxglove_port is not None and not 0 < foxglove_port <= 65535:
         raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
     out = Path(out_dir).resolve()
@@ -303,10 +303,11 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node"
              + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else "")
              + ", and the replay", "start")
-        estimates = _start_suite(job, mcap, car_args, log, rate, foxglove_port)
+        watch = _start_suite(job, mcap, car_args, log, rate, foxglove_port)
+        estimates = watch.estimates
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)", "replay")
-        answers["replay"] = _replay(job, estimates)
+        answers["replay"], answers["handoffs"] = _replay(job, watch, sent)
         step(f"filtering process with the measured voltage ({len(estimates)} estimates)", "filtering")
         f = job.call(RunFilter, topics.full(topics.RUN_FILTER), RunFilter.Request(use_measured_voltage=True))
         if not f.success:
@@ -391,8 +392,9 @@ def _recording_check(mcap: Path) -> dict:
 
     meta = read_metadata(mcap).get("racecar_sim_ros.recording", {})
     missed = {k.rsplit(".", 1)[0]: int(v) for k, v in meta.items() if k.endswith(".missed") and v not in ("", "0")}
-    return {"complete": meta.get("complete") == "true" if meta else None,
-            "missed_total": int(meta.get("missed_total", 0) or 0), "missed": missed}
+    unknown = [k.rsplit(".", 1)[0] for k, v in meta.items() if k.endswith(".complete") and v == "unknown"]
+    return {"complete": {"true": True, "false": False}.get(meta.get("complete")),
+            "missed_total": int(meta.get("missed_total", 0) or 0), "missed": missed, "unknown": unknown}
 
 
 def _collect(estimates):
@@ -466,6 +468,7 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -
     rep = {
         "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
         "recording": _recording_check(mcap),
+        "handoffs": handoffs.with_recording(answers.get("handoffs", {}), counts),
         "measured_voltage": {"source": src, "estimates": len(est), "mean_v": float(np.mean(supply.u)),
                              "min_v": float(supply.u.min()), "max_v": float(supply.u.max()),
                              "uncertainty_v": float(last.uncertainty), "duration_s": float(supply.t[-1]),
@@ -536,6 +539,9 @@ def _plot_voltage(battery, supply: MeasuredVoltage, t_launch_ns: int, path: Path
 def _md_recording(rec: dict) -> str:
     """One line: whether the recording holds every message the publishers reported."""
     if rec["complete"] is None:
+        if rec.get("unknown"):
+            return ("Recording: completeness unknown (no final count from the publisher of "
+                    + ", ".join(rec["unknown"]) + "); nothing missed that the counts show.")
         return "Recording: the recorder wrote no completeness record."
     if rec["complete"]:
         return "Recording: complete (every message the publishers reported is in run.mcap)."
@@ -554,7 +560,8 @@ def _markdown(rep: dict) -> str:
          f"{mv['mean_v']:.2f} V (min {mv['min_v']:.2f}, max {mv['max_v']:.2f}), uncertainty "
          f"{mv['uncertainty_v']:.3f} V (1 sigma: noise after the low-pass + logger calibration).",
          "Samples (filter_node's final status): " + ", ".join(f"{k} {v}" for k, v in mv["counters"].items()) + ".",
-         "", _md_recording(rep["recording"]), "", "![voltage](voltage.png)", ""]
+         "", _md_recording(rep["recording"]), "", handoffs.line(rep.get("handoffs", {})) + ".", "",
+         "![voltage](voltage.png)", ""]
     if rep.get("timing_s"):
         L[2] += " Time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in rep["timing_s"].items()) + "."
     L += _md_optimizer(rep["optimizer"]) + _md_filtering(rep["filtering"])
