@@ -37,9 +37,10 @@ source (``battery``, ``samples:<channel>``), the totals ``accepted``, ``rejected
 ``primary_source``, ``received.battery`` / ``received.battery_samples`` (messages taken in per
 input topic), ``estimates_published``, and ``final`` = "True" on the one published at shutdown. A
 VoltageEstimate's counters are those at its stamp: the samples after the last estimate are not in
-them. Its delivery report on /diagnostics (nodes.delivery: ``<voltage_estimate>.published`` and
-``.subscribers``, the matched readers; ``final`` at shutdown) goes out with every status: the
-sender's count a collector of the estimates compares with (docs/handoffs.md).
+them. The /diagnostics copy of every status carries one more DiagnosticStatus, the node's delivery
+report (nodes.delivery: ``<voltage_estimate>.published`` and ``.subscribers``, the matched
+readers; ``final`` at shutdown): the sender's count a collector of the estimates compares with
+(docs/handoffs.md).
 
 With the measured voltage, U is no longer the Table 1 estimate: U_term(t) is the measured series
 and its uncertainty is the measurement's.
@@ -480,8 +481,7 @@ class FilterNode(RecordingNode):
                 stamp=self.get_clock().now().to_msg())
             arr.status.append(self.qos_monitor.status(QOS_STATUS, "battery"))
             self._pub_status.publish(arr)
-            self._pub_diag.publish(arr)
-            self.delivery.publish(final)
+            self._pub_diag.publish(DiagnosticArray(header=arr.header, status=[*arr.status, self.delivery.status(final)]))
             return arr
 
     def _tick(self) -> None:
@@ -667,7 +667,6 @@ class FilterNode(RecordingNode):
             deadline = time.monotonic() + 2.0  # both acknowledged within one 2 s window (they go out together)
             self._pub_status.wait_for_all_acked(2.0)
             self._pub_diag.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
-            self.delivery.wait_for_acked(max(0.0, deadline - time.monotonic()))
         except Exception as e:  # the context is already shut down: the counts are in the log
             self.get_logger().warn(f"final status not published ({e}): {self.status()}")
         super().close()

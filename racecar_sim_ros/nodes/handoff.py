@@ -61,6 +61,12 @@ class SequenceLedger:
         self.sender_published = int(n)
 
     @property
+    def on_the_way(self) -> bool:
+        """Only a tail is missing (no hole, nothing missed at the start): waiting can complete it."""
+        return (self.sender_published is not None and self.sender_published > self.last and self.holes == 0
+                and (self.first is None or self.first == 1))
+
+    @property
     def holes(self) -> int:
         return 0 if self.first is None else (self.last - self.first + 1) - self.received
 

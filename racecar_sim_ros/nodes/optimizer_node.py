@@ -161,9 +161,9 @@ class OptimizerNode(RecordingNode):
     async def _series_arrived(self, msg) -> None:
         """With use_measured_voltage: until no estimate the sender reported is still on the way
         (at most SERIES_WAIT_S; what is still missing then is refused by _prepare)."""
-        if msg.use_measured_voltage and self.voltage.missing() is not None:
+        if msg.use_measured_voltage and self.voltage.on_the_way():
             deadline = time.monotonic() + SERIES_WAIT_S
-            await until(lambda: self.voltage.missing() is None or time.monotonic() > deadline)
+            await until(lambda: not self.voltage.on_the_way() or time.monotonic() > deadline)
 
     def _progress_callback(self, prep: Prepared, goal_handle=None):
         """Publishes every progress_every-th report (and the last one) of a request on the progress

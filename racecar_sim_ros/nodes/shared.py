@@ -127,6 +127,11 @@ class VoltageEstimates:
         with self._lock:
             return self.ledger.missing(self.topic)
 
+    def on_the_way(self) -> bool:
+        """Estimates the sender reported are missing only at the end (they may still arrive)."""
+        with self._lock:
+            return self.ledger.on_the_way
+
     def describe(self) -> str:
         """``measured voltage: R of P estimates received (source 'battery', N from the launch)``."""
         with self._lock:

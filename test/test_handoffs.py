@@ -1,0 +1,214 @@
+"""Handoffs that must not lose data (issue 22, docs/handoffs.md), with each race provoked on purpose:
+estimates sent before a collector was matched (optimizer_node and sim_node refuse and say what is
+missing), a logger bridge started before its reader, a replay whose estimate readers are on the
+graph but not matched by their sender, a recorder that never got the publisher's final count, and
+a main job whose process is stopped for 2.5 s while the log is replayed."""
+import os
+import re
+import signal
+import subprocess
+
+import pytest
+
+from conftest import REPO_ROOT, installed_executable, require_rclpy
+
+require_rclpy()
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from sensor_msgs.msg import BatteryState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from racecar_sim_interfaces.msg import VoltageEstimate  # noqa: E402
+from racecar_sim_interfaces.srv import OptimizeGearRatio  # noqa: E402
+from racecar_sim_ros.logs import topics  # noqa: E402
+from racecar_sim_ros.logs.mcap_io import McapRecorder  # noqa: E402
+from racecar_sim_ros.logs.stamps import ns_to_stamp  # noqa: E402
+from racecar_sim_ros.nodes.delivery import DeliveryReport  # noqa: E402
+from racecar_sim_ros.nodes.handoff import SequenceLedger  # noqa: E402
+from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
+from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.recorder import Accounting, metadata  # noqa: E402
+from racecar_sim_ros.nodes.sim_node import SimNode  # noqa: E402
+
+pytestmark = pytest.mark.timeout(600)
+ESTIMATES = topics.full(topics.VOLTAGE_ESTIMATE.name)
+BATTERY = topics.full(topics.BATTERY.name)
+T0_NS = 1_750_000_000 * 10**9
+
+
+def test_the_ledger_names_a_missed_start_holes_and_a_tail():
+    led = SequenceLedger()
+    assert led.missing("x") is None
+    for seq in (3, 4, 6, 7):
+        led.take(seq)
+    led.sent(9)
+    text = led.missing("/racecar/voltage_estimate")
+    assert text == ("/racecar/voltage_estimate: received 4 of 9 published; missing the first 2 (sent before this "
+                    "node was matched), 1 in holes between 3 and 7, 2 after number 7 (numbers 8..9)"), text
+    led.take(1)  # a number going back: a new writer (restarted publisher), counted from there
+    assert led.as_dict()["received"] == 1 and led.missing("x") is None
+    led.take(2)
+    led.sent(2)
+    assert led.missing("x") is None and led.holes == 0
+
+
+def _estimate(k: int) -> VoltageEstimate:
+    m = VoltageEstimate(voltage=48.0 - 1e-3 * k, uncertainty=0.05, source="battery", window=0.05)
+    ns_to_stamp(T0_NS + k * 10_000_000, m.header.stamp)
+    return m
+
+
+def test_estimates_sent_before_a_collector_matched_are_named_and_refused(ros_graph):
+    """A filter_node stand-in publishes 50 estimates before anyone reads them (gone: VOLATILE), then,
+    once its writer has matched the readers (the sending side's count), 1000 more (10 s, long enough
+    for the event) and its delivery report (1050). Before: optimizer_node answered from estimates
+    51..1050 as if they were the series, and sim_node ran on them."""
+    filt = ros_graph.node("filter_node", namespace="/racecar")
+    pub = filt.create_publisher(VoltageEstimate, ESTIMATES, qos_for(topics.VOLTAGE_ESTIMATE))
+    sent = [0]
+    report = DeliveryReport(filt)
+    report.track(pub.topic_name, pub, lambda: sent[0])
+    for k in range(50):
+        pub.publish(_estimate(k))
+        sent[0] += 1
+    opt = ros_graph.add(OptimizerNode(context=ros_graph.context))
+    sim = ros_graph.add(SimNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("use_measured_voltage", value=True), Parameter("autostart", value=False)]))
+    pit = ros_graph.node("pit_laptop")
+    client = pit.create_client(OptimizeGearRatio, "/racecar/optimize_gear_ratio")
+    start = pit.create_client(Trigger, "/racecar/sim_node/start")
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() >= 2, timeout=120)
+    for k in range(50, 1050):
+        pub.publish(_estimate(k))
+        sent[0] += 1
+    report.publish()
+    whole = lambda n: n.voltage.ledger.received == 1000 and n.voltage.ledger.sender_published == 1050  # noqa: E731
+    assert ros_graph.spin_until(lambda: whole(opt) and whole(sim), timeout=120), (
+        opt.voltage.ledger.as_dict(), sim.voltage.ledger.as_dict())
+    res = ros_graph.call(client, OptimizeGearRatio.Request(task="time_to_speed", target=40 / 3.6, lower=3.0,
+                                                           upper=5.0, use_measured_voltage=True), timeout=180)
+    assert not res.success, res.message
+    assert "received 1000 of 1050 published; missing the first 50 (sent before this node was matched)" in res.message
+    run = ros_graph.call(start, Trigger.Request(), timeout=120)
+    assert not run.success and "series with holes" in run.message and "missing the first 50" in run.message, \
+        run.message
+    opt.close()
+
+
+def _status_received(arr, out: dict) -> None:
+    for st in arr.status:
+        if st.name == "racecar_sim: filter_node voltage stream":
+            out.update({kv.key: kv.value for kv in st.values})
+
+
+def test_a_bridge_started_before_its_reader_delivers_every_row(tmp_path, node_process, ros_graph):
+    """logger_bridge autostarts on a 5000-row file before filter_node exists. Before: it published
+    every row at once into the void (filter_node, started later, got none of them)."""
+    n = 5000
+    csv = tmp_path / "log.csv"
+    csv.write_text("time [s],voltage [V]\n" + "".join(f"{k * 0.001:.3f},{48.0 - k * 1e-4:.4f}\n" for k in range(n)))
+    bridge = node_process("logger_bridge", "--ros-args", "-r", "__ns:=/racecar", "-p", "source:=file",
+                          "-p", f"file.path:={csv}", "-p", "file.start_time:=2025-06-14T10:00:00",
+                          "-p", "autostart:=true")
+    assert bridge.wait_for_output("active: reading", timeout=120), bridge.output()
+    status: dict = {}
+    probe = ros_graph.node("probe")
+    probe.create_subscription(DiagnosticArray, topics.full(topics.FILTER_STATUS.name),
+                              lambda a: _status_received(a, status), qos_for(topics.FILTER_STATUS))
+    filt = node_process("filter_node", "--ros-args", "-p", "auto_rerun:=false", "-p", "report_on_start:=false")
+    assert ros_graph.spin_until(lambda: status.get("received.battery") == str(n), timeout=240), \
+        (status.get("received.battery"), bridge.output()[-2000:])
+    assert status["battery.accepted"] == str(n) and status["battery.missing"] == "0", status
+    assert "waiting for 1 matched reader(s)" in bridge.output()
+    assert filt.stop() == 0 and bridge.stop() == 0, bridge.output()
+
+
+def _small_log(path, n=200):
+    with McapRecorder(path) as w:
+        w.add_topic(BATTERY, "sensor_msgs/msg/BatteryState")
+        for k in range(n):
+            m = BatteryState(voltage=48.0)
+            ns_to_stamp(T0_NS + k * 10**6, m.header.stamp)
+            w.write(BATTERY, serialize_message(m), log_time_ns=T0_NS + k * 10**6)
+
+
+def test_replay_waits_for_readers_matched_by_the_sender_not_the_graph(tmp_path, ros_graph, ros_env):
+    """A reader of the estimates is on the graph, but no sender says it matched it: the replay does
+    not take the graph's word (before: it started at once). Once the sender reports the reader
+    matched (its delivery report), the replay starts without a complaint."""
+    log = tmp_path / "log.mcap"
+    _small_log(log)
+    reader = ros_graph.node("reader")
+    got = []
+    reader.create_subscription(VoltageEstimate, ESTIMATES, got.append, qos_for(topics.VOLTAGE_ESTIMATE))
+    cmd = [str(installed_executable("replay")), str(log), "--rate", "0", "--wait-for-readers", f"{ESTIMATES}=1"]
+    graph_only = subprocess.run(cmd + ["--wait-timeout-s", "3"], env=ros_env, capture_output=True, text=True, timeout=180)
+    assert graph_only.returncode == 0, graph_only.stderr
+    assert "fewer readers than" in graph_only.stderr, graph_only.stderr
+    sender = ros_graph.node("filter_node", namespace="/racecar")
+    pub = sender.create_publisher(VoltageEstimate, ESTIMATES, qos_for(topics.VOLTAGE_ESTIMATE))
+    report = DeliveryReport(sender)
+    report.track(pub.topic_name, pub)
+    assert ros_graph.spin_until(lambda: pub.get_subscription_count() >= 1, timeout=120)
+    sender.create_timer(0.2, report.publish)
+    proc = subprocess.Popen(cmd + ["--wait-timeout-s", "120"], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert ros_graph.spin_until(lambda: proc.poll() is not None, timeout=240)
+    err = proc.stderr.read()
+    assert proc.returncode == 0 and "fewer" not in err, err
+
+
+def test_the_recorder_says_complete_only_against_a_final_count(tmp_path):
+    """The stale-count case of a recorder stopped for 20 s: it holds 1455 messages, the newest
+    report it got said 1001 (the final one never came). Before: ``complete: true``."""
+    with McapRecorder(tmp_path / "a.mcap") as mcap:
+        mcap.add_topic(BATTERY, "sensor_msgs/msg/BatteryState")
+        for k in range(1455):
+            mcap.write(BATTERY, serialize_message(BatteryState(voltage=48.0)), log_time_ns=T0_NS + k)
+        acc = Accounting(mcap)
+        acc.on_diagnostics(_replay_report(published=1001, final=False))
+        stale = metadata(acc.summary(lambda t: True))
+        acc.on_diagnostics(_replay_report(published=1455, final=True))
+        final = metadata(acc.summary(lambda t: True))
+        acc.on_diagnostics(_replay_report(published=2956, final=True))
+        short = metadata(acc.summary(lambda t: True))
+    assert stale["complete"] == "unknown" and stale[f"{BATTERY}.complete"] == "unknown", stale
+    assert stale["not_final"] == BATTERY
+    assert final["complete"] == "true" and final[f"{BATTERY}.complete"] == "true", final
+    assert short["complete"] == "false" and short["missed_total"] == str(2956 - 1455), short
+
+
+def _replay_report(published: int, final: bool) -> DiagnosticArray:
+    """A replay's delivery report as it arrives on /diagnostics (the real message type)."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    st = DiagnosticStatus(name="racecar_sim: /replay delivery", hardware_id="pid 1")
+    st.values = [KeyValue(key=f"{BATTERY}.published", value=str(published)),
+                 KeyValue(key="final", value=str(final))]
+    return DiagnosticArray(status=[st])
+
+
+def test_a_main_job_stopped_for_2_5_s_while_replaying_completes(tmp_path, ros_env):
+    """SIGSTOP of the main job's process for 2.5 s when ``[2/8`` is printed, then SIGCONT. Before:
+    it failed every time ("the voltage estimates not settled within 60 s")."""
+    out = tmp_path / "job"
+    cli = installed_executable("racecar_sim")
+    p = subprocess.Popen([str(cli), "main-job", "--out", str(out)], env=ros_env, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, cwd=REPO_ROOT)
+    lines = []
+    for line in p.stdout:
+        lines.append(line)
+        if line.startswith("[2/8"):
+            os.kill(p.pid, signal.SIGSTOP)
+            try:
+                p.wait(timeout=2.5)  # the stop itself is the test (the process cannot exit while stopped)
+            except subprocess.TimeoutExpired:
+                pass
+            os.kill(p.pid, signal.SIGCONT)
+    assert p.wait() == 0, "".join(lines[-20:])
+    report = (out / "report.md").read_text()
+    handoffs = next(x for x in report.splitlines() if x.startswith("Handoffs"))
+    pairs = re.findall(r"(\d+)/(\d+)", handoffs)
+    assert len(pairs) == 6 and all(a == b for a, b in pairs), handoffs
