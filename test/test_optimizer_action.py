@@ -109,6 +109,31 @@ def test_cancel_stops_the_search_and_the_node_is_free_within_1_s(ros_graph, opti
 
 
 @pytest.mark.parametrize("optimizer", [1], indirect=True)
+def test_the_status_agrees_with_the_result_whenever_the_cancel_comes(ros_graph, optimizer):
+    """A cancel storm (issue 22): goals cancelled at their last feedback (the search done, its answer
+    not yet sent, or sent) are SUCCEEDED with the answer; a goal cancelled mid-search is CANCELED
+    with no answer. Before: a goal ended CANCELED with success=True and the full answer, and a
+    cancelled search's result carried its best point so far."""
+    node, pit, action, client = optimizer
+    for _ in range(8):
+        fb = []
+        handle = send(ros_graph, action, fb.append, **EXACT)
+        assert ros_graph.spin_until(lambda: fb and fb[-1].feedback.fraction >= 1.0, timeout=120)
+        handle.cancel_goal_async()
+        res = result_of(ros_graph, handle)
+        assert res.status == GoalStatus.STATUS_SUCCEEDED, (res.status, res.result.message)
+        assert res.result.success and 3.0 <= res.result.optimum_ratio <= 5.0 and res.result.evaluations > 0
+    fb = []
+    handle = send(ros_graph, action, fb.append, **ANNEALING)
+    assert ros_graph.spin_until(lambda: len(fb) >= 3, timeout=60), "no feedback"
+    handle.cancel_goal_async()
+    res = result_of(ros_graph, handle, timeout=60)
+    assert res.status == GoalStatus.STATUS_CANCELED, res.status
+    assert not res.result.success and res.result.message.startswith("cancelled"), res.result.message
+    assert res.result.optimum_ratio == 0.0 and res.result.evaluations == 0, res.result  # no answer
+
+
+@pytest.mark.parametrize("optimizer", [1], indirect=True)
 def test_a_goal_waits_for_a_worker_where_a_service_request_is_refused(ros_graph, optimizer):
     node, pit, action, client = optimizer
     fb_long, fb_next = [], []
