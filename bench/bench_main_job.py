@@ -6,7 +6,7 @@ Runs ``racecar_sim main-job --out DIR`` (the shipped sample log, the default car
 main job can be measured the same way; the job's own ``stages: ...`` line, also in report.json
 ``timing_s``, is printed beside them): start (the nodes, the recorder and the
 replay process start; the job waits until the nodes are ready), replay (the log published and
-filter_node's estimates settled), filtering (the filtering process with the measured voltage),
+every handoff confirmed by counts), filtering (the filtering process with the measured voltage),
 optimizer (8 gear-ratio queries), sim (sim_node's 100 m run), stop (the nodes, then the recorder
 finishing run.mcap), report (run.mcap read back, offline checks, 9 PNG plots), and the total;
 plus the wall time of the whole command (Python start-up and the input checks too).

@@ -74,3 +74,10 @@ def test_main_job_report_matches_the_recording(tmp_path):
     assert f"{result['event_time_s']:.4f} s" in rep["sim"]
     for text in ("0 -> 40 km/h", "100 m", "A1 ours", "Kept inputs", "Spearman"):
         assert text in md
+    # every handoff confirmed by counts (issue 22): received = sent per stream, the recorder's share too,
+    # and the recording compared with every counting publisher's final count
+    assert len(rep["handoffs"]) == 6 and all(h["received"] == h["sent"] > 0 for h in rep["handoffs"].values()), \
+        rep["handoffs"]
+    assert rep["handoffs"]["replay -> filter_node /racecar/battery"]["sent"] == n_log
+    assert rep["recording"]["complete"] is True, rep["recording"]
+    assert "Handoffs (received/sent): replay -> filter_node /racecar/battery" in md

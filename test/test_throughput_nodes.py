@@ -139,7 +139,8 @@ def test_the_recorder_takes_every_message_while_its_disk_stalls(ros_graph, tmp_p
                for _, ch, m in make_reader(f).iter_messages() if ch.topic == topic]
     assert got == pytest.approx([40.0 + k * 1e-3 for k in range(n)], abs=1e-4)
     meta = read_metadata(path)[METADATA_NAME]
-    assert meta[f"{topic}.received"] == str(n) and meta["complete"] == "true"
+    # nothing missed, but the source reported no count: "unknown", never "true" (issue 22)
+    assert meta[f"{topic}.received"] == str(n) and meta["complete"] == "unknown" and meta["missed_total"] == "0"
 
 
 def test_replay_rate_0_into_a_recorder_loses_nothing(tmp_path, node_process, ros_env):
