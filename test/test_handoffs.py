@@ -52,6 +52,12 @@ def test_the_ledger_names_a_missed_start_holes_and_a_tail():
     led.take(2)
     led.sent(2)
     assert led.missing("x") is None and led.holes == 0
+    led.take(5, new_series=True)  # a new log from the same writer: the series starts here, 3..4 do not count
+    led.take(6)
+    led.sent(6)
+    assert led.missing("x") is None and not led.on_the_way
+    led.sent(8)
+    assert led.on_the_way and led.missing("x") == "x: received 2 of 4 published; missing 2 after number 6 (numbers 7..8)"
 
 
 def _estimate(k: int) -> VoltageEstimate:

@@ -37,8 +37,9 @@ def reported_received(array) -> dict[str, dict[str, int]]:
 
 class SequenceLedger:
     """What a collector knows of one publisher's numbered series: the publication sequence numbers
-    received (1, 2, ... per writer; a number going back is a new writer, counted from there) and
-    the count the sender reported (its delivery report). No ROS in it."""
+    received (1, 2, ... per writer; a number going back is a new writer, counted from there; a new
+    series of the same writer, e.g. a new log, starts the count again at its first message) and the
+    count the sender reported (its delivery report). No ROS in it."""
 
     def __init__(self) -> None:
         self.first: int | None = None  # the first number of the present writer
@@ -46,13 +47,18 @@ class SequenceLedger:
         self.received = 0  # messages of the present writer
         self.unnumbered = 0  # messages without a sequence number (the RMW gives none)
         self.sender_published: int | None = None
+        self.series_start = False  # ``first`` is where a new series began (nothing before it is missing)
 
-    def take(self, seq: int | None) -> None:
+    def take(self, seq: int | None, new_series: bool = False) -> None:
+        """One message with publication sequence number ``seq`` (None / 0: the RMW gives none);
+        ``new_series``: it starts a new series of the same writer (the earlier ones no longer count)."""
         if not seq:
             self.unnumbered += 1
             return
         if self.first is None or seq <= self.last:  # a new writer (restarted publisher)
-            self.first, self.received, self.sender_published = seq, 0, None
+            self.first, self.received, self.sender_published, self.series_start = seq, 0, None, False
+        elif new_series:
+            self.first, self.received, self.series_start = seq, 0, True
         self.last = seq
         self.received += 1
 
@@ -64,7 +70,12 @@ class SequenceLedger:
     def on_the_way(self) -> bool:
         """Only a tail is missing (no hole, nothing missed at the start): waiting can complete it."""
         return (self.sender_published is not None and self.sender_published > self.last and self.holes == 0
-                and (self.first is None or self.first == 1))
+                and not self.missed_start)
+
+    @property
+    def missed_start(self) -> int:
+        """Messages of the series sent before the first one received (0: none)."""
+        return 0 if self.first is None or self.series_start else self.first - 1
 
     @property
     def holes(self) -> int:
@@ -73,8 +84,8 @@ class SequenceLedger:
     def missing(self, what: str) -> str | None:
         """One line on what did not arrive of ``what``, or None."""
         parts = []
-        if self.first is not None and self.first > 1:
-            parts.append(f"the first {self.first - 1} (sent before this node was matched)")
+        if self.missed_start:
+            parts.append(f"the first {self.missed_start} (sent before this node was matched)")
         if self.holes:
             parts.append(f"{self.holes} in holes between {self.first} and {self.last}")
         pub = self.sender_published
@@ -82,7 +93,7 @@ class SequenceLedger:
             parts.append(f"{pub - self.last} after number {self.last} (numbers {self.last + 1}..{pub})")
         if not parts:
             return None
-        total = pub if pub is not None and pub >= self.last else self.last
+        total = (pub if pub is not None and pub >= self.last else self.last) - (self.first - 1 - self.missed_start)
         return f"{what}: received {self.received} of {total} published; missing " + ", ".join(parts)
 
     def as_dict(self) -> dict:

@@ -91,8 +91,9 @@ class VoltageEstimates:
     publishers of one source (e.g. two filter_nodes with the same name) are told apart from a new
     log; :meth:`problem` then says so (a consumer must not answer from such a series). The same
     numbers and filter_node's delivery report on /diagnostics (how many estimates it published) say
-    what never arrived: :meth:`missing`. What was received is reported on /diagnostics every
-    second (:data:`RECEIVED_STATUS`), so the main job can confirm the handoff before it asks.
+    what never arrived: :meth:`missing` (a new log starts the count again). What was received is
+    reported on /diagnostics every second (nodes.handoff.received_name), so the main job can confirm
+    the handoff before it asks.
     Thread-safe (the subscription and a request may run in different executor threads)."""
 
     def __init__(self, node, callback_group=None):
@@ -161,11 +162,16 @@ class VoltageEstimates:
         try:
             with self._lock:
                 self.received += 1
-                self.ledger.take(seq)
-                was = self.collector.problem()
-                replaced = self.collector.add(msg.source, stamp_to_ns(msg.header.stamp), msg.voltage,
-                                              msg.uncertainty, publisher_seq=seq)
-                now = self.collector.problem()
+                h = self.collector.history.get(msg.source)
+                logs_before = h.restarts if h is not None else 0
+                try:
+                    was = self.collector.problem()
+                    replaced = self.collector.add(msg.source, stamp_to_ns(msg.header.stamp), msg.voltage,
+                                                  msg.uncertainty, publisher_seq=seq)
+                    now = self.collector.problem()
+                finally:  # a refused estimate arrived too
+                    h = self.collector.history.get(msg.source)
+                    self.ledger.take(seq, new_series=h is not None and h.restarts > logs_before)
         except VoltageSeriesError as e:
             self.node.get_logger().warn(str(e), throttle_duration_sec=10.0)
             return
