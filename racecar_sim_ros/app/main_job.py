@@ -210,10 +210,10 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     ready_s = 60 + job.timeout_s  # for the nodes to start (the replay waits longer: the job fails first)
     watch = HandoffWatch(job.node)
     battery = [BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)]
-    readers = len(ESTIMATE_READERS) + (foxglove_port is not None)
+    n_readers = len(ESTIMATE_READERS) + (foxglove_port is not None)
     rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
-                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={readers}"],
+                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={n_readers}"],
                           env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     job.procs["replay"] = rp
     nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
