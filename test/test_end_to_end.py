@@ -15,6 +15,7 @@ require_rclpy()
 
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
@@ -25,6 +26,7 @@ from racecar_sim_interfaces.msg import VehicleState, VoltageEstimate  # noqa: E4
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter  # noqa: E402
 from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages, read_metadata  # noqa: E402
+from racecar_sim_ros.nodes.delivery import reported_key  # noqa: E402
 from racecar_sim_ros.nodes.recorder import METADATA_NAME  # noqa: E402
 
 pytestmark = pytest.mark.timeout(480)  # a failure bound only: the tests wait for events
@@ -70,14 +72,18 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     est, states = [], []
     est_sub = spy.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", est.append, RELIABLE)
     state_sub = spy.create_subscription(VehicleState, "/racecar/state", states.append, RELIABLE)
+    diags = []
+    spy.create_subscription(DiagnosticArray, "/diagnostics", diags.append, RELIABLE)
     # the events, not a pause: the recorder has subscribed to what the test counts exactly, and the
-    # spy is matched to the publishers it counts (replay waits for the /racecar/battery readers itself)
+    # spy is matched to the publishers it counts (replay waits for the /racecar/battery readers itself,
+    # and for filter_node to report the 4 readers of its estimates matched: the sending side's word)
     for topic in ("/racecar/voltage_estimate", "/racecar/state", "/clock", "/racecar/optimizer/progress"):
         assert rec.wait_for_output(f"recording {topic} (", timeout=120), rec.output()
     assert ros_graph.spin_until(lambda: est_sub.get_publisher_count() >= 1 and state_sub.get_publisher_count() >= 1,
                                 timeout=120), (est_sub.get_publisher_count(), state_sub.get_publisher_count())
     replay = subprocess.run([str(installed_executable("replay")), str(log), "--rate", "2",  # 1000 msg/s
-                             "--wait-for", "/racecar/battery", "--min-subscribers", "2"], env=ros_env, capture_output=True, text=True,
+                             "--wait-for", "/racecar/battery", "--min-subscribers", "2",
+                             "--wait-for-readers", "/racecar/voltage_estimate=4"], env=ros_env, capture_output=True, text=True,
                             timeout=300)
     assert replay.returncode == 0, replay.stderr
     assert f"/racecar/battery {n_log}" in replay.stdout
@@ -86,6 +92,9 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     assert est[-1].samples_rejected_nan == 0
     # the simulation now runs on the measured voltage; the filtering process and the optimiser too
     pit = ros_graph.node("pit_laptop")
+    # sim_node's writer has matched both readers of its state (its delivery report), not only the graph
+    assert ros_graph.spin_until(lambda: any(n >= 2 for arr in diags for n in
+                                            reported_key(arr, "/racecar/state", "subscribers").values()), timeout=120)
     res = ros_graph.call(pit.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=180)
     assert res.success and "100 m" in res.message, res.message
     assert sim.wait_for_output(" samples)", timeout=180), sim.output()

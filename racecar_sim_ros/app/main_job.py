@@ -194,11 +194,12 @@ ESTIMATE_COLLECTORS = ("main_job", "optimizer_node", "sim_node")
 
 
 def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: float,
-                 foxglove_port: int | None = None) -> HandoffWatch:
+                 foxglove_port: int | None = None, others: tuple[str, ...] = ()) -> HandoffWatch:
     """Recorder, the three nodes and the replay process (it reads the log while the nodes start,
     and publishes once filter_node and the recorder are matched to its battery publishers and
     filter_node reports every reader of the estimates matched); waits until the nodes are ready.
-    Returns the watch the estimates and the handoff counts arrive in."""
+    ``others``: the log's other topics (and /clock), which only the recorder reads: the replay waits
+    for it to be matched to each. Returns the watch the estimates and the handoff counts arrive in."""
     job.start("recorder", str(mcap), "--topics", *topics.RECORDED)
     if foxglove_port is not None:  # --foxglove: the live view (nodes/foxglove_bridge.py), on this machine only
         job.start("foxglove_bridge", "--port", str(foxglove_port))
@@ -213,7 +214,8 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     n_readers = len(ESTIMATE_READERS) + (foxglove_port is not None)
     rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
-                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={n_readers}"],
+                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={n_readers}",
+                                            *(f"{t}=1" for t in (*others, topics.CLOCK.name))],
                           env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     job.procs["replay"] = rp
     nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
@@ -259,7 +261,7 @@ def _ask_optimizer(job: _Job) -> dict:
 
 def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> tuple[Path, Car, dict]:
     """The log (a readable ROS 2 MCAP with battery voltage on it), the car and the replay rate,
-    validated before the job starts anything. Returns (log path, car, battery topic -> messages)."""
+    validated before the job starts anything. Returns (log path, car, topic -> messages in the log)."""
     import math
 
     from racecar_sim_ros.logs.mcap_io import summarize
@@ -275,7 +277,7 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
     if not voltage:
         raise MainJobError(f"main job: --log {path}: no battery voltage on {BATTERY_TOPIC} or "
                            f"{topics.full(topics.BATTERY_SAMPLES.name)} (topics: {', '.join(sorted(content)) or 'none'})")
-    return path, car, {tp: int(content[tp]["count"]) for tp in voltage}
+    return path, car, {tp: int(c["count"]) for tp, c in content.items() if c.get("count")}
 
 
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
@@ -285,7 +287,8 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
 
     The car file, the log and the options are checked before any process starts: a bad one is a
     one-line RacecarError naming the file, key, value and what is allowed."""
-    log, car, sent = check_inputs(log, car_file, rate)
+    log, car, in_log = check_inputs(log, car_file, rate)
+    sent = {t: n for t, n in in_log.items() if t in (BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name))}
     if foxglove_port is not None and not 0 < foxglove_port <= 65535:
         raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
     out = Path(out_dir).resolve()
@@ -303,7 +306,8 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node"
              + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else "")
              + ", and the replay", "start")
-        watch = _start_suite(job, mcap, car_args, log, rate, foxglove_port)
+        watch = _start_suite(job, mcap, car_args, log, rate, foxglove_port,
+                             others=tuple(t for t in in_log if t not in sent and t != topics.CLOCK.name))
         estimates = watch.estimates
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)", "replay")
