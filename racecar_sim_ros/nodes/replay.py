@@ -137,7 +137,7 @@ class Replayer(Node):
     def matched_readers(self, topic: str) -> int:
         """Readers matched by ``topic``'s sender: this replay's publisher, else what the topic's
         publishers last reported on /diagnostics (0 before a report)."""
-        pub = self._publisher(topic)
+        pub = self._clock_pub if topic == CLOCK.name and self._clock_pub is not None else self._publisher(topic)
         if pub is not None:
             return pub.get_subscription_count()
         return max(self.reported_matched.get(topic, {}).values(), default=0)
@@ -172,7 +172,7 @@ class Replayer(Node):
         self.min_subscribers = n
         want = {t: p for t in topics if (p := self._publisher(t)) is not None}
         readers = dict(readers or {})
-        self._listen_for_matches([t for t in readers if self._publisher(t) is None])
+        self._listen_for_matches([t for t in readers if self._publisher(t) is None and t != CLOCK.name])
         deadline = time.monotonic() + timeout_s
         ok = False
         while not (stop is not None and stop()):
