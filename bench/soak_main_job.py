@@ -67,8 +67,12 @@ def main_job_run(out: Path, sigstop_s: float, timeout_s: float) -> dict:
     t0 = time.monotonic()
     p = subprocess.Popen(cmd + ["main-job", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True)
-    lines, stopped = [], False
-    killer = threading.Timer(timeout_s, p.kill)
+    lines, stopped, killed = [], False, threading.Event()
+
+    def kill() -> None:
+        killed.set()
+        p.kill()
+    killer = threading.Timer(timeout_s, kill)
     killer.start()
     try:
         for line in p.stdout:
@@ -89,8 +93,9 @@ def main_job_run(out: Path, sigstop_s: float, timeout_s: float) -> dict:
     if report.is_file():
         handoffs = next((x for x in report.read_text().splitlines() if x.startswith("Handoffs")), "")
     return {"ok": rc == 0, "rc": rc, "wall_s": wall, "total_s": float(total.group(1)) if total else wall,
-            "stages": stages, "handoffs": handoffs, "error": lines[-1] if lines and rc else "",
-            "stopped": stopped}
+            "stages": stages, "handoffs": handoffs, "stopped": stopped,
+            "error": (f"killed by the soak after --timeout-s {timeout_s:g} s; the job's last line: " if killed.is_set()
+                      else "") + (lines[-1] if lines and rc else "")}
 
 
 def soak_main_job(args, root: Path) -> bool:
@@ -280,7 +285,8 @@ def main() -> int:
     ap.add_argument("--sigstop", type=float, default=0.0, help="stop the main job's process this long at [2/8 [s]")
     ap.add_argument("--pit", type=int, default=0, help="pit-path runs (replay at rate 0, optimizer answer)")
     ap.add_argument("--bridge", type=int, default=0, help="logger-bridge autostart runs (5000 rows)")
-    ap.add_argument("--timeout-s", type=float, default=180.0, help="per run (main job: killed after it)")
+    ap.add_argument("--timeout-s", type=float, default=600.0, help="per run (a main job is killed after it; a "
+                    "loaded machine needs minutes: only a bound)")
     ap.add_argument("--out", default=None, help="folder for the runs (default: a temporary one; failures kept)")
     ap.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 150 + os.getpid() % 50)))
     args = ap.parse_args()

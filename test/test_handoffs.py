@@ -196,6 +196,42 @@ def _replay_report(published: int, final: bool) -> DiagnosticArray:
     return DiagnosticArray(status=[st])
 
 
+class _Job:
+    """What app.handoffs.confirm needs of the main job: its executor, its logs, its process check."""
+
+    def __init__(self, ros_graph, logs):
+        self.executor, self.logs = ros_graph.executor, logs
+
+    def check(self) -> None:
+        pass
+
+
+def test_a_handoff_that_stops_short_is_one_line_with_received_and_expected(ros_graph, tmp_path):
+    """A filter_node stand-in says it took in the whole log and published 5 estimates, but only 3
+    reach the job: the main job's confirmation names the handoff, received and expected, and where
+    the logs are (before: "the voltage estimates not settled within 60 s")."""
+    from racecar_sim_ros.app.handoffs import HandoffError, HandoffWatch, confirm
+    from racecar_sim_ros.nodes.conversions import diagnostic_array
+
+    job_node = ros_graph.node("main_job")
+    watch = HandoffWatch(job_node)
+    filt = ros_graph.node("filter_node", namespace="/racecar")
+    est = filt.create_publisher(VoltageEstimate, ESTIMATES, qos_for(topics.VOLTAGE_ESTIMATE))
+    status = filt.create_publisher(DiagnosticArray, topics.full(topics.FILTER_STATUS.name),
+                                   qos_for(topics.FILTER_STATUS))
+    assert ros_graph.spin_until(lambda: est.get_subscription_count() >= 1 and status.get_subscription_count() >= 1)
+    for k in range(3):
+        est.publish(_estimate(k))
+    status.publish(diagnostic_array({"received.battery": 10, "estimates_published": 5},
+                                    name="racecar_sim: filter_node voltage stream", hardware_id="battery", ok=True,
+                                    message=""))
+    with pytest.raises(HandoffError) as e:
+        confirm(_Job(ros_graph, tmp_path), watch, {BATTERY: 10}, ("main_job",), timeout_s=3.0)
+    assert str(e.value) == (f"main job: handoff filter_node -> main_job {ESTIMATES}: received 3 of the 5 estimates "
+                            f"sent (numbers 1..3, 0 in holes) within 3 s (logs in {tmp_path})")
+    assert "\n" not in str(e.value)
+
+
 def test_a_main_job_stopped_for_2_5_s_while_replaying_completes(tmp_path, ros_env):
     """SIGSTOP of the main job's process for 2.5 s when ``[2/8`` is printed, then SIGCONT. Before:
     it failed every time ("the voltage estimates not settled within 60 s")."""
