@@ -187,7 +187,7 @@ ESTIMATE_READERS = ("optimizer_node", "sim_node", "recorder", "main_job")
 
 
 def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: float,
-                 foxglove_port: int | None = None) -> list:
+                 foxglove_port: int | None = None, allow_truncated: bool = False) -> list:
     """Recorder, the three nodes and the replay process (it reads the log while the nodes start,
     and publishes once filter_node and the recorder take the battery voltage and every reader of
     the estimates is subscribed); waits until the nodes are ready. Returns the list the voltage
@@ -206,7 +206,8 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     battery = [BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)]
     rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
-                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={len(ESTIMATE_READERS)}"],
+                                            "--wait-for-readers", f"{ESTIMATE_TOPIC}={len(ESTIMATE_READERS)}"]
+                          + (["--allow-truncated"] if allow_truncated else []),
                           env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     job.procs["replay"] = rp
     nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
@@ -257,9 +258,11 @@ def _ask_optimizer(job: _Job) -> dict:
     return answers
 
 
-def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> tuple[Path, Car]:
-    """The log (a readable ROS 2 MCAP with battery voltage on it), the car and the replay rate,
-    validated before the job starts anything. Returns (log path, car)."""
+def check_inputs(log: str | Path | None, car_file: str | None, rate: float,
+                 allow_truncated: bool = False) -> tuple[Path, Car]:
+    """The log (a readable ROS 2 MCAP with battery voltage on it, read through once: a damaged one
+    is refused unless ``allow_truncated``), the car and the replay rate, validated before the job
+    starts anything. Returns (log path, car)."""
     import math
 
     from racecar_sim_ros.logs.mcap_io import summarize
@@ -270,7 +273,7 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
     path = Path(log).resolve() if log else default_log()
     if not path.is_file():
         raise MainJobError(f"main job: --log {path}: no such file (make one with `racecar_sim import-log`)")
-    content = summarize(path)  # McapFormatError for a file that is not a complete ROS 2 MCAP
+    content = summarize(path, allow_truncated)  # McapFormatError: not a ROS 2 MCAP, or damaged
     voltage = [tp for tp in (BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)) if content.get(tp, {}).get("count")]
     if not voltage:
         raise MainJobError(f"main job: --log {path}: no battery voltage on {BATTERY_TOPIC} or "
@@ -280,12 +283,12 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
 
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
                  rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0,
-                 foxglove_port: int | None = None) -> dict:
+                 foxglove_port: int | None = None, allow_truncated: bool = False) -> dict:
     """Run the whole job; returns the report dictionary (also written to out_dir/report.json).
 
     The car file, the log and the options are checked before any process starts: a bad one is a
     one-line RacecarError naming the file, key, value and what is allowed."""
-    log, car = check_inputs(log, car_file, rate)
+    log, car = check_inputs(log, car_file, rate, allow_truncated)
     if foxglove_port is not None and not 0 < foxglove_port <= 65535:
         raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
     out = Path(out_dir).resolve()
@@ -303,7 +306,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step(f"starting recorder ({mcap}), filter_node, optimizer_node, sim_node"
              + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else "")
              + ", and the replay", "start")
-        estimates = _start_suite(job, mcap, car_args, log, rate, foxglove_port)
+        estimates = _start_suite(job, mcap, car_args, log, rate, foxglove_port, allow_truncated)
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)", "replay")
         answers["replay"] = _replay(job, estimates)

@@ -14,6 +14,7 @@ Exit codes: 0 done, 2 bad input (one line saying which column/channel and what w
 from __future__ import annotations
 
 import argparse
+import sys
 
 from racecar_sim_ros.cli.common import Command, Progress, add_car_args, add_progress_arg, load_car_args
 
@@ -117,6 +118,8 @@ def compare_arguments(p: argparse.ArgumentParser) -> None:
                    "(analysis.calibration) and plot the calibrated run too")
     p.add_argument("--fit", metavar="LIST", help="what --calibrate fits (default R_batt,I_max; I_max with "
                    "--supply measured)")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="use what comes before the damage of a damaged or truncated log")
     add_progress_arg(p)
     p.add_argument("--out", required=True, metavar="DIR", help="write compare.png and compare.json here")
 
@@ -124,12 +127,15 @@ def compare_arguments(p: argparse.ArgumentParser) -> None:
 def run_compare(args) -> int:
     """compare-log: the measured run against the simulation; table printed, PNG + JSON written."""
     from racecar_sim_ros.analysis.logcompare import compare_log
+    from racecar_sim_ros.logs.logimport import read_log_mcap
     from racecar_sim_ros.plots.logcompare import write_comparison
 
     car = load_car_args(args)
+    log = read_log_mcap(args.log, args.allow_truncated,
+                        note=lambda text: print(f"compare-log: note: {text}", file=sys.stderr, flush=True))
     fit = tuple(f.strip() for f in args.fit.split(",") if f.strip()) if args.fit else None
     with Progress("calibrating", unit="eval", enabled=args.calibrate and not args.no_progress) as bar:
-        cmp = compare_log(args.log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
+        cmp = compare_log(log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
                           t_end=args.t_end, launch_current_a=args.launch_current, calibrate=args.calibrate, fit=fit,
                           u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], progress=bar.evals)
     print(cmp.table())

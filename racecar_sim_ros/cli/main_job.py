@@ -16,6 +16,8 @@ def add_arguments(ap) -> None:
     ap.add_argument("--foxglove", nargs="?", const=8765, type=int, metavar="PORT", help="also serve the graph to "
                     "Foxglove while the job runs (foxglove_bridge on ws://127.0.0.1:PORT, default 8765; layout: "
                     "config/foxglove/pit_layout.json)")
+    ap.add_argument("--allow-truncated", action="store_true",
+                    help="replay what comes before the damage of a damaged or truncated --log")
     add_progress_arg(ap, help="no step-by-step progress")
 
 
@@ -23,7 +25,8 @@ def run(a) -> int:
     """The command: run the job, print where everything is and the headline numbers."""
     from racecar_sim_ros.app.main_job import run_main_job
 
-    rep = run_main_job(a.out, a.log, a.car, a.rate, a.no_progress, foxglove_port=a.foxglove)
+    rep = run_main_job(a.out, a.log, a.car, a.rate, a.no_progress, foxglove_port=a.foxglove,
+                       allow_truncated=a.allow_truncated)
     out = Path(a.out).resolve()
     print(f"\nreport:    {out / 'report.md'}\ndata:      {out / 'report.json'}\nrecording: {rep['mcap']}\n"
           f"plots:     " + ", ".join(rep["figures"].values()) + f"\nnode logs: {out / 'logs'}")

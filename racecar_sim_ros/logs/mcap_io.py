@@ -8,9 +8,10 @@ last chunk; :meth:`McapRecorder.close` writes the summary and index. A recorder 
 records (:meth:`McapRecorder.add_metadata`, e.g. what it received and missed per topic), read back
 with :func:`read_metadata`.
 
-:func:`read_messages` reads one MCAP file or a rosbag2 folder (``metadata.yaml`` + its ``.mcap``
+:func:`read_messages` streams one MCAP file or a rosbag2 folder (``metadata.yaml`` + its ``.mcap``
 files, in the order the metadata lists them), in log-time order (default) or in the order the
-messages appear in the file(s) (``order="file"``: what a logger wrote, out-of-order arrivals kept).
+messages appear in the file(s) (``order="file"``: what a logger wrote, out-of-order arrivals kept);
+the reading itself (any valid MCAP, damage named with its offset) is :mod:`.mcap_reader`.
 """
 from __future__ import annotations
 
@@ -20,26 +21,20 @@ import re
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
-from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
-from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.logs.mcap_reader import (ChannelInfo, FileReader, McapDamaged, McapFormatError,  # noqa: F401
+                                              RecordedMessage)
 
 #: message orders of :func:`read_messages`
 ORDERS = ("log", "file")
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
               "uint32", "int64", "uint64", "string", "wstring"}
 SEPARATOR = "=" * 80
-
-
-class McapFormatError(RacecarError):
-    """An MCAP file cannot be used (missing, truncated, not ROS 2, unknown schema...)."""
 
 
 def _prefixes() -> list[Path]:
@@ -195,21 +190,11 @@ class McapRecorder:
         self.close()
 
 
-@dataclass
-class RecordedMessage:
-    topic: str
-    type_name: str
-    log_time_ns: int
-    publish_time_ns: int
-    data: bytes  # CDR
-    schema_text: str = field(repr=False, default="")
-
-
-def _check_ros2(schema: Schema | None, channel: Channel, path: Path) -> None:
-    if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
-        enc = None if schema is None else schema.encoding
-        raise McapFormatError(f"{path}: topic {channel.topic} is not ROS 2 (schema encoding {enc!r}, "
-                              f"message encoding {channel.message_encoding!r}; expected ros2msg / cdr)")
+def check_ros2(channel: ChannelInfo, path: Path) -> None:
+    if not channel.ros2:
+        raise McapFormatError(f"{path}: topic {channel.topic} is not ROS 2 (schema encoding "
+                              f"{channel.schema_encoding or None!r}, message encoding {channel.message_encoding!r}; "
+                              "expected ros2msg / cdr)")
 
 
 def bag_files(path: str | Path) -> list[Path]:
@@ -238,8 +223,7 @@ def bag_files(path: str | Path) -> list[Path]:
     if storage != "mcap":
         raise McapFormatError(f"{p}: rosbag2 storage {storage!r}; only 'mcap' is read "
                               "(convert it with `ros2 bag convert`)")
-    names = info.get("relative_file_paths") or sorted(f.name for f in p.glob("*.mcap"))
-    files = [p / n for n in names]
+    files = [_bag_member(p, n) for n in _listed(p, info.get("relative_file_paths"))]
     missing = [str(f.name) for f in files if not f.is_file()]
     if missing:
         raise McapFormatError(f"{p}: metadata.yaml lists {', '.join(missing)}, not in the folder")
@@ -248,57 +232,73 @@ def bag_files(path: str | Path) -> list[Path]:
     return files
 
 
+def _listed(p: Path, names) -> list[str]:
+    """The file names of ``relative_file_paths`` (a list, or one name as a string), or the folder's
+    .mcap files when it lists none."""
+    if isinstance(names, str):
+        return [names]
+    if not names:
+        return sorted(f.name for f in p.glob("*.mcap"))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise McapFormatError(f"{p / 'metadata.yaml'}: relative_file_paths = {names!r}; expected a list of file names")
+    return names
+
+
+def _bag_member(p: Path, name: str) -> Path:
+    """``name`` of metadata.yaml as a path inside the bag folder ``p`` (older rosbag2 wrote it with
+    the folder's own name in front); a path leading out of the folder is refused."""
+    f = p / name
+    parts = Path(name).parts
+    if not f.exists() and len(parts) > 1 and parts[0] == p.name:
+        f = p.parent / name
+    root = p.resolve()
+    if Path(name).is_absolute() or root not in f.resolve().parents:
+        raise McapFormatError(f"{p / 'metadata.yaml'}: relative_file_paths names {name!r}, outside the bag folder "
+                              f"{p}; expected files inside it")
+    return f
+
+
+def open_files(path: str | Path, allow_truncated: bool = False, note=None) -> list[FileReader]:
+    """A :class:`~racecar_sim_ros.logs.mcap_reader.FileReader` per file of ``path`` (an MCAP file or
+    a rosbag2 folder); ``note(text)`` is told once about a linear scan or a truncated tail."""
+    readers = [FileReader(f, allow_truncated, note) for f in bag_files(path)]
+    for r in readers:
+        if r.profile not in ("ros2", ""):
+            raise McapFormatError(f"{r.path}: MCAP profile {r.profile!r} is not 'ros2'")
+    return readers
+
+
 def read_messages(path: str | Path, topics: Iterable[str] | None = None, allow_truncated: bool = False,
-                  order: str = "log") -> Iterator[RecordedMessage]:
-    """Messages of a ROS 2 MCAP file or rosbag2 folder (raw CDR), in log-time order
+                  order: str = "log", note=None, readers: list[FileReader] | None = None) -> Iterator[RecordedMessage]:
+    """Messages of a ROS 2 MCAP file or rosbag2 folder (raw CDR), streamed, in log-time order
     (``order="log"``; several files of a folder are merged) or as they appear in the file(s)
     (``order="file"``; the files one after the other).
 
-    A file without a summary (recorder killed) is read sequentially when ``allow_truncated``;
-    otherwise it is an error that says so.
+    A damaged or truncated file raises :class:`McapDamaged` where the damage is met; with
+    ``allow_truncated`` the reading stops there instead (``note`` says where). ``readers``: those of
+    :func:`open_files` (to read their channels and counts afterwards).
     """
     if order not in ORDERS:
         raise McapFormatError(f"order {order!r}: allowed {' | '.join(ORDERS)}")
-    files = bag_files(path)
+    readers = readers if readers is not None else open_files(path, allow_truncated, note)
     wanted = set(topics) if topics is not None else None
-    readers = [_read_file(f, wanted, allow_truncated, order) for f in files]
-    if len(readers) == 1:
-        yield from readers[0]
+    streams = [_checked(r.messages(order, wanted), r.path) for r in readers]
+    if len(streams) == 1:
+        yield from streams[0]
     elif order == "file":
-        for r in readers:
-            yield from r
+        for s in streams:
+            yield from s
     else:
-        yield from heapq.merge(*readers, key=lambda m: m.log_time_ns)
+        yield from heapq.merge(*streams, key=lambda m: m.log_time_ns)
 
 
-def _read_file(p: Path, wanted, allow_truncated: bool, order: str) -> Iterator[RecordedMessage]:
-    with open(p, "rb") as f:
-        head = f.read(8)
-        if head != b"\x89MCAP0\r\n":
-            raise McapFormatError(f"{p}: not an MCAP file (bad magic {head!r})")
-        f.seek(0)
-        try:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-        except Exception as e:  # McapError, or struct/EOF errors from a truncated footer
-            summary = None
-            err = e
-        if summary is None:
-            if not allow_truncated:
-                raise McapFormatError(f"{p}: incomplete MCAP (no summary/index: the recorder was killed?): {err}. "
-                                      "Pass allow_truncated to read what is complete.")
-            f.seek(0)
-            stream = _read_stream(f, p, wanted)  # file order
-            yield from (stream if order == "file" else sorted(stream, key=lambda m: m.log_time_ns))
-            return
-        header = reader.get_header()
-        if header.profile not in ("ros2", ""):
-            raise McapFormatError(f"{p}: MCAP profile {header.profile!r} is not 'ros2'")
-        for schema, channel, message in reader.iter_messages(topics=list(wanted) if wanted else None,
-                                                            log_time_order=order == "log"):
-            _check_ros2(schema, channel, p)
-            yield RecordedMessage(channel.topic, schema.name, message.log_time, message.publish_time,
-                                  message.data, schema.data.decode())
+def _checked(messages: Iterator[RecordedMessage], path: Path) -> Iterator[RecordedMessage]:
+    ok: set[int] = set()
+    for m in messages:
+        if id(m.channel) not in ok:
+            check_ros2(m.channel, path)
+            ok.add(id(m.channel))
+        yield m
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
@@ -315,33 +315,14 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     return out
 
 
-def _read_stream(f, p: Path, wanted) -> Iterator[RecordedMessage]:
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    try:
-        for rec in StreamReader(f, skip_magic=False).records:
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels[rec.channel_id]
-                sc = schemas.get(ch.schema_id)
-                _check_ros2(sc, ch, p)
-                if wanted is None or ch.topic in wanted:
-                    yield RecordedMessage(ch.topic, sc.name, rec.log_time, rec.publish_time, rec.data,
-                                          sc.data.decode())
-    except McapFormatError:
-        raise
-    except Exception:
-        return  # the truncated tail (an incomplete chunk) ends the readable part
-
-
-def summarize(path: str | Path) -> dict[str, dict]:
-    """Per topic: type, message count, first and last log time (ns) of a complete MCAP file."""
+def summarize(path: str | Path, allow_truncated: bool = False, note=None) -> dict[str, dict]:
+    """Per topic: type and message count of a ROS 2 MCAP file or rosbag2 folder, after reading it
+    once through (:meth:`FileReader.scan`: a damaged file raises :class:`McapDamaged`)."""
     out: dict[str, dict] = {}
-    for m in read_messages(path):
-        d = out.setdefault(m.topic, {"type": m.type_name, "count": 0, "first_ns": m.log_time_ns})
-        d["count"] += 1
-        d["last_ns"] = m.log_time_ns
+    for r in open_files(path, allow_truncated, note):
+        r.scan()
+        for ch in r.channels.values():
+            check_ros2(ch, r.path)
+            d = out.setdefault(ch.topic, {"type": ch.type_name, "count": 0})
+            d["count"] += ch.count
     return out

@@ -2,7 +2,7 @@
 
     replay LOG [--rate 1.0] [--order log|file] [--topics /racecar/battery ...] [--no-clock]
                [--start-s 0] [--wait-for TOPIC ... [--min-subscribers 1] [--wait-timeout-s 30]]
-               [--wait-for-readers TOPIC=N ...]
+               [--wait-for-readers TOPIC=N ...] [--allow-truncated] [--gap-limit-s 10] [--skip-gaps]
 
 LOG is an MCAP file or a rosbag2 folder (metadata.yaml and its .mcap files, read in the order the
 metadata lists them). Messages go out as raw CDR (nothing is re-encoded), spaced as recorded
@@ -13,7 +13,14 @@ and /clock follow the latest log time so far, and a message behind it goes at on
 published from the log time unless --no-clock (or the log has its own /clock); it is lossless
 (reliable KEEP_ALL, like the data) when the rate is 0 or the replay waits for readers. A measured
 voltage log (BatteryState / VoltageSamples) then drives filter_node exactly as the live logger
-bridge would. Truncated, foreign or unknown-type files are refused with the reason.
+bridge would. The log is streamed (memory bounded by a chunk, whatever its length) after one
+reading-through that refuses a damaged or truncated file (one line: file, record or topic, byte
+offset; exit 2) before anything is published; ``--allow-truncated`` replays what comes before the
+damage. Channels of a type not available here are skipped and counted (a note names them, with
+the ``--topics`` that replays the rest); foreign (non-ROS 2) files are refused with the reason. A
+log-time gap longer than ``--gap-limit-s`` is noted (``replay: note:`` on stderr, with how long
+the replay will wait); ``--skip-gaps`` sends the next message at once instead. A progress line
+(``replay: progress:``) every 10 s.
 
 Delivery: reliable KEEP_ALL publishers, so a slow reader slows the replay instead of losing
 messages. At --rate 0 the messages go out back to back, without sleeps: the writer's history
@@ -45,12 +52,12 @@ import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from racecar_sim_ros.logs.mcap_io import ORDERS, McapFormatError, read_messages
+from racecar_sim_ros.logs.mcap_io import ORDERS, McapFormatError, check_ros2, open_files, read_messages
 from racecar_sim_ros.logs.stamps import ns_to_stamp
 from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS, relocate
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import runner as _runner
-from racecar_sim_ros.nodes.conversions import interface_class
+from racecar_sim_ros.nodes.conversions import InterfaceTypeError, interface_class
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
 from racecar_sim_ros.nodes.qos import qos, qos_for
 
@@ -58,6 +65,12 @@ from racecar_sim_ros.nodes.qos import qos, qos_for
 CHECK_EVERY = 100
 #: the delivery report on /diagnostics while replaying [s]
 REPORT_PERIOD_S = 1.0
+#: a progress line while replaying, every this long [s]
+PROGRESS_S = 10.0
+#: a log-time gap longer than this is noted (and with --skip-gaps skipped) [s]
+GAP_LIMIT_S = 10.0
+#: at most this many gaps are noted
+MAX_GAP_NOTES = 10
 #: with --wait-for: the subscriber counts on every replayed topic hold still this long before the start [s]
 SETTLE_S = 0.5
 
@@ -83,31 +96,39 @@ class Replayer(Node):
     :meth:`finish`."""
 
     def __init__(self, path: str, rate: float = 1.0, topics=None, clock: bool = True, start_s: float = 0.0,
-                 allow_truncated: bool = False, order: str = "log", lossless_clock: bool | None = None, **kwargs):
+                 allow_truncated: bool = False, order: str = "log", lossless_clock: bool | None = None,
+                 gap_limit_s: float = GAP_LIMIT_S, skip_gaps: bool = False, note=None, progress=None, **kwargs):
         super().__init__("replay", **kwargs)
         rate = check_number("--rate", rate, hint=" (0 = as fast as the subscribers take it)")
         start_s = check_number("--start-s", start_s)
+        self.gap_limit_s = check_number("--gap-limit-s", gap_limit_s, lo_open=True)
         if order not in ORDERS:
             raise ValueError(f"--order {order!r}: allowed {' | '.join(ORDERS)}")
         self.path, self.rate, self.start_s, self.order = path, rate, start_s, order
-        # read everything first: a broken file is refused before anything is published
-        messages = list(read_messages(path, topics=topics, allow_truncated=allow_truncated, order=order))
-        if not messages:
+        self.skip_gaps, self.allow_truncated = skip_gaps, allow_truncated
+        self._note = note or (lambda text: None)
+        self._progress = progress
+        # read through once first (keeping nothing): a damaged file is refused before anything is published
+        self.readers = open_files(path, allow_truncated, self._note)
+        for r in self.readers:
+            r.scan()
+        types, counts = self._channels(topics)
+        if not counts or not sum(counts.values()):
             raise McapFormatError(f"{path}: no messages" + (f" on {', '.join(topics)}" if topics else ""))
-        t_skip = min(m.log_time_ns for m in messages) + int(round(start_s * 1e9))
-        self.messages = [m for m in messages if m.log_time_ns >= t_skip]
-        if not self.messages:
+        self.total = sum(counts.values())  # messages on the replayed topics
+        first = min(r.first_ns for r in self.readers if r.first_ns is not None)
+        last = max(r.last_ns for r in self.readers if r.last_ns is not None)
+        self.t_skip = first + int(round(start_s * 1e9))
+        if self.t_skip > last:
             raise McapFormatError(f"{path}: no messages after --start-s {start_s:g}")
         # KEEP_ALL + reliable: the replay waits for slow readers (flow control) instead of dropping
         lossless = qos(LOSSLESS)
         self.delivery = DeliveryReport(self)
         self.pubs, self.names = {}, {}  # recorded topic -> publisher, and its name on the graph
-        for m in self.messages:
-            if m.topic not in self.pubs:
-                pub = self.create_publisher(interface_class(m.type_name), relocate(m.topic, self.get_namespace()),
-                                            lossless)
-                self.pubs[m.topic], self.names[m.topic] = pub, pub.topic_name
-                self.delivery.track(pub.topic_name, pub, lambda t=m.topic: self.sent[t])
+        for topic, (cls, _) in types.items():
+            pub = self.create_publisher(cls, relocate(topic, self.get_namespace()), lossless)
+            self.pubs[topic], self.names[topic] = pub, pub.topic_name
+            self.delivery.track(pub.topic_name, pub, lambda t=topic: self.sent[t])
         self.clock = clock and CLOCK.name not in self.pubs
         self._clock_pub = None
         if self.clock:
@@ -122,10 +143,41 @@ class Replayer(Node):
         self.clocks = 0  # /clock messages published
         self.retries = 0  # publishes repeated while a reader's queue was full
         self.wall_s = 0.0  # publishing time of run() [s]
+        self.span_ns = 0  # log time the published messages span
         self.published = 0  # messages of the log published so far
+        self.gaps: list[tuple[int, float]] = []  # (message index, gap [s]) of gaps over gap_limit_s
         self.stopped = False  # run() ended early on a stop request
         self.watch: dict[str, object] = {}  # --wait-for topic -> publisher, checked against min_subscribers
         self.min_subscribers = 1
+
+    def _channels(self, topics) -> tuple[dict, dict[str, int]]:
+        """({topic: (message class, type)}, {topic: messages}) of the topics to replay. Channels of a
+        type that is not available here are skipped, counted in ``skipped`` and noted once."""
+        wanted = set(topics) if topics else None
+        types: dict = {}
+        counts: dict[str, int] = {}
+        self.skipped: dict[str, tuple[str, int]] = {}  # topic -> (type, messages) not replayed
+        for r in self.readers:
+            for ch in r.channels.values():
+                if wanted is not None and ch.topic not in wanted:
+                    continue
+                check_ros2(ch, r.path)
+                if ch.topic in self.skipped:
+                    self.skipped[ch.topic] = (ch.type_name, self.skipped[ch.topic][1] + ch.count)
+                    continue
+                if ch.topic not in types:
+                    try:
+                        types[ch.topic] = (interface_class(ch.type_name), ch.type_name)
+                    except InterfaceTypeError:
+                        self.skipped[ch.topic] = (ch.type_name, ch.count)
+                        continue
+                counts[ch.topic] = counts.get(ch.topic, 0) + ch.count
+        if self.skipped:
+            self._note(f"{self.path}: skipping " + ", ".join(f"{t} ({ty}, {n} messages)" for t, (ty, n) in
+                                                             self.skipped.items())
+                       + ": type not available here (package not installed or built)"
+                       + (f"; --topics {' '.join(types)} replays the others without this note" if types else ""))
+        return types, counts
 
     def _publisher(self, topic: str):
         """The publisher of ``topic`` as named on the graph (or as recorded)."""
@@ -177,31 +229,44 @@ class Replayer(Node):
             if c < self.min_subscribers:
                 raise DeliveryError(
                     f"{topic}: {c} subscriber(s) left of the {self.min_subscribers} required (--min-subscribers) "
-                    f"after {self.published} of {len(self.messages)} messages were published; replay stopped")
+                    f"after {self.published} of {self.total} messages were published; replay stopped")
 
     def run(self, stop=None) -> int:
         """Publish every message (pacing by log time / rate); returns the number published.
         DeliveryError when a watched topic loses its subscribers; ``stopped`` after a stop request."""
-        t0_log = self.messages[0].log_time_ns
-        latest = t0_log  # the latest log time so far: pacing and /clock never go back
-        wall0 = last_report = time.monotonic()
+        wall0 = last_report = last_progress = time.monotonic()
         paced, publish, pubs, names, sent = self.rate > 0, self._publish, self.pubs, self.names, self.sent
         clock_pub, clock_msg = (self._clock_pub, self._clock_msg) if self.clock else (None, None)
+        t_skip, gap_ns = self.t_skip, int(self.gap_limit_s * 1e9)
+        t0_log = latest = None  # the latest log time so far: pacing and /clock never go back
+        shift = 0  # log time of the gaps skipped [ns]
+        k = 0
         try:
-            for k, m in enumerate(self.messages):
+            for m in read_messages(self.path, topics=list(pubs), allow_truncated=self.allow_truncated,
+                                   order=self.order, readers=self.readers):
+                if m.log_time_ns < t_skip:
+                    continue
                 if stop is not None and stop():
                     self.stopped = True
                     break
+                if t0_log is None:
+                    t0_log = latest = m.log_time_ns
                 if m.log_time_ns > latest:
+                    if m.log_time_ns - latest > gap_ns:
+                        shift += self._gap(k, m, latest)
                     latest = m.log_time_ns
-                if paced and not self._pace(wall0 + (latest - t0_log) * 1e-9 / self.rate, stop):
+                if paced and not self._pace(wall0 + (latest - t0_log - shift) * 1e-9 / self.rate, stop):
                     self.stopped = True
                     break
                 if paced or k % CHECK_EVERY == 0:  # paced: every message (cheap at a paced rate)
                     self.check_subscribers()
-                    if time.monotonic() - last_report >= REPORT_PERIOD_S:
-                        last_report = time.monotonic()
+                    now = time.monotonic()
+                    if now - last_report >= REPORT_PERIOD_S:
+                        last_report = now
                         self.delivery.publish()
+                    if self._progress is not None and now - last_progress >= PROGRESS_S:
+                        last_progress = now
+                        self._progress(self.progress_line(k, latest - t0_log))
                 if clock_pub is not None:
                     ns_to_stamp(latest, clock_msg.clock)
                     if not publish(clock_pub, CLOCK.name, clock_msg, stop):
@@ -212,14 +277,34 @@ class Replayer(Node):
                     self.stopped = True
                     break
                 sent[m.topic] += 1
-                self.published = k + 1
+                k += 1
+                self.published = k
+                self.span_ns = latest - t0_log
         finally:
             self.wall_s = time.monotonic() - wall0
         return self.published
 
+    def _gap(self, k: int, m, latest: int) -> int:
+        """Note a log-time gap over ``gap_limit_s`` before message ``k``; returns the log time to
+        skip [ns] (all of it with ``skip_gaps``, else 0)."""
+        gap_ns = m.log_time_ns - latest
+        self.gaps.append((k, gap_ns * 1e-9))
+        if self.rate > 0 and len(self.gaps) <= MAX_GAP_NOTES:
+            what = ("skipped (--skip-gaps)" if self.skip_gaps else
+                    f"waiting {gap_ns * 1e-9 / self.rate:.6g} s (--skip-gaps skips gaps over --gap-limit-s "
+                    f"{self.gap_limit_s:g} s)")
+            self._note(f"log-time gap of {gap_ns * 1e-9:.6g} s before message {k + 1} ({m.topic}): {what}"
+                       + ("; further gaps are not noted" if len(self.gaps) == MAX_GAP_NOTES else ""))
+        return gap_ns if self.skip_gaps else 0
+
+    def progress_line(self, k: int, span_ns: int) -> str:
+        """How far run() is: messages published of the total, log time covered."""
+        return (f"{k} of {self.total} messages ({100.0 * k / max(self.total, 1):.0f} %), "
+                f"{span_ns * 1e-9:.1f} s of log time")
+
     def log_span_s(self) -> float:
         """The log time the replayed messages span [s] (the replay's real time at --rate 1)."""
-        return (max(m.log_time_ns for m in self.messages) - self.messages[0].log_time_ns) * 1e-9
+        return self.span_ns * 1e-9
 
     def rate_line(self) -> str:
         """How fast run() went: messages/s and times the log's real time."""
@@ -279,7 +364,7 @@ class Replayer(Node):
                 if now > deadline:
                     self.delivery.not_delivered(name)
                     raise DeliveryError(f"{name}: a subscriber took nothing for {give_up_s:g} s after "
-                                        f"{self.published} of {len(self.messages)} messages were published "
+                                        f"{self.published} of {self.total} messages were published "
                                         f"({str(e).split(',')[0]}); replay stopped")
                 self.retries += 1
                 time.sleep(0.005)
@@ -304,7 +389,11 @@ def _parser() -> argparse.ArgumentParser:
                          "watched afterwards")
     ap.add_argument("--wait-timeout-s", default="30", help="for the subscribers, and for their acknowledgements")
     ap.add_argument("--allow-truncated", action="store_true",
-                    help="replay what is readable of a log whose recorder was killed")
+                    help="replay what comes before the damage of a damaged or truncated log (recorder killed)")
+    ap.add_argument("--gap-limit-s", default=str(GAP_LIMIT_S),
+                    help=f"note a log-time gap longer than this, s (default {GAP_LIMIT_S:g})")
+    ap.add_argument("--skip-gaps", action="store_true",
+                    help="do not wait through log-time gaps longer than --gap-limit-s (the next message goes at once)")
     return ap
 
 
@@ -315,6 +404,7 @@ def _arguments(argv):
     args.rate = check_number("--rate", args.rate, hint=" (0 = as fast as the subscribers take it)")
     args.start_s = check_number("--start-s", args.start_s)
     args.wait_timeout_s = check_number("--wait-timeout-s", args.wait_timeout_s, lo_open=True)
+    args.gap_limit_s = check_number("--gap-limit-s", args.gap_limit_s, lo_open=True)
     if args.min_subscribers < 1:
         raise ValueError(f"--min-subscribers {args.min_subscribers}: must be >= 1")
     readers = {}
@@ -325,6 +415,11 @@ def _arguments(argv):
         readers[topic] = int(n)
     args.wait_for_readers = readers
     return args, ros_args
+
+
+def _say(kind: str):
+    """A function printing ``replay: <kind>: text`` to stderr (notes, progress)."""
+    return lambda text: print(f"replay: {kind}: {text}", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:
@@ -340,7 +435,9 @@ def main(argv=None) -> int:
     stop = _runner.stop_requested.is_set
     try:
         node = Replayer(args.mcap, args.rate, args.topics, not args.no_clock, args.start_s, args.allow_truncated,
-                        args.order, lossless_clock=args.rate == 0 or bool(args.wait_for))
+                        args.order, lossless_clock=args.rate == 0 or bool(args.wait_for),
+                        gap_limit_s=args.gap_limit_s, skip_gaps=args.skip_gaps, note=_say("note"),
+                        progress=_say("progress"))
         if (args.wait_for or args.wait_for_readers) and not node.wait_for_subscribers(
                 args.wait_for, args.wait_timeout_s, args.min_subscribers, stop, args.wait_for_readers):
             print(f"replay: fewer than {args.min_subscribers} subscriber(s) on {args.wait_for} (or fewer readers "
@@ -348,12 +445,14 @@ def main(argv=None) -> int:
                   file=sys.stderr)
         n = node.run(stop=stop)
         if node.stopped or stop():
-            print(f"replay: stopped by a signal after {n} of {len(node.messages)} messages", file=sys.stderr)
+            print(f"replay: stopped by a signal after {n} of {node.total} messages", file=sys.stderr)
             return 130
         node.finish(args.wait_timeout_s)
         print(f"replay: published {n} messages from {args.mcap}: " +
               ", ".join(f"{t} {c}" for t, c in node.sent.items()) + f"; {node.rate_line()}" +
-              (f" ({node.retries} publishes waited for a slow reader)" if node.retries else ""))
+              (f" ({node.retries} publishes waited for a slow reader)" if node.retries else "") +
+              (f"; skipped {sum(c for _, c in node.skipped.values())} messages on {len(node.skipped)} topic(s) "
+               "of unavailable types" if node.skipped else ""))
         return 0
     except DeliveryError as e:
         print(f"replay: error: {e}", file=sys.stderr)

@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import codecs
 import csv
-import io
+import itertools
 import re
 import unicodedata
 import warnings
+from array import array
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -15,80 +17,139 @@ from racecar_sim_ros.logs.logimport.logfile import (LogImportError, LoggerData, 
                                                     logger_data, resolve_names, role_units, unit_factor, unit_for)
 
 
+#: rows parsed at a time: memory holds the columns as arrays plus one block of text
+BLOCK_ROWS = 65536
+#: the longest cell read [characters]; a longer one is refused with its line
+MAX_CELL = 1 << 20
+
+
 def read_csv(p: Path, m: LogMapping) -> LoggerData:
-    """The columns of the CSV file ``p`` named by ``m`` (or recognised), in SI."""
-    lines = _data_lines(p)
-    rows = list(csv.reader(io.StringIO("\n".join(ln for _, ln in lines)), delimiter=_delimiter(lines[0][1], m),
-                           skipinitialspace=True))
-    line_no = np.array([k for k, _ in lines], dtype=np.int64)
-    header, names = _header(rows[0], m.decimal)
-    body, body_lines = (rows[1:], line_no[1:]) if header else (rows, line_no)
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise LogImportError(f"{p}: repeated column name(s) {dup} in the header (line {line_no[0]}); "
-                             f"columns found: {names}")
-    idx = resolve_names(names, m, "column", f"{p}", positional=not header)
-    if not body:
+    """The columns of the CSV file ``p`` named by ``m`` (or recognised), in SI. The file is read as a
+    stream, a block of rows at a time (memory: the columns as arrays, not the text)."""
+    encodings = _encodings(p)
+    for k, enc in enumerate(encodings):
+        try:
+            return _read_csv(p, m, enc)
+        except UnicodeDecodeError:
+            if k == len(encodings) - 1:  # pragma: no cover (latin-1 decodes any byte)
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _read_csv(p: Path, m: LogMapping, encoding: str) -> LoggerData:
+    with open(p, encoding=encoding, newline="") as fh:
+        lines = _data_lines(p, fh)
+        first_no, first = next(lines, (None, None))
+        if first is None:
+            raise LogImportError(f"{p}: no data (only blank or '#' comment lines); {_EXPECTED}")
+        line_nos = array("q", [first_no])
+        rows = _rows(p, itertools.chain([first], (ln for k, ln in lines if not line_nos.append(k))),
+                     _delimiter(first, m), line_nos)
+        first_row = next(rows)
+        header, names = _header(first_row, m.decimal)
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise LogImportError(f"{p}: repeated column name(s) {dup} in the header (line {first_no}); "
+                                 f"columns found: {names}")
+        idx = resolve_names(names, m, "column", f"{p}", positional=not header)
+        units = {role: _column_unit(p, m, role, names[k], header) for role, k in idx.items()}
+        cols = {role: {"name": names[k], "unit": units[role], "index": k + 1} for role, k in idx.items()}
+        parts: dict[str, list[np.ndarray]] = {role: [] for role in idx}
+        seps = {role: [None, None] for role in idx}
+        body = rows if header else itertools.chain([first_row], rows)
+        n0 = 1 if header else 0  # index of the first body row in line_nos
+        done = 0
+        while block := list(itertools.islice(body, BLOCK_ROWS)):
+            bl = np.array(line_nos[n0 + done:n0 + done + len(block)], dtype=np.int64)
+            _check_row_lengths(p, block, bl, names, idx, header)
+            for role, k in idx.items():
+                cells = [r[k].strip() for r in block]
+                parts[role].append(_parse_block(cells, bl, p, names[k], role, units[role], m.decimal, seps[role]))
+            done += len(block)
+    if not done:
         raise LogImportError(f"{p}: header only, no data rows (columns found: {names}); expected one row per "
                              "sample after the header")
-    _check_row_lengths(p, body, body_lines, names, idx, header)
-    cols: dict[str, dict] = {}
+    body_lines = np.array(line_nos[n0:n0 + done], dtype=np.int64)
     arrays: dict[str, np.ndarray] = {}
     t0_ns, absolute = 0, False
-    for role, k in idx.items():
-        name = names[k]
-        unit = _column_unit(p, m, role, name, header)
-        cells = [r[k].strip() for r in body]
-        if role == "time" and unit == "datetime":
-            ns = _parse_datetimes(cells, body_lines, p, name)
-            t0_ns, absolute = int(ns[0]), True
-            arrays[role] = (ns - ns[0]).astype(np.float64) * 1e-9
+    for role in idx:
+        x = np.concatenate(parts.pop(role))
+        if role == "time" and units[role] == "datetime":
+            t0_ns, absolute = int(x[0]), True
+            x = (x - x[0]).astype(np.float64) * 1e-9
         else:
-            x = _parse_numbers(cells, body_lines, p, name, role, unit, m.decimal)
-            arrays[role] = x * unit_factor(role, unit)
-        cols[role] = {"name": name, "unit": unit, "index": k + 1}
+            x *= unit_factor(role, units[role])
+        arrays[role] = x
     return logger_data(str(p), "csv", arrays, cols, m, t0_ns, absolute, body_lines)
+
+
+def _rows(p: Path, lines, delimiter: str, line_nos: array) -> Iterator[list[str]]:
+    """The CSV rows of ``lines``; a cell over MAX_CELL characters is refused with its line."""
+    csv.field_size_limit(MAX_CELL)
+    reader = csv.reader(lines, delimiter=delimiter, skipinitialspace=True)
+    while True:
+        try:
+            yield next(reader)
+        except StopIteration:
+            return
+        except csv.Error as e:
+            raise LogImportError(f"{p} line {line_nos[-1]}: {e} (a cell longer than {MAX_CELL} characters, or a "
+                                 f"broken quote); {_EXPECTED}") from None
+
+
+def _parse_block(cells: list[str], lines: np.ndarray, p: Path, name: str, role: str, unit: str, decimal: str,
+                 seps: list) -> np.ndarray:
+    """One block of a column as numbers (ns for date-times); ``seps`` carries the first cell with a
+    decimal point and with a decimal comma across the blocks."""
+    if role == "time" and unit == "datetime":
+        return _parse_datetimes(cells, lines, p, name)
+    _check_decimal_separators(cells, lines, p, name, role, decimal, seps)
+    return _parse_numbers(cells, lines, p, name, role, unit, decimal)
 
 
 _EXPECTED = "expected a CSV text file: a header row such as 'time [s],voltage [V]' and one row per sample"
 
 
-def _read_text(p: Path) -> str:
-    """The text of ``p``: UTF-8 (with or without a byte-order mark), UTF-16 with a byte-order mark
-    (spreadsheet "Unicode text" exports), else cp1252 / latin-1; binary data is refused."""
-    raw = p.read_bytes()
+def _encodings(p: Path) -> list[str]:
+    """The encodings to read ``p`` with, the likely one first: UTF-16 with a byte-order mark
+    (spreadsheet "Unicode text" exports), else UTF-8 (with or without a byte-order mark), cp1252,
+    latin-1; binary data (NUL or control characters at the start) is refused."""
+    with open(p, "rb") as fh:
+        raw = fh.read(4096)
     if not raw:
         raise LogImportError(f"{p}: empty file (0 bytes); {_EXPECTED}")
     if raw[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE):
         try:
-            return raw.decode("utf-16")
+            with open(p, encoding="utf-16") as fh:
+                for _ in iter(lambda: fh.read(1 << 20), ""):
+                    pass
         except UnicodeDecodeError as e:
             raise LogImportError(f"{p}: starts with a UTF-16 byte-order mark but is not UTF-16 text ({e.reason} at "
                                  f"byte {e.start}); {_EXPECTED}") from None
-    if b"\x00" in raw[:4096]:
+        return ["utf-16"]
+    if b"\x00" in raw:
         raise LogImportError(f"{p}: binary data (NUL bytes), not a CSV text file; {_EXPECTED} (a TDMS file needs "
                              "format tdms)")
-    for enc in ("utf-8-sig", "cp1252", "latin-1"):
+    head = raw.decode("latin-1")
+    for enc in ("utf-8-sig", "cp1252"):
         try:
-            text = raw.decode(enc)
+            head = codecs.getincrementaldecoder(enc)().decode(raw, final=False)
             break
         except UnicodeDecodeError:
             continue
-    head = text[:4096]
     ctrl = sum(1 for c in head if unicodedata.category(c) == "Cc" and c not in "\t\r\n")
     if ctrl > max(2, 0.01 * len(head)):
         raise LogImportError(f"{p}: binary data ({ctrl} control characters in the first {len(head)}), not a CSV "
                              f"text file; {_EXPECTED} (a TDMS file needs format tdms)")
-    return text
+    return ["utf-8-sig", "cp1252", "latin-1"]
 
 
-def _data_lines(p: Path) -> list[tuple[int, str]]:
+def _data_lines(p: Path, fh) -> Iterator[tuple[int, str]]:
     """(1-based line number, text) of the lines that are neither blank nor ``#`` comments."""
-    text = _read_text(p)
-    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise LogImportError(f"{p}: no data (only blank or '#' comment lines); {_EXPECTED}")
-    return lines
+    for k, ln in enumerate(fh):
+        ln = ln.rstrip("\r\n")
+        if ln.strip() and not ln.lstrip().startswith("#"):
+            yield k + 1, ln
 
 
 def _delimiter(first: str, m: LogMapping) -> str:
@@ -153,7 +214,6 @@ def _looks_like_datetime(c: str) -> bool:
 
 def _parse_numbers(cells: list[str], lines: np.ndarray, p: Path, name: str, role: str, unit: str,
                    decimal: str) -> np.ndarray:
-    _check_decimal_separators(cells, lines, p, name, role, decimal)
     if decimal == ",":
         cells = [c.replace(",", ".") for c in cells]
     cells = [c if c else "nan" for c in cells]
@@ -180,19 +240,24 @@ _COMMA = re.compile(r"^[+-]?\d*,\d+(?:[eE][+-]?\d+)?$")
 
 
 def _check_decimal_separators(cells: list[str], lines: np.ndarray, p: Path, name: str, role: str,
-                              decimal: str) -> None:
+                              decimal: str, seps: list) -> None:
     """A column whose numbers use both a decimal point and a decimal comma is refused (a logger that
-    changed locale while writing): which of them is meant cannot be told from the file."""
-    if not any(("," if decimal == "." else ".") in c for c in cells):
+    changed locale while writing): which of them is meant cannot be told from the file. ``seps``:
+    [(line, cell) of the first decimal point, of the first decimal comma] of the blocks so far."""
+    other, (usual, rare) = (",", (0, 1)) if decimal == "." else (".", (1, 0))
+    for j in (usual, rare):
+        if seps[j] is None and (j == usual or any(other in c for c in cells)):
+            pattern = _POINT if j == 0 else _COMMA
+            k = next((k for k, c in enumerate(cells) if pattern.match(c)), None)
+            if k is not None:
+                seps[j] = (int(lines[k]), cells[k])
+    if seps[0] is None or seps[1] is None:
         return
-    point = next((k for k, c in enumerate(cells) if _POINT.match(c)), None)
-    comma = next((k for k, c in enumerate(cells) if _COMMA.match(c)), None)
-    if point is None or comma is None:
-        return
-    a, b = sorted((point, comma))
-    raise LogImportError(f"{p} line {lines[b]}: {role} column {name!r} = {cells[b]!r} uses a decimal "
-                         f"{'comma' if b == comma else 'point'}, but line {lines[a]} ({cells[a]!r}) a decimal "
-                         f"{'point' if a == point else 'comma'}: mixed decimal separators; expected one separator "
+    (la, ca), (lb, cb) = sorted(seps)
+    comma_last = (lb, cb) == seps[1]
+    raise LogImportError(f"{p} line {lb}: {role} column {name!r} = {cb!r} uses a decimal "
+                         f"{'comma' if comma_last else 'point'}, but line {la} ({ca!r}) a decimal "
+                         f"{'point' if comma_last else 'comma'}: mixed decimal separators; expected one separator "
                          f"throughout the column (decimal '.' or ',', given {decimal!r})")
 
 

@@ -12,6 +12,7 @@ from typing import Iterator
 import numpy as np
 
 from racecar_sim_ros.logs import topics
+from racecar_sim_ros.logs.logimport.cdr_battery import battery_cdr
 from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
 from racecar_sim_ros.logs.logimport.reader import read_logger_file
@@ -29,7 +30,7 @@ TYPE_SAMPLES = topics.BATTERY_SAMPLES.type
 TYPE_VELOCITY = topics.MEASURED_VELOCITY.type
 TYPE_INFO = topics.LOG_INFO.type
 METADATA_NAME = "racecar_sim_log_info"
-_MAX_STAMP_S = 2.0 ** 63 * 1e-9  # an MCAP log time / a ROS stamp in int64 ns
+_MAX_STAMP_S = 2.0 ** 31  # a ROS stamp's int32 seconds end at 2038-01-19T03:14:08 UTC
 #: message stream (MCAP log time [ns], order among equal times, topic, message as a dict)
 Stream = Iterator[tuple[int, int, str, dict]]
 
@@ -142,18 +143,20 @@ class _Samples:
 
 
 def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
-    t, u = data.t[mask], data.u[mask]
-    i = data.i[mask] if data.i is not None else None
-    v = data.v[mask] if data.v is not None else None
+    every = bool(mask.all())  # then the arrays as read (no copies of a long log)
+    t, u = (data.t, data.u) if every else (data.t[mask], data.u[mask])
+    i = data.i if data.i is None or every else data.i[mask]
+    v = data.v if data.v is None or every else data.v[mask]
     if t[0] + data.t0_ns * 1e-9 < 0:
         raise LogImportError(f"{data.source}: {data.name('time')} starts at {float(t[0])!r} s: a ROS stamp cannot be "
                              "negative; pass a start_time (the absolute time of t = 0)")
     late = np.flatnonzero(t + data.t0_ns * 1e-9 >= _MAX_STAMP_S)
     if late.size:
         k = int(np.flatnonzero(mask)[late[0]])
-        raise LogImportError(f"{data.source} {data.where(k)}: {data.name('time')} = {float(data.t[k])!r} s is beyond "
-                             f"what a ROS stamp holds ({_MAX_STAMP_S:.4g} s after 1970); expected a time in s "
-                             f"({late.size} such sample(s))")
+        raise LogImportError(f"{data.source} {data.where(k)}: {data.name('time')} = {float(data.t[k])!r} s"
+                             + (f" after the start {np.datetime64(data.t0_ns, 'ns')}" if data.t0_ns else "")
+                             + " is beyond what a ROS stamp holds (int32 seconds: up to 2038-01-19T03:14:07 UTC); "
+                             f"expected a time in s before it ({late.size} such sample(s))")
     fin = np.isfinite(t)
     period = float(np.median(np.diff(t[fin]))) if t.size > 1 else math.nan
     rate = 1.0 / period if period > 0 else math.nan
@@ -165,11 +168,24 @@ def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
                     bool(rate > o.high_rate_hz), block, chan, o.frame_id)
 
 
-def _battery_stream(s: _Samples) -> Stream:
-    """One BatteryState per sample."""
-    ii = s.i if s.i is not None else np.full(s.t.size, np.nan)
-    for k in range(s.t.size):
-        yield int(s.stamps[k]), 1, TOPIC_BATTERY, _battery_msg(s.stamps[k], s.u[k], ii[k], s.frame, s.chan)
+def _battery_stream(s: _Samples, block: int = 65536) -> Stream:
+    """One BatteryState per sample: CDR bytes by :func:`.cdr_battery.battery_cdr` where it gives
+    mcap_ros2's encoding of the first sample, else dicts for that encoder."""
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    n = s.t.size
+    enc = serialize_dynamic(TYPE_BATTERY, ros2_schema_text(TYPE_BATTERY))[TYPE_BATTERY]
+    fast = None
+    for a in range(0, n, block):
+        stamps, u = s.stamps[a:a + block].tolist(), s.u[a:a + block].tolist()
+        ii = s.i[a:a + block].tolist() if s.i is not None else [math.nan] * len(u)
+        cur = [-x if math.isfinite(x) else math.nan for x in ii]  # BatteryState: negative when discharging
+        if fast is None:
+            fast = enc(_battery_msg(stamps[0], u[0], ii[0], s.frame, s.chan)) == battery_cdr(
+                stamps[0], u[0], cur[0], s.frame, s.chan)
+        for ns, uk, ik, ck in zip(stamps, u, ii, cur):
+            yield ns, 1, TOPIC_BATTERY, (battery_cdr(ns, uk, ck, s.frame, s.chan) if fast
+                                         else _battery_msg(ns, uk, ik, s.frame, s.chan))
 
 
 def _batches(s: _Samples, batch_s: float) -> list[tuple[int, int]]:
@@ -261,22 +277,18 @@ def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: di
     """Write the MCAP (to ``out``.part, then renamed): the info message first, then the streams
     merged in time order, then the metadata record. Returns topic -> message count. A failed
     write removes the ``.part`` file and leaves a previous ``out`` as it was."""
-    from mcap_ros2.writer import Writer
-
     schemas = _schemas(types)
     counts = {tp: 0 for tp in types}
     tmp = _out_part(out)
     done = False
     try:
         with open(tmp, "wb") as fh:
-            w = Writer(fh, chunk_size=chunk_size)
-            reg = {typ: w.register_msgdef(typ, txt) for typ, txt in schemas.items()}
+            w = _Ros2Writer(fh, chunk_size, schemas, types)
             text = encoding.dumps(info_msg, sort_keys=True)
-            w.write_message(TOPIC_INFO, reg[TYPE_INFO], {"data": text}, log_time=t0_ns, publish_time=t0_ns,
-                            sequence=0)
+            w.write(TOPIC_INFO, {"data": text}, t0_ns, 0)
             counts[TOPIC_INFO] = 1
             for ns, _, tp, msg in heapq.merge(*streams, key=lambda x: (x[0], x[1])):
-                w.write_message(tp, reg[types[tp]], msg, log_time=ns, publish_time=ns, sequence=counts[tp])
+                w.write(tp, msg, ns, counts[tp])
                 counts[tp] += 1
             w.add_metadata(METADATA_NAME, {"json": text, "synthetic": str(bool(info_msg.get("synthetic"))).lower(),
                                            "source": info_msg["source"]})
@@ -294,6 +306,39 @@ def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: di
             except OSError:  # pragma: no cover (the folder went away or became read-only meanwhile)
                 pass
     return counts
+
+
+class _Ros2Writer:
+    """An MCAP writer in the ROS 2 profile: a channel per topic; a message is a dict (CDR-encoded by
+    mcap_ros2's encoder of its schema) or bytes already in CDR."""
+
+    def __init__(self, fh, chunk_size: int, schemas: dict[str, str], types: dict[str, str]):
+        import mcap_ros2
+        from mcap.writer import LIBRARY_IDENTIFIER, Writer
+        from mcap_ros2._dynamic import serialize_dynamic
+
+        self.w = Writer(fh, chunk_size=chunk_size)
+        # the header mcap_ros2's own Writer writes (the sample log regenerates byte for byte)
+        self.w.start(profile="ros2", library=f"{LIBRARY_IDENTIFIER} mcap-ros2-support/{mcap_ros2.__version__}")
+        self.ids = {typ: self.w.register_schema(typ, "ros2msg", txt.encode()) for typ, txt in schemas.items()}
+        self.encoders = {typ: serialize_dynamic(typ, txt)[typ] for typ, txt in schemas.items()}
+        self.types = types
+        self.channels: dict[str, tuple] = {}  # registered at a topic's first message (as mcap_ros2's Writer does)
+
+    def write(self, topic: str, msg, ns: int, sequence: int) -> None:
+        ch_enc = self.channels.get(topic)
+        if ch_enc is None:
+            typ = self.types[topic]
+            ch_enc = self.channels[topic] = (self.w.register_channel(topic, "cdr", self.ids[typ]), self.encoders[typ])
+        ch, enc = ch_enc
+        self.w.add_message(ch, log_time=ns, data=msg if isinstance(msg, bytes) else enc(msg), publish_time=ns,
+                           sequence=sequence)
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        self.w.add_metadata(name, data)
+
+    def finish(self) -> None:
+        self.w.finish()
 
 
 def _out_part(out: Path) -> Path:

@@ -38,6 +38,11 @@ def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMappi
     ``repair``: accept a TDMS file whose last segment is incomplete (reading what is there, noted).
     """
     p = Path(path)
+    if p.is_dir():
+        raise LogImportError(f"{p}: is a folder; expected a logger file (CSV, TDMS or MDF)")
+    if p.exists() and not p.is_file():
+        raise LogImportError(f"{p}: not a regular file (a device, pipe or socket); expected a logger file "
+                             "(CSV, TDMS or MDF)")
     if not p.is_file():
         raise LogImportError(f"{p}: no such file")
     mapping = mapping or LogMapping()
