@@ -9,7 +9,8 @@ throughput:
    replay waits for both), with the loss check: filter_node's final status counts every battery
    sample, the recording holds every message of the log and says it is complete;
 3. compare-log ``--supply measured`` of the MCAP against the model (``read_log_mcap`` +
-   ``compare_log`` + the figure, in a child process).
+   ``compare_log`` + the figure, in a child process), over the run the sample log holds (the
+   window detected in the sample, given as --t-launch / --t-end for the long log: its first run).
 
 Each stage runs on the sample log first (the baseline) and then on the long one; printed per
 stage: peak RSS of each process, the time of the work (the replay's publishing time from its own
@@ -187,8 +188,9 @@ from racecar_sim_ros.logs.logimport import read_log_mcap
 from racecar_sim_ros.model.params import load_car
 from racecar_sim_ros.plots.logcompare import write_comparison
 car = load_car()
+window = dict(t_launch=float(sys.argv[3]), t_end=float(sys.argv[4])) if len(sys.argv) > 3 else {}
 t = time.monotonic()
-cmp = compare_log(read_log_mcap(sys.argv[1]), car.params, car_name=car.name, supply="measured")
+cmp = compare_log(read_log_mcap(sys.argv[1]), car.params, car_name=car.name, supply="measured", **window)
 write_comparison(cmp, sys.argv[2])
 print(f"work_s {time.monotonic() - t:.3f}")
 print(cmp.table())
@@ -209,10 +211,15 @@ def import_stage(csv: Path, mcap: Path, tmp: Path, rows: int) -> dict:
     return _work(IMPORT_CODE, [str(csv), str(mcap)], tmp / f"import-{mcap.stem}.log", rows, "import-log")
 
 
-def compare_stage(mcap: Path, tmp: Path, n: int) -> dict:
-    """compare-log --supply measured of ``mcap`` (as the CLI command does it)."""
-    return _work(COMPARE_CODE, [str(mcap), str(tmp / f"compare-{mcap.stem}")], tmp / f"compare-{mcap.stem}.log",
-                 n, "compare-log")
+def compare_stage(mcap: Path, tmp: Path, n: int, window: tuple[float, float] | None = None) -> dict:
+    """compare-log --supply measured of ``mcap`` (as the CLI command does it), over ``window``
+    (--t-launch, --t-end) or the detected one; the result has the window compared."""
+    out = _work(COMPARE_CODE, [str(mcap), str(tmp / f"compare-{mcap.stem}"), *map(str, window or ())],
+                tmp / f"compare-{mcap.stem}.log", n, "compare-log")
+    text = (tmp / f"compare-{mcap.stem}.log").read_text()
+    m = re.search(r"launch at t = ([\d.]+) s.*?compared until ([\d.]+) s", text, re.S)
+    out["window"] = (float(m.group(1)), float(m.group(2)))
+    return out
 
 
 def main() -> int:
@@ -249,8 +256,10 @@ def main() -> int:
                   f"{r['recorded']}/{r['n']} messages, complete={r['complete']}"
                   + (f"; MISSING {r['lost']}" if r["lost"] else "") + ("  -> no loss" if r["ok"] else "  -> LOSS"),
                   flush=True)
-            results[tag]["compare"] = compare_stage(tmp / f"{tag}.mcap", tmp, r["n"])
-            print(f"{tag}: compare-log {results[tag]['compare']['total']:.1f} s", flush=True)
+            window = results["sample"]["compare"]["window"] if tag == "long" else None
+            results[tag]["compare"] = c = compare_stage(tmp / f"{tag}.mcap", tmp, r["n"], window)
+            print(f"{tag}: compare-log {c['total']:.1f} s, window {c['window'][0]:g} .. {c['window'][1]:g} s",
+                  flush=True)
         for stage, unit in (("import", "row"), ("replay", "message"), ("compare", "message")):
             line, good = stage_line(stage, unit, results["sample"][stage], results["long"][stage])
             print(line)

@@ -23,7 +23,7 @@ Table 1's U; then R_batt has no effect and only I_max can be fitted.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -40,6 +40,10 @@ SUPPLIES = ("model", "measured")
 SIGNALS = (("speed", "m/s", "v"), ("current", "A", "I_batt"), ("voltage", "V", "U_batt"))
 #: the simulated signals are compared on a 1 ms grid (interpolated inside the steps): the logs' scale
 COMPARE_RECORD_DT_S = 1e-3
+#: a log longer than the compared window by more than LONG_LOG_S [s] is cut to the window and
+#: WINDOW_MARGIN_S [s] around it before the voltage is cleaned
+LONG_LOG_S = 60.0
+WINDOW_MARGIN_S = 5.0
 
 
 class LogCompareError(RacecarError):
@@ -234,12 +238,6 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         raise LogCompareError(f"{log.path}: the log has neither a speed (/racecar/measured/velocity) nor a current "
                               "(/racecar/battery current); a comparison needs at least one of them")
     notes = []
-    try:
-        voltage = VoltageSeries.from_samples(log.t, log.u, repair=True, align="none", lowpass=False, u_min_v=u_min_v,
-                                             u_max_v=u_max_v)
-    except VoltageSeriesError as e:
-        raise LogCompareError(f"{log.path}: measured voltage ({log.voltage_topic}), allowed {u_min_v:g} .. "
-                              f"{u_max_v:g} V: {e}") from None
     if t_launch is None:
         t_launch, how = detect_launch(log, launch_current_a, launch_speed_mps)
     else:
@@ -255,6 +253,13 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
     if not window > 0.05:
         raise LogCompareError(f"compared window {t_launch:.3f} .. {t_end:.3f} s is too short (need > 0.05 s); "
                               "pass t_launch / t_end")
+    log = _around(log, t_launch, t_end, notes)
+    try:
+        voltage = VoltageSeries.from_samples(log.t, log.u, repair=True, align="none", lowpass=False, u_min_v=u_min_v,
+                                             u_max_v=u_max_v)
+    except VoltageSeriesError as e:
+        raise LogCompareError(f"{log.path}: measured voltage ({log.voltage_topic}), allowed {u_min_v:g} .. "
+                              f"{u_max_v:g} V: {e}") from None
     supply_mv: MeasuredVoltage | None = None
     if supply == "measured":
         tv = voltage.supply.t + voltage.t_offset_s - t_launch
@@ -274,6 +279,25 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
         cmp.sim_cal = simulate(res.params, event, supply_mv, dt=dt, record_dt=COMPARE_RECORD_DT_S)
         cmp.errors_cal = _residuals(log, voltage, cmp.sim_cal, t_launch, window)
     return cmp
+
+
+def _around(log: MeasuredLog, t_launch: float, t_end: float, notes: list[str]) -> MeasuredLog:
+    """The log cut to the compared window and WINDOW_MARGIN_S around it when it is much longer (a
+    session's log): the cleaning and the comparison then take memory by the window, not the log."""
+    lo, hi = t_launch - WINDOW_MARGIN_S, t_end + WINDOW_MARGIN_S
+    if log.t[-1] - log.t[0] <= (hi - lo) + LONG_LOG_S:
+        return log
+
+    def cut(t, x):
+        if t is None or x is None:
+            return t, x
+        sel = (t >= lo) & (t <= hi)
+        return t[sel], x[sel]
+
+    (t, u), (t_i, i), (t_v, v) = cut(log.t, log.u), cut(log.t_i, log.i), cut(log.t_v, log.v)
+    notes.append(f"the log spans {log.t[-1] - log.t[0]:.1f} s: the samples from {lo:.3f} to {hi:.3f} s (the compared "
+                 f"window and {WINDOW_MARGIN_S:g} s around it) were used")
+    return replace(log, t=t, u=u, t_i=t_i, i=i, t_v=t_v, v=v)
 
 
 def _calibrate_on_speed(cmp: LogComparison, event: Event, supply_mv: MeasuredVoltage | None,

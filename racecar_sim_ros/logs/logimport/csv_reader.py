@@ -18,7 +18,7 @@ from racecar_sim_ros.logs.logimport.logfile import (LogImportError, LoggerData, 
 
 
 #: rows parsed at a time: memory holds the columns as arrays plus one block of text
-BLOCK_ROWS = 65536
+BLOCK_ROWS = 16384
 #: the longest cell read [characters]; a longer one is refused with its line
 MAX_CELL = 1 << 20
 

@@ -164,8 +164,12 @@ def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
     if v is not None and o.speed_rate_hz is not None and math.isfinite(rate):
         block = max(1, int(round(rate / o.speed_rate_hz)))
     chan = (data.columns.get("voltage") or {}).get("name") or "voltage"
-    return _Samples(t, u, i, v, data.t0_ns + np.round(t * 1e9).astype(np.int64), period, rate,
-                    bool(rate > o.high_rate_hz), block, chan, o.frame_id)
+    ns = t * 1e9  # the stamps, with one temporary (a long log's arrays are large)
+    np.round(ns, out=ns)
+    stamps = ns.astype(np.int64)
+    del ns
+    stamps += data.t0_ns
+    return _Samples(t, u, i, v, stamps, period, rate, bool(rate > o.high_rate_hz), block, chan, o.frame_id)
 
 
 def _battery_stream(s: _Samples, block: int = 65536) -> Stream:
