@@ -149,9 +149,12 @@ class FileReader:
         elif self._chunk_indexes:
             self.first_ns = min(c.message_start_time for c in self._chunk_indexes)
             self.last_ns = max(c.message_end_time for c in self._chunk_indexes)
-        self.indexed = bool(self._chunk_indexes) or self.message_count == 0
+        # by the index only when the summary has the channels too (else they are in the data section)
+        self.indexed = bool(summary.channels) and (bool(self._chunk_indexes) or self.message_count == 0)
         if not self.indexed:
-            self.note(f"{self.path}: no chunk index; reading it linearly from the start")
+            self.message_count = None  # counted while scanning
+            self.note(f"{self.path}: no chunk index (or no channels) in the summary; reading it linearly from "
+                      "the start")
 
     def _add_channel(self, c: Channel, offset: int) -> ChannelInfo:
         s = self._schemas.get(c.schema_id)
@@ -385,7 +388,7 @@ class FileReader:
     def scan(self) -> None:
         """Read the whole file once, keeping nothing: damage raises (or, with ``allow_truncated``,
         sets ``damage``). Indexed: every chunk is decompressed and its size and CRC checked (its
-        records walked where it has no CRC); the counts come from the summary."""
+        records walked where it has no CRC, or the summary no statistics to count from)."""
         if not self.indexed:
             lo = hi = None
             for m in self.messages(order="file"):
@@ -396,11 +399,15 @@ class FileReader:
                     hi = t
             self.first_ns, self.last_ns = lo, hi
             return
+        counting = self.message_count is None  # no statistics: count the messages of each chunk
+        if counting:
+            for ch in self.channels.values():
+                ch.count = 0
         with open(self.path, "rb") as f:
             for ci in sorted(self._chunk_indexes, key=lambda c: c.chunk_start_offset):
                 try:
                     data, crc = self._decompress(self._chunk_body(f, ci.chunk_start_offset), ci.chunk_start_offset)
-                    if not crc:
+                    if not crc or counting:
                         for _ in self._chunk_records_of(data, ci.chunk_start_offset):
                             pass
                 except McapDamaged as d:
