@@ -172,6 +172,9 @@ class Replayer(Node):
                         self.skipped[ch.topic] = (ch.type_name, ch.count)
                         continue
                 counts[ch.topic] = counts.get(ch.topic, 0) + ch.count
+        if self.skipped and not types:
+            raise McapFormatError(f"{self.path}: no topic of a type available here: " + ", ".join(
+                f"{t} ({ty}, {n} messages)" for t, (ty, n) in self.skipped.items()) + " (package not installed or built)")
         if self.skipped:
             self._note(f"{self.path}: skipping " + ", ".join(f"{t} ({ty}, {n} messages)" for t, (ty, n) in
                                                              self.skipped.items())
