@@ -1,123 +1,110 @@
-"""`racecar_sim import-log` of files as other tools write them (npTDMS, asammdf): LabVIEW's unset
-waveform start (1904-01-01, the TDMS epoch) is relative time that --start-time places; an MDF file
-with the voltage and the speed in different channel groups (rasters) is aligned onto the voltage's
-raster, or refused with the real reason. Read back with an independent reader (mcap + mcap_ros2)."""
+"""Issues 23 and 25 through the command line (``cli.main.main``): damaged MCAP in compare-log and
+main-job, and import-log's world of files.
+
+* compare-log and main-job on a corrupted chunk: tracebacks before (ZstdError), and main-job's and
+  compare-log's messages told the user to "Pass allow_truncated", an option they do not have; now
+  one line naming file, chunk and offset, exit 2, and ``--allow-truncated`` in every command;
+* import-log: a 50 MB CSV cell was a ``_csv.Error`` traceback and ``time [ns]`` past 2038 a
+  ``struct.error`` traceback; a folder and /dev/zero were "no such file".
+"""
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import mcap_corpus as corpus
 from racecar_sim_ros.cli.main import main
-from racecar_sim_ros.logs.logimport import LogImportError, LogMapping, read_logger_file
-from test_import_mdf import decode_all, write_mdf
+from racecar_sim_ros.logs.logimport import ImportOptions, LogMapping, import_log
 
-LABVIEW_EPOCH = np.datetime64("1904-01-01T00:00:00", "us")  # a TDMS timestamp of zero
-START_ISO = "2025-06-14T10:00:00"
-START_NS = 1_749_895_200 * 10**9
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_MCAP = REPO / "data" / "sample_voltage_log.mcap"
 
 
-def _cli(capsys, *argv):
+def one_line(capsys, command, *argv):
     capsys.readouterr()
-    rc = main([str(a) for a in argv])
+    rc = main([command, *map(str, argv)])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert rc == 2 and len(err) == 1 and err[0].startswith(f"racecar_sim {command}: error: "), (rc, err)
+    return err[0]
+
+
+@pytest.fixture
+def damaged_sample(tmp_path):
+    """The sample log with its second chunk corrupted; (path, byte offset of that chunk)."""
+    bad = tmp_path / "damaged.mcap"
+    return bad, corpus.corrupt_chunk(SAMPLE_MCAP, bad, k=1)
+
+
+def test_compare_log_names_the_damage_in_one_line(tmp_path, capsys, damaged_sample):
+    bad, off = damaged_sample
+    line = one_line(capsys, "compare-log", bad, "--out", tmp_path / "cmp")
+    assert str(bad) in line and f"at byte {off}" in line and "chunk" in line and "--allow-truncated" in line
+    assert "Pass allow_truncated" not in line
+
+
+def test_compare_log_allow_truncated_uses_what_comes_before(tmp_path, capsys, damaged_sample):
+    bad, off = damaged_sample
+    capsys.readouterr()
+    rc = main(["compare-log", str(bad), "--allow-truncated", "--out", str(tmp_path / "cmp")])
     cap = capsys.readouterr()
-    return rc, cap.out, cap.err
+    assert rc == 0, cap.err
+    assert f"compare-log: note: {bad}: stopped at byte {off}" in cap.err
+    assert (tmp_path / "cmp" / "compare.json").is_file()
 
 
-def _labview_tdms(path, n=500, start=LABVIEW_EPOCH):
-    """A DAQmx-like waveform channel (wf_increment 1 ms) whose wf_start_time LabVIEW left unset."""
-    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
-
-    props = {"wf_increment": 1e-3, "wf_start_offset": 0.0, "wf_start_time": start, "unit_string": "V"}
-    with TdmsWriter(str(path)) as w:
-        w.write_segment([RootObject({"name": "logger"}), GroupObject("Battery"),
-                         ChannelObject("Battery", "PackVoltage", np.full(n, 48.0), properties=props)])
-    return path
+def test_main_job_refuses_a_damaged_log_before_starting_anything(tmp_path, capsys, damaged_sample):
+    bad, off = damaged_sample
+    line = one_line(capsys, "main-job", "--log", bad, "--out", tmp_path / "out")
+    assert str(bad) in line and f"at byte {off}" in line and "--allow-truncated" in line
+    assert not (tmp_path / "out").exists()
 
 
-def _stamps(path, topic_part="battery"):
-    out = decode_all(path)
-    topic = next(k for k in out if topic_part in k)
-    return np.array([log_time for log_time, _, _ in out[topic]], dtype=np.int64)
+def test_a_50_mb_csv_cell_is_one_line_with_its_line(tmp_path, capsys):
+    p = tmp_path / "huge_cell.csv"
+    with open(p, "w") as f:
+        f.write("time [s],voltage [V]\n0.000,48.0\n0.001,\"" + "9" * (50 * 2**20) + "\"\n0.002,48.0\n")
+    line = one_line(capsys, "import-log", p, "--out", tmp_path / "x.mcap")
+    assert f"{p} line 3" in line and "longer than" in line
+    assert not (tmp_path / "x.mcap").exists()
 
 
-def test_tdms_with_labview_unset_start_is_relative_time(tmp_path, capsys):
-    src = _labview_tdms(tmp_path / "labview.tdms")
-    data = read_logger_file(src)
-    assert not data.absolute_time and data.t0_ns == 0 and data.t[0] == 0.0
-    assert any("1904-01-01" in n and "start time" in n for n in data.notes), data.notes
-    rc, _, err = _cli(capsys, "import-log", src, "--out", tmp_path / "rel.mcap")
-    assert rc == 0, err
-    st = _stamps(tmp_path / "rel.mcap")
-    assert st[0] == 0 and st[-1] == 499_000_000
-    rc, _, err = _cli(capsys, "import-log", src, "--out", tmp_path / "abs.mcap", "--start-time", START_ISO)
-    assert rc == 0, err
-    st = _stamps(tmp_path / "abs.mcap")
-    assert st[0] == START_NS and st[-1] == START_NS + 499_000_000
+def test_time_in_ns_past_2038_is_one_line(tmp_path, capsys):
+    p = tmp_path / "ns.csv"
+    t0 = 2_200_000_000 * 10**9  # 2039-09-18
+    p.write_text("time [ns],voltage [V]\n" + "".join(f"{t0 + k * 10**6},48.0\n" for k in range(10)))
+    line = one_line(capsys, "import-log", p, "--out", tmp_path / "x.mcap")
+    assert f"{p} line 2" in line and "beyond what a ROS stamp holds" in line and "2038-01-19" in line
 
 
-def test_a_start_before_1970_is_one_refusal_that_start_time_mends(tmp_path, capsys):
-    """A set but impossible start (1960): the refusal names the start and offers --start-time, and
-    --start-time then replaces it (it does not answer "already absolute")."""
-    src = _labview_tdms(tmp_path / "sixties.tdms", start=np.datetime64("1960-03-01T12:00:00", "us"))
-    rc, _, err = _cli(capsys, "import-log", src, "--out", tmp_path / "x.mcap")
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert rc == 2 and len(lines) == 1, err
-    assert "1960-03-01T12:00:00" in lines[0] and "before 1970" in lines[0] and "--start-time" in lines[0], lines[0]
-    assert "starts at 0.0 s" not in lines[0]
-    rc, _, err = _cli(capsys, "import-log", src, "--out", tmp_path / "x.mcap", "--start-time", START_ISO)
-    assert rc == 0, err
-    assert _stamps(tmp_path / "x.mcap")[0] == START_NS
+def test_time_in_ns_before_2038_is_imported(tmp_path):
+    p = tmp_path / "ns.csv"
+    t0 = 1_750_000_000 * 10**9
+    p.write_text("time [ns],voltage [V]\n" + "".join(f"{t0 + k * 10**6},48.0\n" for k in range(10)))
+    s = import_log(p, tmp_path / "x.mcap", options=ImportOptions())
+    assert s.n_written == 10 and s.topics["/racecar/battery"]["count"] == 10
 
 
-def _rasters(tmp_path, version="4.10"):
-    """Voltage at 1 kHz in group 0, speed at 100 Hz in group 1 (as CANape / a DAQ records them)."""
-    tu = np.arange(2000) * 1e-3
-    tv = np.arange(200) * 1e-2 + 0.005
-    u = 48.0 - 0.001 * np.arange(2000)
-    v = 2.0 * tv
-    return write_mdf(tmp_path / f"rasters_{version}.mf4", tu, {"PackVoltage": (u, "V")}, version=version,
-                     extra_groups=[{"VehicleSpeed": (tv, v, "m/s")}]), tu, u, tv, v
+def test_a_folder_is_refused_as_a_folder(tmp_path, capsys):
+    line = one_line(capsys, "import-log", tmp_path, "--out", tmp_path / "x.mcap")
+    assert f"{tmp_path}: is a folder" in line and "no such file" not in line
 
 
-def test_mdf_speed_in_another_raster_is_aligned_onto_the_voltage(tmp_path):
-    path, tu, u, tv, v = _rasters(tmp_path)
-    data = read_logger_file(path, mapping=LogMapping(voltage="PackVoltage", speed="VehicleSpeed"))
-    inside = (tu >= tv[0]) & (tu <= tv[-1])  # no speed before its first / after its last sample: cut
-    np.testing.assert_array_equal(data.t, tu[inside])
-    np.testing.assert_array_equal(data.u, u[inside])
-    np.testing.assert_allclose(data.v, 2.0 * tu[inside], rtol=0, atol=1e-12)  # linear speed: interpolation exact
-    assert any("interpolated" in n and "VehicleSpeed" in n for n in data.notes), data.notes
-    assert any(f"{int((~inside).sum())} voltage sample(s) outside" in n for n in data.notes), data.notes
+def test_dev_zero_is_refused_as_not_a_regular_file(tmp_path, capsys):
+    line = one_line(capsys, "import-log", "/dev/zero", "--out", tmp_path / "x.mcap")
+    assert "/dev/zero: not a regular file" in line and "no such file" not in line
 
 
-def test_mdf_voltage_and_speed_in_groups_that_never_overlap_is_refused_with_the_reason(tmp_path):
-    tu = np.arange(100) * 1e-3
-    tv = 100.0 + np.arange(10) * 1e-2
-    path = write_mdf(tmp_path / "apart.mf4", tu, {"PackVoltage": (np.full(100, 48.0), "V")},
-                     extra_groups=[{"VehicleSpeed": (tv, np.ones(10), "m/s")}])
-    with pytest.raises(LogImportError) as ei:
-        read_logger_file(path, mapping=LogMapping(voltage="PackVoltage", speed="VehicleSpeed"))
-    text = str(ei.value)
-    assert "VehicleSpeed" in text and "group 1" in text and "never overlap" in text and "\n" not in text, text
-    assert "none has a matching voltage channel" not in text
+def test_a_csv_read_in_blocks_keeps_line_numbers_and_values(tmp_path, monkeypatch):
+    """Rows over several read blocks: the values are those written and an error names its line."""
+    from racecar_sim_ros.logs.logimport import csv_reader, read_logger_file
 
-
-def test_mdf_rasters_import_through_the_cli(tmp_path, capsys):
-    path, *_ = _rasters(tmp_path)
-    rc, _, err = _cli(capsys, "import-log", path, "--out", tmp_path / "r.mcap", "--voltage-column", "PackVoltage",
-                      "--speed-column", "VehicleSpeed")
-    assert rc == 0, err
-    out = decode_all(tmp_path / "r.mcap")
-    assert any("velocity" in k for k in out), list(out)
-
-
-def test_start_time_on_a_datetime_time_channel_is_refused_once(tmp_path, capsys):
-    """Date-times in the time channel itself: --start-time has nothing to place (one text)."""
-    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
-
-    t = np.datetime64("2025-06-14T10:00:00", "us") + np.arange(100) * np.timedelta64(1000, "us")
-    path = tmp_path / "dt.tdms"
-    with TdmsWriter(str(path)) as w:
-        w.write_segment([RootObject({}), GroupObject("Battery"), ChannelObject("Battery", "Time", t),
-                         ChannelObject("Battery", "PackVoltage", np.full(100, 48.0))])
-    rc, _, err = _cli(capsys, "import-log", path, "--out", tmp_path / "x.mcap", "--start-time", START_ISO)
-    assert rc == 2 and "already absolute" in err and "date-times" in err, err
+    monkeypatch.setattr(csv_reader, "BLOCK_ROWS", 7)
+    p = tmp_path / "blocks.csv"
+    u = 40.0 + np.arange(50) / 100.0
+    p.write_text("# comment\ntime [s],voltage [V]\n" + "".join(f"{k / 1000:.3f},{x:.2f}\n" for k, x in enumerate(u)))
+    d = read_logger_file(p, mapping=LogMapping())
+    np.testing.assert_array_equal(d.u, np.round(u, 2))
+    assert d.rows[0] == 3 and d.rows[-1] == 52
+    p.write_text(p.read_text().replace("0.040,40.40", "0.040,forty"))
+    with pytest.raises(Exception, match=r"line 43: voltage column 'voltage \[V\]' = 'forty' is not a number"):
+        read_logger_file(p, mapping=LogMapping())

@@ -199,7 +199,8 @@ ESTIMATE_COLLECTORS = ("main_job", "optimizer_node", "sim_node")
 
 
 def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: float,
-                 foxglove_port: int | None = None, others: tuple[str, ...] = ()) -> HandoffWatch:
+                 foxglove_port: int | None = None, others: tuple[str, ...] = (),
+                 allow_truncated: bool = False) -> HandoffWatch:
     """Recorder, the three nodes and the replay process (it reads the log while the nodes start,
     and publishes once filter_node and the recorder are matched to its battery publishers and
     filter_node reports every reader of the estimates matched); waits until the nodes are ready.
@@ -220,7 +221,8 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
                                             "--wait-for-readers", f"{ESTIMATE_TOPIC}={n_readers}",
-                                            *(f"{t}=1" for t in (*others, topics.CLOCK.name))],
+                                            *(f"{t}=1" for t in (*others, topics.CLOCK.name))]
+                          + (["--allow-truncated"] if allow_truncated else []),
                           env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     job.procs["replay"] = rp
     nodes = {"filter_node", "optimizer_node", "sim_node", "recorder"}
@@ -264,9 +266,11 @@ def _ask_optimizer(job: _Job) -> dict:
     return answers
 
 
-def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> tuple[Path, Car, dict]:
-    """The log (a readable ROS 2 MCAP with battery voltage on it), the car and the replay rate,
-    validated before the job starts anything. Returns (log path, car, topic -> messages in the log)."""
+def check_inputs(log: str | Path | None, car_file: str | None, rate: float,
+                 allow_truncated: bool = False) -> tuple[Path, Car, dict]:
+    """The log (a readable ROS 2 MCAP with battery voltage on it, read through once: a damaged one
+    is refused unless ``allow_truncated``), the car and the replay rate, validated before the job
+    starts anything. Returns (log path, car, topic -> messages in the log)."""
     import math
 
     from racecar_sim_ros.logs.mcap_io import summarize
@@ -277,7 +281,7 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
     path = Path(log).resolve() if log else default_log()
     if not path.is_file():
         raise MainJobError(f"main job: --log {path}: no such file (make one with `racecar_sim import-log`)")
-    content = summarize(path)  # McapFormatError for a file that is not a complete ROS 2 MCAP
+    content = summarize(path, allow_truncated)  # McapFormatError: not a ROS 2 MCAP, or damaged
     voltage = [tp for tp in (BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)) if content.get(tp, {}).get("count")]
     if not voltage:
         raise MainJobError(f"main job: --log {path}: no battery voltage on {BATTERY_TOPIC} or "
@@ -287,12 +291,12 @@ def check_inputs(log: str | Path | None, car_file: str | None, rate: float) -> t
 
 def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: str | None = None,
                  rate: float = 0.0, quiet: bool = False, timeout_s: float = 120.0,
-                 foxglove_port: int | None = None) -> dict:
+                 foxglove_port: int | None = None, allow_truncated: bool = False) -> dict:
     """Run the whole job; returns the report dictionary (also written to out_dir/report.json).
 
     The car file, the log and the options are checked before any process starts: a bad one is a
     one-line RacecarError naming the file, key, value and what is allowed."""
-    log, car, in_log = check_inputs(log, car_file, rate)
+    log, car, in_log = check_inputs(log, car_file, rate, allow_truncated)
     sent = {t: n for t, n in in_log.items() if t in (BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name))}
     if foxglove_port is not None and not 0 < foxglove_port <= 65535:
         raise MainJobError(f"main job: --foxglove {foxglove_port}: allowed a TCP port 1..65535")
@@ -312,7 +316,8 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
              + (f", foxglove_bridge (ws://127.0.0.1:{foxglove_port})" if foxglove_port is not None else "")
              + ", and the replay", "start")
         watch = _start_suite(job, mcap, car_args, log, rate, foxglove_port,
-                             others=tuple(t for t in in_log if t not in sent and t != topics.CLOCK.name))
+                             others=tuple(t for t in in_log if t not in sent and t != topics.CLOCK.name),
+                             allow_truncated=allow_truncated)
         estimates = watch.estimates
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)", "replay")
