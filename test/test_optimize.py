@@ -124,13 +124,13 @@ def test_single_row_path_equals_batch(p):
     """The serial single-row work-around gives exactly what simulate_batch gives."""
     P = np.stack([p.replace(i12=3.7).as_array()])
     for ev in (Event.speed_kmh(40), Event.distance(100), Event.duration(3.0)):
-        c1, t1, v1, _ = O._run_rows(P, ev, None, DEFAULT_DT)
+        c1, t1, v1, _ = O.run_rows(P, ev, None, DEFAULT_DT)
         b = simulate_batch(np.repeat(P, 2, axis=0), ev, dt=DEFAULT_DT)
         assert c1[0] == b.codes[0]
         assert (math.isnan(t1[0]) and math.isnan(b.event_time[0])) or t1[0] == b.event_time[0]
         assert v1[0] == b.final_value("v")[0]
     st = np.array([1.0, 2.5])
-    _, _, _, vs = O._run_rows(P, Event.duration(3.0), None, DEFAULT_DT, sample_t=st)
+    _, _, _, vs = O.run_rows(P, Event.duration(3.0), None, DEFAULT_DT, sample_t=st)
     b = simulate_batch(np.repeat(P, 2, axis=0), Event.duration(3.0), dt=DEFAULT_DT, sample_t=st)
     assert np.array_equal(vs[0], b.sample("v")[0])
     # and so the objective of one point is the same alone and inside a batch
@@ -255,6 +255,37 @@ def test_run_request_never_raises(p):
     far = run_request(OptimizeRequest(task="time_to_speed", target=300 / 3.6), p)
     assert not far.success and "cannot be reached" in far.message
 
+
+
+def test_resolve_request_fills_the_configured_defaults_once():
+    cfg = O.config_from_dict({"gear_ratio": {"bounds": [3.2, 4.8], "tolerance": 1e-3, "grid_points": 11},
+                              "annealing": {"x0": 3.5, "maxiter": 50}, "sprocket": {"z1": [11, 13], "z2": [40, 50]}})
+    r = O.resolve_request(OptimizeRequest(), cfg)
+    assert (r.bounds, r.bounds_given, r.tol, r.n_grid, r.target, r.method) == ((3.2, 4.8), False, 1e-3, 11, None, "exact")
+    assert (r.z1_range, r.z2_range, r.annealing.x0, r.annealing.maxiter) == ((11, 13), (40, 50), 3.5, 50)
+    r = O.resolve_request(OptimizeRequest(method="annealing", lower=4.0, upper=5.0, seed=2, maxiter=7, grid_points=5,
+                                          z1_min=10, z1_max=12), cfg)
+    assert (r.bounds, r.bounds_given, r.n_grid, r.z1_range) == ((4.0, 5.0), True, 5, (10, 12))
+    assert (r.annealing.x0, r.annealing.seed, r.annealing.maxiter) == (4.5, 2, 7)  # the configured start moved in
+    given = O.resolve_request(OptimizeRequest(method="annealing", lower=4.0, upper=5.0, x0=3.0), cfg)
+    assert given.annealing.x0 == 3.0  # a start the request gives is kept, and refused by the search
+    with pytest.raises(OptimizationError, match=r"annealing x0 = 3\.0 outside the bounds \[4, 5\]"):
+        O.solve(given, load_car().params)
+    with pytest.raises(OptimizationError, match="give both"):
+        O.resolve_request(OptimizeRequest(upper=5.0), cfg)
+
+
+def test_cli_annealing_start_follows_the_bounds(capsys):
+    from racecar_sim_ros.cli import main as cli
+
+    rc = cli.main(["optimize", "--method", "annealing", "--bounds", "4", "5", "--maxiter", "20", "--json",
+                   "--no-progress"])
+    out = capsys.readouterr().out
+    d = json.loads(out[out.index("\n{") + 1:])
+    assert rc == 0 and d["details"]["x0"] == 4.5 and 4.0 <= d["optimum"] <= 5.0
+    rc = cli.main(["optimize", "--method", "annealing", "--bounds", "4", "5", "--x0", "3", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "annealing x0 = 3.0 outside the bounds [4, 5]" in err
 
 def test_progress_callback_and_cancel(p):
     seen = []

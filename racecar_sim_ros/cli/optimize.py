@@ -98,16 +98,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="optimum of the default (or --car) car against the published 4.03 / 4.64 s and 3.871")
 
 
-def _annealing(args, cfg):
-    """The config's annealing settings with the --seed / --x0 / --maxiter / --stall changes."""
-    changes = {"seed": args.seed}
-    if args.x0 is not None:
-        changes["x0"] = args.x0
-    if args.maxiter is not None:
-        changes["maxiter"] = args.maxiter
-    if args.stall is not None:
-        changes["stall_evaluations"] = args.stall
-    return dataclasses.replace(cfg.annealing, **changes)
+def request_from_args(args, cfg):
+    """The :class:`~racecar_sim_ros.analysis.optimize.OptimizeRequest` of the options (the one the
+    ROS service builds from its fields; unset options are the configuration's defaults)."""
+    from racecar_sim_ros.analysis import optimize as O
+
+    lower, upper = args.bounds if args.bounds else (0.0, 0.0)
+    z1 = args.z1 or (0, 0)
+    z2 = args.z2 or (0, 0)
+    return O.OptimizeRequest(task=args.task, target=parse_target(args.target, args.task) or 0.0, lower=lower,
+                             upper=upper, method=args.method, z1_min=z1[0], z1_max=z1[1], z2_min=z2[0], z2_max=z2[1],
+                             seed=args.seed, tolerance=args.tol or 0.0, chain=_chain(args, cfg),
+                             grid_points=args.grid or 0, x0=args.x0, maxiter=args.maxiter, stall_evaluations=args.stall)
 
 
 def _chain(args, cfg):
@@ -125,42 +127,39 @@ def _chain(args, cfg):
     return cfg.chain
 
 
+def _multi(args, cfg, req, params, ctx, bar: Progress):
+    """--params: the multi-parameter search (the command line only)."""
+    from racecar_sim_ros.analysis import optimize as O
+
+    names = args.params[0] if len(args.params) == 1 and args.params[0] in cfg.parameter_sets else args.params
+    method = req.method
+    if method == "exact" and not (isinstance(names, list) and len(names) == 1):
+        method = "differential_evolution"  # exact searches one parameter
+    if method == "sprocket":
+        raise RacecarError("--params: the sprocket method searches the tooth pair only")
+    ann = O.annealing_options(req, cfg)
+    if method == "annealing" and req.x0 is None:
+        ann = dataclasses.replace(ann, x0=None)
+    kw = {} if req.maxiter is None else {"maxiter": req.maxiter}
+    bar.desc = method
+    return O.optimize_parameters(params, names, req.task, req.target or None, method=method, config=cfg,
+                                 seed=req.seed, annealing=ann, tol=req.tolerance or cfg.tolerance, supply=ctx.supply,
+                                 dt=ctx.dt, progress=ctx.progress, **kw)
+
+
 def _search(args, cfg, params, supply, dt: float, bar: Progress):
     """The search the options ask for; returns (its result, the chain constraint)."""
     from racecar_sim_ros.analysis import optimize as O
 
-    target = parse_target(args.target, args.task)
-    bounds = tuple(args.bounds) if args.bounds else cfg.bounds_i12
-    tol = cfg.tolerance if args.tol is None else args.tol
-    n_grid = cfg.grid_points if args.grid is None else args.grid
-    ann = _annealing(args, cfg)
-    chain = _chain(args, cfg)
-    method = args.method
+    req = request_from_args(args, cfg)
+    ctx = O.SearchContext(supply=supply, dt=dt, progress=bar.search, limits=cfg.limits)
     if args.params:
-        names = args.params[0] if len(args.params) == 1 and args.params[0] in cfg.parameter_sets else args.params
-        if method == "exact" and not (isinstance(names, list) and len(names) == 1):
-            method = "differential_evolution"  # exact searches one parameter
-        if method == "sprocket":
-            raise RacecarError("--params: the sprocket method searches the tooth pair only")
-        if method == "annealing" and args.x0 is None:
-            ann = dataclasses.replace(ann, x0=None)
-        kw = {} if args.maxiter is None else {"maxiter": args.maxiter}
-        bar.desc = method
-        return O.optimize_parameters(params, names, args.task, target, method=method, config=cfg, seed=args.seed,
-                                     annealing=ann, tol=tol, supply=supply, dt=dt, progress=bar.search,
-                                     **kw), chain
-    if method == "differential_evolution":
+        return _multi(args, cfg, req, params, ctx, bar), req.chain
+    if req.method == "differential_evolution":
         raise RacecarError("--method differential_evolution needs --params (a multi-parameter search)")
-    bar.desc = method
-    if method == "sprocket":
-        return O.optimize_sprockets(params, args.task, target, z1_range=tuple(args.z1) if args.z1 else cfg.z1_range,
-                                    z2_range=tuple(args.z2) if args.z2 else cfg.z2_range,
-                                    bounds=tuple(args.bounds) if args.bounds else None, chain=chain, tol=tol,
-                                    supply=supply, dt=dt, progress=bar.search, n_grid=n_grid,
-                                    candidates=cfg.candidates, limits=cfg.limits), chain
-    return O.optimize_gear_ratio(params, args.task, target, bounds, method, tol=tol, supply=supply, dt=dt,
-                                 progress=bar.search, n_grid=n_grid, candidates=cfg.candidates,
-                                 annealing=ann, limits=cfg.limits), chain
+    bar.desc = req.method
+    resolved = O.resolve_request(req, cfg)
+    return O.solve(resolved, params, ctx), resolved.chain
 
 
 def _print_published(args, res, car, dt: float) -> int:

@@ -32,8 +32,14 @@ Methods (all return an :class:`OptimizationResult`, never a bare number), one mo
 
 The one-parameter entry is :func:`optimize_gear_ratio` (:mod:`.gear_ratio`); the objective is
 :class:`Objective` (:mod:`.objective`), the tasks :mod:`.task`, the result types :mod:`.results`,
-the configuration :mod:`.config`, the ROS service's request :mod:`.request` and the comparison
-with the published figures :mod:`.compare`.
+the configuration :mod:`.config`, the checks of the request fields :mod:`.checks` and the
+comparison with the published figures :mod:`.compare`.
+
+One request path (:mod:`.request`) for the command line and the ROS service: both build an
+:class:`OptimizeRequest`; :func:`resolve_request` fixes its defaults, bounds and annealing start
+from the configuration (a configured start outside the bounds becomes their midpoint);
+:func:`solve` dispatches the method with a :class:`SearchContext` (supply, step, progress,
+cancel, limits).
 
 Bad requests (unknown task / method / parameter, reversed or non-positive bounds, empty tooth
 ranges, a bad tolerance ...) raise :class:`OptimizationError` (a ``ValueError``) naming the field,
@@ -63,8 +69,9 @@ from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
 from racecar_sim_ros.analysis.optimize.limits import (CHECK_SECONDS, MAX_SIMULATIONS, MAX_SPROCKET_PAIRS, Cancel,
                                                       WorkLimits)
 from racecar_sim_ros.analysis.optimize.multiparam import optimize_parameters
-from racecar_sim_ros.analysis.optimize.objective import Objective, _run_rows
-from racecar_sim_ros.analysis.optimize.request import OptimizeRequest, run_request
+from racecar_sim_ros.analysis.optimize.objective import Objective, run_rows
+from racecar_sim_ros.analysis.optimize.request import (OptimizeRequest, ResolvedRequest, SearchContext,
+                                                     annealing_options, resolve_request, run_request, solve)
 from racecar_sim_ros.analysis.optimize.results import (History, MultiParamResult, OptimizationResult, Progress,
                                                        ProgressCallback, SprocketPair, SprocketResult)
 from racecar_sim_ros.analysis.optimize.search import ScalarSearch, minimize_1d
@@ -76,11 +83,12 @@ from racecar_sim_ros.model.sim import DEFAULT_DT, MeasuredVoltage
 
 __all__ = [
     "AnnealingOptions", "CHECK_SECONDS", "Cancel", "ChainConstraint", "DEFAULT_BOUNDS", "DEFAULT_CANDIDATES",
-    "DEFAULT_DT", "DEFAULT_GRID", "DEFAULT_TARGETS", "DEFAULT_TOL", "History", "MAX_SIMULATIONS",
-    "MAX_SPROCKET_PAIRS", "METHODS", "MULTI_METHODS", "MeasuredVoltage", "MultiParamResult", "Objective",
-    "OptimizationConfig", "OptimizationError", "OptimizationResult", "OptimizeRequest", "Progress",
-    "ProgressCallback", "ScalarSearch", "SprocketPair", "SprocketResult", "TASKS", "TEETH_RANGE", "Task",
-    "WorkLimits", "centre_distance", "chain_links", "compare_published", "config_from_dict", "default_config_path",
-    "format_comparison", "load_optimization_config", "make_task", "minimize_1d", "optimize_gear_ratio",
-    "optimize_parameters", "optimize_sprockets", "pitch_diameter", "run_request",
+    "DEFAULT_DT", "DEFAULT_GRID", "DEFAULT_TARGETS", "DEFAULT_TOL", "History", "MAX_SIMULATIONS", "MAX_SPROCKET_PAIRS",
+    "METHODS", "MULTI_METHODS", "MeasuredVoltage", "MultiParamResult", "Objective", "OptimizationConfig",
+    "OptimizationError", "OptimizationResult", "OptimizeRequest", "Progress", "ProgressCallback", "ResolvedRequest",
+    "ScalarSearch", "SearchContext", "SprocketPair", "SprocketResult", "TASKS", "TEETH_RANGE", "Task", "WorkLimits",
+    "annealing_options", "centre_distance", "chain_links", "compare_published", "config_from_dict",
+    "default_config_path", "format_comparison", "load_optimization_config", "make_task", "minimize_1d",
+    "optimize_gear_ratio", "optimize_parameters", "optimize_sprockets", "pitch_diameter", "resolve_request",
+    "run_request", "solve"
 ]

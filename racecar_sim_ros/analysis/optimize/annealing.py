@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from racecar_sim_ros.analysis.optimize.objective import Objective
-from racecar_sim_ros.analysis.optimize.results import _Stop
+from racecar_sim_ros.analysis.optimize.results import StopSearch
 from racecar_sim_ros.analysis.optimize.task import OptimizationError
 
 
@@ -68,7 +68,7 @@ def planned_annealing(opts: AnnealingOptions, dim: int) -> tuple[int | None, str
     return 2 * opts.maxiter * dim + 1, f"2 x maxiter {opts.maxiter:,} x {dim} parameter(s) + 1"
 
 
-def _anneal(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOptions, x0: np.ndarray | None,
+def run_annealing(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOptions, x0: np.ndarray | None,
             hard_cap: int | None = None) -> None:
     """Run dual_annealing on ``obj``; ``hard_cap`` (the request's simulation limit, in evaluations)
     ends it like ``max_evaluations`` does."""
@@ -86,13 +86,13 @@ def _anneal(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOp
 
     def f(x: np.ndarray) -> float:
         if cap is not None and obj.evaluations >= cap:
-            raise _Stop(why)
+            raise StopSearch(why)
         v = float(obj(np.asarray(x, dtype=float)[None, :])[0])
         if obj.best_f < track["f"] - opts.function_tolerance:
             track["f"] = obj.best_f
             track["at"] = obj.evaluations
         if stall is not None and obj.evaluations - track["at"] >= stall:
-            raise _Stop(f"best value changed by less than {opts.function_tolerance:g} over the last {stall} evaluations")
+            raise StopSearch(f"best value changed by less than {opts.function_tolerance:g} over the last {stall} evaluations")
         return v if math.isfinite(v) else 1e30  # dual_annealing needs finite energies
 
     try:
@@ -100,5 +100,5 @@ def _anneal(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOp
                            visit=opts.visit, accept=opts.accept, rng=np.random.default_rng(opts.seed),
                            no_local_search=not opts.local_search, x0=x0)
         obj.stop_reason = "; ".join(r.message) if isinstance(r.message, (list, tuple)) else str(r.message)
-    except _Stop as e:
+    except StopSearch as e:
         obj.stop_reason = str(e)

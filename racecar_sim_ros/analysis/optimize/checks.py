@@ -11,7 +11,7 @@ from racecar_sim_ros.analysis.optimize.task import TEETH_RANGE, OptimizationErro
 from racecar_sim_ros.model.params import ALL_SPECS, IDX, PAIR, PARAM_NAMES, Car, CarParams, ParameterError
 
 
-def _as_params(params: CarParams | Car) -> CarParams:
+def as_params(params: CarParams | Car) -> CarParams:
     if isinstance(params, Car):
         return params.params
     if not isinstance(params, CarParams):
@@ -19,7 +19,7 @@ def _as_params(params: CarParams | Car) -> CarParams:
     return params
 
 
-def _check_names(names: Sequence[str]) -> tuple[str, ...]:
+def check_names(names: Sequence[str]) -> tuple[str, ...]:
     if isinstance(names, str):
         names = (names,)
     names = tuple(names)
@@ -36,7 +36,7 @@ def _check_names(names: Sequence[str]) -> tuple[str, ...]:
     return names
 
 
-def _check_bounds(name: str, bounds: Any, field_name: str = "bounds") -> tuple[float, float]:
+def check_bounds(name: str, bounds: Any, field_name: str = "bounds") -> tuple[float, float]:
     try:
         lo, hi = bounds
         lo = float(lo)
@@ -62,7 +62,7 @@ def _check_bounds(name: str, bounds: Any, field_name: str = "bounds") -> tuple[f
     return lo, hi
 
 
-def _check_tol(tol: Any, lo: float, hi: float) -> float:
+def check_tol(tol: Any, lo: float, hi: float) -> float:
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol <= 0:
         raise OptimizationError(f"tolerance = {tol!r}: must be a finite number > 0 (and below the bound width {hi - lo:g})")
     if tol >= hi - lo:
@@ -70,7 +70,7 @@ def _check_tol(tol: Any, lo: float, hi: float) -> float:
     return float(tol)
 
 
-def _check_teeth(name: str, rng: Any) -> tuple[int, int]:
+def check_teeth(name: str, rng: Any) -> tuple[int, int]:
     try:
         a, b = rng
     except (TypeError, ValueError):
@@ -86,7 +86,7 @@ def _check_teeth(name: str, rng: Any) -> tuple[int, int]:
     return a, b
 
 
-def _at_bound(x: float, lo: float, hi: float, tol: float) -> str:
+def bound_side(x: float, lo: float, hi: float, tol: float) -> str:
     """"lower" / "upper" when x lies within ``tol`` of that bound, else ""."""
     if x - lo <= tol:
         return "lower"

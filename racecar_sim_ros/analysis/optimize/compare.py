@@ -5,7 +5,7 @@ import math
 from typing import Any, Mapping
 
 from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions
-from racecar_sim_ros.analysis.optimize.checks import _as_params
+from racecar_sim_ros.analysis.optimize.checks import as_params
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
 from racecar_sim_ros.analysis.optimize.objective import Objective
 from racecar_sim_ros.analysis.optimize.results import ProgressCallback
@@ -22,7 +22,7 @@ def compare_published(params: CarParams | Car | None = None, *, annealing: bool 
     0 -> 40 km/h and 100 m, bounds 3..5 (exact; annealing from 3.5 with ``seed`` as the
     published simulannealbnd run), plus the 100 m times at 3.0 and 5.0. Returns the rows.
     """
-    p = _as_params(params) if params is not None else load_car().params
+    p = as_params(params) if params is not None else load_car().params
     pub = published_figures()
     r40 = optimize_gear_ratio(p, "time_to_speed", 40 / 3.6, (3.0, 5.0), "exact", dt=dt, progress=progress)
     r100 = optimize_gear_ratio(p, "time_over_distance", 100.0, (3.0, 5.0), "exact", dt=dt, progress=progress)

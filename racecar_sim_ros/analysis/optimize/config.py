@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions
-from racecar_sim_ros.analysis.optimize.checks import _check_bounds, _check_names, _check_teeth
+from racecar_sim_ros.analysis.optimize.checks import check_bounds, check_names, check_teeth
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.limits import WorkLimits
 from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL,
@@ -67,7 +67,7 @@ def _section(data: Mapping[str, Any], source: str, name: str, allowed: set[str])
 def _gear_ratio(g: Mapping[str, Any], source: str) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if "bounds" in g:
-        kw["bounds_i12"] = _check_bounds("i12", g["bounds"], f"{source}: gear_ratio.bounds")
+        kw["bounds_i12"] = check_bounds("i12", g["bounds"], f"{source}: gear_ratio.bounds")
     if "tolerance" in g:
         kw["tolerance"] = _cfg_num(source, "gear_ratio.tolerance", g["tolerance"], 1e-12, 1.0)
     if "grid_points" in g:
@@ -105,9 +105,9 @@ def _chain(ch: Any, source: str) -> ChainConstraint:
 def _sprocket(s: Mapping[str, Any], source: str) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if "z1" in s:
-        kw["z1_range"] = _check_teeth("z1", s["z1"])
+        kw["z1_range"] = check_teeth("z1", s["z1"])
     if "z2" in s:
-        kw["z2_range"] = _check_teeth("z2", s["z2"])
+        kw["z2_range"] = check_teeth("z2", s["z2"])
     if s.get("chain") is not None:
         kw["chain"] = _chain(s["chain"], source)
     return kw
@@ -119,7 +119,7 @@ def _parameter_bounds(pb: Any, source: str) -> dict[str, tuple[float, float]]:
         raise OptimizationError(f"{source}: parameters must be a mapping name -> {{lower, upper, unit}}")
     bounds: dict[str, tuple[float, float]] = {}
     for name, e in pb.items():
-        _check_names((name,))
+        check_names((name,))
         if not isinstance(e, Mapping) or not {"lower", "upper"} <= set(e) or set(e) - {"lower", "upper", "unit"}:
             raise OptimizationError(f"{source}: parameters.{name}: give {{lower, upper, unit}}, got {e!r}")
         key = "mu_s" if name == PAIR else name
@@ -131,7 +131,7 @@ def _parameter_bounds(pb: Any, source: str) -> dict[str, tuple[float, float]]:
             raise OptimizationError(f"{source}: parameters.{name}: {err}") from None
         except (TypeError, ValueError):
             raise OptimizationError(f"{source}: parameters.{name}: lower/upper must be numbers, got {e!r}") from None
-        bounds[name] = _check_bounds(name, (lo, hi), f"{source}: parameters.{name}")
+        bounds[name] = check_bounds(name, (lo, hi), f"{source}: parameters.{name}")
     return bounds
 
 
@@ -147,7 +147,7 @@ def _parameter_sets(sets: Any, source: str) -> dict[str, tuple[str, ...]]:
     for k, v in sets.items():
         if not isinstance(v, (list, tuple)):
             raise OptimizationError(f"{source}: parameter_sets.{k} must be a list of parameter names")
-        ps[str(k)] = _check_names(tuple(v))
+        ps[str(k)] = check_names(tuple(v))
     return ps
 
 

@@ -8,12 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal, planned_annealing
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, run_annealing, planned_annealing
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
-from racecar_sim_ros.analysis.optimize.checks import _as_params, _at_bound, _check_bounds, _check_names, _check_tol
+from racecar_sim_ros.analysis.optimize.checks import as_params, bound_side, check_bounds, check_names, check_tol
 from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
-from racecar_sim_ros.analysis.optimize.objective import Objective, _in_bounds_best
-from racecar_sim_ros.analysis.optimize.results import OptimizationResult, ProgressCallback, _Cancelled
+from racecar_sim_ros.analysis.optimize.objective import Objective, best_in_bounds
+from racecar_sim_ros.analysis.optimize.results import OptimizationResult, ProgressCallback, SearchCancelled
 from racecar_sim_ros.analysis.optimize.search import MAX_ROUNDS, minimize_1d, planned_1d
 from racecar_sim_ros.analysis.optimize.sprockets import optimize_sprockets
 from racecar_sim_ros.analysis.optimize.task import (DEFAULT_BOUNDS, DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL,
@@ -44,7 +44,7 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
     if method not in METHODS:
         raise OptimizationError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
     tk = make_task(task, target)
-    p = _as_params(params)
+    p = as_params(params)
     if method == "sprocket":
         if parameter != "i12":
             raise OptimizationError(f"parameter {parameter!r}: the sprocket method optimises i12 only")
@@ -53,9 +53,9 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
         return optimize_sprockets(p, tk, z1_range=z1_range, z2_range=z2_range, bounds=bounds, chain=chain, tol=tol,
                                   supply=supply, dt=dt, progress=progress, n_grid=n_grid, candidates=candidates,
                                   cancel=cancel, limits=limits)
-    names = _check_names((parameter,))
-    lo, hi = _check_bounds(parameter, bounds)
-    tol = _check_tol(tol, lo, hi)
+    names = check_names((parameter,))
+    lo, hi = check_bounds(parameter, bounds)
+    tol = check_tol(tol, lo, hi)
     lim = limits if limits is not None else WorkLimits()
     obj = Objective(p, tk, names, supply, dt, progress, method, cancel)
     present = float(obj.present()[0])
@@ -66,7 +66,7 @@ def optimize_gear_ratio(params: CarParams | Car, task: str | Task = "time_to_spe
             info = _exact(obj, lo, hi, tol, n_grid, candidates, present, lim)
         else:
             info = _annealing_1d(obj, lo, hi, present, annealing, lim)
-    except _Cancelled:
+    except SearchCancelled:
         cancelled = True
     return _finish_1d(obj, tk, method, parameter, lo, hi, tol, present, info, cancelled)
 
@@ -89,13 +89,13 @@ def _annealing_1d(obj: Objective, lo: float, hi: float, present: float, annealin
         opts = dataclasses.replace(opts, x0=0.5 * (lo + hi))  # the default start 3.5 is outside
     x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
     if x0 is not None and not lo <= x0[0] <= hi:
-        raise OptimizationError(f"annealing x0 = {x0[0]!r} outside the bounds [{lo:g}, {hi:g}]")
+        raise OptimizationError(f"annealing x0 = {float(x0[0])!r} outside the bounds [{lo:g}, {hi:g}]")
     planned, what = planned_annealing(opts, 1)
     if planned is not None:
         lim.check_simulations("annealing", planned + 1, obj.task, f"{what} + 1 (present value)",
                               "lower annealing max_evaluations or maxiter")
     obj([present])  # the response reports the objective at the present value
-    _anneal(obj, [(lo, hi)], opts, x0, lim.evaluations(obj.task))
+    run_annealing(obj, [(lo, hi)], opts, x0, lim.evaluations(obj.task))
     return {"stop_reason": getattr(obj, "stop_reason", ""), "seed": opts.seed,
             "x0": None if x0 is None else float(x0[0]), "local_search": opts.local_search}
 
@@ -103,7 +103,7 @@ def _annealing_1d(obj: Objective, lo: float, hi: float, present: float, annealin
 def _finish_1d(obj: Objective, tk: Task, method: str, parameter: str, lo: float, hi: float, tol: float,
                present: float, info: dict[str, Any], cancelled: bool) -> OptimizationResult:
     """The result from the points evaluated within [lo, hi] (success, or the reason it failed)."""
-    x, f = _in_bounds_best(obj, lo, hi)
+    x, f = best_in_bounds(obj, lo, hi)
     fp = obj._cache.get((present,), math.nan)
     nat = tk.natural
     obj_at = float(nat(f)) if math.isfinite(f) else math.nan
@@ -121,7 +121,7 @@ def _finish_1d(obj: Objective, tk: Task, method: str, parameter: str, lo: float,
     else:
         success = True
         msg = ""
-    ab = _at_bound(x, lo, hi, tol) if math.isfinite(x) else ""
+    ab = bound_side(x, lo, hi, tol) if math.isfinite(x) else ""
     if success:
         unr = sum(1 for k, v in obj._cache.items() if not math.isfinite(v))
         notes = []

@@ -8,13 +8,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, _anneal, planned_annealing
-from racecar_sim_ros.analysis.optimize.checks import _as_params, _check_bounds, _check_names
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, run_annealing, planned_annealing
+from racecar_sim_ros.analysis.optimize.checks import as_params, check_bounds, check_names
 from racecar_sim_ros.analysis.optimize.config import OptimizationConfig, load_optimization_config
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
 from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
 from racecar_sim_ros.analysis.optimize.objective import Objective
-from racecar_sim_ros.analysis.optimize.results import MultiParamResult, OptimizationResult, ProgressCallback, _Cancelled
+from racecar_sim_ros.analysis.optimize.results import MultiParamResult, OptimizationResult, ProgressCallback, SearchCancelled
 from racecar_sim_ros.analysis.optimize.search import minimize_1d, planned_1d
 from racecar_sim_ros.analysis.optimize.task import DEFAULT_TOL, MULTI_METHODS, OptimizationError, Task, make_task
 from racecar_sim_ros.model.params import ALL_SPECS, PAIR, Car, CarParams
@@ -31,7 +31,7 @@ def _param_bounds(names: tuple[str, ...], bounds: Mapping[str, tuple[float, floa
     out: dict[str, tuple[float, float]] = {}
     for n in names:
         if n in given:
-            out[n] = _check_bounds(n, given[n])
+            out[n] = check_bounds(n, given[n])
         elif n in cfg.bounds:
             out[n] = cfg.bounds[n]
         else:
@@ -122,7 +122,7 @@ def _annealing_opts(obj: Objective, lows: np.ndarray, highs: np.ndarray, anneali
 def _annealing(obj: Objective, lows: np.ndarray, highs: np.ndarray, opts: AnnealingOptions, x0: np.ndarray | None,
                lim: WorkLimits) -> dict[str, Any]:
     """dual_annealing over the bounds (start ``x0`` of the options, default none)."""
-    _anneal(obj, list(zip(lows, highs)), opts, x0, lim.evaluations(obj.task))
+    run_annealing(obj, list(zip(lows, highs)), opts, x0, lim.evaluations(obj.task))
     return {"stop_reason": getattr(obj, "stop_reason", ""), "seed": opts.seed}
 
 
@@ -210,9 +210,9 @@ def optimize_parameters(params: CarParams | Car, names: Sequence[str] | str | No
         names = "kept_40kmh"
     if isinstance(names, str) and names in cfg.parameter_sets:
         names = cfg.parameter_sets[names]
-    names = _check_names(names)
+    names = check_names(names)
     tk = make_task(task, target)
-    p = _as_params(params)
+    p = as_params(params)
     bnds = _param_bounds(names, bounds, cfg)
     lim = limits if limits is not None else cfg.limits
     if method == "exact":
@@ -238,7 +238,7 @@ def optimize_parameters(params: CarParams | Car, names: Sequence[str] | str | No
             _differential_evolution(obj, lows, highs, seed, maxiter, popsize, de_tol, polish, polish_rtol, info)
         else:
             info = _annealing(obj, lows, highs, opts, x0, lim)
-    except _Cancelled:
+    except SearchCancelled:
         cancelled = True
     r = _multi_result(obj, tk, method, bnds, x_present, tol, info, cancelled)
     obj.done()

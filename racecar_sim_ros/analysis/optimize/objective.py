@@ -7,16 +7,16 @@ from typing import Sequence
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.checks import _as_params, _check_names
+from racecar_sim_ros.analysis.optimize.checks import as_params, check_names
 from racecar_sim_ros.analysis.optimize.limits import CHECK_SECONDS, Cancel, cancel_check
-from racecar_sim_ros.analysis.optimize.results import History, Progress, ProgressCallback, _Cancelled
+from racecar_sim_ros.analysis.optimize.results import History, Progress, ProgressCallback, SearchCancelled
 from racecar_sim_ros.analysis.optimize.task import OptimizationError, Task
 from racecar_sim_ros.model import kernel as K
 from racecar_sim_ros.model.params import IDX, PAIR, Car, CarParams
 from racecar_sim_ros.model.sim import DEFAULT_DT, REASONS, Event, MeasuredVoltage, check_dt, simulate_batch
 
 
-def _run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
+def run_rows(P: np.ndarray, event: Event, supply: MeasuredVoltage | None, dt: float,
               sample_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """(codes, event times, final speeds, sampled speeds or None) of the rows of P
     (:func:`simulate_batch`, which runs small batches on one thread)."""
@@ -40,9 +40,9 @@ class Objective:
                  supply: MeasuredVoltage | None = None, dt: float = DEFAULT_DT,
                  progress: ProgressCallback | None = None, method: str = "exact",
                  cancel: Cancel | None = None) -> None:
-        self.params = _as_params(params)
+        self.params = as_params(params)
         self.task = task
-        self.names = _check_names(names)
+        self.names = check_names(names)
         if supply is not None and not isinstance(supply, MeasuredVoltage):
             raise OptimizationError(f"supply must be None (Thevenin battery) or MeasuredVoltage, got {type(supply).__name__}")
         self.supply = supply
@@ -98,7 +98,7 @@ class Objective:
             return f
         Pk = np.ascontiguousarray(P[ok])
         ev = self.task.event()
-        codes, times, vfin, _ = _run_rows(Pk, ev, self.supply, self.dt)
+        codes, times, vfin, _ = run_rows(Pk, ev, self.supply, self.dt)
         reached = codes == K.R_REACHED
         self.simulations += Pk.shape[0]
         for c, n in zip(*np.unique(codes, return_counts=True)):
@@ -118,7 +118,7 @@ class Objective:
                 # second pass sampled at each row's event time (cubic Hermite in the kernel)
                 order = np.argsort(te)
                 st = te[order]
-                _, _, _, v = _run_rows(np.ascontiguousarray(Pk[r]), Event.duration(float(st[-1]) + 2 * self.dt),
+                _, _, _, v = run_rows(np.ascontiguousarray(Pk[r]), Event.duration(float(st[-1]) + 2 * self.dt),
                                        self.supply, self.dt, sample_t=st)
                 self.simulations += int(np.sum(r))
                 inv = np.empty_like(order)
@@ -156,7 +156,7 @@ class Objective:
         while i < X.shape[0]:
             if self._cancel is not None and self._cancel():
                 self.cancelled = "cancelled by the caller"
-                raise _Cancelled()
+                raise SearchCancelled()
             k = min(self._rows, X.shape[0] - i)
             t = time.perf_counter()
             f[i:i + k] = self._simulate(X[i:i + k])
@@ -199,7 +199,7 @@ class Objective:
                      self.fraction() if fraction is None else fraction, time.perf_counter() - self.t0, self.names)
         if self.progress(p):
             self.cancelled = "cancelled by the progress callback"
-            raise _Cancelled()
+            raise SearchCancelled()
 
     def cancel_message(self) -> str:
         """``success=False`` message of a cancelled search (starts with "cancelled")."""
@@ -210,7 +210,7 @@ class Objective:
         if self.progress is not None and self.best_x is not None:
             try:
                 self._report(self.best_x[None, :], np.array([self.best_f]), phase="done", fraction=1.0)
-            except _Cancelled:
+            except SearchCancelled:
                 pass
 
     def history(self) -> History:
@@ -239,7 +239,7 @@ class Objective:
         return s
 
 
-def _in_bounds_best(obj: Objective, lo: float, hi: float) -> tuple[float, float]:
+def best_in_bounds(obj: Objective, lo: float, hi: float) -> tuple[float, float]:
     best_x, best_f = math.nan, math.inf
     for k, fv in obj._cache.items():
         if lo <= k[0] <= hi and fv < best_f:

@@ -1,4 +1,11 @@
-"""One request as the ROS service asks it (:class:`OptimizeRequest`), answered without raising."""
+"""The one request path of a one-parameter search (the CLI and the ROS service both use it).
+
+:class:`OptimizeRequest` is what is asked (zeros / ``None`` = the configuration's defaults),
+:func:`resolve_request` turns it and the configuration into a :class:`ResolvedRequest` (defaults,
+bounds, tooth ranges, chain and the annealing start, all fixed), :func:`solve` dispatches it to the
+method with a :class:`SearchContext` (supply, step, progress, cancel, limits), and
+:func:`run_request` does both without raising (for the service).
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -8,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.config import OptimizationConfig, load_optimization_config
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
-from racecar_sim_ros.analysis.optimize.limits import Cancel
+from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
 from racecar_sim_ros.analysis.optimize.results import History, OptimizationResult, ProgressCallback, SprocketResult
 from racecar_sim_ros.analysis.optimize.sprockets import optimize_sprockets
 from racecar_sim_ros.analysis.optimize.task import TASKS, OptimizationError
@@ -21,11 +29,14 @@ from racecar_sim_ros.model.sim import DEFAULT_DT, MeasuredVoltage, SimulationErr
 
 @dataclass
 class OptimizeRequest:
-    """A gear-ratio query (the fields of racecar_sim_interfaces/srv/OptimizeGearRatio, SI).
+    """A gear-ratio query (the fields of racecar_sim_interfaces/srv/OptimizeGearRatio, SI, and the
+    command line's extra annealing / grid settings).
 
     Zero / empty fields take the configuration's defaults: ``target`` 0 -> the task default,
     ``lower``/``upper`` 0 -> ``gear_ratio.bounds``, ``tolerance`` 0 -> the method default,
-    tooth ranges 0 -> ``sprocket.z1``/``z2``.
+    ``grid_points`` 0 -> ``gear_ratio.grid_points``, tooth ranges 0 -> ``sprocket.z1``/``z2``,
+    ``chain`` None -> ``sprocket.chain``; ``x0``, ``maxiter``, ``stall_evaluations`` None -> the
+    configured annealing settings.
     """
 
     task: str = "time_to_speed"
@@ -40,6 +51,86 @@ class OptimizeRequest:
     seed: int = 0
     tolerance: float = 0.0
     chain: ChainConstraint | None = None
+    grid_points: int = 0
+    x0: float | None = None
+    maxiter: int | None = None
+    stall_evaluations: int | None = None
+
+
+@dataclass(frozen=True)
+class ResolvedRequest:
+    """A request with every default taken from the configuration (what the search runs)."""
+
+    task: str
+    target: float | None
+    method: str
+    bounds: tuple[float, float]
+    bounds_given: bool
+    tol: float
+    n_grid: int
+    candidates: int
+    annealing: AnnealingOptions
+    z1_range: tuple[int, int]
+    z2_range: tuple[int, int]
+    chain: ChainConstraint | None
+
+
+@dataclass(frozen=True)
+class SearchContext:
+    """What a search runs with besides the request: measured ``supply`` (None: Table 1 U), the
+    step ``dt`` [s], the ``progress`` callback, ``cancel`` and the work ``limits``."""
+
+    supply: MeasuredVoltage | None = None
+    dt: float = DEFAULT_DT
+    progress: ProgressCallback | None = None
+    cancel: Cancel | None = None
+    limits: WorkLimits = WorkLimits()
+
+
+def annealing_options(req: OptimizeRequest, cfg: OptimizationConfig,
+                      bounds: tuple[float, float] | None = None) -> AnnealingOptions:
+    """The configured annealing settings with the request's seed, x0, maxiter and stall changes.
+
+    With ``bounds``, a configured start (no ``req.x0``) outside them becomes their midpoint; a
+    start the request gives is kept (and refused by the search when outside)."""
+    changes = {"seed": req.seed}
+    for name in ("x0", "maxiter", "stall_evaluations"):
+        if getattr(req, name) is not None:
+            changes[name] = getattr(req, name)
+    ann = dataclasses.replace(cfg.annealing, **changes)
+    if bounds is not None and req.x0 is None and ann.x0 is not None and \
+            not min(bounds) <= float(np.ravel([ann.x0])[0]) <= max(bounds):
+        ann = dataclasses.replace(ann, x0=0.5 * (bounds[0] + bounds[1]))
+    return ann
+
+
+def resolve_request(req: OptimizeRequest, cfg: OptimizationConfig) -> ResolvedRequest:
+    """``req`` with the defaults of ``cfg``; raises :class:`OptimizationError` for half-given bounds
+    (the other fields are checked by the method)."""
+    if (req.lower == 0) != (req.upper == 0):
+        raise OptimizationError(f"bounds ({req.lower!r}, {req.upper!r}): give both (0, 0 = default"
+                                f" {cfg.bounds_i12[0]:g}..{cfg.bounds_i12[1]:g}) or neither")
+    given = not (req.lower == 0 and req.upper == 0)
+    bounds = (req.lower, req.upper) if given else cfg.bounds_i12
+    return ResolvedRequest(
+        task=req.task, target=req.target or None, method=req.method or "exact", bounds=bounds, bounds_given=given,
+        tol=req.tolerance or cfg.tolerance, n_grid=req.grid_points or cfg.grid_points, candidates=cfg.candidates,
+        annealing=annealing_options(req, cfg, bounds),
+        z1_range=cfg.z1_range if (req.z1_min, req.z1_max) == (0, 0) else (req.z1_min, req.z1_max),
+        z2_range=cfg.z2_range if (req.z2_min, req.z2_max) == (0, 0) else (req.z2_min, req.z2_max),
+        chain=req.chain if req.chain is not None else cfg.chain)
+
+
+def solve(r: ResolvedRequest, params: CarParams | Car,
+          ctx: SearchContext = SearchContext()) -> OptimizationResult | SprocketResult:
+    """Run the resolved request's method (the one dispatch); raises :class:`OptimizationError` for
+    an invalid request. The sprocket search is bounded by the ratio bounds only when they were given."""
+    common = dict(tol=r.tol, supply=ctx.supply, dt=ctx.dt, progress=ctx.progress, n_grid=r.n_grid,
+                  candidates=r.candidates, cancel=ctx.cancel, limits=ctx.limits)
+    if r.method == "sprocket":
+        return optimize_sprockets(params, r.task, r.target, z1_range=r.z1_range, z2_range=r.z2_range,
+                                  bounds=r.bounds if r.bounds_given else None, chain=r.chain, **common)
+    return optimize_gear_ratio(params, r.task, r.target, r.bounds, r.method, annealing=r.annealing, **common)
 
 
 def run_request(req: OptimizeRequest, params: CarParams | Car, *, supply: MeasuredVoltage | None = None,
@@ -53,28 +144,8 @@ def run_request(req: OptimizeRequest, params: CarParams | Car, *, supply: Measur
     t0 = time.perf_counter()
     try:
         cfg = config if config is not None else load_optimization_config()
-        method = req.method or "exact"
-        target = None if not req.target else req.target
-        if (req.lower == 0) != (req.upper == 0):
-            raise OptimizationError(f"bounds ({req.lower!r}, {req.upper!r}): give both (0, 0 = default"
-                                    f" {cfg.bounds_i12[0]:g}..{cfg.bounds_i12[1]:g}) or neither")
-        bounds = cfg.bounds_i12 if req.lower == 0 and req.upper == 0 else (req.lower, req.upper)
-        tol = cfg.tolerance if not req.tolerance else req.tolerance
-        if method == "sprocket":
-            z1 = cfg.z1_range if (req.z1_min, req.z1_max) == (0, 0) else (req.z1_min, req.z1_max)
-            z2 = cfg.z2_range if (req.z2_min, req.z2_max) == (0, 0) else (req.z2_min, req.z2_max)
-            given = not (req.lower == 0 and req.upper == 0)
-            return optimize_sprockets(params, req.task, target, z1_range=z1, z2_range=z2,
-                                      bounds=bounds if given else None,
-                                      chain=req.chain if req.chain is not None else cfg.chain, tol=tol,
-                                      supply=supply, dt=dt, progress=progress, n_grid=cfg.grid_points,
-                                      candidates=cfg.candidates, cancel=cancel, limits=cfg.limits)
-        ann = dataclasses.replace(cfg.annealing, seed=req.seed)
-        if ann.x0 is not None and not min(bounds) <= float(ann.x0) <= max(bounds):
-            ann = dataclasses.replace(ann, x0=0.5 * (bounds[0] + bounds[1]))  # configured start outside the bounds
-        return optimize_gear_ratio(params, req.task, target, bounds, method, tol=tol, supply=supply, dt=dt,
-                                   progress=progress, n_grid=cfg.grid_points, candidates=cfg.candidates,
-                                   annealing=ann, cancel=cancel, limits=cfg.limits)
+        ctx = SearchContext(supply=supply, dt=dt, progress=progress, cancel=cancel, limits=cfg.limits)
+        return solve(resolve_request(req, cfg), params, ctx)
     except (OptimizationError, ParameterError, SimulationError) as e:
         unit = TASKS.get(req.task, ("", "", ""))[1]
         present = params.params.i12 if isinstance(params, Car) else getattr(params, "i12", math.nan)

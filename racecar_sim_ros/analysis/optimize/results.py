@@ -197,9 +197,9 @@ class MultiParamResult(OptimizationResult):
         return s + f" ({self.evaluations} evaluations, {self.wall_time:.2f} s)"
 
 
-class _Cancelled(Exception):
+class SearchCancelled(Exception):
     """Internal: the caller's cancel or the progress callback stopped the search (Objective.cancelled)."""
 
 
-class _Stop(Exception):
+class StopSearch(Exception):
     """Internal: a stopping rule of ours ended an external optimiser."""

@@ -9,10 +9,10 @@ from fractions import Fraction
 import numpy as np
 
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
-from racecar_sim_ros.analysis.optimize.checks import _as_params, _at_bound, _check_bounds, _check_teeth, _check_tol
+from racecar_sim_ros.analysis.optimize.checks import as_params, bound_side, check_bounds, check_teeth, check_tol
 from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
-from racecar_sim_ros.analysis.optimize.objective import Objective, _in_bounds_best
-from racecar_sim_ros.analysis.optimize.results import ProgressCallback, SprocketPair, SprocketResult, _Cancelled
+from racecar_sim_ros.analysis.optimize.objective import Objective, best_in_bounds
+from racecar_sim_ros.analysis.optimize.results import ProgressCallback, SprocketPair, SprocketResult, SearchCancelled
 from racecar_sim_ros.analysis.optimize.search import ScalarSearch, minimize_1d
 from racecar_sim_ros.analysis.optimize.task import (DEFAULT_CANDIDATES, DEFAULT_GRID, DEFAULT_TOL, OptimizationError,
                                                     Task, make_task)
@@ -27,7 +27,7 @@ Fit = tuple[int, float] | None  # (links, centre distance in m) of the chain tha
 def _sprocket_tol(tol: float, lo: float, hi: float) -> float:
     """The tolerance of the continuous search (any finite > 0 when the bounds hold a single ratio)."""
     if hi > lo:
-        return _check_tol(tol, lo, hi)
+        return check_tol(tol, lo, hi)
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
         raise OptimizationError(f"tolerance = {tol!r}: must be a finite number > 0")
     return tol
@@ -78,7 +78,7 @@ def _evaluate_ratios(obj: Objective, ratios: np.ndarray, present: float, lo: flo
         if hi - lo > tol:
             known = {k[0]: v for k, v in obj._cache.items()}
             cont = minimize_1d(obj, lo, hi, tol=tol, n_grid=n_grid, candidates=candidates, known=known)
-    except _Cancelled:
+    except SearchCancelled:
         return cont, True
     return cont, False
 
@@ -119,7 +119,7 @@ def _sprocket_answer(obj: Objective, tk: Task, rows: list[tuple], out: list[Spro
     r = SprocketResult(success=True, message="", optimum=z2 / z1, objective=float(tk.natural(fv)), z1=z1, z2=z2,
                        links=None if fit is None else fit[0], centre_distance=None if fit is None else fit[1],
                        loss=float(fv - cf) if math.isfinite(cf) else math.nan, gain=float(gain),
-                       at_bound=_at_bound(z2 / z1, lo, hi, fields["tol"]), **fields)
+                       at_bound=bound_side(z2 / z1, lo, hi, fields["tol"]), **fields)
     r.message = r.summary()
     return r
 
@@ -143,16 +143,16 @@ def optimize_sprockets(params: CarParams | Car, task: str | Task = "time_to_spee
     cancelled search gives ``success=False``.
     """
     tk = make_task(task, target)
-    p = _as_params(params)
-    z1 = _check_teeth("z1", z1_range)
-    z2 = _check_teeth("z2", z2_range)
+    p = as_params(params)
+    z1 = check_teeth("z1", z1_range)
+    z2 = check_teeth("z2", z2_range)
     if chain is not None and not isinstance(chain, ChainConstraint):
         raise OptimizationError(f"chain must be a ChainConstraint or None, got {type(chain).__name__}")
     if isinstance(top, bool) or not isinstance(top, int) or top < 1:
         raise OptimizationError(f"top = {top!r}: allowed integer >= 1")
     pairs_all = [(a, b) for a in range(z1[0], z1[1] + 1) for b in range(z2[0], z2[1] + 1)]
     rmin, rmax = z2[0] / z1[1], z2[1] / z1[0]  # the smallest and largest pair ratio
-    lo, hi = _check_bounds("i12", bounds) if bounds is not None else (rmin, rmax)
+    lo, hi = check_bounds("i12", bounds) if bounds is not None else (rmin, rmax)
     tol = _sprocket_tol(tol, lo, hi)
     obj = Objective(p, tk, ("i12",), supply, dt, progress, "sprocket", cancel)
     present = float(p.i12)
@@ -172,7 +172,7 @@ def optimize_sprockets(params: CarParams | Car, task: str | Task = "time_to_spee
         ratio_of.setdefault(Fraction(b, a), b / a)
     cont, cancelled = _evaluate_ratios(obj, np.array(sorted(ratio_of.values())), present, lo, hi, tol, n_grid,
                                        candidates, chunk)
-    cx, cf = (cont.x, cont.f) if cont is not None and math.isfinite(cont.f) else _in_bounds_best(obj, lo, hi)
+    cx, cf = (cont.x, cont.f) if cont is not None and math.isfinite(cont.f) else best_in_bounds(obj, lo, hi)
     rows, out = _ranked_pairs(obj, tk, feasible, fits, ratio_of, cf, top)
     nat = tk.natural
     fp = obj._cache.get((present,), math.nan)
