@@ -77,7 +77,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tol", type=float, help="tolerance in i12 of the exact search (default 1e-4)")
     p.add_argument("--grid", type=int, help="grid points of the exact search (default 21)")
     p.add_argument("--seed", type=int, default=0, help="random seed (annealing, differential evolution)")
-    p.add_argument("--x0", type=float, help="annealing start (default 3.5)")
+    p.add_argument("--x0", type=float,
+                   help="annealing start (default: the config's 3.5, the bounds' midpoint when outside them)")
     p.add_argument("--maxiter", type=int, help="annealing / differential evolution iterations")
     p.add_argument("--stall", type=int, help="annealing: stop after this many evaluations without improvement")
     p.add_argument("--z1", nargs=2, type=int, metavar=("MIN", "MAX"), help="pinion tooth range (sprocket)")

@@ -1,6 +1,7 @@
 """The annealing method: :func:`scipy.optimize.dual_annealing` with settings like MATLAB's simulannealbnd."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -68,8 +69,16 @@ def planned_annealing(opts: AnnealingOptions, dim: int) -> tuple[int | None, str
     return 2 * opts.maxiter * dim + 1, f"2 x maxiter {opts.maxiter:,} x {dim} parameter(s) + 1"
 
 
+def start_within(opts: AnnealingOptions, lo: float, hi: float) -> AnnealingOptions:
+    """``opts`` with a one-parameter start outside [lo, hi] moved to the midpoint (a configured or
+    default start such as 3.5 against bounds 4..5)."""
+    if opts.x0 is not None and not min(lo, hi) <= float(np.ravel([opts.x0])[0]) <= max(lo, hi):
+        return dataclasses.replace(opts, x0=0.5 * (lo + hi))
+    return opts
+
+
 def run_annealing(obj: Objective, bounds: list[tuple[float, float]], opts: AnnealingOptions, x0: np.ndarray | None,
-            hard_cap: int | None = None) -> None:
+                  hard_cap: int | None = None) -> None:
     """Run dual_annealing on ``obj``; ``hard_cap`` (the request's simulation limit, in evaluations)
     ends it like ``max_evaluations`` does."""
     from scipy.optimize import dual_annealing

@@ -1,14 +1,13 @@
 """The one-parameter entry :func:`optimize_gear_ratio` (exact | annealing | sprocket) and its result."""
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from typing import Any
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, run_annealing, planned_annealing
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, planned_annealing, run_annealing, start_within
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.checks import as_params, bound_side, check_bounds, check_names, check_tol
 from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
@@ -85,8 +84,8 @@ def _annealing_1d(obj: Objective, lo: float, hi: float, present: float, annealin
                   lim: WorkLimits) -> dict[str, Any]:
     """Method ``annealing`` (the plan checked against the limits first); returns the result details."""
     opts = (annealing or AnnealingOptions()).checked(1)
-    if annealing is None and opts.x0 is not None and not lo <= float(opts.x0) <= hi:
-        opts = dataclasses.replace(opts, x0=0.5 * (lo + hi))  # the default start 3.5 is outside
+    if annealing is None:
+        opts = start_within(opts, lo, hi)  # the default start 3.5 may be outside
     x0 = None if opts.x0 is None else np.array([float(np.ravel([opts.x0])[0])])
     if x0 is not None and not lo <= x0[0] <= hi:
         raise OptimizationError(f"annealing x0 = {float(x0[0])!r} outside the bounds [{lo:g}, {hi:g}]")

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions
+from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, start_within
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.config import OptimizationConfig, load_optimization_config
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
@@ -98,10 +98,7 @@ def annealing_options(req: OptimizeRequest, cfg: OptimizationConfig,
         if getattr(req, name) is not None:
             changes[name] = getattr(req, name)
     ann = dataclasses.replace(cfg.annealing, **changes)
-    if bounds is not None and req.x0 is None and ann.x0 is not None and \
-            not min(bounds) <= float(np.ravel([ann.x0])[0]) <= max(bounds):
-        ann = dataclasses.replace(ann, x0=0.5 * (bounds[0] + bounds[1]))
-    return ann
+    return start_within(ann, *bounds) if bounds is not None and req.x0 is None else ann
 
 
 def resolve_request(req: OptimizeRequest, cfg: OptimizationConfig) -> ResolvedRequest:
