@@ -220,6 +220,26 @@ def _hermite(y0, d0, y1, d1, h, th):
 
 
 @njit(cache=True, error_model="numpy")
+def _in_step(j, y0, d0, y1, d1, h, th):
+    """State j at fraction th of a step: the Hermite cubic, kept inside the step's envelope where
+    the cubic cannot follow the physics. The distance and the energies only grow: between their
+    ends. The current and the wheel speeds are fast states (a tiny inductance, a stiff slip curve:
+    the derivatives at the ends say nothing of the step between them, and the cubic overshot I_max
+    by 4000 % at L = 1 nH): between their ends too. The body's speed is slow: the cubic."""
+    v = _hermite(y0, d0, y1, d1, h, th)
+    if j == S_V:
+        return v
+    return min(max(v, min(y0, y1)), max(y0, y1))
+
+
+@njit(cache=True, error_model="numpy")
+def _interpolate_state(y0, d0, y1, d1, h, th, out):
+    """The state at fraction th of a step (:func:`_in_step` for each component) into out."""
+    for j in range(NS):
+        out[j] = _in_step(j, y0[j], d0[j], y1[j], d1[j], h, th)
+
+
+@njit(cache=True, error_model="numpy")
 def _cross_fraction(y0, d0, y1, d1, h, target):
     """Fraction th in [0, 1] where the Hermite cubic through the step reaches target (bisection + secant)."""
     lo = 0.0; hi = 1.0
@@ -250,9 +270,7 @@ def _record_interpolated(p, rec, n_rec, t_row, t0, h, y0, d0, y1, d1, md, ybuf):
     """Record row n_rec at t_row inside the step [t0, t0 + h] from its Hermite cubic (keeping the
     invariants of the integrated states, the distance between the step's ends)."""
     th = (t_row - t0) / h if h > 0 else 1.0
-    for j in range(NS):
-        ybuf[j] = _hermite(y0[j], d0[j], y1[j], d1[j], h, th)
-    ybuf[S_S] = min(max(ybuf[S_S], y0[S_S]), y1[S_S])
+    _interpolate_state(y0, d0, y1, d1, h, th, ybuf)
     _enforce_invariants(p, ybuf, md)
     _record(rec, n_rec, t_row, ybuf, md)
 
@@ -283,17 +301,52 @@ ENERGY_TOL = 1e-3
 @njit(cache=True, error_model="numpy")
 def _energy_ok(p, y0, y1):
     """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
-    ENERGY_TOL of the energy it moves (plus rounding). False for non-finite states."""
+    ENERGY_TOL of the energy it moves (plus rounding), and no loss falls by more than ENERGY_TOL of
+    it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
+    slip curve). False for non-finite states."""
     dE = y1[S_E] - y0[S_E]
     st1 = _stored(p, y1)
     ds = st1 - _stored(p, y0)
     res = dE - ds
     act = abs(dE) + abs(ds)
+    fall = 0.0
     for j in range(6, 14):  # E_ohmic .. E_slip
         d = y1[j] - y0[j]
         res -= d
         act += abs(d)
-    return math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(y1[S_E]) + st1)
+        fall = min(fall, d)
+    return math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(y1[S_E]) + st1) \
+        and fall >= -ENERGY_TOL * act
+
+
+#: relative error of the whole run's balance (stored + lost against supplied) a finished run may
+#: have; beyond it, or with a loss below zero, the run ends with R_UNBALANCED instead of its code
+BALANCE_TOL = 1e-3
+
+
+@njit(cache=True, error_model="numpy")
+def run_balance_ok(p, y):
+    """Whether state y (from standstill at t = 0) closes the whole run's energy balance: every
+    loss >= 0 (to rounding) and |supplied - stored - lost| <= BALANCE_TOL of the supplied energy
+    (plus 1e-12 of the energies, rounding; a car that drew nothing closes with nothing lost)."""
+    E = y[S_E]
+    st = _stored(p, y)
+    lost = 0.0
+    for j in range(6, 14):
+        if not (y[j] >= -1e-12 * (abs(E) + st)):
+            return False
+        lost += y[j]
+    res = E - st - lost
+    return math.isfinite(res) and abs(res) <= BALANCE_TOL * abs(E) + 1e-12 * (abs(E) + st + lost)
+
+
+@njit(cache=True, error_model="numpy")
+def close_run(p, ws):
+    """A run that has ended (ws[W_CODE] set) keeps its code only when its whole balance closes
+    (:func:`run_balance_ok`); else its code becomes R_UNBALANCED (a numerical failure stays one)."""
+    code = ws[W_CODE]
+    if code != R_RUNNING and code != R_DIVERGED and not run_balance_ok(p, ws[W_Y:W_Y + NS]):
+        ws[W_CODE] = R_UNBALANCED
 
 
 @njit(cache=True, nogil=True, error_model="numpy")  # entry point: releases the GIL (worker threads run in parallel)
@@ -400,7 +453,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
     yn = np.zeros(NS); dyn = np.zeros(NS); k2 = np.zeros(NS); k3 = np.zeros(NS); k4 = np.zeros(NS)
     tmp = np.zeros(NS); aux_n = np.zeros(NAUX); ytry = np.zeros(NS); dtry = np.zeros(NS)
     auxt = np.zeros(NAUX); yprev = np.zeros(NS); dprev = np.zeros(NS); yrec = np.zeros(NS)
-    mdprev = np.zeros(NMODE); keep = np.zeros(4, dtype=np.bool_)  # keep[3] (tip-over) stays False
+    mdprev = np.zeros(NMODE); mdtry = np.zeros(NMODE); keep = np.zeros(4, dtype=np.bool_)  # keep[3] (tip-over) stays False
     t = ws[W_T]; t_next_rec = ws[W_TREC] if ws[W_TREC] > 0.0 else record_dt
     n_switch = int(ws[W_NSW]); n_rec = int(ws[W_NREC]); isamp = int(ws[W_ISAMP]); step = int(ws[W_STEP])
     t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]; method = int(ws[W_METHOD])
@@ -478,12 +531,26 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
             h = first_h
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
+            n_eval += 5
+            # the step to the switch and the switch's own jump (the limiter sets I_lim, a rolling
+            # wheel v/R) keep the balance, or the switch was located in an unresolved step (a stiff
+            # one's invented state crossed it: issue 24's slip curve "tipped" at 1197 m/s, its
+            # current jumped 128 -> 235 A): the step again, half as long
+            ok = _energy_ok(p, y, yn)
+            if ok and first_sw < 3:
+                ytry[:] = yn; mdtry[:] = md
+                _apply_switch(p, t + h, ytry, mdtry, first_sw, u_t, u_v, dtry, auxt)
+                ok = _energy_ok(p, y, ytry)
+            if not ok and first_h > 1e-12:
+                h_ctl = 0.5 * first_h
+                _eval(p, t, y, md, u_t, u_v, dy, aux)  # (the stages used aux as scratch)
+                continue
         yprev[:] = y; dprev[:] = dy; mdprev[:] = md
         # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
         while isamp < ns_t and sample_t[isamp] <= t + h:
             th = (sample_t[isamp] - t) / h if h > 0 else 1.0
             for c, j in enumerate(SAMPLED):
-                samples[isamp, c] = _hermite(y[j], dy[j], yn[j], dyn[j], h, th)
+                samples[isamp, c] = _in_step(j, y[j], dy[j], yn[j], dyn[j], h, th)
             isamp += 1
         # --- target events ---
         done = False
@@ -530,9 +597,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
                 # the run ends AT its event: the final state (energies, speed at the distance ...)
                 # from the step's Hermite cubics, not the step end up to dt later
                 th = (t_event - (t - h)) / h if h > 0 else 1.0
-                for j in range(NS):
-                    y[j] = _hermite(yprev[j], dprev[j], yn[j], dyn[j], h, th)
-                y[S_S] = min(max(y[S_S], yprev[S_S]), yn[S_S])
+                _interpolate_state(yprev, dprev, yn, dyn, h, th, y)
                 _enforce_invariants(p, y, md)
                 t = t_event
                 _eval(p, t, y, md, u_t, u_v, dy, aux)
@@ -547,6 +612,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
     ws[W_Y:W_Y + NS] = y; ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
     if code == R_RUNNING:
         return False
+    close_run(p, ws)
     # a run that ended early still ends its signals with its final state
     if rec_cap > 0 and record_dt > 0.0 and n_rec < rec_cap and code != R_REACHED and code != R_TMAX \
             and t > rec[n_rec - 1, 0] + 1e-12:

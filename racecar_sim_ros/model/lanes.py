@@ -36,8 +36,8 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
-                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _hermite,
-                                          _hopeless, _phi123, _sample, _switch_g, advance, begin)
+                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _in_step,
+                                          _hopeless, _phi123, _sample, _switch_g, advance, begin, close_run)
 from racecar_sim_ros.model.params import PARAM_NAMES
 from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP, LIMITED, NAUX, NS, P_A, P_BATM,
                                        P_BRM, P_C, P_D, P_DRAGCOG, P_ETA, P_ETAJ, P_HAIR, P_I12, P_IMAX, P_JB, P_JF,
@@ -288,9 +288,11 @@ def _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT):
 
 
 @njit(cache=True, error_model="numpy")
-def _finish_row(ws, i, samples, sample_t, codes, times, finals, switches):
-    """A lane's run has ended (its code in ws): its samples beyond the end keep the final state
-    (as kernel.advance does), its results into the batch's arrays."""
+def _finish_row(p, ws, i, samples, sample_t, codes, times, finals, switches):
+    """A lane's run has ended (its code in ws): its whole balance checked (kernel.close_run), its
+    samples beyond the end keep the final state (as kernel.advance does), its results into the
+    batch's arrays."""
+    close_run(p, ws)
     y = ws[W_Y:W_Y + NS].copy()
     isamp = int(ws[W_ISAMP])
     while isamp < sample_t.shape[0]:
@@ -337,11 +339,14 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
         ds = st1 - st0
         res = dE - ds
         act = abs(dE) + abs(ds)
+        fall = 0.0
         for j in range(6, 14):
             d = _at(OUT, j, l) - _at(Y, j, l)
             res -= d
             act += abs(d)
+            fall = min(fall, d)
         good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1)
+        good = good and fall >= -ENERGY_TOL * act
         mus = _at(IN, P_MUS, l)
         good = good and mus * _at(EN, E_AUX + 10, l) - abs(_at(EN, E_AUX + 8, l)) >= 0.0
         good = good and mus * _at(EN, E_AUX + 11, l) - abs(_at(EN, E_AUX + 9, l)) >= 0.0
@@ -356,13 +361,13 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
 
 @njit(cache=True, error_model="numpy")
 def _samples_in_step(ws, samples, sample_t, l, t, h, Y, DA, OUT, EN):
-    """kernel.advance's samples inside the kept step [t, t + h] of lane l (Hermite on each
+    """kernel.advance's samples inside the kept step [t, t + h] of lane l (kernel._in_step on each
     sampled state with the derivatives at both ends)."""
     isamp = int(ws[W_ISAMP])
     while isamp < sample_t.shape[0] and sample_t[isamp] <= t + h:
         th = (sample_t[isamp] - t) / h if h > 0 else 1.0
         for c, j in enumerate(SAMPLED):
-            samples[isamp, c] = _hermite(_at(Y, j, l), _at(DA, j, l), _at(OUT, j, l), _at(EN, j, l), h, th)
+            samples[isamp, c] = _in_step(j, _at(Y, j, l), _at(DA, j, l), _at(OUT, j, l), _at(EN, j, l), h, th)
         isamp += 1
     ws[W_ISAMP] = isamp
 
@@ -477,7 +482,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                 slice_evals = 1 if common[l] else 1 << 62
                 if ws[W_CODE] != R_RUNNING or advance(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i],
                                                       0.0, rec, 0, ws, max_steps, max_switches, slice_evals):
-                    _finish_row(ws, i, samples, sample_t, codes, times, finals, switches)
+                    _finish_row(P[i], ws, i, samples, sample_t, codes, times, finals, switches)
                     nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
         if running == 0:
             break
@@ -517,7 +522,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                     inlane[l] = False
                     done = True
             if done:
-                _finish_row(ws, i, samples, sample_t, codes, times, finals, switches)
+                _finish_row(P[i], ws, i, samples, sample_t, codes, times, finals, switches)
                 nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
 
 

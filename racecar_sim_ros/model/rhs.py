@@ -74,6 +74,7 @@ NAUX = NOUT + 1
 EV_SPEED, EV_DISTANCE, EV_DURATION = 0, 1, 2
 # result codes (reasons: sim.REASONS); R_RUNNING: the run goes on (between slices of advance)
 R_REACHED, R_TMAX, R_CANNOT, R_STUCK, R_BUDGET, R_TIPPED, R_NO_CURRENT, R_DIVERGED = 0, 1, 2, 3, 4, 5, 6, 7
+R_UNBALANCED = 8  #: the whole run's energy balance does not close (kernel.close_run)
 R_RUNNING = -1
 
 GRIP, SLIDE, CURVE = 0, 1, 2
@@ -163,8 +164,15 @@ def magnetic_energy(p, I):
     x = I / Is
     if f == 1.0:  # int_0^x u/(1+u)^2 du = ln(1+x) - x/(1+x)
         wphi = Is * Is * (math.log1p(x) - x / (1.0 + x))
-    else:  # int_0^x u*sech^2(u) du = x*tanh(x) - ln(cosh(x)), ln cosh x = x + ln(1 + e^-2x) - ln 2
-        wphi = Is * Is * (x * math.tanh(x) - (x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)))
+    else:  # int_0^x u*sech^2(u) du = x*tanh(x) - ln(cosh(x)); ln cosh x = ln(1 + 2 sinh^2(x/2)) keeps its
+        # digits at small x (x + ln(1 + e^-2x) - ln 2 lost them all: 1e-4 J of noise per A^2*1e-12 of I_sat^2,
+        # which at I_sat = 1e6 A failed every launch step's energy check), the second form beyond x = 20
+        if x < 20.0:
+            sh = math.sinh(0.5 * x)
+            lncosh = math.log1p(2.0 * sh * sh)
+        else:
+            lncosh = x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)
+        wphi = Is * Is * (x * math.tanh(x) - lncosh)
     return p[P_LS] * wphi + 0.5 * p[P_LR] * I * I
 
 

@@ -152,6 +152,8 @@ REASONS = {
     K.R_NO_CURRENT: "the car does not move: the supply voltage does not exceed U_brush, no current flows",
     K.R_DIVERGED: "numerical failure: even the shortest step breaks the energy balance (parameters at the limits "
                   "of floating point)",
+    K.R_UNBALANCED: "numerical failure: the run's energy balance does not close (stiff dynamics the steps did not "
+                    "resolve)",
 }
 #: step budget of one run: STEP_BUDGET_PER_DT * t_max/dt + STEP_BUDGET_FIXED steps (the electrical
 #: time constant and the launch shorten steps below dt) and at most SWITCH_BUDGET mode switches
@@ -175,6 +177,20 @@ def _budget_detail(p: CarParams, final: dict[str, float], n_switches: int, dt: f
         return (f"step budget exhausted: the electrical time constant L/(R + L_sr*omega_m) = {tau:.3g} s "
                 f"needs steps far below dt = {dt:g} s")
     return REASONS[K.R_BUDGET]
+
+
+def balance_detail(params: CarParams, final: dict[str, float]) -> str:
+    """Which term breaks the whole-run energy balance of a run that ended R_UNBALANCED: the most
+    negative loss, else the largest stored or lost term against the supplied energy."""
+    b = _balance_of(params, final)
+    neg = min(LOSSES, key=lambda k: b[k])
+    if b[neg] < 0.0:
+        return (f"numerical failure: the energy balance does not close, {neg} = {b[neg]:.4g} J < 0 "
+                f"(supplied {b['supply']:.4g} J)")
+    big = max(("kinetic", "rotational", "magnetic") + LOSSES, key=lambda k: abs(b[k]))
+    return (f"numerical failure: the energy balance does not close, stored + lost {b['sum']:.4g} J against "
+            f"supplied {b['supply']:.4g} J (relative error {b['relative_error']:.3g}; largest term {big} = "
+            f"{b[big]:.4g} J)")
 
 
 def _tip_detail(signals: dict[str, np.ndarray]) -> str:
@@ -274,7 +290,8 @@ def simulate(params: CarParams, event: Event, supply: MeasuredVoltage | None = N
     signals = {name: out[:, j].copy() for j, name in enumerate(K.OUTPUT_NAMES)}
     final = {name: float(yf[j]) for j, name in enumerate(K.STATE_NAMES)}
     reason = (_tip_detail(signals) if code == K.R_TIPPED else
-              _budget_detail(params, final, nsw, dt, supply is None) if code == K.R_BUDGET else REASONS[code])
+              _budget_detail(params, final, nsw, dt, supply is None) if code == K.R_BUDGET else
+              balance_detail(params, final) if code == K.R_UNBALANCED else REASONS[code])
     return SimResult(event, code == K.R_REACHED, te, code, reason, signals, final, nsw, dt, int(ws[K.W_STEP]))
 
 
@@ -383,14 +400,22 @@ def energy_balance(result: SimResult, params: CarParams) -> dict[str, float]:
     relative_error = (sum - supply) / |supply|; a run that drew nothing (no current) has 0 when
     nothing was stored or lost either.
     """
-    f = result.final_state
+    return _balance_of(params, result.final_state)
+
+
+#: the loss integrals of the state (J), in STATE_NAMES order
+LOSSES = ("E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip")
+
+
+def _balance_of(params: CarParams, f: dict[str, float]) -> dict[str, float]:
+    """:func:`energy_balance` of a final state f (STATE_NAMES -> value)."""
     p = params
     v, wf, wb, I = f["v"], f["omega_f"], f["omega_b"], f["I"]
     wm = p.i12 * wb
     kinetic = 0.5 * (p.m0 + p.m_f + p.m_b) * v * v
     rotational = 0.5 * p.J_f * wf * wf + 0.5 * p.J_b * wb * wb + 0.5 * p.J_r * wm * wm
     magnetic = float(K.magnetic_energy(p.as_array(), I))  # integral of I dpsi (saturation option: rhs.py)
-    losses = {k: f[k] for k in ("E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip")}
+    losses = {k: f[k] for k in LOSSES}
     stored = kinetic + rotational + magnetic
     total = stored + sum(losses.values())
     supply = f["E_cons"]
