@@ -257,10 +257,12 @@ def _cross_fraction(y0, d0, y1, d1, h, target):
 
 
 @njit(cache=True, error_model="numpy")
-def _record(rec, n_rec, t, y, md):
+def _record(p, rec, n_rec, t, y, md):
+    """Row n_rec of the record: t, the state (its current as reported: :func:`_reported`), the modes."""
     rec[n_rec, 0] = t
     for j in range(NS):
         rec[n_rec, 1 + j] = y[j]
+    rec[n_rec, 1 + S_I] = _reported(p, t, y[S_I])
     for j in range(NMODE):
         rec[n_rec, 1 + NS + j] = md[j]
 
@@ -272,7 +274,16 @@ def _record_interpolated(p, rec, n_rec, t_row, t0, h, y0, d0, y1, d1, md, ybuf):
     th = (t_row - t0) / h if h > 0 else 1.0
     _interpolate_state(y0, d0, y1, d1, h, th, ybuf)
     _enforce_invariants(p, ybuf, md)
-    _record(rec, n_rec, t_row, ybuf, md)
+    _record(p, rec, n_rec, t_row, ybuf, md)
+
+
+@njit(cache=True, error_model="numpy")
+def _reported(p, t, I):
+    """The motor current a row or a sample reports: the limiter acts at its crossing, so a state
+    between the located crossing (to 1e-12 s) and the switch, whose current a tiny inductance
+    takes far past the limit in that time (478 A against I_max 235.1 A at L = 1e-300 H), reports
+    the limit."""
+    return min(I, current_limit(p, t)[0])
 
 
 @njit(cache=True, error_model="numpy")
@@ -358,7 +369,7 @@ def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
     _eval(p, 0.0, y, md, u_t, u_v, dy, aux)
     ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
     if rec_cap > 0:
-        _record(rec, 0, 0.0, y, md)
+        _record(p, rec, 0, 0.0, y, md)
         ws[W_NREC] = 1.0
     isamp = 0
     while isamp < sample_t.shape[0] and sample_t[isamp] <= 0.0:
@@ -477,7 +488,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
             nc = _settle_modes(p, t, y, dy, aux, md, u_t, u_v, yprev, mdprev)
             if nc < 0:
                 if rec_cap > 0 and record_dt <= 0.0 and n_rec > 0 and rec[n_rec - 1, 0] == t:
-                    _record(rec, n_rec - 1, t, y, md)  # the row of every step: its consistent mode
+                    _record(p, rec, n_rec - 1, t, y, md)  # the row of every step: its consistent mode
                 code = R_TIPPED
                 break
             n_switch += nc
@@ -551,6 +562,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
             th = (sample_t[isamp] - t) / h if h > 0 else 1.0
             for c, j in enumerate(SAMPLED):
                 samples[isamp, c] = _in_step(j, y[j], dy[j], yn[j], dyn[j], h, th)
+            samples[isamp, 2] = _reported(p, sample_t[isamp], samples[isamp, 2])
             isamp += 1
         # --- target events ---
         done = False
@@ -590,7 +602,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
                     _record_interpolated(p, rec, n_rec, t_stop, t - h, h, yprev, dprev, yn, dyn, mdprev, yrec)
                     n_rec += 1
             elif n_rec < rec_cap:  # every step
-                _record(rec, n_rec, t, y, md)
+                _record(p, rec, n_rec, t, y, md)
                 n_rec += 1
         if done:
             if code == R_REACHED:
@@ -616,7 +628,7 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
     # a run that ended early still ends its signals with its final state
     if rec_cap > 0 and record_dt > 0.0 and n_rec < rec_cap and code != R_REACHED and code != R_TMAX \
             and t > rec[n_rec - 1, 0] + 1e-12:
-        _record(rec, n_rec, t, y, md)
+        _record(p, rec, n_rec, t, y, md)
         ws[W_NREC] = n_rec + 1
     # samples beyond the end of the run keep the final state
     while isamp < ns_t:
