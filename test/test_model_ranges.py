@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, event as note, given, settings, strategies as st
 
 from racecar_sim_ros.model import Event, energy_balance, load_car, simulate
 from racecar_sim_ros.model import kernel as K
@@ -131,10 +131,17 @@ def _declared(name: str):
 
 @st.composite
 def cars(draw, structure):
-    """A legal car of ``structure``: every other parameter from its whole declared range (mu_c a
-    fraction of mu_s, L_s + L_r > 0: params.py's rules)."""
-    values = {n: draw(_declared(n)) for n in PARAM_NAMES if n not in _NOT_DRAWN}
-    values["mu_c"] = values["mu_s"] * draw(st.floats(0.0, 1.0, exclude_min=True))
+    """A legal car of ``structure``: every other parameter from its whole declared range, or half
+    of the time one to eight of them and the rest the published car's (a car far from it in every
+    direction at once rarely moves: it tips, or draws no current); mu_c a fraction of mu_s, L_s + L_r
+    > 0 (params.py's rules)."""
+    names = [n for n in PARAM_NAMES if n not in _NOT_DRAWN]
+    drawn = set(names) if draw(st.booleans()) else set(
+        draw(st.lists(st.sampled_from(names), min_size=1, max_size=8, unique=True)))
+    values = {n: draw(_declared(n)) if n in drawn else getattr(CAR, n) for n in names}
+    values["mu_c"] = values["mu_s"] * draw(st.sampled_from([CAR.mu_c / CAR.mu_s, 1.0]) | st.floats(0.0, 1.0))
+    if not values["mu_c"] > 0.0:
+        values["mu_c"] = values["mu_s"]
     assume(values["L_s"] + values["L_r"] > 0.0)
     try:
         return with_structure(CarParams(**values), structure)
@@ -161,6 +168,7 @@ def check_run(p: CarParams, event: Event):
     if r.reached:
         balance_closes(r, p)
     current_within_limit(r, p)
+    note(f"{event.kind}: {r.reason.split(':')[0]}")  # --hypothesis-show-statistics
     return r
 
 
