@@ -60,11 +60,12 @@ def test_stiff_slip_curve_is_never_reached_with_a_broken_balance():
     p = CAR.replace(**STIFF_SLIP)
     r = simulate(p, Event("distance", 0.00917, 75.56))
     assert r.code in REASONS and r.reason
-    # now: the car (centre of mass 4.1 m above the axles) tips over at t = 1.0 ms, v 3 mm/s, the
-    # balance closed: the stiff steps that invented the speed are shortened, not taken
+    # now: the car (centre of mass 4.1 m above the axles, M_res 6.3 kN*m) tips over at t = 1.05 ms,
+    # v 1.3 mm/s, supply 105 kJ, the balance closed to 8e-6: the unresolved steps that invented the
+    # speed are shortened, not taken
     assert not r.reached and r.code == K.R_TIPPED, r.reason
     b = balance_closes(r, p)
-    assert b["kinetic"] < 1.0 and r.final_state["v"] < 0.01, (b, r.final_state)
+    assert b["kinetic"] < 1.0 and r.final_state["v"] < 0.01 and r.t[-1] < 0.002, (b, r.final_state)
 
 
 @pytest.mark.parametrize("extra", [{}, {"brush": "linear", "battery": "terminal", "tyre": "slip_curve"}],
