@@ -314,7 +314,8 @@ def _energy_ok(p, y0, y1):
     """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
     ENERGY_TOL of the energy it moves (plus rounding), and no loss falls by more than ENERGY_TOL of
     it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
-    slip curve). False for non-finite states."""
+    slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
+    Table 1's 0.97 in a matrix row). False for non-finite states."""
     dE = y1[S_E] - y0[S_E]
     st1 = _stored(p, y1)
     ds = st1 - _stored(p, y0)
@@ -325,7 +326,8 @@ def _energy_ok(p, y0, y1):
         d = y1[j] - y0[j]
         res -= d
         act += abs(d)
-        fall = min(fall, d)
+        if j != 9 or p[P_ETA] <= 1.0:
+            fall = min(fall, d)
     return math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(y1[S_E]) + st1) \
         and fall >= -ENERGY_TOL * act
 
@@ -338,13 +340,13 @@ BALANCE_TOL = 1e-3
 @njit(cache=True, error_model="numpy")
 def run_balance_ok(p, y):
     """Whether state y (from standstill at t = 0) closes the whole run's energy balance: every
-    loss >= 0 (to rounding) and |supplied - stored - lost| <= BALANCE_TOL of the supplied energy
+    loss >= 0 (to rounding; the chain's where eta <= 1, see :func:`_energy_ok`) and |supplied - stored - lost| <= BALANCE_TOL of the supplied energy
     (plus 1e-12 of the energies, rounding; a car that drew nothing closes with nothing lost)."""
     E = y[S_E]
     st = _stored(p, y)
     lost = 0.0
     for j in range(6, 14):
-        if not (y[j] >= -1e-12 * (abs(E) + st)):
+        if not (y[j] >= -1e-12 * (abs(E) + st)) and (j != 9 or p[P_ETA] <= 1.0):
             return False
         lost += y[j]
     res = E - st - lost

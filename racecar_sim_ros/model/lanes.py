@@ -344,7 +344,8 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
             d = _at(OUT, j, l) - _at(Y, j, l)
             res -= d
             act += abs(d)
-            fall = min(fall, d)
+            if j != 9 or _at(IN, P_ETA, l) <= 1.0:  # (kernel._energy_ok: the chain's loss with eta > 1)
+                fall = min(fall, d)
         good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1)
         good = good and fall >= -ENERGY_TOL * act
         mus = _at(IN, P_MUS, l)
