@@ -1,4 +1,4 @@
-"""The right-hand side of the longitudinal model (docs: shared/docs/model.md, equations 1-11).
+"""The right-hand side of the longitudinal model (docs: docs/model.md, equations 1-11).
 
 The packed layouts the kernels share (parameters, state, outputs, event kinds, result codes) and
 :func:`_eval`, the derivatives and outputs at one state. The stepping (integrator, switches,

@@ -1,6 +1,6 @@
 """The filtering process (Section 4 of Szántó, Ádámkó, Sziki, Appl. Sci. 2025, 15, 6889) and beyond.
 
-Specification: shared/docs/model.md, "The filtering process". SI units inside; every quantity
+Specification: docs/model.md, "The filtering process". SI units inside; every quantity
 carries its unit in its name or docstring. No ROS. One module per method:
 
 * :mod:`.screen` -- :func:`screen`, the one-at-a-time screen: Tables A1/A2 (Figures 7, 8), the
