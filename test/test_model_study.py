@@ -1,6 +1,6 @@
 """The model-structure study (racecar_sim model-study): a tiny study through the CLI writes its
 table and plots with fitted, predicted and published columns; a failing structure is a row with
-its reason; bad options are one error line (exit 2); the README's comparison table is what the
+its reason; bad options are one error line (exit 2); docs/model_study.md's comparison table is what the
 study renders for the default car today. (A full study is too long for the suite: these use one
 or two structures and a few evaluations.)"""
 import csv
@@ -13,6 +13,7 @@ from racecar_sim_ros.analysis.model_study import (BEGIN, END, StudyRow, car_stru
                                                   enumerate_structures, readme_block, run_study)
 from racecar_sim_ros.analysis.model_study.study import _rank
 from racecar_sim_ros.cli.main import main
+from racecar_sim_ros.cli.model_study import TABLE_FILE
 from racecar_sim_ros.model import load_car
 from racecar_sim_ros.model import structure as model_structure
 from racecar_sim_ros.model.published import published_kept
@@ -74,7 +75,7 @@ def test_tiny_study_writes_table_and_plots_and_reports_a_failing_structure(tmp_p
     (["--options", "brush,nosuch"], ["model option 'nosuch' is unknown", "brush"]),
     (["--fit", "spearman"], ["cannot be fitted", "opt40"]),
     (["--fit", "opt41"], ["figure 'opt41' is unknown"]),
-    (["--readme-table", "--options", "brush"], ["--readme-table"]),
+    (["--table", "--options", "brush"], ["--table"]),
 ])
 def test_bad_options_are_one_error_line(argv, words, capsys, tmp_path):
     rc = main(["model-study", "--out", str(tmp_path), *argv, *TINY])
@@ -91,19 +92,32 @@ def test_bad_structure_file_is_one_error_line(tmp_path, capsys):
     assert rc == 2 and "structures[0]" in err and "'nosuch'" in err
 
 
-def test_readme_comparison_table_is_the_default_cars_study_row():
-    readme = (REPO / "README.md").read_text()
-    block = readme_block(readme)
-    assert block is not None, f"README.md lacks the generated block {BEGIN} ... {END}"
+def test_docs_comparison_table_is_the_default_cars_study_row():
+    page = (REPO / TABLE_FILE).read_text()
+    block = readme_block(page)
+    assert block is not None, f"{TABLE_FILE} lacks the generated block {BEGIN} ... {END}"
     car = load_car()
     res = run_study(car, [car_structure(car.params)], ())
     assert not res.rows[0].failed, res.rows[0].reason
     assert block == comparison_table(res.rows[0]), \
-        "README comparison table is stale: run `racecar_sim model-study --readme-table --write-readme`"
+        f"{TABLE_FILE} comparison table is stale: run `racecar_sim model-study --table --write-table`"
     # "kept" is the paper's kept set against our top 8 by A1 (its kept set is its top 8; no threshold given)
     row, kept = res.rows[0], published_kept()
     assert len(row.top) == len(kept) and row.figures["kept"] == len(set(row.top) & set(kept))
     assert row.figures["kept_thr"] == len(set(row.kept) & set(kept))
+
+
+def test_write_table_replaces_only_the_block_of_docs_model_study(tmp_path, monkeypatch, capsys):
+    """`--table --write-table` (run from the repository) rewrites docs/model_study.md's block and
+    nothing else of the page: a stale copy becomes the page as it is in the repository."""
+    page = (REPO / TABLE_FILE).read_text()
+    begin, end = page.index(BEGIN) + len(BEGIN), page.index(END)
+    (tmp_path / TABLE_FILE).parent.mkdir(parents=True)
+    (tmp_path / TABLE_FILE).write_text(page[:begin] + "\n| stale |\n" + page[end:])
+    monkeypatch.chdir(tmp_path)
+    assert main(["model-study", "--table", "--write-table"]) == 0
+    assert f"{TABLE_FILE}: comparison table updated" in capsys.readouterr().out
+    assert (tmp_path / TABLE_FILE).read_text() == page
 
 
 def _row(name, fitted, predicted, failed=False):

@@ -1,5 +1,6 @@
-"""Every command in the README runs (or is named here with the test that runs it), and the printed
-gear-ratio answer in the README is what the optimizer node answers today."""
+"""Every command in the README and in docs/*.md runs (or is named here with the test that runs it),
+the printed gear-ratio answer in docs/ros.md is what the optimizer node answers today, the pages'
+links resolve, and no file of the project cites a document outside the repository."""
 import os
 import re
 import signal
@@ -15,9 +16,11 @@ from racecar_sim_ros.nodes.processes import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
+#: the user's documentation: the README first, then every page of docs/
+PAGES = {"README.md": README, **{f"docs/{p.name}": p.read_text() for p in sorted((REPO / "docs").glob("*.md"))}}
 pytestmark = pytest.mark.timeout(900)
 
-# README lines that need a running graph or a second terminal: where they are exercised
+# lines of the README and docs/ that need a running graph or a second terminal: where they are exercised
 COVERED_ELSEWHERE = {
     "bash scripts/main_job.sh": "test_main_job.py (run_main_job on the sample log), CI",
     "bash scripts/test.sh": "CI (.ci/run)",
@@ -31,27 +34,49 @@ COVERED_ELSEWHERE = {
     "racecar_sim service-call": "test_readme_service_call below",
     "eval \"$(racecar_sim pit-env": "test_two_hosts.py (both sides' environments from exactly this line)",
     "foxglove_bridge": "test_foxglove_bridge.py (the installed executable, a real WebSocket client)",
-    "logger_bridge": "test_readme_logger_bridge_lifecycle below (the README's line, on python-can's virtual bus)",
+    "logger_bridge": "test_readme_logger_bridge_lifecycle below (docs/logger_bridge.md's line, on python-can's virtual bus)",
     "ros2 lifecycle": "test_readme_logger_bridge_lifecycle below (the services ros2 lifecycle calls, by the "
-                      "README's service-call line)",
+                      "page's service-call line)",
 }
 
 
-def readme_commands():
-    blocks = re.findall(r"```sh\n(.*?)```", README, re.S)
+def readme_commands(page=None):
+    """The command lines of the ```sh blocks of one page, or of every page (README first)."""
+    texts = [PAGES[page]] if page else PAGES.values()
     cmds = []
-    for b in blocks:
-        for line in b.splitlines():
-            line = line.split("  #")[0].strip()
-            if line:
-                cmds.append(line)
+    for text in texts:
+        for b in re.findall(r"```sh\n(.*?)```", text, re.S):
+            for line in b.splitlines():
+                line = line.split("  #")[0].strip()
+                if line:
+                    cmds.append(line)
     return cmds
 
 
-def test_every_readme_command_is_known():
-    for c in readme_commands():
+@pytest.mark.parametrize("page", sorted(PAGES))
+def test_every_readme_command_is_known(page):
+    for c in readme_commands(page):
         assert c.startswith("racecar_sim ") or any(c.startswith(k) for k in COVERED_ELSEWHERE), \
-            f"README command without a test: {c}"
+            f"{page} command without a test: {c}"
+
+
+def test_docs_pages_are_linked_and_every_link_resolves():
+    assert len(README.splitlines()) <= 220  # the README: what a newcomer needs first, then where to read on
+    for page in ("docs/model.md", "docs/model_study.md", "docs/ros.md", "docs/two_hosts.md", "docs/foxglove.md",
+                 "docs/logger_bridge.md", "docs/development.md"):
+        assert page in PAGES and f"]({page})" in README, f"the README does not point to {page}"
+    for page, text in PAGES.items():
+        for target in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", text):
+            assert (REPO / page).parent.joinpath(target).exists(), f"{page}: link to {target}: no such file"
+
+
+def test_no_file_cites_documents_outside_the_repository():
+    cite = re.compile(r"shared[/]docs|\.\.[/]shared")
+    roots = [REPO / d for d in ("racecar_sim_ros", "test", "scripts", "bench", "docs", "config")]
+    files = [REPO / "README.md", *(p for r in roots for p in r.rglob("*") if p.is_file() and p.suffix != ".pyc")]
+    cited = [f"{p.relative_to(REPO)}:{n}" for p in files for n, line in enumerate(
+        p.read_text(errors="replace").splitlines(), 1) if cite.search(line)]
+    assert len(files) > 100 and not cited, cited
 
 
 def _run(cmd, cwd, env, timeout=600):
@@ -66,7 +91,7 @@ def test_readme_offline_commands_run(tmp_path, ros_env):
     env = dict(ros_env)
     env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"
     run = [c for c in readme_commands() if c.startswith("racecar_sim ") and not c.startswith("racecar_sim service-call")]
-    assert len(run) >= 8
+    assert len(run) >= 10
     for cmd in run:
         out = _run(cmd, tmp_path, env)
         print(f"$ {cmd}\n{out[-400:]}")
@@ -84,8 +109,8 @@ def test_readme_offline_commands_run(tmp_path, ros_env):
 
 def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process, ros_env):
     require_rclpy()
-    cmd = next(c for c in readme_commands() if c.startswith("racecar_sim service-call"))
-    shown = re.search(r"optimum_ratio=([0-9.]+).*objective_at_optimum=([0-9.]+)", README)
+    cmd = next(c for c in readme_commands("docs/ros.md") if c.startswith("racecar_sim service-call"))
+    shown = re.search(r"optimum_ratio=([0-9.]+).*objective_at_optimum=([0-9.]+)", PAGES["docs/ros.md"])
     opt = node_process("optimizer_node")
     assert opt.wait_for_output("optimizer_node 0.1.0", timeout=60), opt.output()
     env = dict(ros_env)
@@ -99,17 +124,17 @@ def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process
 
 
 def test_readme_logger_bridge_lifecycle(tmp_path, ros_graph, ros_env):
-    """The README's logger_bridge line as written (its DBC from test/data, python-can's virtual bus
+    """docs/logger_bridge.md's logger_bridge line as written (its DBC from test/data, python-can's virtual bus
     instead of the car's can0: two -p appended) is /racecar/logger_bridge, the node `ros2 lifecycle
-    set /racecar/logger_bridge ...` names; the README's service-call line configures it, the same
+    set /racecar/logger_bridge ...` names; the page's service-call line configures it, the same
     line with `activate` activates it (what the ros2 lifecycle lines do)."""
     from lifecycle_msgs.srv import GetState
 
     require_rclpy()
-    line = next(c for c in readme_commands() if c.startswith("logger_bridge "))
-    lifecycle = [c for c in readme_commands() if c.startswith("ros2 lifecycle set ")]
+    line = next(c for c in readme_commands("docs/logger_bridge.md") if c.startswith("logger_bridge "))
+    lifecycle = [c for c in readme_commands("docs/logger_bridge.md") if c.startswith("ros2 lifecycle set ")]
     assert [c.split()[3] for c in lifecycle] == ["/racecar/logger_bridge"] * 2, lifecycle
-    call = " ".join(next(x for x in README.split("`")  # inline code: a line break reads as a space
+    call = " ".join(next(x for x in PAGES["docs/logger_bridge.md"].split("`")  # inline code: a line break reads as a space
                          if x.startswith("racecar_sim service-call /racecar/logger_bridge/")).split())
     env = dict(ros_env)
     env["PATH"] = f"{installed_executable('racecar_sim').parent}{os.pathsep}{env.get('PATH', '')}"

@@ -34,7 +34,7 @@ class Command:
 
 
 #: options that name what a command writes (the rest that name existing files are its inputs)
-OUTPUT_OPTIONS = ("out", "write", "write_readme", "json")
+OUTPUT_OPTIONS = ("out", "write", "write_table", "json")
 
 
 def _paths(value) -> list[str]:

@@ -3,11 +3,11 @@
 For every combination of the chosen model options (or the structures of a YAML file), the free
 parameters Table 1 does not give are fitted on --fit (default: the 0 -> 40 km/h optimum and its
 time), every other figure is predicted, and the structures are ranked by prediction error. Writes
-model_study.csv / .md / .json, comparison_best.md (the README's table for the best structure) and
+model_study.csv / .md / .json, comparison_best.md (docs/model_study.md's comparison table for the best structure) and
 ranking.png, residuals.png, figures.png into --out.
 
-``--readme-table`` prints the README's comparison table of the car as it is (its structure and
-calibration values, nothing fitted); with ``--write-readme`` it replaces the generated block.
+``--table`` prints the comparison table of the car as it is (its structure and calibration values,
+nothing fitted); with ``--write-table`` it replaces the generated block in docs/model_study.md.
 
 Exit codes: 0 done (at least one structure worked), 1 every structure failed, 2 bad input.
 """
@@ -21,6 +21,8 @@ from racecar_sim_ros.cli.common import (Command, Progress, add_car_args, add_pro
                                         load_car_args)
 
 DEFAULT_OUT = "out/model_study"
+#: the page that holds the generated comparison table (relative to the working directory, the repository)
+TABLE_FILE = "docs/model_study.md"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,11 +52,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     x.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     x.add_argument("--no-plots", action="store_true")
     add_progress_arg(x)
-    r = p.add_argument_group("README comparison table")
-    r.add_argument("--readme-table", action="store_true", help="print the README comparison table of the car as "
-                   "it is (nothing fitted) instead of a study")
-    r.add_argument("--write-readme", nargs="?", const="README.md", metavar="FILE",
-                   help="with --readme-table: replace the generated block in FILE (default README.md)")
+    r = p.add_argument_group("comparison table (docs/model_study.md)")
+    r.add_argument("--table", action="store_true", help="print the comparison table of the car as it is (nothing "
+                   "fitted) instead of a study")
+    r.add_argument("--write-table", nargs="?", const=TABLE_FILE, metavar="FILE",
+                   help=f"with --table: replace the generated block in FILE (default {TABLE_FILE})")
 
 
 class StudyProgress(Progress):
@@ -96,18 +98,18 @@ def _settings(args):
             FitSettings(starts=args.starts, local=args.local_fits, max_evals=args.max_evals, seed=args.seed))
 
 
-def _readme(args, car, fs) -> int:
+def _table(args, car, fs) -> int:
     from racecar_sim_ros.analysis.model_study import (StudyError, car_structure, comparison_table, replace_block,
                                                       run_study)
 
     if args.options or args.structures or args.fit != "opt40,t40" or args.predict:
-        raise StudyError("--readme-table renders the car as it is: it takes no --options, --structures, --fit, --predict")
+        raise StudyError("--table renders the car as it is: it takes no --options, --structures, --fit, --predict")
     res = run_study(car, [car_structure(car.params)], (), figure_settings=fs)
     table = comparison_table(res.rows[0])
     print(table)
-    if args.write_readme:
-        changed = replace_block(args.write_readme, table)
-        print(f"{args.write_readme}: {'comparison table updated' if changed else 'comparison table unchanged'}")
+    if args.write_table:
+        changed = replace_block(args.write_table, table)
+        print(f"{args.write_table}: {'comparison table updated' if changed else 'comparison table unchanged'}")
     return 0
 
 
@@ -134,10 +136,10 @@ def run(args) -> int:
 
     car = load_car_args(args)
     fs, st = _settings(args)
-    if args.readme_table:
-        return _readme(args, car, fs)
-    if args.write_readme:
-        raise StudyError("--write-readme needs --readme-table")
+    if args.table:
+        return _table(args, car, fs)
+    if args.write_table:
+        raise StudyError("--write-table needs --table")
     structures = structures_from_file(args.structures) if args.structures else enumerate_structures(parse_options(args.options))
     fit = parse_fit(args.fit)
     predict = [s.strip() for s in args.predict.split(",") if s.strip()] if args.predict else None

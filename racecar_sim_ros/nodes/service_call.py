@@ -5,7 +5,7 @@
         "{task: time_to_speed, target: 11.1111, lower: 3.0, upper: 5.0, method: exact}"
 
 :func:`call` takes the same arguments and gives the same output as ``ros2 service call``
-(request in YAML, the response printed as its repr), so the README's examples work with either.
+(request in YAML, the response printed as its repr), so docs/ros.md's examples work with either.
 :func:`spin_until` and :func:`call_service` are the waiting and the calling both use.
 """
 from __future__ import annotations

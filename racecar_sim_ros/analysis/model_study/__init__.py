@@ -11,7 +11,7 @@ the kept set and Figure 6's speed band. The structures are ranked by prediction 
 * :mod:`.figures` -- the published figures (:func:`figure_specs`, tolerances) and :func:`evaluate`;
 * :mod:`.fit` -- :func:`fit_structure`: bounded least squares from a few starts;
 * :mod:`.study` -- :func:`run_study` on an executor, :class:`StudyResult` (CSV / Markdown / JSON);
-* :mod:`.readme` -- the README's comparison table of one structure with the paper.
+* :mod:`.readme` -- the comparison table (docs/model_study.md) of one structure with the paper.
 
 ``racecar_sim model-study`` runs it (cli/model_study.py); plots in plots/model_study.py.
 """

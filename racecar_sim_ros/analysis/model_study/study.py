@@ -5,7 +5,7 @@ structures on an executor (:mod:`racecar_sim_ros.analysis.executor`: in this pro
 processes or Dask) and ranks the rows by prediction error: the RMS of the normalised residuals
 (model - paper) / tolerance of the scored predicted figures. A structure whose fit or whose
 figures fail is a row with its reason. :class:`StudyResult` writes CSV, Markdown and JSON;
-:func:`comparison_table` is the README's comparison of one row with the paper.
+:func:`comparison_table` is docs/model_study.md's comparison of one row with the paper.
 """
 from __future__ import annotations
 
