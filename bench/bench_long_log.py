@@ -39,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_replay import BATTERY, STATUS, exe, final_status  # noqa: E402
+from bench_replay import BATTERY, STATUS, exe, final_status, samples_counted  # noqa: E402
 
 
 SAMPLE_CSV = REPO / "data" / "sample_voltage_log.csv"
@@ -145,8 +145,7 @@ def replay_stage(mcap: Path, tmp: Path, tag: str, node, executor) -> dict:
             f.close()
         node.destroy_subscription(sub)
     st = final_status(statuses)
-    counted = sum(int(st.get(f"battery.{r}", 0)) for r in ("accepted", "rejected_nan", "rejected_range",
-                                                           "rejected_order", "rejected_duplicate"))
+    counted = samples_counted(st)
     rec_counts = {t: d["count"] for t, d in summarize(out).items()}
     meta = read_metadata(out).get(METADATA_NAME, {})
     m = re.search(r"; (\d+) messages/s, ([\d.]+) x the log's real time \(([\d.]+) s of log in ([\d.]+) s\)", text)

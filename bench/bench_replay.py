@@ -67,6 +67,12 @@ def log_content(path: Path) -> tuple[dict[str, int], float]:
     return counts, (hi - lo) * 1e-9
 
 
+def samples_counted(status: dict) -> int:
+    """Battery samples filter_node's final status accounts for (accepted + every rejected kind)."""
+    return sum(int(status.get(f"battery.{r}", 0)) for r in ("accepted", "rejected_nan", "rejected_range",
+                                                            "rejected_order", "rejected_duplicate"))
+
+
 def recording_content(path: Path) -> tuple[dict[str, int], dict]:
     """(messages per topic, the recorder's accounting metadata) of a finished recording."""
     from mcap.reader import make_reader
@@ -135,8 +141,7 @@ def one_run(log: Path, node, executor, tmp: Path, k: int, log_counts: dict, span
             f.close()
         node.destroy_subscription(sub)
     st = final_status(statuses)
-    counted = sum(int(st.get(f"battery.{r}", 0)) for r in ("accepted", "rejected_nan", "rejected_range",
-                                                           "rejected_order", "rejected_duplicate"))
+    counted = samples_counted(st)
     rec_counts, meta = recording_content(out)
     m = re.search(r"; (\d+) messages/s, ([\d.]+) x the log's real time \(([\d.]+) s of log in ([\d.]+) s\)", text)
     rate, xrt, _, pub_s = (float(g) for g in m.groups()) if m else (float("nan"),) * 4
