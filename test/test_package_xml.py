@@ -51,6 +51,8 @@ ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
     # mcap-ros2-support is rosdep's (pip) key for the ROS 2 profile of mcap; it brings mcap with it
     "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support",
+    # mcap's own chunk codecs (logs/mcap_reader decompresses chunks itself): installed with mcap
+    "zstandard": "mcap-ros2-support", "lz4": "mcap-ros2-support",
     "can": "python3-can", "cantools": "python3-cantools",  # the logger bridge's CAN source
     # pip-only, no rosdep key upstream yet (rosdep's "<name>-pip" convention)
     "SALib": "python3-salib-pip", "nptdms": "python3-nptdms-pip", "distributed": "python3-distributed-pip",
