@@ -138,14 +138,22 @@ class RosGraph:
         return self.spin_until(gone, timeout, step=0.1)
 
     def close(self):
+        """Destroy every node (one that fails to destroy does not leave the others on the graph for
+        the tests after it), shut the executor down, then raise the first failure, if any."""
+        errors = []
         for node in reversed(self._nodes):
             try:
                 self.executor.remove_node(node)
             except Exception:
                 pass
-            node.destroy_node()
+            try:
+                node.destroy_node()
+            except Exception as e:
+                errors.append(e)
         self._nodes.clear()
         self.executor.shutdown(timeout_sec=1.0)
+        if errors:
+            raise errors[0]
 
 
 @pytest.fixture
