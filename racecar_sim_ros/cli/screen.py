@@ -1,13 +1,13 @@
-"""``racecar_sim screen`` and ``racecar_sim compare-published``: the filtering process from the shell."""
+"""``racecar_sim screen`` and ``racecar_sim compare-published``: the filtering process from the shell.
+
+The analysis (numba kernels, scipy) is imported when a command runs, not when ``racecar_sim`` builds
+its argument parser: every other subcommand starts ~0.7 s sooner."""
 from __future__ import annotations
 
 import math
 from pathlib import Path
 
-from racecar_sim_ros.analysis.executor import get_executor
-from racecar_sim_ros.analysis.sensitivity import (OUTPUT_UNITS, Budget, CarModel, OutputSpec, compare_published,
-                                                   default_published_path, monte_carlo, morris_screen, screen,
-                                                   screen_limits, sobol_indices, sobol_runs)
+from racecar_sim_ros.analysis.sensitivity.settings import OUTPUT_UNITS
 from racecar_sim_ros.cli.common import Command, Progress, add_voltage_args, voltage_series_from_args, \
     add_car_args, add_event_args, add_progress_arg, \
     add_step_arg, event_from_args, load_car_args
@@ -55,6 +55,8 @@ def add_arguments(p) -> None:
 
 def _executor(args):
     """The executor of --scheduler / --processes (a context manager: closed at the end)."""
+    from racecar_sim_ros.analysis.executor import get_executor
+
     if args.scheduler:
         return get_executor(args.scheduler)
     return get_executor(f"processes:{args.processes}" if args.processes else None)
@@ -62,6 +64,8 @@ def _executor(args):
 
 def _screen(model, args):
     """The screen itself (Tables A1/A2, kept set) and, with --compare-published, the side-by-side."""
+    from racecar_sim_ros.analysis.sensitivity import Budget, compare_published, default_published_path, screen
+
     budget = Budget(args.budget, args.budget_n, args.paper_rounding)
     res = screen(model, delta=args.delta, budget=budget, threshold_pct=args.threshold_pct, top_k=args.top_k,
                  derivative=args.derivative, nonlinear_tol=args.nonlinear_tol)
@@ -81,6 +85,8 @@ def _screen(model, args):
 def _check_work(args, k: int, band_points: int) -> None:
     """Refuse, before the screen runs, a --monte-carlo / --morris / --sobol-* over the work limits
     (config/sensitivity.yaml), by the option's name."""
+    from racecar_sim_ros.analysis.sensitivity import screen_limits, sobol_runs
+
     lim = screen_limits()
     lim.check("monte_carlo_samples", "--monte-carlo", args.monte_carlo, "Monte Carlo draws")
     lim.check("output_values", f"--monte-carlo {args.monte_carlo}: values held", args.monte_carlo * (1 + band_points),
@@ -93,6 +99,8 @@ def _check_work(args, k: int, band_points: int) -> None:
 
 def _monte_carlo(model, res, args):
     """--monte-carlo N: the nonlinear check against the linear screen ``res`` (None when off)."""
+    from racecar_sim_ros.analysis.sensitivity import monte_carlo
+
     if not args.monte_carlo:
         return None
     with Progress("Monte Carlo", total=args.monte_carlo, unit="run", enabled=not args.no_progress) as bar:
@@ -105,6 +113,8 @@ def _monte_carlo(model, res, args):
 
 def _morris(model, args):
     """--morris R: Morris elementary effects (None when off)."""
+    from racecar_sim_ros.analysis.sensitivity import morris_screen
+
     if not args.morris:
         return None
     total = args.morris * (len(model.names) + 1) + 1
@@ -120,6 +130,8 @@ def _morris(model, args):
 
 def _sobol(model, args):
     """--sobol-max-runs N: Sobol indices within that run budget (None when off)."""
+    from racecar_sim_ros.analysis.sensitivity import sobol_indices
+
     if not args.sobol_max_runs:
         return None
     k = len(model.names)
@@ -168,6 +180,8 @@ def _write(out: Path, args, names, res, measured, cmp_, mc, mo, so) -> None:
 
 def run(args) -> int:
     """Run the command described by parsed ``args`` (see :func:`add_arguments`). Returns the exit code."""
+    from racecar_sim_ros.analysis.sensitivity import CarModel, OutputSpec
+
     car = load_car_args(args)
     event = event_from_args(args, default_kmh=DEFAULT_KMH)
     output = OutputSpec(args.output, args.output_distance_m)

@@ -23,18 +23,23 @@ batches through an :mod:`executor <racecar_sim_ros.analysis.executor>` (local, o
 """
 from __future__ import annotations
 
-from racecar_sim_ros.analysis.sensitivity.compare import ComparisonRow, PublishedComparison, compare_published
-from racecar_sim_ros.analysis.sensitivity.limits import ScreenLimits, load_screen_limits, screen_limits
-from racecar_sim_ros.analysis.sensitivity.models import CarModel, FunctionModel, Model
-from racecar_sim_ros.analysis.sensitivity.montecarlo import (MonteCarloInput, MonteCarloResult,
-                                                             jcgm_numerical_tolerance, monte_carlo)
-from racecar_sim_ros.analysis.sensitivity.morris import MorrisResult, morris_screen
-from racecar_sim_ros.analysis.sensitivity.runs import crossing_interp
-from racecar_sim_ros.analysis.sensitivity.screen import Band, InputResult, ScreenResult, screen
-from racecar_sim_ros.analysis.sensitivity.settings import OUTPUT_UNITS, Budget, OutputSpec, SensitivityError
-from racecar_sim_ros.analysis.sensitivity.sobol import SobolResult, sobol_indices, sobol_runs
-from racecar_sim_ros.model import published as _published
-from racecar_sim_ros.model.published import default_published_path, load_published
+import importlib
+
+#: where each public name lives; loaded on first use (PEP 562), so importing a light submodule
+#: (``.settings``, ``.limits``) or building ``racecar_sim``'s parser does not load the kernels
+_EXPORTS = {
+    "compare": ("ComparisonRow", "PublishedComparison", "compare_published"),
+    "limits": ("ScreenLimits", "load_screen_limits", "screen_limits"),
+    "models": ("CarModel", "FunctionModel", "Model"),
+    "montecarlo": ("MonteCarloInput", "MonteCarloResult", "jcgm_numerical_tolerance", "monte_carlo"),
+    "morris": ("MorrisResult", "morris_screen"),
+    "runs": ("crossing_interp",),
+    "screen": ("Band", "InputResult", "ScreenResult", "screen"),
+    "settings": ("OUTPUT_UNITS", "Budget", "OutputSpec", "SensitivityError"),
+    "sobol": ("SobolResult", "sobol_indices", "sobol_runs"),
+}
+_WHERE = {name: f"{__name__}.{mod}" for mod, names in _EXPORTS.items() for name in names}
+_WHERE.update(default_published_path="racecar_sim_ros.model.published", load_published="racecar_sim_ros.model.published")
 
 __all__ = [
     "OUTPUT_UNITS", "PUBLISHED_A1_A2", "PUBLISHED_BAND_PCT", "PUBLISHED_KEPT", "Band", "Budget", "CarModel",
@@ -47,8 +52,14 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    """The published Table A1/A2 (``PUBLISHED_A1_A2``), kept set (``PUBLISHED_KEPT``) and speed
+    """A public name of a submodule (imported now), or the published Table A1/A2 (``PUBLISHED_A1_A2``), kept set (``PUBLISHED_KEPT``) and speed
     band in % (``PUBLISHED_BAND_PCT``), read from config/reference on first use."""
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+        globals()[name] = value
+        return value
+    from racecar_sim_ros.model import published as _published
+
     if name in ("PUBLISHED_A1_A2", "PUBLISHED_KEPT"):
         return getattr(_published, name)
     if name == "PUBLISHED_BAND_PCT":
