@@ -94,7 +94,10 @@ class SimNode(RecordingNode):
         self.voltage = VoltageEstimates(self)
         self.create_service(Trigger, topics.SIM_START, self._on_start)
         self._run = None  # (SimResult, next index, wall start)
+        # 100 Hz only while a run is published (start_run resets it, the last sample cancels it):
+        # an idle node spends no CPU (a running 100 Hz timer cost 12 % of a core doing nothing)
         self._timer = self.create_timer(0.01, self._publish_some)
+        self._timer.cancel()
         self.runs = 0
         self.get_logger().info(f"sim_node {__version__}: car {self.car.name}, event {self._event.describe()}")
         when_name_checked(self._begin)  # a refused duplicate publishes no run_result, no delivery report
@@ -170,6 +173,7 @@ class SimNode(RecordingNode):
         msg.data = dumps(summary)
         self._send(self._pub_result, msg)
         self._run = [r, 0, time.monotonic()]
+        self._timer.reset()
         self.get_logger().info(f"run {self.runs}: {r.summary()} ({summary['supply']}, {r.t.size} samples)")
         if not summary["supply_covers_run"]:
             self.get_logger().warn(f"the measured voltage covers {supply.t[-1]:.2f} s of the {r.t[-1]:.2f} s run: "
@@ -193,6 +197,7 @@ class SimNode(RecordingNode):
         self._run[1] = end
         if end >= n:
             self._run = None
+            self._timer.cancel()
             self._report_delivery(force=True)  # the run's final counts
 
     def _publish_sample(self, r, j: int, clock: bool) -> None:
