@@ -20,6 +20,7 @@ from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.handoff import SequenceLedger, reported_received
 from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.recording import take_pending
 
 ESTIMATE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
 STATUS_TOPIC = topics.full(topics.FILTER_STATUS.name)
@@ -41,14 +42,17 @@ class HandoffWatch:
         self.ledger = SequenceLedger()
         self.filter_status: dict[str, str] = {}  # the newest status[0] values of filter_node
         self.collectors: dict[str, dict[str, int]] = {}  # node base name -> its newest report
-        node.create_subscription(VoltageEstimate, ESTIMATE_TOPIC, self._on_estimate, qos_for(topics.VOLTAGE_ESTIMATE))
+        self._sub = node.create_subscription(VoltageEstimate, ESTIMATE_TOPIC, self._on_estimate,
+                                             qos_for(topics.VOLTAGE_ESTIMATE))
         node.create_subscription(DiagnosticArray, STATUS_TOPIC, self._on_status, qos_for(topics.FILTER_STATUS))
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                  qos_for(topics.DIAGNOSTICS))
 
     def _on_estimate(self, msg, info) -> None:
-        self.estimates.append(msg)
-        self.ledger.take(info.get("publication_sequence_number") if isinstance(info, dict) else None)
+        """This estimate and every one queued behind it (one executor turn for a queue), in order."""
+        for m, i in [(msg, info), *take_pending(self._sub, with_info=True)]:
+            self.estimates.append(m)
+            self.ledger.take(i.get("publication_sequence_number") if isinstance(i, dict) else None)
 
     def _on_status(self, arr) -> None:
         for st in arr.status:

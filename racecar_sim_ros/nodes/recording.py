@@ -44,10 +44,11 @@ from racecar_sim_ros.nodes.runner import check_overrides, describing, warm_up_ke
 TAKE_LIMIT = 2000
 
 
-def take_pending(sub, limit: int = TAKE_LIMIT) -> list:
+def take_pending(sub, limit: int = TAKE_LIMIT, with_info: bool = False) -> list:
     """The messages already received on subscription ``sub`` that no callback has had yet (up to
-    ``limit``), taken at once (raw bytes for a raw subscription), in order. Called from the
-    subscription's own callback, after the message the executor handed it."""
+    ``limit``), taken at once (raw bytes for a raw subscription), in order; ``with_info``: as
+    (message, rmw message info) pairs. Called from the subscription's own callback, after the
+    message the executor handed it: one executor turn for a whole queue, not one per message."""
     out: list = []
     take, msg_type, raw = sub.handle.take_message, sub.msg_type, sub.raw
     with sub.handle:
@@ -55,7 +56,7 @@ def take_pending(sub, limit: int = TAKE_LIMIT) -> list:
             got = take(msg_type, raw)
             if got is None:
                 break
-            out.append(got[0])
+            out.append(got if with_info else got[0])
     return out
 
 

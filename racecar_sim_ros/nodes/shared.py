@@ -113,12 +113,20 @@ class VoltageEstimates:
         self._logged_restart: set[str] = set()
         self.received = 0  # VoltageEstimate messages received (also those refused)
         self.topic = node.resolve_topic_name(VOLTAGE_TOPIC)
-        node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_msg, LOSSLESS,
-                                 callback_group=callback_group)
+        self._sub = node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_batch, LOSSLESS,
+                                             callback_group=callback_group)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                  qos_for(topics.DIAGNOSTICS), callback_group=callback_group)
         self._pub_status = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         node.create_timer(1.0, self.publish_status, callback_group=callback_group)
+        # and within 0.2 s of new estimates: the main job confirms the handoff from these counts
+        seen = [0]
+
+        def prompt() -> None:
+            if self.received != seen[0]:
+                seen[0] = self.received
+                self.publish_status()
+        node.create_timer(0.2, prompt, callback_group=callback_group)
 
     def _on_diagnostics(self, msg) -> None:
         from racecar_sim_ros.nodes.delivery import reported_published
@@ -163,7 +171,15 @@ class VoltageEstimates:
         except Exception:  # the node is being destroyed
             pass
 
-    def _on_msg(self, msg, info) -> None:  # two arguments: rclpy passes the message info
+    def _on_batch(self, msg, info) -> None:  # two arguments: rclpy passes the message info
+        """The estimate the executor handed over and every one queued behind it, in order."""
+        from racecar_sim_ros.nodes.recording import take_pending
+
+        self._on_msg(msg, info)
+        for m, i in take_pending(self._sub, with_info=True):
+            self._on_msg(m, i)
+
+    def _on_msg(self, msg, info) -> None:
         seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
         try:
             with self._lock:
