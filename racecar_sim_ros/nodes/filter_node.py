@@ -294,6 +294,10 @@ def _declare(node) -> None:
                     "running batch", integer_range=[IntegerRange(from_value=1, to_value=512, step=1)]))
 
 
+#: the status follows new samples or estimates within this period [s] (besides the 1 Hz status)
+STATUS_PROMPT_S = 0.2
+
+
 class FilterNode(RecordingNode):
     RECORD_DESCRIPTION = "MCAP of everything this node publishes and accepts ('' = off)"
 
@@ -316,6 +320,7 @@ class FilterNode(RecordingNode):
         self.estimates_published = 0
         self.delivery = DeliveryReport(self)
         self.delivery.track(self._pub_est.topic, self._pub_est, lambda: self.estimates_published)
+        self.delivery.publish_on_match()  # the replay starts once the estimates' readers are matched
         # the requests wait (as coroutines) for the worker: a group of their own, so the ingestion and
         # the status timer (the node's default group) are never held by a waiting request
         requests = ReentrantCallbackGroup()
@@ -353,8 +358,18 @@ class FilterNode(RecordingNode):
         when_name_checked(self._begin)  # a refused duplicate publishes no report and no status
 
     def _begin(self) -> None:
-        """Once the name is this node's own: the 1 Hz status (and reruns), the start-up report."""
+        """Once the name is this node's own: the 1 Hz status (and reruns), the status within
+        STATUS_PROMPT_S of new samples (a sender confirming its handoff by counts learns them at
+        once, not at the next second), the start-up report."""
         self.create_timer(1.0, self._tick)
+        seen: list = []
+
+        def prompt() -> None:
+            now = [*self.received.values(), self.estimates_published]
+            if now != seen:
+                seen[:] = now
+                self.publish_status()
+        self.create_timer(STATUS_PROMPT_S, prompt)
         if self.get_parameter("report_on_start").value:
             self._submit("start", use_measured=False)
 

@@ -53,6 +53,25 @@ stop_requested = threading.Event()
 
 #: a node of the same full name seen this soon after the start: the new node refuses to run [s]
 STARTUP_WINDOW_S = 3.0
+#: the environment variable that sets the start-up window for a graph known to be private [s]
+#: (the main job's own domain on this host: discovery there takes a fraction of a second)
+NAME_CHECK_ENV = "RACECAR_NAME_CHECK_WINDOW_S"
+
+
+def startup_window_s() -> float:
+    """STARTUP_WINDOW_S, or RACECAR_NAME_CHECK_WINDOW_S when set (0.1 .. 60 s; StartupError else)."""
+    text = os.environ.get(NAME_CHECK_ENV)
+    if text is None:
+        return STARTUP_WINDOW_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.1 <= value <= 60.0:
+        raise StartupError(f"{NAME_CHECK_ENV} = {text!r}: allowed a number of seconds 0.1 .. 60")
+    return value
+
+
 #: how often the graph is searched for a node of the same name [s]
 NAME_CHECK_PERIOD_S = 0.25
 #: a duplicate seen at start must last this long before the node refuses: a node of that name that
@@ -437,7 +456,7 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
             raise
         except Exception as exc:
             raise StartupError(startup_reason(exc)) from None
-        guard = NameGuard(node)
+        guard = NameGuard(node, window_s=startup_window_s())
         executor = executor_factory(node.context) if executor_factory else None
         spin_until_shutdown(node, executor, period,
                             done=lambda: guard.refusal is not None or getattr(node, 'failure', None) is not None)
