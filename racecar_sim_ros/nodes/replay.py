@@ -1,6 +1,6 @@
 """replay: publish a recorded MCAP log back onto the graph with its original timing.
 
-    replay LOG [--rate 1.0] [--order log|file] [--topics /racecar/battery ...] [--no-clock]
+    replay LOG [--rate 1.0] [--order log|file] [--topics /racecar/battery ...] [--no-clock | --clock-hz HZ]
                [--start-s 0] [--wait-for TOPIC ... [--min-subscribers 1] [--wait-timeout-s 30]]
                [--wait-for-readers TOPIC=N ...] [--allow-truncated] [--gap-limit-s 10] [--skip-gaps]
 
@@ -10,7 +10,9 @@ divided by --rate (0 = as fast as the subscribers take them), in log-time order 
 the default) or in the order they appear in the file (``--order file``: what the logger wrote, so
 samples that arrived out of order reach the subscribers out of order, as they did live; pacing
 and /clock follow the latest log time so far, and a message behind it goes at once). /clock is
-published from the log time unless --no-clock (or the log has its own /clock); it is lossless
+published from the log time unless --no-clock (or the log has its own /clock): before every
+message, or with ``--clock-hz HZ`` (as ``ros2 bag play --clock HZ``) whenever the log time moved
+1/HZ s since the last one, and once more at the end with the last log time; it is lossless
 (reliable KEEP_ALL, like the data) when the rate is 0 or the replay waits for readers. A measured
 voltage log (BatteryState / VoltageSamples) then drives filter_node exactly as the live logger
 bridge would. The log is streamed (memory bounded by a chunk, whatever its length) after one
@@ -102,8 +104,11 @@ class Replayer(Node):
 
     def __init__(self, path: str, rate: float = 1.0, topics=None, clock: bool = True, start_s: float = 0.0,
                  allow_truncated: bool = False, order: str = "log", lossless_clock: bool | None = None,
-                 gap_limit_s: float = GAP_LIMIT_S, skip_gaps: bool = False, note=None, progress=None, **kwargs):
+                 gap_limit_s: float = GAP_LIMIT_S, skip_gaps: bool = False, note=None, progress=None,
+                 clock_hz: float = 0.0, **kwargs):
         super().__init__("replay", **kwargs)
+        clock_hz = check_number("--clock-hz", clock_hz, hint=" (0 = a /clock before every message)")
+        self.clock_period_ns = int(round(1e9 / clock_hz)) if clock_hz > 0 else 0
         rate = check_number("--rate", rate, hint=" (0 = as fast as the subscribers take it)")
         start_s = check_number("--start-s", start_s)
         self.gap_limit_s = check_number("--gap-limit-s", gap_limit_s, lo_open=True)
@@ -219,7 +224,8 @@ class Replayer(Node):
         filter node and a recorder, which subscribes once it has seen this publisher). Those topics
         are then watched: :meth:`run` stops when one falls below ``n``. Then, for a moment (at most
         2 s), until every subscriber the graph shows on any replayed topic is matched and their
-        counts held still for SETTLE_S (a recorder subscribes to every topic it discovered).
+        counts held still for SETTLE_S (a recorder subscribes to every topic it discovered); not
+        when ``topics`` and ``readers`` name every replayed topic (the senders' counts say it all).
         ``readers``: {topic: count} of readers matched by each topic's sender to wait for too
         (:meth:`matched_readers`; not watched)."""
         import rclpy
@@ -240,7 +246,9 @@ class Replayer(Node):
         if self._diag_sub is not None:
             self.destroy_subscription(self._diag_sub)
             self._diag_sub = None
-        self._wait_matched(min(2.0, timeout_s), stop)
+        named = set(want) | set(readers)
+        if not all(t in named for t in [*self.pubs, *([CLOCK.name] if self._clock_pub is not None else [])]):
+            self._wait_matched(min(2.0, timeout_s), stop)  # readers of a topic nobody named: the graph's word
         return ok
 
     def _wait_matched(self, timeout_s: float, stop=None) -> None:
@@ -275,6 +283,7 @@ class Replayer(Node):
         clock_pub, clock_msg = (self._clock_pub, self._clock_msg) if self.clock else (None, None)
         t_skip, gap_ns = self.t_skip, int(self.gap_limit_s * 1e9)
         t0_log = latest = None  # the latest log time so far: pacing and /clock never go back
+        clock_ns, clock_period_ns = None, self.clock_period_ns  # the last /clock sent, and its spacing
         shift = 0  # log time of the gaps skipped [ns]
         k = 0
         try:
@@ -303,7 +312,8 @@ class Replayer(Node):
                     if self._progress is not None and now - last_progress >= PROGRESS_S:
                         last_progress = now
                         self._progress(self.progress_line(k, latest - t0_log))
-                if clock_pub is not None:
+                if clock_pub is not None and (clock_ns is None or latest - clock_ns >= clock_period_ns):
+                    clock_ns = latest
                     ns_to_stamp(latest, clock_msg.clock)
                     if not publish(clock_pub, CLOCK.name, clock_msg, stop):
                         self.stopped = True
@@ -316,6 +326,10 @@ class Replayer(Node):
                 k += 1
                 self.published = k
                 self.span_ns = latest - t0_log
+            if clock_pub is not None and clock_ns is not None and clock_ns != latest and not self.stopped:
+                ns_to_stamp(latest, clock_msg.clock)  # a throttled /clock ends at the last log time
+                if publish(clock_pub, CLOCK.name, clock_msg, stop):
+                    self.clocks += 1
         finally:
             self.wall_s = time.monotonic() - wall0
         return self.published
@@ -415,6 +429,8 @@ def _parser() -> argparse.ArgumentParser:
                     "messages appear in the file (out-of-order arrivals stay out of order)")
     ap.add_argument("--topics", nargs="+", help="replay only these topics")
     ap.add_argument("--no-clock", action="store_true", help="do not publish /clock from the log time")
+    ap.add_argument("--clock-hz", default="0", help="publish /clock whenever the log time moved 1/HZ s (and at "
+                    "the end), as `ros2 bag play --clock HZ`; 0 = before every message (default)")
     ap.add_argument("--start-s", default="0", help="skip the first seconds of the log")
     ap.add_argument("--wait-for", nargs="*", default=[], metavar="TOPIC",
                     help="wait until these topics have --min-subscribers before starting; stop (exit 3) when "
@@ -474,7 +490,7 @@ def main(argv=None) -> int:
         node = Replayer(args.mcap, args.rate, args.topics, not args.no_clock, args.start_s, args.allow_truncated,
                         args.order, lossless_clock=args.rate == 0 or bool(args.wait_for),
                         gap_limit_s=args.gap_limit_s, skip_gaps=args.skip_gaps, note=_say("note"),
-                        progress=_say("progress"))
+                        progress=_say("progress"), clock_hz=args.clock_hz)
         if (args.wait_for or args.wait_for_readers) and not node.wait_for_subscribers(
                 args.wait_for, args.wait_timeout_s, args.min_subscribers, stop, args.wait_for_readers):
             print(f"replay: fewer than {args.min_subscribers} subscriber(s) on {args.wait_for} (or fewer readers "
