@@ -270,4 +270,12 @@ print(f"in {warm_up_kernels(paths=True):.1f} s")' 2>&1)"; then
     say "warning: could not fill numba's cache (each node compiles at its first request): ${warm_out##*$'\n'}" >&2
   fi
 fi
+# --- byte code of the package ------------------------------------------------------------
+# Every node, the replay and the recorder are processes of their own; each would compile the
+# package's sources again at its start when no byte code is on disk (PYTHONDONTWRITEBYTECODE=1,
+# set on some machines and CI images, keeps Python from writing it; it still reads it). A main job
+# starts seven: about 2 s of CPU on two cores. compileall writes it regardless, and only for
+# sources newer than their byte code (~0.3 s when up to date).
+"$VENV/bin/python" -m compileall -q "$ROOT/racecar_sim_ros" "$ROOT/install" >/dev/null \
+  || say "warning: could not write the package's byte code (each process compiles it at start)" >&2
 say "done in ${SECONDS}s. Environment: source scripts/env.sh"

@@ -19,7 +19,8 @@
 6. stops everything (the MCAP is finished), reads the MCAP back and writes the report folder:
    ``report.md`` (tables: our Table A1/A2 beside the published ones, optima, times, kept set),
    ``report.json`` and the PNG plots. Offline re-computations with the same inputs (for the
-   plots) are checked against what the nodes answered; they run while the nodes stop, on the
+   plots) are checked against what the nodes answered; they run in two worker processes
+   (app/offline.py) from the end of the replay on, while the nodes answer and stop, on the
    estimates the job received live, and are used only when the recording holds the same series.
 
 Each stage is timed (start, replay, filtering, optimizer, sim, stop, report): the ``stages:``
@@ -32,6 +33,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rclpy
@@ -44,17 +46,21 @@ from std_srvs.srv import Trigger
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter
 from racecar_sim_ros.app import handoffs
 from racecar_sim_ros.app.handoffs import HandoffWatch, confirm
+from racecar_sim_ros.app.offline import QUERIES, OfflineWork, same_supply, warm_up
+from racecar_sim_ros.app.offline import offline as run_offline
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import stamp_to_ns
-from racecar_sim_ros.model import Car, Event, MeasuredVoltage, load_car, outputs
+from racecar_sim_ros.model import outputs
+from racecar_sim_ros.model.params import Car, load_car
 from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import use_short_lease
 from racecar_sim_ros.nodes.processes import stop_all, stop_process
+from racecar_sim_ros.nodes.runner import NAME_CHECK_ENV
 from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.service_call import call_service, spin_until
+from racecar_sim_ros.nodes.service_call import call_service, call_service_many, spin_until
 
 #: sim_node's start service (private to the node, so under its name)
 SIM_START = topics.full("sim_node/" + topics.SIM_START.removeprefix("~/"))
@@ -62,6 +68,10 @@ SIM_START = topics.full("sim_node/" + topics.SIM_START.removeprefix("~/"))
 BATTERY_TOPIC = topics.full(topics.BATTERY.name)
 ESTIMATE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
 STATUS_TOPIC = topics.full(topics.FILTER_STATUS.name)
+
+
+if TYPE_CHECKING:
+    from racecar_sim_ros.model import MeasuredVoltage
 
 
 class MainJobError(RacecarError):
@@ -166,6 +176,14 @@ class _Job:
         except TimeoutError as e:
             raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
 
+    def call_many(self, srv_type, name: str, requests: list) -> list:
+        """The answers of service ``name`` to ``requests``, sent at once (as :meth:`call`)."""
+        try:
+            return call_service_many(self.node, self.executor, srv_type, name, requests, self.timeout_s,
+                                     ready_timeout_s=60.0, check=self.check)
+        except TimeoutError as e:
+            raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
+
     def stop(self) -> None:
         """Stop the nodes together (SIGINT, 30 s, then SIGKILL), then the live view, then the
         recorder (so it has everything the nodes still publish); close the node."""
@@ -188,10 +206,15 @@ def _graph_env() -> dict:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
+    # the job's nodes are alone on this host-only domain: their duplicate-name window can be short
+    # (nodes/runner.py; they defer their statuses until it passed, which the replay's handoff waits on)
+    env.setdefault(NAME_CHECK_ENV, "0.5")
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     return env
 
 
+#: optimizer_node's searches at once in the job (its max_workers): the job's queries go in groups of this
+OPTIMIZER_WORKERS = 2
 #: who must be matched to filter_node's estimates before the replay starts (they collect the series)
 ESTIMATE_READERS = ("optimizer_node", "sim_node", "recorder", "main_job")
 #: the collectors whose received series is confirmed before the nodes are asked (the recorder's is in its file)
@@ -210,7 +233,7 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     if foxglove_port is not None:  # --foxglove: the live view (nodes/foxglove_bridge.py), on this machine only
         job.start("foxglove_bridge", "--port", str(foxglove_port))
     job.start("filter_node", "--ros-args", "-p", "auto_rerun:=false", *car_args)
-    job.start("optimizer_node", "--ros-args", *car_args)
+    job.start("optimizer_node", "--ros-args", "-p", f"max_workers:={OPTIMIZER_WORKERS}", *car_args)
     # the replay publishes /clock (the log's time); sim_node's own run time would fight it
     job.start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
               "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
@@ -218,7 +241,9 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     watch = HandoffWatch(job.node)
     battery = [BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)]
     n_readers = len(ESTIMATE_READERS) + (foxglove_port is not None)
-    rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--wait-for", *battery,
+    # /clock at 100 Hz of log time (as `ros2 bag play --clock 100`), not before each of the log's 15,000
+    # messages: the recording keeps the log's time at 10 ms, the graph carries half the messages
+    rp = subprocess.Popen(_exe("replay") + [str(log), "--rate", str(rate), "--clock-hz", "100", "--wait-for", *battery,
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
                                             "--wait-for-readers", f"{ESTIMATE_TOPIC}={n_readers}",
                                             *(f"{t}=1" for t in (*others, topics.CLOCK.name))]
@@ -249,21 +274,24 @@ def _replay(job: _Job, watch: HandoffWatch, sent: dict[str, int]) -> tuple[str, 
     return replay_out.strip().splitlines()[-1], confirmed
 
 
-#: the optimiser queries: (report key, task, target [SI])
-QUERIES = (("40kmh", "time_to_speed", 40 / 3.6), ("100m", "time_over_distance", 100.0))
 
 
 def _ask_optimizer(job: _Job) -> dict:
-    """Every query with the exact and the sprocket search, on the measured and the Table 1 voltage."""
-    answers = {}
+    """Every query with the exact and the sprocket search, on the measured and the Table 1 voltage:
+    sent OPTIMIZER_WORKERS at a time through one client (optimizer_node runs that many at once and
+    refuses a service request beyond them), the answers kept in order."""
+    keys, requests = [], []
     for key, task, target in QUERIES:
         for method in ("exact", "sprocket"):
             for measured in (True, False):
-                r = job.call(OptimizeGearRatio, topics.full(topics.OPTIMIZE_GEAR_RATIO),
-                             OptimizeGearRatio.Request(task=task, target=target, lower=3.0, upper=5.0,
-                                                       method=method, use_measured_voltage=measured))
-                answers[f"{key}_{method}_{'measured' if measured else 'table1'}"] = conversions.optimize_answer(r)
-    return answers
+                keys.append(f"{key}_{method}_{'measured' if measured else 'table1'}")
+                requests.append(OptimizeGearRatio.Request(task=task, target=target, lower=3.0, upper=5.0,
+                                                          method=method, use_measured_voltage=measured))
+    answers = []
+    for k in range(0, len(requests), OPTIMIZER_WORKERS):  # a service request beyond its workers is refused
+        answers += job.call_many(OptimizeGearRatio, topics.full(topics.OPTIMIZE_GEAR_RATIO),
+                                 requests[k:k + OPTIMIZER_WORKERS])
+    return {k: conversions.optimize_answer(r) for k, r in zip(keys, answers)}
 
 
 def check_inputs(log: str | Path | None, car_file: str | None, rate: float,
@@ -308,6 +336,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
     step = Step(8, quiet)
     car_args = ["-p", f"car_file:={Path(car_file).resolve()}"] if car_file else []
     (out / "logs").mkdir(exist_ok=True)
+    warm = warm_up()  # the offline work's first-use costs, while the nodes start
     job = _Job(out / "logs", _graph_env(), timeout_s)
     answers: dict = {}
     pre = None
@@ -322,6 +351,7 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         step(f"replaying {log.name} " + (f"at {rate:g}x" if rate > 0 else "as fast as the nodes take it")
              + " (the logger bridge's battery voltage)", "replay")
         answers["replay"], answers["handoffs"] = _replay(job, watch, sent)
+        pre = start_offline(out, estimates, car, warm)  # the figures are drawn while the nodes answer and stop
         step(f"filtering process with the measured voltage ({len(estimates)} estimates)", "filtering")
         f = job.call(RunFilter, topics.full(topics.RUN_FILTER), RunFilter.Request(use_measured_voltage=True))
         if not f.success:
@@ -332,7 +362,6 @@ def run_main_job(out_dir: str | Path, log: str | Path | None = None, car_file: s
         answers["optimizer"] = _ask_optimizer(job)
         step("sim_node: 100 m on the measured voltage", "sim")
         answers["sim"] = _run_sim(job)
-        pre = start_offline(out, car, estimates)  # the figures are drawn while the nodes stop
     finally:
         step("stopping the nodes and finishing the recording", "stop")
         job.stop()
@@ -362,24 +391,33 @@ def _run_sim(job: _Job) -> str:
     return message
 
 
-def _series_from_mcap(mcap: Path, decoded=(ESTIMATE_TOPIC, STATUS_TOPIC, REPORT_TOPIC)):
-    """(messages of the ``decoded`` topics of the recording, grouped by topic; the battery samples
-    as (stamp ns, V) arrays read straight from their CDR bytes, no decoding; the message count of
-    every topic, from the file's summary)."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+def _series_from_mcap(mcap: Path):
+    """(messages of the estimate, status and report topics of the recording, grouped by topic, as
+    (log time ns, message); the battery samples as (stamp ns, V) arrays read straight from their CDR
+    bytes, no decoding; the message count of every topic). One pass with the package's streaming
+    reader (logs/mcap_reader.py) and rclpy's C deserializer: ~5x faster than two passes through
+    the mcap package's reader and its Python CDR decoder."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
 
+    from racecar_sim_interfaces.msg import SensitivityReport, VoltageEstimate
+    from racecar_sim_ros.logs.mcap_reader import FileReader
     from racecar_sim_ros.nodes.filter_node import battery_cdr
 
+    decoded = {ESTIMATE_TOPIC: VoltageEstimate, STATUS_TOPIC: DiagnosticArray, REPORT_TOPIC: SensitivityReport}
     by_topic: dict[str, list] = {}
-    with open(mcap, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        per_channel = summary.statistics.channel_message_counts
-        counts = {ch.topic: int(per_channel[cid]) for cid, ch in summary.channels.items() if per_channel.get(cid)}
-        for _, ch, msg, ros in reader.iter_decoded_messages(topics=list(decoded)):
-            by_topic.setdefault(ch.topic, []).append((msg.log_time, ros))
-        samples = [battery_cdr(m.data) for _, _, m in reader.iter_messages(topics=[BATTERY_TOPIC])]
+    samples = []
+    reader = FileReader(mcap)
+    for m in reader.messages(order="log", wanted={*decoded, BATTERY_TOPIC}):
+        if m.channel.topic == BATTERY_TOPIC:
+            samples.append(battery_cdr(m.data))
+        else:
+            by_topic.setdefault(m.channel.topic, []).append(
+                (m.log_time_ns, deserialize_message(m.data, decoded[m.channel.topic])))
+    counts: dict[str, int] = {}
+    for ch in reader.channels.values():
+        if ch.count:
+            counts[ch.topic] = counts.get(ch.topic, 0) + int(ch.count)
     battery = tuple(np.array(x, dtype=float) for x in zip(*samples)) if samples else None
     return by_topic, battery, counts
 
@@ -425,40 +463,17 @@ def _collect(estimates):
     return collector, last_msg
 
 
-def _offline(out: Path, car: Car, supply: MeasuredVoltage):
-    """The offline re-computation with the measured voltage: the screen, its comparison with the
-    published tables, the figures and the offline optima: (supply, screen, comparison, figures, optima)."""
-    from racecar_sim_ros.analysis.sensitivity import compare_published, screen
-
-    res = screen(car, supply=supply)
-    cmp = compare_published(res)
-    figs, optima = _figures(out, car, res, cmp, supply)
-    return supply, res, cmp, figs, optima
-
-
-def start_offline(out: Path, car: Car, estimates: list):
-    """:func:`_offline` in a thread of its own on the estimates the job received live (a Future, or
-    None without estimates): it runs while the nodes stop; write_report uses it only when the
-    recording's voltage is the same series."""
-    from concurrent.futures import ThreadPoolExecutor
-
+def start_offline(out: Path, estimates: list, car: Car, warm=None) -> OfflineWork | None:
+    """The offline re-computation (app/offline.py) on the estimates the job received live (None
+    without estimates): it runs while the nodes answer and stop; write_report uses it only when
+    the recording's voltage is the same series."""
     series = _collect(estimates)[0].series()
-    if series is None:
-        return None
-    pool = ThreadPoolExecutor(1, thread_name_prefix="main_job-offline")
-    try:
-        return pool.submit(_offline, out, car, series.supply)
-    finally:
-        pool.shutdown(wait=False)
-
-
-def _same_supply(a: MeasuredVoltage, b: MeasuredVoltage) -> bool:
-    return np.array_equal(a.t, b.t) and np.array_equal(a.u, b.u) and a.uncertainty == b.uncertainty
+    return OfflineWork(out, car, series.supply, after=warm) if series is not None else None
 
 
 def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -> dict:
     """Report folder from the recording (and the service answers, which are not on a topic).
-    ``offline``: a :func:`start_offline` Future, used when its voltage is the recording's."""
+    ``offline``: the :func:`start_offline` work, used when its voltage is the recording's."""
     topics, battery, counts = _series_from_mcap(mcap)
     # the measured voltage as the nodes used it: filter_node's estimates in the nodes' collector
     collector, last_msg = _collect([m for _, m in topics.get(ESTIMATE_TOPIC, [])])
@@ -473,11 +488,10 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -
     measured_rep = [r for r in reports if r.voltage_source == "measured"][-1]
     table1_rep = [r for r in reports if r.voltage_source == "table1"]
     # offline with the same inputs (the recorded voltage): for the figures; checked against the node's report
-    pre = offline.result() if offline is not None else None
-    if pre is not None and _same_supply(pre[0], supply):
-        _, res, cmp, figs, offline = pre
+    if offline is not None and same_supply(offline.supply, supply):
+        _, res, cmp, figs, offline = offline.result()
     else:
-        _, res, cmp, figs, offline = _offline(out, car, supply)
+        _, res, cmp, figs, offline = run_offline(out, car, supply)
     figs["voltage"] = _plot_voltage(battery, supply, t_launch_ns, out / "voltage.png")
     rep = {
         "car": car.name, "log": answers.get("replay", ""), "mcap": str(mcap), "mcap_counts": counts,
@@ -494,32 +508,6 @@ def write_report(out: Path, mcap: Path, car: Car, answers: dict, offline=None) -
     write_json(out / "report.json", rep)
     outputs.write_text(out / "report.md", _markdown(rep))
     return rep
-
-
-def _figures(out: Path, car: Car, res, cmp, supply: MeasuredVoltage) -> tuple[dict, dict]:
-    """The figures of the offline re-computation (name -> path), and the offline optima of the
-    optimiser queries (exact search; key -> i12)."""
-    from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
-    from racecar_sim_ros.model import simulate
-    from racecar_sim_ros.plots.optimize import plot_distance_time, plot_objective
-    from racecar_sim_ros.plots.run import plot_run
-    from racecar_sim_ros.plots.sensitivity import plot_a1, plot_a2, plot_band, plot_comparison
-
-    figs = {"fig6_speed_band": plot_band(res, out / "fig6_speed_band.png"),
-            "fig7_a1": plot_a1(res, out / "fig7_a1.png"), "fig8_a2": plot_a2(res, out / "fig8_a2.png"),
-            "compare_published": plot_comparison(cmp, out / "compare_published.png")}
-    offline = {}
-    for key, task, target in QUERIES:
-        r = optimize_gear_ratio(car.params, task, target, (3.0, 5.0), "exact", supply=supply)
-        offline[key] = r.optimum
-        figs[f"objective_{key}"] = plot_objective(r, car.params, out / f"objective_{key}.png", supply=supply)
-        if key == "100m":
-            figs["fig5_distance_time"] = plot_distance_time(car.params, r.optimum, out / "fig5_distance_time.png",
-                                                            supply=supply)
-    run = simulate(car.params, Event.distance(100), supply=supply)
-    figs["run_100m_measured_voltage"] = plot_run(run, out / "run_100m_measured_voltage.png",
-                                                 title=f"100 m on the measured voltage, i12 = {car.params.i12:g}")
-    return figs, offline
 
 
 def _filtering(res, cmp, measured, table1) -> dict:

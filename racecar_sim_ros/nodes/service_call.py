@@ -129,6 +129,23 @@ def call_service(node, executor, srv_type, name: str, request, timeout_s: float 
         node.destroy_client(client)
 
 
+def call_service_many(node, executor, srv_type, name: str, requests: list, timeout_s: float = 60.0,
+                      ready_timeout_s: float | None = None, check=None) -> list:
+    """Send every request of ``requests`` to service ``name`` at once, through one client (a new
+    client per call costs a discovery round each); returns the responses in order. The server
+    answers them as its workers allow. Timeouts and ``check`` as in :func:`call_service`."""
+    client = node.create_client(srv_type, name)
+    try:
+        spin_until(executor, client.service_is_ready, ready_timeout_s or timeout_s,
+                   f"service {name} not available", check)
+        futures = [client.call_async(r) for r in requests]
+        spin_until(executor, lambda: all(f.done() for f in futures), timeout_s,
+                   f"no response from {name} to {sum(not f.done() for f in futures)} of {len(futures)} requests", check)
+        return [f.result() for f in futures]
+    finally:
+        node.destroy_client(client)
+
+
 def call(service: str, type_name: str, request_yaml: str = "", timeout_s: float = 60.0):
     """Call a service once (own rclpy context); returns (request, response)."""
     import rclpy

@@ -19,6 +19,15 @@ def new_figure(width: float, height: float, dpi: float | None = None) -> Figure:
     return fig
 
 
+def log_axis(ax, axis: str = "y") -> None:
+    """A log scale with ticks at the decades only: the bar charts span six or more decades, where
+    minor ticks are not readable, and their tick objects were a third of the drawing time."""
+    from matplotlib.ticker import NullLocator
+
+    (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
+    (ax.yaxis if axis == "y" else ax.xaxis).set_minor_locator(NullLocator())
+
+
 def save_figure(fig: Figure, path: str | Path, *, dpi: float = DPI, tight: bool = True) -> Path:
     """Lay out (``tight``), write ``fig`` as PNG at ``dpi`` (parent folders created);
     returns the path."""

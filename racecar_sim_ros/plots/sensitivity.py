@@ -20,7 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from racecar_sim_ros.model.published import published_figures
-from racecar_sim_ros.plots.figure import save_figure
+from racecar_sim_ros.plots.figure import log_axis, save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
     from racecar_sim_ros.analysis.sensitivity import (MonteCarloResult, MorrisResult, PublishedComparison,
@@ -102,7 +102,7 @@ def plot_a1(result: "ScreenResult", path: str | Path) -> Path:
     ax = fig.subplots()
     x = np.arange(len(names))
     ax.bar(x, np.maximum(a1, 1e-6), color=np.where(kept, "tab:orange", "tab:blue"))
-    ax.set_yscale("log")
+    log_axis(ax)
     if not result.top_k:
         ax.axhline(result.threshold_pct, color="k", ls="--", lw=1, label=f"threshold {result.threshold_pct:g} %")
         ax.legend(fontsize=8)
@@ -124,7 +124,7 @@ def plot_a2(result: "ScreenResult", path: str | Path) -> Path:
     ax.bar(x, np.where(np.isfinite(a2), a2, np.nan), color=np.where(within, "tab:blue", "tab:red"),
            label="A2: allowed input uncertainty")
     ax.plot(x, np.maximum(present, 1e-6), "k_", ms=14, mew=2, label="present (Table 1) uncertainty")
-    ax.set_yscale("log")
+    log_axis(ax)
     for i in np.flatnonzero(~np.isfinite(a2)):  # no effect on the output: any uncertainty is allowed
         ax.text(i, max(present[i], 1e-6) * 2, "∞", ha="center", va="bottom", fontsize=11)
     ax.set_xticks(x, names, rotation=70, fontsize=8)
@@ -147,7 +147,7 @@ def plot_comparison(cmp: "PublishedComparison", path: str | Path) -> Path:
             ax1.text(i - w / 2, r.a1_published_pct * 1.15, "P", ha="center", fontsize=7)
         if r.kept_ours:
             ax1.text(i + w / 2, max(r.a1_ours_pct, 1e-6) * 1.15, "K", ha="center", fontsize=7, color="tab:blue")
-    ax1.set_yscale("log")
+    log_axis(ax1)
     ax1.set_xticks(x, names, rotation=70, fontsize=8)
     ax1.set_ylabel("A1 [%]  (A2 = 10/A1 at δ = 5 %, b = 2 %)")
     ax1.set_title("Table A1 side by side (P: published kept, K: our kept)", fontsize=9)
