@@ -190,17 +190,18 @@ class DeliveryReport:
         for c in self._topics.values():
             c.poll_subscribers()
 
-    def publish_on_match(self, period_s: float = 0.05) -> None:
+    def publish_on_match(self, period_s: float = 0.05, publish: Callable[[], object] | None = None) -> None:
         """Publish the report as soon as a tracked publisher's matched readers change (checked every
         ``period_s``), not only at the node's own status period: a sender waiting for this node's
-        readers to be matched (replay --wait-for-readers) learns it within ``period_s`` of the match."""
+        readers to be matched (replay --wait-for-readers) learns it within ``period_s`` of the match.
+        ``publish``: what to send instead (the node's whole status, which carries this report)."""
         seen: list = []
 
         def check() -> None:
             now = [c.publisher.get_subscription_count() for c in self._topics.values()]
             if now != seen:
                 seen[:] = now
-                self.publish()
+                (publish or self.publish)()
         self.node.create_timer(period_s, check)
 
     def counts(self) -> dict[str, dict[str, int]]:

@@ -320,7 +320,10 @@ class FilterNode(RecordingNode):
         self.estimates_published = 0
         self.delivery = DeliveryReport(self)
         self.delivery.track(self._pub_est.topic, self._pub_est, lambda: self.estimates_published)
-        self.delivery.publish_on_match()  # the replay starts once the estimates' readers are matched
+        # the replay starts once the estimates' readers are matched: say so at once (the whole status
+        # once the name is checked, the delivery report alone before)
+        self._begun = False
+        self.delivery.publish_on_match(publish=lambda: self.publish_status() if self._begun else self.delivery.publish())
         # the requests wait (as coroutines) for the worker: a group of their own, so the ingestion and
         # the status timer (the node's default group) are never held by a waiting request
         requests = ReentrantCallbackGroup()
@@ -361,6 +364,7 @@ class FilterNode(RecordingNode):
         """Once the name is this node's own: the 1 Hz status (and reruns), the status within
         STATUS_PROMPT_S of new samples (a sender confirming its handoff by counts learns them at
         once, not at the next second), the start-up report."""
+        self._begun = True
         self.create_timer(1.0, self._tick)
         seen: list = []
 
