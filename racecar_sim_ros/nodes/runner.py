@@ -445,6 +445,7 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
         init_rclpy(args)
         if stop_requested.is_set():  # stopped while starting (e.g. suite stopped at once): nothing to build
             return code
+        window_s = startup_window_s()  # a bad RACECAR_NAME_CHECK_WINDOW_S: refused before the node is built
         global _after_name_check
         _after_name_check = []  # the node's actions wait for the NameGuard below
         try:
@@ -456,7 +457,7 @@ def run_node(node_factory, args=None, executor_factory=None, period=0.1):
             raise
         except Exception as exc:
             raise StartupError(startup_reason(exc)) from None
-        guard = NameGuard(node, window_s=startup_window_s())
+        guard = NameGuard(node, window_s=window_s)
         executor = executor_factory(node.context) if executor_factory else None
         spin_until_shutdown(node, executor, period,
                             done=lambda: guard.refusal is not None or getattr(node, 'failure', None) is not None)
