@@ -50,7 +50,6 @@ from __future__ import annotations
 import math
 import os
 import queue
-import struct
 import sys
 import threading
 import time
@@ -73,6 +72,7 @@ from racecar_sim_ros import __version__
 from racecar_sim_ros.analysis.sensitivity import Budget, CarModel, OutputSpec, SensitivityError, screen
 from racecar_sim_ros.analysis.sensitivity.settings import check_delta
 from racecar_sim_ros.logs import topics
+from racecar_sim_ros.logs.cdr_battery import battery_fields
 from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, OFFSET_V, TAU_S, U_MAX_V, U_MIN_V, VoltageFilter,
                                       primary_source)
 from racecar_sim_ros.model import Car, Event
@@ -93,18 +93,14 @@ EVENT_SPEED_KMH = (0.1, 300.0)
 
 
 def battery_cdr(data: bytes) -> tuple[int, float]:
-    """(header.stamp [ns], voltage [V]) of a serialized sensor_msgs/BatteryState: CDR encapsulation
-    (4 bytes), stamp (int32 sec, uint32 nanosec), frame_id (uint32 length with the NUL, the
-    bytes), then float32 voltage aligned to 4; conversions.battery_sample of the same message."""
-    fmt = "<" if data[1] & 1 else ">"
-    try:
-        sec, nsec, n = struct.unpack_from(fmt + "iII", data, 4)
-        at = 4 + ((16 + n - 4 + 3) & ~3)
-        (volts,) = struct.unpack_from(fmt + "f", data, at)
-    except struct.error:  # not the layout above: let rclpy read it
+    """(header.stamp [ns], voltage [V]) of a serialized sensor_msgs/BatteryState, read at its fixed
+    layout by the package's one BatteryState CDR reader (logs/cdr_battery.battery_fields);
+    bytes not in that layout are read by rclpy (conversions.battery_sample of the same message)."""
+    fields = battery_fields(data)
+    if fields is None:
         msg = deserialize_message(data, BatteryState)
         return int(conversions.battery_sample(msg)[0][0]), float(msg.voltage)
-    return sec * 1_000_000_000 + nsec, volts
+    return fields[0], fields[1]
 
 
 # --- the worker thread: runs the screens -------------------------------------------------------

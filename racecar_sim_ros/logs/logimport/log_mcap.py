@@ -12,7 +12,7 @@ from typing import Iterator
 import numpy as np
 
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.logs.logimport.cdr_battery import battery_cdr
+from racecar_sim_ros.logs.cdr_battery import battery_cdr
 from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
 from racecar_sim_ros.logs.logimport.reader import read_logger_file
@@ -184,7 +184,7 @@ def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
 
 
 def _battery_stream(s: _Samples, block: int = 65536) -> Stream:
-    """One BatteryState per sample: CDR bytes by :func:`.cdr_battery.battery_cdr` where it gives
+    """One BatteryState per sample: CDR bytes by :func:`racecar_sim_ros.logs.cdr_battery.battery_cdr` where it gives
     mcap_ros2's encoding of the first sample, else dicts for that encoder."""
     from mcap_ros2._dynamic import serialize_dynamic
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from racecar_sim_ros.logs.logimport.log_mcap import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES, TOPIC_VELOCITY,
                                                      TYPE_BATTERY, TYPE_INFO, TYPE_SAMPLES, TYPE_VELOCITY)
-from racecar_sim_ros.logs.logimport.cdr_battery import battery_fields
+from racecar_sim_ros.logs.cdr_battery import battery_fields
 from racecar_sim_ros.logs.logimport.logfile import LogImportError, normalize_unit, unit_factor
 from racecar_sim_ros.logs.mcap_io import McapFormatError, read_messages
 from racecar_sim_ros.logs.stamps import stamp_to_ns
