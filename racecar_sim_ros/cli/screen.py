@@ -13,6 +13,10 @@ from racecar_sim_ros.cli.common import Command, Progress, add_voltage_args, volt
     add_step_arg, event_from_args, load_car_args
 
 DEFAULT_KMH = 40.0  # the event without an event flag: 0 -> 40 km/h (the paper's)
+#: compare-published's default output (analysis.sensitivity.compare.DEFAULT_OUTPUT, not imported here: see above)
+COMPARE_OUTPUT = "event_time"
+#: the outputs compare-published always shows side by side
+SIDE_BY_SIDE = ("event_time", "speed_at_t_star")
 
 
 def add_arguments(p) -> None:
@@ -21,7 +25,9 @@ def add_arguments(p) -> None:
     add_car_args(g)
     add_event_args(g, required=False, default_kmh=DEFAULT_KMH)
     g.add_argument("--output", default="speed_at_t_star", choices=sorted(OUTPUT_UNITS),
-                   help="output y (default: speed at the nominal event time t*, the paper's)")
+                   help="output y (screen default: speed_at_t_star, the speed at the nominal event time t*, as the "
+                   f"paper's text names it; compare-published default: {COMPARE_OUTPUT}, whose magnitudes the "
+                   "published Table A1 has, docs/table_a1.md)")
     g.add_argument("--output-distance-m", type=float, help="distance for --output speed_at_distance, m")
     g.add_argument("--inputs", help="comma-separated inputs to screen (default: all 29)")
     add_step_arg(g)
@@ -62,8 +68,15 @@ def _executor(args):
     return get_executor(f"processes:{args.processes}" if args.processes else None)
 
 
-def _screen(model, args):
-    """The screen itself (Tables A1/A2, kept set) and, with --compare-published, the side-by-side."""
+def other_output(output: str) -> str:
+    """The output shown beside ``output`` in the comparison: the other of :data:`SIDE_BY_SIDE`
+    (the default comparison's output beside any third one)."""
+    return next(o for o in SIDE_BY_SIDE if o != output) if output in SIDE_BY_SIDE else COMPARE_OUTPUT
+
+
+def _screen(model, args, other_model=None):
+    """The screen itself (Tables A1/A2, kept set) and, with --compare-published, the side-by-side
+    (``other_model``: the same screen with the other output, its A1 shown beside)."""
     from racecar_sim_ros.analysis.sensitivity import Budget, compare_published, default_published_path, screen
 
     budget = Budget(args.budget, args.budget_n, args.paper_rounding)
@@ -75,7 +88,11 @@ def _screen(model, args):
     cmp_ = None
     if args.compare_published:
         pub = args.published or default_published_path()
-        cmp_ = compare_published(res, pub)
+        other = None
+        if other_model is not None:
+            other = screen(other_model, delta=args.delta, budget=budget, threshold_pct=args.threshold_pct,
+                           top_k=args.top_k, derivative=args.derivative, nonlinear_tol=args.nonlinear_tol)
+        cmp_ = compare_published(res, pub, other=other)
         print()
         print(f"comparison with the published Table A1/A2 ({pub if pub else 'config/reference/tableA1_A2.csv'}):")
         print(cmp_.text())
@@ -190,18 +207,23 @@ def run(args) -> int:
         measured = voltage_series_from_args(args)
         supply = measured.supply if measured is not None else None
         model = CarModel(car, event, output, supply=supply, inputs=inputs, dt=args.dt_s, executor=executor)
+        other = CarModel(car, event, other_output(args.output), supply=supply, inputs=inputs, dt=args.dt_s,
+                         executor=executor) if args.compare_published else None
         _check_work(args, len(model.names), len(model.band_t))
-        res, cmp_ = _screen(model, args)
+        res, cmp_ = _screen(model, args, other)
         mc, mo, so = _monte_carlo(model, res, args), _morris(model, args), _sobol(model, args)
         if args.out:
             _write(Path(args.out), args, model.names, res, measured, cmp_, mc, mo, so)
         model.close()
+        if other is not None:
+            other.close()
     return 0
 
 
 COMMANDS = [
     Command("screen", "the filtering process: Table A1/A2, kept set, speed band, Monte Carlo, "
             "Morris/Sobol (CSV/JSON/PNG with --out)", add_arguments, run),
-    Command("compare-published", "screen and print the side-by-side with the published Table A1/A2",
-            add_arguments, run, defaults={"compare_published": True}),
+    Command("compare-published", "screen and print the side-by-side with the published Table A1/A2 (output "
+            f"{COMPARE_OUTPUT} by default; both outputs' A1 shown)", add_arguments, run,
+            defaults={"compare_published": True, "output": COMPARE_OUTPUT}),
 ]
