@@ -9,7 +9,7 @@ import pytest
 from racecar_sim_ros.cli.main import MODULES, build_parser, main
 
 PKG = Path(__file__).resolve().parents[1] / "racecar_sim_ros"
-SUBCOMMANDS = ["info", "simulate", "calibrate", "optimize", "screen", "compare-published", "model-study",
+SUBCOMMANDS = ["info", "simulate", "calibrate", "optimize", "screen", "compare-published", "explain-a1", "model-study",
                "import-log",
                "compare-log", "service-call", "main-job", "pit-env"]
 
