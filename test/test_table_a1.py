@@ -82,6 +82,6 @@ def test_explain_a1_command_and_doc(capsys, terms):
     doc = DOC.read_text()
     assert "racecar_sim explain-a1" in doc
     # the doc quotes the command's factor and every input's ratio to 2 digits
-    assert f"{terms.factor:.2f}" in doc
+    assert f"{terms.factor:.3f}" in doc
     for r in terms.rows:
         assert f"| {r.name} |" in doc.replace("`", ""), r.name
