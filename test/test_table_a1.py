@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -85,3 +87,13 @@ def test_explain_a1_command_and_doc(capsys, terms):
     assert f"{terms.factor:.3f}" in doc
     for r in terms.rows:
         assert f"| {r.name} |" in doc.replace("`", ""), r.name
+
+
+def test_screen_export_survives_its_submodules_import():
+    """Importing analysis.sensitivity.screen (as terms and montecarlo do) leaves the package's
+    ``screen`` the function, in a fresh interpreter."""
+    code = ("import racecar_sim_ros.analysis.sensitivity.montecarlo\n"
+            "from racecar_sim_ros.analysis.sensitivity import screen\n"
+            "print(callable(screen) and screen.__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "racecar_sim_ros.analysis.sensitivity.screen"

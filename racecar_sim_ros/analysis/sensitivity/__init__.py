@@ -24,6 +24,8 @@ batches through an :mod:`executor <racecar_sim_ros.analysis.executor>` (local, o
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 
 #: where each public name lives; loaded on first use (PEP 562), so importing a light submodule
 #: (``.settings``, ``.limits``) or building ``racecar_sim``'s parser does not load the kernels
@@ -49,6 +51,21 @@ __all__ = [
     "load_published", "load_screen_limits", "monte_carlo", "morris_screen", "screen", "screen_limits",
     "sobol_indices", "sobol_runs",
 ]
+
+
+
+class _Package(types.ModuleType):
+    """This package: a submodule that shares its name with its export (``.screen`` and
+    ``screen()``) leaves the export bound here when it is imported, not the submodule (the import
+    system sets the submodule as an attribute of its package on first import)."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if isinstance(value, types.ModuleType) and _WHERE.get(name) == value.__name__:
+            value = getattr(value, name, value)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str):
