@@ -97,3 +97,14 @@ def test_screen_export_survives_its_submodules_import():
             "print(callable(screen) and screen.__module__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "racecar_sim_ros.analysis.sensitivity.screen"
+
+
+def test_linear_brush_calibration_keeps_the_papers_set(car):
+    """docs/table_a1.md's brush: linear car (I_brush_ref 34 A, R_batt and I_max as
+    `racecar_sim calibrate` fits them there): all 8 published kept inputs, U_brush 4th, rho up."""
+    lin = car.with_params(brush_model=2.0, I_brush_ref=34.0, R_batt=0.039208, I_max=239.05)
+    base = compare_published(screen(car, output="event_time"))
+    c = compare_published(screen(lin, output="event_time"))
+    assert c.overlap_count == 8 and base.overlap_count == 7
+    assert next(r.rank_ours for r in c.rows if r.name == "U_brush") <= 5
+    assert c.spearman_rho > base.spearman_rho + 0.01
