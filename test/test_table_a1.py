@@ -14,6 +14,7 @@ from racecar_sim_ros.analysis.sensitivity import compare_published, screen
 from racecar_sim_ros.analysis.sensitivity.compare import DEFAULT_OUTPUT
 from racecar_sim_ros.analysis.sensitivity.terms import TERM_INPUTS, explain_a1
 from racecar_sim_ros.cli.main import main
+from racecar_sim_ros.cli.screen import COMPARE_OUTPUT
 from racecar_sim_ros.model import load_car
 from racecar_sim_ros.model.published import published_kept
 
@@ -55,7 +56,7 @@ def test_every_input_of_the_issue_has_a_term(terms):
 
 def test_default_comparison_keeps_seven_of_eight(car):
     """The default comparison (event time) keeps >= 7 of the paper's 8; the speed at t* keeps 3."""
-    assert DEFAULT_OUTPUT == "event_time"
+    assert DEFAULT_OUTPUT == COMPARE_OUTPUT == "event_time"  # the CLI's copy (its parser imports no numpy)
     t = screen(car, output="event_time")
     v = screen(car, output="speed_at_t_star")
     c = compare_published(t, other=v)
