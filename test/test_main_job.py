@@ -48,9 +48,12 @@ def test_main_job_report_matches_the_recording(tmp_path):
     f = rep["filtering"]
     assert f["kept"] == list(measured.kept) and "U" in f["kept"]
     a1 = dict(zip(measured.inputs, measured.a1_pct))
+    # compared with the published table on the event time (docs/table_a1.md), the node's output beside it
+    assert (f["comparison_output"], f["other_output"]) == ("event_time", measured.output_name) \
+        == ("event_time", "speed_at_t_star")
     for row in f["table"]:
-        assert row["a1_ours_pct"] == pytest.approx(a1[row["input"]], rel=1e-9, abs=1e-12)
-        assert row["a1_published_pct"] > 0
+        assert row["a1_other_pct"] == pytest.approx(a1[row["input"]], rel=1e-9, abs=1e-12)
+        assert row["a1_published_pct"] > 0 and row["a1_ours_pct"] >= 0
     assert len(f["table"]) == 29 and -1 <= f["spearman_vs_published"] <= 1
     assert measured.voltage_uncertainty < 1.0  # the measurement's, not Table 1's 2.4 V
     # every optimiser answer is in the report, and the last progress of each search is its optimum
@@ -72,7 +75,7 @@ def test_main_job_report_matches_the_recording(tmp_path):
     assert result["supply"] == "measured" and result["reached"]
     assert len(msgs["/racecar/state"]) == result["samples"]
     assert f"{result['event_time_s']:.4f} s" in rep["sim"]
-    for text in ("0 -> 40 km/h", "100 m", "A1 ours", "Kept inputs", "Spearman"):
+    for text in ("0 -> 40 km/h", "100 m", "A1 event_time", "A1 speed_at_t_star", "Kept inputs", "Spearman"):
         assert text in md
     # every handoff confirmed by counts (issue 22): received = sent per stream, the recorder's share too,
     # and the recording compared with every counting publisher's final count

@@ -515,7 +515,8 @@ def _filtering(res, cmp, measured, table1) -> dict:
     kept set of its Table 1 report (``table1``, may be None), the comparison with the published
     tables (``cmp``) and the largest A1 difference of the offline screen ``res``."""
     a1_node = dict(zip(measured.inputs, measured.a1_pct))
-    rows = [{"input": r.name, "a1_ours_pct": r.a1_ours_pct, "a1_published_pct": r.a1_published_pct,
+    rows = [{"input": r.name, "a1_ours_pct": r.a1_ours_pct, "a1_other_pct": r.a1_other_pct,
+             "a1_published_pct": r.a1_published_pct,
              "a2_ours_pct": r.a2_ours_pct, "a2_published_pct": r.a2_published_pct,
              "rank_ours": r.rank_ours, "rank_published": r.rank_published,
              "kept_ours": r.kept_ours, "kept_published": r.kept_published} for r in cmp.rows]
@@ -524,6 +525,8 @@ def _filtering(res, cmp, measured, table1) -> dict:
             "output": measured.output_name, "kept": list(measured.kept),
             "kept_table1": list(table1.kept) if table1 is not None else [],
             "delta_y": measured.delta_y, "spearman_vs_published": cmp.spearman_rho,
+            "comparison_output": cmp.output, "other_output": cmp.other_output,
+            "spearman_other_vs_published": cmp.other_spearman_rho,
             "kept_overlap_with_published": cmp.overlap,
             "offline_max_a1_deviation_pct": max(abs(r.a1_pct - a1_node[r.name]) for r in res.rows),
             "flagged_nonlinear": list(measured.flagged_nonlinear), "table": rows}
@@ -609,14 +612,17 @@ def _md_filtering(f: dict) -> list[str]:
          f"Output {f['output']} = {f['y0']:.4f}; U = {f['voltage_v']:.3f} +- {f['voltage_uncertainty_v']:.3f} V "
          f"({f['voltage_source']}). Kept inputs: **{', '.join(f['kept'])}** (with the Table 1 battery: "
          f"{', '.join(f['kept_table1'])}). Gaussian Delta y of the kept inputs: {f['delta_y']:.4f}.",
-         f"Spearman rank correlation of A1 with the published Table A1: {f['spearman_vs_published']:.3f}; kept "
-         f"inputs also kept in the paper: {', '.join(f['kept_overlap_with_published'])}. Inputs flagged as "
-         f"nonlinear: {', '.join(f['flagged_nonlinear']) or 'none'}.", "",
-         "| input | A1 ours [%] | A1 published [%] | A2 ours [%] | A2 published [%] | rank ours | rank publ. | kept |",
-         "|---|---|---|---|---|---|---|---|"]
+         f"Against the published Table A1 (compared on {f['comparison_output']}, the output its magnitudes are "
+         f"of: docs/table_a1.md): Spearman rank correlation {f['spearman_vs_published']:.3f} "
+         f"({f['spearman_other_vs_published']:.3f} on {f['other_output']}); inputs kept on it that the paper "
+         f"keeps: {', '.join(f['kept_overlap_with_published'])}. Inputs flagged as nonlinear: "
+         f"{', '.join(f['flagged_nonlinear']) or 'none'}.", "",
+         f"| input | A1 {f['comparison_output']} [%] | A1 {f['other_output']} [%] | A1 published [%] | A2 ours [%] | "
+         "A2 published [%] | rank ours | rank publ. | kept |",
+         "|---|---|---|---|---|---|---|---|---|"]
     for r in f["table"]:
         a2o = r["a2_ours_pct"]
-        L.append(f"| {r['input']} | {r['a1_ours_pct']:.4g} | {r['a1_published_pct']:.4g} | "
+        L.append(f"| {r['input']} | {r['a1_ours_pct']:.4g} | {r['a1_other_pct']:.4g} | {r['a1_published_pct']:.4g} | "
                  f"{a2o:.4g} | {r['a2_published_pct']:.4g} | {r['rank_ours']} | {r['rank_published']} | "
                  f"{'yes' if r['kept_ours'] else ''} |")
     return L + ["", "![Figure 6](fig6_speed_band.png)", "", "![Figure 7](fig7_a1.png) ![Figure 8](fig8_a2.png)", "",

@@ -30,8 +30,10 @@ def screen_part(out: Path, car: Car, supply: MeasuredVoltage):
     from racecar_sim_ros.analysis.sensitivity import compare_published, screen
     from racecar_sim_ros.plots.sensitivity import plot_a1, plot_a2, plot_band, plot_comparison
 
-    res = screen(car, supply=supply)
-    cmp = compare_published(res)
+    res = screen(car, supply=supply)  # the node's output (speed at t*): checked against the node's report
+    # compared with the published table on the output its magnitudes are of (docs/table_a1.md), the
+    # node's beside it
+    cmp = compare_published(screen(car, supply=supply, output="event_time"), other=res)
     figs = {"fig6_speed_band": plot_band(res, out / "fig6_speed_band.png"),
             "fig7_a1": plot_a1(res, out / "fig7_a1.png"), "fig8_a2": plot_a2(res, out / "fig8_a2.png"),
             "compare_published": plot_comparison(cmp, out / "compare_published.png")}
