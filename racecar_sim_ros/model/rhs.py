@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from racecar_sim_ros.model import jitcache  # noqa: F401 - before any @njit: the cache folder
+from racecar_sim_ros.model.body import GRIP, SLIDE, solve_body, write_outputs, write_rates
 from racecar_sim_ros.model.params import IDX, PARAM_NAMES, G
 
 #: The packed parameter order the kernels were written for (the P_* indices below): if
@@ -77,7 +78,7 @@ R_REACHED, R_TMAX, R_CANNOT, R_STUCK, R_BUDGET, R_TIPPED, R_NO_CURRENT, R_DIVERG
 R_UNBALANCED = 8  #: the whole run's energy balance does not close (kernel.close_run)
 R_RUNNING = -1
 
-GRIP, SLIDE, CURVE = 0, 1, 2
+CURVE = 2  #: (GRIP = 0, SLIDE = 1: body.py)
 #: slip regularisation at standstill (m/s, tyre option slip_curve): kappa = (omega*R - v)/max(|v|,
 #: V_SLIP_EPS); below it the slip speed itself (per 0.5 m/s) is the measure of slip, so the force
 #: stays finite and smooth through the launch (the common fix of the 0/0 slip at standstill; Pacejka
@@ -263,9 +264,8 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     rolling, bearing and sliding forces); for fixed bearing torques everything is linear in a,
     so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
 
-    The common case (both axles GRIP, FREE or LIMITED current, the model.md options, the Thevenin
-    battery) is written again, branch-free over lanes, in :func:`lanes._eval_lanes` (the lockstep
-    batch): change both (test/test_lanes.py compares them).
+    The body's mechanics, the rates and the output slots are :mod:`.body`'s, shared with the lane
+    loop :func:`lanes._eval_lanes` (the lockstep batch): written once.
     """
     mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
     muc = p[P_MUC]
@@ -339,7 +339,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     invJf = 1.0 / Jf
     Nf0 = (m0 * G * lb - h_air * Fair) * invl
     Nb0 = (m0 * G * lf + h_air * Fair) * invl
-    a = 0.0; num = 0.0; c1 = 1.0; e = eta; etaJ = 1.0
+    a = 0.0; num = 0.0; c1 = 1.0; e = eta; etaJ = 1.0; Jbe = 1.0; drive = 0.0
     Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
     af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0; Mbf = 0.0; Mbb = 0.0
     # The chain passes the torque M_eff = X - eta_rotor*J_r*alpha_m with efficiency e: eta when
@@ -351,63 +351,9 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         etaJ = p[P_ETAJ] * e + (1.0 - p[P_ETAJ])
         Jbe = p[P_JB] + etaJ * i12 * i12 * Jr
         drive = e * i12 * X  # torque the chain puts on the rear axle
-        # r(a) = mtot*a - Ftf(a) - Ftb(a) + Fair is affine in a for fixed bearing torques, with the
-        # slope c1 below (weight transfer moves rolling and sliding forces; inertias of the wheels)
-        c1 = mtot
-        if mode_f == GRIP:
-            c1 -= -Jf * invR * invR + p[P_MURF] * wm0l
-        else:
-            c1 -= -muc * sg_f * wm0l
-        if mode_b == GRIP:
-            c1 -= -p[P_MURB] * wm0l - Jbe * invR * invR
-        else:
-            c1 -= muc * sg_b * wm0l
-        # c1 <= 0: weight transfer feeds the tyre forces faster than the car's inertia resists, no
-        # stable solution (the car tips over: aux[A_TIP] < 0); a = 0 keeps the numbers finite
-        invc1 = 1.0 / c1 if c1 > 0.0 else 0.0
-        invJbe = 1.0 / Jbe
-        Mbf = 0.0; Mbb = 0.0
-        for it in range(8):
-            # residual at a = 0 with the present bearing torques
-            if mode_f == GRIP:
-                Ftf0 = -(p[P_MURF] * (Nf0 + mf * G) * R + Mbf) * invR
-            else:
-                Ftf0 = muc * (Nf0 + mf * G) * sg_f
-            if mode_b == GRIP:
-                Ftb0 = (drive - p[P_MURB] * (Nb0 + mb * G) * R - Mbb) * invR
-            else:
-                Ftb0 = muc * (Nb0 + mb * G) * sg_b
-            num = Ftf0 + Ftb0 - Fair
-            a_new = num * invc1
-            # all forces at a_new
-            Nf = Nf0 - wm0l * a_new
-            Nb = Nb0 + wm0l * a_new
-            Fnf = Nf + mf * G
-            Fnb = Nb + mb * G
-            Mrf = p[P_MURF] * Fnf * R
-            Mrb = p[P_MURB] * Fnb * R
-            if mode_f == GRIP:
-                af = a_new * invR
-                Ftf = -(Jf * af + Mrf + Mbf) * invR
-            else:
-                Ftf = muc * Fnf * sg_f
-                af = (-Ftf * R - Mrf - Mbf) * invJf
-            if mode_b == GRIP:
-                ab = a_new * invR
-                Ftb = (drive - Mrb - Mbb - Jbe * ab) * invR
-            else:
-                Ftb = muc * Fnb * sg_b
-                ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
-            Tf = Ftf - mf * a_new  # horizontal shaft loads on the body (eq. 5, 6)
-            Tb = Ftb - mb * a_new
-            Mbf_n = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)  # eq. 8
-            Mbb_n = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
-            conv = abs(Mbf_n - Mbf) + abs(Mbb_n - Mbb) < 1e-11
-            Mbf = Mbf_n
-            Mbb = Mbb_n
-            a = a_new
-            if conv:
-                break
+        (c1, a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
+         Mbb) = solve_body(mode_f, mode_b, muc, sg_f, sg_b, drive, Jbe, mtot, Jf, R, invR, p[P_MURF], p[P_MURB],
+                           mf, mb, wm0l, Nf0, Nb0, Fair, half_d_mu, 8, True)
         if eta >= 1.0 or X - p[P_ETAJ] * Jr * i12 * ab >= 0.0:
             break
     # static friction: at standstill the resistances hold the car instead of pushing it back
@@ -432,7 +378,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         else:
             Ftb = muc * Fnb * sg_b
             Mrb = p[P_MURB] * Fnb * R
-            ab = (drive - Ftb * R - Mrb - Mbb) * invJbe
+            ab = (drive - Ftb * R - Mrb - Mbb) * (1.0 / Jbe)
         Tf = Ftf; Tb = Ftb
         if stuck > 0.0:
             Mres = 0.0
@@ -442,27 +388,6 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         ab = 0.0
     if mode_f == SLIDE and wf <= 0.0 and af < 0.0:
         af = 0.0
-    # --- derivatives ---
-    dy[S_S] = v
-    dy[S_V] = a
-    dy[S_WF] = af
-    dy[S_WB] = ab
-    dy[S_I] = dI
-    dy[S_E] = Ut * I  # eq. 11
-    am = i12 * ab
-    # losses: the Coulomb torques work against forward rotation (speeds below zero are RK4 stage
-    # overshoots that the step end clamps: they dissipate nothing)
-    wfp = max(wf, 0.0); wbp = max(wb, 0.0); wmp = max(wm, 0.0)
-    dy[6] = Rm * I * I
-    dy[7] = Ubr * I
-    dy[8] = Mres * wmp
-    dy[9] = ((1.0 - e) * (Mm - Mres) - (1.0 - etaJ) * Jr * am) * wmp  # chain loss (1 - e)*M_eff*omega_m
-    dy[10] = Mrf * wfp + Mrb * wbp
-    dy[11] = Mbf * wfp + Mbb * wbp
-    dy[12] = Fair * v
-    # slip loss: the sliding friction force mu_c*F_n*sign works against the slip speed of the same
-    # sign (the switch ends the slide where the slip speed reaches zero); a rolling wheel has none
-    dy[13] = (Ftf * (R * wf - v) if mode_f == SLIDE else 0.0) + (Ftb * (R * wb - v) if mode_b == SLIDE else 0.0)
     # battery side: with the limiter, an ideal chopper draws the motor power P from the battery,
     # P = (U - R_batt*I_b)*I_b (Thevenin) or P = U_meas*I_b (measured terminal voltage)
     Ib = I
@@ -484,22 +409,17 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         else:
             Ub = supply_voltage(p, t, I, u_t, u_v)
             Ib = P / Ub if Ub > 0.0 else 0.0
-    dy[14] = p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0
-    # --- outputs ---
-    aux[0] = t; aux[1] = y[S_S]; aux[2] = v; aux[3] = a; aux[4] = wf; aux[5] = wb
-    aux[6] = af; aux[7] = ab; aux[8] = Ftf; aux[9] = Ftb; aux[10] = Fnf; aux[11] = Fnb
-    aux[12] = Tf; aux[13] = Tb; aux[14] = Nf; aux[15] = Nb; aux[16] = Mrf; aux[17] = Mrb
-    aux[18] = Mbf; aux[19] = Mbb; aux[20] = R * wf - v; aux[21] = R * wb - v
-    aux[22] = float(mode_f); aux[23] = float(mode_b)
+    # --- derivatives and outputs (body.py: the same slots as the lane loop's) ---
+    write_rates(dy, 0, 1, 0, mode_f, mode_b, v, a, af, ab, dI, Ut, I, Rm, Ubr, Mres, Mm, e, etaJ, Jr, i12,
+                wf, wb, wm, Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0)
+    # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
+    # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
+    write_outputs(aux, 0, 1, 0, t, y[S_S], v, a, wf, wb, af, ab, Ftf, Ftb, Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb,
+                  Mbf, Mbb, R, mode_f, mode_b, Fair, I, Mm, wm, y[S_E], Ut, dI, stuck, limited, dI_free, Ub, Ib,
+                  min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0)
     if curve:  # sliding: past the peak of the slip curve (its force falls with the slip)
         aux[22] = 1.0 if tyre_curve(p, tyre_slip(v, wf, R)[0])[1] < 0.0 else 0.0
         aux[23] = 1.0 if tyre_curve(p, tyre_slip(v, wb, R)[0])[1] < 0.0 else 0.0
-    aux[24] = Fair; aux[25] = I; aux[26] = Mm
-    aux[27] = wm; aux[28] = y[S_E]; aux[29] = Ut; aux[30] = dI; aux[31] = stuck; aux[32] = limited; aux[33] = dI_free
-    aux[34] = Ub; aux[35] = Ib
-    # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
-    # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
-    aux[A_TIP] = min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0
 
 
 @njit(cache=True, error_model="numpy")
