@@ -117,7 +117,7 @@ def read_gps_csv(path: str | Path) -> np.ndarray:
 def _checked(a: np.ndarray, p: Path) -> np.ndarray:
     bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1) | (np.abs(a[:, 0]) > 90) | (np.abs(a[:, 1]) > 180))
     if bad.size:
-        raise TrackError(f"{p}: fix {bad[0]} = {tuple(a[bad[0]])!r} is not allowed; allowed finite lat in "
+        raise TrackError(f"{p}: fix {bad[0]} = {tuple(a[bad[0]].tolist())!r} is not allowed; allowed finite lat in "
                          "[-90, 90] deg, lon in [-180, 180] deg, alt in m")
     return a
 
