@@ -35,7 +35,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.body import solve_body, write_outputs, write_rates
+from racecar_sim_ros.model.body import output_values, solve_body, write_outputs, write_rates
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
                                           W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _in_step,
                                           _hopeless, _phi123, _sample, _switch_g, advance, begin, close_run)
@@ -130,7 +130,7 @@ def _eval_lanes(IN, E):
         drive = eta * i12 * X
         (c1, a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
          Mbb) = solve_body(GRIP, GRIP, 0.0, 0.0, 0.0, drive, Jbe, mtot, Jf, R, invR, murf, murb, mf, mb, wm0l,
-                           Nf0, Nb0, Fair, half_d_mu, BEARING_ITERATIONS, False)
+                           Nf0, Nb0, Fair, 0.0, G, half_d_mu, BEARING_ITERATIONS, False)
         bad = bad or c1 <= 0.0
         bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs._eval's branch 1 (1/eta)
         bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
@@ -140,12 +140,17 @@ def _eval_lanes(IN, E):
         Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
         Ib = Ibl if lim else I
         # --- derivatives and outputs (body.py: the slots of rhs._eval) ---
-        write_rates(E, 0, LANES, l, GRIP, GRIP, v, a, af, ab, dI, Ut, I, Rm, Ubr, Mres, Mm, eta, etaJ, Jr, i12,
-                    wf, wb, wm, Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, Rb * Ib * Ib)
-        write_outputs(E, E_AUX, LANES, l, _at(IN, I_T, l), _at(IN, I_Y + S_S, l), v, a, wf, wb, af, ab, Ftf, Ftb,
-                      Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb, R, GRIP, GRIP, Fair, I, Mm, wm,
-                      _at(IN, I_Y + S_E, l), Ut, dI, 0.0, 1.0 if lim else 0.0, dI_free, (U - Rb * Ibl) if lim else Ut,
-                      Ib, min(Fnf, Fnb))
+        write_rates(E, 0, LANES, l, GRIP, GRIP, (v, a, af, ab, wf, wb, wm), (dI, Ut, I, Rm, Ubr, Rb * Ib * Ib),
+                    (Mres, Mm, eta, etaJ, Jr, i12, Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R))
+        limited = 1.0 if lim else 0.0
+        Ub = (U - Rb * Ibl) if lim else Ut
+        tip = min(Fnf, Fnb)
+        t = _at(IN, I_T, l)
+        s = _at(IN, I_Y + S_S, l)
+        E_cons = _at(IN, I_Y + S_E, l)
+        forces = (Ftf, Ftb, Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb)
+        write_outputs(E, E_AUX, LANES, l, output_values(t, s, v, a, wf, wb, af, ab, forces, GRIP, GRIP, Fair, I, Mm, wm,
+                                                        E_cons, Ut, dI, 0.0, limited, dI_free, Ub, Ib, tip, R))
         _put(E, E_BAD, l, 1.0 if bad else 0.0)
 
 

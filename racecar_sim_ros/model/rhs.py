@@ -18,7 +18,8 @@ import numpy as np
 from numba import njit
 
 from racecar_sim_ros.model import jitcache  # noqa: F401 - before any @njit: the cache folder
-from racecar_sim_ros.model.body import GRIP, SLIDE, solve_body, write_outputs, write_rates
+from racecar_sim_ros.model.body import (GRIP, SLIDE, X_DUTY, output_values, path_forces, path_work, solve_body,
+                                       write_outputs, write_rates)
 from racecar_sim_ros.model.params import IDX, PARAM_NAMES, G
 
 #: The packed parameter order the kernels were written for (the P_* indices below): if
@@ -179,7 +180,10 @@ def magnetic_energy(p, I):
 
 @njit(cache=True, error_model="numpy")
 def throttle(p, t):
-    """Duty of the driver's throttle (option 'launch' = throttle_ramp: min(1, t/T_throttle); else 1)."""
+    """Duty of the driver's throttle (option 'launch' = throttle_ramp: min(1, t/T_throttle); else 1;
+    along a path: the lap driver's, body.X_DUTY)."""
+    if p.shape[0] > X_DUTY:
+        return p[X_DUTY]
     if choice(p[P_LAUM]) == 2.0 and t < p[P_TTHR]:
         return t / p[P_TTHR]
     return 1.0
@@ -337,8 +341,13 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     mus = p[P_MUS]
     wm0l = w * m0 * invl
     invJf = 1.0 / Jf
-    Nf0 = (m0 * G * lb - h_air * Fair) * invl
-    Nb0 = (m0 * G * lf + h_air * Fair) * invl
+    # along a path (body.path_forces): the grade's and the brakes' force, the load on the slope and
+    # the grade's weight transfer (its component acts at the centre of mass, like the inertia)
+    F_path, gn, sin_g = path_forces(p, mtot)
+    m0gn = m0 * G if gn == G else m0 * gn
+    shift = 0.0 if sin_g == 0.0 else w * m0 * G * sin_g
+    Nf0 = (m0gn * lb - h_air * Fair - shift) * invl
+    Nb0 = (m0gn * lf + h_air * Fair + shift) * invl
     a = 0.0; num = 0.0; c1 = 1.0; e = eta; etaJ = 1.0; Jbe = 1.0; drive = 0.0
     Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0
     af = 0.0; ab = 0.0; Tf = 0.0; Tb = 0.0; Mbf = 0.0; Mbb = 0.0
@@ -353,7 +362,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         drive = e * i12 * X  # torque the chain puts on the rear axle
         (c1, a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
          Mbb) = solve_body(mode_f, mode_b, muc, sg_f, sg_b, drive, Jbe, mtot, Jf, R, invR, p[P_MURF], p[P_MURB],
-                           mf, mb, wm0l, Nf0, Nb0, Fair, half_d_mu, 8, True)
+                           mf, mb, wm0l, Nf0, Nb0, Fair, F_path, gn, half_d_mu, 8, True)
         if eta >= 1.0 or X - p[P_ETAJ] * Jr * i12 * ab >= 0.0:
             break
     # static friction: at standstill the resistances hold the car instead of pushing it back
@@ -365,8 +374,8 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         a = 0.0
         Nf = Nf0
         Nb = Nb0
-        Fnf = Nf + mf * G
-        Fnb = Nb + mb * G
+        Fnf = Nf + mf * gn
+        Fnb = Nb + mb * gn
         if mode_f == GRIP:
             af = 0.0; Ftf = 0.0; Mrf = 0.0; Mbf = 0.0
         else:
@@ -410,13 +419,15 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
             Ub = supply_voltage(p, t, I, u_t, u_v)
             Ib = P / Ub if Ub > 0.0 else 0.0
     # --- derivatives and outputs (body.py: the same slots as the lane loop's) ---
-    write_rates(dy, 0, 1, 0, mode_f, mode_b, v, a, af, ab, dI, Ut, I, Rm, Ubr, Mres, Mm, e, etaJ, Jr, i12,
-                wf, wb, wm, Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0)
+    batt_loss = p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0
+    write_rates(dy, 0, 1, 0, mode_f, mode_b, (v, a, af, ab, wf, wb, wm), (dI, Ut, I, Rm, Ubr, batt_loss),
+                (Mres, Mm, e, etaJ, Jr, i12, Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R))
     # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
     # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
-    write_outputs(aux, 0, 1, 0, t, y[S_S], v, a, wf, wb, af, ab, Ftf, Ftb, Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb,
-                  Mbf, Mbb, R, mode_f, mode_b, Fair, I, Mm, wm, y[S_E], Ut, dI, stuck, limited, dI_free, Ub, Ib,
-                  min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0)
+    tip = min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0
+    forces = (Ftf, Ftb, Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb)
+    write_outputs(aux, 0, 1, 0, output_values(t, y[S_S], v, a, wf, wb, af, ab, forces, mode_f, mode_b, Fair, I, Mm,
+                                              wm, y[S_E], Ut, dI, stuck, limited, dI_free, Ub, Ib, tip, R))
     if curve:  # sliding: past the peak of the slip curve (its force falls with the slip)
         aux[22] = 1.0 if tyre_curve(p, tyre_slip(v, wf, R)[0])[1] < 0.0 else 0.0
         aux[23] = 1.0 if tyre_curve(p, tyre_slip(v, wb, R)[0])[1] < 0.0 else 0.0
@@ -424,13 +435,17 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
 
 @njit(cache=True, error_model="numpy")
 def _stored(p, y):
-    """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance."""
+    """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance; along a
+    path also the work done against the grade and the brakes (body.path_work)."""
     i12 = p[P_I12]
+    mtot = p[P_M0] + p[P_MF] + p[P_MB]
     if choice(p[P_SATM]) == 0.0:
-        return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
-                      + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
-    return 0.5 * ((p[P_M0] + p[P_MF] + p[P_MB]) * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
-                  + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB]) + magnetic_energy(p, y[S_I])
+        st = 0.5 * (mtot * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
+                    + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB] + (p[P_LS] + p[P_LR]) * y[S_I] * y[S_I])
+    else:
+        st = 0.5 * (mtot * y[S_V] * y[S_V] + p[P_JF] * y[S_WF] * y[S_WF]
+                    + (p[P_JB] + p[P_JR] * i12 * i12) * y[S_WB] * y[S_WB]) + magnetic_energy(p, y[S_I])
+    return st + path_work(p, mtot, y[S_S])
 
 
 @njit(cache=True, error_model="numpy")

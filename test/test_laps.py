@@ -1,0 +1,106 @@
+"""Laps (model/laps.py, model/lapkernel.py; issue 28): the physics along a track.
+
+A straight level track gives today's 100 m run; a circle's corner speed is sqrt(mu*g*R); a climb
+of h is m*g*h of work against the grade; the lap's energy balance (battery = kinetic + potential
++ every loss + brakes) closes; the speed trace stays under, meets and brakes onto the limits of a
+forward-backward quasi-steady-state calculation written here from the track's geometry alone (it
+imports nothing of the lap code).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from racecar_sim_ros.model import Event, load_car, simulate
+from racecar_sim_ros.model.laps import Driver, simulate_lap, speed_limits
+from racecar_sim_ros.model.track import track_from_dict
+
+CAR = load_car().params
+G = 9.81
+MTOT = CAR.m0 + CAR.m_f + CAR.m_b
+
+
+def test_a_straight_level_track_reproduces_the_100_m_run():
+    lap = simulate_lap(CAR, track_from_dict({"segments": [{"straight_m": 100}]}, "straight"))
+    run = simulate(CAR, Event.distance(100))
+    assert lap.reached and run.reached
+    assert abs(lap.time - run.event_time) <= 1e-9
+    assert lap.final_state["E_cons"] == pytest.approx(run.final_state["E_cons"], rel=1e-9)
+
+
+@pytest.mark.parametrize("R", [5.0, 20.0, 80.0])
+def test_the_corner_speed_of_a_level_circle_is_sqrt_mu_g_r(R):
+    circle = track_from_dict({"closed": True, "segments": [{"arc_radius_m": R, "angle_deg": 360}]}, "circle")
+    corner, braking = speed_limits(circle, CAR)
+    np.testing.assert_allclose(corner, math.sqrt(CAR.mu_s * G * R), rtol=1e-6)
+    np.testing.assert_allclose(braking, corner, rtol=1e-12)  # nothing to brake for on a constant radius
+
+
+def test_a_climb_costs_m_g_h_of_work_and_the_balance_closes():
+    h = 4.0
+    flat = simulate_lap(CAR, track_from_dict({"segments": [{"straight_m": 200}]}, "flat"))
+    climb = simulate_lap(CAR, track_from_dict({"segments": [{"straight_m": 200, "rise_m": h}]}, "climb"))
+    assert flat.reached and climb.reached
+    assert flat.balance["potential"] == 0.0
+    assert climb.balance["potential"] == pytest.approx(MTOT * G * h, rel=1e-4)
+    for lap in (flat, climb):
+        assert abs(lap.balance["relative_error"]) < 1e-6
+    assert climb.time > flat.time
+
+
+def test_the_energy_balance_of_the_shipped_laps_closes():
+    for name, driver in (("hilly", Driver()), ("eco_loop", Driver.eco(20, 30))):
+        from racecar_sim_ros.model.track import load_track
+
+        lap = simulate_lap(CAR, load_track(name), driver)
+        assert lap.reached, lap.reason
+        b = lap.balance
+        assert abs(b["relative_error"]) < 1e-6, b
+        assert abs(b["potential"]) < 1e-3 * MTOT * G * 6  # a closed lap ends at its start height
+        assert lap.lap_energies.sum() == pytest.approx(lap.energy, rel=1e-12)
+
+
+# --- the independent cross-check: a forward-backward quasi-steady-state profile from the geometry ---
+
+STRAIGHT, RADIUS = 150.0, 8.0
+HAIRPINS = {"closed": True, "segments": [{"straight_m": STRAIGHT}, {"arc_radius_m": RADIUS, "angle_deg": 180},
+                                         {"straight_m": STRAIGHT}, {"arc_radius_m": RADIUS, "angle_deg": 180}]}
+
+
+#: the driver brakes with 95 % of the grip (docs/laps.md: the braking curve's margin)
+BRAKING_SHARE = 0.95
+
+
+def _qss_braking_speed(x_to_corner, mu):
+    """Speed (m/s) from which the car brakes to the hairpin's limit over x_to_corner (m) of level
+    straight: v^2 = v_c^2 + 2*0.95*mu*g*x."""
+    v_c = math.sqrt(mu * G * RADIUS)
+    return np.sqrt(v_c * v_c + 2.0 * BRAKING_SHARE * mu * G * np.maximum(x_to_corner, 0.0))
+
+
+def test_the_speed_trace_meets_the_corner_limits_and_brakes_where_an_independent_qss_profile_does():
+    lap = simulate_lap(CAR, track_from_dict(HAIRPINS, "hairpins"), laps=1)
+    assert lap.reached, lap.reason
+    r = lap.rows
+    s, v = r["s"], r["v"]
+    mu = CAR.mu_s
+    v_c = math.sqrt(mu * G * RADIUS)
+    arc = math.pi * RADIUS
+    first_arc = (s > STRAIGHT + 0.5) & (s < STRAIGHT + arc - 0.5)
+    # in the hairpin the car runs at (not above) its corner limit
+    assert np.max(v[first_arc]) <= v_c * (1 + 1e-3)
+    assert np.min(v[first_arc]) >= 0.95 * v_c
+    # on the straight before it: never above the independent braking curve
+    on_straight = (s > 1.0) & (s < STRAIGHT)
+    limit = _qss_braking_speed(STRAIGHT - s[on_straight], mu)
+    assert np.all(v[on_straight] <= limit * (1 + 2e-3) + 0.02)
+    # the braking point: where the accelerating trace meets that curve (forward meets backward)
+    braking = on_straight & (r["brake"] > 0)
+    assert braking.any()
+    s_brake = s[np.argmax(braking)]
+    accel = on_straight & (s < s_brake)
+    gap = v[accel] - _qss_braking_speed(STRAIGHT - s[accel], mu)
+    s_meet = np.interp(0.0, gap, s[accel])  # the gap rises to 0 at the meeting point
+    assert s_brake == pytest.approx(s_meet, abs=1.0)
