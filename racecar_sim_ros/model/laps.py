@@ -60,7 +60,7 @@ class Driver:
         return "full throttle" if self.kind == "full" else f"eco {self.v_lo_kmh:g}-{self.v_hi_kmh:g} km/h"
 
 
-def speed_limits(track: Track, params: CarParams) -> tuple[np.ndarray, np.ndarray]:
+def speed_limits(track: Track, params: CarParams | float) -> tuple[np.ndarray, np.ndarray]:
     """(corner speed, braking curve) at the track's stations (m/s).
 
     Corner: mu_s*m*g_n = m*v^2*|kappa| (the friction circle's flat-road case: sqrt(mu_s*g*R)).
@@ -68,7 +68,7 @@ def speed_limits(track: Track, params: CarParams) -> tuple[np.ndarray, np.ndarra
     limit reaches the last straight), v_i = min(corner_i, sqrt(v_{i+1}^2 + 2*a_i*ds)) with the
     deceleration a = BRAKE_GRIP*sqrt((mu_s*g_n)^2 - (v^2*kappa)^2) + g*sin (the grade helps uphill).
     """
-    mu = params.mu_s
+    mu = params.mu_s if isinstance(params, CarParams) else float(params)  # (or mu_s itself)
     sin = np.clip(track.grade, -1.0, 1.0)
     gn = G * np.sqrt(1.0 - sin * sin)
     k = np.abs(track.curvature)
@@ -146,7 +146,7 @@ def lap_balance(params: CarParams, final: dict[str, float], e_grade: float, e_br
             "relative_error": (total - supply) / abs(supply) if supply else 0.0}
 
 
-def _lap_setup(params: CarParams, track: Track, laps: int, dt: float, t_max: float | None):
+def _lap_setup(track: Track, laps: int, dt: float, t_max: float | None):
     """The checked (distance, dt, t_max, max_steps) of a run of laps."""
     if not isinstance(laps, int) or isinstance(laps, bool) or not 1 <= laps <= 1000:
         raise SimulationError(f"laps = {laps!r} is not allowed; allowed a whole number in [1, 1000]")
@@ -165,21 +165,24 @@ def _driver_args(driver: Driver) -> tuple[int, float, float]:
     return (LK.ECO if driver.kind == "eco" else LK.FULL), driver.v_lo_kmh / 3.6, driver.v_hi_kmh / 3.6
 
 
-def simulate_laps(params: CarParams, track: Track, driver: Driver, ratios, laps: int = 1,
+def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, ratios=None, laps: int = 1,
                   dt: float = sim.DEFAULT_DT, t_max: float | None = None,
                   speeds_kmh: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Many runs of ``laps`` laps, one per gear ratio (numba's threads): reached, time (s), energy (J).
+    """Many runs of ``laps`` laps (numba's threads), one per gear ratio of ``params``, or one per
+    row of a parameter matrix (ratios None): reached, time (s), energy (J).
     ``speeds_kmh`` (n, 2): each run's eco speeds (v_lo, v_hi) instead of the driver's."""
-    P = sim.gear_ratio_matrix(params, ratios)
+    P = sim.gear_ratio_matrix(params, ratios) if ratios is not None else sim.as_param_matrix(params)
     mode, v_lo, v_hi = _driver_args(driver)
     if speeds_kmh is None:
         VLO, VHI = np.full(P.shape[0], v_lo), np.full(P.shape[0], v_hi)
     else:
         sp = np.asarray(speeds_kmh, dtype=float).reshape(P.shape[0], 2)
         VLO, VHI = sp[:, 0] / 3.6, sp[:, 1] / 3.6
-    distance, dt, t_max, max_steps = _lap_setup(params, track, laps, dt, t_max)
-    _, vb = speed_limits(track, params)  # the braking curve depends on the grip only
-    VB = np.ascontiguousarray(np.repeat(vb[None, :], P.shape[0], axis=0))
+    distance, dt, t_max, max_steps = _lap_setup(track, laps, dt, t_max)
+    # the braking curve depends on the grip only
+    mus = P[:, sim.K.P_MUS]
+    curves = {m: speed_limits(track, m)[1] for m in np.unique(mus)}
+    VB = np.ascontiguousarray(np.stack([curves[m] for m in mus]))
     sin = np.clip(track.grade, -1.0, 1.0)
     codes, times, finals = LK.run_laps(P, track.s, sin, track.curvature, VB, track.length, track.closed, distance,
                                        mode, VLO, VHI, dt, t_max, max_steps)
@@ -194,7 +197,7 @@ def simulate_lap(params: CarParams, track: Track, driver: Driver = Driver(), lap
     """Run ``laps`` laps of ``track`` from standstill (an open track: its length once)."""
     if not isinstance(params, CarParams):
         raise SimulationError(f"params must be a CarParams, got {type(params).__name__}")
-    distance, dt, t_max, max_steps = _lap_setup(params, track, laps, dt, t_max)
+    distance, dt, t_max, max_steps = _lap_setup(track, laps, dt, t_max)
     _, vb = speed_limits(track, params)
     sin = np.clip(track.grade, -1.0, 1.0)
     rows = np.zeros((min(max_steps, int(t_max / dt) * 4 + 20000) + 1, LK.NLC))

@@ -1,0 +1,128 @@
+"""Gear ratio and driving strategy for laps (issue 28): lap time, energy per lap, and the
+eco-marathon task (N laps within a time limit at the least battery energy).
+
+:func:`optimize_lap` answers the gear ratio for a lap task with a fixed driver: a grid of laps in
+one batch (model/laps.py simulate_laps), then a bounded golden-section refinement (scipy's
+``minimize_scalar``) around the best grid point. :func:`optimize_eco` answers the burn/coast
+speeds together with the gear ratio for the eco-marathon task: scipy's differential evolution
+over (i12, v_lo, v_hi - v_lo), a population of laps per generation in one batch, a run over
+the time limit counting as infeasible (its energy is not compared). Every answer reports both the
+time and the energy at its optimum.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import differential_evolution, minimize_scalar
+
+from racecar_sim_ros.analysis.optimize.task import OptimizationError
+from racecar_sim_ros.model.laps import Driver, simulate_laps
+from racecar_sim_ros.model.params import CarParams
+from racecar_sim_ros.model.track import Track
+
+#: lap task -> what is minimised
+LAP_TASKS = {"lap_time": "time", "lap_energy": "energy", "eco_marathon": "energy"}
+
+
+@dataclass(frozen=True)
+class LapAnswer:
+    """The optimum of a lap task: gear ratio, (eco) speeds, and its time (s) and energy (J)."""
+
+    task: str
+    track: str
+    laps: int
+    i12: float
+    time: float
+    energy: float
+    driver: Driver
+    evaluations: int
+    time_limit_s: float = math.inf
+
+    def describe(self) -> str:
+        return (f"{self.task} on {self.track} ({self.laps} lap(s), {self.driver.describe()}): i12 = {self.i12:.4f}, "
+                f"time {self.time:.2f} s, energy {self.energy / 1e3:.2f} kJ ({self.energy / self.laps / 1e3:.2f} kJ "
+                f"per lap), {self.evaluations} laps simulated")
+
+
+def _check(task: str, bounds: tuple[float, float], laps: int, time_limit_s: float) -> None:
+    if task not in LAP_TASKS:
+        raise OptimizationError(f"task = {task!r} is not allowed; allowed {', '.join(LAP_TASKS)}")
+    lo, hi = bounds
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi <= 100):
+        raise OptimizationError(f"bounds = ({lo!r}, {hi!r}) are not allowed; allowed 0 < lower < upper <= 100")
+    if task == "eco_marathon" and not (math.isfinite(time_limit_s) and time_limit_s > 0):
+        raise OptimizationError(f"time_limit_s = {time_limit_s!r} is not allowed for eco_marathon; allowed > 0 s")
+    if not isinstance(laps, int) or laps < 1:
+        raise OptimizationError(f"laps = {laps!r} is not allowed; allowed a whole number >= 1")
+
+
+def _cost(task: str, res: dict, time_limit_s: float) -> np.ndarray:
+    c = res[LAP_TASKS[task]].copy()
+    if math.isfinite(time_limit_s):
+        c[res["time"] > time_limit_s] = np.inf
+    return c
+
+
+def optimize_lap(params: CarParams, track: Track, task: str = "lap_time", driver: Driver = Driver(), laps: int = 1,
+                 bounds: tuple[float, float] = (3.0, 5.0), n_grid: int = 21, tol: float = 1e-3,
+                 time_limit_s: float = math.inf) -> LapAnswer:
+    """The gear ratio minimising the lap task (time, or energy within ``time_limit_s``)."""
+    _check(task, bounds, laps, time_limit_s if task == "eco_marathon" else 1.0)
+    grid = np.linspace(bounds[0], bounds[1], n_grid)
+    res = simulate_laps(params, track, driver, grid, laps)
+    cost = _cost(task, res, time_limit_s)
+    if not np.any(np.isfinite(cost)):
+        raise OptimizationError(f"no gear ratio in [{bounds[0]:g}, {bounds[1]:g}] finishes {laps} lap(s) of "
+                                f"{track.name}" + (f" within {time_limit_s:g} s" if math.isfinite(time_limit_s) else ""))
+    k = int(np.argmin(cost))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, n_grid - 1)]
+    n = [n_grid]
+    memo: dict[float, dict] = {}
+
+    def f(x: float) -> float:
+        r = simulate_laps(params, track, driver, [x], laps)
+        n[0] += 1
+        memo[x] = r
+        return float(_cost(task, r, time_limit_s)[0])
+
+    best_x, best_c = float(grid[k]), float(cost[k])
+    best = {key: v[k:k + 1] for key, v in res.items()}
+    if hi > lo:
+        opt = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": tol})
+        if opt.fun < best_c:
+            best_x, best_c, best = float(opt.x), float(opt.fun), memo[opt.x]
+    return LapAnswer(task, track.name, laps, best_x, float(best["time"][0]), float(best["energy"][0]), driver,
+                     n[0], time_limit_s)
+
+
+def optimize_eco(params: CarParams, track: Track, laps: int, time_limit_s: float,
+                 bounds: tuple[float, float] = (3.0, 5.0), speeds_kmh: tuple[float, float] = (10.0, 60.0),
+                 maxiter: int = 12, popsize: int = 8, seed: int = 0) -> LapAnswer:
+    """The gear ratio and the eco driver's burn/coast speeds that finish ``laps`` laps within
+    ``time_limit_s`` on the least battery energy."""
+    _check("eco_marathon", bounds, laps, time_limit_s)
+    v_min, v_max = speeds_kmh
+    count = [0]
+
+    def costs(X: np.ndarray) -> np.ndarray:  # X: (3, m) as scipy's vectorized form gives it
+        i12, lo, band = X
+        hi = np.minimum(lo + band, v_max)
+        res = simulate_laps(params, track, Driver.eco(v_min, v_min), i12, laps, speeds_kmh=np.column_stack([lo, hi]))
+        count[0] += X.shape[1]
+        c = _cost("eco_marathon", res, time_limit_s)
+        return np.where(np.isfinite(c), c, 1e12 + res["time"].clip(max=1e6))  # infeasible: worse than any finish
+
+    opt = differential_evolution(costs, [bounds, (v_min, v_max), (0.5, 20.0)], maxiter=maxiter, popsize=popsize,
+                                 seed=seed, polish=False, vectorized=True, updating="deferred", tol=1e-4)
+    i12, lo, band = opt.x
+    hi = min(lo + band, v_max)
+    drv = Driver.eco(round(float(lo), 3), round(float(hi), 3))
+    res = simulate_laps(params, track, drv, [i12], laps)
+    count[0] += 1
+    if not (res["reached"][0] and res["time"][0] <= time_limit_s):
+        raise OptimizationError(f"no strategy found that finishes {laps} lap(s) of {track.name} within "
+                                f"{time_limit_s:g} s (speeds {v_min:g}..{v_max:g} km/h, i12 in {bounds})")
+    return LapAnswer("eco_marathon", track.name, laps, float(i12), float(res["time"][0]), float(res["energy"][0]),
+                     drv, count[0], time_limit_s)
