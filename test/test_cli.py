@@ -9,7 +9,7 @@ import pytest
 from racecar_sim_ros.cli.main import MODULES, build_parser, main
 
 PKG = Path(__file__).resolve().parents[1] / "racecar_sim_ros"
-SUBCOMMANDS = ["info", "simulate", "calibrate", "optimize", "screen", "compare-published", "model-study",
+SUBCOMMANDS = ["info", "simulate", "lap", "calibrate", "optimize", "screen", "compare-published", "model-study",
                "import-log",
                "compare-log", "service-call", "main-job", "pit-env"]
 
@@ -67,7 +67,7 @@ def test_bad_set_is_one_line_and_exit_2(command, capsys):
 
 
 @pytest.mark.parametrize("command", [["simulate", "--distance-m", "100"], ["optimize", "--no-progress"],
-                                     ["screen", "--inputs", "U"]])
+                                     ["screen", "--inputs", "U"], ["lap", "--track", "oval"]])
 def test_bad_car_file_is_one_line_naming_the_file(command, tmp_path, capsys):
     bad = tmp_path / "bad_car.yaml"
     bad.write_text("name: x\nparameters: [1, 2\n")  # not YAML

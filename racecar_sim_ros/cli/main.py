@@ -9,12 +9,12 @@ import argparse
 import sys
 
 from racecar_sim_ros import __version__
-from racecar_sim_ros.cli import (calibrate, common, import_log, info, main_job, model_study, optimize, screen,
+from racecar_sim_ros.cli import (calibrate, common, import_log, info, lap, main_job, model_study, optimize, screen,
                                  service_call, pit_env, simulate)
 from racecar_sim_ros.model import outputs
 
 #: the subcommand modules, in the order ``racecar_sim --help`` lists them
-MODULES = (info, simulate, calibrate, optimize, screen, model_study, import_log, service_call, main_job, pit_env)
+MODULES = (info, simulate, lap, calibrate, optimize, screen, model_study, import_log, service_call, main_job, pit_env)
 
 
 def build_parser() -> argparse.ArgumentParser:
