@@ -71,7 +71,6 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
         # friction circle: the grip left for the longitudinal tyre forces
         u = v * v * abs(kap) / (mus * G * cos_g)
         f = math.sqrt(max(1.0 - u * u, 1e-6))
-        q[P_MUS] = mus * f; q[P_MUC] = muc * f
         s_ahead = s + v * dt
         vb = _track_at(S, VB, L_track, closed, s_ahead)
         if s_ahead >= distance:
@@ -88,11 +87,17 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
             elif not burning and v <= v_lo:
                 burning = True
             duty = 1.0 if burning else 0.0
+        # (the work done so far enters the balance only, not the derivatives)
+        changed = q[X_SIN] != sin_g or q[X_BRAKE] != brake or q[X_DUTY] != duty or q[P_MUS] != mus * f
         q[X_SIN] = sin_g; q[X_COS] = cos_g; q[X_BRAKE] = brake; q[X_DUTY] = duty
-        # the derivatives and outputs at the new path inputs (the step's first stage)
-        y[:] = ws[W_Y:W_Y + NS]; md[:] = ws[W_MD:W_MD + NMODE]
-        _eval(q, t, y, md, empty, empty, dy, aux)
-        ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux
+        q[P_MUS] = mus * f; q[P_MUC] = muc * f
+        if changed:
+            # the derivatives and outputs at the new path inputs (the step's first stage)
+            y[:] = ws[W_Y:W_Y + NS]; md[:] = ws[W_MD:W_MD + NMODE]
+            _eval(q, t, y, md, empty, empty, dy, aux)
+            ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux
+        else:
+            aux[:] = ws[W_AUX:W_AUX + NAUX]
         if nrow < rows.shape[0]:
             r = rows[nrow]
             r[0] = t; r[1] = s; r[2] = v; r[3] = aux[25]; r[4] = ws[W_Y + 5]; r[5] = aux[34]; r[6] = aux[35]
