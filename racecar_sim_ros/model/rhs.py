@@ -18,8 +18,8 @@ import numpy as np
 from numba import njit
 
 from racecar_sim_ros.model import jitcache  # noqa: F401 - before any @njit: the cache folder
-from racecar_sim_ros.model.body import (GRIP, SLIDE, X_DUTY, output_values, path_forces, path_work, solve_body,
-                                       write_outputs, write_rates)
+from racecar_sim_ros.model.body import (GRIP, SLIDE, X_DUTY, path_forces, path_work, solve_body, write_body_outputs,
+                                       write_loss_rates, write_motion_rates, write_motor_outputs)
 from racecar_sim_ros.model.params import IDX, PARAM_NAMES, G
 
 #: The packed parameter order the kernels were written for (the P_* indices below): if
@@ -362,7 +362,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
         drive = e * i12 * X  # torque the chain puts on the rear axle
         (c1, a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
          Mbb) = solve_body(mode_f, mode_b, muc, sg_f, sg_b, drive, Jbe, mtot, Jf, R, invR, p[P_MURF], p[P_MURB],
-                           mf, mb, wm0l, Nf0, Nb0, Fair, F_path, gn, half_d_mu, 8, True)
+                           mf, mb, wm0l, Nf0, Nb0, Fair, F_path, gn, half_d_mu)
         if eta >= 1.0 or X - p[P_ETAJ] * Jr * i12 * ab >= 0.0:
             break
     # static friction: at standstill the resistances hold the car instead of pushing it back
@@ -420,14 +420,16 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
             Ib = P / Ub if Ub > 0.0 else 0.0
     # --- derivatives and outputs (body.py: the same slots as the lane loop's) ---
     batt_loss = p[P_RBATT] * Ib * Ib if u_t.shape[0] == 0 else 0.0
-    write_rates(dy, 0, 1, 0, mode_f, mode_b, (v, a, af, ab, wf, wb, wm), (dI, Ut, I, Rm, Ubr, batt_loss),
-                (Mres, Mm, e, etaJ, Jr, i12, Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R))
+    write_motion_rates(dy, 0, 1, 0, v, a, af, ab, dI, Ut, I)
+    write_loss_rates(dy, 0, 1, 0, mode_f, mode_b, I, Rm, Ubr, Mres, Mm, e, etaJ, Jr, i12, ab, v, wf, wb, wm,
+                     Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, batt_loss)
     # tip-over margin: the smaller tyre normal force; negative (-1) when the car moves in a mode
     # whose acceleration is ill-posed (c1 <= 0: it pitches up until a wheel lifts)
     tip = min(Fnf, Fnb) if (c1 > 0.0 or held) else -1.0
-    forces = (Ftf, Ftb, Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb)
-    write_outputs(aux, 0, 1, 0, output_values(t, y[S_S], v, a, wf, wb, af, ab, forces, mode_f, mode_b, Fair, I, Mm,
-                                              wm, y[S_E], Ut, dI, stuck, limited, dI_free, Ub, Ib, tip, R))
+    sl_f = float(mode_f); sl_b = float(mode_b)
+    write_body_outputs(aux, 0, 1, 0, t, y[S_S], v, a, wf, wb, af, ab, Ftf, Ftb, Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb,
+                       Mbf, Mbb, R, sl_f, sl_b)
+    write_motor_outputs(aux, 0, 1, 0, Fair, I, Mm, wm, y[S_E], Ut, dI, stuck, limited, dI_free, Ub, Ib, tip)
     if curve:  # sliding: past the peak of the slip curve (its force falls with the slip)
         aux[22] = 1.0 if tyre_curve(p, tyre_slip(v, wf, R)[0])[1] < 0.0 else 0.0
         aux[23] = 1.0 if tyre_curve(p, tyre_slip(v, wb, R)[0])[1] < 0.0 else 0.0
