@@ -15,9 +15,11 @@ step of every lane is either
   That lane's step is then redone by the scalar kernel from the same state.
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
-carries only the arithmetic of the common case: :func:`rhs._eval`'s equations for it, written
-branch-free over lanes (a change to that case in rhs._eval must be made here too:
-test/test_lanes.py compares the two).
+carries only the common case's electrical specialisation and its rate and output slots (written
+out: through body.py's inlined writers LLVM did not vectorise the lane loop; test/test_lanes.py
+compares them with rhs._eval); the body's mechanics, every force, are :mod:`.body`'s
+(body_slope, body_pass), inlined into both this lane loop (constant modes: the branches fold
+away) and :func:`rhs._eval`.
 
 Layout: every lane array is one flat float64 vector of rows of LANES values (row r of lane l at
 ``r * LANES + l``): the compiler then sees accesses a whole row apart, and vectorises the lane
@@ -35,6 +37,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from racecar_sim_ros.model.body import body_pass, body_slope
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
                                           W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _in_step,
                                           _hopeless, _phi123, _sample, _switch_g, advance, begin, close_run)
@@ -127,34 +130,24 @@ def _eval_lanes(IN, E):
         etaJ = etaj * eta + (1.0 - etaj)
         Jbe = _at(IN, P_JB, l) + etaJ * i12 * i12 * Jr
         drive = eta * i12 * X
-        c1 = mtot
-        c1 -= -Jf * invR * invR + murf * wm0l
-        c1 -= -murb * wm0l - Jbe * invR * invR
+        c1 = body_slope(GRIP, GRIP, 0.0, 0.0, 0.0, Jbe, mtot, Jf, invR, murf, murb, wm0l)
         bad = bad or c1 <= 0.0
         invc1 = 1.0 / c1
-        Mbf = 0.0; Mbb = 0.0; num = 0.0; a = 0.0
+        Mbf = 0.0; Mbb = 0.0; num = 0.0; a = 0.0; af = 0.0; ab = 0.0
         Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0; Tf = 0.0; Tb = 0.0
         for it in range(BEARING_ITERATIONS):
-            Ftf0 = -(murf * (Nf0 + mf * G) * R + Mbf) * invR
-            Ftb0 = (drive - murb * (Nb0 + mb * G) * R - Mbb) * invR
-            num = Ftf0 + Ftb0 - Fair
-            a = num * invc1
-            Nf = Nf0 - wm0l * a
-            Nb = Nb0 + wm0l * a
-            Fnf = Nf + mf * G
-            Fnb = Nb + mb * G
-            Mrf = murf * Fnf * R
-            Mrb = murb * Fnb * R
-            Ftf = -(Jf * a * invR + Mrf + Mbf) * invR
-            Ftb = (drive - Mrb - Mbb - Jbe * a * invR) * invR
-            Tf = Ftf - mf * a
-            Tb = Ftb - mb * a
-            Mbf = half_d_mu * math.sqrt(Tf * Tf + Nf * Nf)
-            Mbb = half_d_mu * math.sqrt(Tb * Tb + Nb * Nb)
-        ab = a * invR  # both wheels roll: alpha = a/R
+            (a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
+             Mbb) = body_pass(GRIP, GRIP, 0.0, 0.0, 0.0, drive, Jbe, Jf, R, invR, murf, murb, mf, mb, wm0l,
+                              Nf0, Nb0, Fair, 0.0, G, half_d_mu, invc1, Mbf, Mbb)
         bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs._eval's branch 1 (1/eta)
         bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
-        # --- derivatives ---
+        # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
+        P = Ut * I
+        disc = U * U - 4.0 * Rb * P
+        Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
+        Ib = Ibl if lim else I
+        # --- derivatives and outputs, in the slots of body.write_* (written out here: through
+        # those inlined writers LLVM no longer vectorised this loop; test/test_lanes.py compares) ---
         _put(E, S_S, l, v); _put(E, S_V, l, a); _put(E, S_WF, l, ab); _put(E, S_WB, l, ab); _put(E, S_I, l, dI)
         _put(E, S_E, l, Ut * I)
         wmp = max(wm, 0.0); wfp = max(wf, 0.0); wbp = max(wb, 0.0)
@@ -166,11 +159,6 @@ def _eval_lanes(IN, E):
         _put(E, 11, l, Mbf * wfp + Mbb * wbp)
         _put(E, 12, l, Fair * v)
         _put(E, 13, l, 0.0)
-        # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
-        P = Ut * I
-        disc = U * U - 4.0 * Rb * P
-        Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
-        Ib = Ibl if lim else I
         _put(E, 14, l, Rb * Ib * Ib)
         # --- outputs (rhs.OUTPUT_NAMES) ---
         _put(E, E_AUX + 0, l, _at(IN, I_T, l)); _put(E, E_AUX + 1, l, _at(IN, I_Y + S_S, l))
