@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from racecar_sim_ros.analysis.optimize import request as optimize_request
-from racecar_sim_ros.cli import screen as screen_cli
+from racecar_sim_ros.analysis import sensitivity
 from racecar_sim_ros.cli.main import main
 from racecar_sim_ros.measured import EstimateCollector, VoltageFilter, VoltageSeries
 from racecar_sim_ros.model.sim import MeasuredVoltage
@@ -75,7 +75,7 @@ def assert_same(a: MeasuredVoltage, b: MeasuredVoltage) -> None:
 def spies(monkeypatch):
     """The supply ``optimize`` and ``screen`` hand to the analysis (and so to the simulation)."""
     got = {}
-    real_opt, real_model = optimize_request.optimize_gear_ratio, screen_cli.CarModel
+    real_opt, real_model = optimize_request.optimize_gear_ratio, sensitivity.CarModel
 
     def optimize_spy(*a, **kw):
         got["optimize"] = kw["supply"]
@@ -86,7 +86,7 @@ def spies(monkeypatch):
         return real_model(*a, **kw)
 
     monkeypatch.setattr(optimize_request, "optimize_gear_ratio", optimize_spy)  # what solve() dispatches to
-    monkeypatch.setattr(screen_cli, "CarModel", model_spy)
+    monkeypatch.setattr(sensitivity, "CarModel", model_spy)  # what the screen command imports when it runs
     return got
 
 
