@@ -206,3 +206,35 @@ def test_the_filter_defaults_are_the_measured_contract(ros_graph):
     assert (flt.u_min_v, flt.u_max_v, flt.tau_s, flt.estimate_period_s, flt.gain_rel, flt.offset_v) == \
         (default.u_min_v, default.u_max_v, default.tau_s, default.estimate_period_s, default.gain_rel, default.offset_v)
     assert g("input_reliability") == "reliable"
+
+
+def test_a_long_stream_holds_a_bounded_series_and_counts_what_rolled_off(ros_graph):
+    """A generated 1 kHz log far longer than max_estimates, as logger batches: the node holds at
+    most max_estimates estimates per source at every moment, publishes every one, and says how
+    many rolled off; the series it keeps is the newest estimates exactly."""
+    node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False),
+        Parameter("max_estimates", value=200)]))
+    bridge = ros_graph.node("logger_bridge")
+    got = []
+    bridge.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", got.append, DEEP)
+    pub_s = bridge.create_publisher(VoltageSamples, "/racecar/battery_samples", DEEP)
+    assert ros_graph.spin_until(lambda: pub_s.get_subscription_count() > 0)
+    rng = np.random.default_rng(5)
+    n_batches, per_batch = 60, 1000  # 60 s of log: 6000 estimates
+    held = []
+    for seq in range(n_batches):
+        m = VoltageSamples(sequence=seq, channel="ai0", sample_period=1e-3, unit="V",
+                           samples=(46.0 + 0.01 * rng.standard_normal(per_batch)).tolist())
+        m.header.stamp.sec = seq
+        pub_s.publish(m)
+        assert ros_graph.spin_until(lambda: node.received["/racecar/battery_samples"] >= seq + 1, timeout=30)
+        held.append(node.status()["samples:ai0.estimates"])
+    st = node.status()
+    assert st["samples:ai0.accepted"] == n_batches * per_batch and max(held) == 200
+    assert st["estimates_published"] == 6000 and st["samples:ai0.estimates_dropped"] == 6000 - 200
+    assert ros_graph.spin_until(lambda: len(got) >= 6000, timeout=30)
+    t_ns, v, _ = node.stream("samples:ai0").estimate_arrays()
+    tail = got[-200:]
+    assert t_ns.tolist() == [e.header.stamp.sec * 1_000_000_000 + e.header.stamp.nanosec for e in tail]
+    assert v.tolist() == [e.voltage for e in tail]

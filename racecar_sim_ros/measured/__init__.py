@@ -11,7 +11,7 @@ from racecar_sim_ros.measured.align import (ALIGNMENTS, align_series, estimates_
                                             launch_index, measured_supply)
 from racecar_sim_ros.measured.csvfile import load_voltage_csv  # noqa: F401
 from racecar_sim_ros.measured.series import EstimateCollector, VoltageSeries  # noqa: F401
-from racecar_sim_ros.measured.stream import (ESTIMATE_PERIOD_S, TAU_S, Estimate, StreamCounters,  # noqa: F401
+from racecar_sim_ros.measured.stream import (ESTIMATE_PERIOD_S, MAX_ESTIMATES, TAU_S, Estimate, StreamCounters,  # noqa: F401
                                              VoltageFilter, primary_source)
 from racecar_sim_ros.measured.uncertainty import (GAIN_REL, OFFSET_V, VoltageUncertainty,  # noqa: F401
                                                   calibration_v, estimate_noise_sigma, estimate_uncertainty,

@@ -25,12 +25,14 @@ import numpy as np
 
 from racecar_sim_ros.measured.align import estimates_supply
 from racecar_sim_ros.measured.clock import AHEAD, DUPLICATE, HELD, KEEP, OLDER, ahead_threshold_s, order_codes
+from racecar_sim_ros.measured.estimates import EstimateBuffer
 from racecar_sim_ros.measured.uncertainty import GAIN_REL, OFFSET_V, calibration_v, estimate_noise_sigma
 from racecar_sim_ros.measured.validate import U_MAX_V, U_MIN_V, VoltageSeriesError
 from racecar_sim_ros.model.sim import MeasuredVoltage
 
 TAU_S = 0.05  # s, low-pass time constant (filter_node's filter_time_constant_s)
 ESTIMATE_PERIOD_S = 0.01  # s of log time between estimates (filter_node's estimate_period_s)
+MAX_ESTIMATES = 1_000_000  # estimates held per stream (filter_node's max_estimates): 2.8 h at the default period
 
 
 def primary_source(series: dict) -> str | None:
@@ -93,7 +95,7 @@ class VoltageFilter:
     noise_window: int = 2000  # raw samples kept for the noise estimate
     gain_rel: float = GAIN_REL  # logger gain error (relative, 1 sigma)
     offset_v: float = OFFSET_V  # logger offset error (V, 1 sigma)
-    max_estimates: int = 200_000  # kept for the series (ring buffer)
+    max_estimates: int = MAX_ESTIMATES  # held for the series (24 B each; the oldest roll off, counted: dropped)
     restart_jump_s: float = 1.0  # samples this far behind the series (and a stamp this far ahead: held) ...
     restart_after: int = 50  # ... this many in a row: a new log (those samples are counted as out of order)
     max_gap_s: float = 60.0  # a longer forward jump is counted in ``jumps``, not as missing samples
@@ -122,7 +124,7 @@ class VoltageFilter:
         self._unjudged: list[np.ndarray] = []  # spacings seen before a nominal period was known
         self._period_ns = 0.0  # nominal period from the spacings (0: not known yet)
         self._since_period = 0
-        self.estimates: deque = deque(maxlen=self.max_estimates)
+        self.estimates = EstimateBuffer(self.max_estimates)
 
     def _ahead_ns(self) -> int:
         """A stamp this far after the series is held until the next sample confirms it (:mod:`.clock`)."""
@@ -293,7 +295,8 @@ class VoltageFilter:
         v = np.where(j >= 0, y[np.maximum(j, 0)], y_before if y_before is not None else np.nan)
         snaps = self._snapshots(np.searchsorted(tt, bounds, side="left"))  # the sample completing each
         out = [Estimate(t, x, self.uncertainty(x), sn) for t, x, sn in zip(bounds.tolist(), v.tolist(), snaps)]
-        self.estimates.extend(out)
+        if out:
+            self.estimates.extend(bounds, v, [e.uncertainty for e in out])
         return out
 
     def _snapshots(self, k: np.ndarray) -> list[StreamCounters]:
@@ -356,9 +359,7 @@ class VoltageFilter:
 
     def estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The estimates so far as arrays: log time (ns), voltage (V), uncertainty (V, 1 sigma)."""
-        e = self.estimates
-        return (np.array([x.t_ns for x in e], dtype=np.int64), np.array([x.voltage for x in e], dtype=np.float64),
-                np.array([x.uncertainty for x in e], dtype=np.float64))
+        return self.estimates.arrays()
 
     def supply(self, align: str = "launch") -> MeasuredVoltage | None:
         """The estimates so far as U_term(t) (:func:`.align.estimates_supply`: t = 0 at the launch,
@@ -368,9 +369,7 @@ class VoltageFilter:
         return estimates_supply(*self.estimate_arrays(), align)[0]
 
     def mean_voltage(self) -> float:
-        if not self.estimates:
-            return math.nan
-        return float(np.mean([e.voltage for e in self.estimates]))
+        return self.estimates.mean_voltage()
 
 
 #: a segment of the varying-coefficient low-pass spans at most this many time constants (exp stays finite)

@@ -34,7 +34,8 @@ The final status is what a consumer takes the counts from (the main job): the la
 filter/status, status[0] (name "racecar_sim: filter_node voltage stream"), key/values
 ``<source>.accepted``, ``<source>.rejected_nan|_range|_order|_duplicate``, ``<source>.missing`` per
 source (``battery``, ``samples:<channel>``), the totals ``accepted``, ``rejected``, ``missing``,
-``primary_source``, ``received.battery`` / ``received.battery_samples`` (messages taken in per
+``<source>.estimates`` (held for the series, at most ``max_estimates``; the oldest roll off,
+counted in ``<source>.estimates_dropped``), ``primary_source``, ``received.battery`` / ``received.battery_samples`` (messages taken in per
 input topic), ``estimates_published``, and ``final`` = "True" on the one published at shutdown. A
 VoltageEstimate's counters are those at its stamp: the samples after the last estimate are not in
 them. The /diagnostics copy of every status carries one more DiagnosticStatus, the node's delivery
@@ -73,8 +74,8 @@ from racecar_sim_ros import __version__
 from racecar_sim_ros.analysis.sensitivity import Budget, CarModel, OutputSpec, SensitivityError, screen
 from racecar_sim_ros.analysis.sensitivity.settings import check_delta
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, OFFSET_V, TAU_S, U_MAX_V, U_MIN_V, VoltageFilter,
-                                      primary_source)
+from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, MAX_ESTIMATES, OFFSET_V, TAU_S, U_MAX_V, U_MIN_V,
+                                      VoltageFilter, primary_source)
 from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
@@ -265,6 +266,10 @@ def _declare(node) -> None:
     d("estimate_period_s", ESTIMATE_PERIOD_S, ParameterDescriptor(
         description="one voltage estimate per this much log time [s]", floating_point_range=float_range(1e-4, 10.0),
         **ro))
+    d("max_estimates", MAX_ESTIMATES, ParameterDescriptor(
+        description="estimates held per source for the series the screens use (24 B each; beyond it the oldest "
+                    "roll off, counted in <source>.estimates_dropped) [1]",
+        integer_range=[IntegerRange(from_value=2, to_value=100_000_000, step=1)], **ro))
     d("logger_gain_error", GAIN_REL, ParameterDescriptor(description="logger gain error, relative, 1 sigma [1]", **ro))
     d("logger_offset_error_v", OFFSET_V, ParameterDescriptor(description="logger offset error, 1 sigma [V]", **ro))
     d("input_reliability", "reliable", ParameterDescriptor(
@@ -376,7 +381,8 @@ class FilterNode(RecordingNode):
     def _new_stream(self) -> VoltageFilter:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         return VoltageFilter(u_min_v=g("voltage_min_v"), u_max_v=g("voltage_max_v"), tau_s=g("filter_time_constant_s"),
-                             estimate_period_s=g("estimate_period_s"), gain_rel=g("logger_gain_error"),
+                             estimate_period_s=g("estimate_period_s"), max_estimates=g("max_estimates"),
+                             gain_rel=g("logger_gain_error"),
                              offset_v=g("logger_offset_error_v"))
 
     def _qos_fix(self, topic: str, policy: str) -> str:
@@ -477,6 +483,7 @@ class FilterNode(RecordingNode):
                 for k, v in st.counters.as_dict().items():
                     d[f"{src}.{k}"] = v
                 d[f"{src}.estimates"] = len(st.estimates)
+                d[f"{src}.estimates_dropped"] = st.estimates.dropped
                 d[f"{src}.nominal_period_s"] = st.nominal_period_s()
             src, st = self.primary
             d["primary_source"] = src or ""
