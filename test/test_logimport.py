@@ -583,3 +583,22 @@ def test_imported_cdr_deserializes_with_rclpy_types(tmp_path):
     bs = [deserialize_message(m.data, BatteryState) for m in read_messages(tmp_path / "c.mcap", [TOPIC_BATTERY])]
     assert len(bs) == 200 and bs[150].present and bs[150].current == pytest.approx(-round(i[150], 3), abs=1e-4)
     assert bs[150].header.stamp.sec == 0 and bs[150].header.stamp.nanosec == 150_000_000
+
+
+def test_import_and_read_back_report_progress_for_every_message(tmp_path):
+    """import-log's and compare-log's progress lines are fed per block of messages: the counts add
+    up to the messages written (read by the independent reader) and read."""
+    from racecar_sim_ros.logs.logimport.log_mcap import PROGRESS_MESSAGES
+
+    n = 2 * PROGRESS_MESSAGES + 123
+    t, u, i, v = signals(n=n, rate=1000.0)
+    csv = write_csv(tmp_path / "long.csv", "t [s],U [V],I [A],v [m/s]",
+                    [f"{a:.3f},{b:.5f},{c:.4f},{d:.4f}" for a, b, c, d in zip(t, u, i, v)])
+    wrote, read = [], []
+    s = import_log(csv, tmp_path / "long.mcap", progress=wrote.append)
+    _, _, topics = decode_all(tmp_path / "long.mcap")
+    total = sum(len(m) for m in topics.values())
+    assert sum(wrote) == total == sum(d["count"] for d in s.topics.values())
+    assert wrote[:2] == [PROGRESS_MESSAGES] * 2 and len(wrote) == total // PROGRESS_MESSAGES + 1
+    log = read_log_mcap(tmp_path / "long.mcap", progress=read.append)
+    assert sum(read) == total and read[0] == PROGRESS_MESSAGES and log.t.size == n

@@ -149,13 +149,15 @@ class Progress:
     Pass the method that matches the callback: ``runs(n)`` (n more model runs: screen),
     ``evals(n, values, cost)`` (one more evaluation: calibrate, compare-log) or ``search(pr)``
     (an optimiser's Progress report, shown as its fraction done: optimize). The bar opens at the
-    first report and closes at the end of the ``with`` block; ``enabled=False`` shows nothing.
+    first report and closes at the end of the ``with`` block; ``enabled=False`` shows nothing;
+    ``delay_s``: shown only once the work has lasted this long (progress on long inputs only).
     """
 
     _FRACTION = 1000  # bar steps of a search (its fraction done x 1000)
 
-    def __init__(self, desc: str = "", total: int | None = None, unit: str = "it", enabled: bool = True) -> None:
-        self.desc, self.total, self.unit, self.enabled = desc, total, unit, enabled
+    def __init__(self, desc: str = "", total: int | None = None, unit: str = "it", enabled: bool = True,
+                 delay_s: float = 0.0) -> None:
+        self.desc, self.total, self.unit, self.enabled, self.delay_s = desc, total, unit, enabled, delay_s
         self._bar = None
         self._last = 0
 
@@ -163,7 +165,8 @@ class Progress:
         if self._bar is None:
             from tqdm import tqdm
 
-            opts = dict(total=self.total, desc=self.desc, unit=self.unit, file=sys.stderr, dynamic_ncols=True)
+            opts = dict(total=self.total, desc=self.desc, unit=self.unit, file=sys.stderr, dynamic_ncols=True,
+                        delay=self.delay_s)
             self._bar = tqdm(**{**opts, **kw})
         return self._bar
 

@@ -78,6 +78,7 @@ def import_arguments(p: argparse.ArgumentParser) -> None:
                    "rate (default 100; 0 = every sample)")
     o.add_argument("--frame-id", default="logger", help="header.frame_id (default logger)")
     o.add_argument("--json", metavar="FILE", help="also write the import summary as JSON")
+    add_progress_arg(o, help="no progress line (shown on stderr for an import longer than a second)")
 
 
 def run_import(args) -> int:
@@ -94,7 +95,9 @@ def run_import(args) -> int:
                             u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], max_gap_s=args.max_gap_s,
                             high_rate_hz=args.high_rate_hz, batch_s=args.batch_s,
                             speed_rate_hz=args.speed_rate_hz or None, frame_id=args.frame_id)
-    s = import_log(args.file, args.out, fmt=args.format, mapping=mapping, options=options, start_time=args.start_time)
+    with Progress("import-log: writing", unit="msg", enabled=not args.no_progress, delay_s=1.0) as bar:
+        s = import_log(args.file, args.out, fmt=args.format, mapping=mapping, options=options,
+                       start_time=args.start_time, progress=bar.runs)
     print(s.summary())
     if args.json:
         write_json(args.json, s.as_dict())
@@ -132,8 +135,9 @@ def run_compare(args) -> int:
     from racecar_sim_ros.plots.logcompare import write_comparison
 
     car = load_car_args(args)
-    log = read_log_mcap(args.log, args.allow_truncated,
-                        note=lambda text: print(f"compare-log: note: {text}", file=sys.stderr, flush=True))
+    with Progress("compare-log: reading", unit="msg", enabled=not args.no_progress, delay_s=1.0) as bar:
+        log = read_log_mcap(args.log, args.allow_truncated, progress=bar.runs,
+                            note=lambda text: print(f"compare-log: note: {text}", file=sys.stderr, flush=True))
     fit = tuple(f.strip() for f in args.fit.split(",") if f.strip()) if args.fit else None
     with Progress("calibrating", unit="eval", enabled=args.calibrate and not args.no_progress) as bar:
         cmp = compare_log(log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,

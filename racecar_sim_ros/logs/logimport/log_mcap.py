@@ -30,6 +30,7 @@ TYPE_SAMPLES = topics.BATTERY_SAMPLES.type
 TYPE_VELOCITY = topics.MEASURED_VELOCITY.type
 TYPE_INFO = topics.LOG_INFO.type
 METADATA_NAME = "racecar_sim_log_info"
+PROGRESS_MESSAGES = 65536  # a progress callback hears of this many messages at a time
 _MAX_STAMP_S = 2.0 ** 31  # a ROS stamp's int32 seconds end at 2038-01-19T03:14:08 UTC
 #: message stream (MCAP log time [ns], order among equal times, topic, message as a dict)
 Stream = Iterator[tuple[int, int, str, dict]]
@@ -288,10 +289,11 @@ def _schemas(types: dict[str, str]) -> dict[str, str]:
 
 
 def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: dict, t0_ns: int,
-           chunk_size: int) -> dict[str, int]:
+           chunk_size: int, progress=None) -> dict[str, int]:
     """Write the MCAP (to ``out``.part, then renamed): the info message first, then the streams
     merged in time order, then the metadata record. Returns topic -> message count. A failed
-    write removes the ``.part`` file and leaves a previous ``out`` as it was."""
+    write removes the ``.part`` file and leaves a previous ``out`` as it was. ``progress(n)``:
+    n more messages written (every PROGRESS_MESSAGES and at the end)."""
     schemas = _schemas(types)
     counts = {tp: 0 for tp in types}
     tmp = _out_part(out)
@@ -302,9 +304,16 @@ def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: di
             text = encoding.dumps(info_msg, sort_keys=True)
             w.write(TOPIC_INFO, {"data": text}, t0_ns, 0)
             counts[TOPIC_INFO] = 1
+            n = 0
             for ns, _, tp, msg in heapq.merge(*streams, key=lambda x: (x[0], x[1])):
                 w.write(tp, msg, ns, counts[tp])
                 counts[tp] += 1
+                n += 1
+                if progress is not None and n == PROGRESS_MESSAGES:
+                    progress(n)
+                    n = 0
+            if progress is not None:
+                progress(n + 1)  # and the info message
             w.add_metadata(METADATA_NAME, {"json": text, "synthetic": str(bool(info_msg.get("synthetic"))).lower(),
                                            "source": info_msg["source"]})
             w.finish()
@@ -377,8 +386,9 @@ def _out_part(out: Path) -> Path:
 
 
 def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | None = None,
-                   info: dict | None = None) -> ImportSummary:
-    """Validate ``data`` (per ``options.bad_samples``) and write the MCAP ``out``; returns the summary."""
+                   info: dict | None = None, progress=None) -> ImportSummary:
+    """Validate ``data`` (per ``options.bad_samples``) and write the MCAP ``out``; returns the summary.
+    ``progress(n)``: n more messages written."""
     o = options or ImportOptions()
     mask, rep, n_outliers = check_samples(data, o)
     s = _samples(data, mask, o)
@@ -387,7 +397,7 @@ def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | N
     summary = _summary(data, s, o, rep, out)
     summary.time_outliers = n_outliers
     counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), int(s.stamps[0]),
-                    o.chunk_size)
+                    o.chunk_size, progress)
     summary.topics = {tp: {"type": types[tp], "count": counts[tp]} for tp in types}
     return summary
 
@@ -405,9 +415,10 @@ def _summary(data: LoggerData, s: _Samples, o: ImportOptions, rep: RepairReport,
 
 def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,
                options: ImportOptions | None = None, start_time: float | str | None = None,
-               info: dict | None = None) -> ImportSummary:
-    """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`)."""
+               info: dict | None = None, progress=None) -> ImportSummary:
+    """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`;
+    ``progress(n)``: n more messages written)."""
     o = options or ImportOptions()
     _check_out(out, path)  # never over the raw log, before reading it
     data = read_logger_file(path, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
-    return write_log_mcap(data, out, o, info)
+    return write_log_mcap(data, out, o, info, progress)

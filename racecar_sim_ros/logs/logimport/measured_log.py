@@ -10,8 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from racecar_sim_ros.logs.logimport.log_mcap import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES, TOPIC_VELOCITY,
-                                                     TYPE_BATTERY, TYPE_INFO, TYPE_SAMPLES, TYPE_VELOCITY)
+from racecar_sim_ros.logs.logimport.log_mcap import (PROGRESS_MESSAGES, TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES,
+                                                     TOPIC_VELOCITY, TYPE_BATTERY, TYPE_INFO, TYPE_SAMPLES,
+                                                     TYPE_VELOCITY)
 from racecar_sim_ros.logs.logimport.cdr_battery import battery_fields
 from racecar_sim_ros.logs.logimport.logfile import LogImportError, normalize_unit, unit_factor
 from racecar_sim_ros.logs.mcap_io import McapFormatError, read_messages
@@ -170,15 +171,21 @@ class _Decoders:
         return battery_fields(m.data) if fast else None
 
 
-def read_log_mcap(path: str | Path, allow_truncated: bool = False, note=None) -> MeasuredLog:
+def read_log_mcap(path: str | Path, allow_truncated: bool = False, note=None, progress=None) -> MeasuredLog:
     """Read the measured-voltage topics of a ROS 2 MCAP (made by :func:`import_log`, a recording of the
     live bridge, ...) into arrays, streaming it (file order; sorted here if need be). A damaged file
     is a McapDamaged, or with ``allow_truncated`` read up to the damage (``note`` says where).
-    Decoding: logs.mcap_io.read_messages + mcap_ros2's CDR decoder."""
+    Decoding: logs.mcap_io.read_messages + mcap_ros2's CDR decoder. ``progress(n)``: n more
+    messages read (every PROGRESS_MESSAGES and at the end)."""
     decoders = _Decoders(path)
+    n = 0
     seen: dict[str, str] = {}
     got = _Collector(path)
     for m in read_messages(path, allow_truncated=allow_truncated, order="file", note=note):
+        n += 1
+        if progress is not None and n == PROGRESS_MESSAGES:
+            progress(n)
+            n = 0
         seen.setdefault(m.topic, m.type_name)
         if m.topic not in _WANT:
             continue
@@ -191,6 +198,8 @@ def read_log_mcap(path: str | Path, allow_truncated: bool = False, note=None) ->
                 got.add_battery(*fields)
                 continue
         got.add(m.topic, decoders.decoder(m)(m.data))
+    if progress is not None and n:
+        progress(n)
     if not got.bat_t and not got.smp_t:
         raise McapFormatError(f"{path}: no measured voltage: neither {TOPIC_BATTERY} ({TYPE_BATTERY}) nor "
                               f"{TOPIC_SAMPLES} ({TYPE_SAMPLES}); topics present: "
