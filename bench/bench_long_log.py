@@ -18,7 +18,7 @@ line; for import and compare the child's time without the interpreter's start-up
 (per row for the import) and its ratio long / sample. Targets (issue 25): peak RSS <= 500 MB in every process, time per
 message within 20 % of the sample log's, zero loss.
 
-    source scripts/env.sh && ROS_DOMAIN_ID=124 python bench/bench_long_log.py [--hours 2] [--keep DIR]
+    source scripts/env.sh && ROS_DOMAIN_ID=124 python bench/bench_long_log.py [--hours 2] [--keep DIR] [--no-replay]
 
 Exit code 0 when every target is met, 1 otherwise. The machine is shared: the times are of this
 run only; the ratios compare runs made minutes apart on it.
@@ -225,10 +225,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=2.0, help="length of the long log, h (default 2: 7.2 M samples)")
     ap.add_argument("--keep", metavar="DIR", help="build and keep the files here (default: a temporary folder)")
+    ap.add_argument("--no-replay", action="store_true", help="import and compare only (no ROS graph: the long "
+                    "import's and compare's figures while the machine's ROS domain is busy)")
     args = ap.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
     from ros_graph import private_graph_node
+
+    from racecar_sim_ros.logs.mcap_io import summarize
 
     with tempfile.TemporaryDirectory(prefix="bench_long_log-") as scratch:
         tmp = Path(args.keep).resolve() if args.keep else Path(scratch)
@@ -244,22 +248,27 @@ def main() -> int:
             results[tag] = {"import": import_stage(csv, tmp / f"{tag}.mcap", tmp, n)}
             print(f"{tag}: import-log {results[tag]['import']['total']:.1f} s, "
                   f"{(tmp / f'{tag}.mcap').stat().st_size / 1e6:.1f} MB MCAP", flush=True)
-        node, executor, others = private_graph_node("bench_long_log")
-        if others:
-            print(f"warning: ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']} is not private: {others}")
+        node, executor = None, None
+        if not args.no_replay:
+            node, executor, others = private_graph_node("bench_long_log")
+            if others:
+                print(f"warning: ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']} is not private: {others}")
         for tag in ("sample", "long"):
-            results[tag]["replay"] = replay_stage(tmp / f"{tag}.mcap", tmp, tag, node, executor)
-            r = results[tag]["replay"]
-            print(f"{tag}: replay {r['n']} messages in {r['total']:.1f} s (publishing {r['wall']:.1f} s); "
-                  f"filter_node counted {r['counted']}/{r['battery']} battery samples; recording "
-                  f"{r['recorded']}/{r['n']} messages, complete={r['complete']}"
-                  + (f"; MISSING {r['lost']}" if r["lost"] else "") + ("  -> no loss" if r["ok"] else "  -> LOSS"),
-                  flush=True)
+            n = sum(d["count"] for d in summarize(tmp / f"{tag}.mcap").values())
+            if not args.no_replay:
+                results[tag]["replay"] = r = replay_stage(tmp / f"{tag}.mcap", tmp, tag, node, executor)
+                print(f"{tag}: replay {r['n']} messages in {r['total']:.1f} s (publishing {r['wall']:.1f} s); "
+                      f"filter_node counted {r['counted']}/{r['battery']} battery samples; recording "
+                      f"{r['recorded']}/{r['n']} messages, complete={r['complete']}"
+                      + (f"; MISSING {r['lost']}" if r["lost"] else "") + ("  -> no loss" if r["ok"] else "  -> LOSS"),
+                      flush=True)
             window = results["sample"]["compare"]["window"] if tag == "long" else None
-            results[tag]["compare"] = c = compare_stage(tmp / f"{tag}.mcap", tmp, r["n"], window)
+            results[tag]["compare"] = c = compare_stage(tmp / f"{tag}.mcap", tmp, n, window)
             print(f"{tag}: compare-log {c['total']:.1f} s, window {c['window'][0]:g} .. {c['window'][1]:g} s",
                   flush=True)
-        for stage, unit in (("import", "row"), ("replay", "message"), ("compare", "message")):
+        stages = (("import", "row"), ("compare", "message")) if args.no_replay else \
+            (("import", "row"), ("replay", "message"), ("compare", "message"))
+        for stage, unit in stages:
             line, good = stage_line(stage, unit, results["sample"][stage], results["long"][stage])
             print(line)
             ok &= good
