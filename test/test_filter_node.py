@@ -183,9 +183,9 @@ def test_missing_samples_are_counted_per_source_and_reported(ros_graph):
     assert (st["battery.missing"], st["battery.gaps"]) == (8, 3) and st["battery.accepted"] == ts.size
     assert st["samples:ai0.missing"] == 200 and st["batches_lost"] == 1 and st["missing"] == 208
     assert st["battery.nominal_period_s"] == pytest.approx(1e-3) and st["rejected"] == 0
-    # reported: the 1 Hz status says so (WARN), with the counts per source
-    n = len(status)
-    assert ros_graph.spin_until(lambda: len(status) > n, timeout=10)
+    # reported: the status says so (WARN), with the counts per source (statuses published before the
+    # last batch was taken in may still arrive first on a busy machine)
+    assert ros_graph.spin_until(lambda: status and "208 missing" in status[-1].status[0].message, timeout=10)
     s0 = status[-1].status[0]
     vals = {kv.key: kv.value for kv in s0.values}
     assert s0.level == DiagnosticStatus.WARN and "208 missing" in s0.message
@@ -211,30 +211,32 @@ def test_the_filter_defaults_are_the_measured_contract(ros_graph):
 def test_a_long_stream_holds_a_bounded_series_and_counts_what_rolled_off(ros_graph):
     """A generated 1 kHz log far longer than max_estimates, as logger batches: the node holds at
     most max_estimates estimates per source at every moment, publishes every one, and says how
-    many rolled off; the series it keeps is the newest estimates exactly."""
+    many rolled off; the series it keeps is the newest estimates exactly (those of the same
+    filter over the same batches with room for all)."""
+    from racecar_sim_ros.measured import VoltageFilter
+    from racecar_sim_ros.nodes import conversions
+
     node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
         Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False),
         Parameter("max_estimates", value=200)]))
     bridge = ros_graph.node("logger_bridge")
-    got = []
-    bridge.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", got.append, DEEP)
     pub_s = bridge.create_publisher(VoltageSamples, "/racecar/battery_samples", DEEP)
     assert ros_graph.spin_until(lambda: pub_s.get_subscription_count() > 0)
     rng = np.random.default_rng(5)
     n_batches, per_batch = 60, 1000  # 60 s of log: 6000 estimates
-    held = []
+    held, reference = [], VoltageFilter()
     for seq in range(n_batches):
         m = VoltageSamples(sequence=seq, channel="ai0", sample_period=1e-3, unit="V",
                            samples=(46.0 + 0.01 * rng.standard_normal(per_batch)).tolist())
         m.header.stamp.sec = seq
         pub_s.publish(m)
-        assert ros_graph.spin_until(lambda: node.received["/racecar/battery_samples"] >= seq + 1, timeout=30)
+        reference.add(*conversions.samples_si(m), period_s=m.sample_period)
+        assert ros_graph.spin_until(lambda: node.received["battery_samples"] >= seq + 1, timeout=30)
         held.append(node.status()["samples:ai0.estimates"])
     st = node.status()
     assert st["samples:ai0.accepted"] == n_batches * per_batch and max(held) == 200
     assert st["estimates_published"] == 6000 and st["samples:ai0.estimates_dropped"] == 6000 - 200
-    assert ros_graph.spin_until(lambda: len(got) >= 6000, timeout=30)
-    t_ns, v, _ = node.stream("samples:ai0").estimate_arrays()
-    tail = got[-200:]
-    assert t_ns.tolist() == [e.header.stamp.sec * 1_000_000_000 + e.header.stamp.nanosec for e in tail]
-    assert v.tolist() == [e.voltage for e in tail]
+    assert len(reference.estimates) == 6000
+    mine, want = node.stream("samples:ai0").estimate_arrays(), reference.estimate_arrays()
+    for a, b in zip(mine, want):
+        assert a.tolist() == b[-200:].tolist()
