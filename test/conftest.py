@@ -31,12 +31,19 @@ Fixtures for ROS tests (real graph, no mocks):
   executable from ``install/racecar_sim_ros/lib/racecar_sim_ros/`` (where ``ros2 run`` looks);
   it is stopped (SIGINT, then SIGKILL: ``racecar_sim_ros.nodes.processes``) after the test.
 * ``repo_root``, ``install_base``, ``ros_env``.
+
+A guard (``GraphGuard``, autouse) watches the test graph from its own context for the whole
+session: after each test file every node that file put on the graph must be gone (a stopped
+process's node may stay until its participant lease runs out), else that file's last test errors
+at teardown, naming the nodes left behind (later files are not failed for the same nodes). Hidden
+nodes (``_ros2cli_daemon_...``) are not counted.
 """
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -148,12 +155,75 @@ class RosGraph:
                 pass
             try:
                 node.destroy_node()
+                for waitable in list(node.waitables):  # action clients/servers: rclpy's destroy_node
+                    waitable.destroy()                 # leaves them, and they keep the node on the graph
             except Exception as e:
                 errors.append(e)
         self._nodes.clear()
         self.executor.shutdown(timeout_sec=1.0)
         if errors:
             raise errors[0]
+
+
+class GraphGuard:
+    """A probe node on its own context, alive for the session, that sees what each test file left."""
+
+    NAME = 'racecar_test_graph_guard'
+
+    def __init__(self, rclpy):
+        from rclpy.context import Context
+        from rclpy.signals import SignalHandlerOptions
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.graph = RosGraph(self.context)
+        self.probe = self.graph.node(self.NAME, enable_rosout=False, start_parameter_services=False)
+        self.reported = Counter()
+
+    def others(self):
+        """Full names of the nodes on the graph but this probe, hidden ones and those an earlier
+        file was already failed for (a Counter: two nodes of one name count twice)."""
+        seen = Counter(f"{ns.rstrip('/')}/{n}" for n, ns in self.probe.get_node_names_and_namespaces()
+                       if n != self.NAME and not n.startswith('_'))
+        return seen - self.reported
+
+    def left_behind(self, timeout=90.0):
+        """Spin until the graph holds no other node; returns the full names still there after
+        timeout [s] (a bound for lease expiry on a busy machine, never the condition), and counts
+        them as reported so the files after this one are not failed for them."""
+        self.graph.spin_until(lambda: not self.others(), timeout, step=0.1)
+        left = self.others()
+        self.reported += left
+        return sorted(left.elements())
+
+    def close(self):
+        self.graph.close()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture(scope='session')
+def graph_guard():
+    """The session's GraphGuard, or None where ROS is not available (core-only environments)."""
+    try:
+        import rclpy
+    except ImportError:
+        yield None
+        return
+    guard = GraphGuard(rclpy)
+    try:
+        yield guard
+    finally:
+        guard.close()
+
+
+@pytest.fixture(scope='module', autouse=True)
+def no_nodes_left_behind(request, graph_guard):
+    """Errors the test file that leaves a node on the test graph behind it."""
+    yield
+    if graph_guard is not None:
+        left = graph_guard.left_behind()
+        if left:
+            pytest.fail(f'{request.module.__name__} left nodes on the test graph: {left}', pytrace=False)
 
 
 @pytest.fixture

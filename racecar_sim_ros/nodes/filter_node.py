@@ -695,6 +695,7 @@ class FilterNode(RecordingNode):
 
     def destroy_node(self):
         self.worker.close()
+        self._action.destroy()  # rclpy's destroy_node leaves waitables: the node would stay on the graph
         return super().destroy_node()
 
 
