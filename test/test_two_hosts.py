@@ -581,8 +581,7 @@ def drop_link(net: TwoHosts) -> tuple[float, float, int, int]:
     return t_down, t_up, wall_down, wall_up
 
 
-@pytest.mark.parametrize("other_client", [True, pytest.param(False, marks=pytest.mark.xfail(
-    reason="open after the 0.4 merge (stop 21): the 12,000-evaluation goal of the only client ended SUCCEEDED in 16 s instead of being aborted after the lease (bounded feedback and the status/result agreement changed the path); see CHANGELOG 0.4.0 Open", strict=False))], ids=["another-client-stays", "the-only-client"])
+@pytest.mark.parametrize("other_client", [True, False], ids=["another-client-stays", "the-only-client"])
 def test_a_link_drop_during_a_gear_ratio_action_ends_with_the_servers_word(car, other_client):
     """The pit's goal survives the outage while another client of the action (the car's console) is
     there: the pit gets the result, the same as the car's; without one the car cancels the search

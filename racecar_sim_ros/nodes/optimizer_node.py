@@ -262,8 +262,10 @@ class OptimizerNode(RecordingNode):
             self._fill(result, prep, None, None, t0,
                        refusal="cancelled: the client cancelled the goal before it started")
         else:
+            # the action's clients are those of its get_result service: the feedback topic's readers
+            # also count recorders (the main job's records /racecar/*), which never go away with the client
             job = Job(f"goal {rid}", partial(self._work, prep, goal_handle),
-                      clients=lambda: self.count_subscribers(f"{self.action_name}/_action/feedback"))
+                      clients=lambda: self.count_clients(f"{self.action_name}/_action/get_result"))
             self._goals[key] = job
             if self.pool.enqueue(job):
                 answer = await job.future
