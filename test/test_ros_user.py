@@ -168,6 +168,53 @@ def test_a_refused_duplicate_sim_node_publishes_nothing(node_process, ros_graph)
     assert first.proc.poll() is None and first.stop() == 0, first.output()
 
 
+# item 4: a refused duplicate logger_bridge with autostart reads and publishes nothing before it refuses
+def test_a_refused_duplicate_logger_bridge_with_autostart_publishes_nothing(node_process, ros_graph, tmp_path):
+    from sensor_msgs.msg import BatteryState
+
+    bridge = "/racecar/logger_bridge"
+    assert ros_graph.wait_for_nodes_gone([bridge])
+    first = node_process("logger_bridge")  # unconfigured: it publishes a status, never a battery
+    assert first.wait_for_output(f"no other node named {bridge} on the graph", timeout=150), first.output()
+    probe = ros_graph.node("dup_probe")
+    battery, states = [], []
+    probe.create_subscription(BatteryState, topics.full(topics.BATTERY.name), battery.append,
+                              qos_for(topics.BATTERY))
+    probe.create_subscription(DiagnosticArray, topics.full(topics.BRIDGE_STATUS.name),
+                              lambda a: states.append(status_values(a)["state"]), qos_for(topics.BRIDGE_STATUS))
+    assert ros_graph.spin_until(lambda: "unconfigured" in states, timeout=60), states
+    second = node_process("logger_bridge", "--ros-args", "-p", "source:=file", "-p",
+                          f"file.path:={_csv(tmp_path / 'run.csv')}", "-p", "min_subscribers:=0",
+                          "-p", "autostart:=true")
+    battery_writers = []
+
+    def refused() -> bool:
+        battery_writers.append(probe.count_publishers(topics.full(topics.BATTERY.name)))
+        return second.proc.poll() is not None
+
+    ros_graph.spin_until(refused, timeout=200, step=0.05)
+    assert second.proc.returncode == 1, second.output()
+    assert f"another node named {bridge}" in second.output().strip().splitlines()[-1]
+    assert "configured: " not in second.output() and "active: reading" not in second.output(), second.output()
+    assert (max(battery_writers), battery) == (0, []), (max(battery_writers), len(battery))
+    assert set(states) == {"unconfigured"}, states
+    assert first.proc.poll() is None and first.stop() == 0, first.output()
+
+
+def test_the_name_window_in_the_ros_guide_is_the_codes():
+    """docs/ros.md's name window, check period, confirmation time and the main job's window are the
+    code's (runner, main_job), so the page cannot drift from what a user sees."""
+    from racecar_sim_ros.app import main_job
+    from racecar_sim_ros.nodes import runner
+
+    text = " ".join((REPO / "docs" / "ros.md").read_text().split())
+    assert f"for its first {runner.STARTUP_WINDOW_S:g} s" in text
+    assert f"every {runner.NAME_CHECK_PERIOD_S:g} s" in text
+    assert f"still there {runner.DUPLICATE_CONFIRM_S:g} s later" in text
+    assert f"`{runner.NAME_CHECK_ENV}`, 0.1 .. 60 s" in text
+    assert 'env.setdefault(NAME_CHECK_ENV, "0.5")' in Path(main_job.__file__).read_text() and "uses 0.5 s" in text
+
+
 # item 5: --help and -h print the usage with the parameters (units, defaults) and exit 0
 @pytest.mark.parametrize("exe", NODE_EXES)
 def test_help_prints_the_parameters_and_exits_0(exe, ros_env):

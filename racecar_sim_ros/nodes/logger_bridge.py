@@ -8,7 +8,8 @@
 
 (without the ros2 CLI: ``racecar_sim service-call /racecar/logger_bridge/change_state
 lifecycle_msgs/srv/ChangeState "{transition: {label: configure}}"``; ``autostart:=true``
-configures and activates at start-up.)
+configures and activates at start-up, once the start-up name check passed: a refused duplicate
+publishes no status and reads no sample; runner.when_name_checked.)
 
 Sources (parameter ``source``; the block / sample-clock logic is in racecar_sim_ros.logs.sources):
 ``nidaqmx`` (NI-DAQmx, one analog input, hardware-timed), ``can`` (python-can + cantools, the
@@ -58,7 +59,7 @@ from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
 from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 
 #: lifecycle state label -> lifecycle_msgs/State id (as `ros2 lifecycle get` shows them)
 STATE_IDS = {"unconfigured": State.PRIMARY_STATE_UNCONFIGURED, "inactive": State.PRIMARY_STATE_INACTIVE,
@@ -155,10 +156,15 @@ class LoggerBridge(LifecycleNode):
                                      (topics.BATTERY_SAMPLES, "pub_samples", "samples_messages")):
             self.delivery.track(self.resolve_topic_name(topic.name), _Current(self, attr),
                                 lambda c=counter: self.counts[c])
-        self.create_timer(period, self.publish_status)
+        self._status_period_s = period
         self.add_on_set_parameters_callback(self._on_set)
         self.get_logger().info(f"logger_bridge {__version__}: {self.state}, source {self._p('source')!r}; "
                                "drive it with `ros2 lifecycle set <node> configure|activate|deactivate|cleanup`")
+        when_name_checked(self._begin)  # a refused duplicate publishes no status and reads no sample
+
+    def _begin(self) -> None:
+        """Once the name is known to be this node's own: the status timer, then the autostart."""
+        self.create_timer(self._status_period_s, self.publish_status)
         if self.get_parameter("autostart").value:
             if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 self.trigger_activate()
