@@ -39,6 +39,11 @@ def _status(arr: DiagnosticArray, name: str) -> DiagnosticStatus | None:
     return next((s for s in arr.status if s.name == name), None)
 
 
+def _last(diag: list, name: str) -> DiagnosticStatus | None:
+    """The newest status ``name`` among the arrays received (not every array on /diagnostics has it)."""
+    return next((s for arr in reversed(diag) if (s := _status(arr, name)) is not None), None)
+
+
 def _level(s: DiagnosticStatus) -> bytes:
     return s.level  # a byte, as DiagnosticStatus.OK / WARN / ERROR
 
@@ -66,16 +71,16 @@ def test_a_best_effort_publisher_is_an_error_on_diagnostics_in_reliable_mode(ros
     assert "input_reliability:=best_effort" in s.message and "sensor_bridge" in s.message
     assert node.accepted == 0  # nothing was received: that is what the ERROR says
     # the stream status beside it is not what tells (no sample, nothing rejected): the QoS one does
-    assert _level(_status(diag[-1], STREAM_STATUS)) == DiagnosticStatus.OK
+    assert _level(_last(diag, STREAM_STATUS)) == DiagnosticStatus.OK
     # once the publisher is gone the ERROR clears (hold_s after the last event)
     bridge.destroy_publisher(pub)
     n = len(diag)
 
     def cleared():
-        return len(diag) > n and _level(_status(diag[-1], QOS_STATUS)) == DiagnosticStatus.OK
+        return _level(_last(diag[n:], QOS_STATUS) or DiagnosticStatus(level=DiagnosticStatus.ERROR)) == DiagnosticStatus.OK
 
     assert ros_graph.spin_until(cleared, timeout=40)
-    assert any(kv.key == "/racecar/battery.incompatible_publishers_seen" for kv in _status(diag[-1], QOS_STATUS).values)
+    assert any(kv.key == "/racecar/battery.incompatible_publishers_seen" for kv in _last(diag, QOS_STATUS).values)
 
 
 def test_best_effort_samples_are_taken_in_with_input_reliability_best_effort(ros_graph):

@@ -109,7 +109,6 @@ def _status_received(arr, out: dict) -> None:
             out.update({kv.key: kv.value for kv in st.values})
 
 
-@pytest.mark.xfail(reason="open after the 0.4 merge (stop 21): failed in the full fresh-clone run, passes alone: an earlier test leaves a /racecar/filter_node, logger_bridge or battery publisher on the shared test domain (the name guard refuses, or the series restarts); see CHANGELOG 0.4.0 Open", strict=False)
 def test_a_bridge_started_before_its_reader_delivers_every_row(tmp_path, node_process, ros_graph):
     """logger_bridge autostarts on a 5000-row file before filter_node exists. Before: it published
     every row at once into the void (filter_node, started later, got none of them)."""
@@ -234,7 +233,6 @@ def test_a_handoff_that_stops_short_is_one_line_with_received_and_expected(ros_g
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.xfail(reason="open after the 0.4 merge (stop 21): failed in the full fresh-clone run, passes alone: an earlier test leaves a /racecar/filter_node, logger_bridge or battery publisher on the shared test domain (the name guard refuses, or the series restarts); see CHANGELOG 0.4.0 Open", strict=False)
 def test_a_main_job_stopped_for_2_5_s_while_replaying_completes(tmp_path, ros_env):
     """SIGSTOP of the main job's process for 2.5 s when ``[2/8`` is printed, then SIGCONT. Before:
     it failed every time ("the voltage estimates not settled within 60 s")."""

@@ -92,7 +92,6 @@ def _csv_logger(path, battery, status):
             time.sleep(0.002)
 
 
-@pytest.mark.xfail(reason="open after the 0.4 merge (stop 21): failed in the full fresh-clone run, passes alone: an earlier test leaves a /racecar/filter_node, logger_bridge or battery publisher on the shared test domain (the name guard refuses, or the series restarts); see CHANGELOG 0.4.0 Open", strict=False)
 def test_csv_written_row_by_row_rotated_and_truncated(ros_graph, tmp_path):
     path = tmp_path / "log.csv"
     bridge = _bridge(ros_graph, path)

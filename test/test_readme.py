@@ -123,7 +123,6 @@ def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process
     assert opt.stop(signal.SIGINT) == 0
 
 
-@pytest.mark.xfail(reason="open after the 0.4 merge (stop 21): failed in the full fresh-clone run, passes alone: an earlier test leaves a /racecar/filter_node, logger_bridge or battery publisher on the shared test domain (the name guard refuses, or the series restarts); see CHANGELOG 0.4.0 Open", strict=False)
 def test_readme_logger_bridge_lifecycle(tmp_path, ros_graph, ros_env):
     """docs/logger_bridge.md's logger_bridge line as written (its DBC from test/data, python-can's virtual bus
     instead of the car's can0: two -p appended) is /racecar/logger_bridge, the node `ros2 lifecycle
