@@ -581,6 +581,8 @@ def drop_link(net: TwoHosts) -> tuple[float, float, int, int]:
     return t_down, t_up, wall_down, wall_up
 
 
+# two 12,000-evaluation searches in one test (the goal, then the car's own call): ~2 min each on a busy machine
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("other_client", [True, False], ids=["another-client-stays", "the-only-client"])
 def test_a_link_drop_during_a_gear_ratio_action_ends_with_the_servers_word(car, other_client):
     """The pit's goal survives the outage while another client of the action (the car's console) is
