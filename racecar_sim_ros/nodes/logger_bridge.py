@@ -311,6 +311,11 @@ class LoggerBridge(LifecycleNode):
                 self.destroy_lifecycle_publisher(pub)
         self.pub_battery = self.pub_samples = None
 
+    def destroy_node(self):
+        """rclpy's LifecycleNode leaves its state machine, which keeps the node on the graph."""
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
+
     def close(self) -> None:
         """On process shutdown (runner.run_node): stop reading, send the final delivery report,
         release the source."""
