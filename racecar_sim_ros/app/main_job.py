@@ -19,8 +19,8 @@
 6. stops everything (the MCAP is finished), reads the MCAP back and writes the report folder:
    ``report.md`` (tables: our Table A1/A2 beside the published ones, optima, times, kept set),
    ``report.json`` and the PNG plots. Offline re-computations with the same inputs (for the
-   plots) are checked against what the nodes answered; they run in two worker processes
-   (app/offline.py) from the end of the replay on, while the nodes answer and stop, on the
+   plots) are checked against what the nodes answered; they run in a thread (app/offline.py)
+   from the end of the replay on, while the nodes answer and stop, on the
    estimates the job received live, and are used only when the recording holds the same series.
 
 Each stage is timed (start, replay, filtering, optimizer, sim, stop, report): the ``stages:``
@@ -60,7 +60,7 @@ from racecar_sim_ros.nodes.delivery import use_short_lease
 from racecar_sim_ros.nodes.processes import stop_all, stop_process
 from racecar_sim_ros.nodes.runner import NAME_CHECK_ENV
 from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.service_call import call_service, call_service_many, spin_until
+from racecar_sim_ros.nodes.service_call import call_service_many, spin_until
 
 #: sim_node's start service (private to the node, so under its name)
 SIM_START = topics.full("sim_node/" + topics.SIM_START.removeprefix("~/"))
@@ -170,17 +170,14 @@ class _Job:
 
     def call(self, srv_type, name: str, request):
         """The answer of service ``name`` (60 s for it to appear, timeout_s for the answer)."""
-        try:
-            return call_service(self.node, self.executor, srv_type, name, request, self.timeout_s,
-                                ready_timeout_s=60.0, check=self.check)
-        except TimeoutError as e:
-            raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
+        return self.call_many(srv_type, name, [request])[0]
 
-    def call_many(self, srv_type, name: str, requests: list) -> list:
-        """The answers of service ``name`` to ``requests``, sent at once (as :meth:`call`)."""
+    def call_many(self, srv_type, name: str, requests: list, at_once: int | None = None) -> list:
+        """The answers of service ``name`` to ``requests``, ``at_once`` at a time through one client
+        (as :meth:`call`)."""
         try:
             return call_service_many(self.node, self.executor, srv_type, name, requests, self.timeout_s,
-                                     ready_timeout_s=60.0, check=self.check)
+                                     ready_timeout_s=60.0, check=self.check, at_once=at_once)
         except TimeoutError as e:
             raise TimeoutError(f"main job: {e} (logs in {self.logs})") from None
 
@@ -274,8 +271,6 @@ def _replay(job: _Job, watch: HandoffWatch, sent: dict[str, int]) -> tuple[str, 
     return replay_out.strip().splitlines()[-1], confirmed
 
 
-
-
 def _ask_optimizer(job: _Job) -> dict:
     """Every query with the exact and the sprocket search, on the measured and the Table 1 voltage:
     sent OPTIMIZER_WORKERS at a time through one client (optimizer_node runs that many at once and
@@ -287,10 +282,8 @@ def _ask_optimizer(job: _Job) -> dict:
                 keys.append(f"{key}_{method}_{'measured' if measured else 'table1'}")
                 requests.append(OptimizeGearRatio.Request(task=task, target=target, lower=3.0, upper=5.0,
                                                           method=method, use_measured_voltage=measured))
-    answers = []
-    for k in range(0, len(requests), OPTIMIZER_WORKERS):  # a service request beyond its workers is refused
-        answers += job.call_many(OptimizeGearRatio, topics.full(topics.OPTIMIZE_GEAR_RATIO),
-                                 requests[k:k + OPTIMIZER_WORKERS])
+    answers = job.call_many(OptimizeGearRatio, topics.full(topics.OPTIMIZE_GEAR_RATIO), requests,
+                            at_once=OPTIMIZER_WORKERS)  # a service request beyond its workers is refused
     return {k: conversions.optimize_answer(r) for k, r in zip(keys, answers)}
 
 

@@ -118,30 +118,28 @@ def call_service(node, executor, srv_type, name: str, request, timeout_s: float 
 
     Waits ``ready_timeout_s`` (default ``timeout_s``) for the service, then ``timeout_s`` for the
     answer; TimeoutError naming the service otherwise. ``check`` as in :func:`spin_until`."""
-    client = node.create_client(srv_type, name)
-    try:
-        spin_until(executor, client.service_is_ready, ready_timeout_s or timeout_s,
-                   f"service {name} not available", check)
-        future = client.call_async(request)
-        spin_until(executor, future.done, timeout_s, f"no response from {name}", check)
-        return future.result()
-    finally:
-        node.destroy_client(client)
+    return call_service_many(node, executor, srv_type, name, [request], timeout_s, ready_timeout_s, check)[0]
 
 
 def call_service_many(node, executor, srv_type, name: str, requests: list, timeout_s: float = 60.0,
-                      ready_timeout_s: float | None = None, check=None) -> list:
-    """Send every request of ``requests`` to service ``name`` at once, through one client (a new
-    client per call costs a discovery round each); returns the responses in order. The server
-    answers them as its workers allow. Timeouts and ``check`` as in :func:`call_service`."""
+                      ready_timeout_s: float | None = None, check=None, at_once: int | None = None) -> list:
+    """Send ``requests`` to service ``name`` through one client (a new client per call costs a
+    discovery round each), at most ``at_once`` outstanding (None: all; a server that refuses
+    requests beyond its workers needs its worker count here); returns the responses in order.
+    Timeouts and ``check`` as in :func:`call_service` (``timeout_s`` for each group's answers)."""
     client = node.create_client(srv_type, name)
     try:
         spin_until(executor, client.service_is_ready, ready_timeout_s or timeout_s,
                    f"service {name} not available", check)
-        futures = [client.call_async(r) for r in requests]
-        spin_until(executor, lambda: all(f.done() for f in futures), timeout_s,
-                   f"no response from {name} to {sum(not f.done() for f in futures)} of {len(futures)} requests", check)
-        return [f.result() for f in futures]
+        step = at_once or len(requests) or 1
+        answers: list = []
+        for k in range(0, len(requests), step):
+            futures = [client.call_async(r) for r in requests[k:k + step]]
+            spin_until(executor, lambda: all(f.done() for f in futures), timeout_s,
+                       f"no response from {name}" + (f" to {sum(not f.done() for f in futures)} of {len(futures)} "
+                                                     "requests" if len(requests) > 1 else ""), check)
+            answers += [f.result() for f in futures]
+        return answers
     finally:
         node.destroy_client(client)
 
