@@ -195,14 +195,8 @@ class DeliveryReport:
         ``period_s``), not only at the node's own status period: a sender waiting for this node's
         readers to be matched (replay --wait-for-readers) learns it within ``period_s`` of the match.
         ``publish``: what to send instead (the node's whole status, which carries this report)."""
-        seen: list = []
-
-        def check() -> None:
-            now = [c.publisher.get_subscription_count() for c in self._topics.values()]
-            if now != seen:
-                seen[:] = now
-                (publish or self.publish)()
-        self.node.create_timer(period_s, check)
+        on_change(self.node, period_s, lambda: [c.publisher.get_subscription_count() for c in self._topics.values()],
+                  publish or self.publish)
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Topic -> published, not_delivered, subscribers, subscribers_left."""
@@ -240,6 +234,25 @@ class DeliveryReport:
         from rclpy.duration import Duration
 
         return self._pub.wait_for_all_acked(Duration(seconds=timeout_s))
+
+
+_NOTHING = object()
+
+
+def on_change(node, period_s: float, value: Callable[[], object], action: Callable[[], object],
+              callback_group=None, initial: object = _NOTHING):
+    """A timer of ``node`` that calls ``action()`` whenever ``value()`` differs from what it was at
+    the last check (every ``period_s``; from ``initial`` at the first, by default any value is a
+    change): a report that follows the counts it carries within ``period_s`` instead of at the
+    node's status period."""
+    seen: list = [initial]
+
+    def check() -> None:
+        now = value()
+        if now != seen[0]:
+            seen[0] = now
+            action()
+    return node.create_timer(period_s, check, callback_group=callback_group)
 
 
 def reported_published(array) -> dict[tuple[str, str], dict[str, int]]:

@@ -80,7 +80,7 @@ from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport
+from racecar_sim_ros.nodes.delivery import DeliveryReport, on_change
 from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.recording import RecordingNode, take_pending
 from racecar_sim_ros.nodes.runner import node_main, when_name_checked
@@ -367,14 +367,8 @@ class FilterNode(RecordingNode):
         once, not at the next second), the start-up report."""
         self._begun = True
         self.create_timer(1.0, self._tick)
-        seen: list = []
-
-        def prompt() -> None:
-            now = [*self.received.values(), self.estimates_published]
-            if now != seen:
-                seen[:] = now
-                self.publish_status()
-        self.create_timer(STATUS_PROMPT_S, prompt)
+        on_change(self, STATUS_PROMPT_S, lambda: [*self.received.values(), self.estimates_published],
+                  self.publish_status)
         if self.get_parameter("report_on_start").value:
             self._submit("start", use_measured=False)
 

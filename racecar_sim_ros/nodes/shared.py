@@ -26,7 +26,9 @@ from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
 from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
 from racecar_sim_ros.model.sim import SimulationError
 from racecar_sim_ros.nodes.handoff import SequenceLedger, received_name
+from racecar_sim_ros.nodes.delivery import on_change
 from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.recording import take_pending
 
 #: filter_node's estimates, as VoltageEstimates subscribes to them
 VOLTAGE_TOPIC = topics.VOLTAGE_ESTIMATE.name  # relative: the node's namespace applies
@@ -120,13 +122,7 @@ class VoltageEstimates:
         self._pub_status = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         node.create_timer(1.0, self.publish_status, callback_group=callback_group)
         # and within 0.2 s of new estimates: the main job confirms the handoff from these counts
-        seen = [0]
-
-        def prompt() -> None:
-            if self.received != seen[0]:
-                seen[0] = self.received
-                self.publish_status()
-        node.create_timer(0.2, prompt, callback_group=callback_group)
+        on_change(node, 0.2, lambda: self.received, self.publish_status, callback_group=callback_group, initial=0)
 
     def _on_diagnostics(self, msg) -> None:
         from racecar_sim_ros.nodes.delivery import reported_published
@@ -173,8 +169,6 @@ class VoltageEstimates:
 
     def _on_batch(self, msg, info) -> None:  # two arguments: rclpy passes the message info
         """The estimate the executor handed over and every one queued behind it, in order."""
-        from racecar_sim_ros.nodes.recording import take_pending
-
         self._on_msg(msg, info)
         for m, i in take_pending(self._sub, with_info=True):
             self._on_msg(m, i)
