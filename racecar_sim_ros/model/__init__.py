@@ -6,7 +6,7 @@ The names below are loaded on first use (PEP 562), so ``from racecar_sim_ros.mod
 RacecarError`` (the recorder, the replay, the log readers) does not import numba and the compiled
 model: about 0.6 s less start-up for every process that only reads and writes logs.
 """
-import importlib
+from racecar_sim_ros.model.lazy import lazy_exports
 
 _EXPORTS = {
     "racecar_sim_ros.model.params": ("Car", "CarParams", "ParameterError", "INPUTS", "PARAM_NAMES", "TABLE1",
@@ -17,15 +17,7 @@ _EXPORTS = {
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str):
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(mod), name)
-    globals()[name] = value  # the next lookup is a plain attribute
-    return value
+__getattr__ = lazy_exports(__name__, _WHERE)
 
 
 def __dir__():

@@ -23,9 +23,7 @@ batches through an :mod:`executor <racecar_sim_ros.analysis.executor>` (local, o
 """
 from __future__ import annotations
 
-import importlib
-import sys
-import types
+from racecar_sim_ros.model.lazy import lazy_exports
 
 #: where each public name lives; loaded on first use (PEP 562), so importing a light submodule
 #: (``.settings``, ``.limits``) or building ``racecar_sim``'s parser does not load the kernels
@@ -53,28 +51,9 @@ __all__ = [
 ]
 
 
-
-class _Package(types.ModuleType):
-    """This package: a submodule that shares its name with its export (``.screen`` and
-    ``screen()``) leaves the export bound here when it is imported, not the submodule (the import
-    system sets the submodule as an attribute of its package on first import)."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if isinstance(value, types.ModuleType) and _WHERE.get(name) == value.__name__:
-            value = getattr(value, name, value)
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
-
-
-def __getattr__(name: str):
-    """A public name of a submodule (imported now), or the published Table A1/A2 (``PUBLISHED_A1_A2``), kept set (``PUBLISHED_KEPT``) and speed
+def _published_names(name: str):
+    """The published Table A1/A2 (``PUBLISHED_A1_A2``), kept set (``PUBLISHED_KEPT``) and speed
     band in % (``PUBLISHED_BAND_PCT``), read from config/reference on first use."""
-    if name in _WHERE:
-        value = getattr(importlib.import_module(_WHERE[name]), name)
-        globals()[name] = value
-        return value
     from racecar_sim_ros.model import published as _published
 
     if name in ("PUBLISHED_A1_A2", "PUBLISHED_KEPT"):
@@ -82,3 +61,7 @@ def __getattr__(name: str):
     if name == "PUBLISHED_BAND_PCT":
         return _published.published_figures().band_pct
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+#: a public name of a submodule is imported on first use; the published figures are read then
+__getattr__ = lazy_exports(__name__, _WHERE, fallback=_published_names)
