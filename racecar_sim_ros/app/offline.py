@@ -4,19 +4,18 @@ the figures and the offline optima, on the measured voltage the nodes used.
 :class:`OfflineWork` runs it in a thread of the job's process, started as soon as the job holds
 every estimate (after the replay), so it runs while the nodes answer the job's requests and stop.
 Its first-use costs are paid earlier (:func:`warm_up`, started with the job, while it waits
-for its nodes). Not in worker processes: the job is CPU-bound on two cores, and a worker's own start-up (imports,
-numba's set-up, matplotlib's first figure: ~3 s of CPU) cost more than the parallel report stage
-saved (measured with bench/bench_main_job.py: a spawned worker made the job ~1.5 s slower). A
+for its nodes). Not in worker processes: the job is CPU-bound on two cores, and a worker's own
+start-up (imports, numba's set-up, matplotlib's first figure: ~3 s of CPU) cost more than the
+parallel report stage saved (measured with bench/bench_main_job.py: a spawned worker made the job ~1.5 s slower). A
 failure in the work is raised by :meth:`OfflineWork.result`.
 """
 from __future__ import annotations
 
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-
-from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the model (numba) is imported by the work, not by the job's start
     from racecar_sim_ros.model import Car, MeasuredVoltage
@@ -44,7 +43,7 @@ def optimizer_part(out: Path, car: Car, supply: MeasuredVoltage):
     """(the optimiser's figures and the 100 m run: name -> path, the offline optima of the queries
     with the exact search: key -> i12)."""
     from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
-    from racecar_sim_ros.model import simulate
+    from racecar_sim_ros.model import Event, simulate
     from racecar_sim_ros.plots.optimize import plot_distance_time, plot_objective
     from racecar_sim_ros.plots.run import plot_run
 
@@ -56,8 +55,6 @@ def optimizer_part(out: Path, car: Car, supply: MeasuredVoltage):
         if key == "100m":
             figs["fig5_distance_time"] = plot_distance_time(car.params, r.optimum, out / "fig5_distance_time.png",
                                                             supply=supply)
-    from racecar_sim_ros.model import Event
-
     run = simulate(car.params, Event.distance(100), supply=supply)
     figs["run_100m_measured_voltage"] = plot_run(run, out / "run_100m_measured_voltage.png",
                                                  title=f"100 m on the measured voltage, i12 = {car.params.i12:g}")
@@ -76,18 +73,19 @@ def same_supply(a: MeasuredVoltage, b: MeasuredVoltage) -> bool:
 
 
 def _warm_up() -> None:
-    """The first-use costs of :func:`offline` (imports of scipy.stats and matplotlib, numba's
-    set-up, a first figure: ~3 s of CPU), paid while the job waits for its nodes to start."""
+    """The first-use costs of :func:`offline` (imports of scipy.stats and matplotlib, the kernels
+    and numba's set-up as a node loads them, a first figure: ~3 s of CPU), paid while the job waits
+    for its nodes to start."""
     import io
 
     import scipy.stats  # noqa: F401 -- compare_published
 
     from racecar_sim_ros.analysis.sensitivity import screen  # noqa: F401
-    from racecar_sim_ros.model import Event, load_car, simulate
+    from racecar_sim_ros.nodes.runner import warm_up_kernels
     from racecar_sim_ros.plots import optimize, run, sensitivity  # noqa: F401
     from racecar_sim_ros.plots.figure import log_axis, new_figure
 
-    simulate(load_car().params, Event.duration(0.05))
+    warm_up_kernels()
     fig = new_figure(2, 2)
     ax = fig.subplots()
     log_axis(ax)
