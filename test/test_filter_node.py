@@ -240,3 +240,20 @@ def test_a_long_stream_holds_a_bounded_series_and_counts_what_rolled_off(ros_gra
     mine, want = node.stream("samples:ai0").estimate_arrays(), reference.estimate_arrays()
     for a, b in zip(mine, want):
         assert a.tolist() == b[-200:].tolist()
+
+
+def test_samples_delivered_but_not_yet_taken_are_counted_at_shutdown(ros_graph, graph):
+    # CI: a stop that came while the transport held acknowledged samples no callback had taken
+    # gave a final status short of what the sender saw delivered
+    from rclpy.duration import Duration
+
+    node, bridge, pub_b, pub_s, got, tmp = graph
+    assert ros_graph.spin_until(lambda: pub_b.get_subscription_count() >= 1, timeout=30)
+    before = node.accepted + node.rejected
+    for k in range(300):
+        pub_b.publish(_battery(100.0 + 0.001 * k, 46.0))
+    assert pub_b.wait_for_all_acked(Duration(seconds=30))  # the sender's side: every sample is with the reader
+    assert node.accepted + node.rejected == before  # no callback ran: the executor was not spun
+    node.close()
+    assert node.accepted + node.rejected == before + 300
+    assert node.streams["battery"].counters.accepted == 300

@@ -60,6 +60,15 @@ def test_the_ledger_names_a_missed_start_holes_and_a_tail():
     assert led.on_the_way and led.missing("x") == "x: received 2 of 4 published; missing 2 after number 6 (numbers 7..8)"
 
 
+def test_a_sender_count_before_any_message_is_named_not_a_crash():
+    # the delivery report can come before the first estimate (sim_node died of this on CI)
+    led = SequenceLedger()
+    led.sent(0)
+    assert led.missing("x") is None and not led.on_the_way
+    led.sent(5)
+    assert led.on_the_way and led.missing("x") == "x: received 0 of 5 published; missing 5 after number 0 (numbers 1..5)"
+
+
 def _estimate(k: int) -> VoltageEstimate:
     m = VoltageEstimate(voltage=48.0 - 1e-3 * k, uncertainty=0.05, source="battery", window=0.05)
     ns_to_stamp(T0_NS + k * 10_000_000, m.header.stamp)

@@ -406,8 +406,10 @@ class FilterNode(RecordingNode):
 
     def _on_battery(self, data: bytes) -> None:
         """A serialized BatteryState and every one queued behind it: one filter pass for all."""
-        batch = [data] + take_pending(self._subs[topics.BATTERY.name])
         self.battery_callbacks += 1
+        self._take_battery([data] + take_pending(self._subs[topics.BATTERY.name]))
+
+    def _take_battery(self, batch: list[bytes]) -> None:
         stamps_volts = [battery_cdr(d) for d in batch]
         with self._lock:
             self.received[topics.BATTERY.name] += len(batch)
@@ -685,6 +687,7 @@ class FilterNode(RecordingNode):
         """Stop the running screen and the worker, publish the final status (complete counts),
         finish the recording."""
         self.worker.close()
+        self._drain_inputs()
         try:
             self.publish_status(final=True)
             deadline = time.monotonic() + 2.0  # both acknowledged within one 2 s window (they go out together)
@@ -693,6 +696,17 @@ class FilterNode(RecordingNode):
         except Exception as e:  # the context is already shut down: the counts are in the log
             self.get_logger().warn(f"final status not published ({e}): {self.status()}")
         super().close()
+
+    def _drain_inputs(self) -> None:
+        """What the subscriptions received but no callback had yet (the stop came between): taken and
+        counted before the final status, so a sample the sender saw delivered is in the counts."""
+        try:
+            for batch in iter(lambda: take_pending(self._subs[topics.BATTERY.name]), []):
+                self._take_battery(batch)
+            for msg in take_pending(self._subs[topics.BATTERY_SAMPLES.name]):
+                self._on_samples(msg)
+        except Exception as e:  # the context is already shut down: nothing more can be taken
+            self.get_logger().warn(f"inputs not drained at shutdown ({e})")
 
     def destroy_node(self):
         self.worker.close()

@@ -93,7 +93,8 @@ class SequenceLedger:
             parts.append(f"{pub - self.last} after number {self.last} (numbers {self.last + 1}..{pub})")
         if not parts:
             return None
-        total = (pub if pub is not None and pub >= self.last else self.last) - (self.first - 1 - self.missed_start)
+        first = self.last + 1 if self.first is None else self.first  # nothing received yet: from number 1
+        total = (pub if pub is not None and pub >= self.last else self.last) - (first - 1 - self.missed_start)
         return f"{what}: received {self.received} of {total} published; missing " + ", ".join(parts)
 
     def as_dict(self) -> dict:
