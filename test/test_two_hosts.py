@@ -98,6 +98,15 @@ def until(pred, timeout, step=0.02):
     return True
 
 
+def arrival(got):
+    """A callback that keeps when the transport received each message (time.monotonic() scale; the
+    RMW's received_timestamp is wall time), not when a busy executor got to it."""
+    def on_message(msg, info):
+        now_mono, now_wall = time.monotonic(), time.time_ns()
+        got.append(now_mono - max(0, now_wall - info["received_timestamp"]) * 1e-9)
+    return on_message
+
+
 class Agent:
     def __init__(self, name):
         rclpy.init()
@@ -143,8 +152,7 @@ class Agent:
         for name in c["topics"]:
             t = next(t for t in vars(contract).values() if isinstance(t, contract.Topic) and contract.full(t.name) == name)
             got = self.arrivals.setdefault(name, [])
-            self.node.create_subscription(interface_class(t.type), name, lambda m, got=got: got.append(time.monotonic()),
-                                          qos_for(t))
+            self.node.create_subscription(interface_class(t.type), name, arrival(got), qos_for(t))
         return {"ok": True}
 
     def counts(self):
