@@ -3,7 +3,7 @@
 Written plainly from the equations (pure Python right-hand side, the implicit acceleration solved
 by fixed-point iteration, grip/slide and current-limit switches as terminal events, a restart of
 the integrator after every switch). It is the baseline of bench/bench_core.py and the cross-check
-of test/test_model.py: the compiled core must agree with it.
+of test/model/test_model.py: the compiled core must agree with it.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """racecar_sim_ros: longitudinal race-car simulation with ROS 2 nodes and a command line tool.
 
-The package is in layers; each imports only the layers above it in this list (test/test_layers.py
+The package is in layers; each imports only the layers above it in this list (test/project/test_layers.py
 walks every import and fails on a cycle or an upward edge):
 
 1. ``model``     car parameters and units, the compiled model, runs and batches, the error root,

@@ -20,7 +20,7 @@
 #   RACECAR_CHECK_ONLY=1        only run the prerequisite checks (also: --check)
 #
 # The checks use bash builtins and the tools they check only, so they are testable with a
-# reduced PATH or fake tools (see test/test_setup_checks.py).
+# reduced PATH or fake tools (see test/project/test_setup_checks.py).
 set -euo pipefail
 
 case "${1:-}" in

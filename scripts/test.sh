@@ -2,7 +2,7 @@
 # The project's test command (README): set up (idempotent), then run pytest over test/ in the
 # built environment on a private ROS graph. Extra arguments are passed to pytest, e.g.
 #   bash scripts/test.sh -k roundtrip -x
-#   bash scripts/test.sh test/test_mcap.py -x      (a path: only what it names)
+#   bash scripts/test.sh test/logs/test_mcap.py -x      (a path: only what it names)
 # Exit code: pytest's, except that "no tests collected" (pytest exit 5) is a failure too.
 # RACECAR_SKIP_SETUP=1 skips the set-up step (when you know it is done).
 #

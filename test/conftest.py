@@ -16,8 +16,12 @@ from the repository root with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a 
 * Child processes (installed executables) inherit that environment: use ``ros_env`` /
   ``node_process``.
 
-Core tests must not need ROS: this module imports rclpy only inside the ROS fixtures, so
-``python -m pytest test/test_core_x.py`` works in any environment that has numpy etc.
+test/ mirrors the package (test/model, test/measured, test/logs, test/analysis, test/cli, test/nodes,
+test/app, test/project); shared corpora and data stay at the top. Core tests must not need ROS:
+this module imports rclpy only inside the ROS fixtures, and a module that needs ROS gets the
+marker ``ros`` (``ROS_NEEDS``), so ``python -m pytest -m "not ros"`` runs the rest in any
+environment that has numpy etc. ``wait_until(predicate, timeout)`` is the one wait (events, never
+wall time); ``ros_graph.spin_until`` is it with executor turns between the checks.
 
 Fixtures for ROS tests (real graph, no mocks):
 
@@ -66,6 +70,36 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
 os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
 
 
+def wait_until(predicate, timeout=60.0, step=0.02, between=None):
+    """The one wait of the tests: returns predicate()'s value as soon as it is true, or its last
+    value once ``timeout`` [s] has passed (a failure bound, generous for a busy machine, never the
+    condition). ``between(step)`` runs while waiting (e.g. one executor turn); default a sleep."""
+    deadline = time.monotonic() + timeout
+    pause = between or time.sleep
+    while True:
+        value = predicate()
+        if value or time.monotonic() > deadline:
+            return value
+        pause(step)
+
+
+# A module that needs the ROS environment (rclpy, the interfaces, the installed executables) says
+# so in its source with one of these; its tests get the marker ``ros`` (``-m "not ros"``: the rest)
+ROS_NEEDS = ('require_rclpy(', 'installed_executable', 'node_process', 'ros_graph', 'ros_env', 'import rclpy',
+             'from rclpy')
+
+
+def pytest_collection_modifyitems(config, items):
+    needs: dict = {}
+    for item in items:
+        path = Path(str(item.fspath))
+        if path not in needs:
+            text = path.read_text(errors='replace')
+            needs[path] = any(n in text for n in ROS_NEEDS)
+        if needs[path]:
+            item.add_marker(pytest.mark.ros)
+
+
 def require_rclpy():
     """Import rclpy, failing (not skipping) with the fix when the environment is not set up."""
     try:
@@ -98,12 +132,8 @@ class RosGraph:
     def spin_until(self, predicate, timeout=60.0, step=0.02):
         """Spin the executor until predicate() is true; returns its last value. ``timeout`` [s] is
         only a failure bound (generous: the suite must pass on a busy machine), never the condition."""
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                return predicate()
-            self.executor.spin_once(timeout_sec=step)
-        return True
+        value = wait_until(predicate, timeout, step, lambda s: self.executor.spin_once(timeout_sec=s))
+        return True if value else value
 
     def spin_for(self, seconds):
         deadline = time.monotonic() + seconds
@@ -277,14 +307,8 @@ class NodeProcess:
         return self.log_path.read_text(errors='replace')
 
     def wait_for_output(self, text, timeout=60.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.output():
-                return True
-            if self.proc.poll() is not None:
-                return text in self.output()
-            time.sleep(0.05)
-        return False
+        wait_until(lambda: text in self.output() or self.proc.poll() is not None, timeout, 0.05)
+        return text in self.output()
 
     def stop(self, sig=signal.SIGINT, timeout=30.0):
         """Send sig, wait for exit; returns the exit code (kills and fails after timeout)."""

@@ -1,7 +1,7 @@
 """The lockstep batch: LANES parameter sets stepped together, the common step vectorised across them.
 
 :func:`integrate_batch_lanes` gives what :func:`kernel.integrate_batch` gives (codes, event times,
-final states, samples, switches), to rounding (test/test_lanes.py). Each thread takes a block of
+final states, samples, switches), to rounding (test/model/test_lanes.py). Each thread takes a block of
 rows and keeps LANES of them in flight; a lane whose run ends takes the block's next row. Every
 step of every lane is either
 
@@ -16,7 +16,7 @@ step of every lane is either
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
 carries only the common case's electrical specialisation and its rate and output slots (written
-out: through body.py's inlined writers LLVM did not vectorise the lane loop; test/test_lanes.py
+out: through body.py's inlined writers LLVM did not vectorise the lane loop; test/model/test_lanes.py
 compares them with rhs._eval); the body's mechanics, every force, are :mod:`.body`'s
 (body_slope, body_pass), inlined into both this lane loop (constant modes: the branches fold
 away) and :func:`rhs._eval`.
@@ -147,7 +147,7 @@ def _eval_lanes(IN, E):
         Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
         Ib = Ibl if lim else I
         # --- derivatives and outputs, in the slots of body.write_* (written out here: through
-        # those inlined writers LLVM no longer vectorised this loop; test/test_lanes.py compares) ---
+        # those inlined writers LLVM no longer vectorised this loop; test/model/test_lanes.py compares) ---
         _put(E, S_S, l, v); _put(E, S_V, l, a); _put(E, S_WF, l, ab); _put(E, S_WB, l, ab); _put(E, S_I, l, dI)
         _put(E, S_E, l, Ut * I)
         wmp = max(wm, 0.0); wfp = max(wf, 0.0); wbp = max(wb, 0.0)

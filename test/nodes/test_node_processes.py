@@ -2,12 +2,11 @@
 graph and exit cleanly on SIGINT/SIGTERM. (Generic process checks only: what each node
 publishes and serves is tested with the node.)"""
 import signal
-import time
 from pathlib import Path
 
 import pytest
 
-from conftest import require_rclpy
+from conftest import require_rclpy, wait_until
 
 require_rclpy()
 
@@ -50,9 +49,7 @@ def test_suite_stopped_during_startup_exits_cleanly(node_process):
     # the event: the suite has started its children (they are importing now); not a fixed sleep,
     # which on a loaded machine could hit the suite itself before its handlers are installed
     children = Path(f'/proc/{proc.proc.pid}/task/{proc.proc.pid}/children')
-    deadline = time.monotonic() + 60
-    while proc.proc.poll() is None and time.monotonic() < deadline and len(children.read_text().split()) < 2:
-        time.sleep(0.01)
+    wait_until(lambda: proc.proc.poll() is not None or len(children.read_text().split()) >= 2, 60, 0.01)
     rc = proc.stop(signal.SIGTERM)
     assert rc == 0, proc.output()
     assert 'Traceback' not in proc.output(), proc.output()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-PKG = Path(__file__).resolve().parents[1] / "racecar_sim_ros"
+PKG = Path(__file__).resolve().parents[2] / "racecar_sim_ros"
 LAYERS = ["model", "measured", "logs", "analysis", "plots", "nodes", "app", "cli"]
 NO_ROS = LAYERS[:5]
 ROS_ROOTS = ("rclpy", "rosidl_runtime_py", "rcl_interfaces", "rosgraph_msgs", "builtin_interfaces")

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import require_rclpy
+from conftest import require_rclpy, wait_until
 
 require_rclpy()
 
@@ -39,11 +39,8 @@ def _i(k):
 
 def _wait(cond, timeout=60.0):
     """The writer (a thread) waits for what the test's spinning observes."""
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError("the bridge did not catch up")
-        time.sleep(0.005)
+    if not wait_until(cond, timeout, 0.005):
+        raise AssertionError("the bridge did not catch up")
 
 
 def _bridge(ros_graph, path, **extra):

@@ -18,7 +18,7 @@ from racecar_sim_ros.model import load_car
 from racecar_sim_ros.model import structure as model_structure
 from racecar_sim_ros.model.published import published_kept
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TINY = ["--starts", "1", "--local-fits", "1", "--max-evals", "4", "--no-progress"]
 
 

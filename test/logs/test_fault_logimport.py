@@ -25,7 +25,7 @@ from racecar_sim_ros.logs.logimport import ImportOptions, LoggerData, LogImportE
 from racecar_sim_ros.logs.logimport.checks import check_samples, time_outliers
 from racecar_sim_ros.measured import U_MAX_V, U_MIN_V
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CORPUS = REPO / "test" / "fault_corpus" / "logs"
 TOPIC_BATTERY = "/racecar/battery"
 

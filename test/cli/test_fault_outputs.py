@@ -21,7 +21,7 @@ import pytest
 from racecar_sim_ros.cli.main import main
 from racecar_sim_ros.model import outputs
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SAMPLE_CSV = REPO / "data" / "sample_voltage_log.csv"
 IMPORT = ["--voltage-column", "ai0", "--voltage-scale", "10", "--repair"]
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
 from racecar_sim_ros.model import Event, MeasuredVoltage, load_car, simulate, simulate_batch  # noqa: E402
 from reference_ivp import ReferenceModel  # noqa: E402

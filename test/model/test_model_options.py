@@ -15,11 +15,11 @@ from racecar_sim_ros.model import rhs
 from racecar_sim_ros.model import structure as S
 from racecar_sim_ros.model.params import ALL_SPECS, car_from_dict, dump_car
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from reference_ivp import ReferenceModel  # noqa: E402
 
 CAR = load_car().params
-DEFAULT = (Path(__file__).resolve().parents[1] / "config" / "default_car.yaml").read_text()
+DEFAULT = (Path(__file__).resolve().parents[2] / "config" / "default_car.yaml").read_text()
 E40, E100 = Event.speed_kmh(40), Event.distance(100)
 #: every choice that is not the model.md one, as (option key, choice name)
 ON = [(o.key, c.name) for o in S.OPTIONS for c in o.choices[1:]]

@@ -11,13 +11,13 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 import _thread
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, event as note, given, settings, strategies as st
 
+from conftest import wait_until
 from racecar_sim_ros.model import Event, energy_balance, load_car, simulate, simulate_batch
 from racecar_sim_ros.model import kernel as K
 from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
@@ -162,9 +162,8 @@ def test_sigint_ends_racecar_sim_simulate():
     try:
         # the event: the child has spent 2 s of CPU (imports and the cached kernel load take well
         # under that), so it is inside the hours-long run when the signal comes
-        while _cpu_seconds(child.pid) < 2.0:
-            assert child.poll() is None, child.communicate()
-            time.sleep(0.05)
+        wait_until(lambda: child.poll() is not None or _cpu_seconds(child.pid) >= 2.0, 600, 0.05)
+        assert child.poll() is None, child.communicate()
         child.send_signal(signal.SIGINT)
         _, err = child.communicate(timeout=60)  # the run would take hours: stopping at all is the point
         assert child.returncode == 130 and "racecar_sim simulate: interrupted" in err, err

@@ -8,7 +8,7 @@ import pytest
 
 from racecar_sim_ros.cli.main import MODULES, build_parser, main
 
-PKG = Path(__file__).resolve().parents[1] / "racecar_sim_ros"
+PKG = Path(__file__).resolve().parents[2] / "racecar_sim_ros"
 SUBCOMMANDS = ["info", "simulate", "lap", "calibrate", "optimize", "screen", "compare-published", "explain-a1",
                "model-study",
                "import-log",

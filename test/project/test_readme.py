@@ -14,7 +14,7 @@ import pytest
 from conftest import installed_executable, require_rclpy
 from racecar_sim_ros.nodes.processes import stop_process
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 README = (REPO / "README.md").read_text()
 #: the user's documentation: the README first, then every page of docs/
 PAGES = {"README.md": README, **{f"docs/{p.name}": p.read_text() for p in sorted((REPO / "docs").glob("*.md"))}}

@@ -9,7 +9,7 @@ import yaml
 from racecar_sim_ros.model import INPUTS, ParameterError, car_from_dict, car_to_dict, load_car
 from racecar_sim_ros.model.params import TABLE1
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 REF = REPO / "config" / "reference" / "table1_parameters.csv"  # shipped copy of Table 1
 SHARED = REPO.parent / "shared" / "reference" / "table1_parameters.csv"  # the project's source, if beside
 
@@ -22,7 +22,7 @@ def test_shipped_reference_tables_are_the_published_ones():
 
 
 def default_dict():
-    return yaml.safe_load(Path(__file__).resolve().parents[1].joinpath("config", "default_car.yaml").read_text())
+    return yaml.safe_load(Path(__file__).resolve().parents[2].joinpath("config", "default_car.yaml").read_text())
 
 
 def test_default_car_is_table1():

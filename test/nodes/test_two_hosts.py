@@ -26,7 +26,7 @@ Checked:
   the car namespace with the pit-env settings is.
 
 Needs root (network namespaces); skipped without it. CI runs as root. The ``racecar_sim pit-env``
-command itself is tested in process (as test/test_cli.py does) and needs nothing.
+command itself is tested in process (as test/cli/test_cli.py does) and needs nothing.
 """
 import json
 import os

@@ -16,7 +16,7 @@ import mcap_corpus as corpus
 from racecar_sim_ros.cli.main import main
 from racecar_sim_ros.logs.logimport import ImportOptions, LogMapping, import_log
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SAMPLE_MCAP = REPO / "data" / "sample_voltage_log.mcap"
 
 

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from conftest import installed_executable, require_rclpy
+from conftest import installed_executable, require_rclpy, wait_until
 
 require_rclpy()
 
@@ -131,10 +131,8 @@ def test_a_subscriber_killed_mid_stream_fails_the_replay(tmp_path, node_process,
     proc = subprocess.Popen([REPLAY, str(log), "--rate", "1", "--wait-for", BATTERY, "--min-subscribers", "1"],
                             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while not (out.is_file() and out.stat().st_size > 24 * 1024) and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
-            time.sleep(0.05)
+        wait_until(lambda: (out.is_file() and out.stat().st_size > 24 * 1024) or proc.poll() is not None, 60, 0.05)
+        assert proc.poll() is None, proc.communicate()
         assert out.stat().st_size > 24 * 1024, rec.output()  # chunks of messages written: mid-stream
         rec.proc.send_signal(signal.SIGKILL)
         rec.proc.wait(10)

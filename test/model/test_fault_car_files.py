@@ -20,7 +20,7 @@ from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.params import (CAL_SPECS, MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES, PAIR, SPECS, Car,
                                           CarParams, dump_car)
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]  # test/
 DEFAULT = (HERE.parent / "config" / "default_car.yaml").read_text()
 CORPUS = HERE / "fault_corpus" / "car_files"
 CAL = re.compile(r"^calibration:.*\n(?:  .*\n)+", re.M)

@@ -18,7 +18,7 @@ from racecar_sim_ros.cli.screen import COMPARE_OUTPUT
 from racecar_sim_ros.model import load_car
 from racecar_sim_ros.model.published import published_kept
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "table_a1.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "table_a1.md"
 
 
 @pytest.fixture(scope="module")

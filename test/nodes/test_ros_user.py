@@ -31,7 +31,7 @@ from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.runner import StartupError  # noqa: E402
 from racecar_sim_ros.nodes.suite import NODES  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(300)
 NODE_EXES = ("sim_node", "filter_node", "optimizer_node", "logger_bridge")
 

@@ -7,7 +7,7 @@ import pytest
 from racecar_sim_ros.cli.main import main
 from racecar_sim_ros.model.params import default_car_path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _bad_car(tmp_path, old, new):

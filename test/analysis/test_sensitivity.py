@@ -16,7 +16,7 @@ from racecar_sim_ros.analysis.sensitivity import (PUBLISHED_A1_A2, PUBLISHED_KEP
                                               morris_screen, screen, sobol_indices)
 from racecar_sim_ros.measured import VoltageSeries
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def main(argv):

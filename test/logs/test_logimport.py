@@ -19,7 +19,7 @@ from racecar_sim_ros.logs.logimport import (TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAM
                                             read_logger_file)
 from racecar_sim_ros.measured import estimate_noise_sigma
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SAMPLE_MCAP = REPO / "data" / "sample_voltage_log.mcap"
 SAMPLE_CSV = REPO / "data" / "sample_voltage_log.csv"
 

@@ -37,11 +37,13 @@ def graph(ros_graph, tmp_path):
         Parameter("auto_rerun", value=False), Parameter("record_path", value=str(tmp_path / "filter.mcap"))]))
     bridge = ros_graph.node("logger_bridge")
     got = {"est": [], "report": []}
-    bridge.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", got["est"].append, DEEP)
-    bridge.create_subscription(SensitivityReport, "/racecar/sensitivity_report", got["report"].append, LATCHED)
+    subs = [bridge.create_subscription(VoltageEstimate, "/racecar/voltage_estimate", got["est"].append, DEEP),
+            bridge.create_subscription(SensitivityReport, "/racecar/sensitivity_report", got["report"].append,
+                                       LATCHED)]
     pub_b = bridge.create_publisher(BatteryState, "/racecar/battery", DEEP)
     pub_s = bridge.create_publisher(VoltageSamples, "/racecar/battery_samples", DEEP)
-    ros_graph.spin_for(0.5)
+    assert ros_graph.spin_until(lambda: pub_b.get_subscription_count() and pub_s.get_subscription_count()
+                                and all(s.get_publisher_count() for s in subs), timeout=60)  # all matched
     return node, bridge, pub_b, pub_s, got, tmp_path
 
 

@@ -10,7 +10,7 @@ from racecar_sim_ros.model import (Event, MeasuredVoltage, SimulationError, ener
                                   load_car, simulate, simulate_batch)
 from racecar_sim_ros.model import kernel as K
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from reference_ivp import ReferenceModel  # noqa: E402
 
 CAR = load_car().params

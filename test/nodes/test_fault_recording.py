@@ -33,7 +33,7 @@ from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.recorder import METADATA_NAME  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
-SAMPLE_LOG = Path(__file__).resolve().parents[1] / "data" / "sample_voltage_log.mcap"
+SAMPLE_LOG = Path(__file__).resolve().parents[2] / "data" / "sample_voltage_log.mcap"
 STATE = topics.full(topics.STATE.name)
 RATE_HZ = 500.0
 #: sim_node's history: a dead reader that acknowledges nothing fills it after this many samples
