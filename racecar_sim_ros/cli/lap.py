@@ -1,6 +1,7 @@
 """``racecar_sim lap``: laps of a track (docs/laps.md): summary, energy balance, per-lap table,
 PNG plots with --out; --optimize answers the gear ratio (and with eco_marathon the burn/coast
-speeds) for a lap task.
+speeds) for a lap task, through the optimiser's one request path (analysis.optimize.request:
+what optimizer_node's service and action answer for the same fields).
 
     racecar_sim lap --track eco_loop --driver eco --burn-kmh 20 30 --out lap/
     racecar_sim lap --track eco_loop --optimize lap_energy
@@ -27,6 +28,7 @@ def add_arguments(p) -> None:
     p.add_argument("--time-limit-s", type=float, default=0.0, help="eco_marathon: time limit of all laps, s")
     p.add_argument("--bounds", type=float, nargs=2, metavar=("LO", "HI"), default=(3.0, 5.0),
                    help="gear-ratio bounds of --optimize (default 3 5)")
+    p.add_argument("--json", action="store_true", help="--optimize: print the answer as JSON")
     add_step_arg(p)
     p.add_argument("--out", metavar="DIR", help="write lap.csv and lap.png here")
 
@@ -38,18 +40,23 @@ def _balance_line(b: dict) -> str:
             f"+ losses {losses / 1e3:.2f}; balance error {b['relative_error']:.1e}")
 
 
-def _optimize(args, car, track, driver) -> int:
-    import math
+def lap_request(args):
+    """The OptimizeRequest of ``--optimize`` (the one the service and the action answer alike)."""
+    from racecar_sim_ros.analysis.optimize import OptimizeRequest
 
-    from racecar_sim_ros.analysis.optimize.laps import optimize_eco, optimize_lap
+    eco = args.optimize != "eco_marathon" and args.driver == "eco"
+    return OptimizeRequest(task=args.optimize, lower=args.bounds[0], upper=args.bounds[1], track=args.track,
+                           laps=args.laps, time_limit_s=args.time_limit_s,
+                           driver="eco" if args.optimize == "eco_marathon" else args.driver,
+                           v_lo_kmh=args.burn_kmh[0] if eco else 0.0, v_hi_kmh=args.burn_kmh[1] if eco else 0.0)
 
-    limit = args.time_limit_s if args.time_limit_s > 0 else math.inf
-    if args.optimize == "eco_marathon":
-        ans = optimize_eco(car.params, track, args.laps, limit, bounds=tuple(args.bounds))
-    else:
-        ans = optimize_lap(car.params, track, args.optimize, driver, args.laps, bounds=tuple(args.bounds),
-                           time_limit_s=limit)
-    print(ans.describe())
+
+def _optimize(args, car) -> int:
+    from racecar_sim_ros.analysis.optimize import SearchContext, load_optimization_config, resolve_request, solve
+
+    res = solve(resolve_request(lap_request(args), load_optimization_config()), car.params,
+                SearchContext(dt=args.dt_s))
+    print(res.to_json(with_history=False) if args.json else res.summary())
     return 0
 
 
@@ -62,10 +69,10 @@ def run(args) -> int:
     from racecar_sim_ros.model.track import load_track
 
     car = load_car_args(args)
+    if args.optimize:
+        return _optimize(args, car)
     track = load_track(args.track)
     driver = Driver.eco(*args.burn_kmh) if args.driver == "eco" else Driver()
-    if args.optimize:
-        return _optimize(args, car, track, driver)
     lap = simulate_lap(car.params, track, driver, args.laps, dt=args.dt_s)
     print(lap.summary())
     print(_balance_line(lap.balance))

@@ -5,6 +5,9 @@
 bounds, tooth ranges, chain and the annealing start, all fixed), :func:`solve` dispatches it to the
 method with a :class:`SearchContext` (supply, step, progress, cancel, limits), and
 :func:`run_request` does both without raising (for the service).
+The lap tasks (lap_time, lap_energy, eco_marathon: :mod:`.lap_request`) take the same path: their
+fields (track, laps, time_limit_s, driver, v_lo_kmh, v_hi_kmh) resolve to the ``lap`` spec that
+:func:`solve` runs.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ from racecar_sim_ros.analysis.optimize.annealing import AnnealingOptions, start_
 from racecar_sim_ros.analysis.optimize.chain import ChainConstraint
 from racecar_sim_ros.analysis.optimize.config import OptimizationConfig, load_optimization_config
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
+from racecar_sim_ros.analysis.optimize.lap_request import LapSpec, check_straight, is_lap_task, resolve_lap, solve_lap
 from racecar_sim_ros.analysis.optimize.limits import Cancel, WorkLimits
 from racecar_sim_ros.analysis.optimize.results import History, OptimizationResult, ProgressCallback, SprocketResult
 from racecar_sim_ros.analysis.optimize.sprockets import optimize_sprockets
@@ -55,6 +59,12 @@ class OptimizeRequest:
     x0: float | None = None
     maxiter: int | None = None
     stall_evaluations: int | None = None
+    track: str = ""
+    laps: int = 0
+    time_limit_s: float = 0.0
+    driver: str = ""
+    v_lo_kmh: float = 0.0
+    v_hi_kmh: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +83,7 @@ class ResolvedRequest:
     z1_range: tuple[int, int]
     z2_range: tuple[int, int]
     chain: ChainConstraint | None
+    lap: LapSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -109,6 +120,13 @@ def resolve_request(req: OptimizeRequest, cfg: OptimizationConfig) -> ResolvedRe
                                 f" {cfg.bounds_i12[0]:g}..{cfg.bounds_i12[1]:g}) or neither")
     given = not (req.lower == 0 and req.upper == 0)
     bounds = (req.lower, req.upper) if given else cfg.bounds_i12
+    if is_lap_task(req.task):
+        spec = resolve_lap(req, bounds)
+        return ResolvedRequest(task=req.task, target=None, method="exact", bounds=bounds, bounds_given=given,
+                               tol=spec.tol, n_grid=spec.n_grid, candidates=cfg.candidates,
+                               annealing=cfg.annealing, z1_range=cfg.z1_range, z2_range=cfg.z2_range, chain=None,
+                               lap=spec)
+    check_straight(req)
     return ResolvedRequest(
         task=req.task, target=req.target or None, method=req.method or "exact", bounds=bounds, bounds_given=given,
         tol=req.tolerance or cfg.tolerance, n_grid=req.grid_points or cfg.grid_points, candidates=cfg.candidates,
@@ -122,6 +140,8 @@ def solve(r: ResolvedRequest, params: CarParams | Car,
           ctx: SearchContext = SearchContext()) -> OptimizationResult | SprocketResult:
     """Run the resolved request's method (the one dispatch); raises :class:`OptimizationError` for
     an invalid request. The sprocket search is bounded by the ratio bounds only when they were given."""
+    if r.lap is not None:
+        return solve_lap(r.lap, params, ctx)
     common = dict(tol=r.tol, supply=ctx.supply, dt=ctx.dt, progress=ctx.progress, n_grid=r.n_grid,
                   candidates=r.candidates, cancel=ctx.cancel, limits=ctx.limits)
     if r.method == "sprocket":
