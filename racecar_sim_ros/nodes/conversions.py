@@ -188,18 +188,22 @@ def optimizer_progress(p, request_id: int, stamp=None) -> OptimizerProgress:
 
 def optimize_request(request):
     """The analysis.optimize OptimizeRequest of an OptimizeGearRatio request (empty task / method:
-    time_to_speed / exact; zeros stay zeros, i.e. the configuration's defaults)."""
+    time_to_speed / exact; zeros stay zeros, i.e. the configuration's defaults; the lap fields
+    as given)."""
     from racecar_sim_ros.analysis.optimize import OptimizeRequest
 
     return OptimizeRequest(task=request.task or "time_to_speed", target=request.target, lower=request.lower,
                            upper=request.upper, method=request.method or "exact", z1_min=request.z1_min,
                            z1_max=request.z1_max, z2_min=request.z2_min, z2_max=request.z2_max,
-                           seed=request.seed, tolerance=request.tolerance)
+                           seed=request.seed, tolerance=request.tolerance, track=request.track, laps=request.laps,
+                           time_limit_s=request.time_limit_s, driver=request.driver, v_lo_kmh=request.v_lo_kmh,
+                           v_hi_kmh=request.v_hi_kmh)
 
 
 def fill_optimize_response(response, result) -> None:
-    """The numbers of an OptimizationResult / SprocketResult into an OptimizeGearRatio response
-    (NaN where the result has none; tooth pair 0/0 when it is not a sprocket search)."""
+    """The numbers of an OptimizationResult / SprocketResult / LapTaskResult into an
+    OptimizeGearRatio response (NaN where the result has none; tooth pair 0/0 when it is not a
+    sprocket search; time_s and energy_j NaN, the eco speeds 0 when it is not a lap task)."""
     f = lambda x: float(x) if x is not None and math.isfinite(x) else math.nan  # noqa: E731
     response.optimum_ratio = f(result.optimum)
     response.objective_at_optimum = f(result.objective)
@@ -210,6 +214,11 @@ def fill_optimize_response(response, result) -> None:
     response.evaluations = int(result.evaluations)
     response.z1 = int(getattr(result, "z1", 0) or 0)
     response.z2 = int(getattr(result, "z2", 0) or 0)
+    lap = getattr(result, "answer", None)
+    response.time_s = f(lap.time) if lap is not None else math.nan
+    response.energy_j = f(lap.energy) if lap is not None else math.nan
+    response.v_lo_kmh = float(lap.driver.v_lo_kmh) if lap is not None else 0.0
+    response.v_hi_kmh = float(lap.driver.v_hi_kmh) if lap is not None else 0.0
 
 
 def optimize_answer(response) -> dict:
