@@ -89,6 +89,7 @@ ODOM = Topic("odom", "nav_msgs/msg/Odometry", LOSSLESS)
 MOTOR_CURRENT = Topic("motor_current", "sensor_msgs/msg/BatteryState", LOSSLESS)
 STATE = Topic("state", "racecar_sim_interfaces/msg/VehicleState", LOSSLESS)
 RUN_RESULT = Topic("run_result", "std_msgs/msg/String", LATCHED)
+TRACK = Topic("track", "nav_msgs/msg/Path", LATCHED)  # a lap's centre line (the car's pose is on odom)
 # optimizer_node
 OPTIMIZER_PROGRESS = Topic("optimizer/progress", "racecar_sim_interfaces/msg/OptimizerProgress", RELIABLE)
 # global

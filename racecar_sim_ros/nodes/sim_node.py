@@ -3,7 +3,9 @@
 Topics (stamped in simulation time, t = 0 at the start of the run):
   /racecar/velocity      geometry_msgs/TwistStamped   linear.x = v [m/s]
   /racecar/acceleration  geometry_msgs/AccelStamped   linear.x = a [m/s^2]
-  /racecar/odom          nav_msgs/Odometry            pose.position.x = s [m], twist.linear.x = v
+  /racecar/odom          nav_msgs/Odometry            pose.position.x = s [m], twist.linear.x = v (a lap: the
+                         pose on the track, nodes.lap_publishing)
+  /racecar/track         nav_msgs/Path                a lap's track (latched)
   /racecar/motor_current sensor_msgs/BatteryState     current = -I [A] (discharge), voltage = U_term [V]
   /racecar/state         racecar_sim_interfaces/VehicleState (every output of the model)
   /racecar/run_result    std_msgs/String (JSON summary, latched)
@@ -14,7 +16,8 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
 use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
-described with its unit and range), event.kind / event.target / event.t_max_s, dt_s,
+described with its unit and range), event.kind / event.target / event.t_max_s, track and lap.*
+(laps of a track instead of the event: nodes.lap_publishing), dt_s,
 publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_path.
 
 The signal topics are lossless (reliable KEEP_ALL): a subscriber that falls behind slows the
@@ -31,7 +34,7 @@ import time
 from rcl_interfaces.msg import ParameterDescriptor
 
 from geometry_msgs.msg import AccelStamped, TwistStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import String
@@ -47,6 +50,7 @@ from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
+from racecar_sim_ros.nodes.lap_publishing import LapRun, declare_lap_parameters, lap_from_parameters, run_lap, track_path
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
@@ -75,9 +79,11 @@ class SimNode(RecordingNode):
         self.declare_parameter("autostart", True, ParameterDescriptor(description="run the event once at start-up"))
         self.declare_parameter("use_measured_voltage", True, ParameterDescriptor(
             description="use the filter node's voltage estimates as U_term(t) when any were received"))
+        declare_lap_parameters(self)
         self._event = self._event_from_parameters({})
-        # declared last: its on-set callback also validates event changes (applied in post-set)
-        self.car = CarParameters(self, extra_check=self._event_from_parameters)
+        self._lap = self._lap_from_parameters({})
+        # declared last: its on-set callback also validates event and lap changes (applied in post-set)
+        self.car = CarParameters(self, extra_check=self._check_changes)
         self.add_post_set_parameters_callback(self._on_applied)
         # lossless (topics.LOSSLESS): a recorder or plotter that falls behind slows the publishing down;
         # the standard-type views, then the full state (conversions.standard_messages, vehicle_state)
@@ -86,9 +92,10 @@ class SimNode(RecordingNode):
                       pub(Odometry, topics.ODOM), pub(BatteryState, topics.MOTOR_CURRENT),
                       pub(VehicleState, topics.STATE))
         self._pub_result = pub(String, topics.RUN_RESULT)
+        self._pub_track = pub(Path, topics.TRACK)
         self._pub_clock = pub(Clock, topics.CLOCK)
         self.delivery = DeliveryReport(self)
-        for p in (*self._pubs, self._pub_result, self._pub_clock):
+        for p in (*self._pubs, self._pub_result, self._pub_track, self._pub_clock):
             self.delivery.track(p.topic, p)
         self._reported = None  # the counts last sent on /diagnostics
         self.voltage = VoltageEstimates(self)
@@ -99,7 +106,9 @@ class SimNode(RecordingNode):
         self._timer = self.create_timer(0.01, self._publish_some)
         self._timer.cancel()
         self.runs = 0
-        self.get_logger().info(f"sim_node {__version__}: car {self.car.name}, event {self._event.describe()}")
+        self.get_logger().info(f"sim_node {__version__}: car {self.car.name}, " + (
+            f"event {self._event.describe()}" if self._lap is None else
+            f"{self._lap.laps} lap(s) of {self._lap.track.name}, {self._lap.driver.describe()}"))
         when_name_checked(self._begin)  # a refused duplicate publishes no run_result, no delivery report
 
     def _begin(self) -> None:
@@ -113,8 +122,17 @@ class SimNode(RecordingNode):
             self.get_logger().error(f"autostart run failed: {type(e).__name__}: {e}")
 
     def _on_applied(self, params) -> None:
-        """Post-set: the accepted event becomes the present one."""
+        """Post-set: the accepted event (and lap) becomes the present one."""
         self._event = self._event_from_parameters({})
+        self._lap = self._lap_from_parameters({})
+
+    def _lap_from_parameters(self, changes: dict):
+        """The lap of the parameters (with pending changes; None: the straight event); raises for a bad one."""
+        return lap_from_parameters(lambda k: changes[k] if k in changes else self.get_parameter(k).value)
+
+    def _check_changes(self, changes: dict) -> None:
+        self._event_from_parameters(changes)
+        self._lap_from_parameters(changes)
 
     def _event_from_parameters(self, changes: dict) -> Event:
         """The event from the parameters (with pending changes); raises for a bad one. Sets nothing."""
@@ -148,7 +166,7 @@ class SimNode(RecordingNode):
             return response
         response.success = True
         response.message = result.summary()
-        sup = self.measured_supply()
+        sup = self.measured_supply() if self._lap is None else None
         if sup is not None and sup.t[-1] < result.t[-1]:
             response.message += f" (measured voltage covers only {sup.t[-1]:.2f} s: last value held)"
         if sup is not None:
@@ -156,6 +174,8 @@ class SimNode(RecordingNode):
         return response
 
     def start_run(self):
+        if self._lap is not None:
+            return self._start_lap()
         supply = self.measured_supply()
         rate = self.get_parameter("publish_rate_hz").value
         r = simulate(self.car.params, self._event, supply=supply, dt=self.get_parameter("dt_s").value,
@@ -178,6 +198,20 @@ class SimNode(RecordingNode):
         if not summary["supply_covers_run"]:
             self.get_logger().warn(f"the measured voltage covers {supply.t[-1]:.2f} s of the {r.t[-1]:.2f} s run: "
                                    "its last value was held for the rest")
+        return r
+
+    def _start_lap(self) -> LapRun:
+        """A run of laps (nodes.lap_publishing): the track on its latched topic, then the run."""
+        self._send(self._pub_track, track_path(self._lap.track))
+        r = run_lap(self.car.params, self._lap, self.get_parameter("dt_s").value,
+                    self.get_parameter("publish_rate_hz").value)
+        self.runs += 1
+        msg = String()
+        msg.data = dumps(r.result_dict(self.runs, self.car.name, self.car.params.i12))
+        self._send(self._pub_result, msg)
+        self._run = [r, 0, time.monotonic()]
+        self._timer.reset()
+        self.get_logger().info(f"run {self.runs}: {r.summary()} (battery model, {r.t.size} samples)")
         return r
 
     def _publish_some(self) -> None:
@@ -205,8 +239,12 @@ class SimNode(RecordingNode):
             c = Clock()
             seconds_to_stamp(float(r.t[j]), c.clock)
             self._send(self._pub_clock, c)
-        st = conversions.vehicle_state(r, j)
-        for pub, m in zip(self._pubs, (*conversions.standard_messages(st), st)):
+        if isinstance(r, LapRun):
+            msgs = r.messages(j)
+        else:
+            st = conversions.vehicle_state(r, j)
+            msgs = (*conversions.standard_messages(st), st)
+        for pub, m in zip(self._pubs, msgs):
             self._send(pub, m)
 
     def _send(self, pub, msg) -> None:
