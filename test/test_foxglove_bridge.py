@@ -161,6 +161,7 @@ def live(tmp_path_factory):
 
 
 SUITE_TOPICS = {"/racecar/velocity": "geometry_msgs/msg/TwistStamped",
+                "/racecar/odom": "nav_msgs/msg/Odometry", "/racecar/track": "nav_msgs/msg/Path",
                 "/racecar/voltage_estimate": "racecar_sim_interfaces/msg/VoltageEstimate",
                 "/racecar/state": "racecar_sim_interfaces/msg/VehicleState",
                 "/racecar/sensitivity_report": "racecar_sim_interfaces/msg/SensitivityReport",

@@ -16,7 +16,7 @@ from conftest import REPO_ROOT
 LAYOUT = REPO_ROOT / "config" / "foxglove" / "pit_layout.json"
 #: panel types of the layout (the app's panel type ids)
 PANEL_TYPES = {"Tab", "Plot", "Gauge", "RawMessages", "CallService", "Table", "DiagnosticSummary",
-               "DiagnosticStatusPanel"}
+               "DiagnosticStatusPanel", "3D"}
 PATH_KEYS = {"value", "path", "topicPath", "topicToRender"}  # keys whose value is a message path
 SCRIPT_PREFIX = "/studio_script/"
 
@@ -69,6 +69,11 @@ def split_path(path: str) -> tuple[str, list[str]]:
     return topic, [f for f in fields if f]
 
 
+def scene_topics(layout) -> set[str]:
+    """The topics the 3D panels show (the keys of their ``topics`` settings)."""
+    return {t for pid, c in layout["configById"].items() if pid.startswith("3D!") for t in c.get("topics", {})}
+
+
 def scripts(layout) -> dict[str, dict]:
     """Output topic -> {inputs, source} of the layout's user scripts."""
     out = {}
@@ -111,6 +116,18 @@ def _field_type(type_name: str, fields: list[str]) -> str:
     return typ
 
 
+def test_the_lap_tab_shows_the_car_on_the_track_and_speed_and_energy_over_distance():
+    layout = _layout()
+    tab = next(t for t in layout["configById"]["Tab!pit"]["tabs"] if t["title"] == "Lap")
+    panels = {pid: layout["configById"][pid] for pid in _panel_ids(tab["layout"])}
+    assert {"/racecar/track", "/racecar/odom"} <= scene_topics({"configById": panels})  # the track and the car
+    over_distance = {p["value"] for c in panels.values() if c.get("xAxisPath", {}).get("value") == "/racecar/state.s"
+                     for p in c["paths"]}
+    assert {"/racecar/state.v", "/racecar/state.e_cons"} <= over_distance
+    xy = [c for c in panels.values() if c.get("xAxisPath", {}).get("value") == "/racecar/odom.pose.pose.position.x"]
+    assert [p["value"] for c in xy for p in c["paths"]] == ["/racecar/odom.pose.pose.position.y"]
+
+
 @pytest.fixture
 def running_suite(node_process, ros_graph):
     node_process("suite", "--ros-args", "-p", "autostart:=false", "-p", "auto_rerun:=false")
@@ -124,7 +141,7 @@ def test_every_topic_field_and_service_of_the_layout_exists_in_a_running_suite(r
     layout = _layout()
     made = scripts(layout)
     wanted = {split_path(p)[0] for p in message_paths(layout)} - set(made)
-    wanted |= {t for s in made.values() for t in s["inputs"]}
+    wanted |= {t for s in made.values() for t in s["inputs"]} | scene_topics(layout)
     services = {p for c in layout["configById"].values() for p in _strings(c, {"serviceName"})}
     assert wanted and services
     probe = running_suite

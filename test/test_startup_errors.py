@@ -79,6 +79,11 @@ def test_out_of_range(ros_env):
     _fails_with_one_line(ros_env, 'optimizer_node', '-p', 'car.eta:=1.5', expect=('car.eta', '1.5', 'out of range'))
 
 
+def test_a_bad_track_is_refused_naming_the_parameter_and_what_is_allowed(ros_env):
+    _fails_with_one_line(ros_env, 'sim_node', '-p', 'track:=moon',
+                         expect=("parameter track = 'moon'", "allowed '' (the straight event)", 'eco_loop'))
+
+
 def test_bad_car_file(ros_env, tmp_path):
     missing = tmp_path / 'no_car.yaml'
     _fails_with_one_line(ros_env, 'sim_node', '-p', f'car_file:={missing}', expect=(str(missing),))
