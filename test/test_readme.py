@@ -107,10 +107,11 @@ def test_readme_offline_commands_run(tmp_path, ros_env):
     assert "usage: replay" in _run(f"{installed_executable('replay')} --help", tmp_path, env)
 
 
-def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process, ros_env):
+@pytest.mark.parametrize("page", ["docs/ros.md", "docs/laps.md"])  # a straight-line task, a lap task
+def test_readme_service_call_prints_what_the_node_answers(tmp_path, node_process, ros_env, page):
     require_rclpy()
-    cmd = next(c for c in readme_commands("docs/ros.md") if c.startswith("racecar_sim service-call"))
-    shown = re.search(r"optimum_ratio=([0-9.]+).*objective_at_optimum=([0-9.]+)", PAGES["docs/ros.md"])
+    cmd = next(c for c in readme_commands(page) if c.startswith("racecar_sim service-call"))
+    shown = re.search(r"optimum_ratio=([0-9.]+).*objective_at_optimum=([0-9.]+)", PAGES[page])
     opt = node_process("optimizer_node")
     assert opt.wait_for_output("optimizer_node 0.1.0", timeout=60), opt.output()
     env = dict(ros_env)
