@@ -74,11 +74,12 @@ def test_optimize_gear_ratio_service():
         'task': 'string', 'target': 'double', 'lower': 'double', 'upper': 'double',
         'method': 'string', 'z1_min': 'uint16', 'z1_max': 'uint16', 'z2_min': 'uint16',
         'z2_max': 'uint16', 'use_measured_voltage': 'boolean', 'seed': 'uint32',
-        'tolerance': 'double'}
+        'tolerance': 'double', 'track': 'string', 'laps': 'uint16', 'time_limit_s': 'double',
+        'driver': 'string', 'v_lo_kmh': 'double', 'v_hi_kmh': 'double'}
     res = OptimizeGearRatio.Response.get_fields_and_field_types()
     assert res['success'] == 'boolean' and res['message'] == 'string'
     for name in ('optimum_ratio', 'objective_at_optimum', 'objective_at_present',
-                 'present_ratio', 'gain', 'wall_time'):
+                 'present_ratio', 'gain', 'wall_time', 'time_s', 'energy_j', 'v_lo_kmh', 'v_hi_kmh'):
         assert res[name] == 'double'
     assert res['z1'] == res['z2'] == 'uint16' and res['evaluations'] == 'uint32'
     # range checks of the generated code (on in tests: ROS_PYTHON_CHECK_FIELDS=1, see conftest)
