@@ -7,8 +7,8 @@ Checked: channel advertisements with the recorder's ros2msg schemas; the CDR pay
 and voltage_estimate are byte for byte what the nodes published (decoded with rclpy: equal);
 /clock is the clients' time and the messages' log time; the gear-ratio service over WebSocket
 answers what a direct ROS call answers; malformed frames, unknown channel and service ids and an
-undecodable request get an error and the bridge keeps serving; the address warning; a busy port is
-a one-line start-up error.
+undecodable request get an error and the bridge keeps serving; a lap's latched track reaches a
+viewer that connects later; the address warning; a busy port is a one-line start-up error.
 """
 import asyncio
 import json
@@ -374,6 +374,44 @@ def test_bad_input_gets_an_error_and_the_bridge_keeps_serving(live):
         assert "failed: /racecar/optimize_gear_ratio: the request" in bridge.output()  # logged, one line each
     finally:
         bad.close()
+
+
+def test_a_laps_track_reaches_a_viewer_that_connects_after_the_run_started(live):
+    from nav_msgs.msg import Path as PathMsg
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
+    from std_srvs.srv import Trigger
+
+    from racecar_sim_ros.model.track import load_track
+
+    graph, bridge, client = live
+    node = graph.node("foxglove_lap_probe")
+    set_parameters = node.create_client(SetParameters, "/racecar/sim_node/set_parameters")
+
+    def set_(**values):
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        res = graph.call(set_parameters, req, timeout=60)
+        assert all(r.successful for r in res.results), res.results
+    set_(track="oval", real_time_factor=0.0)
+    try:
+        start = graph.call(node.create_client(Trigger, "/racecar/sim_node/start"), Trigger.Request(), timeout=60)
+        assert start.success and start.message.startswith("oval"), start.message
+    finally:
+        set_(track="", real_time_factor=1.0)  # the fixture's sim_node as it was
+    viewer = FoxgloveClient(bridge_port(bridge))  # a viewer that comes late: the track is latched
+    try:
+        assert graph.spin_until(lambda: "/racecar/track" in viewer.channels(), timeout=60), bridge.output()[-2000:]
+        viewer.send({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": viewer.channels()["/racecar/track"]["id"]}]})
+        assert graph.spin_until(lambda: viewer.messages(7), timeout=60), (viewer.op("status"), bridge.output()[-2000:])
+        path = deserialize_message(viewer.messages(7)[0][1], PathMsg)
+        track = load_track("oval")
+        x, y, _ = track.plan()
+        assert path.header.frame_id == "track" and len(path.poses) == track.s.size
+        assert [p.pose.position.x for p in path.poses] == x.tolist()
+        assert [p.pose.position.y for p in path.poses] == y.tolist()
+    finally:
+        viewer.close()
 
 
 def test_address_warning_and_a_busy_port(tmp_path, ros_env):
