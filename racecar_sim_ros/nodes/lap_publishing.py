@@ -26,6 +26,7 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 
 from racecar_sim_interfaces.msg import VehicleState
 from racecar_sim_ros.logs.stamps import seconds_to_stamp
+from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.laps import Driver, LapResult, simulate_lap
 from racecar_sim_ros.model.params import CarParams
 from racecar_sim_ros.model.track import Track, TrackError, load_track, shipped_tracks
@@ -33,6 +34,8 @@ from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.shared import float_range
 
 FRAME = "track"
+#: the most samples a run of laps may publish (as the straight event's check in sim_node)
+MAX_SAMPLES = 2_000_000
 #: VehicleState fields the lap model records (field <- sample column); the others are NaN
 LAP_STATE = {"t": "t", "s": "s", "v": "v", "a": "a", "current": "I", "e_cons": "E_cons", "u_term": "U_batt"}
 
@@ -117,6 +120,9 @@ class LapRun:
         self.lap = lap
         rows, track = lap.rows, lap.track
         t_end = float(rows["t"][-1])
+        if t_end * rate_hz > MAX_SAMPLES:
+            raise RacecarError(f"publish_rate_hz = {rate_hz:g} over the {t_end:.0f} s of the laps would hold more "
+                               f"than {MAX_SAMPLES:.0e} samples: lower the rate or lap.laps")
         t = np.arange(0.0, t_end, 1.0 / rate_hz)
         self.t = t if t.size and t[-1] == t_end else np.append(t, t_end)
         col = {n: np.interp(self.t, rows["t"], rows[n]) for n in ("s", "v", "I", "E_cons", "U_batt")}
