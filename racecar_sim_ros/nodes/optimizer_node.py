@@ -3,7 +3,9 @@
 Service ~/optimize_gear_ratio and optimize_gear_ratio (relative: /racecar/optimize_gear_ratio in the
 default namespace; racecar_sim_interfaces/srv/OptimizeGearRatio): task, target (SI), bounds, method
 (exact | annealing | sprocket), tooth ranges, use_measured_voltage, seed, tolerance; zeros take
-config/optimization.yaml's defaults.
+config/optimization.yaml's defaults. The lap tasks (lap_time, lap_energy, eco_marathon) take track,
+laps, time_limit_s, driver and the eco speeds, and answer time_s and energy_j too (one request
+path: analysis.optimize.request).
 The answer carries success/message (never an exception across the wire), the optimum (and the
 tooth pair), the objective there and at the present ratio, the gain, evaluations and wall time.
 

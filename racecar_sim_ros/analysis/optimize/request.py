@@ -40,7 +40,8 @@ class OptimizeRequest:
     ``lower``/``upper`` 0 -> ``gear_ratio.bounds``, ``tolerance`` 0 -> the method default,
     ``grid_points`` 0 -> ``gear_ratio.grid_points``, tooth ranges 0 -> ``sprocket.z1``/``z2``,
     ``chain`` None -> ``sprocket.chain``; ``x0``, ``maxiter``, ``stall_evaluations`` None -> the
-    configured annealing settings.
+    configured annealing settings. ``track``, ``laps``, ``time_limit_s``, ``driver``, ``v_lo_kmh``
+    and ``v_hi_kmh`` are the lap tasks' fields (:mod:`.lap_request`; empty / 0 on the other tasks).
     """
 
     task: str = "time_to_speed"
