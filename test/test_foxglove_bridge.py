@@ -402,7 +402,8 @@ def test_a_laps_track_reaches_a_viewer_that_connects_after_the_run_started(live)
     viewer = FoxgloveClient(bridge_port(bridge))  # a viewer that comes late: the track is latched
     try:
         assert graph.spin_until(lambda: "/racecar/track" in viewer.channels(), timeout=60), bridge.output()[-2000:]
-        viewer.send({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": viewer.channels()["/racecar/track"]["id"]}]})
+        channel = viewer.channels()["/racecar/track"]["id"]
+        viewer.send({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel}]})
         assert graph.spin_until(lambda: viewer.messages(7), timeout=60), (viewer.op("status"), bridge.output()[-2000:])
         path = deserialize_message(viewer.messages(7)[0][1], PathMsg)
         track = load_track("oval")

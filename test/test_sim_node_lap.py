@@ -99,6 +99,8 @@ def test_a_bad_track_or_lap_parameter_is_refused_and_the_node_stays_up(ros_graph
     assert node.get_parameter("track").value == ""
     missing = "/nowhere/track.yaml"
     r = node.set_parameters([Parameter("track", value=missing)])[0]
-    assert not r.successful and f"parameter track = {missing!r}" in r.reason and "no such file" in r.reason.lower(), r.reason
-    assert node.set_parameters_atomically([Parameter("lap.driver", value="eco"), Parameter("track", value="oval")]).successful
+    assert not r.successful and f"parameter track = {missing!r}" in r.reason, r.reason
+    assert "no such file" in r.reason.lower(), r.reason
+    eco_oval = [Parameter("lap.driver", value="eco"), Parameter("track", value="oval")]
+    assert node.set_parameters_atomically(eco_oval).successful
     assert node.start_run().lap.driver.kind == "eco"

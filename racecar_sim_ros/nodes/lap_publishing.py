@@ -58,7 +58,8 @@ def declare_lap_parameters(node) -> None:
         description="laps of the track, from standstill [1] (an open track: 1)",
         integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
     node.declare_parameter("lap.driver", "full", ParameterDescriptor(
-        description="full (full throttle under the corner limits) or eco (burn to lap.v_hi_kmh, coast to lap.v_lo_kmh)"))
+        description="full (full throttle under the corner limits) or eco (burn to lap.v_hi_kmh, coast to "
+                    "lap.v_lo_kmh)"))
     for name, v in (("lap.v_lo_kmh", 20.0), ("lap.v_hi_kmh", 30.0)):
         node.declare_parameter(name, v, ParameterDescriptor(
             description=f"eco driver: {'coast down to' if 'lo' in name else 'burn up to'} this speed [km/h]",

@@ -50,7 +50,8 @@ from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
-from racecar_sim_ros.nodes.lap_publishing import LapRun, declare_lap_parameters, lap_from_parameters, run_lap, track_path
+from racecar_sim_ros.nodes.lap_publishing import (LapRun, declare_lap_parameters, lap_from_parameters, run_lap,
+                                                  track_path)
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
