@@ -1,7 +1,10 @@
 """Benchmark of the lap (model/laps.py): one lap of the shipped eco loop, and a batch of laps.
 
 1. One lap of config/tracks/eco_loop.yaml with the eco driver (burn 20 -> 30 km/h, coast back),
-   the Table 1 car: time per lap (best of --repeat; the issue's goal: at most 20 ms on one core).
+   the Table 1 car: wall time and the calling thread's CPU time per lap (best of --repeat; the
+   issue's goal: at most 20 ms on one core), against a baseline in the same process: the
+   straight-line kernel (kernel.integrate, no outputs) for the lap's simulated time at the same dt,
+   which is the powertrain's own cost without track, driver and rows (the ratio lap/baseline).
 2. A batch of --batch laps (gear ratios drawn in 3..5) on numba's threads (model/laps.py
    simulate_laps: one lap per thread at a time, the GIL released), against --batch single laps one
    after the other: the throughput ratio (the goal: at least 4x).
@@ -22,9 +25,30 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from racecar_sim_ros.model import load_car  # noqa: E402
+from racecar_sim_ros.model import kernel as K  # noqa: E402
+from racecar_sim_ros.model import load_car, sim  # noqa: E402
 from racecar_sim_ros.model.laps import Driver, simulate_lap, simulate_laps  # noqa: E402
 from racecar_sim_ros.model.track import load_track  # noqa: E402
+
+
+def best_of(fn, repeat):
+    """(best wall time, best thread CPU time) of fn over repeat calls (s)."""
+    wall = cpu = np.inf
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        fn()
+        cpu = min(cpu, time.thread_time() - c0)
+        wall = min(wall, time.perf_counter() - t0)
+    return wall, cpu
+
+
+def straight_baseline(car, duration_s, repeat):
+    """The straight-line kernel for duration_s of simulated time (dt as the lap's): (wall, cpu) in s."""
+    e, s, rec = np.zeros(0), np.zeros((0, 4)), np.zeros((1, K.NREC))
+    args = (car.as_array(), K.EV_DURATION, duration_s, duration_s + 1.0, sim.DEFAULT_DT, e, e, e, s, 0.0, rec, 0,
+            10**8, 10**6, K.M_EXP4)
+    K.integrate(*args)
+    return best_of(lambda: K.integrate(*args), repeat)
 
 
 def main() -> None:
@@ -35,14 +59,14 @@ def main() -> None:
     car = load_car().params
     track = load_track("eco_loop")
     driver = Driver.eco(20, 30)
-    simulate_lap(car, track, driver)  # compiled / loaded from the cache
-    best = np.inf
-    for _ in range(a.repeat):
-        t0 = time.perf_counter()
-        lap = simulate_lap(car, track, driver)
-        best = min(best, time.perf_counter() - t0)
+    lap = simulate_lap(car, track, driver)  # compiled / loaded from the cache
+    wall, cpu = best_of(lambda: simulate_lap(car, track, driver), a.repeat)
+    b_wall, b_cpu = straight_baseline(car, lap.time, a.repeat)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"one eco-loop lap: {best * 1e3:.1f} ms ({lap.summary()}; {len(lap.rows['t'])} steps)")
+    print(f"one eco-loop lap: {wall * 1e3:.1f} ms wall, {cpu * 1e3:.1f} ms CPU ({lap.summary()}; "
+          f"{len(lap.rows['t'])} steps); goal <= 20 ms on one core: {'PASS' if cpu <= 0.020 else 'FAIL'}")
+    print(f"baseline, the straight-line kernel for {lap.time:.1f} s: {b_wall * 1e3:.1f} ms wall, {b_cpu * 1e3:.1f} ms "
+          f"CPU; the lap costs {cpu / b_cpu:.2f}x its CPU")
     ratios = np.random.default_rng(0).uniform(3.0, 5.0, a.batch)
     n_single = min(a.batch, 16)
     t0 = time.perf_counter()
@@ -54,7 +78,8 @@ def main() -> None:
     res = simulate_laps(car, track, driver, ratios)
     batch = (time.perf_counter() - t0) / a.batch
     print(f"{a.batch}-lap batch: {batch * 1e3:.2f} ms per lap against {single * 1e3:.2f} ms per single lap: "
-          f"throughput {single / batch:.2f}x (all reached: {bool(np.all(res['reached']))})")
+          f"throughput {single / batch:.2f}x (all reached: {bool(np.all(res['reached']))}); goal >= 4x: "
+          f"{'PASS' if single / batch >= 4.0 else 'FAIL'}")
     print(f"load average {os.getloadavg()[0]:.2f}")
 
 

@@ -448,6 +448,16 @@ def _hopeless(p, kind, target, t_max, t, y, dy, aux, steady_supply):
     return R_RUNNING
 
 
+@njit(cache=True, error_model="numpy")
+def step_buffers():
+    """The scratch vectors of :func:`advance_with` (state, stages, outputs, modes) and its keep
+    flags: a caller that steps a run one step at a time (the lap) makes them once per run."""
+    b = (np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros(NMODE), np.zeros(NS), np.zeros(NS), np.zeros(NS),
+         np.zeros(NS), np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros(NS), np.zeros(NS), np.zeros(NAUX),
+         np.zeros(NS), np.zeros(NS), np.zeros(NS), np.zeros(NMODE), np.zeros(NMODE))
+    return b, np.zeros(4, dtype=np.bool_)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")  # entry point: releases the GIL (worker threads run in parallel)
 def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
             max_steps, max_switches, slice_evals):
@@ -460,13 +470,23 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
     Budget: after max_steps steps or max_switches mode switches the run ends with R_BUDGET.
     Returns True when the run has ended (its code in ws[W_CODE]), False to be called again.
     """
+    b, keep = step_buffers()
+    return advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
+                        max_steps, max_switches, slice_evals, b, keep)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
+                 max_steps, max_switches, slice_evals, b, keep):
+    """:func:`advance` in the scratch vectors b and flags keep of :func:`step_buffers` (zeroed here:
+    the same numbers as fresh ones)."""
+    for x in b:
+        x[:] = 0.0
+    keep[:] = False  # keep[3] (tip-over) stays False
+    y, dy, aux, md, yn, dyn, k2, k3, k4, tmp, aux_n, ytry, dtry, auxt, yprev, dprev, yrec, mdprev, mdtry = b
     # contiguous copies (views into ws would compile the hot path for strided arrays)
-    y = ws[W_Y:W_Y + NS].copy(); dy = ws[W_DY:W_DY + NS].copy(); aux = ws[W_AUX:W_AUX + NAUX].copy()
-    md = ws[W_MD:W_MD + NMODE].copy()
-    yn = np.zeros(NS); dyn = np.zeros(NS); k2 = np.zeros(NS); k3 = np.zeros(NS); k4 = np.zeros(NS)
-    tmp = np.zeros(NS); aux_n = np.zeros(NAUX); ytry = np.zeros(NS); dtry = np.zeros(NS)
-    auxt = np.zeros(NAUX); yprev = np.zeros(NS); dprev = np.zeros(NS); yrec = np.zeros(NS)
-    mdprev = np.zeros(NMODE); mdtry = np.zeros(NMODE); keep = np.zeros(4, dtype=np.bool_)  # keep[3] (tip-over) stays False
+    y[:] = ws[W_Y:W_Y + NS]; dy[:] = ws[W_DY:W_DY + NS]; aux[:] = ws[W_AUX:W_AUX + NAUX]
+    md[:] = ws[W_MD:W_MD + NMODE]
     t = ws[W_T]; t_next_rec = ws[W_TREC] if ws[W_TREC] > 0.0 else record_dt
     n_switch = int(ws[W_NSW]); n_rec = int(ws[W_NREC]); isamp = int(ws[W_ISAMP]); step = int(ws[W_STEP])
     t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]; method = int(ws[W_METHOD])

@@ -1,5 +1,7 @@
-"""The compiled lap: the longitudinal model's kernel (kernel.advance, one step at a time) driven
-along a track, with the path inputs (grade, brakes, throttle: body.X_*) set before every step.
+"""The compiled lap: the longitudinal model's kernel (kernel.advance_with, one step at a time, in
+scratch vectors made once per lap) driven along a track, with the path inputs (grade, brakes,
+throttle: body.X_*) set before every step, read from the stations by a search that starts where
+the last one ended.
 
 Before each step the driver reads the track where the car is: the grade (at the step's predicted
 midpoint), the curvature (the friction circle leaves mu*sqrt(1 - (a_y/(mu*g_n))^2) of the grip to
@@ -19,7 +21,7 @@ from numba import njit, prange
 from racecar_sim_ros.model.body import NPATH, X_BRAKE, X_COS, X_DUTY, X_S0, X_SIN, X_WORK
 from racecar_sim_ros.model.kernel import (EV_DISTANCE, M_EXP4, NAUX, NS, NREC, NWORK, P_M0, P_MB, P_MF, P_MUC, P_MUS,
                                           R_RUNNING, S_S, S_V, W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y,
-                                          NMODE, _eval, advance, begin)
+                                          NMODE, _eval, advance_with, begin, step_buffers)
 from racecar_sim_ros.model.params import G
 
 FULL, ECO = 0, 1
@@ -32,11 +34,52 @@ BRAKE_MARGIN = 0.01
 
 
 @njit(cache=True, error_model="numpy")
-def _track_at(S, Q, L, closed, s):
-    """Station quantity Q at distance s (linear; a closed track wraps)."""
+def _track_at(S, Q, L, closed, s, j):
+    """(station quantity Q at distance s, its station index) for a lap that moves along the track:
+    the search starts at the last index j. np.interp's value, to the bit (its formula and edge
+    cases, numba's np_interp_impl_inner), without its binary search and its arrays (a closed
+    track wraps)."""
     if closed:
         s = s - L * math.floor(s / L)
-    return np.interp(s, S, Q)
+    n = S.shape[0]
+    if s > S[n - 1]:
+        return Q[n - 1], j
+    if s < S[0]:
+        return Q[0], j
+    while j + 1 < n and S[j + 1] <= s:
+        j += 1
+    while j > 0 and S[j] > s:
+        j -= 1
+    if j == n - 1 or S[j] == s:
+        return Q[j], j
+    slope = (Q[j + 1] - Q[j]) / (S[j + 1] - S[j])
+    x = slope * (s - S[j]) + Q[j]
+    if math.isnan(x):
+        x = slope * (s - S[j + 1]) + Q[j + 1]
+        if math.isnan(x) and Q[j] == Q[j + 1]:
+            x = Q[j]
+    return x, j
+
+
+@njit(cache=True, error_model="numpy")
+def braking_curve(corner, k, gn, sin, ds, mu, closed, grip_share):
+    """The backward pass of laps.speed_limits: from the end backwards (a closed track: twice
+    round, so the first corner's limit reaches the last straight), v_i = min(corner_i,
+    sqrt(v_{i+1}^2 + 2*a_i*ds_i)), a = grip_share*sqrt((mu*g_n)^2 - (v^2*kappa)^2) + g*sin."""
+    vb = corner.copy()
+    n = vb.shape[0]
+    rounds = 2 if closed else 1
+    nxt = vb[0] if closed else corner[n - 1]
+    for _ in range(rounds):
+        if closed:
+            vb[n - 1] = min(corner[n - 1], nxt)
+        for i in range(n - 2, -1, -1):
+            v1 = vb[i + 1]
+            lat = v1 * v1 * k[i + 1]
+            a = grip_share * math.sqrt(max((mu * gn[i + 1]) ** 2 - lat * lat, 0.0)) + G * sin[i + 1]
+            vb[i] = min(corner[i], math.sqrt(max(v1 * v1 + 2.0 * max(a, 0.0) * ds[i], 0.0)))
+        nxt = vb[0]
+    return vb
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -54,6 +97,8 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
     y = np.zeros(NS); dy = np.zeros(NS); aux = np.zeros(NAUX); md = np.zeros(NMODE)
     begin(q, empty, empty, empty, samples, rec, 0, ws)
     ws[W_METHOD] = M_EXP4
+    buf, keep = step_buffers()
+    js = 0; jk = 0; jb = 0  # the station search's starts (the car moves on: a few steps each)
     burning = True
     e_grade = 0.0; e_brake = 0.0
     nrow = 0
@@ -65,14 +110,14 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
         e_brake += q[X_BRAKE] * ds
         q[X_WORK] = q[X_WORK] + (mtot * G * q[X_SIN] + q[X_BRAKE]) * ds
         q[X_S0] = s
-        sin_g = _track_at(S, SIN, L_track, closed, s + 0.5 * v * dt)
+        sin_g, js = _track_at(S, SIN, L_track, closed, s + 0.5 * v * dt, js)
         cos_g = math.sqrt(1.0 - sin_g * sin_g)
-        kap = _track_at(S, KAP, L_track, closed, s)
+        kap, jk = _track_at(S, KAP, L_track, closed, s, jk)
         # friction circle: the grip left for the longitudinal tyre forces
         u = v * v * abs(kap) / (mus * G * cos_g)
         f = math.sqrt(max(1.0 - u * u, 1e-6))
         s_ahead = s + v * dt
-        vb = _track_at(S, VB, L_track, closed, s_ahead)
+        vb, jb = _track_at(S, VB, L_track, closed, s_ahead, jb)
         if s_ahead >= distance:
             vb = math.inf  # past the line: no braking for a corner beyond it
         brake = 0.0
@@ -104,8 +149,8 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
             r[7] = duty; r[8] = brake; r[9] = sin_g; r[10] = kap; r[11] = e_grade; r[12] = e_brake
             r[13] = ws[W_Y + 14]
             nrow += 1
-        if advance(q, EV_DISTANCE, distance, t_max, dt, empty, empty, empty, samples, 0.0, rec, 0, ws,
-                   max_steps, 1 << 40, 1):
+        if advance_with(q, EV_DISTANCE, distance, t_max, dt, empty, empty, empty, samples, 0.0, rec, 0, ws,
+                        max_steps, 1 << 40, 1, buf, keep):
             break
     # the last step's path work, to the end of the run
     ds = ws[W_Y + S_S] - q[X_S0]

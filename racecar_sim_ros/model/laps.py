@@ -74,19 +74,7 @@ def speed_limits(track: Track, params: CarParams | float) -> tuple[np.ndarray, n
     k = np.abs(track.curvature)
     corner = np.where(k > 0, np.sqrt(mu * gn / np.maximum(k, 1e-300)), V_FREE)
     corner = np.minimum(corner, V_FREE)
-    ds = np.diff(track.s)
-    vb = corner.copy()
-    rounds = 2 if track.closed else 1
-    nxt = vb[0] if track.closed else corner[-1]
-    for _ in range(rounds):
-        if track.closed:
-            vb[-1] = min(corner[-1], nxt)
-        for i in range(len(vb) - 2, -1, -1):
-            v1 = vb[i + 1]
-            lat = v1 * v1 * k[i + 1]
-            a = BRAKE_GRIP * math.sqrt(max((mu * gn[i + 1]) ** 2 - lat * lat, 0.0)) + G * sin[i + 1]
-            vb[i] = min(corner[i], math.sqrt(max(v1 * v1 + 2.0 * max(a, 0.0) * ds[i], 0.0)))
-        nxt = vb[0]
+    vb = LK.braking_curve(corner, k, gn, sin, np.diff(track.s), float(mu), bool(track.closed), BRAKE_GRIP)
     return corner, vb
 
 
