@@ -50,16 +50,20 @@ def test_a_climb_costs_m_g_h_of_work_and_the_balance_closes():
     assert climb.time > flat.time
 
 
-def test_the_energy_balance_of_the_shipped_laps_closes():
-    for name, driver in (("hilly", Driver()), ("eco_loop", Driver.eco(20, 30))):
-        from racecar_sim_ros.model.track import load_track
+@pytest.mark.parametrize("name, driver, dt", [("hilly", Driver(), 2e-2), ("eco_loop", Driver.eco(20, 30), 2e-2),
+                                              ("oval", Driver(), 2e-2), ("slalom", Driver(), 5e-3)])
+def test_the_energy_balance_of_the_shipped_laps_closes(name, driver, dt):
+    """The slalom at dt 5 ms was 2e-5 off (the oval 2.7e-6): the driver switches the throttle on
+    and off at the corner limits (444 times on the slalom), and each switch's current transient
+    was a step the straight-line energy check (1e-3 per step) let through."""
+    from racecar_sim_ros.model.track import load_track
 
-        lap = simulate_lap(CAR, load_track(name), driver)
-        assert lap.reached, lap.reason
-        b = lap.balance
-        assert abs(b["relative_error"]) < 1e-6, b
-        assert abs(b["potential"]) < 1e-3 * MTOT * G * 6  # a closed lap ends at its start height
-        assert lap.lap_energies.sum() == pytest.approx(lap.energy, rel=1e-12)
+    lap = simulate_lap(CAR, load_track(name), driver, dt=dt)
+    assert lap.reached, lap.reason
+    b = lap.balance
+    assert abs(b["relative_error"]) < 1e-6, b
+    assert abs(b["potential"]) < 1e-3 * MTOT * G * 6  # a closed lap ends at its start height; the slalom is flat
+    assert lap.lap_energies.sum() == pytest.approx(lap.energy, rel=1e-12)
 
 
 # --- the independent cross-check: a forward-backward quasi-steady-state profile from the geometry ---

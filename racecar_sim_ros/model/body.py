@@ -24,9 +24,10 @@ from racecar_sim_ros.model.params import PARAM_NAMES
 #: a lap's path inputs, after the car's parameters in a longer parameter vector (model/lap.py sets
 #: them before every step; a vector of the car's parameters alone is the level straight): sin and
 #: cos of the grade, the brake force (N), the throttle duty (0..1), the work done against grade and
-#: brakes up to the step's start (J) and the distance there (m)
-X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0 = range(len(PARAM_NAMES), len(PARAM_NAMES) + 6)
-NPATH = 6
+#: brakes up to the step's start (J), the distance there (m) and the relative energy residual a
+#: step may have (kernel._energy_ok)
+X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL = range(len(PARAM_NAMES), len(PARAM_NAMES) + 7)
+NPATH = 7
 
 
 @njit(inline="always")
@@ -45,6 +46,16 @@ def path_work(p, mtot, s):
     if p.shape[0] > X_S0:
         return p[X_WORK] + (mtot * G * p[X_SIN] + p[X_BRAKE]) * (s - p[X_S0])
     return 0.0
+
+
+@njit(inline="always")
+def step_energy_tol(p, default):
+    """The relative energy residual a step of parameter vector p may have: a path's own
+    (X_ETOL), or default for the car's parameters alone."""
+    if p.shape[0] > X_ETOL:
+        return p[X_ETOL]
+    return default
+
 
 #: axle modes: GRIP (omega*R = v), SLIDE (tyre force = mu*F_n*sign; also the slip curve's form)
 GRIP, SLIDE = 0, 1

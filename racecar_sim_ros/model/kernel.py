@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from racecar_sim_ros.model.body import step_energy_tol
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
 from racecar_sim_ros.model.rhs import (_eval, _stored, electrical_rate, electrical_rate_at, next_kink,  # noqa: F401
                                        slip_rates)
@@ -312,7 +313,8 @@ ENERGY_TOL = 1e-3
 @njit(cache=True, error_model="numpy")
 def _energy_ok(p, y0, y1):
     """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
-    ENERGY_TOL of the energy it moves (plus rounding), and no loss falls by more than ENERGY_TOL of
+    ENERGY_TOL of the energy it moves (a lap's own tolerance: body.step_energy_tol; plus
+    rounding), and no loss falls by more than ENERGY_TOL of
     it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
     slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
     Table 1's 0.97 in a matrix row). False for non-finite states."""
@@ -328,7 +330,8 @@ def _energy_ok(p, y0, y1):
         act += abs(d)
         if j != 9 or p[P_ETA] <= 1.0:
             fall = min(fall, d)
-    return math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(y1[S_E]) + st1) \
+    tol = step_energy_tol(p, ENERGY_TOL)
+    return math.isfinite(act) and abs(res) <= tol * act + 1e-12 * (abs(y1[S_E]) + st1) \
         and fall >= -ENERGY_TOL * act
 
 

@@ -18,10 +18,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.body import NPATH, X_BRAKE, X_COS, X_DUTY, X_S0, X_SIN, X_WORK
-from racecar_sim_ros.model.kernel import (EV_DISTANCE, M_EXP4, NAUX, NS, NREC, NWORK, P_M0, P_MB, P_MF, P_MUC, P_MUS,
-                                          R_RUNNING, S_S, S_V, W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y,
-                                          NMODE, _eval, advance_with, begin, step_buffers)
+from racecar_sim_ros.model.body import NPATH, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_WORK
+from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, P_M0, P_MB,
+                                          P_MF, P_MUC, P_MUS, R_RUNNING, S_S, S_V, W_AUX, W_CODE, W_DY, W_MD, W_METHOD,
+                                          W_T, W_TEVENT, W_Y, _eval, advance_with, begin, step_buffers)
 from racecar_sim_ros.model.params import G
 
 FULL, ECO = 0, 1
@@ -31,6 +31,14 @@ LAP_COLUMNS = ("t", "s", "v", "I", "E_cons", "U_batt", "I_batt", "duty", "brake"
 NLC = len(LAP_COLUMNS)
 #: the driver brakes where the speed is within this of the braking curve (m/s)
 BRAKE_MARGIN = 0.01
+#: relative energy residual a lap's step may have from the driver's first throttle switch on
+#: (kernel._energy_ok; before it, as on a straight run, ENERGY_TOL = 1e-3: a straight lap is
+#: today's run to the bit). The motor current's transient after a switch (tau ~1.4 ms on the
+#: Table 1 car) in a step of dt left ~1e-3 of the step's energy unbalanced, which ENERGY_TOL let
+#: through: on the slalom at dt 5 ms the driver switches 444 times at the corner limits, and the
+#: lap's balance was 2e-5 off (the tolerance only for 10 time constants after each switch left
+#: the oval at 4e-6)
+LAP_ENERGY_TOL = 1e-7
 
 
 @njit(cache=True, error_model="numpy")
@@ -90,7 +98,7 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
     n = p.shape[0]
     q = np.zeros(n + NPATH)
     q[:n] = p
-    q[X_COS] = 1.0; q[X_DUTY] = 1.0
+    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = ENERGY_TOL
     mus = p[P_MUS]; muc = p[P_MUC]; mtot = p[P_M0] + p[P_MF] + p[P_MB]
     ws = np.zeros(NWORK)
     empty = np.zeros(0); samples = np.zeros((0, 4)); rec = np.zeros((1, NREC))
@@ -132,6 +140,8 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
             elif not burning and v <= v_lo:
                 burning = True
             duty = 1.0 if burning else 0.0
+        if duty != q[X_DUTY]:
+            q[X_ETOL] = LAP_ENERGY_TOL
         # (the work done so far enters the balance only, not the derivatives)
         changed = q[X_SIN] != sin_g or q[X_BRAKE] != brake or q[X_DUTY] != duty or q[P_MUS] != mus * f
         q[X_SIN] = sin_g; q[X_COS] = cos_g; q[X_BRAKE] = brake; q[X_DUTY] = duty
