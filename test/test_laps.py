@@ -66,6 +66,26 @@ def test_the_energy_balance_of_the_shipped_laps_closes(name, driver, dt):
     assert lap.lap_energies.sum() == pytest.approx(lap.energy, rel=1e-12)
 
 
+@pytest.mark.parametrize("name", ["eco_loop", "slalom"])
+def test_the_station_search_gives_np_interp_to_the_bit(name):
+    """The lap reads the stations by a search from the last index (lapkernel._track_at), in the
+    order a lap moves (forward in small steps, a closed track wrapping) and anywhere else."""
+    from racecar_sim_ros.model import lapkernel as LK
+    from racecar_sim_ros.model.track import load_track
+
+    tr = load_track(name)
+    L = tr.length
+    rng = np.random.default_rng(3)
+    forward = np.cumsum(rng.uniform(0.0, 0.4, 12000)) % (2.2 * L if tr.closed else L)
+    xs = np.concatenate([forward, rng.uniform(-0.1 * L, 1.1 * L, 500), tr.s, [tr.s[0], tr.s[-1], L, 2 * L]])
+    for Q in (tr.grade, tr.curvature):
+        j = 0
+        for x in xs:
+            got, j = LK._track_at(tr.s, Q, L, tr.closed, x, j)
+            want = np.interp(x - L * math.floor(x / L) if tr.closed else x, tr.s, Q)
+            assert got == want, (x, got, want)
+
+
 # --- the independent cross-check: a forward-backward quasi-steady-state profile from the geometry ---
 
 STRAIGHT, RADIUS = 150.0, 8.0
