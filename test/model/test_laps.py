@@ -50,16 +50,40 @@ def test_a_climb_costs_m_g_h_of_work_and_the_balance_closes():
     assert climb.time > flat.time
 
 
-def test_the_energy_balance_of_the_shipped_laps_closes():
-    for name, driver in (("hilly", Driver()), ("eco_loop", Driver.eco(20, 30))):
-        from racecar_sim_ros.model.track import load_track
+@pytest.mark.parametrize("name, driver, dt", [("hilly", Driver(), 2e-2), ("eco_loop", Driver.eco(20, 30), 2e-2),
+                                              ("oval", Driver(), 2e-2), ("slalom", Driver(), 5e-3)])
+def test_the_energy_balance_of_the_shipped_laps_closes(name, driver, dt):
+    """The slalom at dt 5 ms was 2e-5 off (the oval 2.7e-6): the driver switches the throttle on
+    and off at the corner limits (444 times on the slalom), and each switch's current transient
+    was a step the straight-line energy check (1e-3 per step) let through."""
+    from racecar_sim_ros.model.track import load_track
 
-        lap = simulate_lap(CAR, load_track(name), driver)
-        assert lap.reached, lap.reason
-        b = lap.balance
-        assert abs(b["relative_error"]) < 1e-6, b
-        assert abs(b["potential"]) < 1e-3 * MTOT * G * 6  # a closed lap ends at its start height
-        assert lap.lap_energies.sum() == pytest.approx(lap.energy, rel=1e-12)
+    lap = simulate_lap(CAR, load_track(name), driver, dt=dt)
+    assert lap.reached, lap.reason
+    b = lap.balance
+    assert abs(b["relative_error"]) < 1e-6, b
+    assert abs(b["potential"]) < 1e-3 * MTOT * G * 6  # a closed lap ends at its start height; the slalom is flat
+    assert lap.lap_energies.sum() == pytest.approx(lap.energy, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["eco_loop", "slalom"])
+def test_the_station_search_gives_np_interp_to_the_bit(name):
+    """The lap reads the stations by a search from the last index (lapkernel._track_at), in the
+    order a lap moves (forward in small steps, a closed track wrapping) and anywhere else."""
+    from racecar_sim_ros.model import lapkernel as LK
+    from racecar_sim_ros.model.track import load_track
+
+    tr = load_track(name)
+    L = tr.length
+    rng = np.random.default_rng(3)
+    forward = np.cumsum(rng.uniform(0.0, 0.4, 12000)) % (2.2 * L if tr.closed else L)
+    xs = np.concatenate([forward, rng.uniform(-0.1 * L, 1.1 * L, 500), tr.s, [tr.s[0], tr.s[-1], L, 2 * L]])
+    for Q in (tr.grade, tr.curvature):
+        j = 0
+        for x in xs:
+            got, j = LK._track_at(tr.s, Q, L, tr.closed, x, j)
+            want = np.interp(x - L * math.floor(x / L) if tr.closed else x, tr.s, Q)
+            assert got == want, (x, got, want)
 
 
 # --- the independent cross-check: a forward-backward quasi-steady-state profile from the geometry ---
