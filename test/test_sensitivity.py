@@ -589,3 +589,14 @@ def test_racecar_sim_subcommands(capsys):
     assert "Spearman rank correlation" in out and "kept set overlap" in out
     assert cli_main(["screen", "--inputs", "U,m0", "--budget", "0"]) == 2
     assert "budget total = 0.0" in capsys.readouterr().err
+
+
+def test_the_screen_settings_of_a_request_are_checked_naming_the_first_wrong_field():
+    from racecar_sim_ros.analysis.sensitivity.settings import check_screen_settings
+
+    check_screen_settings("speed_at_t_star", 0.05, 0.10, 0.25)
+    for args, field in ((("torque", 0.05, 0.1, 0.25), "torque"), (("energy", 1.5, 0.1, 0.25), "delta = 1.5"),
+                        (("energy", 0.05, 3.0, 0.25), "budget"), (("energy", 0.05, 0.1, -1.0), "threshold_pct = -1.0"),
+                        (("energy", 0.05, 0.1, math.nan), "threshold_pct = nan")):
+        with pytest.raises(SensitivityError, match=field):
+            check_screen_settings(*args)

@@ -5,7 +5,8 @@ Modules, by concern: :mod:`.validate` (the rules, counted repair, the voltage ra
 estimates -> the model's supply input), :mod:`.stream` (:class:`VoltageFilter`, the streaming
 filter filter_node runs), :mod:`.csvfile` (reading ``t, u`` CSV files) and :mod:`.series`
 (:class:`VoltageSeries`, what one measured series means everywhere, and
-:class:`EstimateCollector`, the nodes' and the main job's estimates -> series).
+:class:`EstimateCollector`, the nodes' and the main job's estimates -> series); :mod:`.rerun`
+(:class:`~.rerun.RerunRule`: when a moved voltage reruns the filtering process).
 """
 from racecar_sim_ros.measured.align import (ALIGNMENTS, align_series, estimates_supply,  # noqa: F401
                                             launch_index, measured_supply)

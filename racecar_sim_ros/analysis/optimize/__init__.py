@@ -32,8 +32,8 @@ Methods (all return an :class:`OptimizationResult`, never a bare number), one mo
 
 The one-parameter entry is :func:`optimize_gear_ratio` (:mod:`.gear_ratio`); the objective is
 :class:`Objective` (:mod:`.objective`), the tasks :mod:`.task`, the result types :mod:`.results`,
-the configuration :mod:`.config`, the checks of the request fields :mod:`.checks` and the
-comparison with the published figures :mod:`.compare`.
+the configuration :mod:`.config`, the checks of the request fields :mod:`.checks`, whether a measured voltage series covers a
+request :mod:`.coverage` and the comparison with the published figures :mod:`.compare`.
 
 One request path (:mod:`.request`) for the command line and the ROS service: both build an
 :class:`OptimizeRequest`; :func:`resolve_request` fixes its defaults, bounds and annealing start
@@ -65,6 +65,7 @@ from racecar_sim_ros.analysis.optimize.chain import ChainConstraint, centre_dist
 from racecar_sim_ros.analysis.optimize.compare import compare_published, format_comparison
 from racecar_sim_ros.analysis.optimize.config import (OptimizationConfig, config_from_dict, default_config_path,
                                                       load_optimization_config)
+from racecar_sim_ros.analysis.optimize.coverage import coverage_after, coverage_problem, nominal_event_time
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
 from racecar_sim_ros.analysis.optimize.limits import (CHECK_SECONDS, MAX_SIMULATIONS, MAX_SPROCKET_PAIRS, Cancel,
                                                       WorkLimits)
@@ -87,7 +88,8 @@ __all__ = [
     "METHODS", "MULTI_METHODS", "MeasuredVoltage", "MultiParamResult", "Objective", "OptimizationConfig",
     "OptimizationError", "OptimizationResult", "OptimizeRequest", "Progress", "ProgressCallback", "ResolvedRequest",
     "ScalarSearch", "SearchContext", "SprocketPair", "SprocketResult", "TASKS", "TEETH_RANGE", "Task", "WorkLimits",
-    "annealing_options", "centre_distance", "chain_links", "compare_published", "config_from_dict",
+    "annealing_options", "centre_distance", "chain_links", "compare_published", "config_from_dict", "coverage_after",
+    "coverage_problem", "nominal_event_time",
     "default_config_path", "format_comparison", "load_optimization_config", "make_task", "minimize_1d",
     "optimize_gear_ratio", "optimize_parameters", "optimize_sprockets", "pitch_diameter", "resolve_request",
     "run_request", "solve"

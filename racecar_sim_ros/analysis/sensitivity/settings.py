@@ -109,6 +109,23 @@ def check_delta(delta: Any) -> float:
     return float(delta)
 
 
+def check_threshold_pct(threshold_pct: Any) -> float:
+    """The keep threshold on A1 in %: a finite number >= 0."""
+    t = threshold_pct
+    if not (is_number(t) and math.isfinite(t) and t >= 0):
+        raise SensitivityError(f"threshold_pct = {t!r} must be a finite number >= 0 (%)")
+    return float(t)
+
+
+def check_screen_settings(output: Any, delta: Any, budget_total: Any, threshold_pct: Any) -> None:
+    """The settings of a screen a request can get wrong (output, delta, total budget, keep
+    threshold in %): SensitivityError naming the first wrong one, before anything runs."""
+    OutputSpec.parse(output)
+    check_delta(delta)
+    Budget(total=budget_total)
+    check_threshold_pct(threshold_pct)
+
+
 def check_seed(seed: Any) -> int:
     """A random seed: an integer >= 0."""
     if not is_int(seed) or seed < 0:
