@@ -49,16 +49,13 @@ and its uncertainty is the measurement's.
 from __future__ import annotations
 
 import math
-import os
-import queue
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.duration import Duration
 
@@ -70,12 +67,12 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import BatteryState
 
 from racecar_sim_ros import __version__
-from racecar_sim_ros.analysis.sensitivity import Budget, CarModel, OutputSpec, SensitivityError, screen
-from racecar_sim_ros.analysis.sensitivity.settings import check_delta
+from racecar_sim_ros.analysis.sensitivity.settings import check_screen_settings
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.cdr_battery import battery_fields
 from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, MAX_ESTIMATES, OFFSET_V, TAU_S, U_MAX_V, U_MIN_V,
                                       VoltageFilter, primary_source)
+from racecar_sim_ros.measured.rerun import RerunRule
 from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
@@ -83,8 +80,11 @@ from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.delivery import DeliveryReport, on_change
 from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.recording import RecordingNode, take_pending
+from racecar_sim_ros.nodes.infra.params import parameter_rules
+from racecar_sim_ros.nodes.infra.worker import Workers, end_goal, until
 from racecar_sim_ros.nodes.runner import node_main, when_name_checked
-from racecar_sim_ros.nodes.shared import CarParameters, float_range, until
+from racecar_sim_ros.nodes.screen_jobs import ScreenJob
+from racecar_sim_ros.nodes.shared import CarParameters, float_range
 
 STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
 QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]
@@ -102,152 +102,6 @@ def battery_cdr(data: bytes) -> tuple[int, float]:
         msg = deserialize_message(data, BatteryState)
         return int(conversions.battery_sample(msg)[0][0]), float(msg.voltage)
     return fields[0], fields[1]
-
-
-# --- the worker thread: runs the screens -------------------------------------------------------
-
-class _Superseded(Exception):
-    """Raised from the screen's progress callback when its job is no longer the wanted one."""
-
-
-class ScreenWorker:
-    """The thread that runs the screens, one at a time. The model's kernels release the GIL
-    (model/kernel.py, nogil), so the executor thread takes samples in while a batch runs
-    (measured: the longest stall of a 1 ms loop beside a screen is ~10 ms, the whole screen while
-    the kernels held the GIL); its batches use all cores but one (numba threads of this thread).
-
-    :meth:`submit` makes a job the wanted one (a running screen of another job stops after its
-    running batch); :meth:`cancel` stops a job; ``on_event(kind, job_id, payload)`` is called in
-    the worker thread for "progress" ((runs done, runs total)), "done" (the ScreenResult), "error"
-    (the message) and "cancelled"."""
-
-    def __init__(self, on_event):
-        self._on_event = on_event
-        self._jobs: queue.Queue = queue.Queue()
-        self._wanted = 0  # the job id whose screen may run (0: none)
-        self._lock = threading.Lock()
-        self._closed = False
-        self._thread = threading.Thread(target=self._run, name="filter_node-screen", daemon=True)
-        self._thread.start()
-
-    def _emit(self, kind: str, job_id: int, payload=None) -> None:
-        try:
-            self._on_event(kind, job_id, payload)
-        except Exception as e:  # the node is being destroyed: nothing to tell any more
-            print(f"filter_node: screen {job_id} {kind} not delivered: {e}", file=sys.stderr)
-
-    def _run(self) -> None:
-        import numba
-
-        numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) - 1)))  # this thread
-        while True:
-            item = self._jobs.get()
-            if item is None:
-                return
-            job_id, kw = item
-            if self._wanted != job_id:
-                self._emit("cancelled", job_id, "cancelled: filter_node is shutting down" if self._closed else None)
-                continue
-            try:
-                self._emit("done", job_id, self._screen(job_id, kw))
-            except _Superseded:
-                self._emit("cancelled", job_id, "cancelled: filter_node is shutting down" if self._closed else None)
-            except Exception as e:  # a bad request, a series shorter than the run: the answer; the worker goes on
-                self._emit("error", job_id, f"{e}")
-
-    def _screen(self, job_id: int, kw: dict):
-        """One screen: progress after each batch (the runs done); stopped after the running batch
-        once another job is wanted."""
-        model = CarModel(kw["car"], event=kw["event"], output=kw["output"], supply=kw["supply"], dt=kw["dt"],
-                         chunk_rows=kw["chunk_rows"])
-        try:
-            total = 1 + 2 * len(model.names)
-            done = 0
-
-            def progress(n: int) -> None:
-                nonlocal done
-                done += n
-                self._emit("progress", job_id, (done, total))
-                if self._wanted != job_id:
-                    raise _Superseded
-
-            progress(0)
-            return screen(model, delta=kw["delta"], budget=Budget(total=kw["budget_total"]),
-                          threshold_pct=kw["threshold_pct"], progress=progress)
-        finally:
-            model.close()
-
-    def submit(self, job_id: int, kw: dict) -> None:
-        with self._lock:
-            if self._closed:
-                raise RacecarError("filter_node is shutting down: no new screen")
-            self._wanted = job_id
-            self._jobs.put((job_id, kw))
-
-    def cancel(self, job_id: int) -> None:
-        with self._lock:
-            if self._wanted == job_id:
-                self._wanted = 0
-
-    def close(self, timeout_s: float = 10.0) -> bool:
-        """Stop the running screen (after its running batch) and the thread; every job still open
-        is answered (cancelled). False if the batch did not end within ``timeout_s``."""
-        with self._lock:
-            if self._closed:
-                return True
-            self._closed = True
-            self._wanted = 0
-        self._jobs.put(None)
-        self._thread.join(timeout_s)
-        return not self._thread.is_alive()
-
-
-@dataclass
-class ScreenJob:
-    """One screen: a request, the start-up report or an automatic rerun; waited on by requests."""
-
-    id: int
-    kind: str  # "request" | "start" | "auto"
-    use_measured: bool
-    voltage_v: float = math.nan  # mean measured voltage it runs with
-    source: str = ""
-    runs_done: int = 0
-    runs_total: int = 0
-    done: bool = False
-    success: bool = False
-    message: str = ""
-    report: SensitivityReport | None = None
-    superseded_by: int = 0
-    version: int = 0  # +1 at every progress and at the end
-    cond: threading.Condition = field(default_factory=threading.Condition, repr=False)
-
-    def _changed(self, **kw) -> None:
-        with self.cond:
-            for k, v in kw.items():
-                setattr(self, k, v)
-            self.version += 1
-            self.cond.notify_all()
-
-    def progress(self, done: int, total: int) -> None:
-        self._changed(runs_done=done, runs_total=total)
-
-    def finish(self, success: bool, message: str, report=None) -> None:
-        self._changed(done=True, success=success, message=message, report=report)
-
-    def wait(self, timeout: float | None = None) -> bool:
-        """Block this thread until the job is done (not in a callback: there, ``await until(...)``)."""
-        with self.cond:
-            return self.cond.wait_for(lambda: self.done, timeout)
-
-
-def _check_request(kw: dict) -> None:
-    """The settings of a screen a request can get wrong (raises SensitivityError naming the field)."""
-    OutputSpec.parse(kw["output"])
-    check_delta(kw["delta"])
-    Budget(total=kw["budget_total"])
-    t = kw["threshold_pct"]
-    if not (isinstance(t, (int, float)) and math.isfinite(t) and t >= 0):
-        raise SensitivityError(f"threshold_pct = {t!r} must be a finite number >= 0 (%)")
 
 
 def _declare(node) -> None:
@@ -295,6 +149,8 @@ def _declare(node) -> None:
                     "running batch", integer_range=[IntegerRange(from_value=1, to_value=512, step=1)]))
 
 
+#: the parameters a screen request takes when its field is 0 / '' (check_screen_settings' order)
+SCREEN_DEFAULTS = ("output", "delta", "budget_total", "threshold_pct")
 #: the status follows new samples or estimates within this period [s] (besides the 1 Hz status)
 STATUS_PROMPT_S = 0.2
 
@@ -305,6 +161,9 @@ class FilterNode(RecordingNode):
     def __init__(self, **kwargs):
         super().__init__("filter_node", **kwargs)
         _declare(self)
+        rules = parameter_rules(self)
+        rules.check(self._check_screen_defaults, names=SCREEN_DEFAULTS)  # a bad default is refused, not run
+        self._check_screen_defaults({})  # and at start-up (-p, a params file): one line, exit 1
         self.car = CarParameters(self)
         self._new_stream()  # refuses bad settings now, not at the first sample
         reliability = self.get_parameter("input_reliability").value
@@ -339,10 +198,9 @@ class FilterNode(RecordingNode):
                 event_callbacks=self.qos_monitor.event_callbacks(topic.name, profile))
         self.create_service(RunFilter, f"~/{topics.RUN_FILTER}", self._on_run_filter, callback_group=requests)
         self.create_service(RunFilter, topics.RUN_FILTER, self._on_run_filter, callback_group=requests)
-        self._goal_jobs: dict[bytes, ScreenJob] = {}
         self._action = ActionServer(self, RunFilterAction, topics.RUN_FILTER_ACTION, self._execute_goal,
                                     callback_group=requests, goal_callback=lambda _goal: GoalResponse.ACCEPT,
-                                    cancel_callback=self._cancel_goal)
+                                    cancel_callback=lambda goal_handle: self.worker.cancel_goal(goal_handle))
         self.batches_rejected = 0
         self.batches_lost = 0
         self._last_seq: dict[str, int] = {}
@@ -357,7 +215,8 @@ class FilterNode(RecordingNode):
         self._job: ScreenJob | None = None  # the newest screen
         self._jobs: dict[int, ScreenJob] = {}  # open ones
         self._next_id = 0
-        self.worker = ScreenWorker(self._on_worker_event)
+        # one screen at a time; the newest supersedes the running one (it stops after its batch)
+        self.worker = Workers(self, max_workers=1, max_queued=0, watch_period_s=None)
         self.get_logger().info(f"filter_node {__version__}: car {self.car.name}, inputs {reliability}")
         when_name_checked(self._begin)  # a refused duplicate publishes no report and no status
 
@@ -371,6 +230,10 @@ class FilterNode(RecordingNode):
                   self.publish_status)
         if self.get_parameter("report_on_start").value:
             self._submit("start", use_measured=False)
+
+    def _check_screen_defaults(self, changes: dict) -> None:
+        """On-set: the screen's defaults (output, delta, budget_total, threshold_pct) as a request would get them."""
+        check_screen_settings(*(parameter_rules(self).value(n, changes) for n in SCREEN_DEFAULTS))
 
     def _new_stream(self) -> VoltageFilter:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -519,19 +382,17 @@ class FilterNode(RecordingNode):
         if not self.get_parameter("auto_rerun").value:
             return
         g = lambda n: self.get_parameter(n).value  # noqa: E731
+        rule = RerunRule(g("rerun_threshold_v"), g("min_series_s"), g("rerun_min_period_s"))
         with self._lock:
             src, stream = self.primary
             sup = stream.supply() if stream else None
-            if sup is None or sup.t[-1] < g("min_series_s"):
+            if sup is None:
                 return
             mean = stream.mean_voltage()
             running = self._job if self._job is not None and not self._job.done else None
-            ref = running.voltage_v if running is not None and running.use_measured else self._report_voltage
-            if math.isfinite(ref) and abs(mean - ref) <= g("rerun_threshold_v"):
-                return
-            if running is not None and running.kind != "auto":
-                return  # a request or the start-up report runs: the rerun waits for it
-            if time.monotonic() - self._last_auto < g("rerun_min_period_s"):
+            if not rule.due(float(sup.t[-1]), mean, running.kind if running else "",
+                            running.voltage_v if running is not None and running.use_measured else math.nan,
+                            self._report_voltage, time.monotonic() - self._last_auto):
                 return
             self._last_auto = time.monotonic()
             self._submit("auto", use_measured=True, supply=(src, sup, mean))
@@ -558,26 +419,27 @@ class FilterNode(RecordingNode):
                       budget_total=budget_total if budget_total is not None else g("budget_total"),
                       threshold_pct=threshold_pct if threshold_pct is not None else g("threshold_pct"),
                       dt=g("screen_dt_s"), chunk_rows=g("screen_chunk_rows"))
-            _check_request(kw)  # a bad request is answered at once and supersedes nothing
+            # a bad request is answered at once and supersedes nothing
+            check_screen_settings(kw["output"], kw["delta"], kw["budget_total"], kw["threshold_pct"])
+            if self.worker.closed:
+                raise RacecarError("filter_node is shutting down: no new screen")
             self._next_id += 1
-            job = ScreenJob(self._next_id, kind, use_measured, mean, src)
-            if self._job is not None and not self._job.done:
-                self._job.superseded_by = job.id
+            job = ScreenJob(self._next_id, kind, use_measured, kw, self._on_screen_done, mean, src)
+            older = self._job if self._job is not None and not self._job.done else None
+            if older is not None:
+                older.superseded_by = job.id
             self._jobs[job.id] = job
             self._job = job
-            self.worker.submit(job.id, kw)
+            if not self.worker.supersede(job, f"superseded by screen {job.id}"):
+                raise RacecarError("filter_node is shutting down: no new screen")
             return job
 
-    def _on_worker_event(self, kind: str, job_id: int, payload) -> None:
-        """The worker's answers (in its thread): progress, the result, an error, cancelled."""
+    def _on_screen_done(self, job: ScreenJob, answer) -> None:
+        """A screen's answer (in the thread that finished it): the result, an error, cancelled."""
+        kind, payload = answer if answer is not None else ("cancelled", None)
         with self._lock:
-            job = self._jobs.get(job_id)
-            if job is None:
+            if self._jobs.pop(job.id, None) is None:
                 return
-            if kind == "progress":
-                job.progress(*payload)
-                return
-            del self._jobs[job_id]
             if kind == "done":
                 self._publish_report(job, payload)
             elif kind == "error":
@@ -592,7 +454,7 @@ class FilterNode(RecordingNode):
                                   "no report from this one")
             else:
                 self.screens_cancelled += 1
-                job.finish(False, payload or "cancelled before it finished; no report")
+                job.finish(False, f"cancelled ({job.cancel_reason or 'by the node'}) before it finished; no report")
         self._wake()
 
     def _wake(self) -> None:
@@ -642,12 +504,6 @@ class FilterNode(RecordingNode):
         await until(lambda: job.done)  # the executor goes on meanwhile (ingestion, status, other requests)
         return self._answer(job, response)
 
-    def _cancel_goal(self, goal_handle) -> CancelResponse:
-        job = self._goal_jobs.get(bytes(goal_handle.goal_id.uuid))
-        if job is not None:
-            self.worker.cancel(job.id)
-        return CancelResponse.ACCEPT
-
     async def _execute_goal(self, goal_handle):
         result = RunFilterAction.Result()
         try:
@@ -656,13 +512,12 @@ class FilterNode(RecordingNode):
             goal_handle.abort()
             result.success, result.message = False, f"{e}"
             return result
-        key = bytes(goal_handle.goal_id.uuid)
-        self._goal_jobs[key] = job
+        self.worker.bind_goal(goal_handle, job)
         try:
             seen, cancelled = -1, False
             while not job.done:
                 if goal_handle.is_cancel_requested and not cancelled:  # (the cancel callback did it already)
-                    self.worker.cancel(job.id)
+                    self.worker.cancel(job, "the client cancelled the goal")
                     cancelled = True
                 if job.version != seen and job.runs_total:
                     goal_handle.publish_feedback(RunFilterAction.Feedback(
@@ -672,21 +527,16 @@ class FilterNode(RecordingNode):
                 await until(lambda: job.done or job.version != seen
                             or (goal_handle.is_cancel_requested and not cancelled))
         finally:
-            self._goal_jobs.pop(key, None)
+            self.worker.release_goal(goal_handle)
         self._answer(job, result)
-        if job.success:
-            goal_handle.succeed()
-        elif goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        else:
-            goal_handle.abort()
+        end_goal(goal_handle, job.success)
         return result
 
     # --- shutdown ----------------------------------------------------------------------------------
     def close(self) -> None:
         """Stop the running screen and the worker, publish the final status (complete counts),
         finish the recording."""
-        self.worker.close()
+        self.worker.close(timeout_s=10.0)
         self._drain_inputs()
         try:
             self.publish_status(final=True)
@@ -709,7 +559,7 @@ class FilterNode(RecordingNode):
             self.get_logger().warn(f"inputs not drained at shutdown ({e})")
 
     def destroy_node(self):
-        self.worker.close()
+        self.worker.close(timeout_s=10.0)
         self._action.destroy()  # rclpy's destroy_node leaves waitables: the node would stay on the graph
         return super().destroy_node()
 

@@ -43,7 +43,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import State
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
@@ -57,7 +57,8 @@ from racecar_sim_ros.logs.sources import (BAD_KINDS, SOURCES, Block, CanConfig, 
 from racecar_sim_ros.logs.stamps import ns_to_stamp
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
+from racecar_sim_ros.nodes.delivery import DeliveryReport
+from racecar_sim_ros.nodes.infra.params import parameter_rules
 from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 
@@ -157,7 +158,7 @@ class LoggerBridge(LifecycleNode):
             self.delivery.track(self.resolve_topic_name(topic.name), _Current(self, attr),
                                 lambda c=counter: self.counts[c])
         self._status_period_s = period
-        self.add_on_set_parameters_callback(self._on_set)
+        parameter_rules(self).check(self._check_unconfigured, names=PARAMETERS)
         self.get_logger().info(f"logger_bridge {__version__}: {self.state}, source {self._p('source')!r}; "
                                "drive it with `ros2 lifecycle set <node> configure|activate|deactivate|cleanup`")
         when_name_checked(self._begin)  # a refused duplicate publishes no status and reads no sample
@@ -178,12 +179,11 @@ class LoggerBridge(LifecycleNode):
         v = self._p(name)
         return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
 
-    def _on_set(self, params) -> SetParametersResult:
-        if self.state != "unconfigured" and any(p.name in PARAMETERS for p in params):
-            reason = (f"logger_bridge is {self.state}: parameters are read at configure; cleanup first "
-                      "(ros2 lifecycle set <node> cleanup), set them, then configure again")
-            return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
+    def _check_unconfigured(self, _changes) -> None:
+        """On-set: the source's parameters change only while unconfigured (they are read at configure)."""
+        if self.state != "unconfigured":
+            raise RacecarError(f"logger_bridge is {self.state}: parameters are read at configure; cleanup first "
+                               "(ros2 lifecycle set <node> cleanup), set them, then configure again")
 
     def make_source(self) -> Source:
         """The source the parameters describe (validated: :class:`SourceError` names the parameter)."""
@@ -489,13 +489,7 @@ def _battery(ns: int, u: float, i: float, frame: str, location: str) -> BatteryS
     return m
 
 
-_main = node_main(LoggerBridge)
-
-
-def main(args=None) -> int:
-    """Run the bridge until SIGINT/SIGTERM (a short DDS lease first, as sim_node and replay do)."""
-    use_short_lease()
-    return _main(args)
+main = node_main(LoggerBridge)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ service's request, feedback = progress (evaluations, current and best point, fra
 the service's response; cancel stops the search within a sub-batch of simulations (~0.1 s). Both
 share one implementation. Progress of every search: optimizer/progress (OptimizerProgress).
 
-Responsive while computing: every search runs on a worker thread (:class:`~.shared.WorkerPool`),
+Responsive while computing: every search runs on a worker thread (:class:`~.infra.worker.Workers`),
 never in the executor, so parameter services, the voltage subscription and further requests are
 served meanwhile. At most ``max_workers`` searches run at once; a service request beyond that is
 answered at once with success=false ("busy: ..."), an action goal waits for a worker (at most
@@ -27,16 +27,14 @@ the series is inconsistent (two publishers of its source), has holes (estimates 
 numbered or reported that never arrived: it waits up to SERIES_WAIT_S for those still on the way,
 then refuses and says which are missing) or does not cover the event (it must reach at least the
 event time of the present car with Table 1 U, and, for time tasks, the event times at the optimum
-and at the present ratio). A measured-voltage answer's message ends with the series it used
-("measured voltage: R of P estimates received, ...").
+and at the present ratio: analysis.optimize.coverage). A measured-voltage answer's message ends
+with the series it used ("measured voltage: R of P estimates received, ...").
 
 An action's status agrees with its result: a search that finished before its cancel took effect
 is SUCCEEDED with its answer; a cancelled goal is CANCELED with success=false and no answer.
 """
 from __future__ import annotations
 
-import gc
-import math
 import sys
 import threading
 import time
@@ -44,21 +42,23 @@ from dataclasses import dataclass
 from functools import partial
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 
 from racecar_sim_interfaces.action import OptimizeGearRatio as OptimizeGearRatioAction
 from racecar_sim_interfaces.msg import OptimizerProgress
 from racecar_sim_interfaces.srv import OptimizeGearRatio
 from racecar_sim_ros import __version__
-from racecar_sim_ros.analysis.optimize import OptimizeRequest, load_optimization_config, make_task, run_request
+from racecar_sim_ros.analysis.optimize import (OptimizeRequest, coverage_after, coverage_problem,
+                                              load_optimization_config, run_request)
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.model import MeasuredVoltage, event_times
+from racecar_sim_ros.model import MeasuredVoltage
 from racecar_sim_ros.nodes import conversions
 from racecar_sim_ros.nodes.qos import qos
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main
-from racecar_sim_ros.nodes.shared import CarParameters, Job, VoltageEstimates, WorkerPool, float_range, until
+from racecar_sim_ros.nodes.infra.worker import Job, Workers, end_goal, until
+from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
 
 #: the service's and the action's request queues: deep and reliable (a burst waits, nothing is lost)
 REQUEST_QOS = qos(topics.RELIABLE)
@@ -121,7 +121,7 @@ class OptimizerNode(RecordingNode):
         self._progress = self.rec.publisher_for(OptimizerProgress, topics.OPTIMIZER_PROGRESS)
         self._progress_lock = threading.Lock()
         self._group = ReentrantCallbackGroup()  # requests: many at once, each awaiting its worker
-        self.pool = WorkerPool(self, self.get_parameter("max_workers").value,
+        self.pool = Workers(self, self.get_parameter("max_workers").value,
                                self.get_parameter("max_queued_goals").value)
         for name in (f"~/{topics.OPTIMIZE_GEAR_RATIO}", topics.OPTIMIZE_GEAR_RATIO):
             srv = self.create_service(OptimizeGearRatio, name, None, qos_profile=REQUEST_QOS,
@@ -130,10 +130,9 @@ class OptimizerNode(RecordingNode):
         self.action_name = self.resolve_service_name(topics.OPTIMIZE_GEAR_RATIO_ACTION)
         self._action = ActionServer(
             self, OptimizeGearRatioAction, topics.OPTIMIZE_GEAR_RATIO_ACTION, self._execute_goal,
-            callback_group=self._group, goal_callback=lambda goal: GoalResponse.ACCEPT, cancel_callback=self._on_cancel,
-            goal_service_qos_profile=REQUEST_QOS, result_service_qos_profile=REQUEST_QOS,
-            cancel_service_qos_profile=REQUEST_QOS)
-        self._goals: dict[bytes, Job] = {}
+            callback_group=self._group, goal_callback=lambda goal: GoalResponse.ACCEPT,
+            cancel_callback=self.pool.cancel_goal, goal_service_qos_profile=REQUEST_QOS,
+            result_service_qos_profile=REQUEST_QOS, cancel_service_qos_profile=REQUEST_QOS)
         self._count_lock = threading.Lock()
         self.requests = 0
         self.get_logger().info(f"optimizer_node {__version__}: car {self.car.name}; max_workers "
@@ -241,18 +240,11 @@ class OptimizerNode(RecordingNode):
         return out
 
     # -- the action --------------------------------------------------------------------------------
-    def _on_cancel(self, goal_handle) -> CancelResponse:
-        job = self._goals.get(bytes(goal_handle.goal_id.uuid))
-        if job is not None:
-            self.pool.cancel(job, "the client cancelled the goal")
-        return CancelResponse.ACCEPT
-
     async def _execute_goal(self, goal_handle):
         rid = self._next_id()
         t0 = time.monotonic()
         goal = goal_handle.request
         result = OptimizeGearRatioAction.Result()
-        key = bytes(goal_handle.goal_id.uuid)
         await self._series_arrived(goal)
         prep = self._prepare(goal, rid, "goal")
         job = None
@@ -266,22 +258,17 @@ class OptimizerNode(RecordingNode):
             # also count recorders (the main job's records /racecar/*), which never go away with the client
             job = Job(f"goal {rid}", partial(self._work, prep, goal_handle),
                       clients=lambda: self.count_clients(f"{self.action_name}/_action/get_result"))
-            self._goals[key] = job
+            self.pool.bind_goal(goal_handle, job)
             if self.pool.enqueue(job):
                 answer = await job.future
                 self._fill(result, prep, answer, job, t0)
             else:
                 self._fill(result, prep, None, None, t0, refusal=(
                     f"{self.pool.busy_message()} (max_queued_goals = {self.pool.max_queued}); try again later"))
-            self._goals.pop(key, None)
-        if result.success:  # finished before its cancel took effect: the answer stands
-            goal_handle.succeed()
-        elif goal_handle.is_cancel_requested:
-            goal_handle.canceled()
+            self.pool.release_goal(goal_handle)
+        if end_goal(goal_handle, result.success):  # a cancelled goal has no answer
             result = OptimizeGearRatioAction.Result(success=False, message=result.message or "cancelled",
-                                                    wall_time=result.wall_time)  # a cancelled goal has no answer
-        else:
-            goal_handle.abort()
+                                                    wall_time=result.wall_time)
         self._log(rid, "goal", goal, result)
         return result
 
@@ -346,63 +333,7 @@ class _Progress:
             self.node.get_logger().debug(f"feedback of goal {self.prep.rid} not published: {e}")
 
 
-def nominal_event_time(request: OptimizeRequest, params) -> float:
-    """The event time (s) of the request's task for the present car with Table 1 U; nan if the
-    task is invalid or the event is not reached (the search then answers why)."""
-    try:
-        task = make_task(request.task, request.target or None)
-    except Exception:
-        return math.nan
-    if task.kind == "speed_at_time":
-        return task.target
-    try:
-        t = float(event_times(params, task.event(), [params.i12])[0])
-    except Exception:
-        return math.nan
-    return t if math.isfinite(t) else math.nan
-
-
-def _covers(supply: MeasuredVoltage) -> float:
-    return float(supply.t[-1])
-
-
-def coverage_problem(request: OptimizeRequest, params, supply: MeasuredVoltage) -> str:
-    """Why the measured series is too short for the request (checked before the search), or ''."""
-    need = nominal_event_time(request, params)
-    have = _covers(supply)
-    if not math.isfinite(need) or have >= need:
-        return ""
-    return (f"use_measured_voltage: the measured voltage series covers {have:.2f} s from the launch, but the "
-            f"{request.task} event of the present car (i12 = {params.i12:g}, Table 1 U) takes {need:.2f} s: a "
-            f"series at least {need:.2f} s long is needed (record or replay the whole run)")
-
-
-def coverage_after(res, supply: MeasuredVoltage) -> str:
-    """Why the series does not cover the event at the optimum or at the present ratio (time tasks), or ''."""
-    if res.objective_unit != "s":
-        return ""
-    times = [t for t in (res.objective, res.objective_at_present) if t is not None and math.isfinite(t)]
-    have = _covers(supply)
-    if not times or have >= max(times):
-        return ""
-    return (f"use_measured_voltage: the measured voltage series covers {have:.2f} s from the launch, but the event "
-            f"takes {res.objective:.2f} s at the optimum and {res.objective_at_present:.2f} s at the present ratio: "
-            f"a series at least {max(times):.2f} s long is needed (record or replay the whole run)")
-
-
-_run = node_main(OptimizerNode)
-
-
-def main(args=None) -> int:
-    """The optimizer_node executable: run the node until SIGINT/SIGTERM; returns the exit code.
-
-    After the node has shut down (searches cancelled, recording finished, rclpy shut down) the
-    process only exits: the objects left are frozen out of the garbage collector first, so the
-    interpreter's final collections over the compiled model's (numba/llvmlite) objects do not
-    take 0.5 s (1-1.5 s on a busy machine) of the 2 s a stop may take. Not for in-process use."""
-    code = _run(args)
-    gc.freeze()
-    return code
+main = node_main(OptimizerNode)
 
 
 if __name__ == "__main__":

@@ -7,8 +7,6 @@ the core (a refused change says why; the node keeps running) and gives the prese
 (racecar_sim_ros.measured) whose U_term(t) replaces the battery model (``MeasuredVoltage``), and
 says when that series is not one stream (``problem()``: two publishers of one source) or has holes
 (``missing()``: against the publisher's sequence numbers and its delivery report's count).
-``WorkerPool`` / ``Job`` run long requests off the executor (a coroutine callback awaits the
-job's future; the executor keeps serving parameters, topics and other requests meanwhile).
 """
 from __future__ import annotations
 
@@ -17,16 +15,16 @@ import threading
 import time
 from typing import Callable
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import MeasuredVoltage, load_car
 from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
-from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams, ParameterError
-from racecar_sim_ros.model.sim import SimulationError
-from racecar_sim_ros.nodes.handoff import SequenceLedger, received_name
+from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams
 from racecar_sim_ros.nodes.delivery import on_change
+from racecar_sim_ros.nodes.handoff import SequenceLedger, received_name
+from racecar_sim_ros.nodes.infra.params import parameter_rules
 from racecar_sim_ros.nodes.qos import qos_for
 from racecar_sim_ros.nodes.recording import take_pending
 
@@ -40,8 +38,9 @@ def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
 
 
 class CarParameters:
-    """The car of a node as ROS parameters (``car.<name>``, SI): validated by the core in the
-    on-set callback (with ``extra_check``, the node's own checks), applied in the post-set one."""
+    """The car of a node as ROS parameters (``car.<name>``, SI): validated by the core on-set
+    (with ``extra_check(changes)``, the node's own checks of every change), applied post-set
+    (nodes.infra.params)."""
 
     def __init__(self, node, extra_check: Callable[[dict], None] | None = None):
         self.node = node
@@ -60,10 +59,12 @@ class CarParameters:
                 rng = float_range(spec.lo, spec.hi)
             node.declare_parameter(f"car.{name}", float(value),
                                    ParameterDescriptor(description=desc, floating_point_range=rng))
-        self._extra_check = extra_check
         self.params = self.from_parameters({})
-        node.add_on_set_parameters_callback(self._on_set)
-        node.add_post_set_parameters_callback(self._on_applied)
+        rules = parameter_rules(node)
+        rules.check(self.from_parameters, names=("car.",))
+        if extra_check is not None:
+            rules.check(extra_check)
+        rules.apply(self._on_applied, names=("car.",))
 
     def from_parameters(self, changes: dict) -> CarParams:
         vals = {}
@@ -73,21 +74,9 @@ class CarParameters:
             vals[name] = math.inf if name == "I_max" and v == 0.0 else float(v)
         return CarParams(**vals)
 
-    def _on_set(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
-        try:
-            car = self.from_parameters(changes)
-            if self._extra_check is not None:
-                self._extra_check(changes)
-        except (ParameterError, SimulationError, TypeError, ValueError) as e:
-            self.node.get_logger().warn(f"parameter change refused: {e}")
-            return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
-
-    def _on_applied(self, params) -> None:
+    def _on_applied(self, _names) -> None:
         """Post-set: the accepted car becomes the present one."""
-        if any(p.name.startswith("car.") for p in params):
-            self.params = self.from_parameters({})
+        self.params = self.from_parameters({})
 
 
 class VoltageEstimates:
@@ -220,172 +209,3 @@ class VoltageEstimates:
         with self._lock:
             series = self.collector.series()
         return series.supply if series is not None else None
-
-
-class until:  # noqa: N801 (used like a function: ``await until(pred)``)
-    """Awaitable in an rclpy coroutine callback: ready once ``predicate()`` is true. The executor
-    resumes a waiting callback once per wait cycle; whoever makes the predicate true wakes it
-    (``executor.wake()``), so the executor thread is free meanwhile and nothing polls in a loop."""
-
-    def __init__(self, predicate):
-        self.predicate = predicate
-
-    def __await__(self):
-        while not self.predicate():
-            yield
-
-
-class Job:
-    """One request's computation for a :class:`WorkerPool`: ``work(cancel)`` runs on a worker
-    thread (``cancel``: a threading.Event the work polls) and returns the answer, which
-    :attr:`future` (an rclpy Future: ``await job.future`` in a coroutine callback) then holds.
-    ``clients()`` (optional: how many clients could receive the answer, from the ROS graph) is
-    polled by the pool: 0 twice in a row, after it was seen above 0 (the graph may show a new
-    client late), cancels the job."""
-
-    def __init__(self, name: str, work: Callable[[threading.Event], object],
-                 clients: Callable[[], int] | None = None):
-        from rclpy.task import Future
-
-        self.name = name
-        self.work = work
-        self.clients = clients
-        self.cancel = threading.Event()
-        self.cancel_reason = ""
-        self.future = Future()
-        self.started: float | None = None  # monotonic time a worker took it
-        self._client_seen = False
-        self._gone_checks = 0
-
-    def request_cancel(self, reason: str) -> None:
-        if not self.cancel.is_set():
-            self.cancel_reason = reason
-            self.cancel.set()
-
-
-class WorkerPool:
-    """Runs long requests off the executor: at most ``max_workers`` jobs at once, each on its own
-    daemon worker thread, so the executor keeps serving parameters, services and topics.
-
-    :meth:`try_start` starts a job or refuses it at once (a service: answer "busy");
-    :meth:`enqueue` starts it or queues it (an action goal: it waits for a worker; at most
-    ``max_queued`` wait). A finished job's future is set and the node's executor woken, so the
-    coroutine awaiting it resumes at once. :meth:`close` (node shutdown) cancels every job and
-    waits up to ``timeout_s`` for the workers."""
-
-    WATCH_PERIOD_S = 0.5  # how often clients() of the jobs is polled
-
-    def __init__(self, node, max_workers: int, max_queued: int = 0, callback_group=None):
-        self.node = node
-        self.max_workers = int(max_workers)
-        self.max_queued = int(max_queued)
-        self._lock = threading.Lock()
-        self.running: list[Job] = []
-        self.queued: list[Job] = []
-        self._threads: list[threading.Thread] = []
-        self.closed = False
-        self._watch = node.create_timer(self.WATCH_PERIOD_S, self._watch_clients, callback_group=callback_group)
-
-    def busy_message(self) -> str:
-        with self._lock:
-            n, q = len(self.running), len(self.queued)
-        return f"busy: {n} requests running (max_workers = {self.max_workers})" + (f", {q} queued" if q else "")
-
-    def try_start(self, job: Job) -> bool:
-        """Start ``job`` on a free worker; False (nothing started) when all are busy or closed."""
-        self._check_clients(job)
-        with self._lock:
-            if self.closed or len(self.running) >= self.max_workers or self.queued:
-                return False
-            self._start_locked(job)
-        return True
-
-    def enqueue(self, job: Job) -> bool:
-        """Start ``job`` now or queue it for the next free worker; False when the queue is full."""
-        self._check_clients(job)
-        with self._lock:
-            if self.closed:
-                return False
-            if len(self.running) < self.max_workers and not self.queued:
-                self._start_locked(job)
-                return True
-            if len(self.queued) >= self.max_queued:
-                return False
-            self.queued.append(job)
-        return True
-
-    def cancel(self, job: Job, reason: str) -> None:
-        """Cancel a running job (its work stops at its next check) or drop a queued one (answered now)."""
-        job.request_cancel(reason)
-        with self._lock:
-            queued = job in self.queued
-            if queued:
-                self.queued.remove(job)
-        if queued:
-            self._finish(job, None)
-
-    def _start_locked(self, job: Job) -> None:
-        job.started = time.monotonic()
-        self.running.append(job)
-        t = threading.Thread(target=self._run, args=(job,), name=f"worker: {job.name}", daemon=True)
-        self._threads = [x for x in self._threads if x.is_alive()] + [t]
-        t.start()
-
-    def _run(self, job: Job) -> None:
-        try:
-            answer = job.work(job.cancel)
-        except BaseException as e:  # the work answers its own errors; this is a last resort
-            answer = e
-        with self._lock:
-            if job in self.running:
-                self.running.remove(job)
-            nxt = self.queued.pop(0) if self.queued and not self.closed else None
-            if nxt is not None:
-                self._start_locked(nxt)
-        self._finish(job, answer)
-
-    def _finish(self, job: Job, answer) -> None:
-        if isinstance(answer, BaseException):
-            job.future.set_exception(answer)
-        else:
-            job.future.set_result(answer)
-        executor = self.node.executor
-        if executor is not None:
-            try:
-                executor.wake()  # the awaiting coroutine resumes on the next spin, not after a timeout
-            except Exception:  # the executor is shutting down: nobody awaits the answer any more
-                pass
-
-    @staticmethod
-    def _check_clients(job: Job) -> bool:
-        """Poll ``job.clients()``; True when the client is gone (0 twice in a row after it was seen)."""
-        if job.clients is None or job.cancel.is_set():
-            return False
-        try:
-            n = job.clients()
-        except Exception:  # the node is being destroyed
-            return False
-        job._client_seen |= n > 0
-        job._gone_checks = job._gone_checks + 1 if n == 0 and job._client_seen else 0
-        return job._gone_checks >= 2
-
-    def _watch_clients(self) -> None:
-        with self._lock:
-            jobs = self.running + self.queued
-        for job in jobs:
-            if self._check_clients(job):
-                self.node.get_logger().warn(f"{job.name}: its client is gone; cancelled")
-                self.cancel(job, "its client is gone")
-
-    def close(self, timeout_s: float = 1.0) -> bool:
-        """Cancel every job (queued ones are answered at once) and wait up to ``timeout_s`` for the
-        workers; True when all stopped."""
-        with self._lock:
-            self.closed = True
-            jobs = self.running + self.queued
-        for job in jobs:
-            self.cancel(job, "the node is shutting down")
-        deadline = time.monotonic() + timeout_s
-        for t in list(self._threads):
-            t.join(max(0.0, deadline - time.monotonic()))
-        return not any(t.is_alive() for t in self._threads)

@@ -46,7 +46,8 @@ from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
+from racecar_sim_ros.nodes.delivery import DeliveryReport
+from racecar_sim_ros.nodes.infra.params import parameter_rules
 from racecar_sim_ros.nodes.recording import RecordingNode
 from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
@@ -78,7 +79,7 @@ class SimNode(RecordingNode):
         self._event = self._event_from_parameters({})
         # declared last: its on-set callback also validates event changes (applied in post-set)
         self.car = CarParameters(self, extra_check=self._event_from_parameters)
-        self.add_post_set_parameters_callback(self._on_applied)
+        parameter_rules(self).apply(self._on_applied)
         # lossless (topics.LOSSLESS): a recorder or plotter that falls behind slows the publishing down;
         # the standard-type views, then the full state (conversions.standard_messages, vehicle_state)
         pub = self.rec.publisher_for
@@ -112,7 +113,7 @@ class SimNode(RecordingNode):
         except Exception as e:  # the node stays up; ~/start runs it again
             self.get_logger().error(f"autostart run failed: {type(e).__name__}: {e}")
 
-    def _on_applied(self, params) -> None:
+    def _on_applied(self, _names) -> None:
         """Post-set: the accepted event becomes the present one."""
         self._event = self._event_from_parameters({})
 
@@ -241,10 +242,7 @@ class SimNode(RecordingNode):
         self.rec.close()
 
 
-def main(args=None) -> int:
-    """Run SimNode until SIGINT/SIGTERM (with the suite's short participant lease); the exit code."""
-    use_short_lease()
-    return node_main(SimNode)(args)
+main = node_main(SimNode)
 
 
 if __name__ == "__main__":
