@@ -77,11 +77,10 @@ from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.mcap_io import SEPARATOR, McapFormatError, ros2_schema_text
 from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes import runner
 from racecar_sim_ros.nodes.conversions import diagnostic_array, interface_class
-from racecar_sim_ros.nodes.delivery import reported_published, use_short_lease
+from racecar_sim_ros.nodes.delivery import reported_published
 from racecar_sim_ros.nodes.qos import qos, qos_for
-from racecar_sim_ros.nodes.runner import run_node
+from racecar_sim_ros.nodes.runner import node_main
 
 #: the services served to Foxglove's service-call panel: (name relative to the namespace, type)
 SERVICES = ((topics.OPTIMIZE_GEAR_RATIO, "racecar_sim_interfaces/srv/OptimizeGearRatio"),
@@ -535,7 +534,8 @@ def _port(text: str) -> int:
     return port
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The bridge's own arguments (those before --ros-args)."""
     ap = argparse.ArgumentParser(prog="foxglove_bridge", description=__doc__.splitlines()[0],
                                  epilog="Everything from --ros-args on goes to ROS (e.g. -r __ns:=/car1).")
     ap.add_argument("--address", help=f"bind address (default {DEFAULT_ADDRESS}; 0.0.0.0 = every interface, with a "
@@ -543,12 +543,17 @@ def main(argv=None) -> int:
     ap.add_argument("--port", type=_port, help=f"TCP port (default {DEFAULT_PORT}; 0 = a free one)")
     ap.add_argument("--topics", nargs="+", metavar="PATTERN", help="topics to bridge: names or glob patterns, relative "
                     "ones in the namespace (default: " + " ".join(DEFAULT_TOPICS) + ")")
-    argv, ros_args = runner.split_ros_args(list(sys.argv[1:] if argv is None else argv))
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _bridge(args) -> FoxgloveBridge:
+    """The bridge of the parsed arguments (given ones override the parameters of the same name)."""
     overrides = [Parameter(n, value=v) for n, v in (("address", args.address), ("port", args.port),
                                                      ("topics", args.topics)) if v is not None]
-    use_short_lease()  # a bridge that is killed does not stall the suite's reliable writers (nodes.delivery)
-    return run_node(lambda: FoxgloveBridge(parameter_overrides=overrides), ["foxglove_bridge"] + ros_args)
+    return FoxgloveBridge(parameter_overrides=overrides)
+
+
+main = node_main(_bridge, parser=_parser)
 
 
 if __name__ == "__main__":

@@ -50,12 +50,11 @@ from racecar_sim_ros.logs.mcap_io import McapRecorder
 from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.outputs import MCAP_MAGIC, check_output
-from racecar_sim_ros.nodes import runner as _runner
 from racecar_sim_ros.nodes.conversions import interface_class
-from racecar_sim_ros.nodes.delivery import reported_final, reported_published, use_short_lease
+from racecar_sim_ros.nodes.delivery import reported_final, reported_published
 from racecar_sim_ros.nodes.qos import qos, qos_for
 from racecar_sim_ros.nodes.recording import BackgroundWriter, take_pending
-from racecar_sim_ros.nodes.runner import run_node
+from racecar_sim_ros.nodes.runner import node_main
 
 #: the MCAP metadata record with the per-topic accounting
 METADATA_NAME = "racecar_sim_ros.recording"
@@ -336,7 +335,8 @@ def header_ns(cdr: bytes) -> int:
     return ns if ns > 0 else time.time_ns()
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The recorder's own arguments (those before --ros-args)."""
     ap = argparse.ArgumentParser(prog="recorder", description=__doc__.splitlines()[0])
     ap.add_argument("mcap", help="output file")
     ap.add_argument("--topics", nargs="+", help="topic names or glob patterns (default: all)")
@@ -345,17 +345,18 @@ def main(argv=None) -> int:
                     "loses at most the last chunk")
     ap.add_argument("--log-time", choices=("receive", "header"), default="receive", help="MCAP log time: the "
                     "time of receipt (default) or the header stamp (the source's clock, e.g. the logger bridge's)")
-    argv, ros_args = _runner.split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = ap.parse_args(argv)
-    try:
-        check_chunk_size_kib(args.chunk_size_kib)
-        check_output(args.mcap, magic=MCAP_MAGIC)
-    except RacecarError as e:
-        print(f"recorder: error: {e}", file=sys.stderr)
-        return 1
-    use_short_lease()  # a recorder that is killed does not stall the publishers (nodes.delivery)
-    return run_node(lambda: BagRecorder(args.mcap, args.topics, args.chunk_size_kib * 1024, args.log_time),
-                    ["recorder"] + ros_args)
+    return ap
+
+
+def _recorder(args) -> BagRecorder:
+    """The recorder of the parsed arguments; a bad chunk size or output file is a RacecarError
+    (run_node: ``recorder: error: ...``, exit 1)."""
+    check_chunk_size_kib(args.chunk_size_kib)
+    check_output(args.mcap, magic=MCAP_MAGIC)
+    return BagRecorder(args.mcap, args.topics, args.chunk_size_kib * 1024, args.log_time)
+
+
+main = node_main(_recorder, parser=_parser)
 
 
 if __name__ == "__main__":

@@ -533,10 +533,28 @@ def print_usage(node_factory, args, prog: str) -> int:
         rclpy.try_shutdown()
 
 
-def node_main(node_class, executor_factory=None):
-    """The ``main(args=None)`` of a node executable: :func:`run_node` of ``node_class``."""
-    def main(args=None):
-        return run_node(node_class, args, executor_factory)
+def node_main(factory, parser=None, executor_factory=None):
+    """The ``main(argv=None)`` of every node executable (``argv``: the arguments after the program
+    name; None: ``sys.argv[1:]``), run by :func:`run_node`: ``factory()`` builds the node, or, with
+    ``parser()`` (an argparse parser of the executable's own arguments, those before
+    ``--ros-args``), ``factory(args)`` from the parsed ones (a bad one: argparse's usage line,
+    exit 2). After the node has shut down the process only exits: the objects left are frozen out
+    of the garbage collector first, so the interpreter's final collections over the compiled
+    model's (numba/llvmlite) objects do not take 0.5 s (1-1.5 s on a busy machine) of the 2 s a
+    stop may take. Not for in-process use."""
+    import gc
 
-    main.__doc__ = f"Run {node_class.__name__} until SIGINT/SIGTERM; returns the exit code."
+    def main(argv=None):
+        prog = program_name(sys.argv)
+        argv = list(sys.argv[1:] if argv is None else argv)
+        if parser is None:
+            code = run_node(factory, [prog, *argv], executor_factory)
+        else:
+            own, ros_args = split_ros_args(argv)
+            args = parser().parse_args(own)
+            code = run_node(lambda: factory(args), [prog, *ros_args], executor_factory)
+        gc.freeze()
+        return code
+
+    main.__doc__ = f"Run {getattr(factory, '__name__', 'the node')} until SIGINT/SIGTERM; returns the exit code."
     return main
