@@ -421,17 +421,18 @@ class FilterNode(RecordingNode):
                       dt=g("screen_dt_s"), chunk_rows=g("screen_chunk_rows"))
             # a bad request is answered at once and supersedes nothing
             check_screen_settings(kw["output"], kw["delta"], kw["budget_total"], kw["threshold_pct"])
-            if self.worker.closed:
-                raise RacecarError("filter_node is shutting down: no new screen")
             self._next_id += 1
             job = ScreenJob(self._next_id, kind, use_measured, kw, self._on_screen_done, mean, src)
             older = self._job if self._job is not None and not self._job.done else None
             if older is not None:
                 older.superseded_by = job.id
             self._jobs[job.id] = job
-            self._job = job
             if not self.worker.supersede(job, f"superseded by screen {job.id}"):
+                del self._jobs[job.id]
+                if older is not None:
+                    older.superseded_by = 0
                 raise RacecarError("filter_node is shutting down: no new screen")
+            self._job = job
             return job
 
     def _on_screen_done(self, job: ScreenJob, answer) -> None:
