@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from racecar_sim_ros.logs import topics  # noqa: E402
-from racecar_sim_ros.nodes.processes import stop_process  # noqa: E402
+from racecar_sim_ros.nodes.infra.processes import stop_process  # noqa: E402
 from ros_graph import private_graph_node  # noqa: E402  (bench/ros_graph.py)
 
 EXE = REPO / "install" / "racecar_sim_ros" / "lib" / "racecar_sim_ros" / "optimizer_node"

@@ -97,7 +97,7 @@ def replay_stage(mcap: Path, tmp: Path, tag: str, node, executor) -> dict:
 
     from racecar_sim_ros.logs.mcap_io import read_metadata, summarize
     from racecar_sim_ros.logs.topics import Delivery
-    from racecar_sim_ros.nodes.qos import qos
+    from racecar_sim_ros.nodes.infra.qos import qos
     from racecar_sim_ros.nodes.recorder import METADATA_NAME
 
     log_counts = {t: d["count"] for t, d in summarize(mcap).items()}

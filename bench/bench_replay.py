@@ -37,7 +37,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_voltage_ingest import cpu_seconds  # noqa: E402
-from racecar_sim_ros.nodes.processes import stop_process  # noqa: E402
+from racecar_sim_ros.nodes.infra.processes import stop_process  # noqa: E402
 
 LIB = REPO / "install" / "racecar_sim_ros" / "lib" / "racecar_sim_ros"
 BATTERY = "/racecar/battery"
@@ -100,7 +100,7 @@ def one_run(log: Path, node, executor, tmp: Path, k: int, log_counts: dict, span
     from diagnostic_msgs.msg import DiagnosticArray
 
     from racecar_sim_ros.logs.topics import Delivery
-    from racecar_sim_ros.nodes.qos import qos
+    from racecar_sim_ros.nodes.infra.qos import qos
 
     statuses: list = []
     sub = node.create_subscription(DiagnosticArray, STATUS, statuses.append, qos(Delivery(reliable=True, depth=100)))

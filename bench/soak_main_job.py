@@ -172,14 +172,14 @@ class Graph:
                 raise RuntimeError(f"{name} exited with {p.returncode}; see {self.logs / (name + '.log')}")
 
     def spin_until(self, done, timeout_s: float, what: str) -> None:
-        from racecar_sim_ros.nodes.service_call import spin_until
+        from racecar_sim_ros.nodes.infra.service_call import spin_until
 
         spin_until(self.executor, done, timeout_s, what, check=self.check)
 
     def close(self) -> None:
         import rclpy
 
-        from racecar_sim_ros.nodes.processes import stop_all
+        from racecar_sim_ros.nodes.infra.processes import stop_all
 
         stop_all(list(self.procs.values()), 30.0)
         self.executor.shutdown()
@@ -192,7 +192,7 @@ def pit_run(root: Path, k: int, n_log: int, sent: dict, timeout_s: float) -> dic
     from racecar_sim_interfaces.srv import OptimizeGearRatio
     from racecar_sim_ros.app.handoffs import ESTIMATE_TOPIC, confirm
     from racecar_sim_ros.logs import topics
-    from racecar_sim_ros.nodes.service_call import call_service
+    from racecar_sim_ros.nodes.infra.service_call import call_service
 
     logs = root / f"pit_{k}"
     logs.mkdir(parents=True, exist_ok=True)

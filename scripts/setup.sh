@@ -262,7 +262,7 @@ else
   say "compiling the model's kernels into numba's cache (first time ~1-2 min)"
   rm -f "$numba_stamp"
   if warm_out="$(set +eu; source "$ROOT/scripts/env.sh" >/dev/null 2>&1 && python -c '
-from racecar_sim_ros.nodes.runner import warm_up_kernels
+from racecar_sim_ros.nodes.infra.runner import warm_up_kernels
 print(f"in {warm_up_kernels(paths=True):.1f} s")' 2>&1)"; then
     printf '%s\n' "$numba_hash" > "$numba_stamp"
     say "numba cache filled (${warm_out##*$'\n'})"

@@ -29,7 +29,7 @@ Fixtures for ROS tests (real graph, no mocks):
   the test.
 * ``node_process``: ``node_process('sim_node', '--ros-args', ...)`` starts an installed
   executable from ``install/racecar_sim_ros/lib/racecar_sim_ros/`` (where ``ros2 run`` looks);
-  it is stopped (SIGINT, then SIGKILL: ``racecar_sim_ros.nodes.processes``) after the test.
+  it is stopped (SIGINT, then SIGKILL: ``racecar_sim_ros.nodes.infra.processes``) after the test.
 * ``repo_root``, ``install_base``, ``ros_env``.
 
 A guard (``GraphGuard``, autouse) watches the test graph from its own context for the whole
@@ -48,7 +48,7 @@ from pathlib import Path
 
 import pytest
 
-from racecar_sim_ros.nodes.processes import stop_process
+from racecar_sim_ros.nodes.infra.processes import stop_process
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 INSTALL_BASE = Path(os.environ.get('RACECAR_INSTALL_BASE', REPO_ROOT / 'install'))

@@ -5,7 +5,7 @@ from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.infra.qos import qos_for
 
 NS = "/racecar"
 BRIDGE = f"{NS}/logger_bridge"

@@ -26,7 +26,7 @@ from racecar_sim_interfaces.msg import VehicleState, VoltageEstimate  # noqa: E4
 from racecar_sim_interfaces.srv import OptimizeGearRatio, RunFilter  # noqa: E402
 from racecar_sim_ros.model import Event, load_car, simulate  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapFormatError, McapRecorder, read_messages, read_metadata  # noqa: E402
-from racecar_sim_ros.nodes.delivery import reported_key  # noqa: E402
+from racecar_sim_ros.nodes.infra.delivery import reported_key  # noqa: E402
 from racecar_sim_ros.nodes.recorder import METADATA_NAME  # noqa: E402
 
 pytestmark = pytest.mark.timeout(480)  # a failure bound only: the tests wait for events

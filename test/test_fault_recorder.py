@@ -33,9 +33,9 @@ from std_msgs.msg import UInt8MultiArray  # noqa: E402
 from racecar_sim_interfaces.action import OptimizeGearRatio as OptimizeAction  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapFormatError, read_messages  # noqa: E402
-from racecar_sim_ros.nodes.conversions import interface_class  # noqa: E402
+from racecar_sim_ros.nodes.infra.conversions import interface_class  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.recorder import CHUNK_SIZE_KIB  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)

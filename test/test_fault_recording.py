@@ -4,7 +4,7 @@ is either complete or says per topic what it missed.
 * A SIGKILLed recorder stalled sim_node's stream for every other subscriber (1000 -> 0 msg/s for
   ~15 s: reliable KEEP_ALL writers block on a reader that stopped acknowledging until Fast DDS's
   20 s participant lease expires) and sim_node then gave messages up. Now the suite's processes
-  announce a short lease (nodes.delivery), and sim_node's delivery counts are on /diagnostics.
+  announce a short lease (nodes.infra.delivery), and sim_node's delivery counts are on /diagnostics.
 * The main job's recording at replay --rate 0 held /clock 8839..9147 of 15357 (depth-100 KEEP_LAST
   /clock overran the recorder). Now /clock is lossless, and the recorder writes per-topic
   received / published / missed into the MCAP metadata and logs them on exit.
@@ -28,8 +28,8 @@ from std_msgs.msg import UInt64  # noqa: E402
 from racecar_sim_interfaces.msg import VehicleState  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import read_messages, read_metadata, summarize  # noqa: E402
-from racecar_sim_ros.nodes.delivery import DeliveryReport  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.recorder import METADATA_NAME  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)

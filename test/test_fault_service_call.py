@@ -9,7 +9,7 @@ require_rclpy()
 from racecar_sim_interfaces.srv import OptimizeGearRatio  # noqa: E402
 
 from racecar_sim_ros.model.errors import RacecarError  # noqa: E402
-from racecar_sim_ros.nodes.service_call import build_request  # noqa: E402
+from racecar_sim_ros.nodes.infra.service_call import build_request  # noqa: E402
 
 SRV = "racecar_sim_interfaces/srv/OptimizeGearRatio"
 

@@ -214,7 +214,7 @@ def test_a_long_stream_holds_a_bounded_series_and_counts_what_rolled_off(ros_gra
     many rolled off; the series it keeps is the newest estimates exactly (those of the same
     filter over the same batches with room for all)."""
     from racecar_sim_ros.measured import VoltageFilter
-    from racecar_sim_ros.nodes import conversions
+    from racecar_sim_ros.nodes.infra import conversions
 
     node = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
         Parameter("auto_rerun", value=False), Parameter("report_on_start", value=False),

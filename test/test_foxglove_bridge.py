@@ -224,7 +224,7 @@ def test_forwards_the_published_cdr_unchanged_stamped_with_clock(live):
     from racecar_sim_interfaces.msg import VoltageEstimate
     from racecar_sim_ros.logs import topics
     from racecar_sim_ros.logs.stamps import ns_to_stamp
-    from racecar_sim_ros.nodes.qos import qos, qos_for
+    from racecar_sim_ros.nodes.infra.qos import qos, qos_for
 
     graph, bridge, client = live
     node = graph.node("foxglove_test_probe")

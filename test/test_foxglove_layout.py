@@ -99,7 +99,7 @@ def test_layout_is_valid_json_in_the_apps_layout_format():
 def _field_type(type_name: str, fields: list[str]) -> str:
     """The ROS type at the end of ``fields`` inside ``type_name`` (AssertionError naming a field
     the type does not have)."""
-    from racecar_sim_ros.nodes.conversions import interface_class
+    from racecar_sim_ros.nodes.infra.conversions import interface_class
 
     typ = type_name
     for f in fields:
@@ -118,8 +118,8 @@ def running_suite(node_process, ros_graph):
 
 
 def test_every_topic_field_and_service_of_the_layout_exists_in_a_running_suite(running_suite, ros_graph):
-    from racecar_sim_ros.nodes.conversions import interface_class
-    from racecar_sim_ros.nodes.service_call import build_request
+    from racecar_sim_ros.nodes.infra.conversions import interface_class
+    from racecar_sim_ros.nodes.infra.service_call import build_request
 
     layout = _layout()
     made = scripts(layout)

@@ -25,10 +25,10 @@ from racecar_sim_interfaces.srv import OptimizeGearRatio  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapRecorder  # noqa: E402
 from racecar_sim_ros.logs.stamps import ns_to_stamp  # noqa: E402
-from racecar_sim_ros.nodes.delivery import DeliveryReport  # noqa: E402
-from racecar_sim_ros.nodes.handoff import SequenceLedger  # noqa: E402
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport  # noqa: E402
+from racecar_sim_ros.nodes.infra.handoff import SequenceLedger  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.recorder import Accounting, metadata  # noqa: E402
 from racecar_sim_ros.nodes.sim_node import SimNode  # noqa: E402
 
@@ -221,7 +221,7 @@ def test_a_handoff_that_stops_short_is_one_line_with_received_and_expected(ros_g
     reach the job: the main job's confirmation names the handoff, received and expected, and where
     the logs are (before: "the voltage estimates not settled within 60 s")."""
     from racecar_sim_ros.app.handoffs import HandoffError, HandoffWatch, confirm
-    from racecar_sim_ros.nodes.conversions import diagnostic_array
+    from racecar_sim_ros.nodes.infra.conversions import diagnostic_array
 
     job_node = ros_graph.node("main_job")
     watch = HandoffWatch(job_node)

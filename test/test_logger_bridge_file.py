@@ -126,7 +126,7 @@ def test_csv_written_row_by_row_rotated_and_truncated(ros_graph, tmp_path):
 
     # the recording lines up with the logger's clock: log time = header stamp
     assert ros_graph.spin_until(lambda: rec.counts.get(f"{NS}/battery", 0) >= len(expected), timeout=30)
-    # and it knows it has everything: the bridge's delivery report (nodes.delivery) says what it published
+    # and it knows it has everything: the bridge's delivery report (nodes.infra.delivery) says what it published
     assert ros_graph.spin_until(lambda: rec.summary()[f"{NS}/battery"]["published"] == len(expected), timeout=30)
     assert rec.summary()[f"{NS}/battery"]["missed"] == 0
     rec.close()

@@ -1,4 +1,4 @@
-"""The duplicate-name window of a node's start (nodes/runner.py NameGuard): 3 s, or what
+"""The duplicate-name window of a node's start (nodes/infra/runner.py NameGuard): 3 s, or what
 RACECAR_NAME_CHECK_WINDOW_S says on a graph known to be private (the main job sets 0.5 s for its
 children on its own host-only domain); a bad value is a one-line refusal before the node acts."""
 import subprocess
@@ -9,8 +9,8 @@ from conftest import installed_executable, require_rclpy
 
 require_rclpy()
 
-from racecar_sim_ros.nodes.runner import NAME_CHECK_ENV, STARTUP_WINDOW_S, startup_window_s  # noqa: E402
-from racecar_sim_ros.nodes.runner import StartupError  # noqa: E402
+from racecar_sim_ros.nodes.infra.runner import NAME_CHECK_ENV, STARTUP_WINDOW_S, startup_window_s  # noqa: E402
+from racecar_sim_ros.nodes.infra.runner import StartupError  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -13,7 +13,7 @@ from sensor_msgs.msg import BatteryState  # noqa: E402
 from racecar_sim_interfaces.msg import VoltageEstimate  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapRecorder  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.replay import Replayer  # noqa: E402
 from racecar_sim_ros.nodes.sim_node import SimNode  # noqa: E402
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from conftest import installed_executable, require_rclpy
-from racecar_sim_ros.nodes.processes import stop_process
+from racecar_sim_ros.nodes.infra.processes import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()

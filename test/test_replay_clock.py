@@ -11,7 +11,7 @@ require_rclpy()
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos  # noqa: E402
 from test_fault_replay import REPLAY, listen, replay_into, write_log  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)

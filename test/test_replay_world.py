@@ -24,7 +24,7 @@ from sensor_msgs.msg import BatteryState  # noqa: E402
 
 import mcap_corpus as corpus  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 BATTERY = topics.full(topics.BATTERY.name)

@@ -25,10 +25,10 @@ from logger_bridge_helpers import Lifecycle, status_values  # noqa: E402
 from racecar_sim_interfaces.action import OptimizeGearRatio as OptimizeAction  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.nodes.filter_node import FilterNode  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.runner import StartupError  # noqa: E402
 from racecar_sim_ros.nodes.logger_bridge import LoggerBridge  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
-from racecar_sim_ros.nodes.runner import StartupError  # noqa: E402
 from racecar_sim_ros.nodes.suite import NODES  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -205,7 +205,7 @@ def test_the_name_window_in_the_ros_guide_is_the_codes():
     """docs/ros.md's name window, check period, confirmation time and the main job's window are the
     code's (runner, main_job), so the page cannot drift from what a user sees."""
     from racecar_sim_ros.app import main_job
-    from racecar_sim_ros.nodes import runner
+    from racecar_sim_ros.nodes.infra import runner
 
     text = " ".join((REPO / "docs" / "ros.md").read_text().split())
     assert f"for its first {runner.STARTUP_WINDOW_S:g} s" in text

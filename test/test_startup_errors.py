@@ -15,8 +15,8 @@ from rcl_interfaces.msg import ParameterType  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 
 from racecar_sim_ros.logs import topics  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
-from racecar_sim_ros.nodes.runner import NameGuard  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.runner import NameGuard  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -29,7 +29,7 @@ from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapRecorder, read_metadata  # noqa: E402
 from racecar_sim_ros.measured import VoltageFilter  # noqa: E402
 from racecar_sim_ros.nodes.filter_node import FilterNode, battery_cdr  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.recorder import METADATA_NAME, BagRecorder  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)

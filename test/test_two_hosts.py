@@ -46,7 +46,7 @@ import pytest
 from conftest import NodeProcess, installed_executable
 from racecar_sim_ros.cli.main import main as cli_main
 from racecar_sim_ros.cli.pit_env import MAX_DOMAIN
-from racecar_sim_ros.nodes.processes import stop_process
+from racecar_sim_ros.nodes.infra.processes import stop_process
 
 CAR_IP, PIT_IP, PREFIX = "198.18.0.1", "198.18.0.2", 24
 DOMAIN = 42  # inside the namespaces: nothing else is on their network
@@ -79,8 +79,8 @@ import rclpy
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from racecar_sim_ros.logs import topics as contract
-from racecar_sim_ros.nodes.conversions import interface_class
-from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.infra.conversions import interface_class
+from racecar_sim_ros.nodes.infra.qos import qos_for
 
 TERMINAL = {4: "SUCCEEDED", 5: "CANCELED", 6: "ABORTED"}
 
@@ -269,7 +269,7 @@ def test_pit_env_prints_the_settings_of_each_side(capsys):
     assert (env["ROS_DOMAIN_ID"], env["ROS_AUTOMATIC_DISCOVERY_RANGE"], env["ROS_STATIC_PEERS"]) == \
         ("42", "SUBNET", "192.168.1.20")
     assert "ROS_LOCALHOST_ONLY" not in env  # it would override the range
-    profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])  # nodes.delivery's short participant lease
+    profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])  # nodes.infra.delivery's short participant lease
     assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile) and "leaseDuration" in profile.read_text()
     assert dict(os.environ) == before  # printing changed nothing here
     # the car side names the pit laptop(s): two peers, one variable
@@ -649,7 +649,7 @@ def _decoded(mcap: Path, topic: str, type_name: str) -> list:
     from rclpy.serialization import deserialize_message
 
     from racecar_sim_ros.logs.mcap_io import read_messages
-    from racecar_sim_ros.nodes.conversions import interface_class
+    from racecar_sim_ros.nodes.infra.conversions import interface_class
 
     cls = interface_class(type_name)
     return [(m.log_time_ns, deserialize_message(m.data, cls)) for m in read_messages(mcap, [topic])]
@@ -812,7 +812,7 @@ def test_a_pit_set_up_with_pit_env_does_not_see_the_main_jobs_suite(main_job):
 
 def test_the_main_jobs_suite_is_not_visible_even_with_its_domain_id(main_job):
     """LOCALHOST (Jazzy) only limits whom a participant looks for: it still answers unicast discovery
-    from a host that has it in ROS_STATIC_PEERS. The job's Fast DDS profile (nodes.delivery, host_only:
+    from a host that has it in ROS_STATIC_PEERS. The job's Fast DDS profile (nodes.infra.delivery, host_only:
     UDP on 127.0.0.1 + shared memory) leaves nothing to answer on the veth: a pit with the job's own
     domain id sees nothing of it."""
     domain = main_job.graph["ROS_DOMAIN_ID"]

@@ -18,9 +18,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from racecar_sim_interfaces.msg import VoltageEstimate
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes.handoff import SequenceLedger, reported_received
-from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.recording import take_pending
+from racecar_sim_ros.nodes.infra.handoff import SequenceLedger, reported_received
+from racecar_sim_ros.nodes.infra.qos import qos_for
+from racecar_sim_ros.nodes.infra.recording import take_pending
 
 ESTIMATE_TOPIC = topics.full(topics.VOLTAGE_ESTIMATE.name)
 STATUS_TOPIC = topics.full(topics.FILTER_STATUS.name)

@@ -55,12 +55,12 @@ from racecar_sim_ros.model.params import Car, load_car
 from racecar_sim_ros.model.encoding import write_json
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.published import published_figures
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import use_short_lease
-from racecar_sim_ros.nodes.processes import stop_all, stop_process
-from racecar_sim_ros.nodes.runner import NAME_CHECK_ENV
-from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.service_call import call_service_many, spin_until
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.delivery import use_short_lease
+from racecar_sim_ros.nodes.infra.processes import stop_all, stop_process
+from racecar_sim_ros.nodes.infra.qos import qos_for
+from racecar_sim_ros.nodes.infra.runner import NAME_CHECK_ENV
+from racecar_sim_ros.nodes.infra.service_call import call_service_many, spin_until
 
 #: sim_node's start service (private to the node, so under its name)
 SIM_START = topics.full("sim_node/" + topics.SIM_START.removeprefix("~/"))
@@ -204,7 +204,7 @@ def _graph_env() -> dict:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
     # the job's nodes are alone on this host-only domain: their duplicate-name window can be short
-    # (nodes/runner.py; they defer their statuses until it passed, which the replay's handoff waits on)
+    # (nodes/infra/runner.py; they defer their statuses until it passed, which the replay's handoff waits on)
     env.setdefault(NAME_CHECK_ENV, "0.5")
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     return env

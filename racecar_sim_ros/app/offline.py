@@ -81,7 +81,7 @@ def _warm_up() -> None:
     import scipy.stats  # noqa: F401 -- compare_published
 
     from racecar_sim_ros.analysis.sensitivity import screen  # noqa: F401
-    from racecar_sim_ros.nodes.runner import warm_up_kernels
+    from racecar_sim_ros.nodes.infra.runner import warm_up_kernels
     from racecar_sim_ros.plots import optimize, run, sensitivity  # noqa: F401
     from racecar_sim_ros.plots.figure import log_axis, new_figure
 

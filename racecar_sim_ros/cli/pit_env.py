@@ -11,7 +11,7 @@ prints ``export`` lines (and shell comments) for a POSIX shell:
   it): the suite's default for tests and the main job is LOCALHOST, this machine only;
 * ``ROS_STATIC_PEERS``: the other host's address, so discovery goes unicast to it and needs no
   multicast (a Wi-Fi access point often drops or rate-limits multicast); both sides name each other;
-* the Fast DDS profile of :mod:`racecar_sim_ros.nodes.delivery` (a short participant lease), so
+* the Fast DDS profile of :mod:`racecar_sim_ros.nodes.infra.delivery` (a short participant lease), so
   the other host drops this one a few seconds after the link goes, instead of Fast DDS's 20 s in
   which the car's lossless writers would hold every sample for a pit that is not there. The suite's
   nodes set it themselves; the pit's own tools (Foxglove bridge, rclpy scripts) take it from here.
@@ -69,10 +69,10 @@ def check_peer(value: str) -> str:
 
 
 def lease_profile() -> str | None:
-    """The path of nodes.delivery's short-lease Fast DDS profile (written once into the temp folder),
+    """The path of nodes.infra.delivery's short-lease Fast DDS profile (written once into the temp folder),
     or None when the RMW is not Fast DDS or ROS is not importable. Leaves os.environ as it was."""
     try:
-        from racecar_sim_ros.nodes.delivery import PROFILE_ENV, use_short_lease
+        from racecar_sim_ros.nodes.infra.delivery import PROFILE_ENV, use_short_lease
     except ImportError:
         return None
     saved = {v: os.environ.pop(v, None) for v in PROFILE_ENV}
@@ -105,7 +105,7 @@ NEXT = {"car": "# next: suite (or suite --namespace /car2: one namespace per car
                "racecar_sim_interfaces/srv/OptimizeGearRatio \"{task: time_to_speed, target: 11.1111}\""}
 
 
-#: the variables Fast DDS 2.x / 3.x read their XML profile from (as nodes.delivery.PROFILE_ENV)
+#: the variables Fast DDS 2.x / 3.x read their XML profile from (as nodes.infra.delivery.PROFILE_ENV)
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
@@ -115,7 +115,7 @@ def _profile_lines(environ) -> list[str]:
     mine = next((environ[v] for v in PROFILE_VARS if environ.get(v)), None)
     if mine and mine != ours:
         return [f"# keeping your Fast DDS profile {mine}: give it a participant lease of a few seconds "
-                "(see racecar_sim_ros/nodes/delivery.py), or the car holds samples 20 s for a pit that left"]
+                "(see racecar_sim_ros/nodes/infra/delivery.py), or the car holds samples 20 s for a pit that left"]
     if ours is None:
         rmw = environ.get("RMW_IMPLEMENTATION", "")
         why = f"RMW_IMPLEMENTATION={rmw} is not Fast DDS" if rmw else "ROS 2 is not importable here"

@@ -16,7 +16,7 @@ def run(args) -> int:
     1 no answer within ``--timeout-s`` (one line) or an answer with success=false, 2 bad input."""
     import sys
 
-    from racecar_sim_ros.nodes.service_call import call
+    from racecar_sim_ros.nodes.infra.service_call import call
 
     try:
         req, res = call(args.service, args.type, args.request, args.timeout_s)

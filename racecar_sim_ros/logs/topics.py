@@ -4,7 +4,7 @@ all take names from here; nothing else spells a topic.
 
 Names are given relative to the suite's namespace (:data:`NAMESPACE`, ``/racecar`` by default)
 with :func:`full` giving the absolute name. Global names (``/clock``, ``/diagnostics``) are
-absolute. Delivery is plain data (:class:`Delivery`); ``nodes.qos`` turns it into rclpy QoS, so
+absolute. Delivery is plain data (:class:`Delivery`); ``nodes.infra.qos`` turns it into rclpy QoS, so
 this module needs no ROS.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ NAMESPACE = "/racecar"
 
 @dataclass(frozen=True)
 class Delivery:
-    """How a topic is delivered (becomes an rclpy QoSProfile in nodes.qos)."""
+    """How a topic is delivered (becomes an rclpy QoSProfile in nodes.infra.qos)."""
 
     reliable: bool = True
     keep_all: bool = False  # KEEP_ALL history: a slow reader slows the writer instead of losing data

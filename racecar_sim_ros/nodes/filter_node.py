@@ -39,7 +39,7 @@ counted in ``<source>.estimates_dropped``), ``primary_source``, ``received.batte
 input topic), ``estimates_published``, and ``final`` = "True" on the one published at shutdown. A
 VoltageEstimate's counters are those at its stamp: the samples after the last estimate are not in
 them. The /diagnostics copy of every status carries one more DiagnosticStatus, the node's delivery
-report (nodes.delivery: ``<voltage_estimate>.published`` and ``.subscribers``, the matched
+report (nodes.infra.delivery: ``<voltage_estimate>.published`` and ``.subscribers``, the matched
 readers; ``final`` at shutdown): the sender's count a collector of the estimates compares with
 (docs/handoffs.md).
 
@@ -76,15 +76,15 @@ from racecar_sim_ros.measured.rerun import RerunRule
 from racecar_sim_ros.model import Car, Event
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport, on_change
-from racecar_sim_ros.nodes.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
-from racecar_sim_ros.nodes.recording import RecordingNode, take_pending
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, on_change
 from racecar_sim_ros.nodes.infra.params import parameter_rules
+from racecar_sim_ros.nodes.infra.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
+from racecar_sim_ros.nodes.infra.recording import RecordingNode, take_pending
+from racecar_sim_ros.nodes.infra.runner import node_main, when_name_checked
+from racecar_sim_ros.nodes.infra.shared import CarParameters, float_range
 from racecar_sim_ros.nodes.infra.worker import Workers, end_goal, until
-from racecar_sim_ros.nodes.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.screen_jobs import ScreenJob
-from racecar_sim_ros.nodes.shared import CarParameters, float_range
 
 STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
 QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]

@@ -37,7 +37,7 @@ interfaces) prints a warning: anyone who can reach it sees every topic and can c
 Status on ``/diagnostics`` (``racecar_sim: <node>``, 1 Hz and on a change): per topic the matched
 ROS publishers, the WebSocket subscriptions, the messages forwarded, and ``not_forwarded``: what
 the publishers say they published (their delivery reports on ``/diagnostics``: replay, sim_node;
-nodes.delivery) minus what the bridge forwarded, i.e. what the viewers did not get (a burst beyond
+nodes.infra.delivery) minus what the bridge forwarded, i.e. what the viewers did not get (a burst beyond
 ``queue_depth``, a replay at ``--rate 0``, messages sent before the bridge subscribed); WARN while
 that is not 0. Per service the calls and failures.
 
@@ -77,10 +77,10 @@ from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.mcap_io import SEPARATOR, McapFormatError, ros2_schema_text
 from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes.conversions import diagnostic_array, interface_class
-from racecar_sim_ros.nodes.delivery import reported_published
-from racecar_sim_ros.nodes.qos import qos, qos_for
-from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.infra.conversions import diagnostic_array, interface_class
+from racecar_sim_ros.nodes.infra.delivery import reported_published
+from racecar_sim_ros.nodes.infra.qos import qos, qos_for
+from racecar_sim_ros.nodes.infra.runner import node_main
 
 #: the services served to Foxglove's service-call panel: (name relative to the namespace, type)
 SERVICES = ((topics.OPTIMIZE_GEAR_RATIO, "racecar_sim_interfaces/srv/OptimizeGearRatio"),

@@ -29,7 +29,7 @@ from the time of receipt. Nothing is published into the void: before its first m
 after each activate, the bridge waits until ``min_subscribers`` readers are matched to that
 publisher (the sending side's count; default 1: filter_node), so an autostarted bridge whose
 readers are still starting delivers every sample (docs/handoffs.md). Its delivery report on
-/diagnostics (nodes.delivery) is marked final at shutdown. The source is read in a thread (never on the executor); parameters
+/diagnostics (nodes.infra.delivery) is marked final at shutdown. The source is read in a thread (never on the executor); parameters
 change only while unconfigured (they are read at configure).
 """
 from __future__ import annotations
@@ -56,11 +56,11 @@ from racecar_sim_ros.logs.sources import (BAD_KINDS, SOURCES, Block, CanConfig, 
                                           uniform_runs)
 from racecar_sim_ros.logs.stamps import ns_to_stamp
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport
 from racecar_sim_ros.nodes.infra.params import parameter_rules
-from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.runner import node_main, when_name_checked
+from racecar_sim_ros.nodes.infra.qos import qos_for
+from racecar_sim_ros.nodes.infra.runner import node_main, when_name_checked
 
 #: lifecycle state label -> lifecycle_msgs/State id (as `ros2 lifecycle get` shows them)
 STATE_IDS = {"unconfigured": State.PRIMARY_STATE_UNCONFIGURED, "inactive": State.PRIMARY_STATE_INACTIVE,
@@ -151,7 +151,7 @@ class LoggerBridge(LifecycleNode):
         if not (isinstance(period, float) and math.isfinite(period) and period > 0):
             self.get_logger().warning(f"status_period_s = {period!r}: must be a number > 0 s; using 1 s")
             period = 1.0
-        # what was published per topic, for the recorder to check it got everything (nodes.delivery)
+        # what was published per topic, for the recorder to check it got everything (nodes.infra.delivery)
         self.delivery = DeliveryReport(self)
         for topic, attr, counter in ((topics.BATTERY, "pub_battery", "battery_messages"),
                                      (topics.BATTERY_SAMPLES, "pub_samples", "samples_messages")):

@@ -22,7 +22,7 @@ lost). A search is cancelled when its client is gone (action: no feedback subscr
 service: no client of the service left) and on shutdown (SIGINT/SIGTERM: :meth:`close`).
 
 The car: car_file and car.* parameters as in sim_node; measured voltage: filter_node's estimates
-(:class:`~.shared.VoltageEstimates`). With use_measured_voltage the answer is success=false when
+(:class:`~.infra.shared.VoltageEstimates`). With use_measured_voltage the answer is success=false when
 the series is inconsistent (two publishers of its source), has holes (estimates filter_node
 numbered or reported that never arrived: it waits up to SERIES_WAIT_S for those still on the way,
 then refuses and says which are missing) or does not cover the event (it must reach at least the
@@ -53,12 +53,12 @@ from racecar_sim_ros.analysis.optimize import (OptimizeRequest, coverage_after, 
                                               load_optimization_config, run_request)
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model import MeasuredVoltage
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.qos import qos
-from racecar_sim_ros.nodes.recording import RecordingNode
-from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.qos import qos
+from racecar_sim_ros.nodes.infra.recording import RecordingNode
+from racecar_sim_ros.nodes.infra.runner import node_main
+from racecar_sim_ros.nodes.infra.shared import CarParameters, VoltageEstimates, float_range
 from racecar_sim_ros.nodes.infra.worker import Job, Workers, end_goal, until
-from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
 
 #: the service's and the action's request queues: deep and reliable (a burst waits, nothing is lost)
 REQUEST_QOS = qos(topics.RELIABLE)

@@ -21,10 +21,10 @@ What it missed, per topic, is counted, written into the file (MCAP metadata reco
 :data:`METADATA_NAME`) and logged on exit: messages the transport reported lost (DDS "message
 lost": a writer with a bounded history overran this reader), sequence gaps of messages that carry
 a counter (VoltageSamples.sequence, per channel), and the difference to what the publishers say
-they published (their delivery reports on /diagnostics: replay, sim_node; nodes.delivery), which
+they published (their delivery reports on /diagnostics: replay, sim_node; nodes.infra.delivery), which
 also covers messages sent before this recorder had subscribed. ``complete`` is "false" when a
 missed message was found, "true" only when every topic a publisher counts was compared with that
-publisher's *final* count (the report it sends when it will publish no more, nodes.delivery) and
+publisher's *final* count (the report it sends when it will publish no more, nodes.infra.delivery) and
 nothing was missed, and "unknown" otherwise: a count that is not final may be stale (a recorder
 stopped for a while gets the reports again late, or never). Per topic ``<topic>.complete`` says
 the same (topics no publisher counts, e.g. status and latched reports: "unknown").
@@ -50,11 +50,11 @@ from racecar_sim_ros.logs.mcap_io import McapRecorder
 from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.outputs import MCAP_MAGIC, check_output
-from racecar_sim_ros.nodes.conversions import interface_class
-from racecar_sim_ros.nodes.delivery import reported_final, reported_published
-from racecar_sim_ros.nodes.qos import qos, qos_for
-from racecar_sim_ros.nodes.recording import BackgroundWriter, take_pending
-from racecar_sim_ros.nodes.runner import node_main
+from racecar_sim_ros.nodes.infra.conversions import interface_class
+from racecar_sim_ros.nodes.infra.delivery import reported_final, reported_published
+from racecar_sim_ros.nodes.infra.qos import qos, qos_for
+from racecar_sim_ros.nodes.infra.recording import BackgroundWriter, take_pending
+from racecar_sim_ros.nodes.infra.runner import node_main
 
 #: the MCAP metadata record with the per-topic accounting
 METADATA_NAME = "racecar_sim_ros.recording"

@@ -27,7 +27,7 @@ the replay will wait); ``--skip-gaps`` sends the next message at once instead. A
 Delivery: reliable KEEP_ALL publishers, so a slow reader slows the replay instead of losing
 messages. At --rate 0 the messages go out back to back, without sleeps: the writer's history
 (10000 per topic) and each reader's queue are the burst, and the suite's readers take what is
-queued in one callback (nodes.recording.take_pending), so in the common case no publish waits.
+queued in one callback (nodes.infra.recording.take_pending), so in the common case no publish waits.
 Only when a reader's queue is full (Fast DDS keeps at most 5000 untaken samples per reader) does
 a publish block: the samples it refused are sent again after the writer's next heartbeat, and a
 publish that still finds the history full after Fast DDS's blocking time (100 ms) is retried
@@ -40,7 +40,7 @@ that mid-stream (a subscriber died or left). --wait-for-readers TOPIC=N waits fo
 matched by TOPIC's sender: this replay's publisher for a replayed topic, else the matched count
 (``<topic>.subscribers``) the topic's publisher reports on /diagnostics (e.g. filter_node's for
 the voltage estimates), so the readers of what the replay causes are confirmed too
-(docs/handoffs.md). The per-topic counts go to /diagnostics (nodes.delivery; 1 Hz, and a final
+(docs/handoffs.md). The per-topic counts go to /diagnostics (nodes.infra.delivery; 1 Hz, and a final
 one at the end) for recorders to compare with.
 
 Exit codes: 0 = every message published and acknowledged by every reliable reader; 2 = bad input
@@ -63,10 +63,10 @@ from racecar_sim_ros.logs.mcap_io import ORDERS, McapFormatError, check_ros2, op
 from racecar_sim_ros.logs.stamps import ns_to_stamp
 from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS, relocate
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes import runner as _runner
-from racecar_sim_ros.nodes.conversions import InterfaceTypeError, interface_class
-from racecar_sim_ros.nodes.delivery import DeliveryReport, reported_key, use_short_lease
-from racecar_sim_ros.nodes.qos import qos, qos_for
+from racecar_sim_ros.nodes.infra import runner as _runner
+from racecar_sim_ros.nodes.infra.conversions import InterfaceTypeError, interface_class
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, reported_key, use_short_lease
+from racecar_sim_ros.nodes.infra.qos import qos, qos_for
 
 #: subscriber counts are checked every this many messages (and while a publish waits)
 CHECK_EVERY = 100

@@ -10,7 +10,7 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
   /clock                 rosgraph_msgs/Clock          (publish_clock)
   /diagnostics           diagnostic_msgs/DiagnosticArray: "racecar_sim: /racecar/sim_node delivery", per
                          topic published / not delivered / subscribers / subscribers left (1 Hz while a
-                         run is published, at its end, on a change and at shutdown; nodes.delivery)
+                         run is published, at its end, on a change and at shutdown; nodes.infra.delivery)
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
 use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
@@ -19,7 +19,7 @@ publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_p
 
 The signal topics are lossless (reliable KEEP_ALL): a subscriber that falls behind slows the
 publishing. A subscriber that died is dropped by Fast DDS after its participant lease; the suite's
-processes announce a short one (nodes.delivery.use_short_lease), so a SIGKILLed recorder does
+processes announce a short one (nodes.infra.delivery.use_short_lease), so a SIGKILLed recorder does
 not stall the stream for the other subscribers. A message still not taken after
 RecordingPublisher.RETRY_S is given up and counted as not delivered on /diagnostics.
 """
@@ -45,12 +45,12 @@ from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport
 from racecar_sim_ros.nodes.infra.params import parameter_rules
-from racecar_sim_ros.nodes.recording import RecordingNode
-from racecar_sim_ros.nodes.runner import node_main, when_name_checked
-from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
+from racecar_sim_ros.nodes.infra.recording import RecordingNode
+from racecar_sim_ros.nodes.infra.runner import node_main, when_name_checked
+from racecar_sim_ros.nodes.infra.shared import CarParameters, VoltageEstimates, float_range
 
 
 class SimNode(RecordingNode):

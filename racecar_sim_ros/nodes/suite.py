@@ -16,7 +16,7 @@ import sys
 import time
 
 from racecar_sim_ros.logs.topics import NAMESPACE
-from racecar_sim_ros.nodes.processes import stop_all
+from racecar_sim_ros.nodes.infra.processes import stop_all
 
 NODES = ('sim_node', 'filter_node', 'optimizer_node')
 
@@ -24,10 +24,10 @@ NODES = ('sim_node', 'filter_node', 'optimizer_node')
 def launch_nodes(params_file: str = '', namespace: str = NAMESPACE) -> list[dict]:
     """What launch/racecar_sim.launch.py starts: one ``launch_ros.actions.Node`` keyword set per
     node of the suite. A ``params_file`` that is given but missing or not YAML raises
-    :class:`~racecar_sim_ros.nodes.runner.StartupError` naming it (``ros2 launch`` then stops with
+    :class:`~racecar_sim_ros.nodes.infra.runner.StartupError` naming it (``ros2 launch`` then stops with
     that one line instead of starting every node on its defaults)."""
     if params_file:
-        from racecar_sim_ros.nodes.runner import check_params_file
+        from racecar_sim_ros.nodes.infra.runner import check_params_file
 
         check_params_file(params_file)
     return [dict(package='racecar_sim_ros', executable=name, name=name, namespace=namespace or NAMESPACE,

@@ -22,11 +22,11 @@ from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import MeasuredVoltage, load_car
 from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
 from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams
-from racecar_sim_ros.nodes.delivery import on_change
-from racecar_sim_ros.nodes.handoff import SequenceLedger, received_name
+from racecar_sim_ros.nodes.infra.delivery import on_change
+from racecar_sim_ros.nodes.infra.handoff import SequenceLedger, received_name
 from racecar_sim_ros.nodes.infra.params import parameter_rules
-from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.recording import take_pending
+from racecar_sim_ros.nodes.infra.qos import qos_for
+from racecar_sim_ros.nodes.infra.recording import take_pending
 
 #: filter_node's estimates, as VoltageEstimates subscribes to them
 VOLTAGE_TOPIC = topics.VOLTAGE_ESTIMATE.name  # relative: the node's namespace applies
@@ -89,7 +89,7 @@ class VoltageEstimates:
     log; :meth:`problem` then says so (a consumer must not answer from such a series). The same
     numbers and filter_node's delivery report on /diagnostics (how many estimates it published) say
     what never arrived: :meth:`missing` (a new log starts the count again). What was received is
-    reported on /diagnostics every second (nodes.handoff.received_name), so the main job can confirm
+    reported on /diagnostics every second (nodes.infra.handoff.received_name), so the main job can confirm
     the handoff before it asks.
     Thread-safe (the subscription and a request may run in different executor threads)."""
 
@@ -114,7 +114,7 @@ class VoltageEstimates:
         on_change(node, 0.2, lambda: self.received, self.publish_status, callback_group=callback_group, initial=0)
 
     def _on_diagnostics(self, msg) -> None:
-        from racecar_sim_ros.nodes.delivery import reported_published
+        from racecar_sim_ros.nodes.infra.delivery import reported_published
 
         for counts in reported_published(msg).values():
             if self.topic in counts:
@@ -142,7 +142,7 @@ class VoltageEstimates:
 
     def publish_status(self) -> None:
         """``<node> voltage estimates received``: received, holes, last_seq, sender_published."""
-        from racecar_sim_ros.nodes.conversions import diagnostic_array
+        from racecar_sim_ros.nodes.infra.conversions import diagnostic_array
 
         with self._lock:
             values = self.ledger.as_dict()

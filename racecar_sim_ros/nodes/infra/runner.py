@@ -45,8 +45,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.delivery import PARTICIPANT_LEASE_S, use_short_lease
+from racecar_sim_ros.nodes.infra.delivery import PARTICIPANT_LEASE_S, use_short_lease
+from racecar_sim_ros.nodes.infra.qos import qos_for
 
 #: set when SIGINT/SIGTERM was received; long-running callbacks may poll it
 stop_requested = threading.Event()
@@ -351,7 +351,7 @@ class NameGuard:
     def _publish(self, n: int) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
 
-        from racecar_sim_ros.nodes.conversions import diagnostic_array
+        from racecar_sim_ros.nodes.infra.conversions import diagnostic_array
 
         arr = diagnostic_array({"node": self.name, "others": n}, name=f"racecar_sim: {self.name} name",
                                hardware_id="", ok=not n, stamp=self.node.get_clock().now().to_msg(),

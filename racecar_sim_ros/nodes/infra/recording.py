@@ -34,10 +34,10 @@ from rclpy.serialization import serialize_message
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.mcap_io import McapRecorder, ros2_schema_text
 from racecar_sim_ros.logs.topics import Topic
-from racecar_sim_ros.nodes.conversions import type_name
-from racecar_sim_ros.nodes.qos import qos_for
-from racecar_sim_ros.nodes.param_checks import RangeRefusals
-from racecar_sim_ros.nodes.runner import check_overrides, describing, warm_up_kernels
+from racecar_sim_ros.nodes.infra.conversions import type_name
+from racecar_sim_ros.nodes.infra.param_checks import RangeRefusals
+from racecar_sim_ros.nodes.infra.qos import qos_for
+from racecar_sim_ros.nodes.infra.runner import check_overrides, describing, warm_up_kernels
 
 
 #: at most this many queued messages are taken by one callback (the timers and services get a turn)

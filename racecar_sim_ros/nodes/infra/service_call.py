@@ -14,7 +14,7 @@ import re
 import time
 
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes.conversions import interface_class
+from racecar_sim_ros.nodes.infra.conversions import interface_class
 
 
 class ServiceCallError(RacecarError):

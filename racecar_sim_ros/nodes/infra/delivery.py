@@ -36,7 +36,7 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from racecar_sim_ros.logs import topics
-from racecar_sim_ros.nodes.qos import qos_for
+from racecar_sim_ros.nodes.infra.qos import qos_for
 
 #: how long after its last sign of life a participant of this process is dropped by the others [s]
 PARTICIPANT_LEASE_S = 3
@@ -51,7 +51,7 @@ FAST_DDS_RMWS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
 REPORT_PREFIX, REPORT_SUFFIX = "racecar_sim: ", " delivery"
 
 _PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- racecar_sim_ros (nodes/delivery.py): a process that dies is dropped by the others after
+<!-- racecar_sim_ros (nodes/infra/delivery.py): a process that dies is dropped by the others after
      {PARTICIPANT_LEASE_S} s, instead of Fast DDS's 20 s during which it blocks reliable writers -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">@TRANSPORTS@
   <participant profile_name="racecar_sim_short_lease" is_default_profile="true">
@@ -158,7 +158,7 @@ class DeliveryReport:
     """Per-topic delivery counts of one node, published as one DiagnosticStatus on /diagnostics.
 
     ``track(topic, publisher)`` once per publisher (a publisher with a ``failed`` attribute, e.g.
-    nodes.recording.RecordingPublisher, reports its own given-up messages), then ``published(topic)``
+    nodes.infra.recording.RecordingPublisher, reports its own given-up messages), then ``published(topic)``
     for each message handed to it (or ``not_delivered(topic)``), or ``track(topic, publisher,
     count)`` with a function giving that number; ``publish()`` sends the counts.
     Subscribers that left are seen when the matched count drops between two polls
