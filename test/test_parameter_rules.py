@@ -49,9 +49,10 @@ def test_a_bad_screen_default_is_refused_and_changes_nothing_a_good_one_is_taken
         assert not r.successful and words in r.reason, (name, r.reason)
         assert ros2.get(name) == before
     assert ros2.set("output", "energy").successful and ros2.get("output") == "energy"
-    job = node.run_filter(use_measured=False, timeout_s=240)  # a request without output runs the new default
+    assert ros2.set("output", "speed_at_t_star").successful and ros2.set("delta", 0.1).successful
+    job = node.run_filter(use_measured=False, timeout_s=240)  # a request without delta runs the new default
     assert job.success, job.message
-    assert job.report.output_name == "energy"
+    assert job.report.output_name == "speed_at_t_star" and job.report.delta == 0.1
 
 
 def test_a_refused_event_leaves_the_present_event_an_accepted_one_is_applied_at_once(ros_graph):
