@@ -30,8 +30,8 @@ from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.laps import Driver, LapResult, simulate_lap
 from racecar_sim_ros.model.params import CarParams
 from racecar_sim_ros.model.track import Track, TrackError, load_track, shipped_tracks
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.shared import float_range
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.shared import float_range
 
 FRAME = "track"
 #: the most samples a run of laps may publish (as the straight event's check in sim_node)

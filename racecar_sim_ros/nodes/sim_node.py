@@ -12,7 +12,7 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
   /clock                 rosgraph_msgs/Clock          (publish_clock)
   /diagnostics           diagnostic_msgs/DiagnosticArray: "racecar_sim: /racecar/sim_node delivery", per
                          topic published / not delivered / subscribers / subscribers left (1 Hz while a
-                         run is published, at its end, on a change and at shutdown; nodes.delivery)
+                         run is published, at its end, on a change and at shutdown; nodes.infra.delivery)
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
 use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
@@ -22,7 +22,7 @@ publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_p
 
 The signal topics are lossless (reliable KEEP_ALL): a subscriber that falls behind slows the
 publishing. A subscriber that died is dropped by Fast DDS after its participant lease; the suite's
-processes announce a short one (nodes.delivery.use_short_lease), so a SIGKILLed recorder does
+processes announce a short one (nodes.infra.delivery.use_short_lease), so a SIGKILLed recorder does
 not stall the stream for the other subscribers. A message still not taken after
 RecordingPublisher.RETRY_S is given up and counted as not delivered on /diagnostics.
 """
@@ -48,13 +48,14 @@ from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.model.encoding import dumps
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.nodes import conversions
-from racecar_sim_ros.nodes.delivery import DeliveryReport, use_short_lease
+from racecar_sim_ros.nodes.infra import conversions
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport
+from racecar_sim_ros.nodes.infra.params import parameter_rules
+from racecar_sim_ros.nodes.infra.recording import RecordingNode
+from racecar_sim_ros.nodes.infra.runner import node_main, when_name_checked
+from racecar_sim_ros.nodes.infra.shared import CarParameters, VoltageEstimates, float_range
 from racecar_sim_ros.nodes.lap_publishing import (LapRun, declare_lap_parameters, lap_from_parameters, run_lap,
                                                   track_path)
-from racecar_sim_ros.nodes.recording import RecordingNode
-from racecar_sim_ros.nodes.runner import node_main, when_name_checked
-from racecar_sim_ros.nodes.shared import CarParameters, VoltageEstimates, float_range
 
 
 class SimNode(RecordingNode):
@@ -85,7 +86,7 @@ class SimNode(RecordingNode):
         self._lap = self._lap_from_parameters({})
         # declared last: its on-set callback also validates event and lap changes (applied in post-set)
         self.car = CarParameters(self, extra_check=self._check_changes)
-        self.add_post_set_parameters_callback(self._on_applied)
+        parameter_rules(self).apply(self._on_applied)
         # lossless (topics.LOSSLESS): a recorder or plotter that falls behind slows the publishing down;
         # the standard-type views, then the full state (conversions.standard_messages, vehicle_state)
         pub = self.rec.publisher_for
@@ -122,7 +123,7 @@ class SimNode(RecordingNode):
         except Exception as e:  # the node stays up; ~/start runs it again
             self.get_logger().error(f"autostart run failed: {type(e).__name__}: {e}")
 
-    def _on_applied(self, params) -> None:
+    def _on_applied(self, _names) -> None:
         """Post-set: the accepted event (and lap) becomes the present one."""
         self._event = self._event_from_parameters({})
         self._lap = self._lap_from_parameters({})
@@ -280,10 +281,7 @@ class SimNode(RecordingNode):
         self.rec.close()
 
 
-def main(args=None) -> int:
-    """Run SimNode until SIGINT/SIGTERM (with the suite's short participant lease); the exit code."""
-    use_short_lease()
-    return node_main(SimNode)(args)
+main = node_main(SimNode)
 
 
 if __name__ == "__main__":

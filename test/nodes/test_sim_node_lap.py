@@ -21,7 +21,7 @@ from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.model import load_car  # noqa: E402
 from racecar_sim_ros.model.laps import simulate_lap  # noqa: E402
 from racecar_sim_ros.model.track import STATION_STEP_M, load_track  # noqa: E402
-from racecar_sim_ros.nodes.qos import qos_for  # noqa: E402
+from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.sim_node import SimNode  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
