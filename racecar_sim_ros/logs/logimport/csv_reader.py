@@ -26,7 +26,7 @@ MAX_CELL = 1 << 20
 def read_csv(p: Path, m: LogMapping) -> LoggerData:
     """The columns of the CSV file ``p`` named by ``m`` (or recognised), in SI. The file is read as a
     stream, a block of rows at a time (memory: the columns as arrays, not the text)."""
-    encodings = _encodings(p)
+    encodings = csv_encodings(p)
     for k, enc in enumerate(encodings):
         try:
             return _read_csv(p, m, enc)
@@ -37,50 +37,77 @@ def read_csv(p: Path, m: LogMapping) -> LoggerData:
 
 
 def _read_csv(p: Path, m: LogMapping, encoding: str) -> LoggerData:
-    with open(p, encoding=encoding, newline="") as fh:
-        lines = _data_lines(p, fh)
-        first_no, first = next(lines, (None, None))
-        if first is None:
-            raise LogImportError(f"{p}: no data (only blank or '#' comment lines); {_EXPECTED}")
-        line_nos = array("q", [first_no])
-        rows = _rows(p, itertools.chain([first], (ln for k, ln in lines if not line_nos.append(k))),
-                     _delimiter(first, m), line_nos)
-        first_row = next(rows)
-        header, names = _header(first_row, m.decimal)
-        if len(set(names)) != len(names):
-            dup = sorted({n for n in names if names.count(n) > 1})
-            raise LogImportError(f"{p}: repeated column name(s) {dup} in the header (line {first_no}); "
-                                 f"columns found: {names}")
-        idx = resolve_names(names, m, "column", f"{p}", positional=not header)
-        units = {role: _column_unit(p, m, role, names[k], header) for role, k in idx.items()}
-        cols = {role: {"name": names[k], "unit": units[role], "index": k + 1} for role, k in idx.items()}
-        parts: dict[str, list[np.ndarray]] = {role: [] for role in idx}
-        seps = {role: [None, None] for role in idx}
-        body = rows if header else itertools.chain([first_row], rows)
-        n0 = 1 if header else 0  # index of the first body row in line_nos
-        done = 0
-        while block := list(itertools.islice(body, BLOCK_ROWS)):
-            bl = np.array(line_nos[n0 + done:n0 + done + len(block)], dtype=np.int64)
-            _check_row_lengths(p, block, bl, names, idx, header)
-            for role, k in idx.items():
-                cells = [r[k].strip() for r in block]
-                parts[role].append(_parse_block(cells, bl, p, names[k], role, units[role], m.decimal, seps[role]))
-            done += len(block)
-    if not done:
-        raise LogImportError(f"{p}: header only, no data rows (columns found: {names}); expected one row per "
-                             "sample after the header")
-    body_lines = np.array(line_nos[n0:n0 + done], dtype=np.int64)
-    arrays: dict[str, np.ndarray] = {}
-    t0_ns, absolute = 0, False
-    for role in idx:
-        x = np.concatenate(parts.pop(role))
-        if role == "time" and units[role] == "datetime":
-            t0_ns, absolute = int(x[0]), True
-            x = (x - x[0]).astype(np.float64) * 1e-9
-        else:
-            x *= unit_factor(role, units[role])
-        arrays[role] = x
-    return logger_data(str(p), "csv", arrays, cols, m, t0_ns, absolute, body_lines)
+    blocks = CsvBlocks(p, m, encoding)
+    parts: dict[str, list[np.ndarray]] = {}
+    for block in blocks:
+        for role, x in block.items():
+            parts.setdefault(role, []).append(x)
+    arrays = {role: np.concatenate(x) for role, x in parts.items()}
+    rows = arrays.pop("rows")
+    return logger_data(str(p), "csv", arrays, blocks.cols, m, blocks.t0_ns, blocks.absolute, rows)
+
+
+class CsvBlocks:
+    """The mapped columns of a CSV file as a stream of blocks (role -> SI array, and ``rows``: the
+    file lines), BLOCK_ROWS at a time; the voltage divider and current sign are not applied. After
+    the first block: ``cols`` (role -> name, unit, index), ``t0_ns`` and ``absolute`` (a date-time
+    column: the first one); after the last, ``n`` rows."""
+
+    def __init__(self, p: Path, m: LogMapping, encoding: str):
+        self.p, self.m, self.encoding = p, m, encoding
+        self.cols: dict[str, dict] = {}
+        self.t0_ns, self.absolute, self.n = 0, False, 0
+
+    def __iter__(self) -> Iterator[dict[str, np.ndarray]]:
+        p, m = self.p, self.m
+        with open(p, encoding=self.encoding, newline="") as fh:
+            lines = _data_lines(p, fh)
+            first_no, first = next(lines, (None, None))
+            if first is None:
+                raise LogImportError(f"{p}: no data (only blank or '#' comment lines); {_EXPECTED}")
+            line_nos = array("q", [first_no])
+            rows = _rows(p, itertools.chain([first], (ln for k, ln in lines if not line_nos.append(k))),
+                         _delimiter(first, m), line_nos)
+            first_row = next(rows)
+            header, names = _header(first_row, m.decimal)
+            if len(set(names)) != len(names):
+                dup = sorted({n for n in names if names.count(n) > 1})
+                raise LogImportError(f"{p}: repeated column name(s) {dup} in the header (line {first_no}); "
+                                     f"columns found: {names}")
+            idx = resolve_names(names, m, "column", f"{p}", positional=not header)
+            units = {role: _column_unit(p, m, role, names[k], header) for role, k in idx.items()}
+            self.cols = {role: {"name": names[k], "unit": units[role], "index": k + 1} for role, k in idx.items()}
+            seps = {role: [None, None] for role in idx}
+            body = rows if header else itertools.chain([first_row], rows)
+            n0 = 1 if header else 0  # index of the first body row in line_nos
+            base = 0  # line numbers dropped from the front of line_nos (those of the rows done)
+            while block := list(itertools.islice(body, BLOCK_ROWS)):
+                a = n0 + self.n - base
+                bl = np.array(line_nos[a:a + len(block)], dtype=np.int64)
+                _check_row_lengths(p, block, bl, names, idx, header)
+                out = {}
+                for role, k in idx.items():
+                    cells = [r[k].strip() for r in block]
+                    x = _parse_block(cells, bl, p, names[k], role, units[role], m.decimal, seps[role])
+                    out[role] = self._si(role, x, units[role])
+                out["rows"] = bl
+                self.n += len(block)
+                cut = min(n0 + self.n - base, len(line_nos) - 1)  # the last one names a broken row
+                if cut > 0:
+                    del line_nos[:cut]
+                    base += cut
+                yield out
+        if not self.n:
+            raise LogImportError(f"{p}: header only, no data rows (columns found: {names}); expected one row per "
+                                 "sample after the header")
+
+    def _si(self, role: str, x: np.ndarray, unit: str) -> np.ndarray:
+        if role == "time" and unit == "datetime":
+            if not self.n:
+                self.t0_ns, self.absolute = int(x[0]), True
+            return (x - self.t0_ns).astype(np.float64) * 1e-9
+        x *= unit_factor(role, unit)
+        return x
 
 
 def _rows(p: Path, lines, delimiter: str, line_nos: array) -> Iterator[list[str]]:
@@ -110,7 +137,7 @@ def _parse_block(cells: list[str], lines: np.ndarray, p: Path, name: str, role: 
 _EXPECTED = "expected a CSV text file: a header row such as 'time [s],voltage [V]' and one row per sample"
 
 
-def _encodings(p: Path) -> list[str]:
+def csv_encodings(p: Path) -> list[str]:
     """The encodings to read ``p`` with, the likely one first: UTF-16 with a byte-order mark
     (spreadsheet "Unicode text" exports), else UTF-8 (with or without a byte-order mark), cp1252,
     latin-1; binary data (NUL or control characters at the start) is refused."""

@@ -4,20 +4,17 @@ from __future__ import annotations
 
 import heapq
 import math
-import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from racecar_sim_ros.logs import topics
-from racecar_sim_ros.logs.cdr_battery import battery_cdr
+from racecar_sim_ros.logs import stream_contract, topics
 from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
 from racecar_sim_ros.logs.logimport.reader import read_logger_file
 from racecar_sim_ros.logs.mcap_io import McapFormatError, ros2_schema_text
-from racecar_sim_ros.logs.stamps import ns_to_dict
+from racecar_sim_ros.logs.stream_contract import Rows, Stream, StreamPlan, stamps_ns
 from racecar_sim_ros.measured import RepairReport
 from racecar_sim_ros.model import encoding, outputs
 
@@ -32,8 +29,6 @@ TYPE_INFO = topics.LOG_INFO.type
 METADATA_NAME = "racecar_sim_log_info"
 PROGRESS_MESSAGES = 65536  # a progress callback hears of this many messages at a time
 _MAX_STAMP_S = 2.0 ** 31  # a ROS stamp's int32 seconds end at 2038-01-19T03:14:08 UTC
-#: message stream (MCAP log time [ns], order among equal times, topic, message as a dict)
-Stream = Iterator[tuple[int, int, str, dict]]
 
 
 @dataclass
@@ -107,40 +102,18 @@ class ImportSummary:
 
 
 
-def _battery_msg(ns: int, u: float, i: float, frame: str, location: str) -> dict:
-    nan = math.nan
-    return {"header": {"stamp": ns_to_dict(ns), "frame_id": frame}, "voltage": float(u), "temperature": nan,
-            "current": nan if not math.isfinite(i) else -float(i), "charge": nan, "capacity": nan,
-            "design_capacity": nan, "percentage": nan, "power_supply_status": 0, "power_supply_health": 0,
-            "power_supply_technology": 0, "present": True, "cell_voltage": [], "cell_temperature": [],
-            "location": location, "serial_number": ""}
-
-
-def _segments(t: np.ndarray, period: float, tol: float = 0.25) -> list[tuple[int, int]]:
-    """[a, b) index ranges of equally spaced samples (a step off the period by > tol*period splits)."""
-    if t.size == 0:
-        return []
-    d = np.diff(t)
-    br = np.flatnonzero(np.abs(d - period) > tol * period) + 1
-    edges = np.concatenate(([0], br, [t.size]))
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-
-
 @dataclass
 class _Samples:
-    """The rows to write, in SI, with their stamps [ns] and what decides the topics."""
+    """The rows to write (``plan.blocks()``) and what decides the topics, with the figures of the summary."""
 
-    t: np.ndarray
-    u: np.ndarray
-    i: np.ndarray | None
-    v: np.ndarray | None
-    stamps: np.ndarray
-    period: float  # s, median time step
+    plan: StreamPlan
+    n: int  # rows to write
+    t_first: float  # s
+    t_last: float  # s
+    first_stamp: int  # ns
     rate: float  # Hz
-    batched: bool  # voltage in VoltageSamples batches
-    block: int  # speed samples per velocity message
-    chan: str  # the voltage column / channel name
-    frame: str
+    current_nan: int = 0
+    speed_nan: int = 0
 
 
 def _before_1970(data: LoggerData, t0: float) -> str:
@@ -155,6 +128,17 @@ def _before_1970(data: LoggerData, t0: float) -> str:
             "start_time (--start-time: the absolute time of t = 0) to replace it")
 
 
+def stream_plan(data: LoggerData, period: float, o: ImportOptions, blocks) -> tuple[StreamPlan, float]:
+    """The :class:`StreamPlan` of rows of ``data`` with the median step ``period`` [s], and the rate [Hz]."""
+    rate = 1.0 / period if period > 0 else math.nan
+    block = 1
+    if data.v is not None and o.speed_rate_hz is not None and math.isfinite(rate):
+        block = max(1, int(round(rate / o.speed_rate_hz)))
+    chan = (data.columns.get("voltage") or {}).get("name") or "voltage"
+    return StreamPlan(blocks, period, bool(rate > o.high_rate_hz), block, chan, o.frame_id, data.i is not None,
+                      data.v is not None, o.batch_s), rate
+
+
 def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
     every = bool(mask.all())  # then the arrays as read (no copies of a long log)
     t, u = (data.t, data.u) if every else (data.t[mask], data.u[mask])
@@ -164,106 +148,35 @@ def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
         raise LogImportError(_before_1970(data, float(t[0])))
     late = np.flatnonzero(t + data.t0_ns * 1e-9 >= _MAX_STAMP_S)
     if late.size:
-        k = int(np.flatnonzero(mask)[late[0]])
-        raise LogImportError(f"{data.source} {data.where(k)}: {data.name('time')} = {float(data.t[k])!r} s"
-                             + (f" after the start {np.datetime64(data.t0_ns, 'ns')}" if data.t0_ns else "")
-                             + " is beyond what a ROS stamp holds (int32 seconds: up to 2038-01-19T03:14:07 UTC); "
-                             f"expected a time in s before it ({late.size} such sample(s))")
+        raise LogImportError(late_stamp(data, int(np.flatnonzero(mask)[late[0]]), late.size))
     fin = np.isfinite(t)
     period = float(np.median(np.diff(t[fin]))) if t.size > 1 else math.nan
-    rate = 1.0 / period if period > 0 else math.nan
-    block = 1
-    if v is not None and o.speed_rate_hz is not None and math.isfinite(rate):
-        block = max(1, int(round(rate / o.speed_rate_hz)))
-    chan = (data.columns.get("voltage") or {}).get("name") or "voltage"
-    ns = t * 1e9  # the stamps, with one temporary (a long log's arrays are large)
-    np.round(ns, out=ns)
-    stamps = ns.astype(np.int64)
-    del ns
-    stamps += data.t0_ns
-    return _Samples(t, u, i, v, stamps, period, rate, bool(rate > o.high_rate_hz), block, chan, o.frame_id)
+
+    def blocks(size: int = 65536):
+        for a in range(0, t.size, size):
+            b = a + size
+            yield Rows(t[a:b], u[a:b], None if i is None else i[a:b], None if v is None else v[a:b],
+                       stamps_ns(t[a:b], data.t0_ns))
+
+    plan, rate = stream_plan(data, period, o, blocks)
+    return _Samples(plan, int(t.size), float(t[0]), float(t[-1]), int(stamps_ns(t[:1], data.t0_ns)[0]), rate,
+                    int((~np.isfinite(i)).sum()) if i is not None else 0,
+                    int((~np.isfinite(v)).sum()) if v is not None else 0)
 
 
-def _battery_stream(s: _Samples, block: int = 65536) -> Stream:
-    """One BatteryState per sample: CDR bytes by :func:`racecar_sim_ros.logs.cdr_battery.battery_cdr` where it gives
-    mcap_ros2's encoding of the first sample, else dicts for that encoder."""
-    from mcap_ros2._dynamic import serialize_dynamic
-
-    n = s.t.size
-    enc = serialize_dynamic(TYPE_BATTERY, ros2_schema_text(TYPE_BATTERY))[TYPE_BATTERY]
-    fast = None
-    for a in range(0, n, block):
-        stamps, u = s.stamps[a:a + block].tolist(), s.u[a:a + block].tolist()
-        ii = s.i[a:a + block].tolist() if s.i is not None else [math.nan] * len(u)
-        cur = [-x if math.isfinite(x) else math.nan for x in ii]  # BatteryState: negative when discharging
-        if fast is None:
-            fast = enc(_battery_msg(stamps[0], u[0], ii[0], s.frame, s.chan)) == battery_cdr(
-                stamps[0], u[0], cur[0], s.frame, s.chan)
-        for ns, uk, ik, ck in zip(stamps, u, ii, cur):
-            yield ns, 1, TOPIC_BATTERY, (battery_cdr(ns, uk, ck, s.frame, s.chan) if fast
-                                         else _battery_msg(ns, uk, ik, s.frame, s.chan))
+def late_stamp(data: LoggerData, k: int, count: int) -> str:
+    """The refusal of row ``k`` (and ``count`` rows in all) beyond 2038 (a ROS stamp's int32 seconds)."""
+    return (f"{data.source} {data.where(k)}: {data.name('time')} = {float(data.t[k])!r} s"
+            + (f" after the start {np.datetime64(data.t0_ns, 'ns')}" if data.t0_ns else "")
+            + " is beyond what a ROS stamp holds (int32 seconds: up to 2038-01-19T03:14:07 UTC); "
+            f"expected a time in s before it ({count} such sample(s))")
 
 
-def _batches(s: _Samples, batch_s: float) -> list[tuple[int, int]]:
-    """[a, b) rows of each VoltageSamples batch: ``batch_s`` long, never across a gap."""
-    nb = max(1, int(round(batch_s / s.period)))
-    return [(a, min(a + nb, b)) for a0, b in _segments(s.t, s.period) for a in range(a0, b, nb)]
-
-
-def _samples_stream(s: _Samples, batches: list[tuple[int, int]]) -> Stream:
-    for seq, (a, b) in enumerate(batches):
-        yield (int(s.stamps[a]), 1, TOPIC_SAMPLES,
-               {"header": {"stamp": ns_to_dict(s.stamps[a]), "frame_id": s.frame}, "sequence": seq,
-                "channel": s.chan, "sample_period": s.period, "unit": "V",
-                "samples": s.u[a:b].astype(np.float32).tolist()})
-
-
-def _batch_summary_stream(s: _Samples, batches: list[tuple[int, int]]) -> Stream:
-    """One BatteryState per batch: means of voltage and current, stamped at the batch centre."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN batch: mean NaN, as intended
-        for a, b in batches:
-            ns = int(s.stamps[a] + round((b - 1 - a) * s.period * 0.5e9))
-            uu, ic = np.nanmean(s.u[a:b]), np.nanmean(s.i[a:b])
-            yield ns, 2, TOPIC_BATTERY, _battery_msg(ns, uu, ic, s.frame, s.chan)
-
-
-def _velocity_stream(s: _Samples) -> Stream:
-    """TwistStamped block means of the finite speed samples, stamped at their mean time."""
-    block, v, stamps = s.block, s.v, s.stamps
-    for a in range(0, s.t.size, block):
-        sl = slice(a, min(a + block, s.t.size))
-        vs, ts = v[sl], stamps[sl]
-        ok = np.isfinite(vs)
-        if not ok.any():
-            continue
-        ns = int(ts[ok][0]) if block == 1 else int(np.round(np.mean(ts[ok] - ts[0]))) + int(ts[0])
-        yield (ns, 3, TOPIC_VELOCITY,
-               {"header": {"stamp": ns_to_dict(ns), "frame_id": s.frame},
-                "twist": {"linear": {"x": float(np.mean(vs[ok])), "y": 0.0, "z": 0.0},
-                          "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}})
-
-
-def _streams(s: _Samples, o: ImportOptions) -> tuple[list[Stream], dict[str, str]]:
+def _streams(s: _Samples) -> tuple[list[Stream], dict[str, str]]:
     """The message streams and topic -> type, the info topic last."""
-    streams: list[Stream] = []
-    types: dict[str, str] = {}
-    if not s.batched:
-        types[TOPIC_BATTERY] = TYPE_BATTERY
-        streams.append(_battery_stream(s))
-    else:
-        types[TOPIC_SAMPLES] = TYPE_SAMPLES
-        batches = _batches(s, o.batch_s)
-        streams.append(_samples_stream(s, batches))
-        if s.i is not None:
-            types[TOPIC_BATTERY] = TYPE_BATTERY
-            streams.append(_batch_summary_stream(s, batches))
-    if s.v is not None:
-        types[TOPIC_VELOCITY] = TYPE_VELOCITY
-        streams.append(_velocity_stream(s))
+    streams, types = stream_contract.streams(s.plan)
     types[TOPIC_INFO] = TYPE_INFO
     return streams, types
-
 
 
 def _info_message(data: LoggerData, s: _Samples, o: ImportOptions, summary: ImportSummary, types: dict[str, str],
@@ -276,8 +189,8 @@ def _info_message(data: LoggerData, s: _Samples, o: ImportOptions, summary: Impo
                                                           "gap_threshold_s")}
             | {"time_outliers": summary.time_outliers},
             "truncated": summary.truncated,
-            "u_range_v": [o.u_min_v, o.u_max_v], "rate_hz": s.rate, "batched": s.batched,
-            "speed_block": s.block, "topics": types}
+            "u_range_v": [o.u_min_v, o.u_max_v], "rate_hz": s.rate, "batched": s.plan.batched,
+            "speed_block": s.plan.speed_block, "topics": types}
 
 
 def _schemas(types: dict[str, str]) -> dict[str, str]:
@@ -391,26 +304,30 @@ def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | N
     ``progress(n)``: n more messages written."""
     o = options or ImportOptions()
     mask, rep, n_outliers = check_samples(data, o)
-    s = _samples(data, mask, o)
-    streams, types = _streams(s, o)
+    return write_samples(data, int(data.t.size), _samples(data, mask, o), rep, n_outliers, out, o, info, progress)
+
+
+def write_samples(data: LoggerData, n_rows: int, s: _Samples, rep: RepairReport, n_outliers: int, out: str | Path,
+                  o: ImportOptions, info: dict | None, progress=None) -> ImportSummary:
+    """Write the checked rows ``s`` of ``data`` (``n_rows`` in the file) as the MCAP ``out``; the summary."""
+    streams, types = _streams(s)
     out = _check_out(out, data.source)
-    summary = _summary(data, s, o, rep, out)
+    summary = _summary(data, n_rows, s, o, rep, out)
     summary.time_outliers = n_outliers
-    counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), int(s.stamps[0]),
+    counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), s.first_stamp,
                     o.chunk_size, progress)
     summary.topics = {tp: {"type": types[tp], "count": counts[tp]} for tp in types}
     return summary
 
 
-def _summary(data: LoggerData, s: _Samples, o: ImportOptions, rep: RepairReport, out: Path) -> ImportSummary:
-    t = s.t
+def _summary(data: LoggerData, n_rows: int, s: _Samples, o: ImportOptions, rep: RepairReport,
+             out: Path) -> ImportSummary:
     return ImportSummary(source=data.source, out=str(out), fmt=data.fmt, columns=data.columns,
-                         n_rows=int(data.t.size), n_written=int(t.size), rate_hz=s.rate,
-                         duration_s=float(t[-1] - t[0]), t_first_s=float(t[0]), t_last_s=float(t[-1]),
-                         t0_ns=int(data.t0_ns), batched=s.batched, bad_samples=o.bad_samples, report=rep.as_dict(),
-                         current_nan=int((~np.isfinite(s.i)).sum()) if s.i is not None else 0,
-                         speed_nan=int((~np.isfinite(s.v)).sum()) if s.v is not None else 0,
-                         speed_block=s.block, truncated=dict(data.truncated), notes=list(data.notes))
+                         n_rows=n_rows, n_written=s.n, rate_hz=s.rate,
+                         duration_s=s.t_last - s.t_first, t_first_s=s.t_first, t_last_s=s.t_last,
+                         t0_ns=int(data.t0_ns), batched=s.plan.batched, bad_samples=o.bad_samples,
+                         report=rep.as_dict(), current_nan=s.current_nan, speed_nan=s.speed_nan,
+                         speed_block=s.plan.speed_block, truncated=dict(data.truncated), notes=list(data.notes))
 
 
 def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,

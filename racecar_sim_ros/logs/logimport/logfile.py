@@ -276,11 +276,24 @@ def logger_data(source: str, fmt: str, arrays: dict[str, np.ndarray], cols: dict
                 truncated: dict[str, int] | None = None) -> LoggerData:
     """The :class:`LoggerData` of SI ``arrays`` (role -> array) read from a file: the voltage divider /
     offset and the current sign of ``m`` applied and noted in ``cols``."""
-    u = arrays["voltage"] * m.voltage_scale + m.voltage_offset_v
+    note_mapping(cols, m, arrays.get("current") is not None)
+    a = apply_mapping(arrays, m)
+    return LoggerData(source, fmt, a["time"], a["voltage"], a.get("current"), a.get("speed"), t0_ns, absolute, cols,
+                      rows, list(notes or []), dict(truncated or {}))
+
+
+def apply_mapping(arrays: dict[str, np.ndarray], m: LogMapping) -> dict[str, np.ndarray]:
+    """``arrays`` (role -> SI array, whole or a block) with the voltage divider / offset and the current
+    sign of ``m`` applied (new arrays for those two)."""
+    out = dict(arrays)
+    out["voltage"] = arrays["voltage"] * m.voltage_scale + m.voltage_offset_v
+    if arrays.get("current") is not None:
+        out["current"] = arrays["current"] * m.current_sign
+    return out
+
+
+def note_mapping(cols: dict[str, dict], m: LogMapping, current: bool) -> None:
+    """The divider / offset and (with a ``current``) the current sign of ``m`` noted in ``cols``."""
     cols["voltage"].update(scale=m.voltage_scale, offset_v=m.voltage_offset_v)
-    i = arrays.get("current")
-    if i is not None:
-        i = i * m.current_sign
+    if current:
         cols["current"]["sign"] = m.current_sign
-    return LoggerData(source, fmt, arrays["time"], u, i, arrays.get("speed"), t0_ns, absolute, cols, rows,
-                      list(notes or []), dict(truncated or {}))
