@@ -104,7 +104,7 @@ def _first(mask: np.ndarray) -> int:
     return int(np.argmax(mask))
 
 
-def _check_settings(u_min_v, u_max_v, gap_factor, max_drop_fraction, max_gap_s, max_bridge_s) -> None:
+def check_settings(u_min_v, u_max_v, gap_factor, max_drop_fraction, max_gap_s, max_bridge_s) -> None:
     for name, val, ok in (("u_min_v", u_min_v, math.isfinite(u_min_v) and u_min_v >= 0),
                           ("u_max_v", u_max_v, math.isfinite(u_max_v) and u_max_v > u_min_v),
                           ("gap_factor", gap_factor, math.isfinite(gap_factor) and gap_factor > 1),
@@ -198,7 +198,7 @@ def validate_series(t, u, *, u_min_v: float = U_MIN_V, u_max_v: float = U_MAX_V,
         raise VoltageSeriesError(f"t and u must have the same length, got {t.size} and {u.size}")
     if t.size < 2:
         raise VoltageSeriesError(f"a measured series needs at least 2 samples, got {t.size}")
-    _check_settings(u_min_v, u_max_v, gap_factor, max_drop_fraction, max_gap_s, max_bridge_s)
+    check_settings(u_min_v, u_max_v, gap_factor, max_drop_fraction, max_gap_s, max_bridge_s)
     rep = RepairReport(n_in=int(t.size), repair=repair)
     problems: list[str] = []
     keep = _drop_bad_values(t, u, u_min_v, u_max_v, rep, problems)

@@ -12,7 +12,7 @@ import numpy as np
 from racecar_sim_ros.logs import stream_contract, topics
 from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
-from racecar_sim_ros.logs.logimport.reader import read_logger_file
+from racecar_sim_ros.logs.logimport.reader import check_input, detect_format, read_logger_file
 from racecar_sim_ros.logs.mcap_io import McapFormatError, ros2_schema_text
 from racecar_sim_ros.logs.stream_contract import Rows, Stream, StreamPlan, stamps_ns
 from racecar_sim_ros.measured import RepairReport
@@ -298,6 +298,15 @@ def _out_part(out: Path) -> Path:
     return out.with_name(out.name + ".part")
 
 
+def _writable(out: Path) -> bool:
+    """Whether ``out`` can be written (else the whole-file path reads the file first, then names the problem)."""
+    try:
+        _out_part(out)
+    except LogImportError:
+        return False
+    return True
+
+
 def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | None = None,
                    info: dict | None = None, progress=None) -> ImportSummary:
     """Validate ``data`` (per ``options.bad_samples``) and write the MCAP ``out``; returns the summary.
@@ -335,7 +344,14 @@ def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mappin
                info: dict | None = None, progress=None) -> ImportSummary:
     """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`;
     ``progress(n)``: n more messages written)."""
+    from racecar_sim_ros.logs.logimport import blockwise
+
     o = options or ImportOptions()
-    _check_out(out, path)  # never over the raw log, before reading it
-    data = read_logger_file(path, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
+    out = _check_out(out, path)  # never over the raw log, before reading it
+    p = check_input(path)
+    if blockwise.whole_file_reason(detect_format(p, fmt), o) is None and _writable(out):
+        s = blockwise.import_csv_blockwise(p, out, mapping or LogMapping(), o, start_time, info, progress)
+        if s is not None:
+            return s
+    data = read_logger_file(p, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
     return write_log_mcap(data, out, o, info, progress)

@@ -37,6 +37,32 @@ def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMappi
     ``start_time``: absolute time (epoch s or ISO 8601) of t = 0 of a log with relative time.
     ``repair``: accept a TDMS file whose last segment is incomplete (reading what is there, noted).
     """
+    p = check_input(path)
+    mapping = mapping or LogMapping()
+    f = detect_format(p, fmt)
+    readers = {"csv": lambda: read_csv(p, mapping), "tdms": lambda: read_tdms(p, mapping, repair, leave_out_empty=True),
+               "mdf": lambda: read_mdf(p, mapping, repair)}
+    data = readers[f]()
+    apply_start_time(data, start_time)
+    return data
+
+
+def apply_start_time(data: LoggerData, start_time: float | str | None) -> None:
+    """``data``'s t = 0 set to ``start_time`` (absolute: epoch s or ISO 8601; None: as read); a file
+    time of date-times is refused, a file's own start replaced and noted."""
+    if start_time is None:
+        return
+    if data.absolute_time and data.columns.get("time", {}).get("unit") == "datetime":
+        raise LogImportError(f"{data.source}: start_time {start_time!r} given, but the time ({data.name('time')}) is "
+                             "already absolute: it holds date-times")
+    if data.absolute_time:  # the file's start (TDMS wf_start_time, the MDF header): replaced, noted
+        data.notes.append(f"the file's start time {_iso(data.t0_ns)} replaced by start_time {start_time!r}")
+    data.t0_ns = parse_start_time(start_time)
+    data.absolute_time = True
+
+
+def check_input(path: str | Path) -> Path:
+    """``path`` as a Path, refused unless it is a regular file."""
     p = Path(path)
     if p.is_dir():
         raise LogImportError(f"{p}: is a folder; expected a logger file (CSV, TDMS or MDF)")
@@ -45,20 +71,7 @@ def read_logger_file(path: str | Path, fmt: str | None = None, mapping: LogMappi
                              "(CSV, TDMS or MDF)")
     if not p.is_file():
         raise LogImportError(f"{p}: no such file")
-    mapping = mapping or LogMapping()
-    f = detect_format(p, fmt)
-    readers = {"csv": lambda: read_csv(p, mapping), "tdms": lambda: read_tdms(p, mapping, repair, leave_out_empty=True),
-               "mdf": lambda: read_mdf(p, mapping, repair)}
-    data = readers[f]()
-    if start_time is not None:
-        if data.absolute_time and data.columns.get("time", {}).get("unit") == "datetime":
-            raise LogImportError(f"{p}: start_time {start_time!r} given, but the time ({data.name('time')}) is "
-                                 "already absolute: it holds date-times")
-        if data.absolute_time:  # the file's start (TDMS wf_start_time, the MDF header): replaced, noted
-            data.notes.append(f"the file's start time {_iso(data.t0_ns)} replaced by start_time {start_time!r}")
-        data.t0_ns = parse_start_time(start_time)
-        data.absolute_time = True
-    return data
+    return p
 
 
 def _iso(ns: int) -> str:
