@@ -225,19 +225,70 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
     ``fit``: what ``calibrate`` fits (default R_batt, I_max with the battery model, I_max with the
     measured voltage). ``speed_scale_mps``: the speed RMS that counts as a good fit (calibration scale).
     """
-    if supply not in SUPPLIES:
-        raise LogCompareError(f"supply {supply!r} unknown; allowed: {', '.join(SUPPLIES)}")
+    _check_supply(supply)
     if not isinstance(log, MeasuredLog):
         log = read_log_mcap(log)
+    params, car_name = _car(supply, params, car_name)
+    t_launch, how, t_end, end_how = _window(log, t_launch, t_end, launch_current_a, launch_speed_mps)
+    notes: list[str] = []
+    cut = _cut_range(log, t_launch, t_end)
+    if cut is not None:
+        notes.append(_cut_note(log_span_s(log), *cut))
+        log = _cut(log, *cut)
+    return _compare_window(log, notes, params, car_name, supply, t_launch, how, t_end, end_how, calibrate, fit,
+                           calibrate_grid, speed_scale_mps, dt, u_min_v, u_max_v, progress)
+
+
+def compare_log_file(path: str | Path, params: CarParams | None = None, car_name: str | None = None,
+                     supply: str = "model", t_launch: float | None = None, t_end: float | None = None,
+                     launch_current_a: float = 10.0, launch_speed_mps: float = 0.5, allow_truncated: bool = False,
+                     note=None, read_progress=None, **kw) -> LogComparison:
+    """:func:`compare_log` of the MCAP ``path`` (the same comparison), reading a long log in memory by
+    its window: one pass outlines it (:func:`racecar_sim_ros.logs.logimport.log_window.outline_log_mcap`:
+    the launch and end rules run on it), a second keeps the window's samples. ``note``, ``read_progress``:
+    :func:`read_log_mcap`'s ``note`` and ``progress`` (both passes report progress); ``kw``: compare_log's."""
+    from racecar_sim_ros.logs.logimport.log_window import outline_log_mcap, read_log_window
+
+    _check_supply(supply)
+    outline = outline_log_mcap(path, launch_current_a, allow_truncated, note, read_progress)
+    whole = dict(t_launch=t_launch, t_end=t_end, launch_current_a=launch_current_a,
+                 launch_speed_mps=launch_speed_mps, **kw)
+    if outline is None:  # no voltage: the whole read names what is there
+        return compare_log(read_log_mcap(path, allow_truncated), params, car_name, supply, **whole)
+    params, car_name = _car(supply, params, car_name)
+    rough = outline.as_log()
+    end_given = t_end is not None
+    t_launch, how, t_end, end_how = _window(rough, t_launch, t_end, launch_current_a, launch_speed_mps)
+    cut = _cut_range(rough, t_launch, t_end)
+    if cut is None or not (end_given or outline.end_rule_exact(t_launch)):
+        return compare_log(read_log_mcap(path, allow_truncated), params, car_name, supply, **whole)
+    log = read_log_window(path, outline, *cut, allow_truncated=allow_truncated, progress=read_progress)
+    opts = dict(calibrate=False, fit=None, calibrate_grid=9, speed_scale_mps=0.1, dt=DEFAULT_DT, u_min_v=U_MIN_V,
+                u_max_v=U_MAX_V, progress=None) | kw
+    return _compare_window(log, [_cut_note(log_span_s(rough), *cut)], params, car_name, supply, t_launch, how, t_end,
+                           end_how, **opts)
+
+
+def _check_supply(supply: str) -> None:
+    if supply not in SUPPLIES:
+        raise LogCompareError(f"supply {supply!r} unknown; allowed: {', '.join(SUPPLIES)}")
+
+
+def _car(supply: str, params: CarParams | None, car_name: str | None) -> tuple[CarParams, str]:
+    _check_supply(supply)
     if params is None:
         from racecar_sim_ros.model.params import load_car
         car = load_car()
         params, car_name = car.params, car_name or car.name
-    car_name = car_name or "car"
+    return params, car_name or "car"
+
+
+def _window(log: MeasuredLog, t_launch: float | None, t_end: float | None, launch_current_a: float,
+            launch_speed_mps: float) -> tuple[float, str, float, str]:
+    """(launch, how, end, how) of ``log`` [s]: given, or by the launch and end rules; checked."""
     if not (log.has_speed or log.has_current):
         raise LogCompareError(f"{log.path}: the log has neither a speed (/racecar/measured/velocity) nor a current "
                               "(/racecar/battery current); a comparison needs at least one of them")
-    notes = []
     if t_launch is None:
         t_launch, how = detect_launch(log, launch_current_a, launch_speed_mps)
     else:
@@ -253,7 +304,14 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
     if not window > 0.05:
         raise LogCompareError(f"compared window {t_launch:.3f} .. {t_end:.3f} s is too short (need > 0.05 s); "
                               "pass t_launch / t_end")
-    log = _around(log, t_launch, t_end, notes)
+    return t_launch, how, t_end, end_how
+
+
+def _compare_window(log: MeasuredLog, notes: list[str], params: CarParams, car_name: str, supply: str,
+                    t_launch: float, how: str, t_end: float, end_how: str, calibrate: bool, fit, calibrate_grid: int,
+                    speed_scale_mps: float, dt: float, u_min_v: float, u_max_v: float, progress) -> LogComparison:
+    """The comparison over the window of ``log`` (cut to it and its margins when the log is long)."""
+    window = t_end - t_launch
     try:
         voltage = VoltageSeries.from_samples(log.t, log.u, repair=True, align="none", lowpass=False, u_min_v=u_min_v,
                                              u_max_v=u_max_v)
@@ -281,12 +339,27 @@ def compare_log(log: MeasuredLog | str | Path, params: CarParams | None = None, 
     return cmp
 
 
-def _around(log: MeasuredLog, t_launch: float, t_end: float, notes: list[str]) -> MeasuredLog:
-    """The log cut to the compared window and WINDOW_MARGIN_S around it when it is much longer (a
-    session's log): the cleaning and the comparison then take memory by the window, not the log."""
+def log_span_s(log: MeasuredLog) -> float:
+    """How long ``log`` is [s] (its voltage's first to last sample)."""
+    return float(log.t[-1] - log.t[0])
+
+
+def _cut_range(log: MeasuredLog, t_launch: float, t_end: float) -> tuple[float, float] | None:
+    """The compared window and WINDOW_MARGIN_S around it [s] when the log is much longer (a session's
+    log: the cleaning and the comparison then take memory by the window, not the log), else None."""
     lo, hi = t_launch - WINDOW_MARGIN_S, t_end + WINDOW_MARGIN_S
     if log.t[-1] - log.t[0] <= (hi - lo) + LONG_LOG_S:
-        return log
+        return None
+    return lo, hi
+
+
+def _cut_note(span_s: float, lo: float, hi: float) -> str:
+    return (f"the log spans {span_s:.1f} s: the samples from {lo:.3f} to {hi:.3f} s (the compared "
+            f"window and {WINDOW_MARGIN_S:g} s around it) were used")
+
+
+def _cut(log: MeasuredLog, lo: float, hi: float) -> MeasuredLog:
+    """``log``'s samples with log time in [``lo``, ``hi``] s."""
 
     def cut(t, x):
         if t is None or x is None:
@@ -295,8 +368,6 @@ def _around(log: MeasuredLog, t_launch: float, t_end: float, notes: list[str]) -
         return t[sel], x[sel]
 
     (t, u), (t_i, i), (t_v, v) = cut(log.t, log.u), cut(log.t_i, log.i), cut(log.t_v, log.v)
-    notes.append(f"the log spans {log.t[-1] - log.t[0]:.1f} s: the samples from {lo:.3f} to {hi:.3f} s (the compared "
-                 f"window and {WINDOW_MARGIN_S:g} s around it) were used")
     return replace(log, t=t, u=u, t_i=t_i, i=i, t_v=t_v, v=v)
 
 

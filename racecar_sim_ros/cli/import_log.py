@@ -130,19 +130,18 @@ def compare_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_compare(args) -> int:
     """compare-log: the measured run against the simulation; table printed, PNG + JSON written."""
-    from racecar_sim_ros.analysis.logcompare import compare_log
-    from racecar_sim_ros.logs.logimport import read_log_mcap
+    from racecar_sim_ros.analysis.logcompare import compare_log_file
     from racecar_sim_ros.plots.logcompare import write_comparison
 
     car = load_car_args(args)
-    with Progress("compare-log: reading", unit="msg", enabled=not args.no_progress, delay_s=1.0) as bar:
-        log = read_log_mcap(args.log, args.allow_truncated, progress=bar.runs,
-                            note=lambda text: print(f"compare-log: note: {text}", file=sys.stderr, flush=True))
     fit = tuple(f.strip() for f in args.fit.split(",") if f.strip()) if args.fit else None
-    with Progress("calibrating", unit="eval", enabled=args.calibrate and not args.no_progress) as bar:
-        cmp = compare_log(log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
-                          t_end=args.t_end, launch_current_a=args.launch_current, calibrate=args.calibrate, fit=fit,
-                          u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], progress=bar.evals)
+    with Progress("compare-log: reading", unit="msg", enabled=not args.no_progress, delay_s=1.0) as read_bar, \
+            Progress("calibrating", unit="eval", enabled=args.calibrate and not args.no_progress) as bar:
+        cmp = compare_log_file(args.log, car.params, car_name=car.name, supply=args.supply, t_launch=args.t_launch,
+                               t_end=args.t_end, launch_current_a=args.launch_current, allow_truncated=args.allow_truncated,
+                               note=lambda text: print(f"compare-log: note: {text}", file=sys.stderr, flush=True),
+                               read_progress=read_bar.runs, calibrate=args.calibrate, fit=fit,
+                               u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], progress=bar.evals)
     print(cmp.table())
     paths = write_comparison(cmp, args.out)
     print(f"wrote {paths['png']} and {paths['json']}")

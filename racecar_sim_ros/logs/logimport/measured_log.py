@@ -57,7 +57,7 @@ _WANT = {TOPIC_BATTERY: TYPE_BATTERY, TOPIC_SAMPLES: TYPE_SAMPLES, TOPIC_VELOCIT
          TOPIC_INFO: TYPE_INFO}
 
 
-class _Collector:
+class Collector:
     """The decoded messages of the measured topics, as packed arrays (stamps in ns): 8 bytes a value,
     however long the log."""
 
@@ -91,7 +91,8 @@ class _Collector:
         self.bat_u.append(voltage)
         self.bat_i.append(current)
 
-    def _add_samples(self, ns: int, msg) -> None:
+    def _check_samples(self, msg) -> float:
+        """The factor of a VoltageSamples message's unit to V; its unit and period checked."""
         k = self.counts[TOPIC_SAMPLES] - 1
         unit = str(msg.unit).strip()
         try:
@@ -99,11 +100,16 @@ class _Collector:
         except LogImportError:
             raise McapFormatError(f"{self.path}: {TOPIC_SAMPLES} message {k} has unit {unit!r}; "
                                   "expected V or mV") from None
-        x = np.asarray(msg.samples, dtype=np.float64) * f
         period = float(msg.sample_period)
-        if not (period > 0) and x.size > 1:
+        if not (period > 0) and len(msg.samples) > 1:
             raise McapFormatError(f"{self.path}: {TOPIC_SAMPLES} message {k} has sample_period "
                                   f"{period!r}; expected > 0 s")
+        return f
+
+    def _add_samples(self, ns: int, msg) -> None:
+        f = self._check_samples(msg)
+        x = np.asarray(msg.samples, dtype=np.float64) * f
+        period = float(msg.sample_period)
         self.smp_t.append(ns + np.round(np.arange(x.size) * period * 1e9).astype(np.int64))
         self.smp_u.append(x)
 
@@ -137,7 +143,7 @@ class _Collector:
         return out
 
 
-class _Decoders:
+class Decoders:
     """The CDR decoder of each type (mcap_ros2's), made once; BatteryState through
     :func:`battery_fields` on a channel where it gave the decoder's values for the first message."""
 
@@ -177,10 +183,19 @@ def read_log_mcap(path: str | Path, allow_truncated: bool = False, note=None, pr
     is a McapDamaged, or with ``allow_truncated`` read up to the damage (``note`` says where).
     Decoding: logs.mcap_io.read_messages + mcap_ros2's CDR decoder. ``progress(n)``: n more
     messages read (every PROGRESS_MESSAGES and at the end)."""
-    decoders = _Decoders(path)
+    got = Collector(path)
+    seen = read_into(path, got, Decoders(path), allow_truncated, note, progress)
+    if not got.bat_t and not got.smp_t:
+        raise McapFormatError(f"{path}: no measured voltage: neither {TOPIC_BATTERY} ({TYPE_BATTERY}) nor "
+                              f"{TOPIC_SAMPLES} ({TYPE_SAMPLES}); topics present: "
+                              f"{', '.join(f'{k} ({v})' for k, v in seen.items()) or 'none'}")
+    return got.log()
+
+
+def read_into(path, got: Collector, decoders: Decoders, allow_truncated: bool, note, progress) -> dict[str, str]:
+    """Every message of the measured topics of ``path`` given to ``got`` (file order); topic -> type seen."""
     n = 0
     seen: dict[str, str] = {}
-    got = _Collector(path)
     for m in read_messages(path, allow_truncated=allow_truncated, order="file", note=note):
         n += 1
         if progress is not None and n == PROGRESS_MESSAGES:
@@ -200,8 +215,4 @@ def read_log_mcap(path: str | Path, allow_truncated: bool = False, note=None, pr
         got.add(m.topic, decoders.decoder(m)(m.data))
     if progress is not None and n:
         progress(n)
-    if not got.bat_t and not got.smp_t:
-        raise McapFormatError(f"{path}: no measured voltage: neither {TOPIC_BATTERY} ({TYPE_BATTERY}) nor "
-                              f"{TOPIC_SAMPLES} ({TYPE_SAMPLES}); topics present: "
-                              f"{', '.join(f'{k} ({v})' for k, v in seen.items()) or 'none'}")
-    return got.log()
+    return seen
