@@ -8,8 +8,8 @@ throughput:
 2. ``replay --rate 0`` of that MCAP into filter_node and a recorder (bench_replay's graph: the
    replay waits for both), with the loss check: filter_node's final status counts every battery
    sample, the recording holds every message of the log and says it is complete;
-3. compare-log ``--supply measured`` of the MCAP against the model (``read_log_mcap`` +
-   ``compare_log`` + the figure, in a child process), over the run the sample log holds (the
+3. compare-log ``--supply measured`` of the MCAP against the model (``compare_log_file``, as the
+   command calls it, + the figure, in a child process), over the run the sample log holds (the
    window detected in the sample, given as --t-launch / --t-end for the long log: its first run).
 
 Each stage runs on the sample log first (the baseline) and then on the long one; printed per
@@ -182,14 +182,13 @@ print(s.summary())
 """
 COMPARE_CODE = """
 import sys, time
-from racecar_sim_ros.analysis.logcompare import compare_log
-from racecar_sim_ros.logs.logimport import read_log_mcap
+from racecar_sim_ros.analysis.logcompare import compare_log_file
 from racecar_sim_ros.model.params import load_car
 from racecar_sim_ros.plots.logcompare import write_comparison
 car = load_car()
 window = dict(t_launch=float(sys.argv[3]), t_end=float(sys.argv[4])) if len(sys.argv) > 3 else {}
 t = time.monotonic()
-cmp = compare_log(read_log_mcap(sys.argv[1]), car.params, car_name=car.name, supply="measured", **window)
+cmp = compare_log_file(sys.argv[1], car.params, car_name=car.name, supply="measured", **window)
 write_comparison(cmp, sys.argv[2])
 print(f"work_s {time.monotonic() - t:.3f}")
 print(cmp.table())

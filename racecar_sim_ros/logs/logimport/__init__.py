@@ -83,7 +83,8 @@ checks), ``log_mcap`` (writing, :func:`import_log`), ``measured_log`` (reading b
 from racecar_sim_ros.logs.logimport.checks import BAD_SAMPLES, ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.log_mcap import (METADATA_NAME, TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES,
                                                      TOPIC_VELOCITY, TYPE_BATTERY, TYPE_INFO, TYPE_SAMPLES,
-                                                     TYPE_VELOCITY, ImportSummary, import_log, write_log_mcap)
+                                                     TYPE_VELOCITY, ImportSummary, write_log_mcap)
+from racecar_sim_ros.logs.logimport.importer import import_log
 from racecar_sim_ros.logs.logimport.logfile import (FORMATS, ROLE_SI, ROLES, LoggerData, LogImportError, LogMapping,
                                                     normalize_unit, role_units, split_name_unit)
 from racecar_sim_ros.logs.logimport.measured_log import MeasuredLog, read_log_mcap

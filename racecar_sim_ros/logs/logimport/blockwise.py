@@ -26,7 +26,8 @@ import numpy as np
 
 from racecar_sim_ros.logs.logimport.checks import ImportOptions
 from racecar_sim_ros.logs.logimport.csv_reader import CsvBlocks, csv_encodings
-from racecar_sim_ros.logs.logimport.log_mcap import _MAX_STAMP_S, ImportSummary, _Samples, stream_plan, write_samples
+from racecar_sim_ros.logs.logimport.log_mcap import MAX_STAMP_S, ImportSummary, CheckedRows, stream_plan, write_samples
+from racecar_sim_ros.logs.logimport.reader import apply_start_time
 from racecar_sim_ros.logs.logimport.logfile import LogImportError, LoggerData, LogMapping, apply_mapping, note_mapping
 from racecar_sim_ros.logs.stream_contract import Rows, stamps_ns
 from racecar_sim_ros.measured.series_scan import ScanRefused, SeriesScan
@@ -83,8 +84,6 @@ def whole_file_reason(fmt: str, options: ImportOptions) -> str | None:
 def import_csv_blockwise(p: Path, out: Path, mapping: LogMapping, o: ImportOptions, start_time, info: dict | None,
                          progress=None) -> ImportSummary | None:
     """Import the CSV ``p`` block by block; None when it has to go the whole-file way (nothing written)."""
-    from racecar_sim_ros.logs.logimport.reader import apply_start_time
-
     try:
         check_settings(o.u_min_v, o.u_max_v, o.gap_factor, o.max_drop_fraction, o.max_gap_s, None)
     except VoltageSeriesError:
@@ -171,7 +170,7 @@ def _checked(head: LoggerData, spool: Spool, scan: SeriesScan, nan_i: int, nan_v
         rep.notes = problems
         rep.n_out = rep.n_in
     first, last_t = _ends(spool)
-    if first + head.t0_ns * 1e-9 < 0 or last_t + head.t0_ns * 1e-9 >= _MAX_STAMP_S:
+    if first + head.t0_ns * 1e-9 < 0 or last_t + head.t0_ns * 1e-9 >= MAX_STAMP_S:
         raise _Whole("a stamp before 1970 or beyond 2038")
     period = scan.all_steps.median()
 
@@ -181,7 +180,7 @@ def _checked(head: LoggerData, spool: Spool, scan: SeriesScan, nan_i: int, nan_v
             yield Rows(t, b["voltage"], b.get("current"), b.get("speed"), stamps_ns(t, head.t0_ns))
 
     plan, rate = stream_plan(head, period, o, blocks)
-    return _Samples(plan, spool.n, first, last_t, int(stamps_ns(np.array([first]), head.t0_ns)[0]), rate,
+    return CheckedRows(plan, spool.n, first, last_t, int(stamps_ns(np.array([first]), head.t0_ns)[0]), rate,
                     nan_i, nan_v), rep
 
 

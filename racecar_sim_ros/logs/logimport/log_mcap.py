@@ -12,7 +12,6 @@ import numpy as np
 from racecar_sim_ros.logs import stream_contract, topics
 from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
-from racecar_sim_ros.logs.logimport.reader import check_input, detect_format, read_logger_file
 from racecar_sim_ros.logs.mcap_io import McapFormatError, ros2_schema_text
 from racecar_sim_ros.logs.stream_contract import Rows, Stream, StreamPlan, stamps_ns
 from racecar_sim_ros.measured import RepairReport
@@ -28,7 +27,7 @@ TYPE_VELOCITY = topics.MEASURED_VELOCITY.type
 TYPE_INFO = topics.LOG_INFO.type
 METADATA_NAME = "racecar_sim_log_info"
 PROGRESS_MESSAGES = 65536  # a progress callback hears of this many messages at a time
-_MAX_STAMP_S = 2.0 ** 31  # a ROS stamp's int32 seconds end at 2038-01-19T03:14:08 UTC
+MAX_STAMP_S = 2.0 ** 31  # a ROS stamp's int32 seconds end at 2038-01-19T03:14:08 UTC
 
 
 @dataclass
@@ -103,7 +102,7 @@ class ImportSummary:
 
 
 @dataclass
-class _Samples:
+class CheckedRows:
     """The rows to write (``plan.blocks()``) and what decides the topics, with the figures of the summary."""
 
     plan: StreamPlan
@@ -139,14 +138,14 @@ def stream_plan(data: LoggerData, period: float, o: ImportOptions, blocks) -> tu
                       data.v is not None, o.batch_s), rate
 
 
-def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
+def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> CheckedRows:
     every = bool(mask.all())  # then the arrays as read (no copies of a long log)
     t, u = (data.t, data.u) if every else (data.t[mask], data.u[mask])
     i = data.i if data.i is None or every else data.i[mask]
     v = data.v if data.v is None or every else data.v[mask]
     if t[0] + data.t0_ns * 1e-9 < 0:
         raise LogImportError(_before_1970(data, float(t[0])))
-    late = np.flatnonzero(t + data.t0_ns * 1e-9 >= _MAX_STAMP_S)
+    late = np.flatnonzero(t + data.t0_ns * 1e-9 >= MAX_STAMP_S)
     if late.size:
         raise LogImportError(late_stamp(data, int(np.flatnonzero(mask)[late[0]]), late.size))
     fin = np.isfinite(t)
@@ -159,7 +158,7 @@ def _samples(data: LoggerData, mask: np.ndarray, o: ImportOptions) -> _Samples:
                        stamps_ns(t[a:b], data.t0_ns))
 
     plan, rate = stream_plan(data, period, o, blocks)
-    return _Samples(plan, int(t.size), float(t[0]), float(t[-1]), int(stamps_ns(t[:1], data.t0_ns)[0]), rate,
+    return CheckedRows(plan, int(t.size), float(t[0]), float(t[-1]), int(stamps_ns(t[:1], data.t0_ns)[0]), rate,
                     int((~np.isfinite(i)).sum()) if i is not None else 0,
                     int((~np.isfinite(v)).sum()) if v is not None else 0)
 
@@ -172,14 +171,14 @@ def late_stamp(data: LoggerData, k: int, count: int) -> str:
             f"expected a time in s before it ({count} such sample(s))")
 
 
-def _streams(s: _Samples) -> tuple[list[Stream], dict[str, str]]:
+def _streams(s: CheckedRows) -> tuple[list[Stream], dict[str, str]]:
     """The message streams and topic -> type, the info topic last."""
     streams, types = stream_contract.streams(s.plan)
     types[TOPIC_INFO] = TYPE_INFO
     return streams, types
 
 
-def _info_message(data: LoggerData, s: _Samples, o: ImportOptions, summary: ImportSummary, types: dict[str, str],
+def _info_message(data: LoggerData, s: CheckedRows, o: ImportOptions, summary: ImportSummary, types: dict[str, str],
                   info: dict | None) -> dict:
     report = summary.report
     return {"synthetic": False, **(info or {}), "source": Path(data.source).name, "format": data.fmt,
@@ -209,7 +208,7 @@ def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: di
     n more messages written (every PROGRESS_MESSAGES and at the end)."""
     schemas = _schemas(types)
     counts = {tp: 0 for tp in types}
-    tmp = _out_part(out)
+    tmp = out_part(out)
     done = False
     try:
         with open(tmp, "wb") as fh:
@@ -245,9 +244,9 @@ def _write(out: Path, streams: list[Stream], types: dict[str, str], info_msg: di
     return counts
 
 
-def _check_out(out: str | Path, source: str | Path) -> Path:
+def check_out(out: str | Path, source: str | Path) -> Path:
     """``out`` as a Path, refused when it is the logger file ``source`` or an existing file that is
-    not an MCAP (a raw log); a folder is left to :func:`_out_part`, which names the option."""
+    not an MCAP (a raw log); a folder is left to :func:`out_part`, which names the option."""
     out = Path(out)
     return out if out.is_dir() else outputs.check_output(out, [source], magic=outputs.MCAP_MAGIC)
 class _Ros2Writer:
@@ -283,7 +282,7 @@ class _Ros2Writer:
         self.w.finish()
 
 
-def _out_part(out: Path) -> Path:
+def out_part(out: Path) -> Path:
     """``out``.part, after checking that ``out``'s folder can be made and written and ``out`` is no folder."""
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -298,15 +297,6 @@ def _out_part(out: Path) -> Path:
     return out.with_name(out.name + ".part")
 
 
-def _writable(out: Path) -> bool:
-    """Whether ``out`` can be written (else the whole-file path reads the file first, then names the problem)."""
-    try:
-        _out_part(out)
-    except LogImportError:
-        return False
-    return True
-
-
 def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | None = None,
                    info: dict | None = None, progress=None) -> ImportSummary:
     """Validate ``data`` (per ``options.bad_samples``) and write the MCAP ``out``; returns the summary.
@@ -316,11 +306,11 @@ def write_log_mcap(data: LoggerData, out: str | Path, options: ImportOptions | N
     return write_samples(data, int(data.t.size), _samples(data, mask, o), rep, n_outliers, out, o, info, progress)
 
 
-def write_samples(data: LoggerData, n_rows: int, s: _Samples, rep: RepairReport, n_outliers: int, out: str | Path,
+def write_samples(data: LoggerData, n_rows: int, s: CheckedRows, rep: RepairReport, n_outliers: int, out: str | Path,
                   o: ImportOptions, info: dict | None, progress=None) -> ImportSummary:
     """Write the checked rows ``s`` of ``data`` (``n_rows`` in the file) as the MCAP ``out``; the summary."""
     streams, types = _streams(s)
-    out = _check_out(out, data.source)
+    out = check_out(out, data.source)
     summary = _summary(data, n_rows, s, o, rep, out)
     summary.time_outliers = n_outliers
     counts = _write(out, streams, types, _info_message(data, s, o, summary, types, info), s.first_stamp,
@@ -329,7 +319,7 @@ def write_samples(data: LoggerData, n_rows: int, s: _Samples, rep: RepairReport,
     return summary
 
 
-def _summary(data: LoggerData, n_rows: int, s: _Samples, o: ImportOptions, rep: RepairReport,
+def _summary(data: LoggerData, n_rows: int, s: CheckedRows, o: ImportOptions, rep: RepairReport,
              out: Path) -> ImportSummary:
     return ImportSummary(source=data.source, out=str(out), fmt=data.fmt, columns=data.columns,
                          n_rows=n_rows, n_written=s.n, rate_hz=s.rate,
@@ -337,21 +327,3 @@ def _summary(data: LoggerData, n_rows: int, s: _Samples, o: ImportOptions, rep: 
                          t0_ns=int(data.t0_ns), batched=s.plan.batched, bad_samples=o.bad_samples,
                          report=rep.as_dict(), current_nan=s.current_nan, speed_nan=s.speed_nan,
                          speed_block=s.plan.speed_block, truncated=dict(data.truncated), notes=list(data.notes))
-
-
-def import_log(path: str | Path, out: str | Path, fmt: str | None = None, mapping: LogMapping | None = None,
-               options: ImportOptions | None = None, start_time: float | str | None = None,
-               info: dict | None = None, progress=None) -> ImportSummary:
-    """Read a logger file (:func:`read_logger_file`) and write it as a ROS 2 MCAP (:func:`write_log_mcap`;
-    ``progress(n)``: n more messages written)."""
-    from racecar_sim_ros.logs.logimport import blockwise
-
-    o = options or ImportOptions()
-    out = _check_out(out, path)  # never over the raw log, before reading it
-    p = check_input(path)
-    if blockwise.whole_file_reason(detect_format(p, fmt), o) is None and _writable(out):
-        s = blockwise.import_csv_blockwise(p, out, mapping or LogMapping(), o, start_time, info, progress)
-        if s is not None:
-            return s
-    data = read_logger_file(p, fmt, mapping, start_time=start_time, repair=o.bad_samples != "error")
-    return write_log_mcap(data, out, o, info, progress)
