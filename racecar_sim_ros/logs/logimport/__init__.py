@@ -76,9 +76,15 @@ Every message's MCAP log time (and publish time) is its header stamp in ns. Rela
 :func:`read_log_mcap` reads such a file back into a :class:`MeasuredLog` (time relative to the first
 voltage sample, SI units, current positive when discharging) for the offline analysis.
 
+A CSV is imported block by block in memory independent of its length (``blockwise``: the columns
+spooled beside the output, the validator's counts by :mod:`racecar_sim_ros.measured.series_scan`,
+the messages by :mod:`racecar_sim_ros.logs.stream_contract`); ``bad_samples="drop"``, a time
+that steps back, TDMS and MDF files are read whole. Either way the MCAP is the same.
+
 Modules: ``logfile`` (mapping, units, name recognition, :class:`LoggerData`), ``csv_reader``,
 ``tdms_reader``, ``reader`` (format, start time), ``checks`` (:class:`ImportOptions`, sample
-checks), ``log_mcap`` (writing, :func:`import_log`), ``measured_log`` (reading back).
+checks), ``log_mcap`` (writing), ``blockwise`` (the block-wise CSV import), ``importer``
+(:func:`import_log`), ``measured_log`` (reading back), ``log_window`` (a long log read by a window).
 """
 from racecar_sim_ros.logs.logimport.checks import BAD_SAMPLES, ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.log_mcap import (METADATA_NAME, TOPIC_BATTERY, TOPIC_INFO, TOPIC_SAMPLES,

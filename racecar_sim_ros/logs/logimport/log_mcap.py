@@ -13,17 +13,13 @@ from racecar_sim_ros.logs import stream_contract, topics
 from racecar_sim_ros.logs.logimport.checks import ImportOptions, check_samples
 from racecar_sim_ros.logs.logimport.logfile import ROLES, LogImportError, LoggerData, LogMapping
 from racecar_sim_ros.logs.mcap_io import McapFormatError, ros2_schema_text
-from racecar_sim_ros.logs.stream_contract import Rows, Stream, StreamPlan, stamps_ns
+from racecar_sim_ros.logs.stream_contract import (TOPIC_BATTERY, TOPIC_SAMPLES, TOPIC_VELOCITY,  # noqa: F401
+                                                   TYPE_BATTERY, TYPE_SAMPLES, TYPE_VELOCITY, Rows, Stream, StreamPlan,
+                                                   stamps_ns)
 from racecar_sim_ros.measured import RepairReport
 from racecar_sim_ros.model import encoding, outputs
 
-TOPIC_BATTERY = topics.full(topics.BATTERY.name)
-TOPIC_SAMPLES = topics.full(topics.BATTERY_SAMPLES.name)
-TOPIC_VELOCITY = topics.full(topics.MEASURED_VELOCITY.name)
 TOPIC_INFO = topics.full(topics.LOG_INFO.name)
-TYPE_BATTERY = topics.BATTERY.type
-TYPE_SAMPLES = topics.BATTERY_SAMPLES.type
-TYPE_VELOCITY = topics.MEASURED_VELOCITY.type
 TYPE_INFO = topics.LOG_INFO.type
 METADATA_NAME = "racecar_sim_log_info"
 PROGRESS_MESSAGES = 65536  # a progress callback hears of this many messages at a time
