@@ -58,8 +58,9 @@ class Spool:
         for fh in self._out.values():
             fh.close()
 
-    def blocks(self, roles: tuple[str, ...] = ROLES, size: int = SPOOL_ROWS) -> Iterator[dict[str, np.ndarray]]:
-        """The columns ``roles`` (those spooled) in blocks of ``size`` rows."""
+    def blocks(self, roles: tuple[str, ...] = ROLES, size: int | None = None) -> Iterator[dict[str, np.ndarray]]:
+        """The columns ``roles`` (those spooled) in blocks of ``size`` rows (default SPOOL_ROWS)."""
+        size = size or SPOOL_ROWS
         fhs = {r: open(self.folder / f"{r}.f64", "rb") for r in roles if r in self.roles}
         try:
             while True:
