@@ -20,7 +20,7 @@ from racecar_sim_ros.measured import validate_series
 from racecar_sim_ros.measured import series_scan
 from racecar_sim_ros.measured.series_scan import ScanRefused, SeriesScan, StepCounts
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SAMPLE_CSV = REPO / "data" / "sample_voltage_log.csv"
 SAMPLE_MCAP = REPO / "data" / "sample_voltage_log.mcap"
 SAMPLE_MAP = LogMapping(voltage="ai0", voltage_scale=10.0)
