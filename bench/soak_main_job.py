@@ -202,7 +202,8 @@ def pit_run(root: Path, k: int, n_log: int, sent: dict, timeout_s: float) -> dic
         g.start("optimizer_node")
         with open(logs / "replay.log", "wb") as f:  # the optimizer and this node read the estimates
             rp = subprocess.Popen(exe("replay") + [str(LOG), "--rate", "0", "--wait-for", *sent, "--wait-timeout-s",
-                                                   str(timeout_s), "--wait-for-readers", f"{ESTIMATE_TOPIC}=2"],
+                                                   str(timeout_s), "--wait-for-readers", f"{ESTIMATE_TOPIC}=2",
+                                                   "--confirmed-by", *(f"{t}=1" for t in sent)],
                                   stdout=f, stderr=subprocess.STDOUT)
         g.spin_until(lambda: rp.poll() is not None, 4 * timeout_s, "the replay not finished")
         if rp.returncode != 0:

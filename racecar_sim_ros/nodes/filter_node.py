@@ -196,6 +196,7 @@ class FilterNode(RecordingNode):
             self._subs[topic.name] = self.create_subscription(
                 msg_type, topic.name, cb, profile, raw=msg_type is BatteryState,
                 event_callbacks=self.qos_monitor.event_callbacks(topic.name, profile))
+            self.delivery.listen(self._subs[topic.name].topic_name, self._subs[topic.name])
         self.create_service(RunFilter, f"~/{topics.RUN_FILTER}", self._on_run_filter, callback_group=requests)
         self.create_service(RunFilter, topics.RUN_FILTER, self._on_run_filter, callback_group=requests)
         self._action = ActionServer(self, RunFilterAction, topics.RUN_FILTER_ACTION, self._execute_goal,

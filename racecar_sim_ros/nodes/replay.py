@@ -2,7 +2,7 @@
 
     replay LOG [--rate 1.0] [--order log|file] [--topics /racecar/battery ...] [--no-clock | --clock-hz HZ]
                [--start-s 0] [--wait-for TOPIC ... [--min-subscribers 1] [--wait-timeout-s 30]]
-               [--wait-for-readers TOPIC=N ...] [--allow-truncated] [--gap-limit-s 10] [--skip-gaps]
+               [--wait-for-readers TOPIC=N ...] [--confirmed-by TOPIC=N ...] [--allow-truncated] [--gap-limit-s 10] [--skip-gaps]
 
 LOG is an MCAP file or a rosbag2 folder (metadata.yaml and its .mcap files, read in the order the
 metadata lists them). Messages go out as raw CDR (nothing is re-encoded), spaced as recorded
@@ -40,7 +40,10 @@ that mid-stream (a subscriber died or left). --wait-for-readers TOPIC=N waits fo
 matched by TOPIC's sender: this replay's publisher for a replayed topic, else the matched count
 (``<topic>.subscribers``) the topic's publisher reports on /diagnostics (e.g. filter_node's for
 the voltage estimates), so the readers of what the replay causes are confirmed too
-(docs/handoffs.md). The per-topic counts go to /diagnostics (nodes.infra.delivery; 1 Hz, and a final
+(docs/handoffs.md). --confirmed-by TOPIC=N waits until N readers of the replayed TOPIC report
+on /diagnostics that they matched its writer (``<topic>.writers``, filter_node's inputs): the
+writer's own matched count can come first, and a volatile reader drops what was sent before it
+matched the writer. The per-topic counts go to /diagnostics (nodes.infra.delivery; 1 Hz, and a final
 one at the end) for recorders to compare with.
 
 Exit codes: 0 = every message published and acknowledged by every reliable reader; 2 = bad input
@@ -160,6 +163,7 @@ class Replayer(Node):
         self.watch: dict[str, object] = {}  # --wait-for topic -> publisher, checked against min_subscribers
         self.min_subscribers = 1
         self.reported_matched: dict[str, dict] = {}  # topic -> its senders' reported matched readers
+        self.reported_writers: dict[str, dict] = {}  # topic -> its readers' reported matched writers
         self._diag_sub = None
 
     def matched_readers(self, topic: str) -> int:
@@ -170,7 +174,11 @@ class Replayer(Node):
             return pub.get_subscription_count()
         return max(self.reported_matched.get(topic, {}).values(), default=0)
 
-    def _listen_for_matches(self, topics) -> None:
+    def confirmed_readers(self, topic: str) -> int:
+        """Readers of ``topic`` that reported on /diagnostics a matched writer (``<topic>.writers``)."""
+        return sum(n >= 1 for n in self.reported_writers.get(topic, {}).values())
+
+    def _listen_for_matches(self, topics, confirmed=()) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
         from racecar_sim_ros.logs.topics import DIAGNOSTICS
@@ -178,7 +186,9 @@ class Replayer(Node):
         def on_diag(arr) -> None:
             for t in topics:
                 self.reported_matched.setdefault(t, {}).update(reported_key(arr, t, "subscribers"))
-        if self._diag_sub is None and topics:
+            for t in confirmed:
+                self.reported_writers.setdefault(t, {}).update(reported_key(arr, t, "writers"))
+        if self._diag_sub is None and (topics or confirmed):
             self._diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, on_diag, qos_for(DIAGNOSTICS))
 
     def _channels(self, topics) -> tuple[dict, dict[str, int]]:
@@ -219,7 +229,8 @@ class Replayer(Node):
             return self.pubs[topic]
         return next((p for p in self.pubs.values() if p.topic_name == topic), None)
 
-    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1, stop=None, readers=None) -> bool:
+    def wait_for_subscribers(self, topics, timeout_s: float, n: int = 1, stop=None, readers=None,
+                             confirmed=None) -> bool:
         """Wait until every topic in ``topics`` that is replayed has ``n`` subscribers (e.g. the
         filter node and a recorder, which subscribes once it has seen this publisher). Those topics
         are then watched: :meth:`run` stops when one falls below ``n``. Then, for a moment (at most
@@ -227,18 +238,22 @@ class Replayer(Node):
         counts held still for SETTLE_S (a recorder subscribes to every topic it discovered); not
         when ``topics`` and ``readers`` name every replayed topic (the senders' counts say it all).
         ``readers``: {topic: count} of readers matched by each topic's sender to wait for too
-        (:meth:`matched_readers`; not watched)."""
+        (:meth:`matched_readers`; not watched). ``confirmed``: {topic: count} of readers that must
+        report having matched a writer of the topic (:meth:`confirmed_readers`): the writer's own
+        count can come before the reader matched it, and what is sent meanwhile never arrives."""
         import rclpy
 
         self.min_subscribers = n
         want = {t: p for t in topics if (p := self._publisher(t)) is not None}
         readers = dict(readers or {})
-        self._listen_for_matches([t for t in readers if self._publisher(t) is None and t != CLOCK.name])
+        confirmed = {t: c for t, c in (confirmed or {}).items() if self._publisher(t) is not None}  # replayed ones
+        self._listen_for_matches([t for t in readers if self._publisher(t) is None and t != CLOCK.name], confirmed)
         deadline = time.monotonic() + timeout_s
         ok = False
         while not (stop is not None and stop()):
             ok = all(p.get_subscription_count() >= n for p in want.values()) and \
-                all(self.matched_readers(t) >= c for t, c in readers.items())
+                all(self.matched_readers(t) >= c for t, c in readers.items()) and \
+                all(self.confirmed_readers(t) >= c for t, c in confirmed.items())
             if ok or time.monotonic() > deadline:
                 break
             rclpy.spin_once(self, timeout_sec=0.05)  # the senders' delivery reports
@@ -440,6 +455,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="also wait until N readers are matched by each TOPIC's sender (this replay for a "
                          "replayed topic, else the matched count its publisher reports on /diagnostics); not "
                          "watched afterwards")
+    ap.add_argument("--confirmed-by", nargs="*", default=[], metavar="TOPIC=N",
+                    help="also wait until N readers of each replayed TOPIC report on /diagnostics that they "
+                         "matched its writer (TOPIC.writers; filter_node does): confirmed from the readers' side")
     ap.add_argument("--wait-timeout-s", default="30", help="for the subscribers, and for their acknowledgements")
     ap.add_argument("--allow-truncated", action="store_true",
                     help="replay what comes before the damage of a damaged or truncated log (recorder killed)")
@@ -467,6 +485,13 @@ def _arguments(argv):
             raise ValueError(f"--wait-for-readers {item!r}: allowed /TOPIC=N with N >= 1")
         readers[topic] = int(n)
     args.wait_for_readers = readers
+    confirmed = {}
+    for item in args.confirmed_by:
+        topic, _, n = item.rpartition("=")
+        if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
+            raise ValueError(f"--confirmed-by {item!r}: allowed /TOPIC=N with N >= 1")
+        confirmed[topic] = int(n)
+    args.confirmed_by = confirmed
     return args, ros_args
 
 
@@ -491,10 +516,12 @@ def main(argv=None) -> int:
                         args.order, lossless_clock=args.rate == 0 or bool(args.wait_for),
                         gap_limit_s=args.gap_limit_s, skip_gaps=args.skip_gaps, note=_say("note"),
                         progress=_say("progress"), clock_hz=args.clock_hz)
-        if (args.wait_for or args.wait_for_readers) and not node.wait_for_subscribers(
-                args.wait_for, args.wait_timeout_s, args.min_subscribers, stop, args.wait_for_readers):
+        if (args.wait_for or args.wait_for_readers or args.confirmed_by) and not node.wait_for_subscribers(
+                args.wait_for, args.wait_timeout_s, args.min_subscribers, stop, args.wait_for_readers,
+                args.confirmed_by):
             print(f"replay: fewer than {args.min_subscribers} subscriber(s) on {args.wait_for} (or fewer readers "
-                  f"than {args.wait_for_readers}) after {args.wait_timeout_s:g} s; replaying anyway",
+                  f"than {args.wait_for_readers}, or fewer confirmed than {args.confirmed_by}) after "
+                  f"{args.wait_timeout_s:g} s; replaying anyway",
                   file=sys.stderr)
         n = node.run(stop=stop)
         if node.stopped or stop():

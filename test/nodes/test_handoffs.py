@@ -264,3 +264,26 @@ def test_a_main_job_stopped_for_2_5_s_while_replaying_completes(tmp_path, ros_en
     handoffs = next(x for x in report.splitlines() if x.startswith("Handoffs"))
     pairs = re.findall(r"(\d+)/(\d+)", handoffs)
     assert len(pairs) == 6 and all(a == b for a, b in pairs), handoffs
+
+
+def test_filter_node_reports_the_writers_its_inputs_matched(ros_graph, tmp_path):
+    # replay --confirmed-by waits for this: the reader's word that it matched the writer
+    from racecar_sim_ros.nodes.filter_node import FilterNode
+    from racecar_sim_ros.nodes.infra.delivery import reported_key
+
+    ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("auto_rerun", value=False), Parameter("record_path", value=str(tmp_path / "f.mcap"))]))
+    probe = ros_graph.node("writers_probe")
+    seen = {}
+    probe.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda arr: seen.update(reported_key(arr, BATTERY, "writers")), qos_for(topics.DIAGNOSTICS))
+    assert ros_graph.spin_until(lambda: seen and max(seen.values()) == 0, timeout=60), seen  # no writer yet
+    probe.create_publisher(BatteryState, BATTERY, qos_for(topics.BATTERY))
+    assert ros_graph.spin_until(lambda: seen and max(seen.values()) == 1, timeout=60), seen
+
+
+def test_a_bad_confirmed_by_is_one_line(tmp_path, ros_env):
+    r = subprocess.run([installed_executable("replay"), str(tmp_path / "x.mcap"), "--confirmed-by", "battery=0"],
+                       env=ros_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.strip() == \
+        "replay: error: --confirmed-by 'battery=0': allowed /TOPIC=N with N >= 1", r.stderr

@@ -169,12 +169,29 @@ class DeliveryReport:
         self.name = f"{REPORT_PREFIX}{name or node.get_fully_qualified_name()}{REPORT_SUFFIX}"
         self.hardware_id = f"pid {os.getpid()}"
         self._topics: dict[str, _Counts] = {}
+        self._inputs: dict[str, object] = {}  # topic -> a subscription of this node (its matched writers reported)
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
 
     def track(self, topic: str, publisher, count: Callable[[], int] | None = None) -> None:
         """Count ``topic`` (absolute name) published through ``publisher`` (``count()``: how many
         messages the node handed to it, if the node counts them itself)."""
         self._topics.setdefault(topic, _Counts(publisher, count))
+
+    def listen(self, topic: str, subscription) -> None:
+        """Report the writers ``subscription`` (of ``topic``, absolute name) has matched, as
+        ``<topic>.writers``: a sender learns from the reader's side that its writer is matched
+        (``replay --confirmed-by``; the sender's own matched count can come first, and a volatile
+        reader drops what a writer sent before the reader matched it)."""
+        self._inputs[topic] = subscription
+
+    def _writers(self) -> dict[str, int]:
+        out = {}
+        for t, sub in self._inputs.items():
+            try:
+                out[t] = sub.get_publisher_count()
+            except Exception:  # the node is being destroyed
+                out[t] = 0
+        return out
 
     def published(self, topic: str, n: int = 1) -> None:
         """``n`` messages were handed to the publisher of ``topic`` (those it gave up are subtracted)."""
@@ -195,8 +212,8 @@ class DeliveryReport:
         ``period_s``), not only at the node's own status period: a sender waiting for this node's
         readers to be matched (replay --wait-for-readers) learns it within ``period_s`` of the match.
         ``publish``: what to send instead (the node's whole status, which carries this report)."""
-        on_change(self.node, period_s, lambda: [c.publisher.get_subscription_count() for c in self._topics.values()],
-                  publish or self.publish)
+        on_change(self.node, period_s, lambda: ([c.publisher.get_subscription_count() for c in self._topics.values()],
+                                                self._writers()), publish or self.publish)
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Topic -> published, not_delivered, subscribers, subscribers_left."""
@@ -218,6 +235,7 @@ class DeliveryReport:
             "; not delivered (a subscriber took nothing for too long): "
             + ", ".join(f"{t} {n}" for t, n in lost.items()) if lost else "; every message delivered")
         ds.values = [KeyValue(key=f"{t}.{k}", value=str(v)) for t, c in counts.items() for k, v in c.items()]
+        ds.values += [KeyValue(key=f"{t}.writers", value=str(n)) for t, n in self._writers().items()]
         ds.values.append(KeyValue(key="final", value=str(bool(final))))
         return ds
 
