@@ -244,7 +244,7 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
                                             "--min-subscribers", "2", "--wait-timeout-s", str(ready_s + 60),
                                             "--wait-for-readers", f"{ESTIMATE_TOPIC}={n_readers}",
                                             *(f"{t}=1" for t in (*others, topics.CLOCK.name)),
-                                            "--confirmed-by", *(f"{t}=1" for t in battery)]
+                                            "--confirmed-by", *(f"{t}=2" for t in battery)]
                           + (["--allow-truncated"] if allow_truncated else []),
                           env=job.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     job.procs["replay"] = rp

@@ -51,7 +51,7 @@ from racecar_sim_ros.logs.topics import DIAGNOSTICS, NOT_RECORDED, Delivery
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.outputs import MCAP_MAGIC, check_output
 from racecar_sim_ros.nodes.infra.conversions import interface_class
-from racecar_sim_ros.nodes.infra.delivery import reported_final, reported_published
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, reported_final, reported_published
 from racecar_sim_ros.nodes.infra.qos import qos, qos_for
 from racecar_sim_ros.nodes.infra.recording import BackgroundWriter, take_pending
 from racecar_sim_ros.nodes.infra.runner import node_main
@@ -198,6 +198,10 @@ class BagRecorder(Node):
         # the publishers' delivery reports (what they published), whether /diagnostics is recorded or not
         self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diagnostics,
                                  qos(Delivery(reliable=True, depth=1000)))
+        # the writers each recorded topic's reader matched, on /diagnostics (<topic>.writers): a replay
+        # confirms from this side that its writer is matched (--confirmed-by), not only from its own
+        self.delivery = DeliveryReport(self)
+        self.delivery.publish_on_match()
         self._discovery = self.create_timer(0.2, self.discover)
         self.discover()
         self.get_logger().info(f"recording {' '.join(self.patterns)} to {path}")
@@ -241,6 +245,7 @@ class BagRecorder(Node):
             events = SubscriptionEventCallbacks(message_lost=lambda info, t=topic: self.accounting.on_lost(t, info))
             self._subs[topic] = self.create_subscription(cls, topic, self._writer(topic, cls, types[0]), qos(delivery),
                                                          raw=True, event_callbacks=events)
+            self.delivery.listen(topic, self._subs[topic])
             self.get_logger().info(f"recording {topic} ({types[0]})")
 
     def _writer(self, topic: str, cls, type_name: str):

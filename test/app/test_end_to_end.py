@@ -83,7 +83,7 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
                                 timeout=120), (est_sub.get_publisher_count(), state_sub.get_publisher_count())
     replay = subprocess.run([str(installed_executable("replay")), str(log), "--rate", "2",  # 1000 msg/s
                              "--wait-for", "/racecar/battery", "--min-subscribers", "2",
-                             "--confirmed-by", "/racecar/battery=1", "--wait-for-readers",
+                             "--confirmed-by", "/racecar/battery=2", "--wait-for-readers",
                              "/racecar/voltage_estimate=4"], env=ros_env, capture_output=True, text=True, timeout=300)
     assert replay.returncode == 0, replay.stderr
     assert f"/racecar/battery {n_log}" in replay.stdout

@@ -631,7 +631,7 @@ def test_a_link_drop_during_a_streaming_replay(car):
     # and what is sent meanwhile never reaches it (CI: the first 113 samples missing from its counts)
     replay = car.net.start("car", "replay", [installed_executable("replay"), log, "--rate", "1", "--no-clock",
                                              "--wait-for", BATTERY, "--min-subscribers", "2",
-                                             "--confirmed-by", f"{BATTERY}=1"], car.env["car"])
+                                             "--confirmed-by", f"{BATTERY}=2"], car.env["car"])
     got = car.pit.ask("wait_counts", counts={VELOCITY: 20, ESTIMATE: 20}, timeout=120)
     assert got["ok"], (got, car.logs())
     t_down, t_up, wall_down, wall_up = drop_link(car.net)
