@@ -102,28 +102,31 @@ def load_car_args(args):
 
 # ----------------------------------------------------------------------------------- the event
 
-def add_event_args(p, required: bool = True, default_kmh: float | None = None) -> None:
-    """One of --speed-kmh / --distance-m / --duration-s, and --t-max-s (``p`` may be an argument group)."""
+def add_event_args(p, required: bool = True, default_kmh: float | None = None, t_max: bool = True) -> None:
+    """One of --speed-kmh / --distance-m / --duration-s (model.events.SPELLED), and --t-max-s
+    (``p`` may be an argument group)."""
     default = f" (default {default_kmh:g})" if default_kmh is not None else ""
     g = p.add_mutually_exclusive_group(required=required)
     g.add_argument("--speed-kmh", type=float, metavar="KMH",
                    help=f"event: reach this speed from standstill, km/h{default}")
     g.add_argument("--distance-m", type=float, metavar="M", help="event: cover this distance, m")
     g.add_argument("--duration-s", type=float, metavar="S", help="event: run for this time, s")
-    p.add_argument("--t-max-s", type=float, default=120.0, metavar="S",
-                   help="give up after this simulated time, s (default 120)")
+    if t_max:
+        p.add_argument("--t-max-s", type=float, default=120.0, metavar="S",
+                       help="give up after this simulated time, s (default 120)")
+
+
+def event_given(args) -> bool:
+    """Whether one of the event options was given."""
+    return any(getattr(args, k, None) is not None for k in ("speed_kmh", "distance_m", "duration_s"))
 
 
 def event_from_args(args, default_kmh: float | None = None):
-    """The Event of the event flags (``default_kmh`` when none is given)."""
-    from racecar_sim_ros.model import Event
+    """The Event of the event options (``default_kmh`` when none is given)."""
+    from racecar_sim_ros.model.events import DEFAULT_T_MAX_S, spelled_event
 
-    if args.distance_m is not None:
-        return Event.distance(args.distance_m, t_max=args.t_max_s)
-    if args.duration_s is not None:
-        return Event.duration(args.duration_s)
-    kmh = args.speed_kmh if args.speed_kmh is not None else default_kmh
-    return Event.speed_kmh(kmh, t_max=args.t_max_s)
+    kmh = args.speed_kmh if args.speed_kmh is not None or event_given(args) else default_kmh
+    return spelled_event(kmh, args.distance_m, args.duration_s, getattr(args, "t_max_s", DEFAULT_T_MAX_S), prefix="--")
 
 
 def add_step_arg(p, default: float | None = None) -> None:

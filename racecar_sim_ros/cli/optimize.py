@@ -2,11 +2,19 @@
 
 Examples::
 
-    racecar_sim optimize --task time_to_speed --target 40km/h --bounds 3 5
-    racecar_sim optimize --task time_over_distance --target 100m --method annealing --seed 1
+    racecar_sim optimize --speed-kmh 40 --bounds 3 5
+    racecar_sim optimize --distance-m 100 --method annealing --seed 1
+    racecar_sim optimize --task speed_at_distance --distance-m 100
+    racecar_sim optimize --task time_to_speed --target 40km/h      # the same as --speed-kmh 40
     racecar_sim optimize --method sprocket --z1 10 16 --z2 36 72 --pitch 12.7 --centre 400 440
     racecar_sim optimize --params kept_40kmh --method differential_evolution --out results/
     racecar_sim optimize --compare-published
+
+The event is given as in every command (--speed-kmh / --distance-m / --duration-s; default
+40 km/h); it is optimised for its time, or for the speed at its end (--duration-s). --task picks
+the other objective of the event (speed_at_distance with --distance-m). --task with --target
+(``40km/h``, ``100m``, ``5s``) is the older spelling of the same request, mapped by
+racecar_sim_ros.model.events as the service's task/target are.
 
 Progress is a tqdm bar on stderr fed by the optimiser's progress callback. Exit code 0 on
 success, 1 when the search has no answer (success=false, reason printed), 2 for bad input.
@@ -18,8 +26,7 @@ import dataclasses
 import re
 
 from racecar_sim_ros.cli.common import Command, Progress, add_voltage_args, voltage_series_from_args, \
-    add_car_args, add_progress_arg, add_step_arg, \
-    load_car_args
+    add_car_args, add_event_args, add_progress_arg, add_step_arg, event_from_args, event_given, load_car_args
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.units import UnitError, normalize, to_si
 
@@ -67,8 +74,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_car_args(p)
     p.add_argument("--config", help="optimiser YAML (default: config/optimization.yaml)")
-    p.add_argument("--task", default="time_to_speed", choices=list(TASKS), help="objective (default time_to_speed)")
-    p.add_argument("--target", help="target with unit, e.g. 40km/h, 100m, 5s (default 40 km/h / 100 m / 5 s)")
+    add_event_args(p, required=False, default_kmh=40.0, t_max=False)
+    p.add_argument("--task", choices=list(TASKS),
+                   help="objective of the event (default: its time; the speed at the end of --duration-s)")
+    p.add_argument("--target", help="with --task, instead of the event options: target with unit, e.g. 40km/h, "
+                                    "100m, 5s (default 40 km/h / 100 m / 5 s)")
     p.add_argument("--bounds", nargs=2, type=float, metavar=("LOWER", "UPPER"),
                    help="gear-ratio bounds (default from the config: 3 5)")
     p.add_argument("--method", default="exact",
@@ -107,10 +117,28 @@ def request_from_args(args, cfg):
     lower, upper = args.bounds if args.bounds else (0.0, 0.0)
     z1 = args.z1 or (0, 0)
     z2 = args.z2 or (0, 0)
-    return O.OptimizeRequest(task=args.task, target=parse_target(args.target, args.task) or 0.0, lower=lower,
+    task, target = task_target(args)
+    return O.OptimizeRequest(task=task, target=target, lower=lower,
                              upper=upper, method=args.method, z1_min=z1[0], z1_max=z1[1], z2_min=z2[0], z2_max=z2[1],
                              seed=args.seed, tolerance=args.tol or 0.0, chain=_chain(args, cfg),
                              grid_points=args.grid or 0, x0=args.x0, maxiter=args.maxiter, stall_evaluations=args.stall)
+
+
+def task_target(args) -> tuple[str, float]:
+    """(task, SI target; 0 = the task's default) of the event options or of --task/--target,
+    both through model.events (the map the service's task/target go through)."""
+    from racecar_sim_ros.model.events import event_task, task_event
+
+    if event_given(args):
+        if args.target is not None:
+            raise RacecarError(f"--target {args.target!r}: the event is given twice; give --speed-kmh / "
+                               "--distance-m / --duration-s or --target, not both")
+        return event_task(event_from_args(args), args.task, error=RacecarError)
+    if args.task is None and args.target is None:
+        return event_task(event_from_args(args, default_kmh=40.0))
+    task = args.task or "time_to_speed"
+    target = parse_target(args.target, task)
+    return (task, 0.0) if target is None else event_task(task_event(task, target, error=RacecarError), task)
 
 
 def _chain(args, cfg):

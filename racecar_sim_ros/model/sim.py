@@ -16,7 +16,7 @@ import numpy as np
 from racecar_sim_ros.model import kernel as K, outputs
 from racecar_sim_ros.model.lanes import LANES, integrate_batch_lanes
 from racecar_sim_ros.model.params import CarParams, ParameterError, NPARAM
-from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.model.events import Event, SimulationError  # noqa: F401 - the event vocabulary (model.events)
 
 PARALLEL_MIN_ROWS = 4  # batches smaller than this run on one thread
 LANES_MIN_ROWS = LANES  # batches of at least this many rows run in lockstep (model/lanes.py)
@@ -24,53 +24,6 @@ DEFAULT_DT = 2e-2  # s, the longest step (refined through the launch and at swit
 #: integrators: exponential RK4 on the motor current (default: steps follow the slow mechanics),
 #: classical RK4 with steps inside its stability limit for the current (the reference up to 0.2)
 METHODS = {"exp4": K.M_EXP4, "rk4": K.M_RK4}
-
-
-class SimulationError(RacecarError):
-    """A simulation request is invalid (names the field, the value and what is allowed)."""
-
-
-@dataclass(frozen=True)
-class Event:
-    """A competition task: reach a speed (m/s), cover a distance (m) or run for a duration (s)."""
-
-    kind: str  # "speed" | "distance" | "duration"
-    target: float  # m/s, m or s
-    t_max: float = 120.0  # s; give up after this
-
-    KINDS = {"speed": K.EV_SPEED, "distance": K.EV_DISTANCE, "duration": K.EV_DURATION}
-    UNITS = {"speed": "m/s", "distance": "m", "duration": "s"}
-
-    def __post_init__(self) -> None:
-        if self.kind not in self.KINDS:
-            raise SimulationError(f"event kind {self.kind!r} unknown; allowed: {', '.join(self.KINDS)}")
-        if not (isinstance(self.target, (int, float)) and math.isfinite(self.target) and self.target > 0):
-            raise SimulationError(f"event target {self.target!r} must be a finite number > 0 ({self.UNITS[self.kind]})")
-        if not (math.isfinite(self.t_max) and 0 < self.t_max <= 3600):
-            raise SimulationError(f"event t_max {self.t_max!r} must be in (0, 3600] s")
-        if self.kind == "duration":  # a duration run lasts its target, whatever t_max says
-            if self.target > 3600:
-                raise SimulationError(f"event target {self.target!r} s: a duration must be <= 3600 s")
-            object.__setattr__(self, "t_max", float(self.target))
-
-    @classmethod
-    def speed_kmh(cls, kmh: float, t_max: float = 120.0) -> "Event":
-        return cls("speed", kmh / 3.6, t_max)
-
-    @classmethod
-    def distance(cls, metres: float, t_max: float = 120.0) -> "Event":
-        return cls("distance", metres, t_max)
-
-    @classmethod
-    def duration(cls, seconds: float) -> "Event":
-        return cls("duration", seconds, max(seconds, 1e-9))
-
-    def describe(self) -> str:
-        if self.kind == "speed":
-            return f"0 -> {self.target * 3.6:g} km/h"
-        if self.kind == "distance":
-            return f"{self.target:g} m"
-        return f"{self.target:g} s"
 
 
 @dataclass(frozen=True)

@@ -1,26 +1,20 @@
 """Competition tasks (what is optimised), the request error and the defaults of the optimiser."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from racecar_sim_ros.model.errors import RacecarError
-from racecar_sim_ros.model.sim import Event
+from racecar_sim_ros.model.events import KINDS, TASKS as EVENT_TASKS, Event, check_kind, task_event
 
 
 class OptimizationError(RacecarError):
     """An optimisation request is invalid (names the field, the value and what is allowed)."""
 
 
-TASKS: dict[str, tuple[str, str, str]] = {
-    # task -> (target unit, objective unit, sense)
-    "time_to_speed": ("m/s", "s", "min"),
-    "time_over_distance": ("m", "s", "min"),
-    "speed_at_distance": ("m", "m/s", "max"),
-    "speed_at_time": ("s", "m/s", "max"),
-}
+#: task -> (target unit, objective unit, sense); the tasks and their events: model.events.TASKS
+TASKS: dict[str, tuple[str, str, str]] = {t: (KINDS[k][1], unit, sense) for t, (k, unit, sense) in EVENT_TASKS.items()}
 #: default targets (SI) of the competition tasks (model.md): 40 km/h, the 100 m drag race
 DEFAULT_TARGETS = {"time_to_speed": 40.0 / 3.6, "time_over_distance": 100.0,
                    "speed_at_distance": 100.0, "speed_at_time": 5.0}
@@ -42,19 +36,7 @@ class Task:
     t_max: float = 120.0  # s: a run that has not reached the target by then counts as not reached
 
     def __post_init__(self) -> None:
-        if self.kind not in TASKS:
-            raise OptimizationError(f"task {self.kind!r} unknown; allowed: {', '.join(TASKS)}")
-        t = self.target
-        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating, np.integer)) \
-                or not math.isfinite(float(t)) or float(t) <= 0:
-            raise OptimizationError(
-                f"target = {t!r} {TASKS[self.kind][0]} for task {self.kind}: must be a finite number > 0")
-        object.__setattr__(self, "target", float(t))
-        if not (isinstance(self.t_max, (int, float)) and math.isfinite(self.t_max) and 0 < self.t_max <= 3600):
-            raise OptimizationError(f"t_max = {self.t_max!r} s: allowed (0, 3600] s")
-        if self.kind == "speed_at_time" and self.target > 3600:
-            raise OptimizationError(f"target = {self.target!r} s for task speed_at_time: allowed (0, 3600] s")
-
+        object.__setattr__(self, "target", task_event(self.kind, self.target, self.t_max, OptimizationError).target)
 
     @property
     def unit(self) -> str:
@@ -67,11 +49,7 @@ class Task:
         return TASKS[self.kind][2]
 
     def event(self) -> Event:
-        if self.kind == "time_to_speed":
-            return Event("speed", self.target, self.t_max)
-        if self.kind in ("time_over_distance", "speed_at_distance"):
-            return Event("distance", self.target, self.t_max)
-        return Event.duration(self.target)
+        return task_event(self.kind, self.target, self.t_max, OptimizationError)
 
     def describe(self) -> str:
         if self.kind == "time_to_speed":
@@ -92,6 +70,5 @@ def make_task(task: str | Task, target: float | None = None, t_max: float = 120.
         if target is not None and float(target) != task.target:
             raise OptimizationError(f"target given twice: {target!r} and the Task's {task.target!r}")
         return task
-    if not isinstance(task, str) or task not in TASKS:
-        raise OptimizationError(f"task {task!r} unknown; allowed: {', '.join(TASKS)}")
+    check_kind(task, "task", TASKS, OptimizationError)
     return Task(task, DEFAULT_TARGETS[task] if target is None else target, t_max)
