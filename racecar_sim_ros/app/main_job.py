@@ -233,7 +233,7 @@ def _start_suite(job: _Job, mcap: Path, car_args: list[str], log: Path, rate: fl
     job.start("optimizer_node", "--ros-args", "-p", f"max_workers:={OPTIMIZER_WORKERS}", *car_args)
     # the replay publishes /clock (the log's time); sim_node's own run time would fight it
     job.start("sim_node", "--ros-args", "-p", "autostart:=false", "-p", "event.kind:=distance",
-              "-p", "event.target:=100.0", "-p", "publish_clock:=false", *car_args)
+              "-p", "event.distance_m:=100.0", "-p", "publish_clock:=false", *car_args)
     ready_s = 60 + job.timeout_s  # for the nodes to start (the replay waits longer: the job fails first)
     watch = HandoffWatch(job.node)
     battery = [BATTERY_TOPIC, topics.full(topics.BATTERY_SAMPLES.name)]

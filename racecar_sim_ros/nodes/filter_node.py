@@ -73,7 +73,7 @@ from racecar_sim_ros.logs.cdr_battery import battery_fields
 from racecar_sim_ros.measured import (ESTIMATE_PERIOD_S, GAIN_REL, MAX_ESTIMATES, OFFSET_V, TAU_S, U_MAX_V, U_MIN_V,
                                       VoltageFilter, primary_source)
 from racecar_sim_ros.measured.rerun import RerunRule
-from racecar_sim_ros.model import Car, Event
+from racecar_sim_ros.model import Car
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.nodes.infra import conversions
@@ -82,6 +82,7 @@ from racecar_sim_ros.nodes.infra.params import parameter_rules
 from racecar_sim_ros.nodes.infra.qos import RELIABILITY, IncompatibleQosMonitor, input_qos, policy_name, qos_for
 from racecar_sim_ros.nodes.infra.recording import RecordingNode, take_pending
 from racecar_sim_ros.nodes.infra.runner import node_main, when_name_checked
+from racecar_sim_ros.nodes.infra.event_params import declare_event_parameters, event_from_parameters
 from racecar_sim_ros.nodes.infra.shared import CarParameters, float_range
 from racecar_sim_ros.nodes.infra.worker import Workers, end_goal, until
 from racecar_sim_ros.nodes.screen_jobs import ScreenJob
@@ -89,8 +90,6 @@ from racecar_sim_ros.nodes.screen_jobs import ScreenJob
 STREAM_STATUS = "racecar_sim: filter_node voltage stream"  # status[0] of filter/status and /diagnostics
 QOS_STATUS = "racecar_sim: filter_node input QoS"  # status[1]
 INPUTS = ((topics.BATTERY, BatteryState), (topics.BATTERY_SAMPLES, VoltageSamples))
-#: the range of event_speed_kmh [km/h]: a target speed the screen's runs can reach
-EVENT_SPEED_KMH = (0.1, 300.0)
 
 
 def battery_cdr(data: bytes) -> tuple[int, float]:
@@ -140,8 +139,7 @@ def _declare(node) -> None:
     d("threshold_pct", 0.25, ParameterDescriptor(description="default keep threshold on A1 [%]"))
     d("output", "speed_at_t_star", ParameterDescriptor(
         description="default output: speed_at_t_star | event_time | speed_at_distance | energy"))
-    d("event_speed_kmh", 40.0, ParameterDescriptor(description="the task of the screen: target speed [km/h]",
-                                                   floating_point_range=float_range(*EVENT_SPEED_KMH)))
+    declare_event_parameters(node)
     d("screen_dt_s", DEFAULT_DT, ParameterDescriptor(
         description="longest integration step of the screen's simulations [s]", floating_point_range=float_range(*DT_RANGE)))
     d("screen_chunk_rows", 8, ParameterDescriptor(
@@ -414,7 +412,7 @@ class FilterNode(RecordingNode):
                 supply = (src, sup, stream.mean_voltage())
             src, sup, mean = supply if supply is not None else ("", None, math.nan)
             kw = dict(car=Car(self.car.params, self.car.uncertainty, self.car.name),
-                      event=Event.speed_kmh(g("event_speed_kmh")), output=output or g("output"), supply=sup,
+                      event=event_from_parameters(self, {}), output=output or g("output"), supply=sup,
                       delta=delta if delta is not None else g("delta"),
                       budget_total=budget_total if budget_total is not None else g("budget_total"),
                       threshold_pct=threshold_pct if threshold_pct is not None else g("threshold_pct"),

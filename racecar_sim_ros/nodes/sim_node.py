@@ -16,7 +16,8 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
 use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
-described with its unit and range), event.kind / event.target / event.t_max_s, track and lap.*
+described with its unit and range), event.kind / event.speed_kmh / event.distance_m / event.duration_s /
+event.t_max_s (nodes.infra.event_params), track and lap.*
 (laps of a track instead of the event: nodes.lap_publishing), dt_s,
 publish_rate_hz, real_time_factor (0 = as fast as possible), autostart, record_path.
 
@@ -52,6 +53,7 @@ from racecar_sim_ros.nodes.infra import conversions
 from racecar_sim_ros.nodes.infra.delivery import DeliveryReport
 from racecar_sim_ros.nodes.infra.params import parameter_rules
 from racecar_sim_ros.nodes.infra.recording import RecordingNode
+from racecar_sim_ros.nodes.infra.event_params import declare_event_parameters, event_from_parameters
 from racecar_sim_ros.nodes.infra.runner import node_main, when_name_checked
 from racecar_sim_ros.nodes.infra.shared import CarParameters, VoltageEstimates, float_range
 from racecar_sim_ros.nodes.lap_publishing import (LapRun, declare_lap_parameters, lap_from_parameters, run_lap,
@@ -61,14 +63,7 @@ from racecar_sim_ros.nodes.lap_publishing import (LapRun, declare_lap_parameters
 class SimNode(RecordingNode):
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
-        self.declare_parameter("event.kind", "speed", ParameterDescriptor(
-            description="competition task: speed (time to reach event.target m/s), distance (time over "
-                        "event.target m) or duration (run event.target s)"))
-        self.declare_parameter("event.target", 40 / 3.6, ParameterDescriptor(
-            description="target in SI: m/s for speed, m for distance, s for duration",
-            floating_point_range=float_range(1e-3, 1e5)))
-        self.declare_parameter("event.t_max_s", 120.0, ParameterDescriptor(
-            description="give up after this simulated time [s]", floating_point_range=float_range(0.1, 3600.0)))
+        declare_event_parameters(self)
         self.declare_parameter("dt_s", DEFAULT_DT, ParameterDescriptor(
             description="longest integration step [s]", floating_point_range=float_range(*DT_RANGE)))
         self.declare_parameter("publish_rate_hz", 100.0, ParameterDescriptor(
@@ -138,16 +133,11 @@ class SimNode(RecordingNode):
 
     def _event_from_parameters(self, changes: dict) -> Event:
         """The event from the parameters (with pending changes); raises for a bad one. Sets nothing."""
-        get = lambda k: changes[k] if k in changes else self.get_parameter(k).value  # noqa: E731
-        kind = get("event.kind")
-        horizon = get("event.target") if kind == "duration" else get("event.t_max_s")
-        if horizon * get("publish_rate_hz") > 2e6:
-            raise ValueError(f"publish_rate_hz = {get('publish_rate_hz')} over {horizon} s would hold more than "
-                             "2e6 samples: lower the rate or event.t_max_s")
-        if kind == "duration":
-            event = Event.duration(float(get("event.target")))
-        else:
-            event = Event(kind, float(get("event.target")), float(get("event.t_max_s")))
+        event = event_from_parameters(self, changes)
+        rate = changes.get("publish_rate_hz", self.get_parameter("publish_rate_hz").value)
+        if event.t_max * rate > 2e6:
+            raise ValueError(f"publish_rate_hz = {rate} over {event.t_max:g} s would hold more than "
+                             "2e6 samples: lower the rate or event.t_max_s / event.duration_s")
         return event
 
     def measured_supply(self) -> MeasuredVoltage | None:

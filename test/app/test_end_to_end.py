@@ -64,7 +64,7 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
     rec = node_process("recorder", str(all_mcap))
     filt = node_process("filter_node", "--ros-args", "-p", f"record_path:={filt_mcap}", "-p", "auto_rerun:=false")
     sim = node_process("sim_node", "--ros-args", "-p", "autostart:=false", "-p", f"record_path:={sim_mcap}",
-                       "-p", "event.kind:=distance", "-p", "event.target:=100.0")
+                       "-p", "event.kind:=distance", "-p", "event.distance_m:=100.0")
     opt = node_process("optimizer_node")
     assert set(ros_graph.wait_for_nodes(["filter_node", "sim_node", "optimizer_node", "recorder"], timeout=180)) >= \
         {"filter_node", "sim_node", "optimizer_node", "recorder"}
@@ -134,7 +134,7 @@ def test_replayed_log_through_the_suite_recorded_and_accounted_for(tmp_path, nod
 def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_path, node_process, ros_graph):
     path = tmp_path / "paced.mcap"
     sim = node_process("sim_node", "--ros-args", "-p", f"record_path:={path}", "-p", "real_time_factor:=1.0",
-                       "-p", "event.kind:=duration", "-p", "event.target:=60.0", "-p", "publish_rate_hz:=200.0")
+                       "-p", "event.kind:=duration", "-p", "event.duration_s:=60.0", "-p", "publish_rate_hz:=200.0")
     assert sim.wait_for_output("run 1:", timeout=60), sim.output()
     # mid-run: 1 s of the 60 s paced run has been published (a count, not a pause)
     spy = ros_graph.node("spy")
@@ -151,7 +151,7 @@ def test_sigterm_mid_run_leaves_a_complete_file_and_sigkill_at_most_a_chunk(tmp_
     kpath = tmp_path / "killed.mcap"
     rec = node_process("recorder", str(kpath), "--topics", "/racecar/state", "--chunk-size-kib", "16")
     sim2 = node_process("sim_node", "--ros-args", "-p", "real_time_factor:=1.0", "-p", "event.kind:=duration",
-                        "-p", "event.target:=60.0", "-p", "publish_rate_hz:=500.0")
+                        "-p", "event.duration_s:=60.0", "-p", "publish_rate_hz:=500.0")
     # the subscription ("recording /racecar/state (<type>)"), not the start-up line "recording /racecar/state to ..."
     assert rec.wait_for_output("recording /racecar/state (", timeout=60), rec.output()
     # the event: the recorder has written complete chunks holding >= 1000 messages (the file grew),

@@ -53,7 +53,7 @@ def test_a_sigkilled_recorder_does_not_stall_the_live_stream(tmp_path, node_proc
     rec = node_process("recorder", str(tmp_path / "killed.mcap"), "--topics", STATE, "--chunk-size-kib", "16")
     assert rec.wait_for_output(f"recording {STATE} to", timeout=60), rec.output()
     sim = node_process("sim_node", "--ros-args", "-p", "real_time_factor:=1.0", "-p", "event.kind:=duration",
-                       "-p", "event.target:=60.0", "-p", f"publish_rate_hz:={RATE_HZ}")
+                       "-p", "event.duration_s:=60.0", "-p", f"publish_rate_hz:={RATE_HZ}")
     arrivals, diags = [], []  # (monotonic, sim time t) of every sample; sim_node's /diagnostics
     live = ros_graph.node("live_subscriber")
     sub = live.create_subscription(VehicleState, STATE, lambda m: arrivals.append((time.monotonic(), m.t)),

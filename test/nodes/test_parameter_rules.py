@@ -69,8 +69,8 @@ def test_a_refused_event_leaves_the_present_event_an_accepted_one_is_applied_at_
     assert ros2.get("publish_rate_hz") == 100.0
     r = ros2.set("car.eta", 1.5)
     assert not r.successful and "eta" in r.reason and node.car.params == car
-    assert ros2.set("event.target", 5.0).successful
-    assert node._event.target == 5.0 and node._event.kind == "speed"
+    assert ros2.set("event.speed_kmh", 18.0).successful
+    assert node._event.target == 18.0 / 3.6 and node._event.kind == "speed"
     assert ros2.set("car.i12", 3.5).successful and node.car.params.i12 == 3.5
 
 

@@ -118,12 +118,12 @@ def test_event_speed_kmh_range_is_refused_with_unit_and_range(ros_graph):
         Parameter("report_on_start", value=False), Parameter("auto_rerun", value=False)]))
     probe = ros_graph.node("u6_probe", namespace=ns)
     for bad in (-5.0, 0.0):
-        r = _set(ros_graph, probe, f"{ns}/filter_node", "event_speed_kmh", bad)
+        r = _set(ros_graph, probe, f"{ns}/filter_node", "event.speed_kmh", bad)
         assert not r.successful
-        assert r.reason == f"parameter event_speed_kmh = {bad} km/h: out of range, allowed 0.1 .. 300.0 km/h", r.reason
-    assert node.get_parameter("event_speed_kmh").value == 40.0
-    assert _set(ros_graph, probe, f"{ns}/filter_node", "event_speed_kmh", 30).successful  # an integer, too
-    assert node.get_parameter("event_speed_kmh").value == 30.0
+        assert r.reason == f"parameter event.speed_kmh = {bad} km/h: out of range, allowed 0.1 .. 300.0 km/h", r.reason
+    assert node.get_parameter("event.speed_kmh").value == 40.0
+    assert _set(ros_graph, probe, f"{ns}/filter_node", "event.speed_kmh", 30).successful  # an integer, too
+    assert node.get_parameter("event.speed_kmh").value == 30.0
     r = _set(ros_graph, probe, f"{ns}/filter_node", "car.m0", -5.0)
     assert not r.successful and r.reason.startswith("parameter car.m0 = -5.0 kg: out of range, allowed "), r.reason
     m0 = node.car.params.m0
@@ -132,8 +132,8 @@ def test_event_speed_kmh_range_is_refused_with_unit_and_range(ros_graph):
 
 
 def test_filter_node_refuses_event_speed_kmh_at_start_up(ros_env):
-    line = _one_line_exit_1("filter_node", "--ros-args", "-p", "event_speed_kmh:=0.0", env=ros_env)
-    assert line == "parameter event_speed_kmh = 0.0 km/h: out of range, allowed 0.1 .. 300.0 km/h", line
+    line = _one_line_exit_1("filter_node", "--ros-args", "-p", "event.speed_kmh:=0.0", env=ros_env)
+    assert line == "parameter event.speed_kmh = 0.0 km/h: out of range, allowed 0.1 .. 300.0 km/h", line
 
 
 # item 3: one bad value in a shared /** file, the same one line from every node that declares it
@@ -226,7 +226,7 @@ def test_help_prints_the_parameters_and_exits_0(exe, ros_env):
         assert p.stderr.strip() == "", p.stderr
     expected = {"sim_node": "publish_rate_hz = 100.0: samples per simulated second published on the topics [Hz]; "
                             "1.0 .. 10000.0",
-                "filter_node": "event_speed_kmh = 40.0: the task of the screen: target speed [km/h]; 0.1 .. 300.0",
+                "filter_node": "event.speed_kmh = 40.0: target speed of event.kind = speed [km/h]; 0.1 .. 300.0",
                 "optimizer_node": "feedback_max_hz = 10.0:",
                 "logger_bridge": "file.poll_period_s = 0.05: how often the file is checked for new rows [s]"}[exe]
     assert expected in p.stdout, p.stdout

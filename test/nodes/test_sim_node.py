@@ -48,7 +48,7 @@ def _listen(ros_graph):
 
 def test_run_on_demand_publishes_the_core_result(ros_graph, tmp_path):
     path = tmp_path / "sim.mcap"
-    node = _sim(ros_graph, autostart=False, **{"event.kind": "distance", "event.target": 100.0,
+    node = _sim(ros_graph, autostart=False, **{"event.kind": "distance", "event.distance_m": 100.0,
                                                 "record_path": str(path), "publish_rate_hz": 50.0})
     listener, got = _listen(ros_graph)
     client = listener.create_client(Trigger, "/racecar/sim_node/start")
@@ -103,7 +103,7 @@ def test_parameters_are_validated_and_the_node_stays_up(ros_graph):
 
 
 def test_measured_voltage_estimates_replace_the_battery_model(ros_graph):
-    node = _sim(ros_graph, autostart=False, **{"event.kind": "distance", "event.target": 100.0})
+    node = _sim(ros_graph, autostart=False, **{"event.kind": "distance", "event.distance_m": 100.0})
     pub = ros_graph.node("filter_stand_in").create_publisher(VoltageEstimate, "/racecar/voltage_estimate", RELIABLE)
     assert ros_graph.spin_until(lambda: pub.get_subscription_count() >= 1, timeout=60)  # sim_node is matched
     ts = np.arange(0.0, 12.0, 0.1)
@@ -142,7 +142,7 @@ def test_an_integer_is_taken_where_a_double_parameter_is_meant(ros_graph):
 def test_in_a_namespace_topics_and_the_recording_move_with_it(ros_graph, tmp_path):
     path = tmp_path / "car1.mcap"
     overrides = [Parameter(k, value=v) for k, v in {"record_path": str(path), "event.kind": "distance",
-                                                    "event.target": 20.0, "publish_rate_hz": 50.0}.items()]
+                                                    "event.distance_m": 20.0, "publish_rate_hz": 50.0}.items()]
     node = ros_graph.add(SimNode(context=ros_graph.context, cli_args=["--ros-args", "-r", "__ns:=/car1"],
                                  parameter_overrides=overrides))  # autostart: runs at once
     assert node.get_fully_qualified_name() == "/car1/sim_node"

@@ -66,7 +66,7 @@ def test_unknown_car_parameter_is_refused(ros_env, exe):
 def test_unknown_car_key_in_a_params_file_with_a_suggestion(ros_env, tmp_path):
     f = tmp_path / 'typo.yaml'
     f.write_text('/**:\n  ros__parameters:\n    car.m00: 250.0\n    event.kind: distance\n')
-    # sim_node has event.*: event.kind is fine, the typo is not; filter_node ignores event.* (not its prefix)
+    # sim_node has event.*: event.kind is fine, the typo is not
     _fails_with_one_line(ros_env, 'sim_node', '--params-file', str(f), expect=('car.m00', 'did you mean car.m0'))
 
 

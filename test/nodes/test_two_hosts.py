@@ -65,7 +65,7 @@ ANNEALING = dict(task="time_to_speed", target=40 / 3.6, lower=3.0, upper=5.0, me
 VELOCITY_HZ = 50.0
 # the suite on the car: runs started on request (sim_node/start), paced in real time; no start-up screen
 SUITE_ARGS = ["--ros-args", "-p", "autostart:=false", "-p", "publish_clock:=false", "-p", "real_time_factor:=1.0",
-              "-p", f"publish_rate_hz:={VELOCITY_HZ}", "-p", "event.kind:=duration", "-p", "event.target:=40.0",
+              "-p", f"publish_rate_hz:={VELOCITY_HZ}", "-p", "event.kind:=duration", "-p", "event.duration_s:=40.0",
               "-p", "use_measured_voltage:=false", "-p", "report_on_start:=false", "-p", "auto_rerun:=false"]
 # the replayed log: 200 Hz battery voltage for 20 s with 3 NaN and 2 out-of-range samples
 LOG_HZ, LOG_N, LOG_NAN, LOG_RANGE = 200, 4000, (500, 1700, 2900), (1000, 2500)

@@ -6,7 +6,7 @@ and at start-up wrapped in an exception the user never should see). :class:`Rang
 words that refusal as the suite's one line instead, naming the parameter, the value with its
 unit (the ``[unit]`` of the descriptor's description) and the allowed range:
 
-    parameter event_speed_kmh = -5.0 km/h: out of range, allowed 0.1 .. 300.0 km/h
+    parameter event.speed_kmh = -5.0 km/h: out of range, allowed 0.1 .. 300.0 km/h
 
 The same line comes from ``ros2 param set``, ``-p``, a params file (``/**`` too) and from every
 node that declares the parameter (the car's ``car.*`` in all three nodes). Validation beyond the
