@@ -30,6 +30,12 @@ CASES = {
                   "--z2", "40", "60"],
                  dict(task="time_over_distance", target=100.0, method="sprocket", z1_min=11, z1_max=14, z2_min=40,
                       z2_max=60)),
+    # the event options (issue 27: one event vocabulary) ask what the service's task/target ask
+    "event-distance": (["--distance-m", "100", "--bounds", "3", "5", "--tol", "1e-3"],
+                       dict(task="time_over_distance", target=100.0, lower=3.0, upper=5.0, tolerance=1e-3)),
+    "event-speed-at-distance": (["--task", "speed_at_distance", "--distance-m", "100", "--bounds", "3", "5",
+                                 "--tol", "1e-3"],
+                                dict(task="speed_at_distance", target=100.0, lower=3.0, upper=5.0, tolerance=1e-3)),
 }
 
 

@@ -10,7 +10,11 @@ require_rclpy()
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 
+from racecar_sim_ros.cli.common import event_from_args  # noqa: E402
+from racecar_sim_ros.cli.main import build_parser  # noqa: E402
+from racecar_sim_ros.model import Event  # noqa: E402
 from racecar_sim_ros.nodes.filter_node import FilterNode  # noqa: E402
+from racecar_sim_ros.nodes.infra.event_params import event_from_parameters  # noqa: E402
 from racecar_sim_ros.nodes.infra.params import parameter_rules  # noqa: E402
 from racecar_sim_ros.nodes.logger_bridge import LoggerBridge  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
@@ -96,3 +100,37 @@ def test_a_bad_screen_default_at_start_up_is_one_line_and_exit_1(node_process):
     out = proc.output()
     assert "filter_node: error: " in out and "'torque'" in out and "Traceback" not in out, out
 
+
+
+#: the event on the command line and the same one as node parameters (issue 27: one vocabulary)
+EVENTS = [(["--distance-m", "100"], {"event.kind": "distance", "event.distance_m": 100.0}),
+          (["--duration-s", "30"], {"event.kind": "duration", "event.duration_s": 30.0}),
+          (["--speed-kmh", "25"], {"event.kind": "speed", "event.speed_kmh": 25.0})]
+
+
+def test_sim_node_and_filter_node_take_the_event_of_the_command_line_by_the_same_names(ros_graph):
+    sim = ros_graph.add(SimNode(context=ros_graph.context, parameter_overrides=[Parameter("autostart", value=False)]))
+    flt = ros_graph.add(FilterNode(context=ros_graph.context, parameter_overrides=QUIET))
+    clients = [ParamClient(ros_graph, sim), ParamClient(ros_graph, flt)]
+    for options, params in EVENTS:
+        cli_event = event_from_args(build_parser().parse_args(["simulate", *options]))
+        for ros2 in clients:
+            for name, value in params.items():
+                assert ros2.set(name, value).successful, (name, value)
+        assert sim._event == cli_event == event_from_parameters(flt, {}), options
+    for ros2 in clients:  # a bad event: one line naming the parameter, the value and what is allowed
+        r = ros2.set("event.kind", "lap")
+        assert not r.successful and r.reason == "parameter event.kind 'lap' unknown; allowed: speed, distance, duration"
+        r = ros2.set("event.distance_m", -1.0)
+        assert not r.successful and r.reason == "parameter event.distance_m = -1.0 m: out of range, allowed 0.1 .. 100000.0 m"
+        assert ros2.get("event.kind") == "speed"
+    assert sim._event == Event.speed_kmh(25.0)
+
+
+@pytest.mark.parametrize("exe,old,new", [("sim_node", "event.target:=100.0", "event.kind with event.speed_kmh"),
+                                         ("filter_node", "event_speed_kmh:=30.0", "event.speed_kmh")])
+def test_a_retired_event_parameter_at_start_up_names_the_new_ones(node_process, exe, old, new):
+    proc = node_process(exe, "--ros-args", "-p", old)
+    assert proc.proc.wait(timeout=120) == 1
+    out = proc.output()
+    assert f"parameter {old.split(':=')[0]} is retired: use {new}" in out and "Traceback" not in out, out
