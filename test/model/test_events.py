@@ -53,6 +53,8 @@ def test_a_task_of_another_objective_keeps_the_event():
     (lambda: Task("speed_at_time", 4000.0), OptimizationError,
      "target of task speed_at_time = 4000.0 s (duration): allowed (0, 3600] s"),
     (lambda: Task("time_to_speed", 10.0, t_max=0.0), OptimizationError, "t_max = 0.0 s: allowed (0, 3600] s"),
+    (lambda: Event("speed", True), SimulationError, "event target = True m/s (speed): allowed a finite number > 0 m/s"),
+    (lambda: Task("time_to_speed", 10.0, t_max=True), OptimizationError, "t_max = True s: allowed (0, 3600] s"),
     (lambda: make_task("fastest"), OptimizationError,
      "task 'fastest' unknown; allowed: time_to_speed, time_over_distance, speed_at_distance, speed_at_time"),
 ])
