@@ -40,6 +40,11 @@ TASKS = {"time_to_speed": ("speed", "s", "min"), "time_over_distance": ("distanc
 TASK_OF_KIND = {"speed": "time_to_speed", "distance": "time_over_distance", "duration": "speed_at_time"}
 
 
+def _positive(value) -> bool:
+    """A real number (not a bool), finite and > 0."""
+    return not isinstance(value, bool) and isinstance(value, numbers.Real) and math.isfinite(value) and value > 0
+
+
 def check_kind(kind, what: str = "event kind", allowed=KINDS, error: type[Exception] = SimulationError) -> str:
     """``kind`` if it is one of ``allowed``, else ``error`` naming it and the allowed ones."""
     if not isinstance(kind, str) or kind not in allowed:
@@ -50,8 +55,7 @@ def check_kind(kind, what: str = "event kind", allowed=KINDS, error: type[Except
 def check_target(kind: str, target, what: str = "event target", error: type[Exception] = SimulationError) -> float:
     """The target (SI) of an event of ``kind`` as a float: finite, > 0, a duration at most T_MAX_S."""
     unit = KINDS[kind][1]
-    ok = not isinstance(target, bool) and isinstance(target, numbers.Real) and math.isfinite(target) and target > 0
-    if not ok:
+    if not _positive(target):
         raise error(f"{what} = {target!r} {unit} ({kind}): allowed a finite number > 0 {unit}")
     if kind == "duration" and target > T_MAX_S:
         raise error(f"{what} = {target!r} s (duration): allowed (0, {T_MAX_S:g}] s")
@@ -60,7 +64,7 @@ def check_target(kind: str, target, what: str = "event target", error: type[Exce
 
 def check_t_max(t_max, what: str = "event t_max", error: type[Exception] = SimulationError) -> float:
     """The give-up time t_max [s] as a float in (0, T_MAX_S]."""
-    if isinstance(t_max, bool) or not (isinstance(t_max, numbers.Real) and math.isfinite(t_max) and 0 < t_max <= T_MAX_S):
+    if not (_positive(t_max) and t_max <= T_MAX_S):
         raise error(f"{what} = {t_max!r} s: allowed (0, {T_MAX_S:g}] s")
     return float(t_max)
 
@@ -121,10 +125,11 @@ def spelled_event(speed_kmh=None, distance_m=None, duration_s=None, t_max_s: flo
                     f"of {', '.join(names)}")
     (kind, value), = given.items()
     name, (_, unit, si) = _name(prefix, kind), SPELLED[kind]
-    if isinstance(value, bool) or not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+    if not _positive(value):
         raise error(f"{name} = {value!r} {unit}: allowed a finite number > 0 {unit}")
     if kind == "duration":
-        return Event(kind, check_target(kind, value, what=name, error=error), min(float(value), T_MAX_S))
+        seconds = check_target(kind, value, what=name, error=error)
+        return Event(kind, seconds, seconds)
     return Event(kind, float(value) * si, check_t_max(t_max_s, _name(prefix, "t_max_s"), error))
 
 
