@@ -52,13 +52,15 @@ def check_kind(kind, what: str = "event kind", allowed=KINDS, error: type[Except
     return kind
 
 
-def check_target(kind: str, target, what: str = "event target", error: type[Exception] = SimulationError) -> float:
-    """The target (SI) of an event of ``kind`` as a float: finite, > 0, a duration at most T_MAX_S."""
-    unit = KINDS[kind][1]
+def check_target(kind: str, target, what: str = "event target", error: type[Exception] = SimulationError,
+                 of: str | None = None) -> float:
+    """The target (SI) of an event of ``kind`` (named ``of``: the kind, or the task) as a float:
+    finite, > 0, a duration at most T_MAX_S."""
+    unit, of = KINDS[kind][1], of or kind
     if not _positive(target):
-        raise error(f"{what} = {target!r} {unit} ({kind}): allowed a finite number > 0 {unit}")
+        raise error(f"{what} = {target!r} {unit} ({of}): allowed a finite number > 0 {unit}")
     if kind == "duration" and target > T_MAX_S:
-        raise error(f"{what} = {target!r} s (duration): allowed (0, {T_MAX_S:g}] s")
+        raise error(f"{what} = {target!r} s ({of}): allowed (0, {T_MAX_S:g}] s")
     return float(target)
 
 
@@ -142,7 +144,7 @@ def task_event(task: str, target: float, t_max: float = DEFAULT_T_MAX_S,
                error: type[Exception] = SimulationError) -> Event:
     """The Event of an optimiser task and its SI target (the service's ``task``/``target``)."""
     kind = TASKS[check_kind(task, "task", TASKS, error)][0]
-    check_target(kind, target, what=f"target of task {task}", error=error)
+    check_target(kind, target, what="target", error=error, of=f"task {task}")
     check_t_max(t_max, "t_max", error)
     return Event(kind, float(target), t_max)
 
