@@ -5,7 +5,8 @@ when a current is logged), ``TwistStamped`` block means of the speed.
 The rows come as a stream of :class:`Rows` blocks of any length (a file read block by block, or
 whole arrays cut into blocks); a batch or a speed block may span two of them, so memory holds
 one block and one batch, however long the log. Each stream yields ``(stamp [ns], order, topic,
-message)`` in time order; messages are the dicts mcap_ros2's encoder takes, or a BatteryState
+message)`` in time order (:class:`LiveStream`: the same messages for rows pushed as a source
+reads them); messages are the dicts mcap_ros2's encoder takes, or a BatteryState
 already in CDR (:func:`racecar_sim_ros.logs.cdr_battery.battery_cdr`). Topics and types:
 :mod:`racecar_sim_ros.logs.topics`.
 """
@@ -123,34 +124,121 @@ def groups(blocks: Iterable[Rows], size: int) -> Iterator[Rows]:
         yield Rows.join(pend)
 
 
-def batches(blocks: Iterable[Rows], period: float, nb: int) -> Iterator[Rows]:
-    """The rows in batches of ``nb`` counted from the start of each segment of equally spaced samples
-    (a step off ``period`` by more than SEGMENT_TOL periods starts a new one)."""
-    pend: list[Rows] = []
-    have, last = 0, None
-    for b in blocks:
-        n = len(b)
+class Batcher:
+    """Rows pushed block by block in batches of ``nb`` counted from the start of each segment of
+    equally spaced samples (a step off ``period`` [s] by more than SEGMENT_TOL periods starts a new
+    one); a batch spans pushes, :meth:`flush` ends the last one."""
+
+    def __init__(self, period: float, nb: int):
+        self.period, self.nb = period, nb
+        self._pend: list[Rows] = []
+        self._have = 0
+        self._last: float | None = None
+
+    def push(self, b: Rows) -> list[Rows]:
+        """The batches ``b`` completes."""
+        out: list[Rows] = []
+        n, period = len(b), self.period
         if not n:
-            continue
+            return out
         d = np.empty(n)
-        d[0] = b.t[0] - last if last is not None else period
+        d[0] = b.t[0] - self._last if self._last is not None else period
         d[1:] = np.diff(b.t)
-        last = b.t[-1]
+        self._last = b.t[-1]
         starts = np.flatnonzero(np.abs(d - period) > SEGMENT_TOL * period).tolist()
         pos = 0
         for s in starts + [n]:
             while pos < s:
-                take = min(nb - have, s - pos)
-                pend.append(b.part(pos, pos + take))
-                have, pos = have + take, pos + take
-                if have == nb:
-                    yield Rows.join(pend)
-                    pend, have = [], 0
-            if s < n and have:
-                yield Rows.join(pend)
-                pend, have = [], 0
-    if have:
-        yield Rows.join(pend)
+                take = min(self.nb - self._have, s - pos)
+                self._pend.append(b.part(pos, pos + take))
+                self._have, pos = self._have + take, pos + take
+                if self._have == self.nb:
+                    out.append(self._take())
+            if s < n and self._have:
+                out.append(self._take())
+        return out
+
+    def flush(self) -> Rows | None:
+        """The partial batch held, if any."""
+        return self._take() if self._have else None
+
+    def _take(self) -> Rows:
+        r = Rows.join(self._pend)
+        self._pend, self._have = [], 0
+        return r
+
+
+def batch_count(batch_s: float, period: float) -> int:
+    """Samples in a VoltageSamples batch of ``batch_s`` [s] at ``period`` [s] (at least 1)."""
+    return max(1, int(round(batch_s / period)))
+
+
+def batches(blocks: Iterable[Rows], period: float, nb: int) -> Iterator[Rows]:
+    """The rows of ``blocks`` in the batches of a :class:`Batcher`."""
+    bt = Batcher(period, nb)
+    for b in blocks:
+        yield from bt.push(b)
+    tail = bt.flush()
+    if tail is not None:
+        yield tail
+
+
+def samples_msg(r: Rows, seq: int, period: float, frame: str, chan: str) -> dict:
+    """The VoltageSamples of batch ``r`` (float32 samples), stamped at its first sample."""
+    return {"header": {"stamp": ns_to_dict(r.stamps[0]), "frame_id": frame}, "sequence": seq, "channel": chan,
+            "sample_period": period, "unit": "V", "samples": r.u.astype(np.float32).tolist()}
+
+
+def batch_summary(r: Rows, period: float, frame: str, chan: str) -> tuple[int, dict]:
+    """The stamp [ns] (the batch centre) and the BatteryState of the means of voltage and current of batch ``r``."""
+    ns = int(r.stamps[0] + round((len(r) - 1) * period * 0.5e9))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN batch: mean NaN, as intended
+        return ns, battery_msg(ns, np.nanmean(r.u), np.nanmean(r.i), frame, chan)
+
+
+class LiveStream:
+    """The same messages for rows that come as they are read (the logger bridge): per-sample
+    BatteryState up to ``high_rate_hz``, else VoltageSamples batches of ``batch_s`` [s] (and their
+    BatteryState summaries when ``current``), a batch spanning reads until :meth:`flush`. ``period``
+    [s] is the source's nominal sample period (None: no fixed rate, per sample); ``sequence`` is
+    the next VoltageSamples.sequence."""
+
+    def __init__(self, period: float | None, high_rate_hz: float, batch_s: float, frame: str, chan: str,
+                 current: bool, sequence: int = 0):
+        self.period, self.frame, self.chan, self.current, self.sequence = period, frame, chan, current, sequence
+        self.batched = bool(period) and 1.0 / period > high_rate_hz
+        self._batcher = Batcher(period, batch_count(batch_s, period)) if self.batched else None
+        self._t0: int | None = None
+
+    def push(self, stamps: np.ndarray, u: np.ndarray, i: np.ndarray | None) -> Stream:
+        """The messages of samples stamped ``stamps`` [ns], voltage ``u`` [V], current ``i`` [A,
+        positive when discharging; None: not logged]: BatteryStates at once, the batches completed."""
+        if not stamps.size:
+            return
+        if self._t0 is None:
+            self._t0 = int(stamps[0])
+        if self._batcher is None:
+            ii = i.tolist() if i is not None else [math.nan] * stamps.size
+            for ns, uk, ik in zip(stamps.tolist(), u.tolist(), ii):
+                yield ns, 1, TOPIC_BATTERY, battery_msg(ns, uk, ik, self.frame, self.chan)
+            return
+        t = (stamps - self._t0).astype(np.float64) * 1e-9  # ns since 1970: difference first
+        for r in self._batcher.push(Rows(t, u, i, None, stamps)):
+            yield from self._batch(r)
+
+    def flush(self) -> Stream:
+        """The messages of the partial batch held (deactivate, shutdown)."""
+        r = self._batcher.flush() if self._batcher is not None else None
+        if r is not None:
+            yield from self._batch(r)
+
+    def _batch(self, r: Rows) -> Stream:
+        yield int(r.stamps[0]), 1, TOPIC_SAMPLES, samples_msg(r, self.sequence, self.period, self.frame, self.chan)
+        self.sequence += 1
+        if self.current:
+            ns, msg = batch_summary(r, self.period, self.frame, self.chan)
+            yield ns, 2, TOPIC_BATTERY, msg
 
 
 def battery_stream(plan: StreamPlan) -> Stream:
@@ -178,25 +266,20 @@ def battery_stream(plan: StreamPlan) -> Stream:
 
 
 def _batch_rows(plan: StreamPlan) -> Iterator[Rows]:
-    return batches(plan.blocks(), plan.period, max(1, int(round(plan.batch_s / plan.period))))
+    return batches(plan.blocks(), plan.period, batch_count(plan.batch_s, plan.period))
 
 
 def samples_stream(plan: StreamPlan) -> Stream:
-    """VoltageSamples batches (float32 samples, ``sequence`` +1 per batch), stamped at their first sample."""
+    """VoltageSamples batches (``sequence`` +1 per batch)."""
     for seq, r in enumerate(_batch_rows(plan)):
-        yield (int(r.stamps[0]), 1, TOPIC_SAMPLES,
-               {"header": {"stamp": ns_to_dict(r.stamps[0]), "frame_id": plan.frame}, "sequence": seq,
-                "channel": plan.chan, "sample_period": plan.period, "unit": "V",
-                "samples": r.u.astype(np.float32).tolist()})
+        yield int(r.stamps[0]), 1, TOPIC_SAMPLES, samples_msg(r, seq, plan.period, plan.frame, plan.chan)
 
 
 def batch_summary_stream(plan: StreamPlan) -> Stream:
     """One BatteryState per batch: means of voltage and current, stamped at the batch centre."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN batch: mean NaN, as intended
-        for r in _batch_rows(plan):
-            ns = int(r.stamps[0] + round((len(r) - 1) * plan.period * 0.5e9))
-            yield ns, 2, TOPIC_BATTERY, battery_msg(ns, np.nanmean(r.u), np.nanmean(r.i), plan.frame, plan.chan)
+    for r in _batch_rows(plan):
+        ns, msg = batch_summary(r, plan.period, plan.frame, plan.chan)
+        yield ns, 2, TOPIC_BATTERY, msg
 
 
 def velocity_stream(plan: StreamPlan) -> Stream:

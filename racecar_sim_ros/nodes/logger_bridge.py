@@ -34,13 +34,11 @@ change only while unconfigured (they are read at configure).
 """
 from __future__ import annotations
 
-import array
 import math
 import sys
 import threading
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import State
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
@@ -52,9 +50,8 @@ from racecar_sim_ros import __version__
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.logimport import LogMapping
 from racecar_sim_ros.logs.sources import (BAD_KINDS, SOURCES, Block, CanConfig, CanSource, FileConfig, FileSource,
-                                          NidaqmxConfig, NidaqmxSource, NiTask, Source, SourceError, frame_summary,
-                                          uniform_runs)
-from racecar_sim_ros.logs.stamps import ns_to_stamp
+                                          NidaqmxConfig, NidaqmxSource, NiTask, Source, SourceError, frame_summary)
+from racecar_sim_ros.logs.stream_contract import TOPIC_SAMPLES, LiveStream
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.infra import conversions
 from racecar_sim_ros.nodes.infra.delivery import DeliveryReport
@@ -139,7 +136,8 @@ class LoggerBridge(LifecycleNode):
         self.last_error = ""
         self.last_stamp_ns = 0
         self.stamp_lag_s = math.nan  # receipt (host) time - stamp of the last sample published
-        self._sequence = 0
+        self._sequence = 0  # the next VoltageSamples.sequence (counts on over activates)
+        self._live: LiveStream | None = None  # the message stream of the present activation (its partial batch)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._matched: set[str] = set()  # topics whose readers were matched since the last activate
@@ -360,50 +358,48 @@ class LoggerBridge(LifecycleNode):
                     self.counts["dropped"] += len(block)
                     self.last_error = f"publish: {type(e).__name__}: {' '.join(str(e).split())}"
                     self.get_logger().error(self.last_error, throttle_duration_sec=10.0)
+        try:
+            self._flush()  # stopped (deactivate, shutdown): the partial batch goes out too
+        except Exception as e:
+            self.last_error = f"publish: {type(e).__name__}: {' '.join(str(e).split())}"
+            self.get_logger().error(self.last_error)
 
     def publish_block(self, block: Block) -> None:
-        """VoltageSamples batches above high_rate_hz (with a BatteryState of the means per batch when
-        there is a current), else one BatteryState per sample."""
-        frame = str(self._p("frame_id"))
-        chan = self.source.channel if self.source is not None else ""
-        p = block.period_s
-        if p and 1.0 / p > self._num("high_rate_hz"):
-            nb = max(1, int(round(self._num("batch_s") / p)))
-            for a0, b0 in uniform_runs(block.stamps_ns, p):
-                for a in range(a0, b0, nb):
-                    b = min(a + nb, b0)
-                    self._send(self.pub_samples, self._batch(block, a, b, p, frame, chan), "samples_messages", b - a)
-                    if block.current_a is not None:
-                        ns = int(block.stamps_ns[a] + round((b - 1 - a) * p * 0.5e9))
-                        with np.errstate(all="ignore"):
-                            msg = _battery(ns, float(np.nanmean(block.voltage_v[a:b])),
-                                           float(np.nanmean(block.current_a[a:b])), frame, chan)
-                        self._send(self.pub_battery, msg, "battery_messages", 0)
-        else:
-            cur = block.current_a
-            for k in range(len(block)):
-                try:
-                    msg = _battery(int(block.stamps_ns[k]), float(block.voltage_v[k]),
-                                   float(cur[k]) if cur is not None else math.nan, frame, chan)
-                except (AssertionError, ValueError, TypeError, OverflowError) as e:  # e.g. beyond float32
-                    self.counts["dropped"] += 1
-                    self.last_error = f"sample {int(block.stamps_ns[k])} ns not publishable: {e}"
-                    continue
-                self._send(self.pub_battery, msg, "battery_messages", 1)
+        """The messages of ``block`` by the measured-log contract (logs.stream_contract.LiveStream): one
+        BatteryState per sample up to high_rate_hz, else VoltageSamples batches (with a BatteryState
+        of the means per batch when there is a current); a batch spans reads."""
+        live = self._live
+        if live is None or live.period != block.period_s or live.current != (block.current_a is not None):
+            self._flush()
+            live = self._live = LiveStream(block.period_s, self._num("high_rate_hz"), self._num("batch_s"),
+                                           str(self._p("frame_id")), self.source.channel if self.source else "",
+                                           block.current_a is not None, self._sequence)
+        self._publish(live.push(block.stamps_ns, block.voltage_v, block.current_a), live.batched)
         self.last_stamp_ns = int(block.stamps_ns[-1])
         self.stamp_lag_s = (time.time_ns() - self.last_stamp_ns) * 1e-9
 
-    def _batch(self, block: Block, a: int, b: int, period: float, frame: str, chan: str) -> VoltageSamples:
-        m = VoltageSamples()
-        ns_to_stamp(int(block.stamps_ns[a]), m.header.stamp)
-        m.header.frame_id = frame
-        m.sequence = self._sequence
-        self._sequence += 1
-        m.channel = chan
-        m.sample_period = float(period)
-        m.unit = "V"
-        m.samples = array.array("f", block.voltage_v[a:b].astype(np.float32).tobytes())
-        return m
+    def _flush(self) -> None:
+        """Publish the partial batch held (nothing accepted is dropped) and end the stream."""
+        if self._live is not None:
+            live, self._live = self._live, None
+            self._publish(live.flush(), True)
+            self._sequence = live.sequence
+
+    def _publish(self, stream, batched: bool) -> None:
+        """Each (stamp, order, topic, message dict) of ``stream`` as its ROS message; ``published``
+        counts the samples (a batch summary counts none)."""
+        for ns, _, topic, d in stream:
+            if topic == TOPIC_SAMPLES:
+                pub, msg, counter, samples = self.pub_samples, VoltageSamples(), "samples_messages", len(d["samples"])
+            else:
+                pub, msg, counter, samples = self.pub_battery, BatteryState(), "battery_messages", int(not batched)
+            try:
+                conversions.filled(msg, d)
+            except (AssertionError, ValueError, TypeError, OverflowError) as e:  # e.g. beyond float32
+                self.counts["dropped"] += max(samples, 1)
+                self.last_error = f"sample {ns} ns not publishable: {e}"
+                continue
+            self._send(pub, msg, counter, samples)
 
     def _send(self, pub, msg, counter: str, samples: int) -> None:
         """Publish; a lossless publisher whose reader fell behind is retried (PUBLISH_RETRY_S), then the
@@ -472,21 +468,6 @@ class _Current:
     def get_subscription_count(self) -> int:
         pub = getattr(self.node, self.attr)
         return pub.get_subscription_count() if pub is not None else 0
-
-
-def _battery(ns: int, u: float, i: float, frame: str, location: str) -> BatteryState:
-    """A BatteryState of one sample: voltage [V], current [A] positive discharging in, negative out
-    (BatteryState's convention; NaN = not measured); the rest unknown (NaN / 0), present."""
-    m = BatteryState()
-    ns_to_stamp(ns, m.header.stamp)
-    m.header.frame_id = frame
-    m.voltage = u
-    m.current = -i if math.isfinite(i) else math.nan
-    nan = math.nan
-    m.temperature = m.charge = m.capacity = m.design_capacity = m.percentage = nan
-    m.present = True
-    m.location = location
-    return m
 
 
 main = node_main(LoggerBridge)

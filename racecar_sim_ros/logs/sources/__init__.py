@@ -8,9 +8,10 @@ every sample stamped by the source's own clock.
   signals mean: :mod:`.dbc`);
 * ``file``: a CSV or TDMS file a logger is still writing, import-log's mapping (:mod:`.file_source`).
 
-``nodes/logger_bridge.py`` turns the blocks into ROS messages.
+``nodes/logger_bridge.py`` turns the blocks into ROS messages by the measured-log contract
+(:class:`racecar_sim_ros.logs.stream_contract.LiveStream`), as import-log does.
 """
-from racecar_sim_ros.logs.sources.base import Block, Counts, SampleClock, Source, SourceError, uniform_runs
+from racecar_sim_ros.logs.sources.base import Block, Counts, SampleClock, Source, SourceError
 from racecar_sim_ros.logs.sources.can_source import CanConfig, CanSource
 from racecar_sim_ros.logs.sources.dbc import BAD_KINDS, FRAME_KINDS, frame_summary
 from racecar_sim_ros.logs.sources.file_source import FileConfig, FileSource
@@ -22,4 +23,4 @@ SOURCES = ("nidaqmx", "can", "file")
 
 __all__ = ["BAD_KINDS", "DRIVER_MISSING", "FRAME_KINDS", "SOURCES", "AcquisitionTask", "Block", "CanConfig", "CanSource",
            "Counts", "FileConfig", "FileSource", "NiTask", "NidaqmxConfig", "NidaqmxSource", "SampleClock",
-           "Source", "SourceError", "frame_summary", "uniform_runs"]
+           "Source", "SourceError", "frame_summary"]

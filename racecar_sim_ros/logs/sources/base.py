@@ -63,18 +63,6 @@ class SampleClock:
         return self.start_ns + np.round(k * (1e9 / self.rate_hz)).astype(np.int64)
 
 
-def uniform_runs(stamps_ns: np.ndarray, period_s: float, tol: float = 0.25) -> list[tuple[int, int]]:
-    """[a, b) index ranges of equally spaced samples (a step off ``period_s`` by more than ``tol``
-    periods splits), the rule logs.logimport uses for its batches."""
-    n = stamps_ns.size
-    if n == 0:
-        return []
-    d = np.diff(stamps_ns.astype(np.int64)).astype(np.float64) * 1e-9  # ns since 1970: diff first
-    br = np.flatnonzero(np.abs(d - period_s) > tol * period_s) + 1
-    edges = np.concatenate(([0], br, [n]))
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-
-
 def check(name: str, value, ok: bool, allowed: str):
     """``value`` if ``ok``, else a :class:`SourceError` naming the parameter, the value and what is allowed."""
     if not ok:

@@ -104,6 +104,17 @@ def voltage_estimate(estimate, counters, source: str, window_s: float) -> Voltag
     return m
 
 
+def filled(msg, fields: dict):
+    """``msg`` with ``fields`` set (nested dicts for nested messages: the dicts mcap_ros2's encoder
+    takes, as logs.stream_contract builds them); rclpy's setters refuse a value the type cannot hold."""
+    for k, v in fields.items():
+        if isinstance(v, dict):
+            filled(getattr(msg, k), v)
+        else:
+            setattr(msg, k, v)
+    return msg
+
+
 def diagnostic_array(values: dict, *, name: str, hardware_id: str, ok: bool, message: str,
                      stamp=None) -> DiagnosticArray:
     """One DiagnosticStatus (OK or WARN, every value as a key/value string) in a DiagnosticArray."""
