@@ -223,8 +223,8 @@ def add_voltage_args(p: argparse.ArgumentParser) -> None:
     v.add_argument("--voltage-max-v", type=float, default=U_MAX_V, help=f"highest plausible sample, V (default {U_MAX_V:g})")
     v.add_argument("--voltage-gain-rel", type=float, default=GAIN_REL,
                    help=f"logger gain uncertainty, relative (default {GAIN_REL:g})")
-    v.add_argument("--voltage-offset-v", type=float, default=OFFSET_V,
-                   help=f"logger offset uncertainty, V (default {OFFSET_V:g})")
+    v.add_argument("--voltage-offset-error-v", type=float, default=OFFSET_V,
+                   help=f"logger offset error, 1 sigma, V (default {OFFSET_V:g}; filter_node: logger_offset_error_v)")
     v.add_argument("--voltage-uncertainty-v", type=float, help="use this standard uncertainty of U instead of the estimate's")
 
 
@@ -236,6 +236,6 @@ def voltage_series_from_args(args: argparse.Namespace):
 
     series = VoltageSeries.from_csv(args.voltage_csv, repair=args.voltage_repair, u_min_v=args.voltage_min_v,
                                     u_max_v=args.voltage_max_v, gain_rel=args.voltage_gain_rel,
-                                    offset_v=args.voltage_offset_v, uncertainty_v=args.voltage_uncertainty_v)
+                                    offset_v=args.voltage_offset_error_v, uncertainty_v=args.voltage_uncertainty_v)
     print(f"measured voltage {args.voltage_csv}: {series.summary()}", file=sys.stderr if getattr(args, "json", False) else sys.stdout)
     return series

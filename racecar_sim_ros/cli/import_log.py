@@ -52,7 +52,8 @@ def import_arguments(p: argparse.ArgumentParser) -> None:
     u.add_argument("--speed-unit", metavar="U", help="m/s, km/h or mph")
     u.add_argument("--voltage-scale", type=float, default=1.0, metavar="K",
                    help="battery voltage = K x reading + offset (a 1:10 divider in front of the ADC: 10)")
-    u.add_argument("--voltage-offset", type=float, default=0.0, metavar="V", help="offset added after the scale (V)")
+    u.add_argument("--voltage-offset-v", "--voltage-offset", type=float, default=0.0, metavar="V",
+                   help="offset added after the scale (V; the bridge's voltage_offset_v)")
     u.add_argument("--current-sign", type=float, default=1.0, choices=(1.0, -1.0),
                    help="+1: the logger logs discharge as positive (default); -1: as negative")
     u.add_argument("--start-time", metavar="T", help="absolute time of t = 0 for a relative time column, or "
@@ -89,7 +90,7 @@ def run_import(args) -> int:
     mapping = LogMapping(time=args.time, voltage=args.voltage, current=args.current, speed=args.speed,
                          time_unit=args.time_unit, voltage_unit=args.voltage_unit, current_unit=args.current_unit,
                          speed_unit=args.speed_unit, voltage_scale=args.voltage_scale,
-                         voltage_offset_v=args.voltage_offset, current_sign=args.current_sign,
+                         voltage_offset_v=args.voltage_offset_v, current_sign=args.current_sign,
                          tdms_group=args.tdms_group, delimiter=args.delimiter, decimal=args.decimal)
     options = ImportOptions(bad_samples="drop" if args.repair else "keep" if args.keep_bad else "error",
                             u_min_v=args.voltage_range[0], u_max_v=args.voltage_range[1], max_gap_s=args.max_gap_s,

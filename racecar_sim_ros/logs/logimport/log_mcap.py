@@ -66,8 +66,8 @@ class ImportSummary:
             s = f"{role} {nm!r} [{c.get('unit', 's')}]"
             if role == "voltage" and c.get("scale", 1.0) != 1.0:
                 s += f" x {c['scale']:g}"
-            if role == "voltage" and c.get("offset_v", 0.0) != 0.0:
-                s += f" {'+' if c['offset_v'] >= 0 else '-'} {abs(c['offset_v']):g} V"
+            if role == "voltage" and c.get("voltage_offset_v", 0.0) != 0.0:
+                s += f" {'+' if c['voltage_offset_v'] >= 0 else '-'} {abs(c['voltage_offset_v']):g} V"
             if role == "current" and c.get("sign", 1.0) < 0:
                 s += " (sign flipped)"
             cols.append(s)

@@ -294,6 +294,6 @@ def apply_mapping(arrays: dict[str, np.ndarray], m: LogMapping) -> dict[str, np.
 
 def note_mapping(cols: dict[str, dict], m: LogMapping, current: bool) -> None:
     """The divider / offset and (with a ``current``) the current sign of ``m`` noted in ``cols``."""
-    cols["voltage"].update(scale=m.voltage_scale, offset_v=m.voltage_offset_v)
+    cols["voltage"].update(scale=m.voltage_scale, voltage_offset_v=m.voltage_offset_v)
     if current:
         cols["current"]["sign"] = m.current_sign
