@@ -21,7 +21,9 @@ Publishes what filter_node consumes (relative names: the node lives in the suite
                    when the source has none], location = the source's channel
   battery_samples  racecar_sim_interfaces/VoltageSamples batches when the sample rate is above
                    high_rate_hz (then battery carries one BatteryState per batch with the means
-                   of voltage and current, if the source has a current)
+                   of voltage and current, if the source has a current); the rule is
+                   import-log's (logs.stream_contract.LiveStream): a batch spans reads, the partial
+                   one goes out when reading stops (deactivate, shutdown)
   logger_bridge/status and /diagnostics  diagnostic_msgs/DiagnosticArray every status_period_s
                    and after every transition: lifecycle state, source, counters, last error
 Stamps come from the source's sample clock (start + k / rate, or the file's time column), never
