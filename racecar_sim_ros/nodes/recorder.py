@@ -72,6 +72,7 @@ class TopicAccount:
     lost_in_transport: int = 0  # DDS message-lost events (total_count)
     sequence_gaps: int = 0  # counter values skipped (messages with a sequence field)
     sequence_resets: int = 0  # a counter that went back (the source restarted): not counted as gaps
+    latched: bool = False  # a state topic (TRANSIENT_LOCAL, e.g. an action's status): its newest value counts
 
 
 class Accounting:
@@ -130,8 +131,10 @@ class Accounting:
         for t in names:
             acc = self.topics.get(t, TopicAccount())
             got, pub = received.get(t, 0), published.get(t)
-            missed = max(pub - got, acc.lost_in_transport) if pub is not None else \
-                max(acc.lost_in_transport, acc.sequence_gaps)
+            # a latched topic's writer keeps its newest value only: one it replaced before delivery is
+            # not missed (reported as lost_in_transport all the same)
+            lost = 0 if acc.latched else acc.lost_in_transport
+            missed = max(pub - got, lost) if pub is not None else max(lost, acc.sequence_gaps)
             final = self.counted_finally(t)
             complete = "false" if missed > 0 else ("true" if final else "unknown")
             out[t] = {"received": got, "published": pub, "missed": max(0, missed),
@@ -241,7 +244,7 @@ class BagRecorder(Node):
             # reliable topics: KEEP_ALL, so a busy recorder slows the writer instead of losing samples
             delivery = Delivery(reliable=reliable, keep_all=reliable, depth=10000, latched=latched)
             self.mcap.add_topic(topic, types[0])
-            self.accounting.add(topic)
+            self.accounting.add(topic).latched = latched
             events = SubscriptionEventCallbacks(message_lost=lambda info, t=topic: self.accounting.on_lost(t, info))
             self._subs[topic] = self.create_subscription(cls, topic, self._writer(topic, cls, types[0]), qos(delivery),
                                                          raw=True, event_callbacks=events)
