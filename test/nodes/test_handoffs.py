@@ -196,6 +196,23 @@ def test_the_recorder_says_complete_only_against_a_final_count(tmp_path):
     assert short["complete"] == "false" and short["missed_total"] == str(2956 - 1455), short
 
 
+def test_a_latched_topics_replaced_value_is_lost_in_transport_not_missed(tmp_path):
+    # an action's status (TRANSIENT_LOCAL, depth 1) overwritten under load made a recording "incomplete"
+    from collections import namedtuple
+
+    lost = namedtuple("MessageLost", "total_count total_count_change")(1, 1)  # the event info's two fields
+    status, series = "/racecar/optimize_gear_ratio/_action/status", BATTERY
+    with McapRecorder(tmp_path / "a.mcap") as mcap:
+        acc = Accounting(mcap)
+        acc.add(status).latched = True
+        acc.add(series)
+        for t in (status, series):
+            acc.on_lost(t, lost)
+        s = acc.summary(lambda t: True)
+    assert s[status]["missed"] == 0 and s[status]["lost_in_transport"] == 1 and s[status]["complete"] == "unknown"
+    assert s[series]["missed"] == 1 and s[series]["complete"] == "false"  # a series' lost message is missed
+
+
 def _replay_report(published: int, final: bool) -> DiagnosticArray:
     """A replay's delivery report as it arrives on /diagnostics (the real message type)."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
