@@ -478,21 +478,20 @@ def _arguments(argv):
     args.gap_limit_s = check_number("--gap-limit-s", args.gap_limit_s, lo_open=True)
     if args.min_subscribers < 1:
         raise ValueError(f"--min-subscribers {args.min_subscribers}: must be >= 1")
-    readers = {}
-    for item in args.wait_for_readers:
-        topic, _, n = item.rpartition("=")
-        if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
-            raise ValueError(f"--wait-for-readers {item!r}: allowed /TOPIC=N with N >= 1")
-        readers[topic] = int(n)
-    args.wait_for_readers = readers
-    confirmed = {}
-    for item in args.confirmed_by:
-        topic, _, n = item.rpartition("=")
-        if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
-            raise ValueError(f"--confirmed-by {item!r}: allowed /TOPIC=N with N >= 1")
-        confirmed[topic] = int(n)
-    args.confirmed_by = confirmed
+    args.wait_for_readers = _topic_counts("--wait-for-readers", args.wait_for_readers)
+    args.confirmed_by = _topic_counts("--confirmed-by", args.confirmed_by)
     return args, ros_args
+
+
+def _topic_counts(option: str, items) -> dict[str, int]:
+    """{topic: N} of an option's /TOPIC=N items; ValueError naming a bad one."""
+    out = {}
+    for item in items:
+        topic, _, n = item.rpartition("=")
+        if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
+            raise ValueError(f"{option} {item!r}: allowed /TOPIC=N with N >= 1")
+        out[topic] = int(n)
+    return out
 
 
 def _say(kind: str):
