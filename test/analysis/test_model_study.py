@@ -11,7 +11,7 @@ import pytest
 
 from racecar_sim_ros.analysis.model_study import (BEGIN, END, StudyRow, car_structure, comparison_table,
                                                   enumerate_structures, readme_block, run_study)
-from racecar_sim_ros.analysis.model_study.study import _rank
+from racecar_sim_ros.analysis.model_study.study import rank_rows
 from racecar_sim_ros.cli.main import main
 from racecar_sim_ros.cli.model_study import TABLE_FILE
 from racecar_sim_ros.model import load_car
@@ -126,7 +126,7 @@ def _row(name, fitted, predicted, failed=False):
 
 
 def test_ranking_puts_structures_that_miss_their_fitted_figures_after_those_that_meet_them():
-    rows = _rank([_row("missed", 1.5, 0.5), _row("met_worse", 0.9, 2.0), _row("met_better", 0.0, 1.0),
+    rows = rank_rows([_row("missed", 1.5, 0.5), _row("met_worse", 0.9, 2.0), _row("met_better", 0.0, 1.0),
                   _row("failed", math.nan, math.inf, failed=True), _row("unfitted", math.nan, 1.5)])
     assert [r.name for r in rows] == ["met_better", "unfitted", "met_worse", "missed", "failed"]
     assert [r.rank for r in rows] == [1, 2, 3, 4, 5]

@@ -165,7 +165,7 @@ def _fmt(x: float, key: str = "") -> str:
     return f"{x:.3g}" if abs(x) >= 100 else f"{x:.3f}"
 
 
-def _rank(rows: list[StudyRow]) -> list[StudyRow]:
+def rank_rows(rows: list[StudyRow]) -> list[StudyRow]:
     """Best prediction first; a structure whose fit misses its fitted figures (fit error > 1) ranks
     after every one that meets them (it is no candidate, however it predicts), a failed one last."""
     def key(r: StudyRow):
@@ -217,4 +217,4 @@ def run_study(car: Car, structures: Sequence[Structure], fit_keys: Sequence[str]
     meta = {"car": car.name, "executor": ex.describe(), "structures": len(structures),
             "wall_time_s": time.perf_counter() - t0, "figure_settings": dataclasses.asdict(fs),
             "fit_settings": dataclasses.asdict(st)}
-    return StudyResult(_rank(list(rows)), fit_keys, predict_keys, meta)
+    return StudyResult(rank_rows(list(rows)), fit_keys, predict_keys, meta)

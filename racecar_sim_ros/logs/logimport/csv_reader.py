@@ -67,15 +67,15 @@ class CsvBlocks:
                 raise LogImportError(f"{p}: no data (only blank or '#' comment lines); {_EXPECTED}")
             line_nos = array("q", [first_no])
             rows = _rows(p, itertools.chain([first], (ln for k, ln in lines if not line_nos.append(k))),
-                         _delimiter(first, m), line_nos)
+                         csv_delimiter(first, m), line_nos)
             first_row = next(rows)
-            header, names = _header(first_row, m.decimal)
+            header, names = csv_header(first_row, m.decimal)
             if len(set(names)) != len(names):
                 dup = sorted({n for n in names if names.count(n) > 1})
                 raise LogImportError(f"{p}: repeated column name(s) {dup} in the header (line {first_no}); "
                                      f"columns found: {names}")
             idx = resolve_names(names, m, "column", f"{p}", positional=not header)
-            units = {role: _column_unit(p, m, role, names[k], header) for role, k in idx.items()}
+            units = {role: column_unit(p, m, role, names[k], header) for role, k in idx.items()}
             self.cols = {role: {"name": names[k], "unit": units[role], "index": k + 1} for role, k in idx.items()}
             seps = {role: [None, None] for role in idx}
             body = rows if header else itertools.chain([first_row], rows)
@@ -179,7 +179,7 @@ def _data_lines(p: Path, fh) -> Iterator[tuple[int, str]]:
             yield k + 1, ln
 
 
-def _delimiter(first: str, m: LogMapping) -> str:
+def csv_delimiter(first: str, m: LogMapping) -> str:
     """The given delimiter, or the one of ',', ';', tab found most often in the first line."""
     if m.delimiter is not None:
         return m.delimiter
@@ -190,7 +190,7 @@ def _delimiter(first: str, m: LogMapping) -> str:
     return delim
 
 
-def _header(first_row: list[str], decimal: str) -> tuple[bool, list[str]]:
+def csv_header(first_row: list[str], decimal: str) -> tuple[bool, list[str]]:
     """(whether the first row is a header, the column names: the header or ``1, 2, ...``)."""
     head = [c.strip() for c in first_row]
     header = not all(_is_number(c, decimal) or c == "" for c in head)
@@ -214,7 +214,9 @@ def _check_row_lengths(p: Path, body: list[list[str]], lines: np.ndarray, names:
                                  "decimal ',' with delimiter ';')")
 
 
-def _column_unit(p: Path, m: LogMapping, role: str, name: str, header: bool) -> str:
+def column_unit(p: Path, m: LogMapping, role: str, name: str, header: bool) -> str:
+    """The unit of the ``role`` column ``name``: the mapping's, else the one its header declares;
+    LogImportError for a declared unit that is not one of the role."""
     declared, raw_unit = declared_unit(role, name) if header else (None, None)
     given = getattr(m, f"{role}_unit")
     if raw_unit is not None and declared is None and given is None:

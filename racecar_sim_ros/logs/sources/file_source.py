@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from racecar_sim_ros.logs.logimport.csv_reader import _column_unit, _delimiter, _header
+from racecar_sim_ros.logs.logimport.csv_reader import column_unit, csv_delimiter, csv_header
 from racecar_sim_ros.logs.logimport.logfile import LogImportError, LogMapping, resolve_names, unit_factor
 from racecar_sim_ros.logs.logimport.reader import detect_format, parse_start_time
 from racecar_sim_ros.logs.logimport.tdms_reader import read_tdms
@@ -114,15 +114,15 @@ class _CsvFollower:
 
     def _first_line(self, text: str, out: _Rows) -> bool:
         """Parse the header (True) or, for a headerless file, the layout of the first row (False)."""
-        delim = _delimiter(text, self.m)
+        delim = csv_delimiter(text, self.m)
         first = next(csv.reader([text], delimiter=delim, skipinitialspace=True))
-        header, names = _header(first, self.m.decimal)
+        header, names = csv_header(first, self.m.decimal)
         try:
             idx = resolve_names(names, self.m, "column", f"{self.path}", positional=not header)
             spec = {}
             for role in ("time", "voltage", "current"):
                 if role in idx:
-                    unit = _column_unit(self.path, self.m, role, names[idx[role]], header)
+                    unit = column_unit(self.path, self.m, role, names[idx[role]], header)
                     spec[role] = (idx[role], unit, None if unit == "datetime" else unit_factor(role, unit))
         except LogImportError as e:
             self.broken = str(e)
