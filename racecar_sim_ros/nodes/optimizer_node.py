@@ -29,7 +29,8 @@ the series is inconsistent (two publishers of its source), has holes (estimates 
 numbered or reported that never arrived: it waits up to SERIES_WAIT_S for those still on the way,
 then refuses and says which are missing) or does not cover the event (it must reach at least the
 event time of the present car with Table 1 U, and, for time tasks, the event times at the optimum
-and at the present ratio: analysis.optimize.coverage). A measured-voltage answer's message ends
+and at the present ratio). The rules are analysis.optimize.coverage's (request_refusal,
+coverage_problem, coverage_after). A measured-voltage answer's message ends
 with the series it used ("measured voltage: R of P estimates received, ...").
 
 An action's status agrees with its result: a search that finished before its cancel took effect
@@ -52,7 +53,7 @@ from racecar_sim_interfaces.msg import OptimizerProgress
 from racecar_sim_interfaces.srv import OptimizeGearRatio
 from racecar_sim_ros import __version__
 from racecar_sim_ros.analysis.optimize import (OptimizeRequest, coverage_after, coverage_problem,
-                                              load_optimization_config, run_request)
+                                              load_optimization_config, request_refusal, run_request)
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model import MeasuredVoltage
 from racecar_sim_ros.nodes.infra import conversions
@@ -150,17 +151,11 @@ class OptimizerNode(RecordingNode):
         """The request's snapshot, or why it is refused before any work (executor thread)."""
         supply = None
         if msg.use_measured_voltage:
-            problem = self.voltage.problem()
-            if problem is not None:
-                return f"use_measured_voltage: {problem}"
-            missing = self.voltage.missing()
-            if missing is not None:
-                return f"use_measured_voltage: not answered from a series with holes: {missing}"
-            supply = self.voltage.supply()
-            if supply is None:
-                return (f"use_measured_voltage: no voltage estimate received on "
-                        f"{self.resolve_topic_name(topics.VOLTAGE_ESTIMATE.name)} yet (start filter_node and a "
-                        "logger bridge or replay)")
+            problem, missing = self.voltage.problem(), self.voltage.missing()
+            supply = self.voltage.supply()  # after the checks: it holds at least what they saw
+            why = request_refusal(problem, missing, supply, self.resolve_topic_name(topics.VOLTAGE_ESTIMATE.name))
+            if why:
+                return why
         return Prepared(rid, kind, conversions.optimize_request(msg), self.car.params, supply,
                         max(1, int(self.get_parameter("progress_every").value)),
                         1.0 / self.get_parameter("feedback_max_hz").value,

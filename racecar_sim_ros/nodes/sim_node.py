@@ -45,6 +45,7 @@ from racecar_sim_interfaces.msg import VehicleState
 from racecar_sim_ros import __version__
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.logs.stamps import seconds_to_stamp
+from racecar_sim_ros.measured.supply_rules import held_after, series_refusal
 from racecar_sim_ros.model import Event, MeasuredVoltage, simulate
 from racecar_sim_ros.model.sim import DEFAULT_DT, DT_RANGE
 from racecar_sim_ros.model.encoding import dumps
@@ -144,9 +145,9 @@ class SimNode(RecordingNode):
         """The measured series (None: not used or none received); RacecarError for one with holes."""
         if not self.get_parameter("use_measured_voltage").value:
             return None
-        missing = self.voltage.missing()
-        if missing is not None:
-            raise RacecarError(f"use_measured_voltage: not run on a series with holes: {missing}")
+        why = series_refusal(None, self.voltage.missing(), "run on")
+        if why:
+            raise RacecarError(why)
         return self.voltage.supply()
 
     def _on_start(self, request, response):
@@ -159,8 +160,9 @@ class SimNode(RecordingNode):
         response.success = True
         response.message = result.summary()
         sup = self.measured_supply() if self._lap is None else None
-        if sup is not None and sup.t[-1] < result.t[-1]:
-            response.message += f" (measured voltage covers only {sup.t[-1]:.2f} s: last value held)"
+        held = held_after(sup, float(result.t[-1]))
+        if held:
+            response.message += f" ({held})"
         if sup is not None:
             response.message += f" ({self.voltage.describe()})"
         return response
@@ -173,13 +175,14 @@ class SimNode(RecordingNode):
         r = simulate(self.car.params, self._event, supply=supply, dt=self.get_parameter("dt_s").value,
                      record_dt=1.0 / rate)
         self.runs += 1
+        held = held_after(supply, float(r.t[-1]))
         summary = {"run": self.runs, "car": self.car.name, "event": self._event.describe(),
                    "reached": r.reached, "event_time_s": r.event_time if r.reached else None,
                    "reason": r.reason, "i12": self.car.params.i12,
                    "final_speed_mps": r.final_state["v"], "final_distance_m": r.final_state["s"],
                    "energy_J": r.final_state["E_cons"], "peak_current_A": float(r["I"].max()),
                    "supply": "measured" if supply is not None else "battery model",
-                   "supply_covers_run": bool(supply is None or supply.t[-1] >= r.t[-1]),
+                   "supply_covers_run": not held,
                    "samples": int(r.t.size)}
         msg = String()
         msg.data = dumps(summary)
@@ -187,9 +190,8 @@ class SimNode(RecordingNode):
         self._run = [r, 0, time.monotonic()]
         self._timer.reset()
         self.get_logger().info(f"run {self.runs}: {r.summary()} ({summary['supply']}, {r.t.size} samples)")
-        if not summary["supply_covers_run"]:
-            self.get_logger().warn(f"the measured voltage covers {supply.t[-1]:.2f} s of the {r.t[-1]:.2f} s run: "
-                                   "its last value was held for the rest")
+        if held:
+            self.get_logger().warn(held)
         return r
 
     def _start_lap(self) -> LapRun:

@@ -4,7 +4,7 @@ import math
 import numpy as np
 
 from racecar_sim_ros.analysis.optimize import (OptimizeRequest, coverage_after, coverage_problem, make_task,
-                                              nominal_event_time, run_request)
+                                              nominal_event_time, request_refusal, run_request)
 from racecar_sim_ros.model import load_car, simulate
 from racecar_sim_ros.model.sim import MeasuredVoltage
 
@@ -46,3 +46,14 @@ def test_after_the_search_a_time_task_needs_the_series_to_cover_the_optimum_and_
     speed = run_request(OptimizeRequest(task="speed_at_time", target=1.0, lower=3.0, upper=5.0), params)
     assert speed.success and speed.objective_unit == "m/s"
     assert coverage_after(speed, _series(0.01)) == ""  # a speed is no event time: nothing to cover after
+
+
+def test_before_any_work_a_request_is_refused_for_two_publishers_holes_or_no_series_in_that_order():
+    topic = "/racecar/voltage_estimate"
+    short = _series(1.0)
+    assert request_refusal("two publishers", "holes", short, topic) == "use_measured_voltage: two publishers"
+    assert request_refusal(None, "1 missing", short, topic) == \
+        "use_measured_voltage: not answered from a series with holes: 1 missing"
+    none = request_refusal(None, None, None, topic)
+    assert none.startswith(f"use_measured_voltage: no voltage estimate received on {topic} yet")
+    assert request_refusal(None, None, short, topic) == ""  # its length is coverage_problem's

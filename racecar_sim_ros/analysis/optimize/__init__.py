@@ -65,7 +65,8 @@ from racecar_sim_ros.analysis.optimize.chain import ChainConstraint, centre_dist
 from racecar_sim_ros.analysis.optimize.compare import compare_published, format_comparison
 from racecar_sim_ros.analysis.optimize.config import (OptimizationConfig, config_from_dict, default_config_path,
                                                       load_optimization_config)
-from racecar_sim_ros.analysis.optimize.coverage import coverage_after, coverage_problem, nominal_event_time
+from racecar_sim_ros.analysis.optimize.coverage import (coverage_after, coverage_problem, nominal_event_time,
+                                                       request_refusal)
 from racecar_sim_ros.analysis.optimize.gear_ratio import optimize_gear_ratio
 from racecar_sim_ros.analysis.optimize.limits import (CHECK_SECONDS, MAX_SIMULATIONS, MAX_SPROCKET_PAIRS, Cancel,
                                                       WorkLimits)
@@ -91,6 +92,6 @@ __all__ = [
     "annealing_options", "centre_distance", "chain_links", "compare_published", "config_from_dict", "coverage_after",
     "coverage_problem", "nominal_event_time",
     "default_config_path", "format_comparison", "load_optimization_config", "make_task", "minimize_1d",
-    "optimize_gear_ratio", "optimize_parameters", "optimize_sprockets", "pitch_diameter", "resolve_request",
+    "optimize_gear_ratio", "optimize_parameters", "optimize_sprockets", "pitch_diameter", "request_refusal", "resolve_request",
     "run_request", "solve"
 ]

@@ -5,7 +5,8 @@ event: before the search, the event of the present car with Table 1 U (:func:`co
 after it, for time tasks, the event at the optimum and at the present ratio
 (:func:`coverage_after`). Past its end a series holds its last value, so a shorter series would
 give a confident answer from a voltage nobody measured. Each returns why not (one line naming
-the lengths in s and what to do), or ''.
+the lengths in s and what to do), or ''. :func:`request_refusal` is the refusal before any work
+(the series is not one stream, has holes, or there is none yet).
 """
 from __future__ import annotations
 
@@ -13,8 +14,20 @@ import math
 
 from racecar_sim_ros.analysis.optimize.request import OptimizeRequest
 from racecar_sim_ros.analysis.optimize.task import make_task
+from racecar_sim_ros.measured.supply_rules import series_refusal
 from racecar_sim_ros.model.params import CarParams
 from racecar_sim_ros.model.sim import MeasuredVoltage, event_times
+
+
+def request_refusal(problem: str | None, missing: str | None, supply: MeasuredVoltage | None, topic: str) -> str:
+    """Why a use_measured_voltage request is refused before any work, or '': the series is not one
+    stream (``problem``), has holes (``missing``, :func:`~racecar_sim_ros.measured.supply_rules.series_refusal`)
+    or none arrived yet on ``topic`` (``supply`` None)."""
+    why = series_refusal(problem, missing, "answered from")
+    if why or supply is not None:
+        return why
+    return (f"use_measured_voltage: no voltage estimate received on {topic} yet (start filter_node and a logger "
+            "bridge or replay)")
 
 
 def nominal_event_time(request: OptimizeRequest, params: CarParams) -> float:
