@@ -4,7 +4,9 @@ collector says it received.
 
 :class:`HandoffWatch` subscribes the job's own node to the estimates (with their publication
 sequence numbers), to filter_node's status (its ``received.<input>`` and ``estimates_published``
-counts) and to /diagnostics (the collectors' ``voltage estimates received`` reports).
+counts) and to /diagnostics (the collectors' ``voltage estimates received`` reports); its own
+delivery report says the writers its estimate subscription matched (``<topic>.writers``, every
+second and within 0.05 s of a match), as the other collectors' do.
 :func:`confirm` waits, on events, until filter_node has taken in every message the log holds and
 every collector holds every estimate filter_node published, without a hole; otherwise it raises
 one line naming the handoff that failed, what was received and what was expected.
@@ -18,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from racecar_sim_interfaces.msg import VoltageEstimate
 from racecar_sim_ros.logs import topics
 from racecar_sim_ros.model.errors import RacecarError
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport
 from racecar_sim_ros.nodes.infra.handoff import SequenceLedger, reported_received
 from racecar_sim_ros.nodes.infra.qos import qos_for
 from racecar_sim_ros.nodes.infra.recording import take_pending
@@ -47,6 +50,10 @@ class HandoffWatch:
         node.create_subscription(DiagnosticArray, STATUS_TOPIC, self._on_status, qos_for(topics.FILTER_STATUS))
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                  qos_for(topics.DIAGNOSTICS))
+        self.delivery = DeliveryReport(node)
+        self.delivery.listen(ESTIMATE_TOPIC, self._sub)
+        self.delivery.publish_on_match()
+        node.create_timer(1.0, self.delivery.publish)
 
     def _on_estimate(self, msg, info) -> None:
         """This estimate and every one queued behind it (one executor turn for a queue), in order."""

@@ -96,7 +96,7 @@ class SimNode(RecordingNode):
         for p in (*self._pubs, self._pub_result, self._pub_track, self._pub_clock):
             self.delivery.track(p.topic, p)
         self._reported = None  # the counts last sent on /diagnostics
-        self.voltage = VoltageEstimates(self)
+        self.voltage = VoltageEstimates(self, delivery=self.delivery)
         self.create_service(Trigger, topics.SIM_START, self._on_start)
         self._run = None  # (SimResult, next index, wall start)
         # 100 Hz only while a run is published (start_run resets it, the last sample cancels it):

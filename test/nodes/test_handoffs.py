@@ -25,7 +25,8 @@ from racecar_sim_interfaces.srv import OptimizeGearRatio  # noqa: E402
 from racecar_sim_ros.logs import topics  # noqa: E402
 from racecar_sim_ros.logs.mcap_io import McapRecorder  # noqa: E402
 from racecar_sim_ros.logs.stamps import ns_to_stamp  # noqa: E402
-from racecar_sim_ros.nodes.infra.delivery import DeliveryReport  # noqa: E402
+from racecar_sim_ros.app.handoffs import HandoffWatch  # noqa: E402
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, reported_key  # noqa: E402
 from racecar_sim_ros.nodes.infra.handoff import SequenceLedger  # noqa: E402
 from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.optimizer_node import OptimizerNode  # noqa: E402
@@ -109,6 +110,30 @@ def test_estimates_sent_before_a_collector_matched_are_named_and_refused(ros_gra
     run = ros_graph.call(start, Trigger.Request(), timeout=120)
     assert not run.success and "series with holes" in run.message and "missing the first 50" in run.message, \
         run.message
+    opt.close()
+
+
+def test_every_estimate_collector_reports_the_writers_it_matched_to_the_sending_side(ros_graph):
+    """sim_node, optimizer_node and the main job's collector say on /diagnostics how many writers
+    their estimate subscription matched (``<topic>.writers``), as filter_node and the recorder do
+    for their inputs: a filter_node stand-in sees each of them count its writer, then a second
+    one. Before: only the sender's own matched count said so."""
+    filt = ros_graph.node("filter_node", namespace="/racecar")
+    seen: dict[str, int] = {}  # delivery report name -> the writers it reported
+
+    def on_diagnostics(arr) -> None:
+        seen.update({name: n for (name, _), n in reported_key(arr, ESTIMATES, "writers").items()})
+    filt.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diagnostics, qos_for(topics.DIAGNOSTICS))
+    opt = ros_graph.add(OptimizerNode(context=ros_graph.context))
+    ros_graph.add(SimNode(context=ros_graph.context, parameter_overrides=[Parameter("autostart", value=False)]))
+    HandoffWatch(ros_graph.node("main_job"))
+    names = [f"racecar_sim: {n} delivery" for n in ("/racecar/optimizer_node", "/racecar/sim_node", "/main_job")]
+    assert ros_graph.spin_until(lambda: all(seen.get(n) == 0 for n in names), timeout=120), seen
+    filt.create_publisher(VoltageEstimate, ESTIMATES, qos_for(topics.VOLTAGE_ESTIMATE))
+    assert ros_graph.spin_until(lambda: all(seen.get(n) == 1 for n in names), timeout=120), seen
+    ros_graph.node("filter_node_b", namespace="/racecar").create_publisher(
+        VoltageEstimate, ESTIMATES, qos_for(topics.VOLTAGE_ESTIMATE))
+    assert ros_graph.spin_until(lambda: all(seen.get(n) == 2 for n in names), timeout=120), seen
     opt.close()
 
 

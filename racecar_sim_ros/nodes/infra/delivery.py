@@ -170,6 +170,7 @@ class DeliveryReport:
         self.hardware_id = f"pid {os.getpid()}"
         self._topics: dict[str, _Counts] = {}
         self._inputs: dict[str, object] = {}  # topic -> a subscription of this node (its matched writers reported)
+        self.finished = False  # a final report was sent: every later one is final too (the counts stay)
         self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
 
     def track(self, topic: str, publisher, count: Callable[[], int] | None = None) -> None:
@@ -225,7 +226,9 @@ class DeliveryReport:
         return out
 
     def status(self, final: bool = False) -> DiagnosticStatus:
-        """The counts as one DiagnosticStatus; ``final``: the node will publish no more."""
+        """The counts as one DiagnosticStatus; ``final``: the node will publish no more (so is every
+        report after a final one was published)."""
+        final = final or self.finished
         counts = self.counts()
         ds = DiagnosticStatus(name=self.name, hardware_id=self.hardware_id)
         lost = {t: c["not_delivered"] for t, c in counts.items() if c["not_delivered"]}
@@ -245,6 +248,7 @@ class DeliveryReport:
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [self.status(final)]
         self._pub.publish(arr)
+        self.finished = self.finished or final
         return arr
 
     def wait_for_acked(self, timeout_s: float) -> bool:

@@ -22,7 +22,7 @@ from racecar_sim_ros.logs.stamps import stamp_to_ns
 from racecar_sim_ros.model import MeasuredVoltage, load_car
 from racecar_sim_ros.measured import EstimateCollector, VoltageSeriesError
 from racecar_sim_ros.model.params import ALL_SPECS, PARAM_NAMES, CarParams
-from racecar_sim_ros.nodes.infra.delivery import on_change
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, on_change
 from racecar_sim_ros.nodes.infra.handoff import SequenceLedger, received_name
 from racecar_sim_ros.nodes.infra.params import parameter_rules
 from racecar_sim_ros.nodes.infra.qos import qos_for
@@ -90,10 +90,12 @@ class VoltageEstimates:
     numbers and filter_node's delivery report on /diagnostics (how many estimates it published) say
     what never arrived: :meth:`missing` (a new log starts the count again). What was received is
     reported on /diagnostics every second (nodes.infra.handoff.received_name), so the main job can confirm
-    the handoff before it asks.
+    the handoff before it asks. The writers the subscription matched go out in the node's delivery
+    report (``delivery``, or one of its own) as ``<topic>.writers``, with that status and within
+    0.05 s of a match: the sender's confirmation from this side (docs/handoffs.md).
     Thread-safe (the subscription and a request may run in different executor threads)."""
 
-    def __init__(self, node, callback_group=None):
+    def __init__(self, node, callback_group=None, delivery: DeliveryReport | None = None):
         from diagnostic_msgs.msg import DiagnosticArray
         from racecar_sim_interfaces.msg import VoltageEstimate
 
@@ -106,12 +108,15 @@ class VoltageEstimates:
         self.topic = node.resolve_topic_name(VOLTAGE_TOPIC)
         self._sub = node.create_subscription(VoltageEstimate, VOLTAGE_TOPIC, self._on_batch, LOSSLESS,
                                              callback_group=callback_group)
+        self.delivery = delivery if delivery is not None else DeliveryReport(node)
+        self.delivery.listen(self.topic, self._sub)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                  qos_for(topics.DIAGNOSTICS), callback_group=callback_group)
         self._pub_status = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         node.create_timer(1.0, self.publish_status, callback_group=callback_group)
         # and within 0.2 s of new estimates: the main job confirms the handoff from these counts
         on_change(node, 0.2, lambda: self.received, self.publish_status, callback_group=callback_group, initial=0)
+        self.delivery.publish_on_match(publish=self.publish_status)
 
     def _on_diagnostics(self, msg) -> None:
         from racecar_sim_ros.nodes.infra.delivery import reported_published
@@ -141,7 +146,8 @@ class VoltageEstimates:
         return f"measured voltage: {led.received} of {total} estimates received (source {src!r}, {n} in use)"
 
     def publish_status(self) -> None:
-        """``<node> voltage estimates received``: received, holes, last_seq, sender_published."""
+        """``<node> voltage estimates received``: received, holes, last_seq, sender_published; with the
+        node's delivery report (its ``<topic>.writers``) in the same DiagnosticArray."""
         from racecar_sim_ros.nodes.infra.conversions import diagnostic_array
 
         with self._lock:
@@ -152,6 +158,7 @@ class VoltageEstimates:
                                message=problem or f"{values['received']} estimates, no hole",
                                stamp=self.node.get_clock().now().to_msg())
         try:
+            arr.status.append(self.delivery.status())
             self._pub_status.publish(arr)
         except Exception:  # the node is being destroyed
             pass
