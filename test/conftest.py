@@ -135,11 +135,6 @@ class RosGraph:
         value = wait_until(predicate, timeout, step, lambda s: self.executor.spin_once(timeout_sec=s))
         return True if value else value
 
-    def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-
     def call(self, client, request, timeout=60.0):
         """Wait for the service, call it, spin until the response; returns the response."""
         assert self.spin_until(client.service_is_ready, timeout), \

@@ -156,7 +156,8 @@ def test_the_recorder_reports_per_topic_what_it_missed(tmp_path, node_process, r
     for p in (pub_early, pub_flood):
         assert p.wait_for_all_acked(Duration(seconds=60))
     assert report.wait_for_acked(30)
-    ros_graph.spin_for(1.0)  # the recorder handles its queue (the lost-message events come with it)
+    # every writer has the recorder's acknowledgements (what it overran, it told the reader as lost):
+    # what the recorder still has queued then, messages and lost-message events, its stop takes in
     assert rec.stop(signal.SIGINT) == 0, rec.output()
     meta = read_metadata(out)[METADATA_NAME]
     got = {t: s["count"] for t, s in summarize(out).items()}

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from conftest import require_rclpy
+from conftest import require_rclpy, wait_until
 
 require_rclpy()
 
@@ -147,7 +147,8 @@ def test_a_1khz_stream_is_taken_in_with_zero_loss_and_the_status_keeps_1hz_durin
     assert published > 500 and grew >= 0.1 * published, \
         f"{grew} samples taken in during the screen, {published} published meanwhile"
     # zero loss: every sample published is accepted; nothing rejected, nothing missing
-    time.sleep(0.5)  # a little more stream after the screen
+    after = b.sent
+    assert wait_until(lambda: b.sent >= after + 200, timeout=60)  # a little more stream after the screen
     sent = b.stop_stream()
     assert ros_graph.spin_until(lambda: b.last("battery.accepted") >= sent, timeout=60)
     last = b.status[-1][1]

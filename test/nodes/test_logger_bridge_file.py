@@ -43,6 +43,14 @@ def _wait(cond, timeout=60.0):
         raise AssertionError("the bridge did not catch up")
 
 
+def _all_published_arrived(ros_graph, life, bridge, battery) -> None:
+    """Deactivate the bridge (it publishes no more), then until we hold every message it counted
+    as published: a duplicate it sent would be one too many in ``battery`` from then on."""
+    assert life.set("deactivate")
+    assert ros_graph.spin_until(lambda: len(battery) == bridge.counts["battery_messages"], timeout=60), \
+        (len(battery), bridge.counts)
+
+
 def _bridge(ros_graph, path, **extra):
     params = {"source": "file", "file.path": str(path), "file.start_time": START, "status_period_s": 0.2, **extra}
     return ros_graph.add(LoggerBridge(context=ros_graph.context, namespace=NS, parameter_overrides=[
@@ -108,7 +116,7 @@ def test_csv_written_row_by_row_rotated_and_truncated(ros_graph, tmp_path):
         assert ros_graph.spin_until(lambda: len(battery) >= len(expected), timeout=120), len(battery)
     finally:
         writer.join()
-    ros_graph.spin_until(lambda: False, timeout=0.3)  # anything extra (a duplicate) would arrive now
+    _all_published_arrived(ros_graph, life, bridge, battery)
     assert [stamp_ns(m) for m in battery] == [T0_NS + k * PERIOD_NS for k in expected]
     u = np.array([m.voltage for m in battery])
     assert math.isnan(u[expected.index(30)])  # handed over as logged: the filter node rejects and counts it
@@ -134,7 +142,7 @@ def test_csv_written_row_by_row_rotated_and_truncated(ros_graph, tmp_path):
         logged = [(m.log_time, stamp_ns(msg)) for _, _, m, msg in
                   make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
     assert len(logged) == len(expected) and all(a == b for a, b in logged)
-    assert life.set("deactivate") and life.set("cleanup")
+    assert life.set("cleanup")
 
 
 def _tdms_row(path, k):
@@ -171,7 +179,7 @@ def test_tdms_written_segment_by_segment_and_rotated(ros_graph, tmp_path):
         assert ros_graph.spin_until(lambda: len(battery) >= n, timeout=120), len(battery)
     finally:
         writer.join()
-    ros_graph.spin_until(lambda: False, timeout=0.3)
+    _all_published_arrived(ros_graph, life, bridge, battery)
     assert [stamp_ns(m) for m in battery] == [T0_NS + k * PERIOD_NS for k in range(n)]
     np.testing.assert_allclose([m.voltage for m in battery], [_u(k) for k in range(n)], atol=1e-9)
     np.testing.assert_allclose([m.current for m in battery], [-_i(k) for k in range(n)], atol=1e-9)  # mA -> A

@@ -59,7 +59,11 @@ def test_run_on_demand_publishes_the_core_result(ros_graph, tmp_path):
     n = expected.t.size
     assert ros_graph.spin_until(lambda: min(len(got[k]) for k in ("state", "vel", "cur", "clock")) >= n
                                 and len(got["result"]) >= 1, timeout=120)
-    ros_graph.spin_for(0.2)  # nothing more may arrive
+    # nothing more may arrive: the run is over and we hold what sim_node counted as published
+    sent = {"state": "/racecar/state", "vel": "/racecar/velocity", "cur": "/racecar/motor_current", "clock": "/clock"}
+    assert ros_graph.spin_until(lambda: not node.busy and all(
+        len(got[k]) == node.delivery.counts()[t]["published"] for k, t in sent.items()), timeout=120), \
+        ({k: len(got[k]) for k in sent}, node.delivery.counts())
     states = got["state"]
     assert len(states) == n and len(got["vel"]) == n and len(got["cur"]) == n
     v = np.array([m.v for m in states])
@@ -119,7 +123,7 @@ def test_measured_voltage_estimates_replace_the_battery_model(ros_graph):
     bad.voltage = float("nan")
     assert ros_graph.spin_until(lambda: len(node.voltage.samples) == ts.size, timeout=60)
     pub.publish(bad)  # ignored with a warning, not fatal
-    ros_graph.spin_for(0.3)
+    assert ros_graph.spin_until(lambda: node.voltage.received == ts.size + 1, timeout=60)  # it arrived
     assert len(node.voltage.samples) == ts.size
     r = node.start_run()
     expected = simulate(load_car().params, Event.distance(100), supply=MeasuredVoltage(ts, us))
