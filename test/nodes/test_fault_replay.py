@@ -10,58 +10,19 @@
   filter: ``--order file`` replays them as they appear in the file.
 """
 import signal
-import subprocess
 import time
 
 import pytest
 
-from conftest import installed_executable, require_rclpy, wait_until
+from conftest import require_rclpy, wait_until
 
 require_rclpy()
 
-from rclpy.serialization import serialize_message  # noqa: E402
-from sensor_msgs.msg import BatteryState  # noqa: E402
-
-from racecar_sim_ros.logs import topics  # noqa: E402
-from racecar_sim_ros.logs.mcap_io import McapRecorder  # noqa: E402
-from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
 from racecar_sim_ros.nodes.replay import Replayer  # noqa: E402
+from replay_helpers import (BATTERY, listen, replay_into, run_replay, start_replay,  # noqa: E402
+                            write_battery_log)
 
 pytestmark = pytest.mark.timeout(180)
-BATTERY = topics.full(topics.BATTERY.name)
-REPLAY = str(installed_executable("replay"))
-
-
-def write_log(path, log_times_ns, topic=BATTERY, first=0):
-    """A BatteryState log; message k (in file order) has voltage first + k and its log time, stamped so."""
-    with McapRecorder(path, chunk_size=4096) as rec:
-        rec.add_topic(topic, "sensor_msgs/msg/BatteryState")
-        for k, ns in enumerate(log_times_ns):
-            m = BatteryState()
-            m.header.stamp.sec, m.header.stamp.nanosec = ns // 10**9, ns % 10**9
-            m.voltage = float(first + k)
-            rec.write(topic, serialize_message(m), log_time_ns=ns)
-    return path
-
-
-def listen(ros_graph):
-    got = []
-    ros_graph.node("listener").create_subscription(BatteryState, BATTERY, lambda m: got.append(m.voltage),
-                                                   qos_for(topics.BATTERY))
-    return got
-
-
-def replay_into(ros_graph, got, n, *args, env):
-    """Run replay (waiting for our subscriber) while spinning until it exited and n arrived."""
-    proc = subprocess.Popen([REPLAY, *args, "--wait-for", BATTERY], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        ros_graph.spin_until(lambda: proc.poll() is not None and len(got) >= n, timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    out, err = proc.communicate(timeout=30)
-    return proc.returncode, out, err
 
 
 @pytest.mark.parametrize("args,fragment", [
@@ -74,15 +35,15 @@ def replay_into(ros_graph, got, n, *args, env):
     (["--min-subscribers", "0"], "--min-subscribers 0: must be >= 1"),
 ])
 def test_bad_numbers_are_refused_naming_the_value(tmp_path, ros_env, args, fragment):
-    log = write_log(tmp_path / "log.mcap", [0, 10**6])
-    r = subprocess.run([REPLAY, str(log), *args], env=ros_env, capture_output=True, text=True, timeout=60)
+    log = write_battery_log(tmp_path / "log.mcap", [0, 10**6])
+    r = run_replay(log, *args, env=ros_env, timeout=60)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and fragment in lines[0], r.stderr
     assert "published" not in r.stdout
 
 
 def test_bad_numbers_are_refused_in_process_too(tmp_path, ros_graph):
-    log = write_log(tmp_path / "log.mcap", [0, 10**6])
+    log = write_battery_log(tmp_path / "log.mcap", [0, 10**6])
     for rate in (float("nan"), float("inf"), -0.5):
         with pytest.raises(ValueError, match="--rate"):
             Replayer(str(log), rate=rate, context=ros_graph.context)
@@ -92,8 +53,8 @@ def test_a_rosbag2_folder_is_replayed_in_the_order_of_its_files(tmp_path, ros_gr
     bag = tmp_path / "rosbag2_run"
     bag.mkdir()
     # the second file sorts first by name: the metadata's order counts
-    write_log(bag / "run_b.mcap", [k * 10**6 for k in range(100)])
-    write_log(bag / "run_a.mcap", [(100 + k) * 10**6 for k in range(100)], first=100)
+    write_battery_log(bag / "run_b.mcap", [k * 10**6 for k in range(100)])
+    write_battery_log(bag / "run_a.mcap", [(100 + k) * 10**6 for k in range(100)], range(100, 200))
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
                                        "  relative_file_paths:\n    - run_b.mcap\n    - run_a.mcap\n")
     got = listen(ros_graph)
@@ -103,7 +64,7 @@ def test_a_rosbag2_folder_is_replayed_in_the_order_of_its_files(tmp_path, ros_gr
     assert got == [float(k) for k in range(200)]  # run_b's 100, then run_a's 100
     # a folder that is not a rosbag2 folder: one line, exit 2
     (tmp_path / "plain").mkdir()
-    r = subprocess.run([REPLAY, str(tmp_path / "plain")], env=ros_env, capture_output=True, text=True, timeout=60)
+    r = run_replay(tmp_path / "plain", env=ros_env, timeout=60)
     assert r.returncode == 2 and "without metadata.yaml is not a rosbag2 folder" in r.stderr, r.stderr
 
 
@@ -111,7 +72,7 @@ def test_file_order_keeps_out_of_order_arrivals(tmp_path, ros_graph, ros_env):
     # a log written with the source's stamps: samples 3 and 4 arrived after 5 (file order), and
     # 8 after 9
     order = [0, 1, 2, 5, 3, 4, 6, 7, 9, 8, 10, 11]
-    log = write_log(tmp_path / "late.mcap", [k * 10**6 for k in order])
+    log = write_battery_log(tmp_path / "late.mcap", [k * 10**6 for k in order])
     got = listen(ros_graph)
     rc, _, err = replay_into(ros_graph, got, len(order), str(log), "--rate", "0", "--order", "file", env=ros_env)
     assert rc == 0, err
@@ -124,12 +85,11 @@ def test_file_order_keeps_out_of_order_arrivals(tmp_path, ros_graph, ros_env):
 
 def test_a_subscriber_killed_mid_stream_fails_the_replay(tmp_path, node_process, ros_env):
     n = 6000  # 12 s at 500 Hz, replayed in real time
-    log = write_log(tmp_path / "log.mcap", [k * 2 * 10**6 for k in range(n)])
+    log = write_battery_log(tmp_path / "log.mcap", [k * 2 * 10**6 for k in range(n)])
     out = tmp_path / "only_subscriber.mcap"
     rec = node_process("recorder", str(out), "--topics", BATTERY, "--chunk-size-kib", "4")
     assert rec.wait_for_output(f"to {out}", timeout=60), rec.output()
-    proc = subprocess.Popen([REPLAY, str(log), "--rate", "1", "--wait-for", BATTERY, "--min-subscribers", "1"],
-                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_replay(log, "--rate", "1", "--wait-for", BATTERY, "--min-subscribers", "1", env=ros_env)
     try:
         wait_until(lambda: (out.is_file() and out.stat().st_size > 24 * 1024) or proc.poll() is not None, 60, 0.05)
         assert proc.poll() is None, proc.communicate()
@@ -152,10 +112,9 @@ def test_a_subscriber_killed_mid_stream_fails_the_replay(tmp_path, node_process,
 
 def test_a_stop_request_is_not_a_success(tmp_path, ros_graph, ros_env):
     n = 3000
-    log = write_log(tmp_path / "log.mcap", [k * 2 * 10**6 for k in range(n)])
+    log = write_battery_log(tmp_path / "log.mcap", [k * 2 * 10**6 for k in range(n)])
     got = listen(ros_graph)
-    proc = subprocess.Popen([REPLAY, str(log), "--rate", "1", "--wait-for", BATTERY], env=ros_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_replay(log, "--rate", "1", "--wait-for", BATTERY, env=ros_env)
     try:
         assert ros_graph.spin_until(lambda: len(got) >= 100, timeout=60)
         proc.send_signal(signal.SIGINT)

@@ -1,7 +1,5 @@
 """replay's /clock: one before every message by default, or at a rate of log time (--clock-hz, as
 ``ros2 bag play --clock HZ``) ending at the log's last time; the main job replays with 100 Hz."""
-import subprocess
-
 import pytest
 
 from conftest import require_rclpy
@@ -12,7 +10,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS  # noqa: E402
 from racecar_sim_ros.nodes.infra.qos import qos  # noqa: E402
-from test_fault_replay import REPLAY, listen, replay_into, write_log  # noqa: E402
+from replay_helpers import listen, replay_into, run_replay, write_battery_log  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
 N = 1000  # a 1 kHz log of 1 s: log times 0, 1, ..., 999 ms
@@ -28,7 +26,7 @@ def _clocks(ros_graph):
 @pytest.mark.parametrize("hz,expected", [(None, N), ("100", 101), ("0", N)])
 def test_clock_follows_every_message_or_the_given_rate_and_ends_at_the_last_log_time(tmp_path, ros_graph, ros_env,
                                                                                       hz, expected):
-    log = write_log(tmp_path / "log.mcap", [k * 10**6 for k in range(N)])
+    log = write_battery_log(tmp_path / "log.mcap", [k * 10**6 for k in range(N)])
     got, clocks = listen(ros_graph), _clocks(ros_graph)
     args = [str(log), "--rate", "0", *(["--clock-hz", hz] if hz is not None else [])]
     rc, out, err = replay_into(ros_graph, got, N, *args, env=ros_env)
@@ -44,8 +42,7 @@ def test_clock_follows_every_message_or_the_given_rate_and_ends_at_the_last_log_
                                             ("-5", "--clock-hz '-5': must be a finite number >= 0"),
                                             ("fast", "--clock-hz 'fast': not a number")])
 def test_a_bad_clock_rate_is_one_line_naming_it(tmp_path, ros_env, value, fragment):
-    log = write_log(tmp_path / "log.mcap", [0, 10**6])
-    r = subprocess.run([REPLAY, str(log), "--clock-hz", value], env=ros_env, capture_output=True, text=True,
-                       timeout=60)
+    log = write_battery_log(tmp_path / "log.mcap", [0, 10**6])
+    r = run_replay(log, "--clock-hz", value, env=ros_env, timeout=60)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and fragment in lines[0], r.stderr

@@ -11,45 +11,19 @@ types and log-time gaps (the real ``replay`` executable into a real rclpy subscr
 * a 10-day log-time gap at --rate 1 waited without a word: a note says so, ``--skip-gaps`` goes on.
 """
 import signal
-import subprocess
 
 import numpy as np
 import pytest
 
-from conftest import installed_executable, require_rclpy
+from conftest import require_rclpy
 
 require_rclpy()
 
-from sensor_msgs.msg import BatteryState  # noqa: E402
-
 import mcap_corpus as corpus  # noqa: E402
-from racecar_sim_ros.logs import topics  # noqa: E402
-from racecar_sim_ros.nodes.infra.qos import qos_for  # noqa: E402
+from replay_helpers import BATTERY, listen, replay_into, run_replay, start_replay  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
-BATTERY = topics.full(topics.BATTERY.name)
-REPLAY = str(installed_executable("replay"))
 N = 300
-
-
-def listen(ros_graph):
-    got = []
-    ros_graph.node("listener").create_subscription(BatteryState, BATTERY, lambda m: got.append(m.voltage),
-                                                   qos_for(topics.BATTERY))
-    return got
-
-
-def replay_into(ros_graph, got, n, *args, env, rate="0"):
-    """Run replay (waiting for our subscriber) while spinning until it exited and n arrived."""
-    proc = subprocess.Popen([REPLAY, *args, "--rate", rate, "--wait-for", BATTERY], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        ros_graph.spin_until(lambda: proc.poll() is not None and len(got) >= n, timeout=180)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    out, err = proc.communicate(timeout=30)
-    return proc.returncode, out, err
 
 
 def voltages(n):
@@ -60,7 +34,7 @@ def voltages(n):
 def test_an_mcap_without_summary_is_replayed_whole(tmp_path, ros_graph, ros_env):
     path = corpus.write_mcap(tmp_path / "nosummary.mcap", N, **corpus.MCAP_WRITER_OPTIONS["no summary at all"])
     got = listen(ros_graph)
-    rc, out, err = replay_into(ros_graph, got, N, str(path), env=ros_env)
+    rc, out, err = replay_into(ros_graph, got, N, path, "--rate", "0", env=ros_env)
     assert rc == 0, err
     assert f"{BATTERY} {N}" in out and got == voltages(N)
     assert "reading it linearly" in err
@@ -71,23 +45,23 @@ def test_a_corrupted_chunk_is_refused_before_anything_is_published(tmp_path, ros
     bad = tmp_path / "bad.mcap"
     off = corpus.corrupt_chunk(good, bad, k=2)
     got = listen(ros_graph)
-    r = subprocess.run([REPLAY, str(bad), "--rate", "0"], env=ros_env, capture_output=True, text=True, timeout=120)
+    r = run_replay(bad, "--rate", "0", env=ros_env)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert str(bad) in lines[0] and f"at byte {off}" in lines[0] and "chunk" in lines[0], lines
     assert "--allow-truncated" in lines[0] and "published" not in r.stdout
-    ros_graph.spin_for(0.5)
     assert got == []
     before = sum(corpus.chunk_messages(good)[:2])
-    rc, out, err = replay_into(ros_graph, got, before, str(bad), "--allow-truncated", env=ros_env)
+    rc, out, err = replay_into(ros_graph, got, before, bad, "--allow-truncated", "--rate", "0", env=ros_env)
     assert rc == 0, err
+    # into the same subscriber: a message of the refused run, whenever it came, would be one too many here
     assert got == voltages(before) and f"{BATTERY} {before}" in out
     assert f"stopped at byte {off}" in err
 
 
 def test_a_schema_that_is_not_utf8_is_one_line_naming_the_topic(tmp_path, ros_env):
     path = corpus.write_mcap(tmp_path / "latin.mcap", 10, schema="float32 voltage # \u00b0C".encode("latin-1"))
-    r = subprocess.run([REPLAY, str(path), "--rate", "0"], env=ros_env, capture_output=True, text=True, timeout=120)
+    r = run_replay(path, "--rate", "0", env=ros_env)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert str(path) in lines[0] and BATTERY in lines[0] and "not UTF-8" in lines[0], lines
@@ -113,7 +87,7 @@ def _with_unknown_channel(path, n):
 def test_a_channel_of_an_unavailable_type_is_skipped_and_counted(tmp_path, ros_graph, ros_env):
     path = _with_unknown_channel(tmp_path / "mixed.mcap", N)
     got = listen(ros_graph)
-    rc, out, err = replay_into(ros_graph, got, N, str(path), env=ros_env)
+    rc, out, err = replay_into(ros_graph, got, N, path, "--rate", "0", env=ros_env)
     assert rc == 0, err
     assert got == voltages(N) and f"{BATTERY} {N}" in out
     assert f"skipped {N} messages on 1 topic(s)" in out
@@ -142,8 +116,7 @@ def _gap_log(tmp_path):
 def test_a_log_time_gap_is_noted_and_can_be_skipped(tmp_path, ros_graph, ros_env):
     path = _gap_log(tmp_path)
     got = listen(ros_graph)
-    proc = subprocess.Popen([REPLAY, str(path), "--rate", "1", "--wait-for", BATTERY], env=ros_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_replay(path, "--rate", "1", "--wait-for", BATTERY, env=ros_env)
     try:
         line = proc.stderr.readline()  # the note comes when the replay reaches the gap
         assert "log-time gap of 864000 s before message 12" in line and "waiting 864000 s" in line, line
@@ -157,6 +130,6 @@ def test_a_log_time_gap_is_noted_and_can_be_skipped(tmp_path, ros_graph, ros_env
     assert ros_graph.spin_until(lambda: len(got) >= 11, timeout=60)  # the 11 before the gap, not the 12th
     assert len(got) == 11
     got.clear()
-    rc, out, err = replay_into(ros_graph, got, 12, str(path), "--skip-gaps", env=ros_env, rate="1")
+    rc, out, err = replay_into(ros_graph, got, 12, path, "--skip-gaps", "--rate", "1", env=ros_env)
     assert rc == 0, err
     assert len(got) == 12 and "log-time gap of 864000 s before message 12" in err and "skipped (--skip-gaps)" in err
