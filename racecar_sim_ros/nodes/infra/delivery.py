@@ -242,11 +242,13 @@ class DeliveryReport:
         ds.values.append(KeyValue(key="final", value=str(bool(final))))
         return ds
 
-    def publish(self, final: bool = False) -> DiagnosticArray:
-        """Send the counts (``final``: the last report, the node publishes nothing more)."""
+    def publish(self, final: bool = False, before=()) -> DiagnosticArray:
+        """Send the counts (``final``: the last report, the node publishes nothing more), after the
+        node's other DiagnosticStatus ``before`` in the same array: one writer, so a later report
+        never arrives before an earlier one."""
         arr = DiagnosticArray()
         arr.header.stamp = self.node.get_clock().now().to_msg()
-        arr.status = [self.status(final)]
+        arr.status = [*before, self.status(final)]
         self._pub.publish(arr)
         self.finished = self.finished or final
         return arr

@@ -112,7 +112,6 @@ class VoltageEstimates:
         self.delivery.listen(self.topic, self._sub)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics,
                                  qos_for(topics.DIAGNOSTICS), callback_group=callback_group)
-        self._pub_status = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, qos_for(topics.DIAGNOSTICS))
         node.create_timer(1.0, self.publish_status, callback_group=callback_group)
         # and within 0.2 s of new estimates: the main job confirms the handoff from these counts
         on_change(node, 0.2, lambda: self.received, self.publish_status, callback_group=callback_group, initial=0)
@@ -155,11 +154,9 @@ class VoltageEstimates:
             problem = self.ledger.missing(self.topic)
         arr = diagnostic_array(values, name=received_name(self.node.get_fully_qualified_name()),
                                hardware_id=self.topic, ok=problem is None,
-                               message=problem or f"{values['received']} estimates, no hole",
-                               stamp=self.node.get_clock().now().to_msg())
+                               message=problem or f"{values['received']} estimates, no hole")
         try:
-            arr.status.append(self.delivery.status())
-            self._pub_status.publish(arr)
+            self.delivery.publish(before=arr.status)
         except Exception:  # the node is being destroyed
             pass
 
