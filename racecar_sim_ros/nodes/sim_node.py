@@ -12,7 +12,9 @@ Topics (stamped in simulation time, t = 0 at the start of the run):
   /clock                 rosgraph_msgs/Clock          (publish_clock)
   /diagnostics           diagnostic_msgs/DiagnosticArray: "racecar_sim: /racecar/sim_node delivery", per
                          topic published / not delivered / subscribers / subscribers left (1 Hz while a
-                         run is published, at its end, on a change and at shutdown; nodes.infra.delivery)
+                         run is published, at its end, on a change and at shutdown; nodes.infra.delivery),
+                         and the writers its estimate subscription matched (voltage_estimate.writers, with
+                         the estimates received, every second and within 0.05 s of a match)
 Subscribes /racecar/voltage_estimate (VoltageEstimate from filter_node): with
 use_measured_voltage, the estimates received so far (from the launch on) replace the battery model by U_term(t).
 Service ~/start (std_srvs/Trigger) starts a run. Parameters: car.* (every model parameter, SI,
