@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.body import step_energy_tol
+from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
 from racecar_sim_ros.model.rhs import (_eval, _stored, electrical_rate, electrical_rate_at, next_kink,  # noqa: F401
                                        slip_rates)
@@ -475,14 +476,15 @@ def advance(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, 
     """
     b, keep = step_buffers()
     return advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
-                        max_steps, max_switches, slice_evals, b, keep)
+                        max_steps, max_switches, slice_evals, b, keep, None)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record_dt, rec, rec_cap, ws,
-                 max_steps, max_switches, slice_evals, b, keep):
+                 max_steps, max_switches, slice_evals, b, keep, path):
     """:func:`advance` in the scratch vectors b and flags keep of :func:`step_buffers` (zeroed here:
-    the same numbers as fresh ones)."""
+    the same numbers as fresh ones), with lapdrive.path_step(path) before every step (a lap's
+    driver; None: nothing)."""
     for x in b:
         x[:] = 0.0
     keep[:] = False  # keep[3] (tip-over) stays False
@@ -498,6 +500,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
     code = R_RUNNING
     n_eval = 0
     while n_eval < slice_evals:
+        path_step(p, t, y, dy, aux, md, path)
         if t >= t_end - 1e-12:
             code = R_REACHED if kind == EV_DURATION else R_TMAX
             t_event = t if kind == EV_DURATION else math.nan

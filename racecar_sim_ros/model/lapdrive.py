@@ -1,0 +1,160 @@
+"""The lap's driver, run by the kernel's step loop (kernel.advance_with) before every step.
+
+Before each step the driver reads the track where the car is: the grade (at the step's predicted
+midpoint), the curvature (the friction circle leaves mu*sqrt(1 - (a_y/(mu*g_n))^2) of the grip to
+the tyres' longitudinal forces: mu_s and mu_c are scaled by it) and the braking curve of the
+forward-backward speed profile one step ahead (model/laps.py). Above the braking curve the motor
+is off and the brakes take the speed down the curve; below it the driver is the full-throttle
+one (mode FULL) or burns to v_hi and coasts to v_lo (mode ECO). It sets the path inputs (body.X_*)
+and, where one changed, the derivatives and outputs at the step's start, and writes the lap's row.
+
+:func:`path_step` is what the kernel calls: the driver for a lap's context (:func:`lap_context`),
+nothing for ``None`` (a straight run: the kernel's loop compiles without it). The driver runs inside
+the kernel's loop, not between calls of it: one call per step cost the lap ~0.7 us a step (its
+arguments and scratch vectors), half the step itself.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types
+from numba.extending import overload
+
+from racecar_sim_ros.model.body import X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_WORK
+from racecar_sim_ros.model.params import G
+from racecar_sim_ros.model.rhs import P_M0, P_MB, P_MF, P_MUC, P_MUS, S_S, S_V, _eval
+
+FULL, ECO = 0, 1
+#: the driver brakes where the speed is within this of the braking curve (m/s)
+BRAKE_MARGIN = 0.01
+#: relative energy residual a lap's step may have from the driver's first throttle switch on
+#: (kernel._energy_ok; before it, as on a straight run, ENERGY_TOL = 1e-3: a straight lap is
+#: today's run to the bit). The motor current's transient after a switch (tau ~1.4 ms on the
+#: Table 1 car) in a step of dt left ~1e-3 of the step's energy unbalanced, which ENERGY_TOL let
+#: through: on the slalom at dt 5 ms the driver switches 444 times at the corner limits, and the
+#: lap's balance was 2e-5 off (the tolerance only for 10 time constants after each switch left
+#: the oval at 4e-6)
+LAP_ENERGY_TOL = 1e-7
+#: the driver's state (one float vector, the first of the lap's context): the station searches'
+#: starts, burning (1/0), the work against grade and brakes so far (J), rows written, the mode,
+#: the eco speeds (m/s), the run's distance (m), dt (s), the total mass (kg), the car's mu_s and
+#: mu_c, the track's length (m), closed (1/0), the last curvature read (1/m)
+(D_JS, D_JK, D_JB, D_BURN, D_EGRADE, D_EBRAKE, D_NROW, D_MODE, D_VLO, D_VHI, D_DIST, D_DT, D_MTOT, D_MUS, D_MUC,
+ D_LEN, D_CLOSED, D_KAP) = range(18)
+ND = 18
+
+
+@njit(cache=True, error_model="numpy")
+def _track_at(S, Q, L, closed, s, j):
+    """(station quantity Q at distance s, its station index) for a lap that moves along the track:
+    the search starts at the last index j. np.interp's value, to the bit (its formula and edge
+    cases, numba's np_interp_impl_inner), without its binary search and its arrays (a closed
+    track wraps)."""
+    if closed:
+        s = s - L * math.floor(s / L)
+    n = S.shape[0]
+    if s > S[n - 1]:
+        return Q[n - 1], j
+    if s < S[0]:
+        return Q[0], j
+    while j + 1 < n and S[j + 1] <= s:
+        j += 1
+    while j > 0 and S[j] > s:
+        j -= 1
+    if j == n - 1 or S[j] == s:
+        return Q[j], j
+    slope = (Q[j + 1] - Q[j]) / (S[j + 1] - S[j])
+    x = slope * (s - S[j]) + Q[j]
+    if math.isnan(x):
+        x = slope * (s - S[j + 1]) + Q[j + 1]
+        if math.isnan(x) and Q[j] == Q[j + 1]:
+            x = Q[j]
+    return x, j
+
+
+@njit(cache=True, error_model="numpy")
+def lap_context(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt, rows):
+    """The context :func:`path_step` drives a lap with: (driver state, stations S, sin of the grade
+    SIN, curvature KAP, braking curve VB, rows (one per step, lapkernel.LAP_COLUMNS))."""
+    D = np.zeros(ND)
+    D[D_BURN] = 1.0; D[D_MODE] = mode; D[D_VLO] = v_lo; D[D_VHI] = v_hi; D[D_DIST] = distance; D[D_DT] = dt
+    D[D_MTOT] = p[P_M0] + p[P_MF] + p[P_MB]; D[D_MUS] = p[P_MUS]; D[D_MUC] = p[P_MUC]; D[D_LEN] = L_track
+    D[D_CLOSED] = 1.0 if closed else 0.0
+    return D, S, SIN, KAP, VB, rows
+
+
+@njit(cache=True, error_model="numpy")
+def account_work(q, D, s):
+    """The path forces of the last step did their work over its distance (to s): into the driver's
+    sums and the balance's X_WORK (the work done so far enters the balance only, not the derivatives)."""
+    ds = s - q[X_S0]
+    mtot = D[D_MTOT]
+    D[D_EGRADE] += mtot * G * q[X_SIN] * ds
+    D[D_EBRAKE] += q[X_BRAKE] * ds
+    q[X_WORK] = q[X_WORK] + (mtot * G * q[X_SIN] + q[X_BRAKE]) * ds
+    q[X_S0] = s
+
+
+@njit(cache=True, error_model="numpy")
+def _controls(D, v, vb):
+    """(duty, brake force (N) before the grip cap) of the driver at speed v under braking speed vb."""
+    if v >= vb - BRAKE_MARGIN and v > 0.0:
+        dt = D[D_DT]
+        return 0.0, max(D[D_MTOT] * (v * v - vb * vb) / (2.0 * max(v * dt, 1e-6)), 0.0)
+    if D[D_MODE] == ECO:
+        burning = D[D_BURN] > 0.5
+        if burning and v >= D[D_VHI]:
+            burning = False
+        elif not burning and v <= D[D_VLO]:
+            burning = True
+        D[D_BURN] = 1.0 if burning else 0.0
+        return (1.0 if burning else 0.0), 0.0
+    return 1.0, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def drive(q, t, y, dy, aux, md, ctx):
+    """The driver before the step from (t, y): path inputs into q, dy and aux at them, the row."""
+    D, S, SIN, KAP, VB, rows = ctx
+    s = y[S_S]; v = y[S_V]
+    account_work(q, D, s)
+    dt = D[D_DT]; L_track = D[D_LEN]; closed = D[D_CLOSED] > 0.5; mus = D[D_MUS]
+    sin_g, js = _track_at(S, SIN, L_track, closed, s + 0.5 * v * dt, int(D[D_JS]))
+    cos_g = math.sqrt(1.0 - sin_g * sin_g)
+    kap, jk = _track_at(S, KAP, L_track, closed, s, int(D[D_JK]))
+    # friction circle: the grip left for the longitudinal tyre forces
+    u = v * v * abs(kap) / (mus * G * cos_g)
+    f = math.sqrt(max(1.0 - u * u, 1e-6))
+    s_ahead = s + v * dt
+    vb, jb = _track_at(S, VB, L_track, closed, s_ahead, int(D[D_JB]))
+    D[D_JS] = js; D[D_JK] = jk; D[D_JB] = jb; D[D_KAP] = kap
+    if s_ahead >= D[D_DIST]:
+        vb = math.inf  # past the line: no braking for a corner beyond it
+    duty, need = _controls(D, v, vb)
+    brake = min(need, D[D_MTOT] * mus * f * G * cos_g)
+    if duty != q[X_DUTY]:
+        q[X_ETOL] = LAP_ENERGY_TOL
+    changed = q[X_SIN] != sin_g or q[X_BRAKE] != brake or q[X_DUTY] != duty or q[P_MUS] != mus * f
+    q[X_SIN] = sin_g; q[X_COS] = cos_g; q[X_BRAKE] = brake; q[X_DUTY] = duty
+    q[P_MUS] = mus * f; q[P_MUC] = D[D_MUC] * f
+    if changed:  # the derivatives and outputs at the new path inputs (the step's first stage)
+        _eval(q, t, y, md, S[:0], S[:0], dy, aux)
+    nrow = int(D[D_NROW])
+    if nrow < rows.shape[0]:
+        r = rows[nrow]
+        r[0] = t; r[1] = s; r[2] = v; r[3] = aux[25]; r[4] = y[5]; r[5] = aux[34]; r[6] = aux[35]
+        r[7] = duty; r[8] = brake; r[9] = sin_g; r[10] = kap; r[11] = D[D_EGRADE]; r[12] = D[D_EBRAKE]
+        r[13] = y[14]
+        D[D_NROW] = nrow + 1
+
+
+def path_step(q, t, y, dy, aux, md, ctx):
+    """Before each step of kernel.advance_with: :func:`drive` for a lap's context, nothing for None."""
+
+
+@overload(path_step)
+def _path_step(q, t, y, dy, aux, md, ctx):
+    if isinstance(ctx, types.NoneType):
+        return lambda q, t, y, dy, aux, md, ctx: None
+    return lambda q, t, y, dy, aux, md, ctx: drive(q, t, y, dy, aux, md, ctx)
