@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from racecar_sim_ros.model.body import X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_WORK
+from racecar_sim_ros.model.body import GRIP, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_WORK
 from racecar_sim_ros.model.params import G
 from racecar_sim_ros.model.rhs import P_M0, P_MB, P_MF, P_MUC, P_MUS, S_S, S_V, _eval
 
@@ -135,18 +135,20 @@ def drive(q, t, y, dy, aux, md, ctx):
     brake = min(need, D[D_MTOT] * mus * f * G * cos_g)
     if duty != q[X_DUTY]:
         q[X_ETOL] = LAP_ENERGY_TOL
-    changed = q[X_SIN] != sin_g or q[X_BRAKE] != brake or q[X_DUTY] != duty or q[P_MUS] != mus * f
+    # the grip (mu_s, mu_c) enters the right-hand side only on a sliding axle or the slip curve
+    # (rolling axles: only the switch functions read it, from q): no new evaluation for it there
+    changed = (q[X_SIN] != sin_g or q[X_BRAKE] != brake or q[X_DUTY] != duty
+               or (q[P_MUS] != mus * f and (md[0] != GRIP or md[1] != GRIP)))
     q[X_SIN] = sin_g; q[X_COS] = cos_g; q[X_BRAKE] = brake; q[X_DUTY] = duty
     q[P_MUS] = mus * f; q[P_MUC] = D[D_MUC] * f
     if changed:  # the derivatives and outputs at the new path inputs (the step's first stage)
         _eval(q, t, y, md, S[:0], S[:0], dy, aux)
-    nrow = int(D[D_NROW])
-    if nrow < rows.shape[0]:
-        r = rows[nrow]
-        r[0] = t; r[1] = s; r[2] = v; r[3] = aux[25]; r[4] = y[5]; r[5] = aux[34]; r[6] = aux[35]
-        r[7] = duty; r[8] = brake; r[9] = sin_g; r[10] = kap; r[11] = D[D_EGRADE]; r[12] = D[D_EBRAKE]
-        r[13] = y[14]
-        D[D_NROW] = nrow + 1
+    k = int(D[D_NROW])
+    if k < rows.shape[0]:
+        rows[k, 0] = t; rows[k, 1] = s; rows[k, 2] = v; rows[k, 3] = aux[25]; rows[k, 4] = y[5]
+        rows[k, 5] = aux[34]; rows[k, 6] = aux[35]; rows[k, 7] = duty; rows[k, 8] = brake; rows[k, 9] = sin_g
+        rows[k, 10] = kap; rows[k, 11] = D[D_EGRADE]; rows[k, 12] = D[D_EBRAKE]; rows[k, 13] = y[14]
+        D[D_NROW] = k + 1
 
 
 def path_step(q, t, y, dy, aux, md, ctx):
