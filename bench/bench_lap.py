@@ -51,6 +51,19 @@ def straight_baseline(car, duration_s, repeat):
     return best_of(lambda: K.integrate(*args), repeat)
 
 
+def step_breakdown(lap) -> str:
+    """Where the lap's steps go: at dt, and shorter (s of simulated time and steps) with the motor
+    on (burns: the lap's energy tolerance) and off (the current's decay after a switch, coasting)."""
+    t, duty = lap.rows["t"], lap.rows["duty"][:-1]
+    h = np.diff(t)
+    short = h < sim.DEFAULT_DT * (1 - 1e-9)
+    parts = []
+    for name, on in (("motor on", duty > 0.5), ("motor off", duty <= 0.5)):
+        parts.append(f"{name} {h[on].sum():.1f} s in {on.sum()} steps ({(on & short).sum()} shorter than dt)")
+    return (f"steps: {len(h)} ({(~short).sum()} at dt = {sim.DEFAULT_DT * 1e3:g} ms; the shortest lap at dt would "
+            f"take {int(np.ceil(lap.time / sim.DEFAULT_DT))}); " + ", ".join(parts))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
@@ -67,6 +80,7 @@ def main() -> None:
           f"{len(lap.rows['t'])} steps); goal <= 20 ms on one core: {'PASS' if cpu <= 0.020 else 'FAIL'}")
     print(f"baseline, the straight-line kernel for {lap.time:.1f} s: {b_wall * 1e3:.1f} ms wall, {b_cpu * 1e3:.1f} ms "
           f"CPU; the lap costs {cpu / b_cpu:.2f}x its CPU")
+    print(step_breakdown(lap))
     ratios = np.random.default_rng(0).uniform(3.0, 5.0, a.batch)
     n_single = min(a.batch, 16)
     t0 = time.perf_counter()

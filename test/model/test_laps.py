@@ -128,3 +128,32 @@ def test_the_speed_trace_meets_the_corner_limits_and_brakes_where_an_independent
     gap = v[accel] - _qss_braking_speed(STRAIGHT - s[accel], mu)
     s_meet = np.interp(0.0, gap, s[accel])  # the gap rises to 0 at the meeting point
     assert s_brake == pytest.approx(s_meet, abs=1.0)
+
+
+def test_the_grip_enters_the_right_hand_side_only_on_a_sliding_axle():
+    """lapdrive.drive re-evaluates the step's start when a path input changed, but not for the
+    friction circle's grip alone while both axles roll: the right-hand side reads mu_s and mu_c on
+    a sliding axle (or the slip curve) only, and the switch functions read them from the vector."""
+    from racecar_sim_ros.model import kernel as K
+    from racecar_sim_ros.model.body import NPATH, X_COS, X_DUTY, X_SIN
+
+    p = CAR.as_array()
+    q = np.zeros(p.shape[0] + NPATH)
+    q[:p.shape[0]] = p
+    q[X_COS], q[X_DUTY], q[X_SIN] = math.sqrt(1.0 - 0.03 ** 2), 1.0, 0.03
+    y = np.zeros(K.NS)
+    y[K.S_V] = 6.0
+    y[K.S_WF] = y[K.S_WB] = 6.0 / CAR.R
+    y[K.S_I] = 150.0
+
+    def rhs(mode_b, scale):
+        qs = q.copy()
+        qs[K.P_MUS] *= scale
+        qs[K.P_MUC] *= scale
+        md = np.array([K.GRIP, mode_b, 1.0, 1.0, K.FREE])
+        dy, aux = np.zeros(K.NS), np.zeros(K.NAUX)
+        K._eval(qs, 1.0, y, md, np.zeros(0), np.zeros(0), dy, aux)
+        return np.concatenate([dy, aux])
+
+    assert np.array_equal(rhs(K.GRIP, 1.0), rhs(K.GRIP, 0.7))
+    assert not np.array_equal(rhs(K.SLIDE, 1.0), rhs(K.SLIDE, 0.7))
