@@ -158,5 +158,10 @@ def path_step(q, t, y, dy, aux, md, ctx):
 @overload(path_step)
 def _path_step(q, t, y, dy, aux, md, ctx):
     if isinstance(ctx, types.NoneType):
-        return lambda q, t, y, dy, aux, md, ctx: None
-    return lambda q, t, y, dy, aux, md, ctx: drive(q, t, y, dy, aux, md, ctx)
+        def nothing(q, t, y, dy, aux, md, ctx):
+            return None
+        return nothing
+
+    def lap(q, t, y, dy, aux, md, ctx):
+        drive(q, t, y, dy, aux, md, ctx)
+    return lap
