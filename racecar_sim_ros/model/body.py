@@ -3,10 +3,17 @@
 :func:`body_slope` and :func:`body_pass` (the acceleration, tyre, normal and bearing forces at
 given drive and modes; :func:`solve_body` iterates them for the scalar path),
 :func:`write_motion_rates`, :func:`write_loss_rates` (the state derivatives and loss rates) and
-:func:`write_body_outputs`, :func:`write_motor_outputs` (the output slots, rhs.OUTPUT_NAMES) are inlined (numba ``inline="always"``) into both the scalar
-right-hand side :func:`rhs._eval` and the lane loop :func:`lanes._eval_lanes`. The lanes pass
-constant modes (both axles GRIP) and a fixed bearing iteration count, so the compiler folds the
-branches away and the lane loop stays branch-free; a new force is written here, once.
+:func:`write_body_outputs`, :func:`write_motor_outputs` (the output slots, rhs.OUTPUT_NAMES) are
+inlined (numba ``inline="always"``) into both the scalar right-hand side :func:`rhs._eval` and the
+lane loop :func:`lanes._eval_lanes`: every rate and output slot is written here, once. The lanes
+pass constant modes (both axles GRIP) and a fixed bearing iteration count, so the compiler folds
+the branches away and the lane loop stays branch-free; a new force is written here, once.
+
+The writers take plain numbers that the caller has computed (no min, max or conditional
+expression among the arguments) and use no min or max themselves (a positive part is
+:func:`forward`, branch-free): with a call to min or max inside an inlined writer or in its
+arguments, LLVM no longer vectorised the lane loop (measured: 0 packed AVX2 operations instead
+of ~430; test/model/test_lanes.py checks that the loop vectorises).
 
 Output and rate arrays are addressed as ``A[(base + k) * stride + l]``: the scalar aux/dy vectors
 (base 0, stride 1, l 0) and the lanes' row-major blocks (stride LANES, lane l).
@@ -148,6 +155,13 @@ def solve_body(mode_f, mode_b, muc, sg_f, sg_b, drive, Jbe, mtot, Jf, R, invR, m
 
 
 @njit(inline="always", fastmath=True, error_model="numpy")
+def forward(x):
+    """max(x, 0) without a branch or a call (0.5*(x + |x|): the same number for every finite x
+    below 8e307), which keeps the lane loop vectorised where max did not."""
+    return 0.5 * (x + abs(x))
+
+
+@njit(inline="always", fastmath=True, error_model="numpy")
 def write_motion_rates(A, base, stride, l, v, a, af, ab, dI, Ut, I):
     """The derivatives of s, v, omega_f, omega_b, I and the supplied energy (eq. 11), rhs.STATE_NAMES.
     (The writers take plain numbers, at most 30: CPython passes a longer call as *args, which numba
@@ -167,7 +181,7 @@ def write_loss_rates(A, base, stride, l, mode_f, mode_b, I, Rm, Ubr, Mres, Mm, e
     (speeds below zero are RK4 stage overshoots that the step end clamps: they dissipate nothing);
     the chain loses (1 - e)*M_eff*omega_m; a sliding tyre's force works against its slip speed."""
     am = i12 * ab
-    wfp = max(wf, 0.0); wbp = max(wb, 0.0); wmp = max(wm, 0.0)
+    wfp = forward(wf); wbp = forward(wb); wmp = forward(wm)
     A[(base + 6) * stride + l] = Rm * I * I
     A[(base + 7) * stride + l] = Ubr * I
     A[(base + 8) * stride + l] = Mres * wmp

@@ -15,11 +15,10 @@ step of every lane is either
   That lane's step is then redone by the scalar kernel from the same state.
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
-carries only the common case's electrical specialisation and its rate and output slots (written
-out: through body.py's inlined writers LLVM did not vectorise the lane loop; test/model/test_lanes.py
-compares them with rhs._eval); the body's mechanics, every force, are :mod:`.body`'s
-(body_slope, body_pass), inlined into both this lane loop (constant modes: the branches fold
-away) and :func:`rhs._eval`.
+carries only the common case's electrical specialisation. The body's mechanics, every force
+(body_slope, body_pass), and every rate and output slot (body.write_*) are :mod:`.body`'s,
+inlined into both this lane loop (constant modes: the branches fold away) and
+:func:`rhs._eval`, so the two write the same slots by construction.
 
 Layout: every lane array is one flat float64 vector of rows of LANES values (row r of lane l at
 ``r * LANES + l``): the compiler then sees accesses a whole row apart, and vectorises the lane
@@ -37,7 +36,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.body import body_pass, body_slope
+from racecar_sim_ros.model.body import (body_pass, body_slope, write_body_outputs, write_loss_rates,
+                                       write_motion_rates, write_motor_outputs)
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
                                           W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _in_step,
                                           _hopeless, _phi123, _sample, _switch_g, advance, begin, close_run)
@@ -146,36 +146,18 @@ def _eval_lanes(IN, E):
         disc = U * U - 4.0 * Rb * P
         Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
         Ib = Ibl if lim else I
-        # --- derivatives and outputs, in the slots of body.write_* (written out here: through
-        # those inlined writers LLVM no longer vectorised this loop; test/model/test_lanes.py compares) ---
-        _put(E, S_S, l, v); _put(E, S_V, l, a); _put(E, S_WF, l, ab); _put(E, S_WB, l, ab); _put(E, S_I, l, dI)
-        _put(E, S_E, l, Ut * I)
-        wmp = max(wm, 0.0); wfp = max(wf, 0.0); wbp = max(wb, 0.0)
-        _put(E, 6, l, Rm * I * I)
-        _put(E, 7, l, Ubr * I)
-        _put(E, 8, l, Mres * wmp)
-        _put(E, 9, l, ((1.0 - eta) * (Mm - Mres) - (1.0 - etaJ) * Jr * i12 * ab) * wmp)
-        _put(E, 10, l, Mrf * wfp + Mrb * wbp)
-        _put(E, 11, l, Mbf * wfp + Mbb * wbp)
-        _put(E, 12, l, Fair * v)
-        _put(E, 13, l, 0.0)
-        _put(E, 14, l, Rb * Ib * Ib)
-        # --- outputs (rhs.OUTPUT_NAMES) ---
-        _put(E, E_AUX + 0, l, _at(IN, I_T, l)); _put(E, E_AUX + 1, l, _at(IN, I_Y + S_S, l))
-        _put(E, E_AUX + 2, l, v); _put(E, E_AUX + 3, l, a); _put(E, E_AUX + 4, l, wf)
-        _put(E, E_AUX + 5, l, wb); _put(E, E_AUX + 6, l, ab); _put(E, E_AUX + 7, l, ab)
-        _put(E, E_AUX + 8, l, Ftf); _put(E, E_AUX + 9, l, Ftb); _put(E, E_AUX + 10, l, Fnf)
-        _put(E, E_AUX + 11, l, Fnb); _put(E, E_AUX + 12, l, Tf); _put(E, E_AUX + 13, l, Tb)
-        _put(E, E_AUX + 14, l, Nf); _put(E, E_AUX + 15, l, Nb); _put(E, E_AUX + 16, l, Mrf)
-        _put(E, E_AUX + 17, l, Mrb); _put(E, E_AUX + 18, l, Mbf); _put(E, E_AUX + 19, l, Mbb)
-        _put(E, E_AUX + 20, l, R * wf - v); _put(E, E_AUX + 21, l, R * wb - v)
-        _put(E, E_AUX + 22, l, 0.0); _put(E, E_AUX + 23, l, 0.0); _put(E, E_AUX + 24, l, Fair)
-        _put(E, E_AUX + 25, l, I); _put(E, E_AUX + 26, l, Mm); _put(E, E_AUX + 27, l, wm)
-        _put(E, E_AUX + 28, l, _at(IN, I_Y + S_E, l)); _put(E, E_AUX + 29, l, Ut)
-        _put(E, E_AUX + 30, l, dI); _put(E, E_AUX + 31, l, 0.0)
-        _put(E, E_AUX + 32, l, 1.0 if lim else 0.0); _put(E, E_AUX + 33, l, dI_free)
-        _put(E, E_AUX + 34, l, (U - Rb * Ibl) if lim else Ut); _put(E, E_AUX + 35, l, Ib)
-        _put(E, E_AUX + A_TIP, l, min(Fnf, Fnb))
+        # --- derivatives and outputs: body.py's writers, as rhs._eval writes them (plain numbers) ---
+        batt_loss = Rb * Ib * Ib
+        limited = 1.0 if lim else 0.0
+        Ub = (U - Rb * Ibl) if lim else Ut
+        tip = min(Fnf, Fnb)
+        write_motion_rates(E, 0, LANES, l, v, a, ab, ab, dI, Ut, I)
+        write_loss_rates(E, 0, LANES, l, GRIP, GRIP, I, Rm, Ubr, Mres, Mm, eta, etaJ, Jr, i12, ab, v, wf, wb, wm,
+                         Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, batt_loss)
+        write_body_outputs(E, E_AUX, LANES, l, _at(IN, I_T, l), _at(IN, I_Y + S_S, l), v, a, wf, wb, ab, ab, Ftf, Ftb,
+                           Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb, R, 0.0, 0.0)
+        write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, _at(IN, I_Y + S_E, l), Ut, dI, 0.0, limited, dI_free,
+                            Ub, Ib, tip)
         _put(E, E_BAD, l, 1.0 if bad else 0.0)
 
 

@@ -11,6 +11,8 @@ that end take the next row).
 from __future__ import annotations
 
 import math
+import platform
+import re
 
 import numba
 import numpy as np
@@ -155,3 +157,15 @@ def test_the_lane_evaluation_flags_a_car_held_at_standstill():
 def test_batches_around_the_lane_count(n):
     P = matrix([{"i12": r} for r in np.linspace(3.0, 5.0, n)])
     assert_same(*both(P, EVENTS["distance"]))
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="counts x86 packed instructions")
+def test_the_lane_evaluation_loop_vectorises():
+    """_eval_lanes compiled as the package compiles it holds packed double arithmetic (SSE2 or
+    AVX2): a writer of body.py that stops LLVM vectorising the lane loop (a min or max inside it or
+    among its arguments: measured 0 packed operations) fails here."""
+    f = numba.njit(fastmath=True, error_model="numpy")(LN._eval_lanes.py_func)
+    f(np.zeros(LN.NIN * LN.LANES), np.zeros(LN.NEV * LN.LANES))
+    asm = "\n".join(f.inspect_asm().values())
+    packed = re.findall(r"\b(?:v?(?:add|sub|mul|div|sqrt)pd|vf\w*(?:add|sub)\d*pd)\s", asm)
+    assert len(packed) >= 100, f"{len(packed)} packed double operations in _eval_lanes: the lane loop is not vectorised"
