@@ -8,7 +8,8 @@ step of every lane is either
 - the common step, computed for all lanes at once (:func:`_step_lanes`, :func:`_eval_lanes`):
   both axles GRIP, the current FREE (exponential RK4) or LIMITED (classical RK4, as the scalar
   kernel takes it), the model.md options, the Thevenin battery, the exponential integrator; or
-- one step of the scalar kernel (:func:`kernel.advance` with a one-evaluation slice) from the
+- one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in scratch
+  vectors made once per block) from the
   lane's own work vector: for everything else, and whenever the common step of a lane does not
   pass a check the scalar step makes (energy balance, a switch function turned negative, the
   event inside the step, a standstill hold, power flowing back through the chain).
@@ -40,7 +41,8 @@ from racecar_sim_ros.model.body import (body_pass, body_slope, write_body_output
                                        write_motion_rates, write_motor_outputs)
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
                                           W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _in_step,
-                                          _hopeless, _phi123, _sample, _switch_g, advance, begin, close_run)
+                                          _hopeless, _phi123, _sample, _switch_g, advance_with, begin, close_run,
+                                          step_buffers)
 from racecar_sim_ros.model.params import PARAM_NAMES
 from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP, LIMITED, NAUX, NS, P_A, P_BATM,
                                        P_BRM, P_C, P_D, P_DRAGCOG, P_ETA, P_ETAJ, P_HAIR, P_I12, P_IMAX, P_JB, P_JF,
@@ -50,9 +52,11 @@ from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP,
 
 #: parameter sets in flight per thread (the length of every lane row)
 LANES = 16
-#: fixed bearing-torque iterations of the common step (rhs._eval iterates to 1e-11 N*m; each
-#: iteration shrinks the change by ~1e-5 on cars like the published one, so it stops after 3)
-BEARING_ITERATIONS = 4
+#: fixed bearing-torque passes of the common step: rhs._eval (body.solve_body) passes until the
+#: torques change by less than 1e-11 N*m; each pass shrinks the change by ~1e-5 on cars like the
+#: published one, so it stops after 3 with the same numbers as these 3 (where it needs a 4th, the
+#: lanes' torques are off by ~1e-5 of its 1e-11 N*m tolerance)
+BEARING_ITERATIONS = 3
 NPAR = len(PARAM_NAMES)
 #: rows of an evaluation's input block: parameters 0..NPAR-1, then the state, the time, the limiter flag
 I_Y = NPAR
@@ -64,8 +68,8 @@ NIN = I_LIM + 1
 E_AUX = NS
 E_BAD = E_AUX + NAUX
 NEV = E_BAD + 1
-#: rows of the step's coefficients (_step_lanes)
-NPH = 11
+#: rows of the step's coefficients (_phis, _step_lanes)
+NPH = 12
 
 
 @njit(inline="always")
@@ -90,7 +94,10 @@ def _eval_lanes(IN, E):
     """rhs._eval of every lane in the common case (both axles GRIP, model.md options, Thevenin
     battery; input row I_LIM = 1 where the current is LIMITED), from input block IN into output
     block E. Row E_BAD is 1 where the common case does not hold at this state (standstill hold,
-    power flowing back through the chain, an ill-posed acceleration, a current at zero falling)."""
+    power flowing back through the chain, an ill-posed acceleration, a current at zero falling).
+    The forces and the slots are body.py's, as rhs._eval's: a lap's lanes would read the path
+    inputs (body.X_SIN .. X_DUTY, the scaled grip) from input rows after I_LIM and pass
+    body_pass the path force and gravity normal to the road where this passes 0 and G."""
     for l in range(LANES):
         lf = _at(IN, P_LF, l); lb = _at(IN, P_LB, l); w = _at(IN, P_W, l); m0 = _at(IN, P_M0, l)
         mf = _at(IN, P_MF, l); mb = _at(IN, P_MB, l); Jf = _at(IN, P_JF, l); Jr = _at(IN, P_JR, l)
@@ -179,27 +186,11 @@ def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
     kernel._enforce_invariants of two rolling axles. Stage outputs in E2, E3, E4 (their E_BAD
     rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD)."""
     _stage(IN, Y0, K1, H, 0.5, T, 0.5)
-    # rates and phi functions (scalar loop: exp has no vector form here); PH rows: lam e1 e2 h1 h2 p1 p2 p3,
-    # then the stage currents of stages 2, 3, 4
-    bad_lam = np.zeros(LANES)
-    for l in range(LANES):
-        lam = 0.0
-        if _at(IN, I_LIM, l) < 0.5:
-            lam = (_at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l) + _at(IN, P_RBATT, l)
-                   + _at(IN, P_LSR, l) * _at(IN, P_I12, l) * _at(IN, I_Y + S_WB, l)) / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
-            if lam <= 0.0:  # the scalar step takes classical RK4 there
-                bad_lam[l] = 1.0
-                lam = 0.0
-        z = -lam * H[l]
-        e1 = math.exp(z); e2 = math.exp(0.5 * z)
-        h1, h2, _ = _phi123(0.5 * z, e2)
-        p1, p2, p3 = _phi123(z, e1)
-        for r, x in enumerate((lam, e1, e2, h1, h2, p1, p2, p3)):
-            _put(PH, r, l, x)
+    _phis(IN, H, PH)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 2)
     _eval_lanes(IN, E2)
     for l in range(LANES):
-        if bad_lam[l] > 0.0:
+        if _at(PH, 11, l) > 0.0:
             _put(E2, E_BAD, l, 1.0)
     _stage(IN, Y0, E2, H, 0.5, T, 0.5)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 3)
@@ -208,6 +199,40 @@ def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 4)
     _eval_lanes(IN, E4)
     _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT)
+
+
+@njit(cache=True, error_model="numpy")
+def _phis(IN, H, PH):
+    """The step's rate and phi functions of every lane into PH (rows: lam e1 e2 h1 h2 p1 p2 p3, the
+    three stage currents, then 1 where lam <= 0: the scalar step takes classical RK4 there):
+    kernel._phi123's numbers, its closed forms computed across the lanes (exp itself has no vector
+    form here), its series only in the lanes with |z| < 1."""
+    for l in range(LANES):
+        lam = 0.0
+        _put(PH, 11, l, 0.0)
+        if _at(IN, I_LIM, l) < 0.5:
+            lam = (_at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l) + _at(IN, P_RBATT, l)
+                   + _at(IN, P_LSR, l) * _at(IN, P_I12, l) * _at(IN, I_Y + S_WB, l)) / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
+            if lam <= 0.0:
+                _put(PH, 11, l, 1.0)
+                lam = 0.0
+        z = -lam * H[l]
+        _put(PH, 0, l, lam); _put(PH, 1, l, math.exp(z)); _put(PH, 2, l, math.exp(0.5 * z))
+    for l in range(LANES):  # kernel._phi123 beyond |z| = 1
+        z = -_at(PH, 0, l) * H[l]
+        h1 = (_at(PH, 2, l) - 1.0) / (0.5 * z)
+        p1 = (_at(PH, 1, l) - 1.0) / z
+        p2 = (p1 - 1.0) / z
+        _put(PH, 3, l, h1); _put(PH, 4, l, (h1 - 1.0) / (0.5 * z))
+        _put(PH, 5, l, p1); _put(PH, 6, l, p2); _put(PH, 7, l, (p2 - 0.5) / z)
+    for l in range(LANES):
+        z = -_at(PH, 0, l) * H[l]
+        if abs(0.5 * z) < 1.0:
+            h1, h2, _ = _phi123(0.5 * z, _at(PH, 2, l))
+            _put(PH, 3, l, h1); _put(PH, 4, l, h2)
+        if abs(z) < 1.0:
+            p1, p2, p3 = _phi123(z, _at(PH, 1, l))
+            _put(PH, 5, l, p1); _put(PH, 6, l, p2); _put(PH, 7, l, p3)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -418,6 +443,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
     PH = np.zeros(NPH * LANES); T = np.zeros(LANES); H = np.zeros(LANES); HCTL = np.zeros(LANES)
     STEP = np.zeros(LANES); ok = np.zeros(LANES)
     rec = np.zeros((1, NREC))
+    buf, keep = step_buffers()  # the scalar steps' scratch vectors, made once per block
     t_end = t_max if kind != EV_DURATION else min(target, t_max)
     ns_t = sample_t.shape[0]
     for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
@@ -451,8 +477,9 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                     inlane[l] = False
                 # one scalar step (a lane that can never take a common step: its whole run)
                 slice_evals = 1 if common[l] else 1 << 62
-                if ws[W_CODE] != R_RUNNING or advance(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i],
-                                                      0.0, rec, 0, ws, max_steps, max_switches, slice_evals):
+                if ws[W_CODE] != R_RUNNING or advance_with(P[i], kind, target, t_max, dt, u_t, u_v, sample_t,
+                                                           samples[i], 0.0, rec, 0, ws, max_steps, max_switches,
+                                                           slice_evals, buf, keep):
                     _finish_row(P[i], ws, i, samples, sample_t, codes, times, finals, switches)
                     nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
         if running == 0:
@@ -482,8 +509,8 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
             if ok[l] < 0.5:
                 _to_ws(ws, l, Y, DA, T, HCTL, STEP)
                 inlane[l] = False
-                done = advance(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0, ws,
-                               max_steps, max_switches, 1)
+                done = advance_with(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0, ws,
+                                    max_steps, max_switches, 1, buf, keep)
             elif kind != EV_DURATION and int(STEP[l]) % 10 == 0:
                 _to_ws(ws, l, Y, DA, T, HCTL, STEP)
                 code = _hopeless(P[i], kind, target, t_max, ws[W_T], ws[W_Y:W_Y + NS], ws[W_DY:W_DY + NS],
