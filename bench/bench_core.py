@@ -10,6 +10,8 @@
    (``kernel.integrate_batch``), against one run of the same kernel (``simulate_batch`` of one
    set) and against one ``simulate`` call (what a loop of single runs costs a user: it also
    records every output).
+3. The same lockstep batches on one thread against one kernel run, in the thread's CPU time: a
+   figure that other load on the machine moves little (2. depends on the cores the threads get).
 
 Machines here are noisy: compare the ratios, not the absolute times (best of --repeat).
 
@@ -23,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -35,13 +38,13 @@ from racecar_sim_ros.model.sim import batch_arguments  # noqa: E402
 from reference_ivp import ReferenceModel  # noqa: E402
 
 
-def best_of(fn, repeat):
+def best_of(fn, repeat, clock=time.perf_counter):
     best = np.inf
     out = None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best, out
 
 
@@ -83,6 +86,25 @@ def batches(car, repeat):
               f"({n / t_thr * t_one:4.2f} x); goal >= 4x one kernel run: {'PASS' if ratio >= 4.0 else 'FAIL'}")
 
 
+def per_core(car, repeat):
+    """The lockstep batch on one thread against one kernel run, both in the thread's CPU time
+    (numba's single thread runs in the calling one)."""
+    e100 = Event.distance(100)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        t_one, _ = best_of(lambda: simulate_batch(car, e100), repeat, time.thread_time)
+        rng = np.random.default_rng(1)
+        for n in (64, 1024):
+            P = np.repeat(car.as_array()[None, :], n, axis=0)
+            P[:, IDX["i12"]] = rng.uniform(3.0, 5.0, n)
+            t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, repeat // 2), time.thread_time)
+            print(f"  {n:5d} sets, one thread (CPU time): lockstep {n / t_b:8.0f} runs/s = {n / t_b * t_one:5.2f} x "
+                  f"one kernel run ({1 / t_one:.0f} runs/s, CPU time)")
+    finally:
+        numba.set_num_threads(threads)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="repetitions per measurement (best is kept)")
@@ -96,6 +118,7 @@ def main(argv=None) -> int:
         simulate_batch(car, ev)
     single_runs(car, ref, args.repeat)
     batches(car, args.repeat)
+    per_core(car, args.repeat)
     return 0
 
 

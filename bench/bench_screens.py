@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     print(f"cores (numba threads): {numba.get_num_threads()}; load average before: {os.getloadavg()[0]:.2f}")
     simulate(car.params, ev)  # load the compiled kernels
     simulate_batch([car.params] * 8, ev)
-    sobol_indices(car, n_base=8, calc_second_order=True, max_runs=10**6)
+    sobol_indices(car, n_base=8, calc_second_order=True, max_runs=sobol_runs(8, k, calc_second_order=True))
     monte_carlo(car, n_samples=64)
 
     t_kernel, _ = best(lambda: simulate_batch(car.params, ev, sample_t=[1.0, 2.0, 3.0]), 10)
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     print(f"single run (0 -> 40 km/h): kernel {t_kernel * 1e3:.3f} ms, simulate {t_sim * 1e3:.3f} ms\n")
 
     runs = sobol_runs(a.sobol_n, k, calc_second_order=True)
-    t_sobol, res = best(lambda: sobol_indices(car, n_base=a.sobol_n, calc_second_order=True, max_runs=10**7),
+    t_sobol, res = best(lambda: sobol_indices(car, n_base=a.sobol_n, calc_second_order=True, max_runs=runs),
                         max(1, a.repeat - 1))
     print(f"Sobol, {k} inputs, N = {a.sobol_n} (second order): {runs} runs in {t_sobol:.1f} s "
           f"({runs / t_sobol:.0f} runs/s; goal <= 60 s: {'PASS' if t_sobol <= 60 else 'FAIL'})")
