@@ -52,11 +52,9 @@ from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP,
 
 #: parameter sets in flight per thread (the length of every lane row)
 LANES = 16
-#: fixed bearing-torque passes of the common step: rhs._eval (body.solve_body) passes until the
-#: torques change by less than 1e-11 N*m; each pass shrinks the change by ~1e-5 on cars like the
-#: published one, so it stops after 3 with the same numbers as these 3 (where it needs a 4th, the
-#: lanes' torques are off by ~1e-5 of its 1e-11 N*m tolerance)
-BEARING_ITERATIONS = 3
+#: fixed bearing-torque iterations of the common step (rhs._eval iterates to 1e-11 N*m; each
+#: iteration shrinks the change by ~1e-5 on cars like the published one, so it stops after 3)
+BEARING_ITERATIONS = 4
 NPAR = len(PARAM_NAMES)
 #: rows of an evaluation's input block: parameters 0..NPAR-1, then the state, the time, the limiter flag
 I_Y = NPAR
