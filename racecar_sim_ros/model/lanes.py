@@ -8,11 +8,11 @@ step of every lane is either
 - the common step, computed for all lanes at once (:func:`_step_lanes`, :func:`_eval_lanes`):
   both axles GRIP, the current FREE (exponential RK4) or LIMITED (classical RK4, as the scalar
   kernel takes it), the model.md options, the Thevenin battery, the exponential integrator; or
-- one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in scratch
-  vectors made once per block) from the
-  lane's own work vector: for everything else, and whenever the common step of a lane does not
-  pass a check the scalar step makes (energy balance, a switch function turned negative, the
-  event inside the step, a standstill hold, power flowing back through the chain).
+- one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in
+  scratch vectors made once per block) from the lane's own work vector: for everything else, and
+  whenever the common step of a lane does not pass a check the scalar step makes (energy
+  balance, a switch function turned negative, the event inside the step, a standstill hold,
+  power flowing back through the chain).
   That lane's step is then redone by the scalar kernel from the same state.
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
