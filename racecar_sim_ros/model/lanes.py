@@ -477,7 +477,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                 slice_evals = 1 if common[l] else 1 << 62
                 if ws[W_CODE] != R_RUNNING or advance_with(P[i], kind, target, t_max, dt, u_t, u_v, sample_t,
                                                            samples[i], 0.0, rec, 0, ws, max_steps, max_switches,
-                                                           slice_evals, buf, keep):
+                                                           slice_evals, buf, keep, None):
                     _finish_row(P[i], ws, i, samples, sample_t, codes, times, finals, switches)
                     nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
         if running == 0:
@@ -508,7 +508,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                 _to_ws(ws, l, Y, DA, T, HCTL, STEP)
                 inlane[l] = False
                 done = advance_with(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0, ws,
-                                    max_steps, max_switches, 1, buf, keep)
+                                    max_steps, max_switches, 1, buf, keep, None)
             elif kind != EV_DURATION and int(STEP[l]) % 10 == 0:
                 _to_ws(ws, l, Y, DA, T, HCTL, STEP)
                 code = _hopeless(P[i], kind, target, t_max, ws[W_T], ws[W_Y:W_Y + NS], ws[W_DY:W_DY + NS],
