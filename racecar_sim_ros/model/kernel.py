@@ -459,7 +459,7 @@ def step_buffers():
     b = (np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros(NMODE), np.zeros(NS), np.zeros(NS), np.zeros(NS),
          np.zeros(NS), np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros(NS), np.zeros(NS), np.zeros(NAUX),
          np.zeros(NS), np.zeros(NS), np.zeros(NS), np.zeros(NMODE), np.zeros(NMODE))
-    return b, np.zeros(4, dtype=np.bool_)
+    return b, np.zeros(5, dtype=np.bool_)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")  # entry point: releases the GIL (worker threads run in parallel)
@@ -487,7 +487,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
     driver; None: nothing)."""
     for x in b:
         x[:] = 0.0
-    keep[:] = False  # keep[3] (tip-over) stays False
+    keep[:] = False  # keep[3] (tip-over) and keep[4] (the path's speed switch) stay False
     y, dy, aux, md, yn, dyn, k2, k3, k4, tmp, aux_n, ytry, dtry, auxt, yprev, dprev, yrec, mdprev, mdtry = b
     # contiguous copies (views into ws would compile the hot path for strided arrays)
     y[:] = ws[W_Y:W_Y + NS]; dy[:] = ws[W_DY:W_DY + NS]; aux[:] = ws[W_AUX:W_AUX + NAUX]
@@ -560,7 +560,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         # --- mode switches and tip-over: locate (bisection) the first that fires ---
         first_sw = -1
         first_h = h
-        for sw in range(4):
+        for sw in range(5):  # (4: a path's speed switch, the eco driver's burn/coast; no mode to change)
             if not keep[sw] and _switch_g(p, aux_n, md, sw) < 0.0:
                 hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt, method)
                 n_eval += 5 * nb
@@ -605,7 +605,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
             if first_sw == 3:
                 code = R_TIPPED  # a tyre's normal force reached zero: the wheels lift off
                 done = True
-            elif first_sw >= 0:
+            elif 0 <= first_sw < 3:
                 ytry[:] = y
                 c = _apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
                 _eval(p, t, y, md, u_t, u_v, dy, aux)

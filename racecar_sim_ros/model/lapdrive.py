@@ -7,6 +7,11 @@ forward-backward speed profile one step ahead (model/laps.py). Above the braking
 is off and the brakes take the speed down the curve; below it the driver is the full-throttle
 one (mode FULL) or burns to v_hi and coasts to v_lo (mode ECO). It sets the path inputs (body.X_*)
 and, where one changed, the derivatives and outputs at the step's start, and writes the lap's row.
+The eco driver's switches are located, not sampled: the driver sets the speed the step must end at
+(body.X_VSW, X_VDIR: v_hi while burning, v_lo while coasting; the kernel's switch 4), so a step
+ends where v crosses it and the next one starts on the other throttle (a band v_hi = v_lo, a
+constant speed, switches at the steps' starts: located, its switches would chatter at the motor
+current's time constant).
 
 :func:`path_step` is what the kernel calls: the driver for a lap's context (:func:`lap_context`),
 nothing for ``None`` (a straight run: the kernel's loop compiles without it). The driver runs inside
@@ -21,7 +26,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from racecar_sim_ros.model.body import GRIP, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_WORK
+from racecar_sim_ros.model.body import GRIP, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_VDIR, X_VSW, X_WORK
 from racecar_sim_ros.model.params import G
 from racecar_sim_ros.model.rhs import P_M0, P_MB, P_MF, P_MUC, P_MUS, S_S, S_V, _eval
 
@@ -98,10 +103,11 @@ def account_work(q, D, s):
 
 @njit(cache=True, error_model="numpy")
 def _controls(D, v, vb):
-    """(duty, brake force (N) before the grip cap) of the driver at speed v under braking speed vb."""
+    """(duty, brake force (N) before the grip cap, the direction and speed (m/s) of the step's
+    speed switch: body.X_VDIR, X_VSW) of the driver at speed v under braking speed vb."""
     if v >= vb - BRAKE_MARGIN and v > 0.0:
         dt = D[D_DT]
-        return 0.0, max(D[D_MTOT] * (v * v - vb * vb) / (2.0 * max(v * dt, 1e-6)), 0.0)
+        return 0.0, max(D[D_MTOT] * (v * v - vb * vb) / (2.0 * max(v * dt, 1e-6)), 0.0), 0.0, 0.0
     if D[D_MODE] == ECO:
         burning = D[D_BURN] > 0.5
         if burning and v >= D[D_VHI]:
@@ -109,8 +115,12 @@ def _controls(D, v, vb):
         elif not burning and v <= D[D_VLO]:
             burning = True
         D[D_BURN] = 1.0 if burning else 0.0
-        return (1.0 if burning else 0.0), 0.0
-    return 1.0, 0.0
+        if D[D_VHI] <= D[D_VLO]:
+            return (1.0 if burning else 0.0), 0.0, 0.0, 0.0
+        if burning:  # ends where v rises to v_hi
+            return 1.0, 0.0, 1.0, D[D_VHI]
+        return 0.0, 0.0, -1.0, D[D_VLO]  # ... falls to v_lo
+    return 1.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -131,7 +141,8 @@ def drive(q, t, y, dy, aux, md, ctx):
     D[D_JS] = js; D[D_JK] = jk; D[D_JB] = jb; D[D_KAP] = kap
     if s_ahead >= D[D_DIST]:
         vb = math.inf  # past the line: no braking for a corner beyond it
-    duty, need = _controls(D, v, vb)
+    duty, need, vdir, vsw = _controls(D, v, vb)
+    q[X_VDIR] = vdir; q[X_VSW] = vsw
     brake = min(need, D[D_MTOT] * mus * f * G * cos_g)
     if duty != q[X_DUTY]:
         q[X_ETOL] = LAP_ENERGY_TOL

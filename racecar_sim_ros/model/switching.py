@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from numba import njit
 
+from racecar_sim_ros.model.body import X_VDIR, X_VSW
 from racecar_sim_ros.model.rhs import (A_TIP, CURVE, FREE, GRIP, LIMITED, NS, P_IMAX, P_IRAMP, P_LAUM,  # noqa: F401
                                        P_MUS, P_R, P_TYRE, RAMPING, S_I, S_V, S_WB, S_WF, SLIDE, _eval, choice, current_limit,
                                        ramp_end)
@@ -23,7 +24,8 @@ NREC = 1 + NS + NMODE
 
 @njit(cache=True, error_model="numpy")
 def _switch_g(p, aux, md, sw):
-    """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter, 3 tip-over).
+    """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter, 3 tip-over,
+    4 the path's speed switch).
 
     It turns negative when the mode must change. GRIP: margin mu_s*F_n - |F_t| of the needed tyre
     force. SLIDE: slip speed times its sign. FREE: I_lim(t) - I (I_max, or the rising limit of the
@@ -31,9 +33,15 @@ def _switch_g(p, aux, md, sw):
     the current would fall by itself). RAMPING: that dI/dt minus the ramp's rate, or the time left
     until the ramp reaches I_max (then LIMITED), whichever is smaller. Tip-over (it
     ends the run): the smaller tyre normal force, or -1 where the acceleration is ill-posed.
+    Path speed (a lap's eco driver sets body.X_VSW, X_VDIR before each step; no mode of its own:
+    the step ends at the crossing and the driver switches the throttle there): X_VDIR*(X_VSW - v).
     """
     if sw == 3:
         return aux[A_TIP]
+    if sw == 4:
+        if p.shape[0] > X_VDIR and p[X_VDIR] != 0.0:
+            return p[X_VDIR] * (p[X_VSW] - aux[2])
+        return 1.0
     if sw == 2:
         if md[4] == FREE:
             return current_limit(p, aux[0])[0] - aux[25]  # (I_max unless the soft start is on)

@@ -157,3 +157,20 @@ def test_the_grip_enters_the_right_hand_side_only_on_a_sliding_axle():
 
     assert np.array_equal(rhs(K.GRIP, 1.0), rhs(K.GRIP, 0.7))
     assert not np.array_equal(rhs(K.SLIDE, 1.0), rhs(K.SLIDE, 0.7))
+
+
+def test_the_eco_lap_converges_with_dt():
+    """The eco driver switches burn -> coast where v reaches v_hi and coast -> burn where v falls
+    to v_lo, located inside the step (a switch function, as the grip/slide switches): the lap's
+    time and energy converge with dt (measured: 3e-5 s and 2.2e-6 between 20 and 2.5 ms).
+    Switching at the start of the step moved them irregularly by up to 0.6 s and 3e-3 (dt 20 / 10
+    / 5 / 2.5 ms: 217.37 / 217.12 / 217.51 / 217.96 s)."""
+    from racecar_sim_ros.model.track import load_track
+
+    eco = load_track("eco_loop")
+    laps = {dt: simulate_lap(CAR, eco, Driver.eco(20, 30), dt=dt) for dt in (2e-2, 1e-2, 5e-3, 2.5e-3)}
+    assert all(lap.reached for lap in laps.values())
+    ref = laps[2.5e-3]
+    for lap in laps.values():
+        assert abs(lap.time - ref.time) < 1e-3
+        assert lap.energy == pytest.approx(ref.energy, rel=2e-5)
