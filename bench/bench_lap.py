@@ -52,16 +52,19 @@ def straight_baseline(car, duration_s, repeat):
 
 
 def step_breakdown(lap) -> str:
-    """Where the lap's steps go: at dt, and shorter (s of simulated time and steps) with the motor
-    on (burns: the lap's energy tolerance) and off (the current's decay after a switch, coasting)."""
+    """Where the lap's steps go: at dt, shorter and longer (s of simulated time and steps) with the
+    motor on (burns: the lap's energy tolerance) and off (the current's decay after a switch; the
+    eco coasts' steps of up to lapdrive.COAST_STEPS dt)."""
     t, duty = lap.rows["t"], lap.rows["duty"][:-1]
     h = np.diff(t)
     short = h < sim.DEFAULT_DT * (1 - 1e-9)
+    long = h > sim.DEFAULT_DT * (1 + 1e-9)
     parts = []
     for name, on in (("motor on", duty > 0.5), ("motor off", duty <= 0.5)):
-        parts.append(f"{name} {h[on].sum():.1f} s in {on.sum()} steps ({(on & short).sum()} shorter than dt)")
-    return (f"steps: {len(h)} ({(~short).sum()} at dt = {sim.DEFAULT_DT * 1e3:g} ms; the shortest lap at dt would "
-            f"take {int(np.ceil(lap.time / sim.DEFAULT_DT))}); " + ", ".join(parts))
+        parts.append(f"{name} {h[on].sum():.1f} s in {on.sum()} steps ({(on & short).sum()} shorter than dt, "
+                     f"{(on & long).sum()} longer)")
+    return (f"steps: {len(h)} ({(~short & ~long).sum()} at dt = {sim.DEFAULT_DT * 1e3:g} ms; the shortest lap at dt "
+            f"would take {int(np.ceil(lap.time / sim.DEFAULT_DT))}); " + ", ".join(parts))
 
 
 def main() -> None:

@@ -28,9 +28,10 @@ from racecar_sim_ros.model.params import PARAM_NAMES
 #: step may have (kernel._energy_ok)
 X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL = range(len(PARAM_NAMES), len(PARAM_NAMES) + 7)
 #: the path's speed switch (switching._switch_g's switch 4, located inside the step like the
-#: grip/slide switches): it fires where X_VDIR*(X_VSW - v) turns negative (X_VDIR 0: never)
-X_VSW, X_VDIR = X_ETOL + 1, X_ETOL + 2
-NPATH = X_VDIR + 1 - len(PARAM_NAMES)
+#: grip/slide switches): it fires where X_VDIR*(X_VSW - v) turns negative (X_VDIR 0: never); the
+#: longest step (s) the path allows now (kernel.longest_step; 0: dt)
+X_VSW, X_VDIR, X_HMAX = X_ETOL + 1, X_ETOL + 2, X_ETOL + 3
+NPATH = X_HMAX + 1 - len(PARAM_NAMES)
 
 
 @njit(inline="always")

@@ -4,9 +4,10 @@ Everything here works on the packed parameter vector (order :data:`params.PARAM_
 state vector (order :data:`rhs.STATE_NAMES`), so that one run and a batch of thousands share the same
 compiled code. The integrator is an exponential RK4 (:func:`_rk4`: the motor current's fast
 relaxation taken exactly, classical RK4 for the other states; method M_RK4 is classical RK4
-throughout) with the longest step dt, refined through the launch and shortened where a step would
-break the energy balance; grip/slide switches are located by bisection inside the step (events;
-a slide is only entered where it is consistent, so modes never chatter); event times (target
+throughout) with the longest step dt (a lap's eco coast: its own, :func:`longest_step`), refined
+through the launch and shortened where a step would break the energy balance; grip/slide switches
+(and a lap's eco burn/coast speeds) are located by bisection inside the step (events; a slide is
+only entered where it is consistent, so modes never chatter); event times (target
 speed, distance) are found by cubic Hermite interpolation inside the step, not rounded to it.
 Every run ends: at its target, at t_max, with a reason (tips over, stuck ...) or at its step
 budget; :func:`advance` runs it in slices so that Python (Ctrl-C) regains control between them.
@@ -20,7 +21,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.body import step_energy_tol
+from racecar_sim_ros.model.body import X_HMAX, step_energy_tol
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
 from racecar_sim_ros.model.rhs import (_eval, _stored, electrical_rate, electrical_rate_at, next_kink,  # noqa: F401
@@ -307,6 +308,14 @@ NWORK = W_MD + NMODE
 SLICE_EVALS = 200_000
 
 
+@njit(cache=True, error_model="numpy")
+def longest_step(p, dt):
+    """The longest step (s): dt, or the path's own (body.X_HMAX: a lap's eco coast) where it set one."""
+    if p.shape[0] > X_HMAX and p[X_HMAX] > 0.0:
+        return p[X_HMAX]
+    return dt
+
+
 #: relative energy residual allowed in one step (the default car stays below 2e-4 at its launch)
 ENERGY_TOL = 1e-3
 
@@ -523,7 +532,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
             for sw in range(3):
                 keep[sw] = _switch_g(p, aux, md, sw) < 0.0
         # short steps through the launch (stuck -> rolling, current rise), then dt
-        h = min(dt, 2e-5 + 0.25 * t)
+        h = min(longest_step(p, dt), 2e-5 + 0.25 * t)
         if method == M_RK4 and md[4] == FREE:
             # classical RK4 must stay inside its stability region for the electrical mode
             lam = electrical_rate(p, y, u_t.shape[0] == 0)

@@ -11,7 +11,7 @@ The eco driver's switches are located, not sampled: the driver sets the speed th
 (body.X_VSW, X_VDIR: v_hi while burning, v_lo while coasting; the kernel's switch 4), so a step
 ends where v crosses it and the next one starts on the other throttle (a band v_hi = v_lo, a
 constant speed, switches at the steps' starts: located, its switches would chatter at the motor
-current's time constant).
+current's time constant). While coasting the steps may be up to COAST_STEPS * dt (body.X_HMAX).
 
 :func:`path_step` is what the kernel calls: the driver for a lap's context (:func:`lap_context`),
 nothing for ``None`` (a straight run: the kernel's loop compiles without it). The driver runs inside
@@ -26,11 +26,16 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from racecar_sim_ros.model.body import GRIP, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_S0, X_SIN, X_VDIR, X_VSW, X_WORK
+from racecar_sim_ros.model.body import GRIP, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, X_S0, X_SIN, X_VDIR, X_VSW, X_WORK
 from racecar_sim_ros.model.params import G
 from racecar_sim_ros.model.rhs import P_M0, P_MB, P_MF, P_MUC, P_MUS, S_S, S_V, _eval
 
 FULL, ECO = 0, 1
+#: the eco driver's coasts take steps of up to COAST_STEPS * dt: the motor off and its current
+#: decayed, the switch to burn located, the dynamics are smooth (the grade is read at the midpoint
+#: of such a step). The eco loop at dt 20 ms: 7725 steps instead of 15001, 6.8e-4 s and 3e-6 of
+#: the energy from the lap at 2.5 ms (8: 6549 steps, 2.1e-3 s)
+COAST_STEPS = 4
 #: the driver brakes where the speed is within this of the braking curve (m/s)
 BRAKE_MARGIN = 0.01
 #: relative energy residual a lap's step may have from the driver's first throttle switch on
@@ -130,19 +135,20 @@ def drive(q, t, y, dy, aux, md, ctx):
     s = y[S_S]; v = y[S_V]
     account_work(q, D, s)
     dt = D[D_DT]; L_track = D[D_LEN]; closed = D[D_CLOSED] > 0.5; mus = D[D_MUS]
-    sin_g, js = _track_at(S, SIN, L_track, closed, s + 0.5 * v * dt, int(D[D_JS]))
-    cos_g = math.sqrt(1.0 - sin_g * sin_g)
     kap, jk = _track_at(S, KAP, L_track, closed, s, int(D[D_JK]))
-    # friction circle: the grip left for the longitudinal tyre forces
-    u = v * v * abs(kap) / (mus * G * cos_g)
-    f = math.sqrt(max(1.0 - u * u, 1e-6))
     s_ahead = s + v * dt
     vb, jb = _track_at(S, VB, L_track, closed, s_ahead, int(D[D_JB]))
-    D[D_JS] = js; D[D_JK] = jk; D[D_JB] = jb; D[D_KAP] = kap
     if s_ahead >= D[D_DIST]:
         vb = math.inf  # past the line: no braking for a corner beyond it
     duty, need, vdir, vsw = _controls(D, v, vb)
-    q[X_VDIR] = vdir; q[X_VSW] = vsw
+    h_max = COAST_STEPS * dt if vdir < 0.0 else dt
+    q[X_VDIR] = vdir; q[X_VSW] = vsw; q[X_HMAX] = h_max
+    sin_g, js = _track_at(S, SIN, L_track, closed, s + 0.5 * v * h_max, int(D[D_JS]))
+    cos_g = math.sqrt(1.0 - sin_g * sin_g)
+    D[D_JS] = js; D[D_JK] = jk; D[D_JB] = jb; D[D_KAP] = kap
+    # friction circle: the grip left for the longitudinal tyre forces
+    u = v * v * abs(kap) / (mus * G * cos_g)
+    f = math.sqrt(max(1.0 - u * u, 1e-6))
     brake = min(need, D[D_MTOT] * mus * f * G * cos_g)
     if duty != q[X_DUTY]:
         q[X_ETOL] = LAP_ENERGY_TOL

@@ -170,6 +170,8 @@ def test_the_eco_lap_converges_with_dt():
     eco = load_track("eco_loop")
     laps = {dt: simulate_lap(CAR, eco, Driver.eco(20, 30), dt=dt) for dt in (2e-2, 1e-2, 5e-3, 2.5e-3)}
     assert all(lap.reached for lap in laps.values())
+    # the coasts' steps are up to lapdrive.COAST_STEPS dt: fewer steps than the lap at dt would take
+    assert len(laps[2e-2].rows["t"]) < laps[2e-2].time / 2e-2
     ref = laps[2.5e-3]
     for lap in laps.values():
         assert abs(lap.time - ref.time) < 1e-3
