@@ -162,7 +162,8 @@ def test_the_grip_enters_the_right_hand_side_only_on_a_sliding_axle():
 def test_the_eco_lap_converges_with_dt():
     """The eco driver switches burn -> coast where v reaches v_hi and coast -> burn where v falls
     to v_lo, located inside the step (a switch function, as the grip/slide switches): the lap's
-    time and energy converge with dt (measured: 3e-5 s and 2.2e-6 between 20 and 2.5 ms).
+    time and energy converge with dt (measured: 6.8e-4 s and 3.1e-6 between 20 and 2.5 ms, the coasts
+    in steps of up to 4 dt; 3e-5 s and 2.2e-6 with the coasts at dt).
     Switching at the start of the step moved them irregularly by up to 0.6 s and 3e-3 (dt 20 / 10
     / 5 / 2.5 ms: 217.37 / 217.12 / 217.51 / 217.96 s)."""
     from racecar_sim_ros.model.track import load_track
