@@ -141,7 +141,12 @@ def drive(q, t, y, dy, aux, md, ctx):
     if s_ahead >= D[D_DIST]:
         vb = math.inf  # past the line: no braking for a corner beyond it
     duty, need, vdir, vsw = _controls(D, v, vb)
-    h_max = COAST_STEPS * dt if vdir < 0.0 else dt
+    h_max = dt
+    if vdir < 0.0:  # a coast's longer step, where the car cannot reach the braking curve in it
+        s_far = s + v * COAST_STEPS * dt
+        vb_far, _ = _track_at(S, VB, L_track, closed, s_far, jb)
+        if s_far >= D[D_DIST] or min(vb, vb_far) - BRAKE_MARGIN > v:
+            h_max = COAST_STEPS * dt
     q[X_VDIR] = vdir; q[X_VSW] = vsw; q[X_HMAX] = h_max
     sin_g, js = _track_at(S, SIN, L_track, closed, s + 0.5 * v * h_max, int(D[D_JS]))
     cos_g = math.sqrt(1.0 - sin_g * sin_g)
