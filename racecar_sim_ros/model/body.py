@@ -4,8 +4,8 @@
 given drive and modes; :func:`solve_body` iterates them for the scalar path),
 :func:`write_motion_rates`, :func:`write_loss_rates` (the state derivatives and loss rates) and
 :func:`write_body_outputs`, :func:`write_motor_outputs` (the output slots, rhs.OUTPUT_NAMES) are
-inlined (numba ``inline="always"``) into both the scalar right-hand side :func:`rhs._eval` and the
-lane loop :func:`lanes._eval_lanes`: every rate and output slot is written here, once. The lanes
+inlined (numba ``inline="always"``) into both the scalar right-hand side :func:`rhs.eval_rhs` and the
+lane loop :func:`lanes.eval_lanes`: every rate and output slot is written here, once. The lanes
 pass constant modes (both axles GRIP) and a fixed bearing iteration count, so the compiler folds
 the branches away and the lane loop stays branch-free; a new force is written here, once.
 
@@ -34,7 +34,7 @@ from racecar_sim_ros.model.params import PARAM_NAMES
 #: brakes up to the step's start (J), the distance there (m) and the relative energy residual a
 #: step may have (kernel._energy_ok)
 X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL = range(len(PARAM_NAMES), len(PARAM_NAMES) + 7)
-#: the path's speed switch (switching._switch_g's switch 4, located inside the step like the
+#: the path's speed switch (switching.switch_g's switch 4, located inside the step like the
 #: grip/slide switches): it fires where X_VDIR*(X_VSW - v) turns negative (X_VDIR 0: never); the
 #: longest step (s) the path allows now (kernel.longest_step; 0: dt)
 X_VSW, X_VDIR, X_HMAX = X_ETOL + 1, X_ETOL + 2, X_ETOL + 3

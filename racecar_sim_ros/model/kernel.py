@@ -24,10 +24,10 @@ from numba import njit, prange
 from racecar_sim_ros.model.body import X_HMAX, step_energy_tol
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
-from racecar_sim_ros.model.rhs import (_eval, _stored, electrical_rate, electrical_rate_at, next_kink,  # noqa: F401
-                                       slip_rates)
-from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, _apply_switch, _enforce_invariants,  # noqa: F401
-                                             _switch_g, _try_slide, initial_modes)
+from racecar_sim_ros.model.rhs import (eval_rhs, stored_energy, electrical_rate, electrical_rate_at,  # noqa: F401
+                                       next_kink, slip_rates)
+from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, apply_switch, enforce_invariants,  # noqa: F401
+                                             switch_g, try_slide, initial_modes)
 
 #: integrators (:func:`_rk4`): exponential RK4 on the current (default), classical RK4 (reference)
 M_EXP4, M_RK4 = 0, 1
@@ -36,7 +36,7 @@ CURVE_DT = 5e-3
 
 
 @njit(cache=True, error_model="numpy")
-def _phi123(z, e):
+def phi123(z, e):
     """phi_1, phi_2, phi_3 of z (phi_k(z) = sum_j z^j / (j + k)!) given e = exp(z), which every
     caller has computed for its step already: series near 0, closed forms in e beyond."""
     if abs(z) < 1.0:
@@ -106,8 +106,8 @@ def _rk4_curve(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     for c in range(3):
         z = -lam[c] * h
         e1[c] = math.exp(z); e2[c] = math.exp(0.5 * z)
-        h1[c], h2[c], _ = _phi123(0.5 * z, e2[c])
-        p1[c], p2[c], p3[c] = _phi123(z, e1[c])
+        h1[c], h2[c], _ = phi123(0.5 * z, e2[c])
+        p1[c], p2[c], p3[c] = phi123(z, e1[c])
     x0 = np.empty(3); n1 = np.empty(3); n2 = np.empty(3); n3 = np.empty(3); n4 = np.empty(3)
     xs = np.empty(3); xd = np.empty(3)
     _exp_parts(p, y, k1, lam, x0, n1)
@@ -115,21 +115,21 @@ def _rk4_curve(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
     for c in range(3):
         xs[c] = e2[c] * x0[c] + h * 0.5 * h1[c] * n1[c]
     _put_exp(p, tmp, lam, xs)
-    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
+    eval_rhs(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
     _exp_parts(p, tmp, k2, lam, xd, n2)
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k2[j]
     for c in range(3):
         xs[c] = e2[c] * x0[c] + h * ((0.5 * h1[c] - h2[c]) * n1[c] + h2[c] * n2[c])
     _put_exp(p, tmp, lam, xs)
-    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
+    eval_rhs(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
     _exp_parts(p, tmp, k3, lam, xd, n3)
     for j in range(n):
         tmp[j] = y[j] + h * k3[j]
     for c in range(3):
         xs[c] = e1[c] * x0[c] + h * ((p1[c] - 2.0 * p2[c]) * n1[c] + 2.0 * p2[c] * n3[c])
     _put_exp(p, tmp, lam, xs)
-    _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
+    eval_rhs(p, t + h, tmp, md, u_t, u_v, k4, aux)
     _exp_parts(p, tmp, k4, lam, xd, n4)
     for j in range(n):
         out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -137,7 +137,7 @@ def _rk4_curve(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux):
         xs[c] = e1[c] * x0[c] + h * ((p1[c] - 3.0 * p2[c] + 4.0 * p3[c]) * n1[c]
                                      + (2.0 * p2[c] - 4.0 * p3[c]) * (n2[c] + n3[c]) + (4.0 * p3[c] - p2[c]) * n4[c])
     _put_exp(p, out, lam, xs)
-    _enforce_invariants(p, out, md)
+    enforce_invariants(p, out, md)
 
 
 @njit(cache=True, error_model="numpy")
@@ -169,16 +169,16 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
     if lam <= 0.0:  # classical RK4
         for j in range(n):
             tmp[j] = y[j] + 0.5 * h * k1[j]
-        _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
+        eval_rhs(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
         for j in range(n):
             tmp[j] = y[j] + 0.5 * h * k2[j]
-        _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
+        eval_rhs(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
         for j in range(n):
             tmp[j] = y[j] + h * k3[j]
-        _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
+        eval_rhs(p, t + h, tmp, md, u_t, u_v, k4, aux)
         for j in range(n):
             out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        _enforce_invariants(p, out, md)
+        enforce_invariants(p, out, md)
         return
     # the current: u' = L u + N(u) with L = -lam; N = f + lam*I (k's below hold f, N = k + lam*I).
     # Krogstad's stages (stiff order 3; Hochbruck & Ostermann 2005, Table 5.2):
@@ -186,30 +186,30 @@ def _rk4(p, t, y, h, md, u_t, u_v, k1, out, k2, k3, k4, tmp, aux, method):
     # U4 = e^z u + h[(phi1(z) - 2 phi2(z)) N1 + 2 phi2(z) N3]
     z = -lam * h
     e1 = math.exp(z); e2 = math.exp(0.5 * z)
-    h1, h2, _ = _phi123(0.5 * z, e2)
-    p1, p2, p3 = _phi123(z, e1)
+    h1, h2, _ = phi123(0.5 * z, e2)
+    p1, p2, p3 = phi123(z, e1)
     I0 = y[S_I]
     n1 = k1[S_I] + lam * I0
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k1[j]
     tmp[S_I] = e2 * I0 + h * 0.5 * h1 * n1
-    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
+    eval_rhs(p, t + 0.5 * h, tmp, md, u_t, u_v, k2, aux)
     n2 = k2[S_I] + lam * tmp[S_I]
     for j in range(n):
         tmp[j] = y[j] + 0.5 * h * k2[j]
     tmp[S_I] = e2 * I0 + h * ((0.5 * h1 - h2) * n1 + h2 * n2)
-    _eval(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
+    eval_rhs(p, t + 0.5 * h, tmp, md, u_t, u_v, k3, aux)
     n3 = k3[S_I] + lam * tmp[S_I]
     for j in range(n):
         tmp[j] = y[j] + h * k3[j]
     tmp[S_I] = e1 * I0 + h * ((p1 - 2.0 * p2) * n1 + 2.0 * p2 * n3)
-    _eval(p, t + h, tmp, md, u_t, u_v, k4, aux)
+    eval_rhs(p, t + h, tmp, md, u_t, u_v, k4, aux)
     n4 = k4[S_I] + lam * tmp[S_I]
     for j in range(n):
         out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     out[S_I] = e1 * I0 + h * ((p1 - 3.0 * p2 + 4.0 * p3) * n1 + (2.0 * p2 - 4.0 * p3) * (n2 + n3)
                              + (4.0 * p3 - p2) * n4)
-    _enforce_invariants(p, out, md)
+    enforce_invariants(p, out, md)
 
 
 @njit(cache=True, error_model="numpy")
@@ -223,7 +223,7 @@ def _hermite(y0, d0, y1, d1, h, th):
 
 
 @njit(cache=True, error_model="numpy")
-def _in_step(j, y0, d0, y1, d1, h, th):
+def in_step(j, y0, d0, y1, d1, h, th):
     """State j at fraction th of a step: the Hermite cubic, kept inside the step's envelope where
     the cubic cannot follow the physics. The distance and the energies only grow: between their
     ends. The current and the wheel speeds are fast states (a tiny inductance, a stiff slip curve:
@@ -237,9 +237,9 @@ def _in_step(j, y0, d0, y1, d1, h, th):
 
 @njit(cache=True, error_model="numpy")
 def _interpolate_state(y0, d0, y1, d1, h, th, out):
-    """The state at fraction th of a step (:func:`_in_step` for each component) into out."""
+    """The state at fraction th of a step (:func:`in_step` for each component) into out."""
     for j in range(NS):
-        out[j] = _in_step(j, y0[j], d0[j], y1[j], d1[j], h, th)
+        out[j] = in_step(j, y0[j], d0[j], y1[j], d1[j], h, th)
 
 
 @njit(cache=True, error_model="numpy")
@@ -276,7 +276,7 @@ def _record_interpolated(p, rec, n_rec, t_row, t0, h, y0, d0, y1, d1, md, ybuf):
     invariants of the integrated states, the distance between the step's ends)."""
     th = (t_row - t0) / h if h > 0 else 1.0
     _interpolate_state(y0, d0, y1, d1, h, th, ybuf)
-    _enforce_invariants(p, ybuf, md)
+    enforce_invariants(p, ybuf, md)
     _record(p, rec, n_rec, t_row, ybuf, md)
 
 
@@ -290,7 +290,7 @@ def _reported(p, t, I):
 
 
 @njit(cache=True, error_model="numpy")
-def _sample(samples, k, y):
+def put_sample(samples, k, y):
     for c, j in enumerate(SAMPLED):
         samples[k, c] = y[j]
 
@@ -329,8 +329,8 @@ def _energy_ok(p, y0, y1):
     slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
     Table 1's 0.97 in a matrix row). False for non-finite states."""
     dE = y1[S_E] - y0[S_E]
-    st1 = _stored(p, y1)
-    ds = st1 - _stored(p, y0)
+    st1 = stored_energy(p, y1)
+    ds = st1 - stored_energy(p, y0)
     res = dE - ds
     act = abs(dE) + abs(ds)
     fall = 0.0
@@ -356,7 +356,7 @@ def run_balance_ok(p, y):
     loss >= 0 (to rounding; the chain's where eta <= 1, see :func:`_energy_ok`) and |supplied - stored - lost| <= BALANCE_TOL of the supplied energy
     (plus 1e-12 of the energies, rounding; a car that drew nothing closes with nothing lost)."""
     E = y[S_E]
-    st = _stored(p, y)
+    st = stored_energy(p, y)
     lost = 0.0
     for j in range(6, 14):
         if not (y[j] >= -1e-12 * (abs(E) + st)) and (j != 9 or p[P_ETA] <= 1.0):
@@ -381,14 +381,14 @@ def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
     ws[:] = 0.0
     y = np.zeros(NS); dy = np.zeros(NS); aux = np.zeros(NAUX); md = np.zeros(NMODE)
     initial_modes(p, md)
-    _eval(p, 0.0, y, md, u_t, u_v, dy, aux)
+    eval_rhs(p, 0.0, y, md, u_t, u_v, dy, aux)
     ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
     if rec_cap > 0:
         _record(p, rec, 0, 0.0, y, md)
         ws[W_NREC] = 1.0
     isamp = 0
     while isamp < sample_t.shape[0] and sample_t[isamp] <= 0.0:
-        _sample(samples, isamp, y)
+        put_sample(samples, isamp, y)
         isamp += 1
     ws[W_ISAMP] = isamp; ws[W_CODE] = R_RUNNING; ws[W_TEVENT] = math.nan; ws[W_HCTL] = math.inf
 
@@ -400,9 +400,9 @@ def _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt,
     for _ in range(50):
         mid = 0.5 * (lo + hi)
         _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt, method)
-        _eval(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
+        eval_rhs(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
         n += 1
-        if _switch_g(p, auxt, md, sw) < 0.0:
+        if switch_g(p, auxt, md, sw) < 0.0:
             hi = mid
         else:
             lo = mid
@@ -415,7 +415,7 @@ def _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt,
 def _restore(p, t, y, ybuf, md, mdbuf, u_t, u_v, dy, aux):
     """Put state and modes back to (ybuf, mdbuf), with their derivatives and outputs."""
     y[:] = ybuf; md[:] = mdbuf
-    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
 
 
 @njit(cache=True, error_model="numpy")
@@ -430,11 +430,11 @@ def _settle_modes(p, t, y, dy, aux, md, u_t, u_v, ybuf, mdbuf):
     for _ in range(4):
         changed = 0
         for sw in range(3):
-            if _switch_g(p, aux, md, sw) < 0.0:
-                c = _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux)
-                _eval(p, t, y, md, u_t, u_v, dy, aux)
+            if switch_g(p, aux, md, sw) < 0.0:
+                c = apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux)
+                eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
                 changed += c
-                if _switch_g(p, aux, md, 3) < 0.0:
+                if switch_g(p, aux, md, 3) < 0.0:
                     _restore(p, t, y, ybuf, md, mdbuf, u_t, u_v, dy, aux)
                     return -1
         n += changed
@@ -444,7 +444,7 @@ def _settle_modes(p, t, y, dy, aux, md, u_t, u_v, ybuf, mdbuf):
 
 
 @njit(cache=True, error_model="numpy")
-def _hopeless(p, kind, target, t_max, t, y, dy, aux, steady_supply):
+def hopeless_code(p, kind, target, t_max, t, y, dy, aux, steady_supply):
     """Result code of a run that cannot reach its target any more (the acceleration only falls
     from here), or R_RUNNING. Before t = 1 s only a car held at standstill by a settled current
     of a steady supply (the Thevenin battery) counts."""
@@ -518,9 +518,9 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
             code = R_BUDGET
             break
         # a mode that is already inconsistent at the start of the step switches at once; a switch
-        # whose function stays negative after that keeps its mode for this step (_try_slide)
+        # whose function stays negative after that keeps its mode for this step (try_slide)
         for sw in range(3):
-            keep[sw] = _switch_g(p, aux, md, sw) < 0.0
+            keep[sw] = switch_g(p, aux, md, sw) < 0.0
         if keep[0] or keep[1] or keep[2]:
             nc = _settle_modes(p, t, y, dy, aux, md, u_t, u_v, yprev, mdprev)
             if nc < 0:
@@ -530,7 +530,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
                 break
             n_switch += nc
             for sw in range(3):
-                keep[sw] = _switch_g(p, aux, md, sw) < 0.0
+                keep[sw] = switch_g(p, aux, md, sw) < 0.0
         # short steps through the launch (stuck -> rolling, current rise), then dt
         h = min(longest_step(p, dt), 2e-5 + 0.25 * t)
         if method == M_RK4 and md[4] == FREE:
@@ -556,7 +556,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         ok = False
         for k in range(60):
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
-            _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
+            eval_rhs(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
             n_eval += 5
             ok = _energy_ok(p, y, yn)
             if ok:
@@ -570,7 +570,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         first_sw = -1
         first_h = h
         for sw in range(5):  # (4: a path's speed switch, the eco driver's burn/coast; no mode to change)
-            if not keep[sw] and _switch_g(p, aux_n, md, sw) < 0.0:
+            if not keep[sw] and switch_g(p, aux_n, md, sw) < 0.0:
                 hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt, method)
                 n_eval += 5 * nb
                 if first_sw < 0 or hi < first_h:
@@ -578,7 +578,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         if first_sw >= 0:
             h = first_h
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
-            _eval(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
+            eval_rhs(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
             n_eval += 5
             # the step to the switch and the switch's own jump (the limiter sets I_lim, a rolling
             # wheel v/R) keep the balance, or the switch was located in an unresolved step (a stiff
@@ -587,18 +587,18 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
             ok = _energy_ok(p, y, yn)
             if ok and first_sw < 3:
                 ytry[:] = yn; mdtry[:] = md
-                _apply_switch(p, t + h, ytry, mdtry, first_sw, u_t, u_v, dtry, auxt)
+                apply_switch(p, t + h, ytry, mdtry, first_sw, u_t, u_v, dtry, auxt)
                 ok = _energy_ok(p, y, ytry)
             if not ok and first_h > 1e-12:
                 h_ctl = 0.5 * first_h
-                _eval(p, t, y, md, u_t, u_v, dy, aux)  # (the stages used aux as scratch)
+                eval_rhs(p, t, y, md, u_t, u_v, dy, aux)  # (the stages used aux as scratch)
                 continue
         yprev[:] = y; dprev[:] = dy; mdprev[:] = md
         # --- samples inside [t, t+h] (Hermite on each state with the derivatives at both ends) ---
         while isamp < ns_t and sample_t[isamp] <= t + h:
             th = (sample_t[isamp] - t) / h if h > 0 else 1.0
             for c, j in enumerate(SAMPLED):
-                samples[isamp, c] = _in_step(j, y[j], dy[j], yn[j], dyn[j], h, th)
+                samples[isamp, c] = in_step(j, y[j], dy[j], yn[j], dyn[j], h, th)
             samples[isamp, 2] = _reported(p, sample_t[isamp], samples[isamp, 2])
             isamp += 1
         # --- target events ---
@@ -616,10 +616,10 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
                 done = True
             elif 0 <= first_sw < 3:
                 ytry[:] = y
-                c = _apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
-                _eval(p, t, y, md, u_t, u_v, dy, aux)
+                c = apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
+                eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
                 n_switch += c
-                if _switch_g(p, aux, md, 3) < 0.0:  # the new mode lifts a wheel: end in the old one
+                if switch_g(p, aux, md, 3) < 0.0:  # the new mode lifts a wheel: end in the old one
                     _restore(p, t, y, ytry, md, mdprev, u_t, u_v, dy, aux)
                     n_switch -= c
                     code = R_TIPPED
@@ -647,13 +647,13 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
                 # from the step's Hermite cubics, not the step end up to dt later
                 th = (t_event - (t - h)) / h if h > 0 else 1.0
                 _interpolate_state(yprev, dprev, yn, dyn, h, th, y)
-                _enforce_invariants(p, y, md)
+                enforce_invariants(p, y, md)
                 t = t_event
-                _eval(p, t, y, md, u_t, u_v, dy, aux)
+                eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
             break
         # --- hopeless runs end early (a duration runs on) ---
         if kind != EV_DURATION and step % 10 == 0:
-            code = _hopeless(p, kind, target, t_max, t, y, dy, aux, u_t.shape[0] == 0)
+            code = hopeless_code(p, kind, target, t_max, t, y, dy, aux, u_t.shape[0] == 0)
             if code != R_RUNNING:
                 break
     ws[W_T] = t; ws[W_TREC] = t_next_rec; ws[W_NSW] = n_switch; ws[W_NREC] = n_rec
@@ -669,7 +669,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         ws[W_NREC] = n_rec + 1
     # samples beyond the end of the run keep the final state
     while isamp < ns_t:
-        _sample(samples, isamp, y)
+        put_sample(samples, isamp, y)
         isamp += 1
     ws[W_ISAMP] = isamp
     return True
@@ -698,7 +698,7 @@ def outputs_from_records(p, rec, n_rec, u_t, u_v):
     for k in range(n_rec):
         for j in range(NS):
             y[j] = rec[k, 1 + j]
-        _eval(p, rec[k, 0], y, rec[k, 1 + NS:], u_t, u_v, dy, aux)
+        eval_rhs(p, rec[k, 0], y, rec[k, 1 + NS:], u_t, u_v, dy, aux)
         out[k, :] = aux[:NOUT]
     return out
 
@@ -714,7 +714,7 @@ def _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max
 
 
 @njit(cache=True, error_model="numpy")
-def _batch_arrays(n, n_samples):
+def batch_arrays(n, n_samples):
     """The result arrays of a batch of n runs: codes, event times (nan), final states, samples, switches."""
     return (np.zeros(n, dtype=np.int64), np.full(n, np.nan), np.zeros((n, NS)), np.zeros((n, n_samples, 4)),
             np.zeros(n, dtype=np.int64))
@@ -729,7 +729,7 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, m
     """Many parameter vectors (rows of P) in parallel (numba threads over the rows); event times,
     codes, final states, samples."""
     n = P.shape[0]
-    codes, times, finals, samples, switches = _batch_arrays(n, sample_t.shape[0])
+    codes, times, finals, samples, switches = batch_arrays(n, sample_t.shape[0])
     for i in prange(n):
         _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
                    codes, times, finals, samples, switches)
@@ -740,7 +740,7 @@ def integrate_batch(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, m
 def integrate_batch_serial(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method):
     """:func:`integrate_batch` on one thread (small batches: threads cost more than they give)."""
     n = P.shape[0]
-    codes, times, finals, samples, switches = _batch_arrays(n, sample_t.shape[0])
+    codes, times, finals, samples, switches = batch_arrays(n, sample_t.shape[0])
     for i in range(n):
         _batch_row(i, P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
                    codes, times, finals, samples, switches)

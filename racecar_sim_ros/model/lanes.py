@@ -5,7 +5,7 @@ final states, samples, switches), to rounding (test/model/test_lanes.py). Each t
 rows and keeps LANES of them in flight; a lane whose run ends takes the block's next row. Every
 step of every lane is either
 
-- the common step, computed for all lanes at once (:func:`_step_lanes`, :func:`_eval_lanes`):
+- the common step, computed for all lanes at once (:func:`_step_lanes`, :func:`eval_lanes`):
   both axles GRIP, the current FREE (exponential RK4) or LIMITED (classical RK4, as the scalar
   kernel takes it), the model.md options, the Thevenin battery, the exponential integrator; or
 - one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in
@@ -19,7 +19,7 @@ So switches, events, step control and the options stay in one place, :mod:`.kern
 carries only the common case's electrical specialisation. The body's mechanics, every force
 (body_slope, body_pass), and every rate and output slot (body.write_*) are :mod:`.body`'s,
 inlined into both this lane loop (constant modes: the branches fold away) and
-:func:`rhs._eval`, so the two write the same slots by construction.
+:func:`rhs.eval_rhs`, so the two write the same slots by construction.
 
 Layout: every lane array is one flat float64 vector of rows of LANES values (row r of lane l at
 ``r * LANES + l``): the compiler then sees accesses a whole row apart, and vectorises the lane
@@ -40,8 +40,8 @@ from numba import njit, prange
 from racecar_sim_ros.model.body import (body_pass, body_slope, write_body_outputs, write_loss_rates,
                                        write_motion_rates, write_motor_outputs)
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
-                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, _batch_arrays, _in_step,
-                                          _hopeless, _phi123, _sample, _switch_g, advance_with, begin, close_run,
+                                          W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, batch_arrays, in_step,
+                                          hopeless_code, phi123, put_sample, switch_g, advance_with, begin, close_run,
                                           step_buffers)
 from racecar_sim_ros.model.params import PARAM_NAMES
 from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP, LIMITED, NAUX, NS, P_A, P_BATM,
@@ -52,7 +52,7 @@ from racecar_sim_ros.model.rhs import (A_TIP, EV_DURATION, EV_SPEED, FREE, GRIP,
 
 #: parameter sets in flight per thread (the length of every lane row)
 LANES = 16
-#: fixed bearing-torque iterations of the common step (rhs._eval iterates to 1e-11 N*m; each
+#: fixed bearing-torque iterations of the common step (rhs.eval_rhs iterates to 1e-11 N*m; each
 #: iteration shrinks the change by ~1e-5 on cars like the published one, so it stops after 3)
 BEARING_ITERATIONS = 4
 NPAR = len(PARAM_NAMES)
@@ -88,12 +88,12 @@ def lane_options_ok(p):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _eval_lanes(IN, E):
-    """rhs._eval of every lane in the common case (both axles GRIP, model.md options, Thevenin
+def eval_lanes(IN, E):
+    """rhs.eval_rhs of every lane in the common case (both axles GRIP, model.md options, Thevenin
     battery; input row I_LIM = 1 where the current is LIMITED), from input block IN into output
     block E. Row E_BAD is 1 where the common case does not hold at this state (standstill hold,
     power flowing back through the chain, an ill-posed acceleration, a current at zero falling).
-    The forces and the slots are body.py's, as rhs._eval's: a lap's lanes would read the path
+    The forces and the slots are body.py's, as rhs.eval_rhs's: a lap's lanes would read the path
     inputs (body.X_SIN .. X_DUTY, the scaled grip) from input rows after I_LIM and pass
     body_pass the path force and gravity normal to the road where this passes 0 and G."""
     for l in range(LANES):
@@ -123,7 +123,7 @@ def _eval_lanes(IN, E):
         Ut = (Ubr + Rm * Il + Lsr * wm * Il) if lim else Us
         bad = (not lim) and Iy <= 0.0 and dIf < 0.0
         Mm = Lsr * I * I
-        # --- mechanics: both axles rolling, power flowing forward (branch 0 of rhs._eval) ---
+        # --- mechanics: both axles rolling, power flowing forward (branch 0 of rhs.eval_rhs) ---
         Fair = 0.5 * _at(IN, P_RHO, l) * _at(IN, P_C, l) * _at(IN, P_A, l) * v * abs(v)
         Mres = _at(IN, P_MRES, l)
         X = Mm - Mres
@@ -144,14 +144,14 @@ def _eval_lanes(IN, E):
             (a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
              Mbb) = body_pass(GRIP, GRIP, 0.0, 0.0, 0.0, drive, Jbe, Jf, R, invR, murf, murb, mf, mb, wm0l,
                               Nf0, Nb0, Fair, 0.0, G, half_d_mu, invc1, Mbf, Mbb)
-        bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs._eval's branch 1 (1/eta)
+        bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs.eval_rhs's branch 1 (1/eta)
         bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
         # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
         P = Ut * I
         disc = U * U - 4.0 * Rb * P
         Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
         Ib = Ibl if lim else I
-        # --- derivatives and outputs: body.py's writers, as rhs._eval writes them (plain numbers) ---
+        # --- derivatives and outputs: body.py's writers, as rhs.eval_rhs writes them (plain numbers) ---
         batt_loss = Rb * Ib * Ib
         limited = 1.0 if lim else 0.0
         Ub = (U - Rb * Ibl) if lim else Ut
@@ -181,21 +181,21 @@ def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
     """kernel._rk4 of every lane from (T, Y0) with K1 = f(T, Y0) (rows of NS) and steps H: the
     exponential RK4 on the current (lam = rhs.electrical_rate at the midpoint), classical RK4 for
     a LIMITED current (lam = 0: its current stays I_max exactly); the new state in OUT, with
-    kernel._enforce_invariants of two rolling axles. Stage outputs in E2, E3, E4 (their E_BAD
+    kernel.enforce_invariants of two rolling axles. Stage outputs in E2, E3, E4 (their E_BAD
     rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD)."""
     _stage(IN, Y0, K1, H, 0.5, T, 0.5)
     _phis(IN, H, PH)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 2)
-    _eval_lanes(IN, E2)
+    eval_lanes(IN, E2)
     for l in range(LANES):
         if _at(PH, 11, l) > 0.0:
             _put(E2, E_BAD, l, 1.0)
     _stage(IN, Y0, E2, H, 0.5, T, 0.5)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 3)
-    _eval_lanes(IN, E3)
+    eval_lanes(IN, E3)
     _stage(IN, Y0, E3, H, 1.0, T, 1.0)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 4)
-    _eval_lanes(IN, E4)
+    eval_lanes(IN, E4)
     _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT)
 
 
@@ -203,7 +203,7 @@ def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
 def _phis(IN, H, PH):
     """The step's rate and phi functions of every lane into PH (rows: lam e1 e2 h1 h2 p1 p2 p3, the
     three stage currents, then 1 where lam <= 0: the scalar step takes classical RK4 there):
-    kernel._phi123's numbers, its closed forms computed across the lanes (exp itself has no vector
+    kernel.phi123's numbers, its closed forms computed across the lanes (exp itself has no vector
     form here), its series only in the lanes with |z| < 1."""
     for l in range(LANES):
         lam = 0.0
@@ -216,7 +216,7 @@ def _phis(IN, H, PH):
                 lam = 0.0
         z = -lam * H[l]
         _put(PH, 0, l, lam); _put(PH, 1, l, math.exp(z)); _put(PH, 2, l, math.exp(0.5 * z))
-    for l in range(LANES):  # kernel._phi123 beyond |z| = 1
+    for l in range(LANES):  # kernel.phi123 beyond |z| = 1
         z = -_at(PH, 0, l) * H[l]
         h1 = (_at(PH, 2, l) - 1.0) / (0.5 * z)
         p1 = (_at(PH, 1, l) - 1.0) / z
@@ -226,10 +226,10 @@ def _phis(IN, H, PH):
     for l in range(LANES):
         z = -_at(PH, 0, l) * H[l]
         if abs(0.5 * z) < 1.0:
-            h1, h2, _ = _phi123(0.5 * z, _at(PH, 2, l))
+            h1, h2, _ = phi123(0.5 * z, _at(PH, 2, l))
             _put(PH, 3, l, h1); _put(PH, 4, l, h2)
         if abs(z) < 1.0:
-            p1, p2, p3 = _phi123(z, _at(PH, 1, l))
+            p1, p2, p3 = phi123(z, _at(PH, 1, l))
             _put(PH, 5, l, p1); _put(PH, 6, l, p2); _put(PH, 7, l, p3)
 
 
@@ -270,7 +270,7 @@ def _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT):
         if not lim:
             _put(OUT, S_I, l, _at(PH, 1, l) * I0 + H[l] * ((p1 - 3.0 * p2 + 4.0 * p3) * n1
                                                            + (2.0 * p2 - 4.0 * p3) * (n2 + n3) + (4.0 * p3 - p2) * n4))
-        # kernel._enforce_invariants: nothing runs backwards, both axles roll, a limited current is I_max
+        # kernel.enforce_invariants: nothing runs backwards, both axles roll, a limited current is I_max
         for j in (S_V, S_WF, S_WB, S_I):
             if _at(OUT, j, l) < 0.0:
                 _put(OUT, j, l, 0.0)
@@ -289,7 +289,7 @@ def _finish_row(p, ws, i, samples, sample_t, codes, times, finals, switches):
     y = ws[W_Y:W_Y + NS].copy()
     isamp = int(ws[W_ISAMP])
     while isamp < sample_t.shape[0]:
-        _sample(samples[i], isamp, y)
+        put_sample(samples[i], isamp, y)
         isamp += 1
     ws[W_ISAMP] = isamp
     codes[i] = int(ws[W_CODE]); times[i] = ws[W_TEVENT]; finals[i, :] = y; switches[i] = int(ws[W_NSW])
@@ -307,7 +307,7 @@ def _common_start(p, ws, t_end, max_steps, max_switches):
         return False
     aux = ws[W_AUX:W_AUX + NAUX]
     for sw in range(3):
-        if _switch_g(p, aux, md, sw) < 0.0:
+        if switch_g(p, aux, md, sw) < 0.0:
             return False
     return True
 
@@ -315,8 +315,8 @@ def _common_start(p, ws, t_end, max_steps, max_switches):
 @njit(cache=True, error_model="numpy")
 def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
     """Where each lane's common step passes the scalar step's checks (ok[l] = 1): the energy balance
-    (kernel._energy_ok with rhs._stored of the model.md options), no switch function negative at
-    the step's end (switching._switch_g of GRIP, GRIP, FREE/LIMITED and the tip-over margin), no
+    (kernel._energy_ok with rhs.stored_energy of the model.md options), no switch function negative at
+    the step's end (switching.switch_g of GRIP, GRIP, FREE/LIMITED and the tip-over margin), no
     target crossed inside the step, the common case at every stage."""
     jt = S_V if kind == EV_SPEED else S_S
     for l in range(LANES):
@@ -355,13 +355,13 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
 
 @njit(cache=True, error_model="numpy")
 def _samples_in_step(ws, samples, sample_t, l, t, h, Y, DA, OUT, EN):
-    """kernel.advance's samples inside the kept step [t, t + h] of lane l (kernel._in_step on each
+    """kernel.advance's samples inside the kept step [t, t + h] of lane l (kernel.in_step on each
     sampled state with the derivatives at both ends)."""
     isamp = int(ws[W_ISAMP])
     while isamp < sample_t.shape[0] and sample_t[isamp] <= t + h:
         th = (sample_t[isamp] - t) / h if h > 0 else 1.0
         for c, j in enumerate(SAMPLED):
-            samples[isamp, c] = _in_step(j, _at(Y, j, l), _at(DA, j, l), _at(OUT, j, l), _at(EN, j, l), h, th)
+            samples[isamp, c] = in_step(j, _at(Y, j, l), _at(DA, j, l), _at(OUT, j, l), _at(EN, j, l), h, th)
         isamp += 1
     ws[W_ISAMP] = isamp
 
@@ -489,7 +489,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                 IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
         for l in range(LANES):
             IN[I_T * LANES + l] = T[l] + H[l]
-        _eval_lanes(IN, EN)
+        eval_lanes(IN, EN)
         _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target)
         for l in range(LANES):
             if not act[l]:
@@ -511,7 +511,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                                     max_steps, max_switches, 1, buf, keep, None)
             elif kind != EV_DURATION and int(STEP[l]) % 10 == 0:
                 _to_ws(ws, l, Y, DA, T, HCTL, STEP)
-                code = _hopeless(P[i], kind, target, t_max, ws[W_T], ws[W_Y:W_Y + NS], ws[W_DY:W_DY + NS],
+                code = hopeless_code(P[i], kind, target, t_max, ws[W_T], ws[W_Y:W_Y + NS], ws[W_DY:W_DY + NS],
                                  ws[W_AUX:W_AUX + NAUX], True)
                 if code != R_RUNNING:
                     ws[W_CODE] = code
@@ -534,7 +534,7 @@ def integrate_batch_lanes(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_st
     """kernel.integrate_batch in lockstep: blocks of rows in parallel (n_threads: numba's thread
     count, passed in), LANES rows in flight per block."""
     n = P.shape[0]
-    codes, times, finals, samples, switches = _batch_arrays(n, sample_t.shape[0])
+    codes, times, finals, samples, switches = batch_arrays(n, sample_t.shape[0])
     # blocks of at least ROWS_PER_BLOCK rows (lanes refill from their block: fewer idle lanes at its
     # end), at most BLOCKS_PER_THREAD per thread, and one per thread wherever there are rows for it
     nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // ROWS_PER_BLOCK), min(n_threads, n // LANES))

@@ -28,7 +28,7 @@ from numba.extending import overload
 
 from racecar_sim_ros.model.body import GRIP, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, X_S0, X_SIN, X_VDIR, X_VSW, X_WORK
 from racecar_sim_ros.model.params import G
-from racecar_sim_ros.model.rhs import P_M0, P_MB, P_MF, P_MUC, P_MUS, S_S, S_V, _eval
+from racecar_sim_ros.model.rhs import P_M0, P_MB, P_MF, P_MUC, P_MUS, S_S, S_V, eval_rhs
 
 FULL, ECO = 0, 1
 #: the eco driver's coasts take steps of up to COAST_STEPS * dt: the motor off and its current
@@ -56,7 +56,7 @@ ND = 18
 
 
 @njit(cache=True, error_model="numpy")
-def _track_at(S, Q, L, closed, s, j):
+def track_at(S, Q, L, closed, s, j):
     """(station quantity Q at distance s, its station index) for a lap that moves along the track:
     the search starts at the last index j. np.interp's value, to the bit (its formula and edge
     cases, numba's np_interp_impl_inner), without its binary search and its arrays (a closed
@@ -135,20 +135,20 @@ def drive(q, t, y, dy, aux, md, ctx):
     s = y[S_S]; v = y[S_V]
     account_work(q, D, s)
     dt = D[D_DT]; L_track = D[D_LEN]; closed = D[D_CLOSED] > 0.5; mus = D[D_MUS]
-    kap, jk = _track_at(S, KAP, L_track, closed, s, int(D[D_JK]))
+    kap, jk = track_at(S, KAP, L_track, closed, s, int(D[D_JK]))
     s_ahead = s + v * dt
-    vb, jb = _track_at(S, VB, L_track, closed, s_ahead, int(D[D_JB]))
+    vb, jb = track_at(S, VB, L_track, closed, s_ahead, int(D[D_JB]))
     if s_ahead >= D[D_DIST]:
         vb = math.inf  # past the line: no braking for a corner beyond it
     duty, need, vdir, vsw = _controls(D, v, vb)
     h_max = dt
     if vdir < 0.0:  # a coast's longer step, where the car cannot reach the braking curve in it
         s_far = s + v * COAST_STEPS * dt
-        vb_far, _ = _track_at(S, VB, L_track, closed, s_far, jb)
+        vb_far, _ = track_at(S, VB, L_track, closed, s_far, jb)
         if s_far >= D[D_DIST] or min(vb, vb_far) - BRAKE_MARGIN > v:
             h_max = COAST_STEPS * dt
     q[X_VDIR] = vdir; q[X_VSW] = vsw; q[X_HMAX] = h_max
-    sin_g, js = _track_at(S, SIN, L_track, closed, s + 0.5 * v * h_max, int(D[D_JS]))
+    sin_g, js = track_at(S, SIN, L_track, closed, s + 0.5 * v * h_max, int(D[D_JS]))
     cos_g = math.sqrt(1.0 - sin_g * sin_g)
     D[D_JS] = js; D[D_JK] = jk; D[D_JB] = jb; D[D_KAP] = kap
     # friction circle: the grip left for the longitudinal tyre forces
@@ -164,7 +164,7 @@ def drive(q, t, y, dy, aux, md, ctx):
     q[X_SIN] = sin_g; q[X_COS] = cos_g; q[X_BRAKE] = brake; q[X_DUTY] = duty
     q[P_MUS] = mus * f; q[P_MUC] = D[D_MUC] * f
     if changed:  # the derivatives and outputs at the new path inputs (the step's first stage)
-        _eval(q, t, y, md, S[:0], S[:0], dy, aux)
+        eval_rhs(q, t, y, md, S[:0], S[:0], dy, aux)
     k = int(D[D_NROW])
     if k < rows.shape[0]:
         rows[k, 0] = t; rows[k, 1] = s; rows[k, 2] = v; rows[k, 3] = aux[25]; rows[k, 4] = y[5]

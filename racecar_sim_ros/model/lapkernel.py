@@ -16,7 +16,7 @@ from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NREC,
                                           W_AUX, W_CODE, W_METHOD, W_T, W_TEVENT, W_Y, advance_with, begin,
                                           step_buffers)
 from racecar_sim_ros.model.lapdrive import (BRAKE_MARGIN, D_EBRAKE, D_EGRADE, D_KAP, D_NROW, ECO, FULL,  # noqa: F401
-                                            LAP_ENERGY_TOL, _track_at, account_work, lap_context)
+                                            LAP_ENERGY_TOL, track_at, account_work, lap_context)
 from racecar_sim_ros.model.params import G
 
 #: columns of a lap's rows (one per step): rhs outputs are taken from the kernel's aux vector

@@ -127,7 +127,7 @@ def _boundaries(rows: dict[str, np.ndarray], L: float, laps: int, total: float) 
 def lap_balance(params: CarParams, final: dict[str, float], e_grade: float, e_brake: float) -> dict[str, float]:
     """sim.energy_balance of a lap's final state, with the work against the grade (potential
     energy gained) and the brakes."""
-    b = sim._balance_of(params, final)
+    b = sim.balance_of(params, final)
     total = b["sum"] + e_grade + e_brake
     supply = b["supply"]
     return {**b, "potential": e_grade, "brakes": e_brake, "sum": total,

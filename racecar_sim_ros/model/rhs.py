@@ -1,7 +1,7 @@
 """The right-hand side of the longitudinal model (docs: docs/model.md, equations 1-11).
 
 The packed layouts the kernels share (parameters, state, outputs, event kinds, result codes) and
-:func:`_eval`, the derivatives and outputs at one state. The stepping (integrator, switches,
+:func:`eval_rhs`, the derivatives and outputs at one state. The stepping (integrator, switches,
 events, batches) is in :mod:`racecar_sim_ros.model.kernel`.
 
 Everything here works on the packed parameter vector (order :data:`params.PARAM_NAMES`) and a
@@ -261,7 +261,7 @@ def slip_rates(p, y, a):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _eval(p, t, y, md, u_t, u_v, dy, aux):
+def eval_rhs(p, t, y, md, u_t, u_v, dy, aux):
     """Right-hand side. Fills dy (len NS) and aux (len NAUX: the outputs at this state, then A_TIP).
 
     The body acceleration a is implicit (weight transfer moves the normal forces, which move the
@@ -269,7 +269,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
     so a is solved exactly and the (tiny) bearing torques are iterated to convergence.
 
     The body's mechanics, the rates and the output slots are :mod:`.body`'s, shared with the lane
-    loop :func:`lanes._eval_lanes` (the lockstep batch): written once.
+    loop :func:`lanes.eval_lanes` (the lockstep batch): written once.
     """
     mode_f = int(md[0]); mode_b = int(md[1]); sg_f = md[2]; sg_b = md[3]; mode_c = int(md[4])
     muc = p[P_MUC]
@@ -436,7 +436,7 @@ def _eval(p, t, y, md, u_t, u_v, dy, aux):
 
 
 @njit(cache=True, error_model="numpy")
-def _stored(p, y):
+def stored_energy(p, y):
     """Kinetic + rotational + magnetic energy of state y (J), as in sim.energy_balance; along a
     path also the work done against the grade and the brakes (body.path_work)."""
     i12 = p[P_I12]

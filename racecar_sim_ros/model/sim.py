@@ -135,7 +135,7 @@ def _budget_detail(p: CarParams, final: dict[str, float], n_switches: int, dt: f
 def balance_detail(params: CarParams, final: dict[str, float]) -> str:
     """Which term breaks the whole-run energy balance of a run that ended R_UNBALANCED: the most
     negative loss, else the largest stored or lost term against the supplied energy."""
-    b = _balance_of(params, final)
+    b = balance_of(params, final)
     neg = min(LOSSES, key=lambda k: b[k])
     if b[neg] < 0.0:
         return (f"numerical failure: the energy balance does not close, {neg} = {b[neg]:.4g} J < 0 "
@@ -354,14 +354,14 @@ def energy_balance(result: SimResult, params: CarParams) -> dict[str, float]:
     relative_error = (sum - supply) / |supply|; a run that drew nothing (no current) has 0 when
     nothing was stored or lost either.
     """
-    return _balance_of(params, result.final_state)
+    return balance_of(params, result.final_state)
 
 
 #: the loss integrals of the state (J), in STATE_NAMES order
 LOSSES = ("E_ohmic", "E_brush", "E_res", "E_chain", "E_roll", "E_bear", "E_air", "E_slip")
 
 
-def _balance_of(params: CarParams, f: dict[str, float]) -> dict[str, float]:
+def balance_of(params: CarParams, f: dict[str, float]) -> dict[str, float]:
     """:func:`energy_balance` of a final state f (STATE_NAMES -> value)."""
     p = params
     v, wf, wb, I = f["v"], f["omega_f"], f["omega_b"], f["I"]

@@ -3,7 +3,7 @@
 Modes per axle: 0 = GRIP (omega*R = v), 1 = SLIDE (tyre force = mu_c*F_n against the slip), 2 = CURVE
 (tyre option slip_curve: F = mu(kappa)*F_n for good, no switch);
 the controller's current limiter: FREE, LIMITED or RAMPING (a soft start's rising limit). The integrator (:mod:`.kernel`) locates where a
-switching function turns negative and calls :func:`_apply_switch` there; :func:`_enforce_invariants`
+switching function turns negative and calls :func:`apply_switch` there; :func:`enforce_invariants`
 keeps a state consistent with its modes after every step.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ from numba import njit
 
 from racecar_sim_ros.model.body import X_VDIR, X_VSW
 from racecar_sim_ros.model.rhs import (A_TIP, CURVE, FREE, GRIP, LIMITED, NS, P_IMAX, P_IRAMP, P_LAUM,  # noqa: F401
-                                       P_MUS, P_R, P_TYRE, RAMPING, S_I, S_V, S_WB, S_WF, SLIDE, _eval, choice, current_limit,
-                                       ramp_end)
+                                       P_MUS, P_R, P_TYRE, RAMPING, S_I, S_V, S_WB, S_WF, SLIDE, eval_rhs, choice,
+                                       current_limit, ramp_end)
 
 
 #: columns of a record row: t, the state, then the discrete modes MODE_NAMES
@@ -23,7 +23,7 @@ NREC = 1 + NS + NMODE
 
 
 @njit(cache=True, error_model="numpy")
-def _switch_g(p, aux, md, sw):
+def switch_g(p, aux, md, sw):
     """Switching function of switch sw (0 front axle, 1 rear axle, 2 current limiter, 3 tip-over,
     4 the path's speed switch).
 
@@ -69,7 +69,7 @@ def initial_modes(p, md):
 
 
 @njit(cache=True, error_model="numpy")
-def _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux):
+def try_slide(p, t, y, md, sw, u_t, u_v, dy, aux):
     """GRIP -> SLIDE of axle sw (aux: its state rolling) in the direction of the needed tyre force.
 
     Only a consistent slide is taken: its slip speed must grow in its own direction (or the car
@@ -79,19 +79,19 @@ def _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux):
     sign = 1.0 if aux[8 + sw] >= 0.0 else -1.0
     old = md[2 + sw]
     md[sw] = SLIDE; md[2 + sw] = sign
-    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
     if (p[P_R] * aux[6 + sw] - aux[3]) * sign > 0.0 or aux[A_TIP] < 0.0:
         return True
     md[sw] = GRIP; md[2 + sw] = old
-    _eval(p, t, y, md, u_t, u_v, dy, aux)
+    eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
     return False
 
 
 @njit(cache=True, error_model="numpy")
-def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
+def apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
     """Change the mode of switch sw at state y (in place), keeping the state consistent.
 
-    Returns 1 when a mode changed, 0 when the axle keeps its mode (see _try_slide).
+    Returns 1 when a mode changed, 0 when the axle keeps its mode (see try_slide).
     """
     if sw == 2:
         if md[4] == FREE:
@@ -104,20 +104,20 @@ def _apply_switch(p, t, y, md, sw, u_t, u_v, dy, aux):
             md[4] = FREE
         return 1
     if md[sw] == GRIP:
-        _eval(p, t, y, md, u_t, u_v, dy, aux)
-        return 1 if _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux) else 0
+        eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
+        return 1 if try_slide(p, t, y, md, sw, u_t, u_v, dy, aux) else 0
     # slip speed reached zero: roll again if static friction can hold, else slide the other way
     old = md[2 + sw]
     y[S_WF + sw] = y[S_V] / p[P_R]
     md[sw] = GRIP
-    _eval(p, t, y, md, u_t, u_v, dy, aux)
-    if _switch_g(p, aux, md, sw) < 0.0:
-        _try_slide(p, t, y, md, sw, u_t, u_v, dy, aux)
+    eval_rhs(p, t, y, md, u_t, u_v, dy, aux)
+    if switch_g(p, aux, md, sw) < 0.0:
+        try_slide(p, t, y, md, sw, u_t, u_v, dy, aux)
     return 0 if (md[sw] == SLIDE and md[2 + sw] == old) else 1
 
 
 @njit(cache=True, error_model="numpy")
-def _enforce_invariants(p, y, md):
+def enforce_invariants(p, y, md):
     """No car, wheel or current runs backwards (Coulomb terms at standstill, diode-like brushes);
     rolling wheels turn at v/R; a limited current is I_max (a ramping one integrates its rate)."""
     for j in (S_V, S_WF, S_WB, S_I):

@@ -1,6 +1,6 @@
 """The rate and output slots of model/body.py's writers, by name, in both callers.
 
-rhs._eval and the lane evaluation (lanes._eval_lanes) write their slots through the same writers,
+rhs.eval_rhs and the lane evaluation (lanes.eval_lanes) write their slots through the same writers,
 so comparing the two cannot catch a slot that both put in the wrong place. Here every slot is
 checked against its own definition (model.md), from the state, the parameters and the other named
 outputs: a swapped or misplaced slot fails by name.
@@ -103,7 +103,7 @@ def test_each_slot_of_the_scalar_right_hand_side_holds_its_quantity(limited, sli
     if limited:
         y[K.S_I] = CAR[K.P_IMAX]
     dy = np.zeros(K.NS); aux = np.zeros(K.NAUX)
-    K._eval(CAR, 1.5, y, md, np.zeros(0), np.zeros(0), dy, aux)
+    K.eval_rhs(CAR, 1.5, y, md, np.zeros(0), np.zeros(0), dy, aux)
     check_slots(CAR, 1.5, y, dy, aux, limited=limited, sliding_b=sliding_b)
 
 
@@ -116,7 +116,7 @@ def test_each_slot_of_the_lane_evaluation_holds_its_quantity(limited):
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
         IN[LN.I_T * LN.LANES + l] = 1.5
         IN[LN.I_LIM * LN.LANES + l] = 1.0 if limited else 0.0
-    LN._eval_lanes(IN, E)
+    LN.eval_lanes(IN, E)
     lane = E[5::LN.LANES]
     assert lane[LN.E_BAD] == 0.0
     check_slots(CAR, 1.5, y, lane[:K.NS], lane[LN.E_AUX:LN.E_AUX + K.NAUX], limited=limited, sliding_b=False)

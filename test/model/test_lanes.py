@@ -1,7 +1,7 @@
 """The lockstep batch (model/lanes.py, issue 12) gives what the one-run-per-thread batch gives.
 
-Its common step is rhs._eval's equations written branch-free over lanes: the lane evaluation must
-equal rhs._eval wherever it claims the common case, and say so where it does not. The whole
+Its common step is rhs.eval_rhs's equations written branch-free over lanes: the lane evaluation must
+equal rhs.eval_rhs wherever it claims the common case, and say so where it does not. The whole
 lockstep batch must give the scalar batch's codes and switch counts exactly and its event times,
 final states and samples to rounding, for cars drawn around the published one (sliding tyres,
 no current limit, a limiter, options that take the scalar path, the classical integrator, a
@@ -104,7 +104,7 @@ def test_simulate_batch_runs_large_batches_in_lockstep_with_the_same_answers():
     assert b.reached.all()
 
 
-# --- the lane evaluation against rhs._eval ---------------------------------------------------
+# --- the lane evaluation against rhs.eval_rhs ---------------------------------------------------
 
 states = st.fixed_dictionaries({
     "v": st.floats(0.01, 20.0), "I": st.floats(1.0, 400.0), "i12": st.floats(3.0, 5.0),
@@ -125,14 +125,14 @@ def test_the_lane_evaluation_is_rhs_eval_in_the_common_case(s):
     if s["limited"]:
         y[K.S_I] = p[K.P_IMAX]
     dy = np.zeros(K.NS); aux = np.zeros(K.NAUX)
-    K._eval(p, s["t"], y, md, np.zeros(0), np.zeros(0), dy, aux)
+    K.eval_rhs(p, s["t"], y, md, np.zeros(0), np.zeros(0), dy, aux)
     IN = np.zeros(LN.NIN * LN.LANES); E = np.zeros(LN.NEV * LN.LANES)
     for l in range(LN.LANES):
         IN[l::LN.LANES][:LN.NPAR] = p
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
         IN[LN.I_T * LN.LANES + l] = s["t"]
         IN[LN.I_LIM * LN.LANES + l] = 1.0 if s["limited"] else 0.0
-    LN._eval_lanes(IN, E)
+    LN.eval_lanes(IN, E)
     lane = E[3::LN.LANES]  # any lane: all hold the same numbers
     held = aux[31] > 0.5 or (y[K.S_V] <= 0.0)
     backwards = p[K.P_ETA] < 1.0 and aux[26] - p[K.P_MRES] - p[K.P_ETAJ] * p[K.P_JR] * p[K.P_I12] * dy[K.S_WB] < 0.0
@@ -149,7 +149,7 @@ def test_the_lane_evaluation_flags_a_car_held_at_standstill():
     for l in range(LN.LANES):
         IN[l::LN.LANES][:LN.NPAR] = p
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
-    LN._eval_lanes(IN, E)
+    LN.eval_lanes(IN, E)
     assert (E[LN.E_BAD * LN.LANES:(LN.E_BAD + 1) * LN.LANES] == 1.0).all()
 
 
@@ -161,11 +161,11 @@ def test_batches_around_the_lane_count(n):
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="counts x86 packed instructions")
 def test_the_lane_evaluation_loop_vectorises():
-    """_eval_lanes compiled as the package compiles it holds packed double arithmetic (SSE2 or
+    """eval_lanes compiled as the package compiles it holds packed double arithmetic (SSE2 or
     AVX2): a writer of body.py that stops LLVM vectorising the lane loop (a min or max inside it or
     among its arguments: measured 0 packed operations) fails here."""
-    f = numba.njit(fastmath=True, error_model="numpy")(LN._eval_lanes.py_func)
+    f = numba.njit(fastmath=True, error_model="numpy")(LN.eval_lanes.py_func)
     f(np.zeros(LN.NIN * LN.LANES), np.zeros(LN.NEV * LN.LANES))
     asm = "\n".join(f.inspect_asm().values())
     packed = re.findall(r"\b(?:v?(?:add|sub|mul|div|sqrt)pd|vf\w*(?:add|sub)\d*pd)\s", asm)
-    assert len(packed) >= 100, f"{len(packed)} packed double operations in _eval_lanes: the lane loop is not vectorised"
+    assert len(packed) >= 100, f"{len(packed)} packed double operations in eval_lanes: the lane loop is not vectorised"

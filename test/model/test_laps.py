@@ -68,7 +68,7 @@ def test_the_energy_balance_of_the_shipped_laps_closes(name, driver, dt):
 
 @pytest.mark.parametrize("name", ["eco_loop", "slalom"])
 def test_the_station_search_gives_np_interp_to_the_bit(name):
-    """The lap reads the stations by a search from the last index (lapkernel._track_at), in the
+    """The lap reads the stations by a search from the last index (lapkernel.track_at), in the
     order a lap moves (forward in small steps, a closed track wrapping) and anywhere else."""
     from racecar_sim_ros.model import lapkernel as LK
     from racecar_sim_ros.model.track import load_track
@@ -81,7 +81,7 @@ def test_the_station_search_gives_np_interp_to_the_bit(name):
     for Q in (tr.grade, tr.curvature):
         j = 0
         for x in xs:
-            got, j = LK._track_at(tr.s, Q, L, tr.closed, x, j)
+            got, j = LK.track_at(tr.s, Q, L, tr.closed, x, j)
             want = np.interp(x - L * math.floor(x / L) if tr.closed else x, tr.s, Q)
             assert got == want, (x, got, want)
 
@@ -152,7 +152,7 @@ def test_the_grip_enters_the_right_hand_side_only_on_a_sliding_axle():
         qs[K.P_MUC] *= scale
         md = np.array([K.GRIP, mode_b, 1.0, 1.0, K.FREE])
         dy, aux = np.zeros(K.NS), np.zeros(K.NAUX)
-        K._eval(qs, 1.0, y, md, np.zeros(0), np.zeros(0), dy, aux)
+        K.eval_rhs(qs, 1.0, y, md, np.zeros(0), np.zeros(0), dy, aux)
         return np.concatenate([dy, aux])
 
     assert np.array_equal(rhs(K.GRIP, 1.0), rhs(K.GRIP, 0.7))

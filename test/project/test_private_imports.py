@@ -3,9 +3,8 @@
 A name with a leading underscore is one module's own. Another module that imports it (``from
 racecar_sim_ros.x import _name``, multi-line and relative imports included) or reaches it through
 an imported module (``x._name``) ties itself to code that may change without notice. Such a name
-is made public where it is a shared rule, or the code moves to where it is used. Only the model's
-own kernel internals are still shared this way (the lanes and the lap kernel are being reworked),
-listed in ALLOWED: a new one fails, and so does any outside model/.
+is made public where it is a shared rule, or the code moves to where it is used. None is shared
+this way (ALLOWED is empty): a new one fails.
 """
 import ast
 from pathlib import Path
@@ -14,29 +13,10 @@ ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / "racecar_sim_ros"
 SCANNED = ("racecar_sim_ros", "test", "bench", "scripts")
 
-#: (importing file, imported module, name): the model's kernel internals, shared inside the model
-#: and with its white-box tests. Plan: public kernel entry points once the lanes and the lap kernel
-#: settle (issue 27, 28).
-ALLOWED = {
-    ("racecar_sim_ros/model/kernel.py", "racecar_sim_ros.model.rhs", "_eval"),
-    ("racecar_sim_ros/model/kernel.py", "racecar_sim_ros.model.rhs", "_stored"),
-    ("racecar_sim_ros/model/kernel.py", "racecar_sim_ros.model.switching", "_apply_switch"),
-    ("racecar_sim_ros/model/kernel.py", "racecar_sim_ros.model.switching", "_enforce_invariants"),
-    ("racecar_sim_ros/model/kernel.py", "racecar_sim_ros.model.switching", "_switch_g"),
-    ("racecar_sim_ros/model/kernel.py", "racecar_sim_ros.model.switching", "_try_slide"),
-    ("racecar_sim_ros/model/lanes.py", "racecar_sim_ros.model.kernel", "_batch_arrays"),
-    ("racecar_sim_ros/model/lanes.py", "racecar_sim_ros.model.kernel", "_in_step"),
-    ("racecar_sim_ros/model/lanes.py", "racecar_sim_ros.model.kernel", "_hopeless"),
-    ("racecar_sim_ros/model/lanes.py", "racecar_sim_ros.model.kernel", "_phi123"),
-    ("racecar_sim_ros/model/lanes.py", "racecar_sim_ros.model.kernel", "_sample"),
-    ("racecar_sim_ros/model/lanes.py", "racecar_sim_ros.model.kernel", "_switch_g"),
-    ("racecar_sim_ros/model/lapkernel.py", "racecar_sim_ros.model.kernel", "_eval"),
-    ("racecar_sim_ros/model/switching.py", "racecar_sim_ros.model.rhs", "_eval"),
-    ("racecar_sim_ros/model/laps.py", "racecar_sim_ros.model.sim", "_balance_of"),
-    ("test/model/test_laps.py", "racecar_sim_ros.model.lapkernel", "_track_at"),
-    ("test/model/test_lanes.py", "racecar_sim_ros.model.lanes", "_eval_lanes"),
-    ("test/model/test_lanes.py", "racecar_sim_ros.model.kernel", "_eval"),
-}
+#: (importing file, imported module, name) allowed to share a private name: none. The model's kernel
+#: internals that the lanes, the lap kernel and their white-box tests share (rhs.eval_rhs,
+#: switching.switch_g, kernel.in_step ...) are public names since issue 27 closed.
+ALLOWED: set[tuple[str, str, str]] = set()
 
 
 def _module_name(path: Path) -> str:
