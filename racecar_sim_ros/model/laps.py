@@ -180,6 +180,21 @@ def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, 
             "energy": np.where(reached, energy, np.inf), "codes": codes}
 
 
+def _run_lap_rows(args, capacity: int, max_steps: int):
+    """lapkernel.run_lap with room for every row: a lap that fills the rows it was given (a narrow
+    eco band's many short steps, a long dt) is run again, deterministically, with more, so no row
+    (and no energy of the last ones) is dropped. (code, event time, rows used, final state, rows)."""
+    while True:
+        rows = np.zeros((capacity, LK.NLC))
+        code, t_end, nrow, yf = LK.run_lap(*args, rows)
+        if nrow < capacity:
+            return code, t_end, nrow, yf, rows
+        if capacity >= max_steps + 2:
+            raise SimulationError(f"the lap wrote more than {capacity} rows for at most {max_steps} steps; "
+                                  "allowed one row per step")
+        capacity = min(max_steps + 2, 4 * capacity)
+
+
 def simulate_lap(params: CarParams, track: Track, driver: Driver = Driver(), laps: int = 1,
                  dt: float = sim.DEFAULT_DT, t_max: float | None = None) -> LapResult:
     """Run ``laps`` laps of ``track`` from standstill (an open track: its length once)."""
@@ -188,9 +203,9 @@ def simulate_lap(params: CarParams, track: Track, driver: Driver = Driver(), lap
     distance, dt, t_max, max_steps = _lap_setup(track, laps, dt, t_max)
     _, vb = speed_limits(track, params)
     sin = np.clip(track.grade, -1.0, 1.0)
-    rows = np.zeros((min(max_steps, int(t_max / dt) * 4 + 20000) + 1, LK.NLC))
-    code, t_end, nrow, yf = LK.run_lap(params.as_array(), track.s, sin, track.curvature, vb, track.length,
-                                       track.closed, distance, *_driver_args(driver), dt, t_max, max_steps, rows)
+    args = (params.as_array(), track.s, sin, track.curvature, vb, track.length, track.closed, distance,
+            *_driver_args(driver), dt, t_max, max_steps)
+    code, t_end, nrow, yf, rows = _run_lap_rows(args, min(max_steps, int(t_max / dt) * 4 + 20000) + 2, max_steps)
     r = {name: rows[:nrow, j].copy() for j, name in enumerate(LK.LAP_COLUMNS)}
     final = {name: float(yf[j]) for j, name in enumerate(sim.K.STATE_NAMES)}
     reached = code == sim.K.R_REACHED

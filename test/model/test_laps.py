@@ -177,3 +177,17 @@ def test_the_eco_lap_converges_with_dt():
     for lap in laps.values():
         assert abs(lap.time - ref.time) < 1e-3
         assert lap.energy == pytest.approx(ref.energy, rel=2e-5)
+
+
+def test_a_lap_of_more_steps_than_the_first_guess_keeps_every_row():
+    """A narrow eco band switches at the motor current's time constant: on the oval at dt 50 ms it
+    takes ~230,000 steps, more than the rows first made for it (4 per dt of t_max, ~106,000). Every
+    row is kept (the run is made again with room), so the rows reach the lap's end and its energy."""
+    from racecar_sim_ros.model.track import load_track
+    lap = simulate_lap(CAR, load_track("oval"), Driver.eco(20.0, 20.01), dt=0.05)
+    assert lap.reached
+    rows = lap.rows
+    assert len(rows["t"]) > 4 * int(3 * load_track("oval").length / 0.05) + 20000
+    assert rows["t"][-1] == lap.time
+    assert rows["E_cons"][-1] == lap.final_state["E_cons"]
+    assert np.all(np.diff(rows["t"]) >= 0.0)
