@@ -68,6 +68,11 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
 # read when a generated module is imported, so it must be set before any msg import (here, and
 # inherited by child processes).
 os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
+# A suite started in the background of a script (`bash .ci/run &`, nohup) inherits SIGINT ignored,
+# and so would every child it starts: Ctrl-C (the tests of interrupting a run, the busy loops'
+# stop) would then do nothing. Python's own handler again; exec'd children get the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def wait_until(predicate, timeout=60.0, step=0.02, between=None):
