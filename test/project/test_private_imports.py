@@ -15,7 +15,7 @@ SCANNED = ("racecar_sim_ros", "test", "bench", "scripts")
 
 #: (importing file, imported module, name) allowed to share a private name: none. The model's kernel
 #: internals that the lanes, the lap kernel and their white-box tests share (rhs.eval_rhs,
-#: switching.switch_g, kernel.in_step ...) are public names since issue 27 closed.
+#: switching.switch_g, kernel.in_step ...) are public names (issue 27).
 ALLOWED: set[tuple[str, str, str]] = set()
 
 
