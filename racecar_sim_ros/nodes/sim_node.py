@@ -101,6 +101,8 @@ class SimNode(RecordingNode):
         self.voltage = VoltageEstimates(self, delivery=self.delivery)
         self.create_service(Trigger, topics.SIM_START, self._on_start)
         self._run = None  # (SimResult, next index, wall start)
+        # of the last run: (it ran on the measured series, held_after's note), for ~/start's reply
+        self._run_supply = (False, "")
         # 100 Hz only while a run is published (start_run resets it, the last sample cancels it):
         # an idle node spends no CPU (a running 100 Hz timer cost 12 % of a core doing nothing)
         self._timer = self.create_timer(0.01, self._publish_some)
@@ -161,15 +163,15 @@ class SimNode(RecordingNode):
             return response
         response.success = True
         response.message = result.summary()
-        sup = self.measured_supply() if self._lap is None else None
-        held = held_after(sup, float(result.t[-1]))
+        used, held = self._run_supply
         if held:
             response.message += f" ({held})"
-        if sup is not None:
+        if used:
             response.message += f" ({self.voltage.describe()})"
         return response
 
     def start_run(self):
+        self._run_supply = (False, "")
         if self._lap is not None:
             return self._start_lap()
         supply = self.measured_supply()
@@ -178,6 +180,7 @@ class SimNode(RecordingNode):
                      record_dt=1.0 / rate)
         self.runs += 1
         held = held_after(supply, float(r.t[-1]))
+        self._run_supply = (supply is not None, held)
         summary = {"run": self.runs, "car": self.car.name, "event": self._event.describe(),
                    "reached": r.reached, "event_time_s": r.event_time if r.reached else None,
                    "reason": r.reason, "i12": self.car.params.i12,
