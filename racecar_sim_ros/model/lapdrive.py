@@ -165,9 +165,16 @@ def drive(q, t, y, dy, aux, md, ctx):
     q[P_MUS] = mus * f; q[P_MUC] = D[D_MUC] * f
     if changed:  # the derivatives and outputs at the new path inputs (the step's first stage)
         eval_rhs(q, t, y, md, S[:0], S[:0], dy, aux)
+    put_row(rows, D, t, y, aux, duty, brake, sin_g, kap)
+
+
+@njit(cache=True, error_model="numpy")
+def put_row(rows, D, t, y, aux, duty, brake, sin_g, kap):
+    """The lap's next row (lapkernel.LAP_COLUMNS) from the state y and outputs aux at t, while the
+    rows have room (D_NROW counts those written)."""
     k = int(D[D_NROW])
     if k < rows.shape[0]:
-        rows[k, 0] = t; rows[k, 1] = s; rows[k, 2] = v; rows[k, 3] = aux[25]; rows[k, 4] = y[5]
+        rows[k, 0] = t; rows[k, 1] = y[S_S]; rows[k, 2] = y[S_V]; rows[k, 3] = aux[25]; rows[k, 4] = y[5]
         rows[k, 5] = aux[34]; rows[k, 6] = aux[35]; rows[k, 7] = duty; rows[k, 8] = brake; rows[k, 9] = sin_g
         rows[k, 10] = kap; rows[k, 11] = D[D_EGRADE]; rows[k, 12] = D[D_EBRAKE]; rows[k, 13] = y[14]
         D[D_NROW] = k + 1

@@ -12,11 +12,11 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.body import NPATH, X_BRAKE, X_COS, X_DUTY, X_ETOL, X_SIN
-from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NREC, NS, NWORK, R_RUNNING, S_S, S_V,
+from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NREC, NS, NWORK, R_RUNNING, S_S,
                                           W_AUX, W_CODE, W_METHOD, W_T, W_TEVENT, W_Y, advance_with, begin,
                                           step_buffers)
-from racecar_sim_ros.model.lapdrive import (BRAKE_MARGIN, D_EBRAKE, D_EGRADE, D_KAP, D_NROW, ECO, FULL,  # noqa: F401
-                                            LAP_ENERGY_TOL, track_at, account_work, lap_context)
+from racecar_sim_ros.model.lapdrive import (BRAKE_MARGIN, D_KAP, D_NROW, ECO, FULL, LAP_ENERGY_TOL,  # noqa: F401
+                                            track_at, account_work, lap_context, put_row)
 from racecar_sim_ros.model.params import G
 
 #: columns of a lap's rows (one per step): rhs outputs are taken from the kernel's aux vector
@@ -65,13 +65,8 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
                  1 << 40, 1 << 62, buf, keep, ctx)
     D = ctx[0]
     account_work(q, D, ws[W_Y + S_S])  # the last step's path work, to the end of the run
+    put_row(rows, D, ws[W_T], ws[W_Y:W_Y + NS], ws[W_AUX:W_AUX + NAUX], q[X_DUTY], q[X_BRAKE], q[X_SIN], D[D_KAP])
     nrow = int(D[D_NROW])
-    if nrow < rows.shape[0]:
-        r = rows[nrow]
-        r[0] = ws[W_T]; r[1] = ws[W_Y + S_S]; r[2] = ws[W_Y + S_V]; r[3] = ws[W_AUX + 25]; r[4] = ws[W_Y + 5]
-        r[5] = ws[W_AUX + 34]; r[6] = ws[W_AUX + 35]; r[7] = q[X_DUTY]; r[8] = q[X_BRAKE]; r[9] = q[X_SIN]
-        r[10] = D[D_KAP]; r[11] = D[D_EGRADE]; r[12] = D[D_EBRAKE]; r[13] = ws[W_Y + 14]
-        nrow += 1
     code = int(ws[W_CODE]) if ws[W_CODE] != R_RUNNING else R_RUNNING
     return code, ws[W_TEVENT], nrow, ws[W_Y:W_Y + NS].copy()
 
