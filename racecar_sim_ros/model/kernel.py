@@ -6,7 +6,7 @@ compiled code. The integrator is an exponential RK4 (:func:`_rk4`: the motor cur
 relaxation taken exactly, classical RK4 for the other states; method M_RK4 is classical RK4
 throughout) with the longest step dt (a lap's eco coast: its own, :func:`longest_step`), refined
 through the launch and shortened where a step would break the energy balance; grip/slide switches
-(and a lap's eco burn/coast speeds) are located by bisection inside the step (events; a slide is
+(and a lap's eco burn/coast speeds) are located inside the step (Illinois) (events; a slide is
 only entered where it is consistent, so modes never chatter); event times (target
 speed, distance) are found by cubic Hermite interpolation inside the step, not rounded to it.
 Every run ends: at its target, at t_max, with a reason (tips over, stuck ...) or at its step
@@ -393,21 +393,42 @@ def begin(p, u_t, u_v, sample_t, samples, rec, rec_cap, ws):
     ws[W_ISAMP] = isamp; ws[W_CODE] = R_RUNNING; ws[W_TEVENT] = math.nan; ws[W_HCTL] = math.inf
 
 
+#: the switch location's bracket (s): the step ends at most this after the switch function's root
+LOCATE_TOL = 1e-12
+
+
 @njit(cache=True, error_model="numpy")
-def _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt, method):
-    """Bisection on the step length for the first time in (0, h] where switch sw fires."""
-    lo = 0.0; hi = h; n = 0
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        _rk4(p, t, y, mid, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt, method)
-        eval_rhs(p, t + mid, ytry, md, u_t, u_v, dtry, auxt)
-        n += 1
-        if switch_g(p, auxt, md, sw) < 0.0:
-            hi = mid
-        else:
-            lo = mid
-        if hi - lo < 1e-12:
+def _locate(p, t, y, dy, h, md, u_t, u_v, sw, g_h, ytry, dtry, k2, k3, k4, tmp, auxt, method):
+    """The first time in (0, h] where switch sw fires (its function g_h < 0 at h, >= 0 at 0): the
+    Illinois variant of regula falsi on the step length, a bracket [lo, hi] with g(lo) >= 0 > g(hi)
+    narrowed to LOCATE_TOL; returns (hi, evaluations). Each trial point keeps LOCATE_TOL/2 from the
+    bracket's ends, so once the estimate has converged the next trial closes the bracket from the
+    other side. ~6 trials where bisection took 35 (the same root to LOCATE_TOL)."""
+    eval_rhs(p, t, y, md, u_t, u_v, dtry, auxt)  # g at the step's start (the stages overwrote its aux)
+    lo = 0.0; hi = h; g_lo = switch_g(p, auxt, md, sw); g_hi = g_h; n = 1
+    side = 0
+    margin = 0.5 * LOCATE_TOL
+    for _ in range(100):
+        if hi - lo < LOCATE_TOL:
             break
+        x = 0.5 * (lo + hi)
+        if g_lo > 0.0 and g_hi < 0.0 and math.isfinite(g_lo - g_hi):
+            x = lo + (hi - lo) * (g_lo / (g_lo - g_hi))
+        x = min(max(x, lo + margin), hi - margin)
+        _rk4(p, t, y, x, md, u_t, u_v, dy, ytry, k2, k3, k4, tmp, auxt, method)
+        eval_rhs(p, t + x, ytry, md, u_t, u_v, dtry, auxt)
+        n += 5
+        g = switch_g(p, auxt, md, sw)
+        if g < 0.0:
+            hi = x; g_hi = g
+            if side == -1:
+                g_lo *= 0.5  # (Illinois: the end kept twice counts half, so the estimate moves to it)
+            side = -1
+        else:
+            lo = x; g_lo = g
+            if side == 1:
+                g_hi *= 0.5
+            side = 1
     return hi, n
 
 
@@ -566,13 +587,14 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         if not ok:
             code = R_DIVERGED  # the run ends in its last state that kept the balance
             break
-        # --- mode switches and tip-over: locate (bisection) the first that fires ---
+        # --- mode switches and tip-over: locate the first that fires ---
         first_sw = -1
         first_h = h
         for sw in range(5):  # (4: a path's speed switch, the eco driver's burn/coast; no mode to change)
-            if not keep[sw] and switch_g(p, aux_n, md, sw) < 0.0:
-                hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, ytry, dtry, k2, k3, k4, tmp, auxt, method)
-                n_eval += 5 * nb
+            g_sw = switch_g(p, aux_n, md, sw) if not keep[sw] else 0.0
+            if g_sw < 0.0:
+                hi, nb = _locate(p, t, y, dy, h, md, u_t, u_v, sw, g_sw, ytry, dtry, k2, k3, k4, tmp, auxt, method)
+                n_eval += nb
                 if first_sw < 0 or hi < first_h:
                     first_sw = sw; first_h = hi
         if first_sw >= 0:
