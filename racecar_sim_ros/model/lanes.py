@@ -11,8 +11,8 @@ step of every lane is either
 - one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in
   scratch vectors made once per block) from the lane's own work vector: for everything else, and
   whenever the common step of a lane does not pass a check the scalar step makes (energy
-  balance, a switch function turned negative, the event inside the step, a standstill hold,
-  power flowing back through the chain).
+  balance, a switch function turned negative, the event inside the step, power flowing back
+  through the chain while the car moves).
   That lane's step is then redone by the scalar kernel from the same state.
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
@@ -91,8 +91,9 @@ def lane_options_ok(p):
 def eval_lanes(IN, E):
     """rhs.eval_rhs of every lane in the common case (both axles GRIP, model.md options, Thevenin
     battery; input row I_LIM = 1 where the current is LIMITED), from input block IN into output
-    block E. Row E_BAD is 1 where the common case does not hold at this state (standstill hold,
-    power flowing back through the chain, an ill-posed acceleration, a current at zero falling).
+    block E. Row E_BAD is 1 where the common case does not hold at this state (power flowing back
+    through the chain while moving, an ill-posed acceleration, a current at zero falling); a car
+    held at standstill (the launch, before the motor's torque lifts it) is the common case.
     The forces and the slots are body.py's, as rhs.eval_rhs's: a lap's lanes would read the path
     inputs (body.X_SIN .. X_DUTY, the scaled grip) from input rows after I_LIM and pass
     body_pass the path force and gravity normal to the road where this passes 0 and G."""
@@ -144,8 +145,24 @@ def eval_lanes(IN, E):
             (a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
              Mbb) = body_pass(GRIP, GRIP, 0.0, 0.0, 0.0, drive, Jbe, Jf, R, invR, murf, murb, mf, mb, wm0l,
                               Nf0, Nb0, Fair, 0.0, G, half_d_mu, invc1, Mbf, Mbb)
-        bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs.eval_rhs's branch 1 (1/eta)
-        bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
+        # held at standstill (rhs.eval_rhs's static friction, both axles GRIP: stuck, the resistances
+        # hold the car): nothing moves, the tyres carry no force, the normal forces are the static ones
+        held = v <= 0.0 and num < 0.0
+        # power flowing back through the chain: rhs.eval_rhs's branch 1 (1/eta). Held with a rotor
+        # torque below zero it makes no difference: the car is held in both branches (num < 0: the
+        # drive is negative and every other force resists), and a held car's outputs do not depend
+        # on the chain's efficiency (its loss is M_eff*omega_m at omega_m = 0)
+        bad = bad or (not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0) and not (held and X < 0.0))
+        a = 0.0 if held else a
+        Nf = Nf0 if held else Nf; Nb = Nb0 if held else Nb
+        Fnf = (Nf0 + mf * G) if held else Fnf; Fnb = (Nb0 + mb * G) if held else Fnb
+        af = 0.0 if held else af; ab = 0.0 if held else ab
+        Ftf = 0.0 if held else Ftf; Ftb = 0.0 if held else Ftb
+        Mrf = 0.0 if held else Mrf; Mrb = 0.0 if held else Mrb
+        Mbf = 0.0 if held else Mbf; Mbb = 0.0 if held else Mbb
+        Tf = 0.0 if held else Tf; Tb = 0.0 if held else Tb
+        Mres_w = 0.0 if held else Mres
+        stuck = 1.0 if held else 0.0
         # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
         P = Ut * I
         disc = U * U - 4.0 * Rb * P
@@ -157,11 +174,11 @@ def eval_lanes(IN, E):
         Ub = (U - Rb * Ibl) if lim else Ut
         tip = min(Fnf, Fnb)
         write_motion_rates(E, 0, LANES, l, v, a, ab, ab, dI, Ut, I)
-        write_loss_rates(E, 0, LANES, l, GRIP, GRIP, I, Rm, Ubr, Mres, Mm, eta, etaJ, Jr, i12, ab, v, wf, wb, wm,
+        write_loss_rates(E, 0, LANES, l, GRIP, GRIP, I, Rm, Ubr, Mres_w, Mm, eta, etaJ, Jr, i12, ab, v, wf, wb, wm,
                          Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, batt_loss)
         write_body_outputs(E, E_AUX, LANES, l, _at(IN, I_T, l), _at(IN, I_Y + S_S, l), v, a, wf, wb, ab, ab, Ftf, Ftb,
                            Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb, R, 0.0, 0.0)
-        write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, _at(IN, I_Y + S_E, l), Ut, dI, 0.0, limited, dI_free,
+        write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, _at(IN, I_Y + S_E, l), Ut, dI, stuck, limited, dI_free,
                             Ub, Ib, tip)
         _put(E, E_BAD, l, 1.0 if bad else 0.0)
 

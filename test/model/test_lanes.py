@@ -142,15 +142,29 @@ def test_the_lane_evaluation_is_rhs_eval_in_the_common_case(s):
         np.testing.assert_allclose(lane[LN.E_AUX:LN.E_AUX + K.NAUX], aux, rtol=1e-12, atol=1e-9)
 
 
-def test_the_lane_evaluation_flags_a_car_held_at_standstill():
+@pytest.mark.parametrize("current_a", [0.0, 2.0, 20.0])
+def test_the_lane_evaluation_is_rhs_eval_for_a_car_held_at_standstill(current_a):
+    """The launch: at standstill with too little current the resistances hold the car (rhs's
+    static friction, 'stuck'); with the rotor's torque below its resistance the chain's power
+    would flow back (branch 1/eta in rhs), which a held car's numbers do not depend on."""
     p = CAR.as_array().copy()
-    y = np.zeros(K.NS)  # standstill, no current yet: the resistances hold the car
+    y = np.zeros(K.NS)
+    y[K.S_I] = current_a
+    md = np.zeros(K.NMODE)
+    K.initial_modes(p, md)
+    dy = np.zeros(K.NS); aux = np.zeros(K.NAUX)
+    K.eval_rhs(p, 1e-4, y, md, np.zeros(0), np.zeros(0), dy, aux)
+    assert aux[31] == 1.0 and dy[K.S_V] == 0.0  # held (the case this test is about)
     IN = np.zeros(LN.NIN * LN.LANES); E = np.zeros(LN.NEV * LN.LANES)
     for l in range(LN.LANES):
         IN[l::LN.LANES][:LN.NPAR] = p
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
+        IN[LN.I_T * LN.LANES + l] = 1e-4
     LN.eval_lanes(IN, E)
-    assert (E[LN.E_BAD * LN.LANES:(LN.E_BAD + 1) * LN.LANES] == 1.0).all()
+    lane = E[5::LN.LANES]
+    assert lane[LN.E_BAD] == 0.0
+    np.testing.assert_allclose(lane[:K.NS], dy, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(lane[LN.E_AUX:LN.E_AUX + K.NAUX], aux, rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("n", [1, LN.LANES - 1, LN.LANES + 1])
