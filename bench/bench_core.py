@@ -13,7 +13,10 @@
 3. The same lockstep batches on one thread against one kernel run, in the thread's CPU time: a
    figure that other load on the machine moves little (2. depends on the cores the threads get).
 
-Machines here are noisy: compare the ratios, not the absolute times (best of --repeat).
+Machines here are noisy: compare the ratios, not the absolute times (best of --repeat). The batch
+ratios are measured in pairs (each batch timing beside a timing of one run just before it; the
+median pair is printed with the range): this machine's speed moves ~1.8x within seconds, which a
+best-of-N of each taken minutes apart turned into ratios off by as much.
 
     python bench/bench_core.py [--repeat N]
 """
@@ -67,40 +70,56 @@ def single_runs(car, ref, repeat):
               f"(goal >= 3x within 1e-4 s: {'PASS' if ok else 'FAIL'})\n")
 
 
+def paired(one, batch, n, repeat, clock=time.perf_counter):
+    """Throughput ratios of batch (n runs) against one run, measured in pairs: each batch timing
+    beside a best-of-5 timing of one run taken just before it, so that a change in the machine's
+    speed between the two (here it moves ~1.8x within seconds) enters both. Returns (median ratio,
+    lowest, highest, batch runs/s of the median pair)."""
+    ratios, rates = [], []
+    for _ in range(repeat):
+        t_one, _ = best_of(one, 5, clock)
+        t_b, _ = best_of(batch, 1, clock)
+        ratios.append(n / t_b * t_one)
+        rates.append(n / t_b)
+    k = int(np.argsort(ratios)[len(ratios) // 2])
+    return ratios[k], min(ratios), max(ratios), rates[k]
+
+
 def batches(car, repeat):
     e100 = Event.distance(100)
     t_sim, _ = best_of(lambda: simulate(car, e100), repeat)
     t_one, _ = best_of(lambda: simulate_batch(car, e100), repeat)
     print(f"batch throughput (100 m), against one run of the same kernel ({1 / t_one:.0f} runs/s) and one "
-          f"simulate call ({1 / t_sim:.0f} runs/s); load average {os.getloadavg()[0]:.2f}:")
+          f"simulate call ({1 / t_sim:.0f} runs/s), measured in pairs (median of {repeat}, range); "
+          f"load average {os.getloadavg()[0]:.2f}:")
     rng = np.random.default_rng(1)
     for n in (64, 1024):
         P = np.repeat(car.as_array()[None, :], n, axis=0)
         P[:, IDX["i12"]] = rng.uniform(3.0, 5.0, n)
         # 0.3.0's batch, one scalar run per thread (kernel.integrate_batch), beside the lockstep one
-        t_thr, _ = best_of(lambda: K.integrate_batch(*batch_arguments(P, e100)), max(1, repeat // 2))
-        t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, repeat // 2))
-        ratio = n / t_b * t_one
-        print(f"  {n:5d} sets: lockstep {n / t_b:8.0f} runs/s = {ratio:5.2f} x one kernel run, "
-              f"{n / t_b * t_sim:5.2f} x one simulate call; one run per thread {n / t_thr:8.0f} runs/s "
-              f"({n / t_thr * t_one:4.2f} x); goal >= 4x one kernel run: {'PASS' if ratio >= 4.0 else 'FAIL'}")
+        thr, _, _, _ = paired(lambda: simulate_batch(car, e100), lambda: K.integrate_batch(*batch_arguments(P, e100)),
+                              n, max(1, repeat // 2))
+        ratio, lo, hi, rate = paired(lambda: simulate_batch(car, e100), lambda: simulate_batch(P, e100), n, repeat)
+        print(f"  {n:5d} sets: lockstep {rate:8.0f} runs/s = {ratio:5.2f} x one kernel run ({lo:.2f}..{hi:.2f}), "
+              f"{rate * t_sim:5.2f} x one simulate call; one run per thread {thr:4.2f} x; "
+              f"goal >= 4x one kernel run: {'PASS' if ratio >= 4.0 else 'FAIL'}")
 
 
 def per_core(car, repeat):
     """The lockstep batch on one thread against one kernel run, both in the thread's CPU time
-    (numba's single thread runs in the calling one)."""
+    (numba's single thread runs in the calling one), measured in pairs as :func:`batches`."""
     e100 = Event.distance(100)
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        t_one, _ = best_of(lambda: simulate_batch(car, e100), repeat, time.thread_time)
         rng = np.random.default_rng(1)
         for n in (64, 1024):
             P = np.repeat(car.as_array()[None, :], n, axis=0)
             P[:, IDX["i12"]] = rng.uniform(3.0, 5.0, n)
-            t_b, _ = best_of(lambda: simulate_batch(P, e100), max(1, repeat // 2), time.thread_time)
-            print(f"  {n:5d} sets, one thread (CPU time): lockstep {n / t_b:8.0f} runs/s = {n / t_b * t_one:5.2f} x "
-                  f"one kernel run ({1 / t_one:.0f} runs/s, CPU time)")
+            ratio, lo, hi, rate = paired(lambda: simulate_batch(car, e100), lambda: simulate_batch(P, e100), n,
+                                         repeat, time.thread_time)
+            print(f"  {n:5d} sets, one thread (CPU time): lockstep {rate:8.0f} runs/s = {ratio:5.2f} x one kernel "
+                  f"run ({lo:.2f}..{hi:.2f})")
     finally:
         numba.set_num_threads(threads)
 
