@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.body import X_HMAX, step_energy_tol
+from racecar_sim_ros.model.body import X_ETOL, X_HMAX, step_energy_tol
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
 from racecar_sim_ros.model.rhs import (eval_rhs, stored_energy, electrical_rate, electrical_rate_at,  # noqa: F401
@@ -321,13 +321,9 @@ ENERGY_TOL = 1e-3
 
 
 @njit(cache=True, error_model="numpy")
-def _energy_ok(p, y0, y1):
-    """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
-    ENERGY_TOL of the energy it moves (a lap's own tolerance: body.step_energy_tol; plus
-    rounding), and no loss falls by more than ENERGY_TOL of
-    it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
-    slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
-    Table 1's 0.97 in a matrix row). False for non-finite states."""
+def _energy_residual(p, y0, y1):
+    """(residual, allowed residual, whether no loss falls) of the step y0 -> y1: supplied - stored -
+    lost, and the tolerance of :func:`_energy_ok` on it."""
     dE = y1[S_E] - y0[S_E]
     st1 = stored_energy(p, y1)
     ds = st1 - stored_energy(p, y0)
@@ -341,8 +337,45 @@ def _energy_ok(p, y0, y1):
         if j != 9 or p[P_ETA] <= 1.0:
             fall = min(fall, d)
     tol = step_energy_tol(p, ENERGY_TOL)
-    return math.isfinite(act) and abs(res) <= tol * act + 1e-12 * (abs(y1[S_E]) + st1) \
-        and fall >= -ENERGY_TOL * act
+    return abs(res), tol * act + 1e-12 * (abs(y1[S_E]) + st1), math.isfinite(act) and fall >= -ENERGY_TOL * act
+
+
+@njit(cache=True, error_model="numpy")
+def _energy_ok(p, y0, y1):
+    """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
+    ENERGY_TOL of the energy it moves (a lap's own tolerance: body.step_energy_tol; plus
+    rounding), and no loss falls by more than ENERGY_TOL of
+    it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
+    slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
+    Table 1's 0.97 in a matrix row). False for non-finite states."""
+    res, allowed, falls_not = _energy_residual(p, y0, y1)
+    return falls_not and res <= allowed
+
+
+#: the step control under a lap's own energy tolerance (body.X_ETOL below ENERGY_TOL): the next
+#: step from the residual's order (RK4: h^5), SAFETY of the length that would just meet it, at
+#: most GROW times the last, a failing step cut to at least CUT of itself
+SAFETY, GROW, CUT = 0.9, 1.25, 0.2
+
+
+@njit(cache=True, error_model="numpy")
+def lap_tolerance(p):
+    """Whether parameter vector p steps under a lap's own energy tolerance (:data:`SAFETY` ...)."""
+    return p.shape[0] > X_ETOL and p[X_ETOL] < ENERGY_TOL
+
+
+@njit(cache=True, error_model="numpy")
+def step_control(lap_tol, ok, first, h, h_ctl, res, allowed):
+    """The step control after a try of length h with energy residual res (allowed: its tolerance):
+    a kept step's next step control, or a failed step's next try. The straight-line rule: a kept
+    first try lets the next grow by 1.25, a kept retry sets it to its length, a failed try is
+    halved. Under a lap's tolerance (lap_tol) both from the residual's order instead."""
+    if lap_tol:
+        f = GROW if res <= 0.0 else min(GROW, max(CUT, SAFETY * (allowed / res) ** 0.2))
+        return h * f if ok else h * min(f, 0.5)
+    if ok:
+        return h if not first else h_ctl * 1.25
+    return 0.5 * h
 
 
 #: relative error of the whole run's balance (stored + lost against supplied) a finished run may
@@ -575,15 +608,17 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         # a step is taken when it keeps the energy balance; a failing one is shortened (stiff or
         # unresolved dynamics), and the next steps grow back to dt
         ok = False
+        lap_tol = lap_tolerance(p)
         for k in range(60):
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             eval_rhs(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
             n_eval += 5
-            ok = _energy_ok(p, y, yn)
+            res, allowed, falls_not = _energy_residual(p, y, yn)
+            ok = falls_not and res <= allowed
             if ok:
-                h_ctl = h if k > 0 else h_ctl * 1.25
+                h_ctl = step_control(lap_tol, True, k == 0, h, h_ctl, res, allowed)
                 break
-            h *= 0.5
+            h = step_control(lap_tol, False, k == 0, h, h_ctl, res, allowed)
         if not ok:
             code = R_DIVERGED  # the run ends in its last state that kept the balance
             break

@@ -54,7 +54,10 @@ def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt,
     n = p.shape[0]
     q = np.zeros(n + NPATH)
     q[:n] = p
-    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = ENERGY_TOL
+    # the energy tolerance of a step: the lap's own from the start for the eco driver (its launch at
+    # the straight-line 1e-3 left short eco laps' balances up to 1.7e-6 off), from the driver's first
+    # throttle switch for the full-throttle one (until then a straight run, to the bit)
+    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = LAP_ENERGY_TOL if mode == ECO else ENERGY_TOL
     ws = np.zeros(NWORK)
     empty = np.zeros(0); samples = np.zeros((0, 4)); rec = np.zeros((1, NREC))
     begin(q, empty, empty, empty, samples, rec, 0, ws)
