@@ -51,11 +51,14 @@ def test_a_climb_costs_m_g_h_of_work_and_the_balance_closes():
 
 
 @pytest.mark.parametrize("name, driver, dt", [("hilly", Driver(), 2e-2), ("eco_loop", Driver.eco(20, 30), 2e-2),
-                                              ("oval", Driver(), 2e-2), ("slalom", Driver(), 5e-3)])
+                                              ("oval", Driver(), 2e-2), ("slalom", Driver(), 5e-3),
+                                              ("oval", Driver.eco(20, 30), 2e-2), ("slalom", Driver.eco(20, 30), 2e-2),
+                                              ("hilly", Driver.eco(20, 30), 2e-2)])
 def test_the_energy_balance_of_the_shipped_laps_closes(name, driver, dt):
     """The slalom at dt 5 ms was 2e-5 off (the oval 2.7e-6): the driver switches the throttle on
     and off at the corner limits (444 times on the slalom), and each switch's current transient
-    was a step the straight-line energy check (1e-3 per step) let through."""
+    was a step the straight-line energy check (1e-3 per step) let through. The eco driver's laps
+    on the oval and the slalom were 1.0e-6 and 1.7e-6 off: their launch at that 1e-3."""
     from racecar_sim_ros.model.track import load_track
 
     lap = simulate_lap(CAR, load_track(name), driver, dt=dt)
