@@ -47,6 +47,20 @@ def test_the_eco_marathon_answer_keeps_the_time_limit_and_beats_full_throttle_on
     assert a.energy < 0.8 * full.energy
 
 
+def test_the_eco_search_keeps_its_bands_at_least_half_a_km_h_wide():
+    """Burn speeds clipped at the range's top used to leave bands of a few hundredths of a km/h,
+    laps of 10^5..10^6 steps (the eco loop at 0.01 km/h: 643,000); the coast speed now keeps room
+    below the top. A range narrower than the narrowest band is refused in one line."""
+    seen = []
+    a = optimize_eco(CAR.params, ECO, 1, 400.0, speeds_kmh=(20.0, 21.0), maxiter=1, popsize=3,
+                     progress=lambda p: seen.append(p.current_x))
+    bands = [hi - lo for _, lo, hi in seen]
+    assert min(bands) >= 0.5 - 1e-9, bands
+    assert a.driver.v_hi_kmh - a.driver.v_lo_kmh >= 0.5 - 1e-3
+    with pytest.raises(Exception, match=r"speeds_kmh = \(20.0, 20.3\) are not allowed; allowed 0 < low, low \+ 0.5"):
+        optimize_eco(CAR.params, ECO, 1, 400.0, speeds_kmh=(20.0, 20.3))
+
+
 def test_the_filtering_process_runs_on_the_energy_per_lap():
     model = lap_model(CAR, ECO, Driver.eco(20, 30), inputs=["m0", "U", "C", "mu_roll_b", "J_r"])
     res = screen(model, delta=0.05)

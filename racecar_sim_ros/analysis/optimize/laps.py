@@ -30,6 +30,8 @@ from racecar_sim_ros.model.track import Track
 LAP_TASKS = {"lap_time": "time", "lap_energy": "energy", "eco_marathon": "energy"}
 #: defaults of the lap searches: ratio grid, refinement tolerance on i12, the eco speeds' range (km/h)
 LAP_GRID, LAP_TOL, ECO_SPEEDS_KMH = 21, 1e-3, (10.0, 60.0)
+#: the narrowest burn/coast band the eco search tries (km/h)
+ECO_MIN_BAND_KMH = 0.5
 
 
 @dataclass(frozen=True)
@@ -145,9 +147,9 @@ def optimize_eco(params: CarParams, track: Track, laps: int, time_limit_s: float
     ``laps`` laps within ``time_limit_s`` on the least battery energy."""
     _check("eco_marathon", bounds, laps, time_limit_s)
     v_min, v_max = speeds_kmh
-    if not (math.isfinite(v_min) and math.isfinite(v_max) and 0 < v_min < v_max <= 200):
-        raise OptimizationError(f"speeds_kmh = ({v_min!r}, {v_max!r}) are not allowed; allowed 0 < low < high "
-                                "<= 200 km/h")
+    if not (math.isfinite(v_min) and math.isfinite(v_max) and 0 < v_min and v_min + ECO_MIN_BAND_KMH <= v_max <= 200):
+        raise OptimizationError(f"speeds_kmh = ({v_min!r}, {v_max!r}) are not allowed; allowed 0 < low, "
+                                f"low + {ECO_MIN_BAND_KMH:g} <= high <= 200 km/h")
     count = [0]
     rep = _Reporter("differential_evolution", progress, cancel, (maxiter + 1) * popsize * 3,
                     ("i12", "v_lo_kmh", "v_hi_kmh"))
@@ -164,7 +166,10 @@ def optimize_eco(params: CarParams, track: Track, laps: int, time_limit_s: float
         rep.report("generation", count[0], (float(i12[k]), float(lo[k]), float(hi[k])), float(c[k]))
         return np.where(np.isfinite(c), c, 1e12 + res["time"].clip(max=1e6))  # infeasible: worse than any finish
 
-    opt = differential_evolution(costs, [bounds, (v_min, v_max), (0.5, 20.0)], maxiter=maxiter, popsize=popsize,
+    # the coast speed keeps room for the narrowest band below v_max: a band clipped at v_max to a few
+    # hundredths of a km/h switches every few ms (the eco loop at 0.01 km/h: 643,000 steps, 1.7 s)
+    opt = differential_evolution(costs, [bounds, (v_min, v_max - ECO_MIN_BAND_KMH), (ECO_MIN_BAND_KMH, 20.0)],
+                                 maxiter=maxiter, popsize=popsize,
                                  seed=seed, polish=False, vectorized=True, updating="deferred", tol=1e-4)
     i12, lo, band = opt.x
     hi = min(lo + band, v_max)
