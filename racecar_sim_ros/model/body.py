@@ -32,7 +32,7 @@ from racecar_sim_ros.model.params import PARAM_NAMES
 #: them before every step; a vector of the car's parameters alone is the level straight): sin and
 #: cos of the grade, the brake force (N), the throttle duty (0..1), the work done against grade and
 #: brakes up to the step's start (J), the distance there (m) and the relative energy residual a
-#: step may have (kernel._energy_ok)
+#: step may have (balance.energy_ok)
 X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL = range(len(PARAM_NAMES), len(PARAM_NAMES) + 7)
 #: the path's speed switch (switching.switch_g's switch 4, located inside the step like the
 #: grip/slide switches): it fires where X_VDIR*(X_VSW - v) turns negative (X_VDIR 0: never); the

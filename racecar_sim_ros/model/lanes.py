@@ -332,7 +332,7 @@ def _common_start(p, ws, t_end, max_steps, max_switches):
 @njit(cache=True, error_model="numpy")
 def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
     """Where each lane's common step passes the scalar step's checks (ok[l] = 1): the energy balance
-    (kernel._energy_ok with rhs.stored_energy of the model.md options), no switch function negative at
+    (balance.energy_ok with rhs.stored_energy of the model.md options), no switch function negative at
     the step's end (switching.switch_g of GRIP, GRIP, FREE/LIMITED and the tip-over margin), no
     target crossed inside the step, the common case at every stage."""
     jt = S_V if kind == EV_SPEED else S_S
@@ -354,7 +354,7 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
             d = _at(OUT, j, l) - _at(Y, j, l)
             res -= d
             act += abs(d)
-            if j != 9 or _at(IN, P_ETA, l) <= 1.0:  # (kernel._energy_ok: the chain's loss with eta > 1)
+            if j != 9 or _at(IN, P_ETA, l) <= 1.0:  # (balance.energy_ok: the chain's loss with eta > 1)
                 fall = min(fall, d)
         good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1)
         good = good and fall >= -ENERGY_TOL * act

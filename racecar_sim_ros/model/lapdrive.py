@@ -39,7 +39,7 @@ COAST_STEPS = 4
 #: the driver brakes where the speed is within this of the braking curve (m/s)
 BRAKE_MARGIN = 0.01
 #: relative energy residual a lap's step may have from the driver's first throttle switch on
-#: (kernel._energy_ok; before it, as on a straight run, ENERGY_TOL = 1e-3: a straight lap is
+#: (balance.energy_ok; before it, as on a straight run, ENERGY_TOL = 1e-3: a straight lap is
 #: today's run to the bit). The motor current's transient after a switch (tau ~1.4 ms on the
 #: Table 1 car) in a step of dt left ~1e-3 of the step's energy unbalanced, which ENERGY_TOL let
 #: through: on the slalom at dt 5 ms the driver switches 444 times at the corner limits, and the

@@ -1,0 +1,97 @@
+"""The energy balance's checks: of one step (the integrator keeps a step only where it balances, and
+takes the next step's length from it: :func:`step_control`) and of a whole run.
+
+A step balances where supplied = stored + lost to within ENERGY_TOL of the energy it moves (a
+lap's own tolerance: body.step_energy_tol) and no loss falls; a run closes where its whole balance
+does to BALANCE_TOL with every loss >= 0.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from racecar_sim_ros.model.body import X_ETOL, step_energy_tol
+from racecar_sim_ros.model.rhs import P_ETA, S_E, stored_energy
+
+#: relative energy residual allowed in one step (the default car stays below 2e-4 at its launch)
+ENERGY_TOL = 1e-3
+
+
+@njit(cache=True, error_model="numpy")
+def energy_residual(p, y0, y1):
+    """(residual, allowed residual, whether no loss falls) of the step y0 -> y1: supplied - stored -
+    lost, and the tolerance of :func:`energy_ok` on it."""
+    dE = y1[S_E] - y0[S_E]
+    st1 = stored_energy(p, y1)
+    ds = st1 - stored_energy(p, y0)
+    res = dE - ds
+    act = abs(dE) + abs(ds)
+    fall = 0.0
+    for j in range(6, 14):  # E_ohmic .. E_slip
+        d = y1[j] - y0[j]
+        res -= d
+        act += abs(d)
+        if j != 9 or p[P_ETA] <= 1.0:
+            fall = min(fall, d)
+    tol = step_energy_tol(p, ENERGY_TOL)
+    return abs(res), tol * act + 1e-12 * (abs(y1[S_E]) + st1), math.isfinite(act) and fall >= -ENERGY_TOL * act
+
+
+@njit(cache=True, error_model="numpy")
+def energy_ok(p, y0, y1):
+    """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
+    ENERGY_TOL of the energy it moves (a lap's own tolerance: body.step_energy_tol; plus
+    rounding), and no loss falls by more than ENERGY_TOL of
+    it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
+    slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
+    Table 1's 0.97 in a matrix row). False for non-finite states."""
+    res, allowed, falls_not = energy_residual(p, y0, y1)
+    return falls_not and res <= allowed
+
+
+#: the step control under a lap's own energy tolerance (body.X_ETOL below ENERGY_TOL): the next
+#: step from the residual's order (RK4: h^5), SAFETY of the length that would just meet it, at
+#: most GROW times the last, a failing step cut to at least CUT of itself
+SAFETY, GROW, CUT = 0.9, 1.25, 0.2
+
+
+@njit(cache=True, error_model="numpy")
+def lap_tolerance(p):
+    """Whether parameter vector p steps under a lap's own energy tolerance (:data:`SAFETY` ...)."""
+    return p.shape[0] > X_ETOL and p[X_ETOL] < ENERGY_TOL
+
+
+@njit(cache=True, error_model="numpy")
+def step_control(lap_tol, ok, first, h, h_ctl, res, allowed):
+    """The step control after a try of length h with energy residual res (allowed: its tolerance):
+    a kept step's next step control, or a failed step's next try. The straight-line rule: a kept
+    first try lets the next grow by 1.25, a kept retry sets it to its length, a failed try is
+    halved. Under a lap's tolerance (lap_tol) both from the residual's order instead."""
+    if lap_tol:
+        f = GROW if res <= 0.0 else min(GROW, max(CUT, SAFETY * (allowed / res) ** 0.2))
+        return h * f if ok else h * min(f, 0.5)
+    if ok:
+        return h if not first else h_ctl * 1.25
+    return 0.5 * h
+
+
+#: relative error of the whole run's balance (stored + lost against supplied) a finished run may
+#: have; beyond it, or with a loss below zero, the run ends with R_UNBALANCED instead of its code
+BALANCE_TOL = 1e-3
+
+
+@njit(cache=True, error_model="numpy")
+def run_balance_ok(p, y):
+    """Whether state y (from standstill at t = 0) closes the whole run's energy balance: every
+    loss >= 0 (to rounding; the chain's where eta <= 1, see :func:`energy_ok`) and |supplied - stored - lost| <= BALANCE_TOL of the supplied energy
+    (plus 1e-12 of the energies, rounding; a car that drew nothing closes with nothing lost)."""
+    E = y[S_E]
+    st = stored_energy(p, y)
+    lost = 0.0
+    for j in range(6, 14):
+        if not (y[j] >= -1e-12 * (abs(E) + st)) and (j != 9 or p[P_ETA] <= 1.0):
+            return False
+        lost += y[j]
+    res = E - st - lost
+    return math.isfinite(res) and abs(res) <= BALANCE_TOL * abs(E) + 1e-12 * (abs(E) + st + lost)
