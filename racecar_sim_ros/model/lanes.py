@@ -11,8 +11,7 @@ step of every lane is either
 - one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in
   scratch vectors made once per block) from the lane's own work vector: for everything else, and
   whenever the common step of a lane does not pass a check the scalar step makes (energy
-  balance, a switch function turned negative, the event inside the step, a standstill hold,
-  power flowing back through the chain).
+  balance, a switch function turned negative, the event inside the step, a standstill hold).
   That lane's step is then redone by the scalar kernel from the same state.
 
 So switches, events, step control and the options stay in one place, :mod:`.kernel`; this module
@@ -26,6 +25,8 @@ Layout: every lane array is one flat float64 vector of rows of LANES values (row
 loops (AVX2: measured ~4x per evaluation against the same loop over 2-D arrays, which LLVM
 refused for "too many memory checks"). One input block per evaluation (parameters, state, time,
 limiter flag: :data:`I_Y` ...) and one output block (derivatives, outputs, the common-case flag).
+The input block's parameter rows are a lap's parameter vector, its path slots included, so the
+lockstep laps (:mod:`.laplanes`) step in the same loop.
 
 Why: a batch that is one scalar run per thread is bounded by the cores (issue 12: 2.3x one run
 on 2 cores). ``bench/bench_core.py`` prints the lockstep batch against both.
@@ -35,10 +36,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import literally, njit, prange
 
-from racecar_sim_ros.model.body import (body_pass, body_slope, write_body_outputs, write_loss_rates,
-                                       write_motion_rates, write_motor_outputs)
+from racecar_sim_ros.model.body import (NPATH, X_BRAKE, X_COS, X_DUTY, X_SIN, body_pass, body_slope,
+                                       write_body_outputs, write_loss_rates, write_motion_rates, write_motor_outputs)
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, M_EXP4, NREC, NWORK, W_AUX, W_CODE, W_DY, W_HCTL, W_ISAMP, W_MD,
                                           W_METHOD, W_NSW, W_STEP, W_T, W_TEVENT, W_Y, batch_arrays, in_step,
                                           hopeless_code, phi123, put_sample, switch_g, advance_with, begin, close_run,
@@ -56,16 +57,21 @@ LANES = 16
 #: iteration shrinks the change by ~1e-5 on cars like the published one, so it stops after 3)
 BEARING_ITERATIONS = 4
 NPAR = len(PARAM_NAMES)
-#: rows of an evaluation's input block: parameters 0..NPAR-1, then the state, the time, the limiter flag
-I_Y = NPAR
+#: rows of an evaluation's input block: a lap's parameter vector 0..NQ-1 (the car's parameters, then
+#: the path slots body.X_*: a straight batch's are the level road at full throttle, :func:`put_level`),
+#: then the state, the time, the limiter flag
+NQ = NPAR + NPATH
+I_Y = NQ
 I_T = I_Y + NS
 I_LIM = I_T + 1
 NIN = I_LIM + 1
 #: rows of an evaluation's output block: derivatives 0..NS-1, the outputs (rhs.OUTPUT_NAMES, A_TIP),
-#: the flag "not the common case here" (1: the lane's step goes to the scalar kernel)
+#: the flag "not the common case here" (1: the lane's step goes to the scalar kernel), the flag
+#: "power flows back through the chain" (rhs.eval_rhs's branch 1: the chain's efficiency 1/eta)
 E_AUX = NS
 E_BAD = E_AUX + NAUX
-NEV = E_BAD + 1
+E_BACK = E_BAD + 1
+NEV = E_BACK + 1
 #: rows of the step's coefficients (_phis, _step_lanes)
 NPH = 12
 
@@ -81,6 +87,15 @@ def _put(A, row, l, value):
 
 
 @njit(cache=True, error_model="numpy")
+def put_level(IN, l):
+    """Lane l's path inputs in input block IN: the level road at full throttle (a straight run's)."""
+    for k in range(NPAR, NQ):
+        _put(IN, k, l, 0.0)
+    _put(IN, X_COS, l, 1.0)
+    _put(IN, X_DUTY, l, 1.0)
+
+
+@njit(cache=True, error_model="numpy")
 def lane_options_ok(p):
     """Whether the model options of parameter vector p are the model.md ones (the common step's)."""
     return (choice(p[P_BRM]) == 0.0 and choice(p[P_SATM]) == 0.0 and choice(p[P_BATM]) == 0.0
@@ -88,14 +103,36 @@ def lane_options_ok(p):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def eval_lanes(IN, E):
+def eval_lanes(IN, E, level):
     """rhs.eval_rhs of every lane in the common case (both axles GRIP, model.md options, Thevenin
-    battery; input row I_LIM = 1 where the current is LIMITED), from input block IN into output
-    block E. Row E_BAD is 1 where the common case does not hold at this state (standstill hold,
-    power flowing back through the chain, an ill-posed acceleration, a current at zero falling).
-    The forces and the slots are body.py's, as rhs.eval_rhs's: a lap's lanes would read the path
-    inputs (body.X_SIN .. X_DUTY, the scaled grip) from input rows after I_LIM and pass
-    body_pass the path force and gravity normal to the road where this passes 0 and G."""
+    battery; input row I_LIM = 1 where the current is LIMITED; the path inputs body.X_SIN, X_COS,
+    X_BRAKE, X_DUTY from their rows; ``level``: the level road at full throttle, whatever the rows
+    say), from input block IN into output block E. Row E_BAD is 1 where
+    the common case does not hold at this state (standstill hold, an ill-posed acceleration).
+    Where power flows back through the chain (a coast: row E_BACK), the lanes are evaluated a
+    second time with the chain's efficiency 1/eta there, as rhs.eval_rhs's second branch (the other
+    lanes' numbers come out the same)."""
+    literally(level)
+    _eval_pass(IN, E, True, level)
+    back = 0.0
+    for l in range(LANES):
+        back += _at(E, E_BACK, l)
+    if back > 0.0:
+        _eval_pass(IN, E, False, level)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _eval_pass(IN, E, first, level):
+    """One pass of :func:`eval_lanes` over the lanes: the first with the chain's eta (setting
+    E_BACK), or the second with 1/eta where E_BACK is set. The forces and the slots are body.py's,
+    as rhs.eval_rhs's; the path force and the gravity normal to the road are the path rows' (the
+    level road: 0 and G). (One loop over the lanes with no call left in it: LLVM vectorises it;
+    ``first`` and ``level`` are compile-time constants: the first pass is the forward branch's
+    arithmetic alone, and on the level road at full throttle (a straight batch: ``level``) the path
+    inputs are constants, so its numbers are those of the lane loop before the path, to the bit: a
+    choice between the duty's two forms let LLVM rewrite the shared expression, an ulp away.)"""
+    literally(first)
+    literally(level)
     for l in range(LANES):
         lf = _at(IN, P_LF, l); lb = _at(IN, P_LB, l); w = _at(IN, P_W, l); m0 = _at(IN, P_M0, l)
         mf = _at(IN, P_MF, l); mb = _at(IN, P_MB, l); Jf = _at(IN, P_JF, l); Jr = _at(IN, P_JR, l)
@@ -106,64 +143,82 @@ def eval_lanes(IN, E):
         invR = 1.0 / R
         v = _at(IN, I_Y + S_V, l); wf = _at(IN, I_Y + S_WF, l); wb = _at(IN, I_Y + S_WB, l)
         lim = _at(IN, I_LIM, l) > 0.5
-        # --- electrical: phi = I, constant brush drop, supply U - R_batt*I (rhs.supply_voltage) ---
+        # --- electrical: phi = I, constant brush drop, supply U - R_batt*I (rhs.supply_voltage); a
+        # throttle duty D < 1 is an ideal chopper: the motor sees D*U_b, the battery gives D*I ---
         Iy = max(_at(IN, I_Y + S_I, l), 0.0)
         Rm = _at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l)
         invL = 1.0 / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
         Lsr = _at(IN, P_LSR, l); Ubr = _at(IN, P_UBR, l); U = _at(IN, P_U, l); Rb = _at(IN, P_RBATT, l)
+        duty = 1.0 if level else _at(IN, X_DUTY, l)
         wm = i12 * wb
-        Us = U - Rb * Iy
-        dIf = (Us - Ubr - Rm * Iy - Lsr * wm * Iy) * invL
         Il = _at(IN, P_IMAX, l)
+        full = duty >= 1.0
+        Us_full = U - Rb * Iy
+        Us_part = duty * (U - Rb * (duty * Iy))
+        Us = Us_full if full else Us_part
+        dIf = (Us - Ubr - Rm * Iy - Lsr * wm * Iy) * invL
         dIl = (Us - Ubr - Rm * Il - Lsr * wm * Il) * invL
+        zero = Iy <= 0.0 and dIf < 0.0  # the series motor's current never reverses
+        dIf = 0.0 if zero else dIf
         # LIMITED: the chopper holds I_max; the motor sees the voltage that keeps it there
         I = Il if lim else Iy
         dI = 0.0 if lim else dIf
         dI_free = dIl if lim else dIf
         Ut = (Ubr + Rm * Il + Lsr * wm * Il) if lim else Us
-        bad = (not lim) and Iy <= 0.0 and dIf < 0.0
         Mm = Lsr * I * I
-        # --- mechanics: both axles rolling, power flowing forward (branch 0 of rhs.eval_rhs) ---
+        # --- mechanics: both axles rolling; the chain's efficiency e: eta (power flows forward), or
+        # 1/eta in the second pass where it flows back (rhs.eval_rhs's branches 0 and 1) ---
         Fair = 0.5 * _at(IN, P_RHO, l) * _at(IN, P_C, l) * _at(IN, P_A, l) * v * abs(v)
         Mres = _at(IN, P_MRES, l)
         X = Mm - Mres
         mtot = m0 + mf + mb
         half_d_mu = 0.5 * _at(IN, P_D, l) * _at(IN, P_MUBR, l)
         wm0l = w * m0 * invl
-        Nf0 = (m0 * G * lb - h_air * Fair) * invl
-        Nb0 = (m0 * G * lf + h_air * Fair) * invl
-        etaJ = etaj * eta + (1.0 - etaj)
+        # along a path (body.path_forces): the grade's and the brakes' force, the load on the slope and
+        # the grade's weight transfer
+        sin_g = 0.0 if level else _at(IN, X_SIN, l)
+        gn = G * (1.0 if level else _at(IN, X_COS, l))
+        F_path = mtot * G * sin_g + (0.0 if level else _at(IN, X_BRAKE, l))
+        shift = w * m0 * G * sin_g
+        Nf0 = (m0 * gn * lb - h_air * Fair - shift) * invl
+        Nb0 = (m0 * gn * lf + h_air * Fair + shift) * invl
+        rev = (not first) and _at(E, E_BACK, l) > 0.5
+        e = 1.0 / eta if rev else eta
+        etaJ = etaj * e + (1.0 - etaj)
         Jbe = _at(IN, P_JB, l) + etaJ * i12 * i12 * Jr
-        drive = eta * i12 * X
+        drive = e * i12 * X
         c1 = body_slope(GRIP, GRIP, 0.0, 0.0, 0.0, Jbe, mtot, Jf, invR, murf, murb, wm0l)
-        bad = bad or c1 <= 0.0
+        bad = c1 <= 0.0
         invc1 = 1.0 / c1
         Mbf = 0.0; Mbb = 0.0; num = 0.0; a = 0.0; af = 0.0; ab = 0.0
         Ftf = 0.0; Ftb = 0.0; Nf = 0.0; Nb = 0.0; Fnf = 0.0; Fnb = 0.0; Mrf = 0.0; Mrb = 0.0; Tf = 0.0; Tb = 0.0
         for it in range(BEARING_ITERATIONS):
             (a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
              Mbb) = body_pass(GRIP, GRIP, 0.0, 0.0, 0.0, drive, Jbe, Jf, R, invR, murf, murb, mf, mb, wm0l,
-                              Nf0, Nb0, Fair, 0.0, G, half_d_mu, invc1, Mbf, Mbb)
-        bad = bad or not (eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0)  # rhs.eval_rhs's branch 1 (1/eta)
+                              Nf0, Nb0, Fair, F_path, gn, half_d_mu, invc1, Mbf, Mbb)
         bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
         # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
         P = Ut * I
         disc = U * U - 4.0 * Rb * P
         Ibl = (U - math.sqrt(max(disc, 0.0))) / (2.0 * Rb) if (Rb > 0.0 and disc >= 0.0) else P / U
-        Ib = Ibl if lim else I
+        Ibf = I if full else duty * I
+        Ib = Ibl if lim else Ibf
         # --- derivatives and outputs: body.py's writers, as rhs.eval_rhs writes them (plain numbers) ---
         batt_loss = Rb * Ib * Ib
         limited = 1.0 if lim else 0.0
-        Ub = (U - Rb * Ibl) if lim else Ut
+        Ubf = Ut if full else U - Rb * Ibf
+        Ub = (U - Rb * Ibl) if lim else Ubf
         tip = min(Fnf, Fnb)
         write_motion_rates(E, 0, LANES, l, v, a, ab, ab, dI, Ut, I)
-        write_loss_rates(E, 0, LANES, l, GRIP, GRIP, I, Rm, Ubr, Mres, Mm, eta, etaJ, Jr, i12, ab, v, wf, wb, wm,
+        write_loss_rates(E, 0, LANES, l, GRIP, GRIP, I, Rm, Ubr, Mres, Mm, e, etaJ, Jr, i12, ab, v, wf, wb, wm,
                          Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, batt_loss)
         write_body_outputs(E, E_AUX, LANES, l, _at(IN, I_T, l), _at(IN, I_Y + S_S, l), v, a, wf, wb, ab, ab, Ftf, Ftb,
                            Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb, R, 0.0, 0.0)
         write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, _at(IN, I_Y + S_E, l), Ut, dI, 0.0, limited, dI_free,
                             Ub, Ib, tip)
         _put(E, E_BAD, l, 1.0 if bad else 0.0)
+        forward = eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0
+        _put(E, E_BACK, l, (0.0 if forward else 1.0) if first else _at(E, E_BACK, l))
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -177,25 +232,27 @@ def _stage(IN, Y0, K, H, f, T, fT):
 
 
 @njit(cache=True, error_model="numpy")
-def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH):
+def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, level):
     """kernel._rk4 of every lane from (T, Y0) with K1 = f(T, Y0) (rows of NS) and steps H: the
     exponential RK4 on the current (lam = rhs.electrical_rate at the midpoint), classical RK4 for
     a LIMITED current (lam = 0: its current stays I_max exactly); the new state in OUT, with
     kernel.enforce_invariants of two rolling axles. Stage outputs in E2, E3, E4 (their E_BAD
-    rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD)."""
+    rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD).
+    level: :func:`eval_lanes`'s (a straight batch's level road)."""
+    literally(level)
     _stage(IN, Y0, K1, H, 0.5, T, 0.5)
     _phis(IN, H, PH)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 2)
-    eval_lanes(IN, E2)
+    eval_lanes(IN, E2, level)
     for l in range(LANES):
         if _at(PH, 11, l) > 0.0:
             _put(E2, E_BAD, l, 1.0)
     _stage(IN, Y0, E2, H, 0.5, T, 0.5)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 3)
-    eval_lanes(IN, E3)
+    eval_lanes(IN, E3, level)
     _stage(IN, Y0, E3, H, 1.0, T, 1.0)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 4)
-    eval_lanes(IN, E4)
+    eval_lanes(IN, E4, level)
     _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT)
 
 
@@ -447,6 +504,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
     for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
         for k in range(NPAR):
             IN[k * LANES + l] = P[lo, k]
+        put_level(IN, l)
     nxt = lo
     for l in range(LANES):
         nxt = _take_row(P, l, nxt, hi, row, common, WS, IN, u_t, u_v, sample_t, samples, rec, method)
@@ -483,13 +541,13 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
         if running == 0:
             break
         # --- the common step of every lane (inactive ones compute on their last numbers) ---
-        _step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH)
+        _step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, True)
         for j in range(NS):
             for l in range(LANES):
                 IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
         for l in range(LANES):
             IN[I_T * LANES + l] = T[l] + H[l]
-        eval_lanes(IN, EN)
+        eval_lanes(IN, EN, True)
         _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target)
         for l in range(LANES):
             if not act[l]:

@@ -132,7 +132,16 @@ def _controls(D, v, vb):
 def drive(q, t, y, dy, aux, md, ctx):
     """The driver before the step from (t, y): path inputs into q, dy and aux at them, the row."""
     D, S, SIN, KAP, VB, rows = ctx
-    s = y[S_S]; v = y[S_V]
+    if set_inputs(q, y[S_S], y[S_V], md, D, S, SIN, KAP, VB):
+        eval_rhs(q, t, y, md, S[:0], S[:0], dy, aux)  # the derivatives and outputs at the new path inputs
+    put_row(rows, D, t, y, aux, q[X_DUTY], q[X_BRAKE], q[X_SIN], D[D_KAP])
+
+
+@njit(cache=True, error_model="numpy")
+def set_inputs(q, s, v, md, D, S, SIN, KAP, VB):
+    """The driver's path inputs into q at distance s and speed v (modes md), its state D moved on;
+    whether an input the right-hand side reads changed (then the step-start derivatives and
+    outputs are stale: :func:`drive` re-evaluates them, the lockstep laps too, model/laplanes.py)."""
     account_work(q, D, s)
     dt = D[D_DT]; L_track = D[D_LEN]; closed = D[D_CLOSED] > 0.5; mus = D[D_MUS]
     kap, jk = track_at(S, KAP, L_track, closed, s, int(D[D_JK]))
@@ -163,9 +172,7 @@ def drive(q, t, y, dy, aux, md, ctx):
                or (q[P_MUS] != mus * f and (md[0] != GRIP or md[1] != GRIP)))
     q[X_SIN] = sin_g; q[X_COS] = cos_g; q[X_BRAKE] = brake; q[X_DUTY] = duty
     q[P_MUS] = mus * f; q[P_MUC] = D[D_MUC] * f
-    if changed:  # the derivatives and outputs at the new path inputs (the step's first stage)
-        eval_rhs(q, t, y, md, S[:0], S[:0], dy, aux)
-    put_row(rows, D, t, y, aux, duty, brake, sin_g, kap)
+    return changed
 
 
 @njit(cache=True, error_model="numpy")

@@ -14,12 +14,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from racecar_sim_ros.model import lapkernel as LK
 from racecar_sim_ros.model import sim
+from racecar_sim_ros.model.laplanes import run_laps_lanes
 from racecar_sim_ros.model.params import G, CarParams
-from racecar_sim_ros.model.sim import REASONS, SimulationError, check_dt
+from racecar_sim_ros.model.sim import LANES_MIN_ROWS, REASONS, SimulationError, check_dt
 from racecar_sim_ros.model.track import Track
 
 #: the speed a corner-free station allows (m/s): no limit in practice
@@ -156,7 +158,8 @@ def _driver_args(driver: Driver) -> tuple[int, float, float]:
 def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, ratios=None, laps: int = 1,
                   dt: float = sim.DEFAULT_DT, t_max: float | None = None,
                   speeds_kmh: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Many runs of ``laps`` laps (numba's threads), one per gear ratio of ``params``, or one per
+    """Many runs of ``laps`` laps (numba's threads; from sim.LANES_MIN_ROWS runs on, LANES of them
+    per thread in lockstep: laplanes.run_laps_lanes), one per gear ratio of ``params``, or one per
     row of a parameter matrix (ratios None): reached, time (s), energy (J).
     ``speeds_kmh`` (n, 2): each run's eco speeds (v_lo, v_hi) instead of the driver's."""
     P = sim.gear_ratio_matrix(params, ratios) if ratios is not None else sim.as_param_matrix(params)
@@ -172,8 +175,12 @@ def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, 
     curves = {m: speed_limits(track, m)[1] for m in np.unique(mus)}
     VB = np.ascontiguousarray(np.stack([curves[m] for m in mus]))
     sin = np.clip(track.grade, -1.0, 1.0)
-    codes, times, finals = LK.run_laps(P, track.s, sin, track.curvature, VB, track.length, track.closed, distance,
-                                       mode, VLO, VHI, dt, t_max, max_steps)
+    args = (P, track.s, sin, track.curvature, VB, track.length, track.closed, distance, mode, VLO, VHI, dt, t_max,
+            max_steps)
+    if P.shape[0] >= LANES_MIN_ROWS:  # lockstep: LANES laps per thread stepped together (model/laplanes.py)
+        codes, times, finals = run_laps_lanes(*args, numba.get_num_threads())
+    else:
+        codes, times, finals = LK.run_laps(*args)
     reached = codes == sim.K.R_REACHED
     energy = finals[:, sim.K.STATE_NAMES.index("E_cons")] + finals[:, sim.K.STATE_NAMES.index("E_batt")]
     return {"ratio": P[:, sim.K.P_I12].copy(), "reached": reached, "time": np.where(reached, times, np.inf),

@@ -132,11 +132,12 @@ def test_the_lane_evaluation_is_rhs_eval_in_the_common_case(s):
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
         IN[LN.I_T * LN.LANES + l] = s["t"]
         IN[LN.I_LIM * LN.LANES + l] = 1.0 if s["limited"] else 0.0
-    LN.eval_lanes(IN, E)
+    LN.eval_lanes(IN, E, True)
     lane = E[3::LN.LANES]  # any lane: all hold the same numbers
     held = aux[31] > 0.5 or (y[K.S_V] <= 0.0)
     backwards = p[K.P_ETA] < 1.0 and aux[26] - p[K.P_MRES] - p[K.P_ETAJ] * p[K.P_JR] * p[K.P_I12] * dy[K.S_WB] < 0.0
-    assert lane[LN.E_BAD] == (1.0 if (held or backwards) else 0.0)
+    assert lane[LN.E_BAD] == (1.0 if held else 0.0)
+    assert lane[LN.E_BACK] == (1.0 if backwards else 0.0)  # (then evaluated with the chain's 1/eta, as eval_rhs)
     if lane[LN.E_BAD] == 0.0:
         np.testing.assert_allclose(lane[:K.NS], dy, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(lane[LN.E_AUX:LN.E_AUX + K.NAUX], aux, rtol=1e-12, atol=1e-9)
@@ -149,7 +150,7 @@ def test_the_lane_evaluation_flags_a_car_held_at_standstill():
     for l in range(LN.LANES):
         IN[l::LN.LANES][:LN.NPAR] = p
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
-    LN.eval_lanes(IN, E)
+    LN.eval_lanes(IN, E, True)
     assert (E[LN.E_BAD * LN.LANES:(LN.E_BAD + 1) * LN.LANES] == 1.0).all()
 
 
@@ -165,7 +166,8 @@ def test_the_lane_evaluation_loop_vectorises():
     AVX2): a writer of body.py that stops LLVM vectorising the lane loop (a min or max inside it or
     among its arguments: measured 0 packed operations) fails here."""
     f = numba.njit(fastmath=True, error_model="numpy")(LN.eval_lanes.py_func)
-    f(np.zeros(LN.NIN * LN.LANES), np.zeros(LN.NEV * LN.LANES))
-    asm = "\n".join(f.inspect_asm().values())
-    packed = re.findall(r"\b(?:v?(?:add|sub|mul|div|sqrt)pd|vf\w*(?:add|sub)\d*pd)\s", asm)
-    assert len(packed) >= 100, f"{len(packed)} packed double operations in eval_lanes: the lane loop is not vectorised"
+    for level in (True, False):  # a straight batch's level road, a lap's path inputs
+        f(np.zeros(LN.NIN * LN.LANES), np.zeros(LN.NEV * LN.LANES), level)
+    for sig, asm in f.inspect_asm().items():
+        packed = re.findall(r"\b(?:v?(?:add|sub|mul|div|sqrt)pd|vf\w*(?:add|sub)\d*pd)\s", asm)
+        assert len(packed) >= 100, f"{len(packed)} packed double operations in eval_lanes{sig}: not vectorised"

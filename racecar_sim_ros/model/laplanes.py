@@ -1,0 +1,322 @@
+"""The lockstep laps: :func:`lapkernel.run_laps`'s laps, LANES of them stepped together per thread.
+
+:func:`run_laps_lanes` gives what :func:`lapkernel.run_laps` gives (codes, event times, final
+states) for the same arguments, to rounding (test/model/test_laplanes.py). It is
+:mod:`.lanes`'s lockstep loop with a driver: each lane keeps its own parameter vector q (the car's
+parameters and the path slots body.X_*), its driver state (lapdrive.lap_context) and its work
+vector, and every step of a lane is
+
+- kernel.advance_with's loop top in the lane: the driver (lapdrive.set_inputs: track lookups,
+  controls, path inputs; where an input changed, the step-start derivatives again by
+  rhs.eval_rhs, as lapdrive.drive does), the run's end and budget, the switch functions at the
+  step's start, the step's length (longest_step, the launch, the step control); then
+- the common step of all lanes at once (lanes._step_lanes, lanes.eval_lanes with the path rows)
+  and the scalar step's checks (:func:`_lap_checks`): a step that fails only the energy balance
+  (kernel._energy_ok with the lap's tolerance X_ETOL) is halved and tried again in the lane, the
+  kernel's own rule (a kept first try lets the next grow by 1.25, a kept retry sets the step
+  control to its length): in an eco burn ~3900 of ~4000 steps are such retries;
+- or one step of the scalar kernel (kernel.advance_with, one step, from the lane's work vector):
+  where a switch function turns negative inside the step (grip, limiter, tip-over, the eco
+  driver's speed switch X_VSW/X_VDIR), the lap's distance is crossed, the common case does not
+  hold (standstill, a sliding axle) or the run ends. It redoes the step from the same state with
+  the same step control, so switches, their location, events and step control stay in
+  :mod:`.kernel`.
+
+Why: a batch of one lap per thread is bounded by the cores (2.3x one lap on 2 cores);
+bench/bench_lap.py prints this batch against single laps and one thread against one lap.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from racecar_sim_ros.model.body import (X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, X_S0, X_SIN, X_VDIR, X_VSW,
+                                       X_WORK)
+from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING,
+                                          W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
+                                          begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
+from racecar_sim_ros.model.lanes import (BLOCKS_PER_THREAD, E_AUX, E_BAD, I_LIM, I_T, I_Y, LANES, NEV, NIN, NPH,
+                                         NQ, ROWS_PER_BLOCK, _at, _commit_lanes, _common_start, _put, _step_lanes,
+                                         _to_lanes, _to_ws, eval_lanes, lane_options_ok, put_level)
+from racecar_sim_ros.model.lapdrive import ND, lap_context, set_inputs
+from racecar_sim_ros.model.lapkernel import NLC
+from racecar_sim_ros.model.params import G
+from racecar_sim_ros.model.rhs import (A_TIP, P_ETA, P_I12, P_IMAX, P_JB, P_JF, P_JR, P_LR, P_LS, P_M0, P_MB, P_MF,
+                                       P_MUC, P_MUS, S_E, S_I, S_S, S_V, S_WB, S_WF)
+
+#: the slots of a lap's parameter vector the driver sets before every step (into the lane's rows)
+DRIVEN = (P_MUS, P_MUC, X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL, X_VSW, X_VDIR, X_HMAX)
+#: tries of one step before the kernel gives up on it (kernel.advance_with: R_DIVERGED)
+MAX_TRIES = 60
+#: no switch budget in a lap (lapkernel.run_lap's)
+MAX_SWITCHES = 1 << 40
+
+
+@njit(cache=True, error_model="numpy")
+def _q_to_in(q, IN, l):
+    """The driven slots of lane l's parameter vector q into its input rows."""
+    for k in DRIVEN:
+        _put(IN, k, l, q[k])
+
+
+@njit(cache=True, error_model="numpy")
+def _stored(IN, Y, l):
+    """rhs.stored_energy of lane l's state in rows Y, its arithmetic (the model.md options), with
+    the path's work (body.path_work)."""
+    i12 = _at(IN, P_I12, l)
+    mtot = _at(IN, P_M0, l) + _at(IN, P_MF, l) + _at(IN, P_MB, l)
+    v = _at(Y, S_V, l); wf = _at(Y, S_WF, l); wb = _at(Y, S_WB, l); I = _at(Y, S_I, l)
+    st = 0.5 * (mtot * v * v + _at(IN, P_JF, l) * wf * wf + (_at(IN, P_JB, l) + _at(IN, P_JR, l) * i12 * i12) * wb * wb
+                + (_at(IN, P_LS, l) + _at(IN, P_LR, l)) * I * I)
+    return st + (_at(IN, X_WORK, l) + (mtot * G * _at(IN, X_SIN, l) + _at(IN, X_BRAKE, l))
+                 * (_at(Y, S_S, l) - _at(IN, X_S0, l)))
+
+
+@njit(cache=True, error_model="numpy")
+def _energy_ok(IN, Y, OUT, l):
+    """kernel._energy_ok of lane l's step Y -> OUT, its arithmetic, with the lap's tolerance X_ETOL."""
+    dE = _at(OUT, S_E, l) - _at(Y, S_E, l)
+    st1 = _stored(IN, OUT, l)
+    ds = st1 - _stored(IN, Y, l)
+    res = dE - ds
+    act = abs(dE) + abs(ds)
+    fall = 0.0
+    for j in range(6, 14):
+        d = _at(OUT, j, l) - _at(Y, j, l)
+        res -= d
+        act += abs(d)
+        if j != 9 or _at(IN, P_ETA, l) <= 1.0:
+            fall = min(fall, d)
+    return math.isfinite(act) and abs(res) <= _at(IN, X_ETOL, l) * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1) \
+        and fall >= -ENERGY_TOL * act
+
+
+@njit(cache=True, error_model="numpy")
+def _fires(IN, A, l, inside):
+    """Whether a switch function of lane l (switching.switch_g of GRIP, GRIP, FREE/LIMITED) is
+    negative at the outputs in rows A; inside a step also the tip-over margin and the path's
+    speed switch (body.X_VSW, X_VDIR)."""
+    mus = _at(IN, P_MUS, l)
+    if mus * _at(A, E_AUX + 10, l) - abs(_at(A, E_AUX + 8, l)) < 0.0:
+        return True
+    if mus * _at(A, E_AUX + 11, l) - abs(_at(A, E_AUX + 9, l)) < 0.0:
+        return True
+    g2 = _at(A, E_AUX + 33, l) if _at(IN, I_LIM, l) > 0.5 else _at(IN, P_IMAX, l) - _at(A, E_AUX + 25, l)
+    if g2 < 0.0:
+        return True
+    if not inside:
+        return False
+    vdir = _at(IN, X_VDIR, l)
+    return _at(A, E_AUX + A_TIP, l) < 0.0 or (vdir != 0.0 and vdir * (_at(IN, X_VSW, l) - _at(A, E_AUX + 2, l)) < 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, distance, ok):
+    """ok[l] of lane l's common step Y -> OUT: 1 kept (as kernel.advance_with keeps it), 0 the
+    energy balance fails (the kernel halves the step), -1 the scalar kernel redoes it (the common
+    case failed at a stage, a switch fires inside it, it crosses the lap's distance; an idle lane)."""
+    for l in range(LANES):
+        if not act[l] or _at(E2, E_BAD, l) + _at(E3, E_BAD, l) + _at(E4, E_BAD, l) + _at(EN, E_BAD, l) != 0.0:
+            ok[l] = -1.0
+        elif not _energy_ok(IN, Y, OUT, l):
+            ok[l] = 0.0
+        elif _fires(IN, EN, l, True) or (_at(OUT, S_S, l) >= distance and _at(Y, S_S, l) < distance):
+            ok[l] = -1.0
+        else:
+            ok[l] = 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _drive_lane(l, q, md, ctx, IN, Y, DA, T, HCTL, STEP, H, ys, dys, auxs, dt, t_end, max_steps):
+    """kernel.advance_with's loop top for lane l (its state in the lane rows): the driver, the run's
+    end and budget, the switch functions at the step's start, the step's length (into H[l]).
+    Whether the lane takes the common step now; else the scalar kernel takes it (its own driver
+    call then changes nothing: the driver's inputs are those of this state already)."""
+    D, S, SIN, KAP, VB, _ = ctx
+    changed = set_inputs(q, _at(Y, S_S, l), _at(Y, S_V, l), md, D, S, SIN, KAP, VB)
+    _q_to_in(q, IN, l)
+    if changed:  # the derivatives and outputs at the new path inputs, as lapdrive.drive evaluates them
+        for j in range(NS):
+            ys[j] = _at(Y, j, l)
+        eval_rhs(q, T[l], ys, md, S[:0], S[:0], dys, auxs)
+        for j in range(NS):
+            _put(DA, j, l, dys[j])
+        for j in range(NAUX):
+            _put(DA, E_AUX + j, l, auxs[j])
+    t = T[l]
+    if t >= t_end - 1e-12 or STEP[l] >= max_steps or _fires(IN, DA, l, False):
+        return False
+    h = min(longest_step(q, dt), 2e-5 + 0.25 * t, HCTL[l])
+    if t + h > t_end:
+        h = t_end - t
+    H[l] = h
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI,
+              dt):
+    """Lane l takes row nxt of its block (row[l] = -1 once the block's rows are all taken) and
+    begins its lap as lapkernel.run_lap does: the parameter vector q (the level road at full
+    throttle, the straight's energy tolerance until the driver's first throttle switch), the work
+    vector, the driver's state. Returns the next row."""
+    if nxt >= hi:
+        row[l] = -1
+        return nxt + 1
+    row[l] = nxt
+    n = P.shape[1]
+    q = Q[l]
+    q[:] = 0.0
+    q[:n] = P[nxt]
+    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = ENERGY_TOL
+    empty = np.zeros(0)
+    begin(q, empty, empty, empty, np.zeros((0, 4)), np.zeros((1, NREC)), 0, WS[l])
+    WS[l, W_METHOD] = M_EXP4
+    DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
+                           np.zeros((0, NLC)))[0]
+    for k in range(NQ):
+        _put(IN, k, l, q[k])
+    common[l] = lane_options_ok(P[nxt])
+    return nxt + 1
+
+
+@njit(cache=True, error_model="numpy")
+def _finish_row(q, ws, i, codes, times, finals):
+    """A lane's lap has ended (its code in ws): its whole balance checked (kernel.close_run), its
+    results into the batch's arrays."""
+    close_run(q, ws)
+    codes[i] = int(ws[W_CODE]); times[i] = ws[W_TEVENT]; finals[i, :] = ws[W_Y:W_Y + NS]
+
+
+@njit(cache=True, error_model="numpy")
+def _scalar_step(q, ws, ctx, common, distance, t_max, dt, max_steps, buf, keep):
+    """One step of the scalar kernel for a lane (its whole lap where it can never take common
+    steps); whether its lap has ended."""
+    if ws[W_CODE] != R_RUNNING:
+        return True
+    empty = np.zeros(0)
+    return advance_with(q, EV_DISTANCE, distance, t_max, dt, empty, empty, empty, np.zeros((0, 4)), 0.0,
+                        np.zeros((1, NREC)), 0, ws, max_steps, MAX_SWITCHES, 1 if common else 1 << 62, buf, keep, ctx)
+
+
+@njit(cache=True, error_model="numpy")
+def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max, max_steps,
+                   codes, times, finals):
+    """Rows lo..hi-1 of P, LANES laps at a time (a lane whose lap ends takes the next row). A lane's
+    state lives in the lane rows while it takes common steps (inlane[l]) and in its work vector
+    while the scalar kernel steps it; fresh[l]: its driver has not run for its next step yet;
+    tries[l]: the failed tries of its present step."""
+    WS = np.zeros((LANES, NWORK)); Q = np.zeros((LANES, NQ)); DS = np.zeros((LANES, ND)); MD = np.zeros((LANES, NMODE))
+    row = np.full(LANES, -1); common = np.zeros(LANES, dtype=np.bool_); inlane = np.zeros(LANES, dtype=np.bool_)
+    fresh = np.zeros(LANES, dtype=np.bool_); act = np.zeros(LANES, dtype=np.bool_); tries = np.zeros(LANES, np.int64)
+    IN = np.zeros(NIN * LANES); Y = np.zeros(NS * LANES); DA = np.zeros(NEV * LANES); OUT = np.zeros(NS * LANES)
+    E2 = np.zeros(NEV * LANES); E3 = np.zeros(NEV * LANES); E4 = np.zeros(NEV * LANES); EN = np.zeros(NEV * LANES)
+    PH = np.zeros(NPH * LANES); T = np.zeros(LANES); H = np.zeros(LANES); HCTL = np.zeros(LANES)
+    STEP = np.zeros(LANES); ok = np.zeros(LANES)
+    ys = np.zeros(NS); dys = np.zeros(NS); auxs = np.zeros(NAUX); no_rows = np.zeros((0, NLC))
+    buf, keep = step_buffers()  # the scalar steps' scratch vectors, made once per block
+    for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
+        for k in range(P.shape[1]):
+            _put(IN, k, l, P[lo, k])
+        put_level(IN, l)
+    nxt = lo
+    for l in range(LANES):
+        nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed, distance, mode,
+                        VLO, VHI, dt)
+    while True:
+        # --- each lane: its driver and its step's length, or scalar steps until it can take one or ends ---
+        running = 0
+        for l in range(LANES):
+            act[l] = False
+            while row[l] >= 0:
+                i = row[l]
+                ws = WS[l]
+                q = Q[l]
+                ctx = (DS[l], S, SIN, KAP, VB[i], no_rows)
+                if not inlane[l] and common[l] and _common_start(q, ws, t_max, max_steps, MAX_SWITCHES):
+                    _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
+                    _q_to_in(q, IN, l)
+                    MD[l, :] = ws[W_MD:W_MD + NMODE]
+                    inlane[l] = True
+                    fresh[l] = True
+                if inlane[l] and fresh[l]:
+                    fresh[l] = False
+                    tries[l] = 0
+                    if not _drive_lane(l, q, MD[l], ctx, IN, Y, DA, T, HCTL, STEP, H, ys, dys, auxs, dt, t_max,
+                                       max_steps):
+                        _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                        inlane[l] = False
+                if inlane[l]:
+                    act[l] = True
+                    running += 1
+                    break
+                if _scalar_step(q, ws, ctx, common[l], distance, t_max, dt, max_steps, buf, keep):
+                    _finish_row(q, ws, i, codes, times, finals)
+                    nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
+                                    distance, mode, VLO, VHI, dt)
+        if running == 0:
+            break
+        # --- the common step of every lane (idle ones compute on their last numbers) ---
+        _step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, False)
+        for j in range(NS):
+            for l in range(LANES):
+                IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
+        for l in range(LANES):
+            IN[I_T * LANES + l] = T[l] + H[l]
+        eval_lanes(IN, EN, False)
+        _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, distance, ok)
+        _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
+        # --- kept: the step control and the hopeless check; halved: tried again; the rest: scalar ---
+        for l in range(LANES):
+            if not act[l]:
+                continue
+            i = row[l]
+            ws = WS[l]
+            q = Q[l]
+            done = False
+            if ok[l] > 0.5:
+                if tries[l] > 0:
+                    HCTL[l] = H[l]  # (kernel.advance_with: a retried step's length, a first try's 1.25x)
+                fresh[l] = True
+                if int(STEP[l]) % 10 == 0:
+                    _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                    code = hopeless_code(q, EV_DISTANCE, distance, t_max, ws[W_T], ws[W_Y:W_Y + NS],
+                                         ws[W_DY:W_DY + NS], ws[W_AUX:W_AUX + NAUX], True)
+                    if code != R_RUNNING:
+                        ws[W_CODE] = code
+                        inlane[l] = False
+                        done = True
+            elif ok[l] == 0.0 and tries[l] + 1 < MAX_TRIES:
+                tries[l] += 1
+                H[l] *= 0.5
+            else:
+                _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                inlane[l] = False
+                done = _scalar_step(q, ws, (DS[l], S, SIN, KAP, VB[i], no_rows), True, distance, t_max, dt,
+                                    max_steps, buf, keep)
+            if done:
+                _finish_row(q, ws, i, codes, times, finals)
+                nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
+                                distance, mode, VLO, VHI, dt)
+
+
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
+def run_laps_lanes(P, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max, max_steps, n_threads):
+    """lapkernel.run_laps in lockstep: blocks of rows in parallel (n_threads: numba's thread count,
+    passed in; blocks as lanes.integrate_batch_lanes makes them), LANES laps in flight per block.
+    Returns (codes, event times, final states)."""
+    n = P.shape[0]
+    codes = np.zeros(n, dtype=np.int64)
+    times = np.zeros(n)
+    finals = np.zeros((n, NS))
+    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // ROWS_PER_BLOCK), min(n_threads, n // LANES))
+    per = (n + nb - 1) // nb
+    for b in prange(nb):
+        lo = b * per
+        hi = min(n, lo + per)
+        if lo < hi:
+            _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max,
+                           max_steps, codes, times, finals)
+    return codes, times, finals
