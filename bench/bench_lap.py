@@ -6,8 +6,11 @@
    straight-line kernel (kernel.integrate, no outputs) for the lap's simulated time at the same dt,
    which is the powertrain's own cost without track, driver and rows (the ratio lap/baseline).
 2. A batch of --batch laps (gear ratios drawn in 3..5) on numba's threads (model/laps.py
-   simulate_laps: one lap per thread at a time, the GIL released), against --batch single laps one
-   after the other: the throughput ratio (the goal: at least 4x).
+   simulate_laps: LANES laps per thread in lockstep, model/laplanes.py), against single laps one
+   after the other: the throughput ratio (the goal: at least 4x); beside it 0.4's batch of one lap
+   per thread (lapkernel.run_laps).
+3. The lockstep batch on one thread against one lap, both in the thread's CPU time: a figure that
+   other load on the machine moves little (2. depends on the cores the threads get).
 
 Machines here are shared: the load average is printed with the figures; compare the ratios.
 
@@ -21,13 +24,15 @@ import sys
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from racecar_sim_ros.model import kernel as K  # noqa: E402
 from racecar_sim_ros.model import load_car, sim  # noqa: E402
-from racecar_sim_ros.model.laps import Driver, simulate_lap, simulate_laps  # noqa: E402
+from racecar_sim_ros.model import lapkernel as LK  # noqa: E402
+from racecar_sim_ros.model.laps import Driver, lap_batch_arguments, simulate_lap, simulate_laps  # noqa: E402
 from racecar_sim_ros.model.track import load_track  # noqa: E402
 
 
@@ -67,6 +72,42 @@ def step_breakdown(lap) -> str:
             f"would take {int(np.ceil(lap.time / sim.DEFAULT_DT))}); " + ", ".join(parts))
 
 
+def batch_throughput(car, track, driver, ratios, repeat):
+    """The lockstep batch and the one-lap-per-thread batch against single laps (wall time)."""
+    n_single = min(len(ratios), 16)
+    single = best_of(lambda: [simulate_lap(car.replace(i12=float(r)), track, driver) for r in ratios[:n_single]],
+                     max(1, repeat // 2))[0] / n_single
+    simulate_laps(car, track, driver, ratios[:32])  # (compiled / loaded from the cache)
+    LK.run_laps(*lap_batch_arguments(car, track, driver, ratios[:4]))
+    args = lap_batch_arguments(car, track, driver, ratios)
+    res = None
+
+    def lockstep():
+        nonlocal res
+        res = simulate_laps(car, track, driver, ratios)
+    batch = best_of(lockstep, max(1, repeat // 2))[0] / len(ratios)
+    per_thread = best_of(lambda: LK.run_laps(*args), max(1, repeat // 2))[0] / len(ratios)
+    print(f"{len(ratios)}-lap batch in lockstep: {batch * 1e3:.2f} ms per lap against {single * 1e3:.2f} ms per single "
+          f"lap: throughput {single / batch:.2f}x (all reached: {bool(np.all(res['reached']))}); goal >= 4x: "
+          f"{'PASS' if single / batch >= 4.0 else 'FAIL'}; one lap per thread (lapkernel.run_laps): "
+          f"{per_thread * 1e3:.2f} ms per lap, {single / per_thread:.2f}x ({numba.get_num_threads()} threads)")
+
+
+def per_core(car, track, driver, ratios, repeat):
+    """The lockstep batch on one thread against one lap, both in the thread's CPU time (numba's
+    single thread runs in the calling one)."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one = best_of(lambda: simulate_lap(car, track, driver), repeat)[1]
+        n = min(len(ratios), 64)
+        cpu = best_of(lambda: simulate_laps(car, track, driver, ratios[:n]), max(1, repeat // 2))[1] / n
+        print(f"  {n} laps, one thread (CPU time): lockstep {cpu * 1e3:.2f} ms per lap = {one / cpu:.2f}x one lap "
+              f"({one * 1e3:.2f} ms CPU)")
+    finally:
+        numba.set_num_threads(threads)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
@@ -85,18 +126,8 @@ def main() -> None:
           f"CPU; the lap costs {cpu / b_cpu:.2f}x its CPU")
     print(step_breakdown(lap))
     ratios = np.random.default_rng(0).uniform(3.0, 5.0, a.batch)
-    n_single = min(a.batch, 16)
-    t0 = time.perf_counter()
-    for r in ratios[:n_single]:
-        simulate_lap(car.replace(i12=float(r)), track, driver)
-    single = (time.perf_counter() - t0) / n_single
-    simulate_laps(car, track, driver, ratios[:4])
-    t0 = time.perf_counter()
-    res = simulate_laps(car, track, driver, ratios)
-    batch = (time.perf_counter() - t0) / a.batch
-    print(f"{a.batch}-lap batch: {batch * 1e3:.2f} ms per lap against {single * 1e3:.2f} ms per single lap: "
-          f"throughput {single / batch:.2f}x (all reached: {bool(np.all(res['reached']))}); goal >= 4x: "
-          f"{'PASS' if single / batch >= 4.0 else 'FAIL'}")
+    batch_throughput(car, track, driver, ratios, a.repeat)
+    per_core(car, track, driver, ratios, a.repeat)
     print(f"load average {os.getloadavg()[0]:.2f}")
 
 

@@ -110,15 +110,20 @@ def eval_lanes(IN, E, level):
     say), from input block IN into output block E. Row E_BAD is 1 where
     the common case does not hold at this state (standstill hold, an ill-posed acceleration).
     Where power flows back through the chain (a coast: row E_BACK), the lanes are evaluated a
-    second time with the chain's efficiency 1/eta there, as rhs.eval_rhs's second branch (the other
-    lanes' numbers come out the same)."""
+    second time with the chain's efficiency 1/eta there, as rhs.eval_rhs's second branch."""
     literally(level)
     _eval_pass(IN, E, True, level)
     back = 0.0
     for l in range(LANES):
         back += _at(E, E_BACK, l)
-    if back > 0.0:
-        _eval_pass(IN, E, False, level)
+    if back > 0.0:  # (the second pass into a block of its own, kept where E_BACK is set: a lane's numbers
+        # do not depend on its neighbours)
+        E1 = np.empty(NEV * LANES)
+        E1[E_BACK * LANES:(E_BACK + 1) * LANES] = E[E_BACK * LANES:(E_BACK + 1) * LANES]
+        _eval_pass(IN, E1, False, level)
+        for r in range(NEV):
+            for l in range(LANES):
+                E[r * LANES + l] = E1[r * LANES + l] if E[E_BACK * LANES + l] > 0.5 else E[r * LANES + l]
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")

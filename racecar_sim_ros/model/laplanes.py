@@ -231,6 +231,10 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
         for l in range(LANES):
             act[l] = False
             while row[l] >= 0:
+                if inlane[l] and not fresh[l]:  # (a halved step, tried again)
+                    act[l] = True
+                    running += 1
+                    break
                 i = row[l]
                 ws = WS[l]
                 q = Q[l]
@@ -272,15 +276,14 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
         for l in range(LANES):
             if not act[l]:
                 continue
-            i = row[l]
-            ws = WS[l]
-            q = Q[l]
             done = False
             if ok[l] > 0.5:
                 if tries[l] > 0:
                     HCTL[l] = H[l]  # (kernel.advance_with: a retried step's length, a first try's 1.25x)
                 fresh[l] = True
                 if int(STEP[l]) % 10 == 0:
+                    ws = WS[l]
+                    q = Q[l]
                     _to_ws(ws, l, Y, DA, T, HCTL, STEP)
                     code = hopeless_code(q, EV_DISTANCE, distance, t_max, ws[W_T], ws[W_Y:W_Y + NS],
                                          ws[W_DY:W_DY + NS], ws[W_AUX:W_AUX + NAUX], True)
@@ -292,12 +295,12 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                 tries[l] += 1
                 H[l] *= 0.5
             else:
-                _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                _to_ws(WS[l], l, Y, DA, T, HCTL, STEP)
                 inlane[l] = False
-                done = _scalar_step(q, ws, (DS[l], S, SIN, KAP, VB[i], no_rows), True, distance, t_max, dt,
+                done = _scalar_step(Q[l], WS[l], (DS[l], S, SIN, KAP, VB[row[l]], no_rows), True, distance, t_max, dt,
                                     max_steps, buf, keep)
             if done:
-                _finish_row(q, ws, i, codes, times, finals)
+                _finish_row(Q[l], WS[l], row[l], codes, times, finals)
                 nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
                                 distance, mode, VLO, VHI, dt)
 

@@ -155,13 +155,11 @@ def _driver_args(driver: Driver) -> tuple[int, float, float]:
     return (LK.ECO if driver.kind == "eco" else LK.FULL), driver.v_lo_kmh / 3.6, driver.v_hi_kmh / 3.6
 
 
-def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, ratios=None, laps: int = 1,
-                  dt: float = sim.DEFAULT_DT, t_max: float | None = None,
-                  speeds_kmh: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Many runs of ``laps`` laps (numba's threads; from sim.LANES_MIN_ROWS runs on, LANES of them
-    per thread in lockstep: laplanes.run_laps_lanes), one per gear ratio of ``params``, or one per
-    row of a parameter matrix (ratios None): reached, time (s), energy (J).
-    ``speeds_kmh`` (n, 2): each run's eco speeds (v_lo, v_hi) instead of the driver's."""
+def lap_batch_arguments(params: CarParams | np.ndarray, track: Track, driver: Driver, ratios=None, laps: int = 1,
+                        dt: float = sim.DEFAULT_DT, t_max: float | None = None,
+                        speeds_kmh: np.ndarray | None = None) -> tuple:
+    """The checked arguments of the lap batch kernels (lapkernel.run_laps, laplanes.run_laps_lanes)
+    for :func:`simulate_laps`'s arguments."""
     P = sim.gear_ratio_matrix(params, ratios) if ratios is not None else sim.as_param_matrix(params)
     mode, v_lo, v_hi = _driver_args(driver)
     if speeds_kmh is None:
@@ -175,8 +173,19 @@ def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, 
     curves = {m: speed_limits(track, m)[1] for m in np.unique(mus)}
     VB = np.ascontiguousarray(np.stack([curves[m] for m in mus]))
     sin = np.clip(track.grade, -1.0, 1.0)
-    args = (P, track.s, sin, track.curvature, VB, track.length, track.closed, distance, mode, VLO, VHI, dt, t_max,
+    return (P, track.s, sin, track.curvature, VB, track.length, track.closed, distance, mode, VLO, VHI, dt, t_max,
             max_steps)
+
+
+def simulate_laps(params: CarParams | np.ndarray, track: Track, driver: Driver, ratios=None, laps: int = 1,
+                  dt: float = sim.DEFAULT_DT, t_max: float | None = None,
+                  speeds_kmh: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Many runs of ``laps`` laps (numba's threads; from sim.LANES_MIN_ROWS runs on, LANES of them
+    per thread in lockstep: laplanes.run_laps_lanes), one per gear ratio of ``params``, or one per
+    row of a parameter matrix (ratios None): reached, time (s), energy (J).
+    ``speeds_kmh`` (n, 2): each run's eco speeds (v_lo, v_hi) instead of the driver's."""
+    args = lap_batch_arguments(params, track, driver, ratios, laps, dt, t_max, speeds_kmh)
+    P = args[0]
     if P.shape[0] >= LANES_MIN_ROWS:  # lockstep: LANES laps per thread stepped together (model/laplanes.py)
         codes, times, finals = run_laps_lanes(*args, numba.get_num_threads())
     else:
