@@ -5,7 +5,7 @@ final states, samples, switches), to rounding (test/model/test_lanes.py). Each t
 rows and keeps LANES of them in flight; a lane whose run ends takes the block's next row. Every
 step of every lane is either
 
-- the common step, computed for all lanes at once (:func:`_step_lanes`, :func:`eval_lanes`):
+- the common step, computed for all lanes at once (:func:`step_lanes`, :func:`eval_lanes`):
   both axles GRIP, the current FREE (exponential RK4) or LIMITED (classical RK4, as the scalar
   kernel takes it), the model.md options, the Thevenin battery, the exponential integrator; or
 - one step of the scalar kernel (:func:`kernel.advance_with` with a one-evaluation slice, in
@@ -72,17 +72,19 @@ E_AUX = NS
 E_BAD = E_AUX + NAUX
 E_BACK = E_BAD + 1
 NEV = E_BACK + 1
-#: rows of the step's coefficients (_phis, _step_lanes)
+#: rows of the step's coefficients (_phis, step_lanes)
 NPH = 12
 
 
 @njit(inline="always")
-def _at(A, row, l):
+def at(A, row, l):
+    """Row row of lane l in lane array A."""
     return A[row * LANES + l]
 
 
 @njit(inline="always")
-def _put(A, row, l, value):
+def put(A, row, l, value):
+    """Row row of lane l in lane array A set to value."""
     A[row * LANES + l] = value
 
 
@@ -90,9 +92,9 @@ def _put(A, row, l, value):
 def put_level(IN, l):
     """Lane l's path inputs in input block IN: the level road at full throttle (a straight run's)."""
     for k in range(NPAR, NQ):
-        _put(IN, k, l, 0.0)
-    _put(IN, X_COS, l, 1.0)
-    _put(IN, X_DUTY, l, 1.0)
+        put(IN, k, l, 0.0)
+    put(IN, X_COS, l, 1.0)
+    put(IN, X_DUTY, l, 1.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -115,7 +117,7 @@ def eval_lanes(IN, E, level):
     _eval_pass(IN, E, True, level)
     back = 0.0
     for l in range(LANES):
-        back += _at(E, E_BACK, l)
+        back += at(E, E_BACK, l)
     if back > 0.0:  # (the second pass into a block of its own, kept where E_BACK is set: a lane's numbers
         # do not depend on its neighbours)
         E1 = np.empty(NEV * LANES)
@@ -139,24 +141,24 @@ def _eval_pass(IN, E, first, level):
     literally(first)
     literally(level)
     for l in range(LANES):
-        lf = _at(IN, P_LF, l); lb = _at(IN, P_LB, l); w = _at(IN, P_W, l); m0 = _at(IN, P_M0, l)
-        mf = _at(IN, P_MF, l); mb = _at(IN, P_MB, l); Jf = _at(IN, P_JF, l); Jr = _at(IN, P_JR, l)
-        i12 = _at(IN, P_I12, l); eta = _at(IN, P_ETA, l); R = _at(IN, P_R, l); etaj = _at(IN, P_ETAJ, l)
-        murf = _at(IN, P_MURF, l); murb = _at(IN, P_MURB, l)
-        h_air = w if _at(IN, P_DRAGCOG, l) >= 0.5 else _at(IN, P_HAIR, l)
+        lf = at(IN, P_LF, l); lb = at(IN, P_LB, l); w = at(IN, P_W, l); m0 = at(IN, P_M0, l)
+        mf = at(IN, P_MF, l); mb = at(IN, P_MB, l); Jf = at(IN, P_JF, l); Jr = at(IN, P_JR, l)
+        i12 = at(IN, P_I12, l); eta = at(IN, P_ETA, l); R = at(IN, P_R, l); etaj = at(IN, P_ETAJ, l)
+        murf = at(IN, P_MURF, l); murb = at(IN, P_MURB, l)
+        h_air = w if at(IN, P_DRAGCOG, l) >= 0.5 else at(IN, P_HAIR, l)
         invl = 1.0 / (lf + lb)
         invR = 1.0 / R
-        v = _at(IN, I_Y + S_V, l); wf = _at(IN, I_Y + S_WF, l); wb = _at(IN, I_Y + S_WB, l)
-        lim = _at(IN, I_LIM, l) > 0.5
+        v = at(IN, I_Y + S_V, l); wf = at(IN, I_Y + S_WF, l); wb = at(IN, I_Y + S_WB, l)
+        lim = at(IN, I_LIM, l) > 0.5
         # --- electrical: phi = I, constant brush drop, supply U - R_batt*I (rhs.supply_voltage); a
         # throttle duty D < 1 is an ideal chopper: the motor sees D*U_b, the battery gives D*I ---
-        Iy = max(_at(IN, I_Y + S_I, l), 0.0)
-        Rm = _at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l)
-        invL = 1.0 / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
-        Lsr = _at(IN, P_LSR, l); Ubr = _at(IN, P_UBR, l); U = _at(IN, P_U, l); Rb = _at(IN, P_RBATT, l)
-        duty = 1.0 if level else _at(IN, X_DUTY, l)
+        Iy = max(at(IN, I_Y + S_I, l), 0.0)
+        Rm = at(IN, P_RS, l) + at(IN, P_RR, l) + at(IN, P_RW, l)
+        invL = 1.0 / (at(IN, P_LS, l) + at(IN, P_LR, l))
+        Lsr = at(IN, P_LSR, l); Ubr = at(IN, P_UBR, l); U = at(IN, P_U, l); Rb = at(IN, P_RBATT, l)
+        duty = 1.0 if level else at(IN, X_DUTY, l)
         wm = i12 * wb
-        Il = _at(IN, P_IMAX, l)
+        Il = at(IN, P_IMAX, l)
         full = duty >= 1.0
         Us_full = U - Rb * Iy
         Us_part = duty * (U - Rb * (duty * Iy))
@@ -173,24 +175,24 @@ def _eval_pass(IN, E, first, level):
         Mm = Lsr * I * I
         # --- mechanics: both axles rolling; the chain's efficiency e: eta (power flows forward), or
         # 1/eta in the second pass where it flows back (rhs.eval_rhs's branches 0 and 1) ---
-        Fair = 0.5 * _at(IN, P_RHO, l) * _at(IN, P_C, l) * _at(IN, P_A, l) * v * abs(v)
-        Mres = _at(IN, P_MRES, l)
+        Fair = 0.5 * at(IN, P_RHO, l) * at(IN, P_C, l) * at(IN, P_A, l) * v * abs(v)
+        Mres = at(IN, P_MRES, l)
         X = Mm - Mres
         mtot = m0 + mf + mb
-        half_d_mu = 0.5 * _at(IN, P_D, l) * _at(IN, P_MUBR, l)
+        half_d_mu = 0.5 * at(IN, P_D, l) * at(IN, P_MUBR, l)
         wm0l = w * m0 * invl
         # along a path (body.path_forces): the grade's and the brakes' force, the load on the slope and
         # the grade's weight transfer
-        sin_g = 0.0 if level else _at(IN, X_SIN, l)
-        gn = G * (1.0 if level else _at(IN, X_COS, l))
-        F_path = mtot * G * sin_g + (0.0 if level else _at(IN, X_BRAKE, l))
+        sin_g = 0.0 if level else at(IN, X_SIN, l)
+        gn = G * (1.0 if level else at(IN, X_COS, l))
+        F_path = mtot * G * sin_g + (0.0 if level else at(IN, X_BRAKE, l))
         shift = w * m0 * G * sin_g
         Nf0 = (m0 * gn * lb - h_air * Fair - shift) * invl
         Nb0 = (m0 * gn * lf + h_air * Fair + shift) * invl
-        rev = (not first) and _at(E, E_BACK, l) > 0.5
+        rev = (not first) and at(E, E_BACK, l) > 0.5
         e = 1.0 / eta if rev else eta
         etaJ = etaj * e + (1.0 - etaj)
-        Jbe = _at(IN, P_JB, l) + etaJ * i12 * i12 * Jr
+        Jbe = at(IN, P_JB, l) + etaJ * i12 * i12 * Jr
         drive = e * i12 * X
         c1 = body_slope(GRIP, GRIP, 0.0, 0.0, 0.0, Jbe, mtot, Jf, invR, murf, murb, wm0l)
         bad = c1 <= 0.0
@@ -217,13 +219,13 @@ def _eval_pass(IN, E, first, level):
         write_motion_rates(E, 0, LANES, l, v, a, ab, ab, dI, Ut, I)
         write_loss_rates(E, 0, LANES, l, GRIP, GRIP, I, Rm, Ubr, Mres, Mm, e, etaJ, Jr, i12, ab, v, wf, wb, wm,
                          Mrf, Mrb, Mbf, Mbb, Fair, Ftf, Ftb, R, batt_loss)
-        write_body_outputs(E, E_AUX, LANES, l, _at(IN, I_T, l), _at(IN, I_Y + S_S, l), v, a, wf, wb, ab, ab, Ftf, Ftb,
+        write_body_outputs(E, E_AUX, LANES, l, at(IN, I_T, l), at(IN, I_Y + S_S, l), v, a, wf, wb, ab, ab, Ftf, Ftb,
                            Fnf, Fnb, Tf, Tb, Nf, Nb, Mrf, Mrb, Mbf, Mbb, R, 0.0, 0.0)
-        write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, _at(IN, I_Y + S_E, l), Ut, dI, 0.0, limited, dI_free,
+        write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, at(IN, I_Y + S_E, l), Ut, dI, 0.0, limited, dI_free,
                             Ub, Ib, tip)
-        _put(E, E_BAD, l, 1.0 if bad else 0.0)
+        put(E, E_BAD, l, 1.0 if bad else 0.0)
         forward = eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0
-        _put(E, E_BACK, l, (0.0 if forward else 1.0) if first else _at(E, E_BACK, l))
+        put(E, E_BACK, l, (0.0 if forward else 1.0) if first else at(E, E_BACK, l))
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -237,7 +239,7 @@ def _stage(IN, Y0, K, H, f, T, fT):
 
 
 @njit(cache=True, error_model="numpy")
-def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, level):
+def step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, level):
     """kernel._rk4 of every lane from (T, Y0) with K1 = f(T, Y0) (rows of NS) and steps H: the
     exponential RK4 on the current (lam = rhs.electrical_rate at the midpoint), classical RK4 for
     a LIMITED current (lam = 0: its current stays I_max exactly); the new state in OUT, with
@@ -250,8 +252,8 @@ def _step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, level):
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 2)
     eval_lanes(IN, E2, level)
     for l in range(LANES):
-        if _at(PH, 11, l) > 0.0:
-            _put(E2, E_BAD, l, 1.0)
+        if at(PH, 11, l) > 0.0:
+            put(E2, E_BAD, l, 1.0)
     _stage(IN, Y0, E2, H, 0.5, T, 0.5)
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 3)
     eval_lanes(IN, E3, level)
@@ -269,49 +271,49 @@ def _phis(IN, H, PH):
     form here), its series only in the lanes with |z| < 1."""
     for l in range(LANES):
         lam = 0.0
-        _put(PH, 11, l, 0.0)
-        if _at(IN, I_LIM, l) < 0.5:
-            lam = (_at(IN, P_RS, l) + _at(IN, P_RR, l) + _at(IN, P_RW, l) + _at(IN, P_RBATT, l)
-                   + _at(IN, P_LSR, l) * _at(IN, P_I12, l) * _at(IN, I_Y + S_WB, l)) / (_at(IN, P_LS, l) + _at(IN, P_LR, l))
+        put(PH, 11, l, 0.0)
+        if at(IN, I_LIM, l) < 0.5:
+            lam = (at(IN, P_RS, l) + at(IN, P_RR, l) + at(IN, P_RW, l) + at(IN, P_RBATT, l)
+                   + at(IN, P_LSR, l) * at(IN, P_I12, l) * at(IN, I_Y + S_WB, l)) / (at(IN, P_LS, l) + at(IN, P_LR, l))
             if lam <= 0.0:
-                _put(PH, 11, l, 1.0)
+                put(PH, 11, l, 1.0)
                 lam = 0.0
         z = -lam * H[l]
-        _put(PH, 0, l, lam); _put(PH, 1, l, math.exp(z)); _put(PH, 2, l, math.exp(0.5 * z))
+        put(PH, 0, l, lam); put(PH, 1, l, math.exp(z)); put(PH, 2, l, math.exp(0.5 * z))
     for l in range(LANES):  # kernel.phi123 beyond |z| = 1
-        z = -_at(PH, 0, l) * H[l]
-        h1 = (_at(PH, 2, l) - 1.0) / (0.5 * z)
-        p1 = (_at(PH, 1, l) - 1.0) / z
+        z = -at(PH, 0, l) * H[l]
+        h1 = (at(PH, 2, l) - 1.0) / (0.5 * z)
+        p1 = (at(PH, 1, l) - 1.0) / z
         p2 = (p1 - 1.0) / z
-        _put(PH, 3, l, h1); _put(PH, 4, l, (h1 - 1.0) / (0.5 * z))
-        _put(PH, 5, l, p1); _put(PH, 6, l, p2); _put(PH, 7, l, (p2 - 0.5) / z)
+        put(PH, 3, l, h1); put(PH, 4, l, (h1 - 1.0) / (0.5 * z))
+        put(PH, 5, l, p1); put(PH, 6, l, p2); put(PH, 7, l, (p2 - 0.5) / z)
     for l in range(LANES):
-        z = -_at(PH, 0, l) * H[l]
+        z = -at(PH, 0, l) * H[l]
         if abs(0.5 * z) < 1.0:
-            h1, h2, _ = phi123(0.5 * z, _at(PH, 2, l))
-            _put(PH, 3, l, h1); _put(PH, 4, l, h2)
+            h1, h2, _ = phi123(0.5 * z, at(PH, 2, l))
+            put(PH, 3, l, h1); put(PH, 4, l, h2)
         if abs(z) < 1.0:
-            p1, p2, p3 = phi123(z, _at(PH, 1, l))
-            _put(PH, 5, l, p1); _put(PH, 6, l, p2); _put(PH, 7, l, p3)
+            p1, p2, p3 = phi123(z, at(PH, 1, l))
+            put(PH, 5, l, p1); put(PH, 6, l, p2); put(PH, 7, l, p3)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _current_stage(IN, Y0, K1, H, PH, E2, E3, stage):
     """The current's row of stage 2, 3 or 4 of Krogstad's scheme (kernel._rk4), N = f + lam*I."""
     for l in range(LANES):
-        lam = _at(PH, 0, l); h = H[l]; I0 = _at(Y0, S_I, l)
-        n1 = _at(K1, S_I, l) + lam * I0
+        lam = at(PH, 0, l); h = H[l]; I0 = at(Y0, S_I, l)
+        n1 = at(K1, S_I, l) + lam * I0
         if stage == 2:
-            x = _at(PH, 2, l) * I0 + h * 0.5 * _at(PH, 3, l) * n1
+            x = at(PH, 2, l) * I0 + h * 0.5 * at(PH, 3, l) * n1
         elif stage == 3:
-            n2 = _at(E2, S_I, l) + lam * _at(PH, 8, l)
-            x = _at(PH, 2, l) * I0 + h * ((0.5 * _at(PH, 3, l) - _at(PH, 4, l)) * n1 + _at(PH, 4, l) * n2)
+            n2 = at(E2, S_I, l) + lam * at(PH, 8, l)
+            x = at(PH, 2, l) * I0 + h * ((0.5 * at(PH, 3, l) - at(PH, 4, l)) * n1 + at(PH, 4, l) * n2)
         else:
-            n3 = _at(E3, S_I, l) + lam * _at(PH, 9, l)
-            x = _at(PH, 1, l) * I0 + h * ((_at(PH, 5, l) - 2.0 * _at(PH, 6, l)) * n1 + 2.0 * _at(PH, 6, l) * n3)
-        if _at(IN, I_LIM, l) < 0.5:  # (a LIMITED current: the stage's own I_max, as classical RK4 leaves it)
-            _put(IN, I_Y + S_I, l, x)
-        _put(PH, 6 + stage, l, _at(IN, I_Y + S_I, l))  # the stage's current, for its N = f + lam*I
+            n3 = at(E3, S_I, l) + lam * at(PH, 9, l)
+            x = at(PH, 1, l) * I0 + h * ((at(PH, 5, l) - 2.0 * at(PH, 6, l)) * n1 + 2.0 * at(PH, 6, l) * n3)
+        if at(IN, I_LIM, l) < 0.5:  # (a LIMITED current: the stage's own I_max, as classical RK4 leaves it)
+            put(IN, I_Y + S_I, l, x)
+        put(PH, 6 + stage, l, at(IN, I_Y + S_I, l))  # the stage's current, for its N = f + lam*I
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -322,24 +324,24 @@ def _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT):
             OUT[j * LANES + l] = Y0[j * LANES + l] + H[l] / 6.0 * (
                 K1[j * LANES + l] + 2.0 * E2[j * LANES + l] + 2.0 * E3[j * LANES + l] + E4[j * LANES + l])
     for l in range(LANES):
-        lam = _at(PH, 0, l); I0 = _at(Y0, S_I, l)
-        p1 = _at(PH, 5, l); p2 = _at(PH, 6, l); p3 = _at(PH, 7, l)
-        n1 = _at(K1, S_I, l) + lam * I0
-        n2 = _at(E2, S_I, l) + lam * _at(PH, 8, l)
-        n3 = _at(E3, S_I, l) + lam * _at(PH, 9, l)
-        n4 = _at(E4, S_I, l) + lam * _at(PH, 10, l)
-        lim = _at(IN, I_LIM, l) > 0.5
+        lam = at(PH, 0, l); I0 = at(Y0, S_I, l)
+        p1 = at(PH, 5, l); p2 = at(PH, 6, l); p3 = at(PH, 7, l)
+        n1 = at(K1, S_I, l) + lam * I0
+        n2 = at(E2, S_I, l) + lam * at(PH, 8, l)
+        n3 = at(E3, S_I, l) + lam * at(PH, 9, l)
+        n4 = at(E4, S_I, l) + lam * at(PH, 10, l)
+        lim = at(IN, I_LIM, l) > 0.5
         if not lim:
-            _put(OUT, S_I, l, _at(PH, 1, l) * I0 + H[l] * ((p1 - 3.0 * p2 + 4.0 * p3) * n1
+            put(OUT, S_I, l, at(PH, 1, l) * I0 + H[l] * ((p1 - 3.0 * p2 + 4.0 * p3) * n1
                                                            + (2.0 * p2 - 4.0 * p3) * (n2 + n3) + (4.0 * p3 - p2) * n4))
         # kernel.enforce_invariants: nothing runs backwards, both axles roll, a limited current is I_max
         for j in (S_V, S_WF, S_WB, S_I):
-            if _at(OUT, j, l) < 0.0:
-                _put(OUT, j, l, 0.0)
-        _put(OUT, S_WF, l, _at(OUT, S_V, l) / _at(IN, P_R, l))
-        _put(OUT, S_WB, l, _at(OUT, S_V, l) / _at(IN, P_R, l))
+            if at(OUT, j, l) < 0.0:
+                put(OUT, j, l, 0.0)
+        put(OUT, S_WF, l, at(OUT, S_V, l) / at(IN, P_R, l))
+        put(OUT, S_WB, l, at(OUT, S_V, l) / at(IN, P_R, l))
         if lim:
-            _put(OUT, S_I, l, _at(IN, P_IMAX, l))
+            put(OUT, S_I, l, at(IN, P_IMAX, l))
 
 
 @njit(cache=True, error_model="numpy")
@@ -358,7 +360,7 @@ def _finish_row(p, ws, i, samples, sample_t, codes, times, finals, switches):
 
 
 @njit(cache=True, error_model="numpy")
-def _common_start(p, ws, t_end, max_steps, max_switches):
+def common_start(p, ws, t_end, max_steps, max_switches):
     """Whether a lane whose state is in its work vector (after a scalar step) can take the common
     step now: modes (GRIP, GRIP, FREE or LIMITED), no switch function already negative, the run
     and its budget not at their end."""
@@ -382,36 +384,36 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
     target crossed inside the step, the common case at every stage."""
     jt = S_V if kind == EV_SPEED else S_S
     for l in range(LANES):
-        i12 = _at(IN, P_I12, l)
-        mtot = _at(IN, P_M0, l) + _at(IN, P_MF, l) + _at(IN, P_MB, l)
-        Jf = _at(IN, P_JF, l); Jbr = _at(IN, P_JB, l) + _at(IN, P_JR, l) * i12 * i12
-        Ld = _at(IN, P_LS, l) + _at(IN, P_LR, l)
-        st0 = 0.5 * (mtot * _at(Y, S_V, l) ** 2 + Jf * _at(Y, S_WF, l) ** 2 + Jbr * _at(Y, S_WB, l) ** 2
-                     + Ld * _at(Y, S_I, l) ** 2)
-        st1 = 0.5 * (mtot * _at(OUT, S_V, l) ** 2 + Jf * _at(OUT, S_WF, l) ** 2 + Jbr * _at(OUT, S_WB, l) ** 2
-                     + Ld * _at(OUT, S_I, l) ** 2)
-        dE = _at(OUT, S_E, l) - _at(Y, S_E, l)
+        i12 = at(IN, P_I12, l)
+        mtot = at(IN, P_M0, l) + at(IN, P_MF, l) + at(IN, P_MB, l)
+        Jf = at(IN, P_JF, l); Jbr = at(IN, P_JB, l) + at(IN, P_JR, l) * i12 * i12
+        Ld = at(IN, P_LS, l) + at(IN, P_LR, l)
+        st0 = 0.5 * (mtot * at(Y, S_V, l) ** 2 + Jf * at(Y, S_WF, l) ** 2 + Jbr * at(Y, S_WB, l) ** 2
+                     + Ld * at(Y, S_I, l) ** 2)
+        st1 = 0.5 * (mtot * at(OUT, S_V, l) ** 2 + Jf * at(OUT, S_WF, l) ** 2 + Jbr * at(OUT, S_WB, l) ** 2
+                     + Ld * at(OUT, S_I, l) ** 2)
+        dE = at(OUT, S_E, l) - at(Y, S_E, l)
         ds = st1 - st0
         res = dE - ds
         act = abs(dE) + abs(ds)
         fall = 0.0
         for j in range(6, 14):
-            d = _at(OUT, j, l) - _at(Y, j, l)
+            d = at(OUT, j, l) - at(Y, j, l)
             res -= d
             act += abs(d)
-            if j != 9 or _at(IN, P_ETA, l) <= 1.0:  # (kernel._energy_ok: the chain's loss with eta > 1)
+            if j != 9 or at(IN, P_ETA, l) <= 1.0:  # (kernel._energy_ok: the chain's loss with eta > 1)
                 fall = min(fall, d)
-        good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1)
+        good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(at(OUT, S_E, l)) + st1)
         good = good and fall >= -ENERGY_TOL * act
-        mus = _at(IN, P_MUS, l)
-        good = good and mus * _at(EN, E_AUX + 10, l) - abs(_at(EN, E_AUX + 8, l)) >= 0.0
-        good = good and mus * _at(EN, E_AUX + 11, l) - abs(_at(EN, E_AUX + 9, l)) >= 0.0
-        lim = _at(IN, I_LIM, l) > 0.5
-        g2 = _at(EN, E_AUX + 33, l) if lim else _at(IN, P_IMAX, l) - _at(EN, E_AUX + 25, l)
-        good = good and g2 >= 0.0 and _at(EN, E_AUX + A_TIP, l) >= 0.0
+        mus = at(IN, P_MUS, l)
+        good = good and mus * at(EN, E_AUX + 10, l) - abs(at(EN, E_AUX + 8, l)) >= 0.0
+        good = good and mus * at(EN, E_AUX + 11, l) - abs(at(EN, E_AUX + 9, l)) >= 0.0
+        lim = at(IN, I_LIM, l) > 0.5
+        g2 = at(EN, E_AUX + 33, l) if lim else at(IN, P_IMAX, l) - at(EN, E_AUX + 25, l)
+        good = good and g2 >= 0.0 and at(EN, E_AUX + A_TIP, l) >= 0.0
         if kind != EV_DURATION:
-            good = good and not (_at(OUT, jt, l) >= target and _at(Y, jt, l) < target)
-        good = good and _at(E2, E_BAD, l) + _at(E3, E_BAD, l) + _at(E4, E_BAD, l) + _at(EN, E_BAD, l) == 0.0
+            good = good and not (at(OUT, jt, l) >= target and at(Y, jt, l) < target)
+        good = good and at(E2, E_BAD, l) + at(E3, E_BAD, l) + at(E4, E_BAD, l) + at(EN, E_BAD, l) == 0.0
         ok[l] = 1.0 if good else 0.0
 
 
@@ -423,13 +425,13 @@ def _samples_in_step(ws, samples, sample_t, l, t, h, Y, DA, OUT, EN):
     while isamp < sample_t.shape[0] and sample_t[isamp] <= t + h:
         th = (sample_t[isamp] - t) / h if h > 0 else 1.0
         for c, j in enumerate(SAMPLED):
-            samples[isamp, c] = in_step(j, _at(Y, j, l), _at(DA, j, l), _at(OUT, j, l), _at(EN, j, l), h, th)
+            samples[isamp, c] = in_step(j, at(Y, j, l), at(DA, j, l), at(OUT, j, l), at(EN, j, l), h, th)
         isamp += 1
     ws[W_ISAMP] = isamp
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP):
+def commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP):
     """Kept lanes (ok[l] = 1) move to the step's end: state, derivatives and outputs, t, the step
     control (kernel.advance: a first-try step lets the next grow by 1.25), the step count."""
     for j in range(NS):
@@ -446,7 +448,7 @@ def _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP):
 
 
 @njit(cache=True, error_model="numpy")
-def _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN):
+def to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN):
     """A lane's state from its work vector into the lane rows."""
     for j in range(NS):
         Y[j * LANES + l] = ws[W_Y + j]; DA[j * LANES + l] = ws[W_DY + j]
@@ -457,7 +459,7 @@ def _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN):
 
 
 @njit(cache=True, error_model="numpy")
-def _to_ws(ws, l, Y, DA, T, HCTL, STEP):
+def to_ws(ws, l, Y, DA, T, HCTL, STEP):
     """A lane's state from the lane rows back into its work vector (the rest of it did not change:
     common steps switch no mode and pass no sample)."""
     for j in range(NS):
@@ -521,8 +523,8 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
             while row[l] >= 0:
                 i = row[l]
                 ws = WS[l]
-                if not inlane[l] and common[l] and _common_start(P[i], ws, t_end, max_steps, max_switches):
-                    _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
+                if not inlane[l] and common[l] and common_start(P[i], ws, t_end, max_steps, max_switches):
+                    to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
                     inlane[l] = True
                 if inlane[l]:
                     # kernel.advance's step: short through the launch, the step control, the end
@@ -534,7 +536,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                         act[l] = True
                         running += 1
                         break
-                    _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                    to_ws(ws, l, Y, DA, T, HCTL, STEP)
                     inlane[l] = False
                 # one scalar step (a lane that can never take a common step: its whole run)
                 slice_evals = 1 if common[l] else 1 << 62
@@ -546,7 +548,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
         if running == 0:
             break
         # --- the common step of every lane (inactive ones compute on their last numbers) ---
-        _step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, True)
+        step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, True)
         for j in range(NS):
             for l in range(LANES):
                 IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
@@ -559,7 +561,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
                 ok[l] = 0.0
             elif ok[l] > 0.5 and ns_t > 0:
                 _samples_in_step(WS[l], samples[row[l]], sample_t, l, T[l], H[l], Y, DA, OUT, EN)
-        _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
+        commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
         # --- a lane that failed a check: the scalar kernel redoes its step; hopeless runs end ---
         for l in range(LANES):
             if not act[l]:
@@ -568,12 +570,12 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
             ws = WS[l]
             done = False
             if ok[l] < 0.5:
-                _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                to_ws(ws, l, Y, DA, T, HCTL, STEP)
                 inlane[l] = False
                 done = advance_with(P[i], kind, target, t_max, dt, u_t, u_v, sample_t, samples[i], 0.0, rec, 0, ws,
                                     max_steps, max_switches, 1, buf, keep, None)
             elif kind != EV_DURATION and int(STEP[l]) % 10 == 0:
-                _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                to_ws(ws, l, Y, DA, T, HCTL, STEP)
                 code = hopeless_code(P[i], kind, target, t_max, ws[W_T], ws[W_Y:W_Y + NS], ws[W_DY:W_DY + NS],
                                  ws[W_AUX:W_AUX + NAUX], True)
                 if code != R_RUNNING:

@@ -10,7 +10,7 @@ vector, and every step of a lane is
   controls, path inputs; where an input changed, the step-start derivatives again by
   rhs.eval_rhs, as lapdrive.drive does), the run's end and budget, the switch functions at the
   step's start, the step's length (longest_step, the launch, the step control); then
-- the common step of all lanes at once (lanes._step_lanes, lanes.eval_lanes with the path rows)
+- the common step of all lanes at once (lanes.step_lanes, lanes.eval_lanes with the path rows)
   and the scalar step's checks (:func:`_lap_checks`): a step that fails only the energy balance
   (kernel._energy_ok with the lap's tolerance X_ETOL) is halved and tried again in the lane, the
   kernel's own rule (a kept first try lets the next grow by 1.25, a kept retry sets the step
@@ -38,8 +38,8 @@ from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX,
                                           W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
                                           begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
 from racecar_sim_ros.model.lanes import (BLOCKS_PER_THREAD, E_AUX, E_BAD, I_LIM, I_T, I_Y, LANES, NEV, NIN, NPH,
-                                         NQ, ROWS_PER_BLOCK, _at, _commit_lanes, _common_start, _put, _step_lanes,
-                                         _to_lanes, _to_ws, eval_lanes, lane_options_ok, put_level)
+                                         NQ, ROWS_PER_BLOCK, at, commit_lanes, common_start, put, step_lanes,
+                                         to_lanes, to_ws, eval_lanes, lane_options_ok, put_level)
 from racecar_sim_ros.model.lapdrive import ND, lap_context, set_inputs
 from racecar_sim_ros.model.lapkernel import NLC
 from racecar_sim_ros.model.params import G
@@ -58,38 +58,38 @@ MAX_SWITCHES = 1 << 40
 def _q_to_in(q, IN, l):
     """The driven slots of lane l's parameter vector q into its input rows."""
     for k in DRIVEN:
-        _put(IN, k, l, q[k])
+        put(IN, k, l, q[k])
 
 
 @njit(cache=True, error_model="numpy")
 def _stored(IN, Y, l):
     """rhs.stored_energy of lane l's state in rows Y, its arithmetic (the model.md options), with
     the path's work (body.path_work)."""
-    i12 = _at(IN, P_I12, l)
-    mtot = _at(IN, P_M0, l) + _at(IN, P_MF, l) + _at(IN, P_MB, l)
-    v = _at(Y, S_V, l); wf = _at(Y, S_WF, l); wb = _at(Y, S_WB, l); I = _at(Y, S_I, l)
-    st = 0.5 * (mtot * v * v + _at(IN, P_JF, l) * wf * wf + (_at(IN, P_JB, l) + _at(IN, P_JR, l) * i12 * i12) * wb * wb
-                + (_at(IN, P_LS, l) + _at(IN, P_LR, l)) * I * I)
-    return st + (_at(IN, X_WORK, l) + (mtot * G * _at(IN, X_SIN, l) + _at(IN, X_BRAKE, l))
-                 * (_at(Y, S_S, l) - _at(IN, X_S0, l)))
+    i12 = at(IN, P_I12, l)
+    mtot = at(IN, P_M0, l) + at(IN, P_MF, l) + at(IN, P_MB, l)
+    v = at(Y, S_V, l); wf = at(Y, S_WF, l); wb = at(Y, S_WB, l); I = at(Y, S_I, l)
+    st = 0.5 * (mtot * v * v + at(IN, P_JF, l) * wf * wf + (at(IN, P_JB, l) + at(IN, P_JR, l) * i12 * i12) * wb * wb
+                + (at(IN, P_LS, l) + at(IN, P_LR, l)) * I * I)
+    return st + (at(IN, X_WORK, l) + (mtot * G * at(IN, X_SIN, l) + at(IN, X_BRAKE, l))
+                 * (at(Y, S_S, l) - at(IN, X_S0, l)))
 
 
 @njit(cache=True, error_model="numpy")
 def _energy_ok(IN, Y, OUT, l):
     """kernel._energy_ok of lane l's step Y -> OUT, its arithmetic, with the lap's tolerance X_ETOL."""
-    dE = _at(OUT, S_E, l) - _at(Y, S_E, l)
+    dE = at(OUT, S_E, l) - at(Y, S_E, l)
     st1 = _stored(IN, OUT, l)
     ds = st1 - _stored(IN, Y, l)
     res = dE - ds
     act = abs(dE) + abs(ds)
     fall = 0.0
     for j in range(6, 14):
-        d = _at(OUT, j, l) - _at(Y, j, l)
+        d = at(OUT, j, l) - at(Y, j, l)
         res -= d
         act += abs(d)
-        if j != 9 or _at(IN, P_ETA, l) <= 1.0:
+        if j != 9 or at(IN, P_ETA, l) <= 1.0:
             fall = min(fall, d)
-    return math.isfinite(act) and abs(res) <= _at(IN, X_ETOL, l) * act + 1e-12 * (abs(_at(OUT, S_E, l)) + st1) \
+    return math.isfinite(act) and abs(res) <= at(IN, X_ETOL, l) * act + 1e-12 * (abs(at(OUT, S_E, l)) + st1) \
         and fall >= -ENERGY_TOL * act
 
 
@@ -98,18 +98,18 @@ def _fires(IN, A, l, inside):
     """Whether a switch function of lane l (switching.switch_g of GRIP, GRIP, FREE/LIMITED) is
     negative at the outputs in rows A; inside a step also the tip-over margin and the path's
     speed switch (body.X_VSW, X_VDIR)."""
-    mus = _at(IN, P_MUS, l)
-    if mus * _at(A, E_AUX + 10, l) - abs(_at(A, E_AUX + 8, l)) < 0.0:
+    mus = at(IN, P_MUS, l)
+    if mus * at(A, E_AUX + 10, l) - abs(at(A, E_AUX + 8, l)) < 0.0:
         return True
-    if mus * _at(A, E_AUX + 11, l) - abs(_at(A, E_AUX + 9, l)) < 0.0:
+    if mus * at(A, E_AUX + 11, l) - abs(at(A, E_AUX + 9, l)) < 0.0:
         return True
-    g2 = _at(A, E_AUX + 33, l) if _at(IN, I_LIM, l) > 0.5 else _at(IN, P_IMAX, l) - _at(A, E_AUX + 25, l)
+    g2 = at(A, E_AUX + 33, l) if at(IN, I_LIM, l) > 0.5 else at(IN, P_IMAX, l) - at(A, E_AUX + 25, l)
     if g2 < 0.0:
         return True
     if not inside:
         return False
-    vdir = _at(IN, X_VDIR, l)
-    return _at(A, E_AUX + A_TIP, l) < 0.0 or (vdir != 0.0 and vdir * (_at(IN, X_VSW, l) - _at(A, E_AUX + 2, l)) < 0.0)
+    vdir = at(IN, X_VDIR, l)
+    return at(A, E_AUX + A_TIP, l) < 0.0 or (vdir != 0.0 and vdir * (at(IN, X_VSW, l) - at(A, E_AUX + 2, l)) < 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -118,11 +118,11 @@ def _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, distance, ok):
     energy balance fails (the kernel halves the step), -1 the scalar kernel redoes it (the common
     case failed at a stage, a switch fires inside it, it crosses the lap's distance; an idle lane)."""
     for l in range(LANES):
-        if not act[l] or _at(E2, E_BAD, l) + _at(E3, E_BAD, l) + _at(E4, E_BAD, l) + _at(EN, E_BAD, l) != 0.0:
+        if not act[l] or at(E2, E_BAD, l) + at(E3, E_BAD, l) + at(E4, E_BAD, l) + at(EN, E_BAD, l) != 0.0:
             ok[l] = -1.0
         elif not _energy_ok(IN, Y, OUT, l):
             ok[l] = 0.0
-        elif _fires(IN, EN, l, True) or (_at(OUT, S_S, l) >= distance and _at(Y, S_S, l) < distance):
+        elif _fires(IN, EN, l, True) or (at(OUT, S_S, l) >= distance and at(Y, S_S, l) < distance):
             ok[l] = -1.0
         else:
             ok[l] = 1.0
@@ -135,16 +135,16 @@ def _drive_lane(l, q, md, ctx, IN, Y, DA, T, HCTL, STEP, H, ys, dys, auxs, dt, t
     Whether the lane takes the common step now; else the scalar kernel takes it (its own driver
     call then changes nothing: the driver's inputs are those of this state already)."""
     D, S, SIN, KAP, VB, _ = ctx
-    changed = set_inputs(q, _at(Y, S_S, l), _at(Y, S_V, l), md, D, S, SIN, KAP, VB)
+    changed = set_inputs(q, at(Y, S_S, l), at(Y, S_V, l), md, D, S, SIN, KAP, VB)
     _q_to_in(q, IN, l)
     if changed:  # the derivatives and outputs at the new path inputs, as lapdrive.drive evaluates them
         for j in range(NS):
-            ys[j] = _at(Y, j, l)
+            ys[j] = at(Y, j, l)
         eval_rhs(q, T[l], ys, md, S[:0], S[:0], dys, auxs)
         for j in range(NS):
-            _put(DA, j, l, dys[j])
+            put(DA, j, l, dys[j])
         for j in range(NAUX):
-            _put(DA, E_AUX + j, l, auxs[j])
+            put(DA, E_AUX + j, l, auxs[j])
     t = T[l]
     if t >= t_end - 1e-12 or STEP[l] >= max_steps or _fires(IN, DA, l, False):
         return False
@@ -177,7 +177,7 @@ def _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_trac
     DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
                            np.zeros((0, NLC)))[0]
     for k in range(NQ):
-        _put(IN, k, l, q[k])
+        put(IN, k, l, q[k])
     common[l] = lane_options_ok(P[nxt])
     return nxt + 1
 
@@ -219,7 +219,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
     buf, keep = step_buffers()  # the scalar steps' scratch vectors, made once per block
     for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
         for k in range(P.shape[1]):
-            _put(IN, k, l, P[lo, k])
+            put(IN, k, l, P[lo, k])
         put_level(IN, l)
     nxt = lo
     for l in range(LANES):
@@ -239,8 +239,8 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                 ws = WS[l]
                 q = Q[l]
                 ctx = (DS[l], S, SIN, KAP, VB[i], no_rows)
-                if not inlane[l] and common[l] and _common_start(q, ws, t_max, max_steps, MAX_SWITCHES):
-                    _to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
+                if not inlane[l] and common[l] and common_start(q, ws, t_max, max_steps, MAX_SWITCHES):
+                    to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
                     _q_to_in(q, IN, l)
                     MD[l, :] = ws[W_MD:W_MD + NMODE]
                     inlane[l] = True
@@ -250,7 +250,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                     tries[l] = 0
                     if not _drive_lane(l, q, MD[l], ctx, IN, Y, DA, T, HCTL, STEP, H, ys, dys, auxs, dt, t_max,
                                        max_steps):
-                        _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                        to_ws(ws, l, Y, DA, T, HCTL, STEP)
                         inlane[l] = False
                 if inlane[l]:
                     act[l] = True
@@ -263,7 +263,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
         if running == 0:
             break
         # --- the common step of every lane (idle ones compute on their last numbers) ---
-        _step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, False)
+        step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, False)
         for j in range(NS):
             for l in range(LANES):
                 IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
@@ -271,7 +271,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
             IN[I_T * LANES + l] = T[l] + H[l]
         eval_lanes(IN, EN, False)
         _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, distance, ok)
-        _commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
+        commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
         # --- kept: the step control and the hopeless check; halved: tried again; the rest: scalar ---
         for l in range(LANES):
             if not act[l]:
@@ -284,7 +284,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                 if int(STEP[l]) % 10 == 0:
                     ws = WS[l]
                     q = Q[l]
-                    _to_ws(ws, l, Y, DA, T, HCTL, STEP)
+                    to_ws(ws, l, Y, DA, T, HCTL, STEP)
                     code = hopeless_code(q, EV_DISTANCE, distance, t_max, ws[W_T], ws[W_Y:W_Y + NS],
                                          ws[W_DY:W_DY + NS], ws[W_AUX:W_AUX + NAUX], True)
                     if code != R_RUNNING:
@@ -295,7 +295,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                 tries[l] += 1
                 H[l] *= 0.5
             else:
-                _to_ws(WS[l], l, Y, DA, T, HCTL, STEP)
+                to_ws(WS[l], l, Y, DA, T, HCTL, STEP)
                 inlane[l] = False
                 done = _scalar_step(Q[l], WS[l], (DS[l], S, SIN, KAP, VB[row[l]], no_rows), True, distance, t_max, dt,
                                     max_steps, buf, keep)

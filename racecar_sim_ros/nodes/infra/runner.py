@@ -370,8 +370,8 @@ def warm_up_kernels(paths: bool = False) -> float:
     scripts/setup.sh fills; compiled and cached here if it is missing or stale): a short run, a
     serial, a parallel and a lockstep batch. So the node's first request costs what later ones do (numba's
     own first-use set-up, ~1 s, is paid here too; RecordingNode calls it before the node offers
-    any service). ``paths``: also the filter node's screen and
-    the optimizer node's default request on the default car (what setup.sh runs). Stops early
+    any service). ``paths``: also the filter node's screen,
+    the optimizer node's default request on the default car and the lap batches (what setup.sh runs). Stops early
     when a stop was requested. Returns the seconds it took."""
     global _warmed_up
     t0 = time.perf_counter()
@@ -388,9 +388,14 @@ def warm_up_kernels(paths: bool = False) -> float:
     if paths:
         from racecar_sim_ros.analysis.optimize import optimize_gear_ratio
         from racecar_sim_ros.analysis.sensitivity import screen
+        from racecar_sim_ros.model.laps import Driver, simulate_laps
+        from racecar_sim_ros.model.track import track_from_dict
 
+        short = track_from_dict({"segments": [{"straight_m": 5}]}, "warm-up")
         steps += [lambda: screen(Car(car.params, car.uncertainty, car.name), event=Event.speed_kmh(40.0)),
-                  lambda: optimize_gear_ratio(car.params, "time_to_speed", None, (3.0, 5.0), "exact")]
+                  lambda: optimize_gear_ratio(car.params, "time_to_speed", None, (3.0, 5.0), "exact"),
+                  lambda: simulate_laps(car.params, short, Driver(), [4.0]),  # a lap per thread, and in lockstep
+                  lambda: simulate_laps(car.params, short, Driver(), [4.0] * LANES_MIN_ROWS)]
     for step in steps:
         if stop_requested.is_set():
             return time.perf_counter() - t0
