@@ -111,14 +111,16 @@ def eval_lanes(IN, E, level):
     X_BRAKE, X_DUTY from their rows; ``level``: the level road at full throttle, whatever the rows
     say), from input block IN into output block E. Row E_BAD is 1 where
     the common case does not hold at this state (standstill hold, an ill-posed acceleration).
-    Where power flows back through the chain (a coast: row E_BACK), the lanes are evaluated a
-    second time with the chain's efficiency 1/eta there, as rhs.eval_rhs's second branch."""
+    Where power flows back through the chain (a coast: row E_BACK), the chain's efficiency is 1/eta
+    there, rhs.eval_rhs's second branch: a lap's pass solves both branches and keeps the one that
+    holds (coasts are common, ~40 % of a lap's lanes); a straight batch, where they are rare,
+    evaluates the lanes a second time with 1/eta where E_BACK is set."""
     literally(level)
     _eval_pass(IN, E, True, level)
     back = 0.0
     for l in range(LANES):
         back += at(E, E_BACK, l)
-    if back > 0.0:  # (the second pass into a block of its own, kept where E_BACK is set: a lane's numbers
+    if level and back > 0.0:  # (the second pass into a block of its own, kept where E_BACK is set: a lane's numbers
         # do not depend on its neighbours)
         E1 = np.empty(NEV * LANES)
         E1[E_BACK * LANES:(E_BACK + 1) * LANES] = E[E_BACK * LANES:(E_BACK + 1) * LANES]
@@ -203,6 +205,26 @@ def _eval_pass(IN, E, first, level):
             (a, num, Ftf, Ftb, Nf, Nb, Fnf, Fnb, Mrf, Mrb, af, ab, Tf, Tb, Mbf,
              Mbb) = body_pass(GRIP, GRIP, 0.0, 0.0, 0.0, drive, Jbe, Jf, R, invR, murf, murb, mf, mb, wm0l,
                               Nf0, Nb0, Fair, F_path, gn, half_d_mu, invc1, Mbf, Mbb)
+        fwd = eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0
+        if not level:  # a lap's coasts: the second branch in the same pass, kept where power flows back
+            e1 = 1.0 / eta
+            etaJ1 = etaj * e1 + (1.0 - etaj)
+            Jbe1 = at(IN, P_JB, l) + etaJ1 * i12 * i12 * Jr
+            c1b = body_slope(GRIP, GRIP, 0.0, 0.0, 0.0, Jbe1, mtot, Jf, invR, murf, murb, wm0l)
+            invc1b = 1.0 / c1b
+            Mbf1 = 0.0; Mbb1 = 0.0; num1 = 0.0; a1 = 0.0; af1 = 0.0; ab1 = 0.0; Ftf1 = 0.0; Ftb1 = 0.0
+            Nf1 = 0.0; Nb1 = 0.0; Fnf1 = 0.0; Fnb1 = 0.0; Mrf1 = 0.0; Mrb1 = 0.0; Tf1 = 0.0; Tb1 = 0.0
+            for it in range(BEARING_ITERATIONS):
+                (a1, num1, Ftf1, Ftb1, Nf1, Nb1, Fnf1, Fnb1, Mrf1, Mrb1, af1, ab1, Tf1, Tb1, Mbf1,
+                 Mbb1) = body_pass(GRIP, GRIP, 0.0, 0.0, 0.0, e1 * i12 * X, Jbe1, Jf, R, invR, murf, murb, mf, mb,
+                                   wm0l, Nf0, Nb0, Fair, F_path, gn, half_d_mu, invc1b, Mbf1, Mbb1)
+            a = a if fwd else a1; num = num if fwd else num1; Ftf = Ftf if fwd else Ftf1
+            Ftb = Ftb if fwd else Ftb1; Nf = Nf if fwd else Nf1; Nb = Nb if fwd else Nb1
+            Fnf = Fnf if fwd else Fnf1; Fnb = Fnb if fwd else Fnb1; Mrf = Mrf if fwd else Mrf1
+            Mrb = Mrb if fwd else Mrb1; af = af if fwd else af1; ab = ab if fwd else ab1; Tf = Tf if fwd else Tf1
+            Tb = Tb if fwd else Tb1; Mbf = Mbf if fwd else Mbf1; Mbb = Mbb if fwd else Mbb1
+            e = e if fwd else e1; etaJ = etaJ if fwd else etaJ1
+            bad = bad if fwd else c1b <= 0.0
         bad = bad or (v <= 0.0 and num < 0.0)  # held at standstill
         # battery side: the limiter's ideal chopper draws the motor power P = (U - R_batt*I_b)*I_b
         P = Ut * I
@@ -224,8 +246,7 @@ def _eval_pass(IN, E, first, level):
         write_motor_outputs(E, E_AUX, LANES, l, Fair, I, Mm, wm, at(IN, I_Y + S_E, l), Ut, dI, 0.0, limited, dI_free,
                             Ub, Ib, tip)
         put(E, E_BAD, l, 1.0 if bad else 0.0)
-        forward = eta >= 1.0 or X - etaj * Jr * i12 * ab >= 0.0
-        put(E, E_BACK, l, (0.0 if forward else 1.0) if first else at(E, E_BACK, l))
+        put(E, E_BACK, l, (0.0 if fwd else 1.0) if first else at(E, E_BACK, l))
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
