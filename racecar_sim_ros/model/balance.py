@@ -3,7 +3,7 @@ takes the next step's length from it: :func:`step_control`) and of a whole run.
 
 A step balances where supplied = stored + lost to within ENERGY_TOL of the energy it moves (a
 lap's own tolerance: body.step_energy_tol) and no loss falls; a run closes where its whole balance
-does to BALANCE_TOL with every loss >= 0.
+does to BALANCE_TOL with every loss >= 0. The kernel and the lockstep laps share the step control.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import math
 
 from numba import njit
 
-from racecar_sim_ros.model.body import X_ETOL, step_energy_tol
+from racecar_sim_ros.model.body import step_energy_tol
 from racecar_sim_ros.model.rhs import P_ETA, S_E, stored_energy
 
 #: relative energy residual allowed in one step (the default car stays below 2e-4 at its launch)
@@ -50,27 +50,13 @@ def energy_ok(p, y0, y1):
     return falls_not and res <= allowed
 
 
-#: the step control under a lap's own energy tolerance (body.X_ETOL below ENERGY_TOL): the next
-#: step from the residual's order (RK4: h^5), SAFETY of the length that would just meet it, at
-#: most GROW times the last, a failing step cut to at least CUT of itself
-SAFETY, GROW, CUT = 0.9, 1.25, 0.2
-
-
 @njit(cache=True, error_model="numpy")
-def lap_tolerance(p):
-    """Whether parameter vector p steps under a lap's own energy tolerance (:data:`SAFETY` ...)."""
-    return p.shape[0] > X_ETOL and p[X_ETOL] < ENERGY_TOL
-
-
-@njit(cache=True, error_model="numpy")
-def step_control(lap_tol, ok, first, h, h_ctl, res, allowed):
-    """The step control after a try of length h with energy residual res (allowed: its tolerance):
-    a kept step's next step control, or a failed step's next try. The straight-line rule: a kept
-    first try lets the next grow by 1.25, a kept retry sets it to its length, a failed try is
-    halved. Under a lap's tolerance (lap_tol) both from the residual's order instead."""
-    if lap_tol:
-        f = GROW if res <= 0.0 else min(GROW, max(CUT, SAFETY * (allowed / res) ** 0.2))
-        return h * f if ok else h * min(f, 0.5)
+def step_control(ok, first, h, h_ctl):
+    """The step control after a try of length h: a kept step's next step control (a first try lets
+    the next grow by 1.25, a kept retry sets it to its length), or a failed step's next try (half).
+    (A continuous control from the residual's h^5 order took the eco loop from 7725 to 6901 steps,
+    but its step lengths carry the residual's rounding, so the lockstep laps, whose arithmetic is
+    the kernel's only to rounding, parted from the kernel's laps by 1.6e-7 over a lap.)"""
     if ok:
         return h if not first else h_ctl * 1.25
     return 0.5 * h

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit, prange
 
 from racecar_sim_ros.model.balance import (BALANCE_TOL, ENERGY_TOL, energy_ok, energy_residual,  # noqa: F401
-                                          lap_tolerance, run_balance_ok, step_control)
+                                          run_balance_ok, step_control)
 from racecar_sim_ros.model.body import X_HMAX
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
@@ -527,17 +527,15 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         # a step is taken when it keeps the energy balance; a failing one is shortened (stiff or
         # unresolved dynamics), and the next steps grow back to dt
         ok = False
-        lap_tol = lap_tolerance(p)
         for k in range(60):
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             eval_rhs(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
             n_eval += 5
-            res, allowed, falls_not = energy_residual(p, y, yn)
-            ok = falls_not and res <= allowed
+            ok = energy_ok(p, y, yn)
             if ok:
-                h_ctl = step_control(lap_tol, True, k == 0, h, h_ctl, res, allowed)
+                h_ctl = step_control(True, k == 0, h, h_ctl)
                 break
-            h = step_control(lap_tol, False, k == 0, h, h_ctl, res, allowed)
+            h = step_control(False, k == 0, h, h_ctl)
         if not ok:
             code = R_DIVERGED  # the run ends in its last state that kept the balance
             break
