@@ -107,16 +107,18 @@ def test_each_slot_of_the_scalar_right_hand_side_holds_its_quantity(limited, sli
     check_slots(CAR, 1.5, y, dy, aux, limited=limited, sliding_b=sliding_b)
 
 
+@pytest.mark.parametrize("level", [True, False])  # a straight batch's lanes, a lap's (the level road in its rows)
 @pytest.mark.parametrize("limited", [False, True])
-def test_each_slot_of_the_lane_evaluation_holds_its_quantity(limited):
+def test_each_slot_of_the_lane_evaluation_holds_its_quantity(limited, level):
     y = state(2.0, CAR[K.P_IMAX]) if limited else state(6.0, 120.0)
     IN = np.zeros(LN.NIN * LN.LANES); E = np.zeros(LN.NEV * LN.LANES)
     for l in range(LN.LANES):
         IN[l::LN.LANES][:LN.NPAR] = CAR
+        LN.put_level(IN, l)
         IN[(LN.I_Y * LN.LANES + l)::LN.LANES][:K.NS] = y
         IN[LN.I_T * LN.LANES + l] = 1.5
         IN[LN.I_LIM * LN.LANES + l] = 1.0 if limited else 0.0
-    LN.eval_lanes(IN, E)
+    LN.eval_lanes(IN, E, level)
     lane = E[5::LN.LANES]
     assert lane[LN.E_BAD] == 0.0
     check_slots(CAR, 1.5, y, lane[:K.NS], lane[LN.E_AUX:LN.E_AUX + K.NAUX], limited=limited, sliding_b=False)
