@@ -70,14 +70,14 @@ def single_runs(car, ref, repeat):
               f"(goal >= 3x within 1e-4 s: {'PASS' if ok else 'FAIL'})\n")
 
 
-def paired(one, batch, n, repeat, clock=time.perf_counter):
+def paired(one, batch, n, repeat, clock=time.perf_counter, best=5):
     """Throughput ratios of batch (n runs) against one run, measured in pairs: each batch timing
-    beside a best-of-5 timing of one run taken just before it, so that a change in the machine's
+    beside a best-of-``best`` timing of one run taken just before it, so that a change in the machine's
     speed between the two (here it moves ~1.8x within seconds) enters both. Returns (median ratio,
     lowest, highest, batch runs/s of the median pair)."""
     ratios, rates = [], []
     for _ in range(repeat):
-        t_one, _ = best_of(one, 5, clock)
+        t_one, _ = best_of(one, best, clock)
         t_b, _ = best_of(batch, 1, clock)
         ratios.append(n / t_b * t_one)
         rates.append(n / t_b)
@@ -99,6 +99,7 @@ def batches(car, repeat):
         # 0.3.0's batch, one scalar run per thread (kernel.integrate_batch), beside the lockstep one
         thr, _, _, _ = paired(lambda: simulate_batch(car, e100), lambda: K.integrate_batch(*batch_arguments(P, e100)),
                               n, max(1, repeat // 2))
+        simulate_batch(P, e100)  # (the first batch of a size starts numba's threads: not a pair)
         ratio, lo, hi, rate = paired(lambda: simulate_batch(car, e100), lambda: simulate_batch(P, e100), n, repeat)
         print(f"  {n:5d} sets: lockstep {rate:8.0f} runs/s = {ratio:5.2f} x one kernel run ({lo:.2f}..{hi:.2f}), "
               f"{rate * t_sim:5.2f} x one simulate call; one run per thread {thr:4.2f} x; "

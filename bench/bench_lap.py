@@ -35,6 +35,9 @@ from racecar_sim_ros.model import lapkernel as LK  # noqa: E402
 from racecar_sim_ros.model.laps import Driver, lap_batch_arguments, simulate_lap, simulate_laps  # noqa: E402
 from racecar_sim_ros.model.track import load_track  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_core import paired  # noqa: E402
+
 
 def best_of(fn, repeat):
     """(best wall time, best thread CPU time) of fn over repeat calls (s)."""
@@ -73,37 +76,40 @@ def step_breakdown(lap) -> str:
 
 
 def batch_throughput(car, track, driver, ratios, repeat):
-    """The lockstep batch and the one-lap-per-thread batch against single laps (wall time)."""
-    n_single = min(len(ratios), 16)
-    single = best_of(lambda: [simulate_lap(car.replace(i12=float(r)), track, driver) for r in ratios[:n_single]],
-                     max(1, repeat // 2))[0] / n_single
+    """The lockstep batch and the one-lap-per-thread batch against single laps (wall time), measured
+    in pairs (bench_core.paired: each batch timing beside a timing of single laps just before it)."""
+    k = min(len(ratios), 8)
+
+    def singles():
+        for r in ratios[:k]:
+            simulate_lap(car.replace(i12=float(r)), track, driver)
     simulate_laps(car, track, driver, ratios[:32])  # (compiled / loaded from the cache)
     LK.run_laps(*lap_batch_arguments(car, track, driver, ratios[:4]))
     args = lap_batch_arguments(car, track, driver, ratios)
-    res = None
+    res = {}
 
     def lockstep():
-        nonlocal res
-        res = simulate_laps(car, track, driver, ratios)
-    batch = best_of(lockstep, max(1, repeat // 2))[0] / len(ratios)
-    per_thread = best_of(lambda: LK.run_laps(*args), max(1, repeat // 2))[0] / len(ratios)
-    print(f"{len(ratios)}-lap batch in lockstep: {batch * 1e3:.2f} ms per lap against {single * 1e3:.2f} ms per single "
-          f"lap: throughput {single / batch:.2f}x (all reached: {bool(np.all(res['reached']))}); goal >= 4x: "
-          f"{'PASS' if single / batch >= 4.0 else 'FAIL'}; one lap per thread (lapkernel.run_laps): "
-          f"{per_thread * 1e3:.2f} ms per lap, {single / per_thread:.2f}x ({numba.get_num_threads()} threads)")
+        res.update(simulate_laps(car, track, driver, ratios))
+    n = len(ratios) / k  # (one "run" of the pair: k single laps)
+    ratio, lo, hi, _ = paired(singles, lockstep, n, repeat, best=2)
+    thr, _, _, _ = paired(singles, lambda: LK.run_laps(*args), n, max(1, repeat // 2), best=2)
+    print(f"{len(ratios)}-lap batch in lockstep: throughput {ratio:.2f}x single laps ({lo:.2f}..{hi:.2f}, median of "
+          f"{repeat} pairs; all reached: {bool(np.all(res['reached']))}); goal >= 4x: "
+          f"{'PASS' if ratio >= 4.0 else 'FAIL'}; one lap per thread (lapkernel.run_laps): {thr:.2f}x "
+          f"({numba.get_num_threads()} threads)")
 
 
 def per_core(car, track, driver, ratios, repeat):
     """The lockstep batch on one thread against one lap, both in the thread's CPU time (numba's
-    single thread runs in the calling one)."""
+    single thread runs in the calling one), measured in pairs."""
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        one = best_of(lambda: simulate_lap(car, track, driver), repeat)[1]
         n = min(len(ratios), 64)
-        cpu = best_of(lambda: simulate_laps(car, track, driver, ratios[:n]), max(1, repeat // 2))[1] / n
-        print(f"  {n} laps, one thread (CPU time): lockstep {cpu * 1e3:.2f} ms per lap = {one / cpu:.2f}x one lap "
-              f"({one * 1e3:.2f} ms CPU)")
+        ratio, lo, hi, _ = paired(lambda: simulate_lap(car, track, driver),
+                                  lambda: simulate_laps(car, track, driver, ratios[:n]), n, max(1, repeat // 2),
+                                  time.thread_time, best=3)
+        print(f"  {n} laps, one thread (CPU time): lockstep {ratio:.2f}x one lap ({lo:.2f}..{hi:.2f})")
     finally:
         numba.set_num_threads(threads)
 

@@ -38,7 +38,7 @@ from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX,
                                           W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
                                           begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
 from racecar_sim_ros.model.lanes import (BLOCKS_PER_THREAD, E_AUX, E_BAD, I_LIM, I_T, I_Y, LANES, NEV, NIN, NPH,
-                                         NQ, ROWS_PER_BLOCK, at, commit_lanes, common_start, put, step_lanes,
+                                         NQ, at, commit_lanes, common_start, put, step_lanes,
                                          to_lanes, to_ws, eval_lanes, lane_options_ok, put_level)
 from racecar_sim_ros.model.balance import step_control
 from racecar_sim_ros.model.lapdrive import ECO, LAP_ENERGY_TOL, ND, lap_context, set_inputs
@@ -51,6 +51,8 @@ from racecar_sim_ros.model.rhs import (A_TIP, P_ETA, P_I12, P_IMAX, P_JB, P_JF, 
 DRIVEN = (P_MUS, P_MUC, X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL, X_VSW, X_VDIR, X_HMAX)
 #: tries of one step before the kernel gives up on it (kernel.advance_with: R_DIVERGED)
 MAX_TRIES = 60
+#: the fewest laps a block is given while there are more laps than threads x LANES
+LAP_ROWS_PER_BLOCK = 8 * LANES
 #: no switch budget in a lap (lapkernel.run_lap's)
 MAX_SWITCHES = 1 << 40
 
@@ -157,9 +159,10 @@ def _drive_lane(l, q, md, ctx, IN, Y, DA, T, HCTL, STEP, H, ys, dys, auxs, dt, t
 
 
 @njit(cache=True, error_model="numpy")
-def _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI,
-              dt):
-    """Lane l takes row nxt of its block (row[l] = -1 once the block's rows are all taken) and
+def _take_row(P, l, nxt, lo, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO,
+              VHI, dt):
+    """Lane l takes row nxt of block lo..hi-1 (VB: its rows' braking curves; row[l] = -1 once the
+    block's rows are all taken) and
     begins its lap as lapkernel.run_lap does: the parameter vector q (the level road at full
     throttle, the lap's energy tolerance as run_lap sets it), the work
     vector, the driver's state. Returns the next row."""
@@ -175,7 +178,7 @@ def _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_trac
     empty = np.zeros(0)
     begin(q, empty, empty, empty, np.zeros((0, 4)), np.zeros((1, NREC)), 0, WS[l])
     WS[l, W_METHOD] = M_EXP4
-    DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
+    DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt - lo], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
                            np.zeros((0, NLC)))[0]
     for k in range(NQ):
         put(IN, k, l, q[k])
@@ -218,13 +221,17 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
     STEP = np.zeros(LANES); ok = np.zeros(LANES)
     ys = np.zeros(NS); dys = np.zeros(NS); auxs = np.zeros(NAUX); no_rows = np.zeros((0, NLC))
     buf, keep = step_buffers()  # the scalar steps' scratch vectors, made once per block
+    # the block's own copies of the track and of its rows' braking curves: every step makes views of
+    # them (the driver's context), whose reference counts, on arrays shared by the threads, made
+    # the threads contend for their counters (2 threads: 1.2x one)
+    S = S.copy(); SIN = SIN.copy(); KAP = KAP.copy(); VB = VB[lo:hi].copy()
     for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
         for k in range(P.shape[1]):
             put(IN, k, l, P[lo, k])
         put_level(IN, l)
     nxt = lo
     for l in range(LANES):
-        nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed, distance, mode,
+        nxt = _take_row(P, l, nxt, lo, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed, distance, mode,
                         VLO, VHI, dt)
     while True:
         # --- each lane: its driver and its step's length, or scalar steps until it can take one or ends ---
@@ -239,7 +246,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                 i = row[l]
                 ws = WS[l]
                 q = Q[l]
-                ctx = (DS[l], S, SIN, KAP, VB[i], no_rows)
+                ctx = (DS[l], S, SIN, KAP, VB[i - lo], no_rows)
                 if not inlane[l] and common[l] and common_start(q, ws, t_max, max_steps, MAX_SWITCHES):
                     to_lanes(ws, l, Y, DA, T, HCTL, STEP, IN)
                     _q_to_in(q, IN, l)
@@ -259,7 +266,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                     break
                 if _scalar_step(q, ws, ctx, common[l], distance, t_max, dt, max_steps, buf, keep):
                     _finish_row(q, ws, i, codes, times, finals)
-                    nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
+                    nxt = _take_row(P, l, nxt, lo, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
                                     distance, mode, VLO, VHI, dt)
         if running == 0:
             break
@@ -298,11 +305,11 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
             else:
                 to_ws(WS[l], l, Y, DA, T, HCTL, STEP)
                 inlane[l] = False
-                done = _scalar_step(Q[l], WS[l], (DS[l], S, SIN, KAP, VB[row[l]], no_rows), True, distance, t_max, dt,
-                                    max_steps, buf, keep)
+                ctx = (DS[l], S, SIN, KAP, VB[row[l] - lo], no_rows)
+                done = _scalar_step(Q[l], WS[l], ctx, True, distance, t_max, dt, max_steps, buf, keep)
             if done:
                 _finish_row(Q[l], WS[l], row[l], codes, times, finals)
-                nxt = _take_row(P, l, nxt, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
+                nxt = _take_row(P, l, nxt, lo, hi, row, common, Q, WS, DS, IN, S, SIN, KAP, VB, L_track, closed,
                                 distance, mode, VLO, VHI, dt)
 
 
@@ -315,7 +322,9 @@ def run_laps_lanes(P, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI
     codes = np.zeros(n, dtype=np.int64)
     times = np.zeros(n)
     finals = np.zeros((n, NS))
-    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // ROWS_PER_BLOCK), min(n_threads, n // LANES))
+    # blocks of at least LAP_ROWS_PER_BLOCK laps: a block's last round leaves lanes idle while its
+    # longest laps finish (256 laps in 4 blocks of 64: 3.7x single laps; in 2 of 128: 4.0x)
+    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // LAP_ROWS_PER_BLOCK), min(n_threads, n // LANES))
     per = (n + nb - 1) // nb
     for b in prange(nb):
         lo = b * per
