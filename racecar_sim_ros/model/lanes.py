@@ -274,12 +274,13 @@ def _stage(IN, Y0, K, H, f, T, fT):
 
 
 @njit(cache=True, error_model="numpy")
-def step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, level):
+def step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, EN, level):
     """kernel._rk4 of every lane from (T, Y0) with K1 = f(T, Y0) (rows of NS) and steps H: the
     exponential RK4 on the current (lam = rhs.electrical_rate at the midpoint), classical RK4 for
     a LIMITED current (lam = 0: its current stays I_max exactly); the new state in OUT, with
     kernel.enforce_invariants of two rolling axles. Stage outputs in E2, E3, E4 (their E_BAD
-    rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD).
+    rows say whether the common case held at each stage; a lane with lam <= 0 gets E2's E_BAD), the
+    evaluation at the step's end in EN (the input block then holds the step's end).
     level: :func:`eval_lanes`'s (a straight batch's level road)."""
     literally(level)
     _stage(IN, Y0, K1, H, 0.5, T, 0.5)
@@ -296,6 +297,13 @@ def step_lanes(IN, Y0, K1, T, H, E2, E3, E4, OUT, PH, level):
     _current_stage(IN, Y0, K1, H, PH, E2, E3, 4)
     eval_lanes(IN, E4, level)
     _finish_step(IN, Y0, K1, H, PH, E2, E3, E4, OUT)
+    # the derivatives and outputs at the step's end (the next step's K1 where it is kept)
+    for j in range(NS):
+        for l in range(LANES):
+            IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
+    for l in range(LANES):
+        IN[I_T * LANES + l] = T[l] + H[l]
+    eval_lanes(IN, EN, level)
 
 
 @njit(cache=True, error_model="numpy")
@@ -411,6 +419,25 @@ def common_start(p, ws, t_end, max_steps, max_switches):
     return True
 
 
+@njit(inline="always")
+def step_balance_ok(IN, Y, OUT, l, st0, st1, tol):
+    """balance.energy_ok of lane l's step Y -> OUT, its arithmetic, from the stored energies st0 and
+    st1 at its ends, with the relative tolerance tol (the lockstep laps: their path's own)."""
+    dE = at(OUT, S_E, l) - at(Y, S_E, l)
+    ds = st1 - st0
+    res = dE - ds
+    act = abs(dE) + abs(ds)
+    fall = 0.0
+    for j in range(6, 14):
+        d = at(OUT, j, l) - at(Y, j, l)
+        res -= d
+        act += abs(d)
+        if j != 9 or at(IN, P_ETA, l) <= 1.0:  # (balance.energy_ok: the chain's loss with eta > 1)
+            fall = min(fall, d)
+    return math.isfinite(act) and abs(res) <= tol * act + 1e-12 * (abs(at(OUT, S_E, l)) + st1) \
+        and fall >= -ENERGY_TOL * act
+
+
 @njit(cache=True, error_model="numpy")
 def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
     """Where each lane's common step passes the scalar step's checks (ok[l] = 1): the energy balance
@@ -427,19 +454,7 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
                      + Ld * at(Y, S_I, l) ** 2)
         st1 = 0.5 * (mtot * at(OUT, S_V, l) ** 2 + Jf * at(OUT, S_WF, l) ** 2 + Jbr * at(OUT, S_WB, l) ** 2
                      + Ld * at(OUT, S_I, l) ** 2)
-        dE = at(OUT, S_E, l) - at(Y, S_E, l)
-        ds = st1 - st0
-        res = dE - ds
-        act = abs(dE) + abs(ds)
-        fall = 0.0
-        for j in range(6, 14):
-            d = at(OUT, j, l) - at(Y, j, l)
-            res -= d
-            act += abs(d)
-            if j != 9 or at(IN, P_ETA, l) <= 1.0:  # (balance.energy_ok: the chain's loss with eta > 1)
-                fall = min(fall, d)
-        good = math.isfinite(act) and abs(res) <= ENERGY_TOL * act + 1e-12 * (abs(at(OUT, S_E, l)) + st1)
-        good = good and fall >= -ENERGY_TOL * act
+        good = step_balance_ok(IN, Y, OUT, l, st0, st1, ENERGY_TOL)
         mus = at(IN, P_MUS, l)
         good = good and mus * at(EN, E_AUX + 10, l) - abs(at(EN, E_AUX + 8, l)) >= 0.0
         good = good and mus * at(EN, E_AUX + 11, l) - abs(at(EN, E_AUX + 9, l)) >= 0.0
@@ -583,13 +598,7 @@ def _run_block(P, lo, hi, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps
         if running == 0:
             break
         # --- the common step of every lane (inactive ones compute on their last numbers) ---
-        step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, True)
-        for j in range(NS):
-            for l in range(LANES):
-                IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
-        for l in range(LANES):
-            IN[I_T * LANES + l] = T[l] + H[l]
-        eval_lanes(IN, EN, True)
+        step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, EN, True)
         _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target)
         for l in range(LANES):
             if not act[l]:
@@ -628,6 +637,15 @@ BLOCKS_PER_THREAD = 4
 ROWS_PER_BLOCK = 4 * LANES
 
 
+@njit(cache=True, error_model="numpy")
+def blocks(n, n_threads, rows_per_block):
+    """(blocks, rows per block) of a lockstep batch of n rows: blocks of at least rows_per_block rows
+    (lanes refill from their block: fewer idle lanes at its end), at most BLOCKS_PER_THREAD per
+    thread, and one per thread wherever there are rows for it."""
+    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // rows_per_block), min(n_threads, n // LANES))
+    return nb, (n + nb - 1) // nb
+
+
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def integrate_batch_lanes(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_steps, max_switches, method,
                           n_threads):
@@ -635,10 +653,7 @@ def integrate_batch_lanes(P, kind, target, t_max, dt, u_t, u_v, sample_t, max_st
     count, passed in), LANES rows in flight per block."""
     n = P.shape[0]
     codes, times, finals, samples, switches = batch_arrays(n, sample_t.shape[0])
-    # blocks of at least ROWS_PER_BLOCK rows (lanes refill from their block: fewer idle lanes at its
-    # end), at most BLOCKS_PER_THREAD per thread, and one per thread wherever there are rows for it
-    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // ROWS_PER_BLOCK), min(n_threads, n // LANES))
-    per = (n + nb - 1) // nb
+    nb, per = blocks(n, n_threads, ROWS_PER_BLOCK)
     for b in prange(nb):
         lo = b * per
         hi = min(n, lo + per)

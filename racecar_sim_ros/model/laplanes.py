@@ -27,8 +27,6 @@ bench/bench_lap.py prints this batch against single laps and one thread against 
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
@@ -37,21 +35,23 @@ from racecar_sim_ros.model.body import (X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, 
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING,
                                           W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
                                           begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
-from racecar_sim_ros.model.lanes import (BLOCKS_PER_THREAD, E_AUX, E_BAD, I_LIM, I_T, I_Y, LANES, NEV, NIN, NPH,
-                                         NQ, at, commit_lanes, common_start, put, step_lanes,
-                                         to_lanes, to_ws, eval_lanes, lane_options_ok, put_level)
+from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, I_LIM, LANES, NEV, NIN, NPH,
+                                         NQ, at, blocks, commit_lanes, common_start, put, step_lanes,
+                                         step_balance_ok, to_lanes, to_ws, lane_options_ok, put_level)
 from racecar_sim_ros.model.balance import step_control
 from racecar_sim_ros.model.lapdrive import ECO, LAP_ENERGY_TOL, ND, lap_context, set_inputs
 from racecar_sim_ros.model.lapkernel import NLC
 from racecar_sim_ros.model.params import G
-from racecar_sim_ros.model.rhs import (A_TIP, P_ETA, P_I12, P_IMAX, P_JB, P_JF, P_JR, P_LR, P_LS, P_M0, P_MB, P_MF,
-                                       P_MUC, P_MUS, S_E, S_I, S_S, S_V, S_WB, S_WF)
+from racecar_sim_ros.model.rhs import (A_TIP, P_I12, P_IMAX, P_JB, P_JF, P_JR, P_LR, P_LS, P_M0, P_MB, P_MF,
+                                       P_MUC, P_MUS, S_I, S_S, S_V, S_WB, S_WF)
 
 #: the slots of a lap's parameter vector the driver sets before every step (into the lane's rows)
 DRIVEN = (P_MUS, P_MUC, X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL, X_VSW, X_VDIR, X_HMAX)
 #: tries of one step before the kernel gives up on it (kernel.advance_with: R_DIVERGED)
 MAX_TRIES = 60
-#: the fewest laps a block is given while there are more laps than threads x LANES
+#: the fewest laps a block is given while there are more laps than threads x LANES (lanes.blocks): a
+#: block's last round leaves lanes idle while its longest laps finish (256 laps in 4 blocks of 64:
+#: 3.7x single laps; in 2 of 128: 4.0x)
 LAP_ROWS_PER_BLOCK = 8 * LANES
 #: no switch budget in a lap (lapkernel.run_lap's)
 MAX_SWITCHES = 1 << 40
@@ -79,21 +79,9 @@ def _stored(IN, Y, l):
 
 @njit(cache=True, error_model="numpy")
 def _energy_ok(IN, Y, OUT, l):
-    """balance.energy_ok of lane l's step Y -> OUT, its arithmetic, with the lap's tolerance X_ETOL."""
-    dE = at(OUT, S_E, l) - at(Y, S_E, l)
-    st1 = _stored(IN, OUT, l)
-    ds = st1 - _stored(IN, Y, l)
-    res = dE - ds
-    act = abs(dE) + abs(ds)
-    fall = 0.0
-    for j in range(6, 14):
-        d = at(OUT, j, l) - at(Y, j, l)
-        res -= d
-        act += abs(d)
-        if j != 9 or at(IN, P_ETA, l) <= 1.0:
-            fall = min(fall, d)
-    return math.isfinite(act) and abs(res) <= at(IN, X_ETOL, l) * act + 1e-12 * (abs(at(OUT, S_E, l)) + st1) \
-        and fall >= -ENERGY_TOL * act
+    """balance.energy_ok of lane l's step Y -> OUT (lanes.step_balance_ok), with the path's work in
+    the stored energies and the lap's tolerance X_ETOL."""
+    return step_balance_ok(IN, Y, OUT, l, _stored(IN, Y, l), _stored(IN, OUT, l), at(IN, X_ETOL, l))
 
 
 @njit(cache=True, error_model="numpy")
@@ -271,13 +259,7 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
         if running == 0:
             break
         # --- the common step of every lane (idle ones compute on their last numbers) ---
-        step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, False)
-        for j in range(NS):
-            for l in range(LANES):
-                IN[(I_Y + j) * LANES + l] = OUT[j * LANES + l]
-        for l in range(LANES):
-            IN[I_T * LANES + l] = T[l] + H[l]
-        eval_lanes(IN, EN, False)
+        step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, EN, False)
         _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, distance, ok)
         commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
         # --- kept: the step control and the hopeless check; halved: tried again; the rest: scalar ---
@@ -322,10 +304,7 @@ def run_laps_lanes(P, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI
     codes = np.zeros(n, dtype=np.int64)
     times = np.zeros(n)
     finals = np.zeros((n, NS))
-    # blocks of at least LAP_ROWS_PER_BLOCK laps: a block's last round leaves lanes idle while its
-    # longest laps finish (256 laps in 4 blocks of 64: 3.7x single laps; in 2 of 128: 4.0x)
-    nb = max(1, min(BLOCKS_PER_THREAD * n_threads, n // LAP_ROWS_PER_BLOCK), min(n_threads, n // LANES))
-    per = (n + nb - 1) // nb
+    nb, per = blocks(n, n_threads, LAP_ROWS_PER_BLOCK)
     for b in prange(nb):
         lo = b * per
         hi = min(n, lo + per)
