@@ -19,9 +19,13 @@ ENERGY_TOL = 1e-3
 
 
 @njit(cache=True, error_model="numpy")
-def energy_residual(p, y0, y1):
-    """(residual, allowed residual, whether no loss falls) of the step y0 -> y1: supplied - stored -
-    lost, and the tolerance of :func:`energy_ok` on it."""
+def energy_ok(p, y0, y1):
+    """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
+    ENERGY_TOL of the energy it moves (a lap's own tolerance: body.step_energy_tol; plus
+    rounding), and no loss falls by more than ENERGY_TOL of
+    it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
+    slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
+    Table 1's 0.97 in a matrix row). False for non-finite states."""
     dE = y1[S_E] - y0[S_E]
     st1 = stored_energy(p, y1)
     ds = st1 - stored_energy(p, y0)
@@ -35,19 +39,8 @@ def energy_residual(p, y0, y1):
         if j != 9 or p[P_ETA] <= 1.0:
             fall = min(fall, d)
     tol = step_energy_tol(p, ENERGY_TOL)
-    return abs(res), tol * act + 1e-12 * (abs(y1[S_E]) + st1), math.isfinite(act) and fall >= -ENERGY_TOL * act
-
-
-@njit(cache=True, error_model="numpy")
-def energy_ok(p, y0, y1):
-    """Whether the step y0 -> y1 keeps the energy balance: supplied = stored + lost, to within
-    ENERGY_TOL of the energy it moves (a lap's own tolerance: body.step_energy_tol; plus
-    rounding), and no loss falls by more than ENERGY_TOL of
-    it (a stiff step can balance a negative loss against stored energy it invented: issue 24's
-    slip curve; the chain's loss is negative by definition where eta > 1, the screen's +5 % of
-    Table 1's 0.97 in a matrix row). False for non-finite states."""
-    res, allowed, falls_not = energy_residual(p, y0, y1)
-    return falls_not and res <= allowed
+    return math.isfinite(act) and abs(res) <= tol * act + 1e-12 * (abs(y1[S_E]) + st1) \
+        and fall >= -ENERGY_TOL * act
 
 
 @njit(cache=True, error_model="numpy")

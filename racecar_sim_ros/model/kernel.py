@@ -21,8 +21,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.balance import (BALANCE_TOL, ENERGY_TOL, energy_ok, energy_residual,  # noqa: F401
-                                          run_balance_ok, step_control)
+from racecar_sim_ros.model.balance import ENERGY_TOL, energy_ok, run_balance_ok, step_control  # noqa: F401
 from racecar_sim_ros.model.body import X_HMAX
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)

@@ -438,6 +438,16 @@ def step_balance_ok(IN, Y, OUT, l, st0, st1, tol):
         and fall >= -ENERGY_TOL * act
 
 
+@njit(inline="always")
+def switches_hold(IN, A, l):
+    """Whether no switch function of lane l's common case is negative at the outputs in rows A
+    (switching.switch_g of GRIP, GRIP and FREE/LIMITED: both tyres within their grip, the limiter's)."""
+    mus = at(IN, P_MUS, l)
+    g2 = at(A, E_AUX + 33, l) if at(IN, I_LIM, l) > 0.5 else at(IN, P_IMAX, l) - at(A, E_AUX + 25, l)
+    return (mus * at(A, E_AUX + 10, l) - abs(at(A, E_AUX + 8, l)) >= 0.0
+            and mus * at(A, E_AUX + 11, l) - abs(at(A, E_AUX + 9, l)) >= 0.0 and g2 >= 0.0)
+
+
 @njit(cache=True, error_model="numpy")
 def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
     """Where each lane's common step passes the scalar step's checks (ok[l] = 1): the energy balance
@@ -455,12 +465,7 @@ def _checks_lanes(IN, Y, OUT, EN, E2, E3, E4, ok, kind, target):
         st1 = 0.5 * (mtot * at(OUT, S_V, l) ** 2 + Jf * at(OUT, S_WF, l) ** 2 + Jbr * at(OUT, S_WB, l) ** 2
                      + Ld * at(OUT, S_I, l) ** 2)
         good = step_balance_ok(IN, Y, OUT, l, st0, st1, ENERGY_TOL)
-        mus = at(IN, P_MUS, l)
-        good = good and mus * at(EN, E_AUX + 10, l) - abs(at(EN, E_AUX + 8, l)) >= 0.0
-        good = good and mus * at(EN, E_AUX + 11, l) - abs(at(EN, E_AUX + 9, l)) >= 0.0
-        lim = at(IN, I_LIM, l) > 0.5
-        g2 = at(EN, E_AUX + 33, l) if lim else at(IN, P_IMAX, l) - at(EN, E_AUX + 25, l)
-        good = good and g2 >= 0.0 and at(EN, E_AUX + A_TIP, l) >= 0.0
+        good = good and switches_hold(IN, EN, l) and at(EN, E_AUX + A_TIP, l) >= 0.0
         if kind != EV_DURATION:
             good = good and not (at(OUT, jt, l) >= target and at(Y, jt, l) < target)
         good = good and at(E2, E_BAD, l) + at(E3, E_BAD, l) + at(E4, E_BAD, l) + at(EN, E_BAD, l) == 0.0

@@ -35,14 +35,14 @@ from racecar_sim_ros.model.body import (X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, 
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING,
                                           W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
                                           begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
-from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, I_LIM, LANES, NEV, NIN, NPH,
+from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, LANES, NEV, NIN, NPH,
                                          NQ, at, blocks, commit_lanes, common_start, put, step_lanes,
-                                         step_balance_ok, to_lanes, to_ws, lane_options_ok, put_level)
+                                         step_balance_ok, switches_hold, to_lanes, to_ws, lane_options_ok, put_level)
 from racecar_sim_ros.model.balance import step_control
 from racecar_sim_ros.model.lapdrive import ECO, LAP_ENERGY_TOL, ND, lap_context, set_inputs
 from racecar_sim_ros.model.lapkernel import NLC
 from racecar_sim_ros.model.params import G
-from racecar_sim_ros.model.rhs import (A_TIP, P_I12, P_IMAX, P_JB, P_JF, P_JR, P_LR, P_LS, P_M0, P_MB, P_MF,
+from racecar_sim_ros.model.rhs import (A_TIP, P_I12, P_JB, P_JF, P_JR, P_LR, P_LS, P_M0, P_MB, P_MF,
                                        P_MUC, P_MUS, S_I, S_S, S_V, S_WB, S_WF)
 
 #: the slots of a lap's parameter vector the driver sets before every step (into the lane's rows)
@@ -89,13 +89,7 @@ def _fires(IN, A, l, inside):
     """Whether a switch function of lane l (switching.switch_g of GRIP, GRIP, FREE/LIMITED) is
     negative at the outputs in rows A; inside a step also the tip-over margin and the path's
     speed switch (body.X_VSW, X_VDIR)."""
-    mus = at(IN, P_MUS, l)
-    if mus * at(A, E_AUX + 10, l) - abs(at(A, E_AUX + 8, l)) < 0.0:
-        return True
-    if mus * at(A, E_AUX + 11, l) - abs(at(A, E_AUX + 9, l)) < 0.0:
-        return True
-    g2 = at(A, E_AUX + 33, l) if at(IN, I_LIM, l) > 0.5 else at(IN, P_IMAX, l) - at(A, E_AUX + 25, l)
-    if g2 < 0.0:
+    if not switches_hold(IN, A, l):
         return True
     if not inside:
         return False
