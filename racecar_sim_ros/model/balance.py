@@ -43,16 +43,31 @@ def energy_ok(p, y0, y1):
         and fall >= -ENERGY_TOL * act
 
 
+#: a lap's step control (a step tolerance below ENERGY_TOL, body.step_energy_tol) after a failed
+#: first try: the retry is LAP_RETRY of it (for a try grown by 1.25 from a kept length: that length
+#: again), and while the motor is driven the next LAP_HOLD_STEPS kept steps do not grow. An eco
+#: burn's steps are bound by the lap's tolerance: growing by 1.25 after every kept step and halving
+#: after every failed one, they ran a saw tooth between 0.45 and 0.9 of the longest step that
+#: balances, with a failed try every fifth step (eco loop: 1354 failed tries a lap; 8 held steps:
+#: slower through a burn's current rise, 3 no better than 4)
+LAP_RETRY = 0.8
+LAP_HOLD_STEPS = 4
+
+
 @njit(cache=True, error_model="numpy")
-def step_control(ok, first, h, h_ctl):
+def step_control(ok, first, h, h_ctl, held=False, lap=False):
     """The step control after a try of length h: a kept step's next step control (a first try lets
-    the next grow by 1.25, a kept retry sets it to its length), or a failed step's next try (half).
-    (A continuous control from the residual's h^5 order took the eco loop from 7725 to 6901 steps,
+    the next grow by 1.25, unless held; a kept retry sets it to its length), or a failed step's next
+    try (half; a lap's failed first try: LAP_RETRY of it).
+    (A continuous control from the residual's order took the eco loop from 7725 to 6901 steps,
     but its step lengths carry the residual's rounding, so the lockstep laps, whose arithmetic is
-    the kernel's only to rounding, parted from the kernel's laps by 1.6e-7 over a lap.)"""
+    the kernel's only to rounding, parted from the kernel's laps by 1.6e-7 over a lap; a control
+    from the residual quantised to 2^(1/4) parted them as far.)"""
     if ok:
-        return h if not first else h_ctl * 1.25
-    return 0.5 * h
+        if not first:
+            return h
+        return h_ctl if held else h_ctl * 1.25
+    return (LAP_RETRY if first and lap else 0.5) * h
 
 
 #: relative error of the whole run's balance (stored + lost against supplied) a finished run may

@@ -21,12 +21,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.balance import ENERGY_TOL, energy_ok, run_balance_ok, step_control  # noqa: F401
-from racecar_sim_ros.model.body import X_HMAX
+from racecar_sim_ros.model.balance import (ENERGY_TOL, LAP_HOLD_STEPS, energy_ok, run_balance_ok,  # noqa: F401
+                                           step_control)
+from racecar_sim_ros.model.body import X_HMAX, step_energy_tol
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
 from racecar_sim_ros.model.rhs import (eval_rhs, stored_energy, electrical_rate, electrical_rate_at,  # noqa: F401
-                                       next_kink, slip_rates)
+                                       next_kink, slip_rates, throttle)
 from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, apply_switch, enforce_invariants,  # noqa: F401
                                              switch_g, try_slide, initial_modes)
 
@@ -34,6 +35,11 @@ from racecar_sim_ros.model.switching import (MODE_NAMES, NMODE, NREC, apply_swit
 M_EXP4, M_RK4 = 0, 1
 #: longest step (s) with the tyre option slip_curve (its stiff wheels cost the step accuracy)
 CURVE_DT = 5e-3
+#: after a path's speed switch (the eco driver's burn/coast) the step control starts again from
+#: PATH_RESTART of the motor current's time constant (1/rhs.electrical_rate): the throttle's switch
+#: at the next step starts a transient on that scale. The first try after a switch was the last
+#: phase's step (up to 80 ms in a coast), halved ~10 times down to ~0.1 ms, 32 times a lap
+PATH_RESTART = 0.05
 
 
 @njit(cache=True, error_model="numpy")
@@ -298,8 +304,9 @@ def put_sample(samples, k, y):
 
 #: The resumable state of one run between slices of :func:`advance` (one float64 vector):
 #: scalars, then the state y, its derivative dy, the aux vector and the modes at time W_T.
-W_T, W_TREC, W_NSW, W_NREC, W_ISAMP, W_STEP, W_CODE, W_TEVENT, W_HCTL, W_METHOD = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
-W_Y = 10
+#: W_HOLD: the step count before which a lap's step control does not grow (balance.step_control).
+W_T, W_TREC, W_NSW, W_NREC, W_ISAMP, W_STEP, W_CODE, W_TEVENT, W_HCTL, W_METHOD, W_HOLD = range(11)
+W_Y = 11
 W_DY = W_Y + NS
 W_AUX = W_DY + NS
 W_MD = W_AUX + NAUX
@@ -475,7 +482,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
     md[:] = ws[W_MD:W_MD + NMODE]
     t = ws[W_T]; t_next_rec = ws[W_TREC] if ws[W_TREC] > 0.0 else record_dt
     n_switch = int(ws[W_NSW]); n_rec = int(ws[W_NREC]); isamp = int(ws[W_ISAMP]); step = int(ws[W_STEP])
-    t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]; method = int(ws[W_METHOD])
+    t_event = ws[W_TEVENT]; h_ctl = ws[W_HCTL]; method = int(ws[W_METHOD]); hold = ws[W_HOLD]
     ns_t = sample_t.shape[0]
     t_end = t_max if kind != EV_DURATION else min(target, t_max)
     code = R_RUNNING
@@ -526,15 +533,20 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         # a step is taken when it keeps the energy balance; a failing one is shortened (stiff or
         # unresolved dynamics), and the next steps grow back to dt
         ok = False
+        # a lap's own tolerance has its own step control (balance.step_control): a failed first try
+        # while the motor is driven holds the steps for LAP_HOLD_STEPS (the tolerance binds there)
+        lap = step_energy_tol(p, ENERGY_TOL) < ENERGY_TOL
         for k in range(60):
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             eval_rhs(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
             n_eval += 5
             ok = energy_ok(p, y, yn)
             if ok:
-                h_ctl = step_control(True, k == 0, h, h_ctl)
+                h_ctl = step_control(True, k == 0, h, h_ctl, step < hold, lap)
                 break
-            h = step_control(False, k == 0, h, h_ctl)
+            if k == 0 and lap and throttle(p, t) > 0.0:
+                hold = step + LAP_HOLD_STEPS
+            h = step_control(False, k == 0, h, h_ctl, False, lap)
         if not ok:
             code = R_DIVERGED  # the run ends in its last state that kept the balance
             break
@@ -587,6 +599,10 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
             if first_sw == 3:
                 code = R_TIPPED  # a tyre's normal force reached zero: the wheels lift off
                 done = True
+            elif first_sw == 4:  # the path's speed switch: the driver switches the throttle at the next step
+                rate = electrical_rate(p, y, u_t.shape[0] == 0)
+                if rate > 0.0:
+                    h_ctl = min(h_ctl, PATH_RESTART / rate)
             elif 0 <= first_sw < 3:
                 ytry[:] = y
                 c = apply_switch(p, t, y, md, first_sw, u_t, u_v, dy, aux)
@@ -631,6 +647,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
                 break
     ws[W_T] = t; ws[W_TREC] = t_next_rec; ws[W_NSW] = n_switch; ws[W_NREC] = n_rec
     ws[W_ISAMP] = isamp; ws[W_STEP] = step; ws[W_TEVENT] = t_event; ws[W_CODE] = code; ws[W_HCTL] = h_ctl
+    ws[W_HOLD] = hold
     ws[W_Y:W_Y + NS] = y; ws[W_DY:W_DY + NS] = dy; ws[W_AUX:W_AUX + NAUX] = aux; ws[W_MD:W_MD + NMODE] = md
     if code == R_RUNNING:
         return False

@@ -316,7 +316,8 @@ def _phis(IN, H, PH):
         lam = 0.0
         put(PH, 11, l, 0.0)
         if at(IN, I_LIM, l) < 0.5:
-            lam = (at(IN, P_RS, l) + at(IN, P_RR, l) + at(IN, P_RW, l) + at(IN, P_RBATT, l)
+            D = at(IN, X_DUTY, l)  # (rhs.electrical_rate_at: the chopper puts D^2*R_batt in the loop)
+            lam = (at(IN, P_RS, l) + at(IN, P_RR, l) + at(IN, P_RW, l) + D * D * at(IN, P_RBATT, l)
                    + at(IN, P_LSR, l) * at(IN, P_I12, l) * at(IN, I_Y + S_WB, l)) / (at(IN, P_LS, l) + at(IN, P_LR, l))
             if lam <= 0.0:
                 put(PH, 11, l, 1.0)
@@ -486,9 +487,10 @@ def _samples_in_step(ws, samples, sample_t, l, t, h, Y, DA, OUT, EN):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP):
+def commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP, grow=True):
     """Kept lanes (ok[l] = 1) move to the step's end: state, derivatives and outputs, t, the step
-    control (kernel.advance: a first-try step lets the next grow by 1.25), the step count."""
+    control (kernel.advance: a first-try step lets the next grow by 1.25; grow False: the caller
+    sets it, the lockstep laps by balance.step_control), the step count."""
     for j in range(NS):
         for l in range(LANES):
             Y[j * LANES + l] = OUT[j * LANES + l] if ok[l] > 0.5 else Y[j * LANES + l]
@@ -498,7 +500,8 @@ def commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP):
     for l in range(LANES):
         if ok[l] > 0.5:
             T[l] = T[l] + H[l]
-            HCTL[l] = HCTL[l] * 1.25
+            if grow:
+                HCTL[l] = HCTL[l] * 1.25
             STEP[l] = STEP[l] + 1.0
 
 

@@ -12,9 +12,9 @@ vector, and every step of a lane is
   step's start, the step's length (longest_step, the launch, the step control); then
 - the common step of all lanes at once (lanes.step_lanes, lanes.eval_lanes with the path rows)
   and the scalar step's checks (:func:`_lap_checks`): a step that fails only the energy balance
-  (balance.energy_ok with the lap's tolerance X_ETOL) is halved and tried again in the lane, the
-  kernel's own rule (a kept first try lets the next grow by 1.25, a kept retry sets the step
-  control to its length): in an eco burn ~3900 of ~4000 steps are such retries;
+  (balance.energy_ok with the lap's tolerance X_ETOL) is tried again shorter in the lane, by the
+  kernel's own rule (balance.step_control: a lap's failed first try holds its steps, kernel.W_HOLD
+  in the lane's work vector);
 - or one step of the scalar kernel (kernel.advance_with, one step, from the lane's work vector):
   where a switch function turns negative inside the step (grip, limiter, tip-over, the eco
   driver's speed switch X_VSW/X_VDIR), the lap's distance is crossed, the common case does not
@@ -33,12 +33,12 @@ from numba import njit, prange
 from racecar_sim_ros.model.body import (X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, X_S0, X_SIN, X_VDIR, X_VSW,
                                        X_WORK)
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING,
-                                          W_AUX, W_CODE, W_DY, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
+                                          W_AUX, W_CODE, W_DY, W_HOLD, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
                                           begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
 from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, LANES, NEV, NIN, NPH,
                                          NQ, at, blocks, commit_lanes, common_start, put, step_lanes,
                                          step_balance_ok, switches_hold, to_lanes, to_ws, lane_options_ok, put_level)
-from racecar_sim_ros.model.balance import step_control
+from racecar_sim_ros.model.balance import LAP_HOLD_STEPS, step_control
 from racecar_sim_ros.model.lapdrive import ECO, LAP_ENERGY_TOL, ND, lap_context, set_inputs
 from racecar_sim_ros.model.lapkernel import NLC
 from racecar_sim_ros.model.params import G
@@ -255,15 +255,16 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
         # --- the common step of every lane (idle ones compute on their last numbers) ---
         step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, EN, False)
         _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, distance, ok)
-        commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP)
-        # --- kept: the step control and the hopeless check; halved: tried again; the rest: scalar ---
+        commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP, False)
+        # --- kept: the step control and the hopeless check; failed: tried again; the rest: scalar ---
         for l in range(LANES):
             if not act[l]:
                 continue
             done = False
             if ok[l] > 0.5:
-                if tries[l] > 0:  # (balance.step_control: a retried step's length; a first try's 1.25x: commit_lanes)
-                    HCTL[l] = step_control(True, False, H[l], HCTL[l])
+                # (kernel.advance_with's step control; STEP[l] counts the step just kept already)
+                HCTL[l] = step_control(True, tries[l] == 0, H[l], HCTL[l], STEP[l] - 1.0 < WS[l, W_HOLD],
+                                       at(IN, X_ETOL, l) < ENERGY_TOL)
                 fresh[l] = True
                 if int(STEP[l]) % 10 == 0:
                     ws = WS[l]
@@ -276,7 +277,10 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
                         inlane[l] = False
                         done = True
             elif ok[l] == 0.0 and tries[l] + 1 < MAX_TRIES:
-                H[l] = step_control(False, tries[l] == 0, H[l], HCTL[l])
+                lap = at(IN, X_ETOL, l) < ENERGY_TOL
+                if tries[l] == 0 and lap and at(IN, X_DUTY, l) > 0.0:
+                    WS[l, W_HOLD] = STEP[l] + LAP_HOLD_STEPS
+                H[l] = step_control(False, tries[l] == 0, H[l], HCTL[l], False, lap)
                 tries[l] += 1
             else:
                 to_ws(WS[l], l, Y, DA, T, HCTL, STEP)

@@ -222,7 +222,8 @@ def simulate_lap(params: CarParams, track: Track, driver: Driver = Driver(), lap
     args = (params.as_array(), track.s, sin, track.curvature, vb, track.length, track.closed, distance,
             *_driver_args(driver), dt, t_max, max_steps)
     code, t_end, nrow, yf, rows = _run_lap_rows(args, min(max_steps, int(t_max / dt) * 4 + 20000) + 2, max_steps)
-    r = {name: rows[:nrow, j].copy() for j, name in enumerate(LK.LAP_COLUMNS)}
+    cols = rows[:nrow].T.copy()  # (one copy: the columns, each contiguous)
+    r = {name: cols[j] for j, name in enumerate(LK.LAP_COLUMNS)}
     final = {name: float(yf[j]) for j, name in enumerate(sim.K.STATE_NAMES)}
     reached = code == sim.K.R_REACHED
     e_grade, e_brake = float(r["E_grade"][-1]), float(r["E_brake"][-1])

@@ -452,9 +452,11 @@ def stored_energy(p, y):
 
 @njit(cache=True, error_model="numpy")
 def electrical_rate_at(p, t, y, battery):
-    """:func:`electrical_rate` at time t: a throttle duty D(t) < 1 (launch option throttle_ramp)
-    puts only D^2*R_batt of the battery in the motor's loop."""
-    if choice(p[P_LAUM]) == 2.0 and battery:
+    """:func:`electrical_rate` at time t: a throttle duty D(t) < 1 (launch option throttle_ramp; a
+    lap's driver, body.X_DUTY: 0 while coasting) puts only D^2*R_batt of the battery in the motor's
+    loop. (A lap's coasts had the battery's R_batt in the rate: the exponential step then took the
+    current's fall after the throttle's switch as twice as fast as it is.)"""
+    if battery:
         D = throttle(p, t)
         if D < 1.0:
             I = max(y[S_I], 0.0)

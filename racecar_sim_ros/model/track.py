@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -55,9 +56,9 @@ class Track:
     def length(self) -> float:
         return float(self.s[-1])
 
-    @property
+    @cached_property
     def grade(self) -> np.ndarray:
-        """dz/ds at the stations (one-sided at the ends)."""
+        """dz/ds at the stations (one-sided at the ends; computed once: a lap reads it twice)."""
         return np.gradient(self.elevation, self.s)
 
     def plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

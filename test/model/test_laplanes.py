@@ -55,9 +55,15 @@ def both(P, track, driver, **kw):
 
 
 def assert_same(ref, lanes, rtol=1e-11):
+    """Codes equal; event times and final states to rtol, but the motor current to 1e-9: it is the
+    stiff state (a time constant of ~1.4 ms), whose value at the event inside a step takes the
+    rounding of the rest ~1000x (measured on the full-throttle oval: every other state <= 7e-13,
+    the current 2.6e-10)."""
     np.testing.assert_array_equal(lanes[0], ref[0])
     np.testing.assert_allclose(lanes[1], ref[1], rtol=rtol, atol=0.0)  # (nan where not reached, in both)
-    np.testing.assert_allclose(lanes[2], ref[2], rtol=rtol, atol=1e-8)
+    rest = [j for j in range(K.NS) if j != K.S_I]
+    np.testing.assert_allclose(lanes[2][:, rest], ref[2][:, rest], rtol=rtol, atol=1e-8)
+    np.testing.assert_allclose(lanes[2][:, K.S_I], ref[2][:, K.S_I], rtol=max(rtol, 1e-9), atol=1e-8)
 
 
 @pytest.mark.parametrize("track, driver", [("eco_loop", ECO), ("oval", Driver())])
