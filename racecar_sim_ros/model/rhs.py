@@ -455,7 +455,8 @@ def electrical_rate_at(p, t, y, battery):
     """:func:`electrical_rate` at time t: a throttle duty D(t) < 1 (launch option throttle_ramp; a
     lap's driver, body.X_DUTY: 0 while coasting) puts only D^2*R_batt of the battery in the motor's
     loop. (A lap's coasts had the battery's R_batt in the rate: the exponential step then took the
-    current's fall after the throttle's switch as twice as fast as it is.)"""
+    current's fall after the throttle's switch as 1.4x as fast as it is: the default car at 20 km/h,
+    498 against 348 1/s.)"""
     if battery:
         D = throttle(p, t)
         if D < 1.0:
