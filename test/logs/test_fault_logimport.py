@@ -187,6 +187,18 @@ def test_a_single_corrupt_stamp_costs_one_sample(n, k, value):
         assert n_out == 1 and not mask[j]
 
 
+def test_a_corrupt_first_stamp_equal_to_a_later_one_costs_one_sample():
+    """Hypothesis's case of the property above: the first stamp replaced by the third's value
+    ([2, 1, 2, 3, ...] ms) cost two good samples (the second out of order, the third a repeat)."""
+    n = 20
+    bad = np.arange(n) * 1e-3
+    bad[0] = bad[2]
+    assert np.flatnonzero(time_outliers(bad)).tolist() == [0]
+    data = LoggerData("p.csv", "csv", bad, np.full(n, 48.0), rows=np.arange(n) + 2)
+    mask, rep, n_out = check_samples(data, ImportOptions(bad_samples="drop"))
+    assert n_out + rep.dropped == 1 and mask.sum() == n - 1 and not mask[0]
+
+
 def _csv(path, t, u=None):
     u = np.full(t.size, 48.0) if u is None else u
     path.write_text("time [s],U [V]\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, u)))

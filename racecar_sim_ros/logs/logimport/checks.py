@@ -109,7 +109,9 @@ def _outlier_run(tk: np.ndarray, gone: np.ndarray, j: int, max_run: int) -> list
         return []
     peak = max(tk[k] for k in run)
     after = tk[j:j + len(run) + 1]
-    return run if bool(np.all(after < peak)) else []
+    # (<=: a sample after the run that repeats its peak is a duplicate of the corrupt stamp, not
+    # the run's confirmation: [2, 1, 2, 3] ms is one outlier, where the order rule dropped two)
+    return run if bool(np.all(after <= peak)) else []
 
 
 def _wrap(data: LoggerData, e: Exception) -> LogImportError:
