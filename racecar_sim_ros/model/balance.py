@@ -70,6 +70,24 @@ def step_control(ok, first, h, h_ctl, held=False, lap=False):
     return (LAP_RETRY if first and lap else 0.5) * h
 
 
+@njit(cache=True, error_model="numpy")
+def lap_tolerance(tol):
+    """Whether a step's energy tolerance tol is a lap's own (below the straight runs' ENERGY_TOL):
+    then the lap's step control applies (:func:`step_control`'s lap, :func:`hold_after_failure`)."""
+    return tol < ENERGY_TOL
+
+
+@njit(cache=True, error_model="numpy")
+def hold_after_failure(first, lap, driven, step, hold):
+    """The step count before which a lap's step control does not grow (kernel.W_HOLD) after a failed
+    try, step: the steps kept so far. A lap's failed first try while the motor is driven (the lap's
+    tolerance binds there: a step grown again fails again) holds the next LAP_HOLD_STEPS steps;
+    else hold stays."""
+    if first and lap and driven:
+        return step + LAP_HOLD_STEPS
+    return hold
+
+
 #: relative error of the whole run's balance (stored + lost against supplied) a finished run may
 #: have; beyond it, or with a loss below zero, the run ends with R_UNBALANCED instead of its code
 BALANCE_TOL = 1e-3

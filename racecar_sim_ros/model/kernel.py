@@ -21,8 +21,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from racecar_sim_ros.model.balance import (ENERGY_TOL, LAP_HOLD_STEPS, energy_ok, run_balance_ok,  # noqa: F401
-                                           step_control)
+from racecar_sim_ros.model.balance import (ENERGY_TOL, energy_ok, hold_after_failure, lap_tolerance,  # noqa: F401
+                                           run_balance_ok, step_control)
 from racecar_sim_ros.model.body import X_HMAX, step_energy_tol
 from racecar_sim_ros.model.lapdrive import path_step
 from racecar_sim_ros.model.rhs import *  # noqa: F401,F403 - the shared layouts (K.R_REACHED, K.OUTPUT_NAMES ...)
@@ -535,7 +535,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
         ok = False
         # a lap's own tolerance has its own step control (balance.step_control): a failed first try
         # while the motor is driven holds the steps for LAP_HOLD_STEPS (the tolerance binds there)
-        lap = step_energy_tol(p, ENERGY_TOL) < ENERGY_TOL
+        lap = lap_tolerance(step_energy_tol(p, ENERGY_TOL))
         for k in range(60):
             _rk4(p, t, y, h, md, u_t, u_v, dy, yn, k2, k3, k4, tmp, aux, method)
             eval_rhs(p, t + h, yn, md, u_t, u_v, dyn, aux_n)
@@ -544,8 +544,7 @@ def advance_with(p, kind, target, t_max, dt, u_t, u_v, sample_t, samples, record
             if ok:
                 h_ctl = step_control(True, k == 0, h, h_ctl, step < hold, lap)
                 break
-            if k == 0 and lap and throttle(p, t) > 0.0:
-                hold = step + LAP_HOLD_STEPS
+            hold = hold_after_failure(k == 0, lap, throttle(p, t) > 0.0, step, hold)
             h = step_control(False, k == 0, h, h_ctl, False, lap)
         if not ok:
             code = R_DIVERGED  # the run ends in its last state that kept the balance

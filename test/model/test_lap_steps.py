@@ -13,7 +13,8 @@ import pytest
 
 from racecar_sim_ros.model import kernel as K
 from racecar_sim_ros.model import load_car
-from racecar_sim_ros.model.balance import LAP_HOLD_STEPS, LAP_RETRY, step_control
+from racecar_sim_ros.model.balance import (ENERGY_TOL, LAP_HOLD_STEPS, LAP_RETRY, hold_after_failure, lap_tolerance,
+                                           step_control)
 from racecar_sim_ros.model.body import NPATH, X_COS, X_DUTY, X_ETOL
 from racecar_sim_ros.model.laps import Driver, simulate_lap
 from racecar_sim_ros.model.rhs import electrical_rate, electrical_rate_at, eval_rhs
@@ -66,6 +67,17 @@ def test_the_lap_step_control_holds_after_a_failed_try_and_the_straight_one_does
     assert step_control(True, True, 0.008, 0.008, True, True) == 0.008
     assert step_control(True, True, 0.008, 0.008, False, True) == 0.01
     assert LAP_HOLD_STEPS >= 1
+
+
+def test_only_a_laps_failed_first_try_under_throttle_holds_its_steps():
+    """The hold rule the kernel and the lockstep laps share (balance.hold_after_failure): a lap's
+    failed first try while the motor is driven holds the next LAP_HOLD_STEPS steps; a retry, a
+    coast or a straight run's step leave the hold as it was. A lap is a step tolerance below the
+    straight runs' (balance.lap_tolerance)."""
+    assert lap_tolerance(1e-7) and not lap_tolerance(ENERGY_TOL)
+    assert hold_after_failure(True, True, True, 12, 3.0) == 12 + LAP_HOLD_STEPS
+    for first, lap, driven in ((False, True, True), (True, False, True), (True, True, False)):
+        assert hold_after_failure(first, lap, driven, 12, 3.0) == 3.0
 
 
 def test_the_eco_loop_lap_takes_fewer_steps_and_still_balances():
