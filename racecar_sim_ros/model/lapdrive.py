@@ -61,7 +61,7 @@ def track_at(S, Q, L, closed, s, j):
     the search starts at the last index j. np.interp's value, to the bit (its formula and edge
     cases, numba's np_interp_impl_inner), without its binary search and its arrays (a closed
     track wraps)."""
-    if closed:
+    if closed and (s >= L or s < 0.0):  # (within [0, L) the wrap is s itself, to the bit: no division)
         s = s - L * math.floor(s / L)
     n = S.shape[0]
     if s > S[n - 1]:
