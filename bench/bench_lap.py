@@ -1,7 +1,9 @@
 """Benchmark of the lap (model/laps.py): one lap of the shipped eco loop, and a batch of laps.
 
 1. One lap of config/tracks/eco_loop.yaml with the eco driver (burn 20 -> 30 km/h, coast back),
-   the Table 1 car: wall time and the calling thread's CPU time per lap (best of --laps; the
+   the Table 1 car: wall time and the calling thread's CPU time per lap (best of --laps, timed
+   a third each at the start, after the batch and at the end: a slow phase of the machine lasts
+   seconds; the
    issue's goal: at most 20 ms on one core), against a baseline in the same process: the
    straight-line kernel (kernel.integrate, no outputs) for the lap's simulated time at the same dt,
    which is the powertrain's own cost without track, driver and rows (the ratio lap/baseline).
@@ -57,6 +59,12 @@ def straight_baseline(car, duration_s, repeat):
             10**8, 10**6, K.M_EXP4)
     K.integrate(*args)
     return best_of(lambda: K.integrate(*args), repeat)
+
+
+def one_lap_timings(car, track, driver, duration_s, laps, repeat):
+    """(wall, CPU) of one lap (best of laps) and of the straight baseline (best of repeat), in s."""
+    wall, cpu = best_of(lambda: simulate_lap(car, track, driver), laps)
+    return (wall, cpu, *straight_baseline(car, duration_s, repeat))
 
 
 def step_breakdown(lap) -> str:
@@ -127,24 +135,31 @@ def per_core(car, track, driver, ratios, repeat):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--laps", type=int, default=30, help="single laps timed for the one-lap figure (its best)")
+    ap.add_argument("--laps", type=int, default=30,
+                    help="single laps timed for the one-lap figure (its best), a third each at the start, after the "
+                         "batch and at the end")
     ap.add_argument("--batch", type=int, default=256)
     a = ap.parse_args()
     car = load_car().params
     track = load_track("eco_loop")
     driver = Driver.eco(20, 30)
     lap = simulate_lap(car, track, driver)  # compiled / loaded from the cache
-    wall, cpu = best_of(lambda: simulate_lap(car, track, driver), max(a.laps, 1))
-    b_wall, b_cpu = straight_baseline(car, lap.time, a.repeat)
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"one eco-loop lap: {wall * 1e3:.1f} ms wall, {cpu * 1e3:.1f} ms CPU ({lap.summary()}; "
-          f"{len(lap.rows['t'])} steps); goal <= 20 ms on one core: {'PASS' if cpu <= 0.020 else 'FAIL'}")
-    print(f"baseline, the straight-line kernel for {lap.time:.1f} s: {b_wall * 1e3:.1f} ms wall, {b_cpu * 1e3:.1f} ms "
-          f"CPU; the lap costs {cpu / b_cpu:.2f}x its CPU")
+    load = os.getloadavg()[0]
+    per_phase = max(a.laps // 3, 1)
+    timings = [one_lap_timings(car, track, driver, lap.time, per_phase, a.repeat)]
     print(step_breakdown(lap))
     ratios = np.random.default_rng(0).uniform(3.0, 5.0, a.batch)
     batch_throughput(car, track, driver, ratios, a.repeat)
+    timings.append(one_lap_timings(car, track, driver, lap.time, per_phase, a.repeat))
     per_core(car, track, driver, ratios, a.repeat)
+    timings.append(one_lap_timings(car, track, driver, lap.time, per_phase, a.repeat))
+    wall, cpu, b_wall, b_cpu = np.min(np.array(timings), axis=0)
+    print(f"load average {load:.2f} on {os.cpu_count()} cores at the start")
+    print(f"one eco-loop lap: {wall * 1e3:.1f} ms wall, {cpu * 1e3:.1f} ms CPU (best of {3 * per_phase}, at the start, "
+          f"after the batch and at the end; {lap.summary()}; {len(lap.rows['t'])} steps); goal <= 20 ms on one core: "
+          f"{'PASS' if cpu <= 0.020 else 'FAIL'}")
+    print(f"baseline, the straight-line kernel for {lap.time:.1f} s: {b_wall * 1e3:.1f} ms wall, {b_cpu * 1e3:.1f} ms "
+          f"CPU; the lap costs {cpu / b_cpu:.2f}x its CPU")
     print(f"load average {os.getloadavg()[0]:.2f}")
 
 

@@ -22,7 +22,7 @@ import numba
 
 #: every module of the model that defines or inlines compiled code
 KERNEL_SOURCES = ("params.py", "body.py", "rhs.py", "switching.py", "balance.py", "kernel.py", "lanes.py",
-                  "lapkernel.py", "lapdrive.py", "laplanes.py", "borrow.py", "jitcache.py")
+                  "lapkernel.py", "lapdrive.py", "laplanes.py", "borrow.py", "atomic.py", "jitcache.py")
 _HERE = Path(__file__).resolve().parent
 _MODULES = tuple(n[:-3] for n in KERNEL_SOURCES)
 

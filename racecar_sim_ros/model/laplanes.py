@@ -27,7 +27,9 @@ Why: a batch of one lap per thread is bounded by the cores (2.3x one lap on 2 co
 bench/bench_lap.py prints this batch against single laps and one thread against one lap.
 The loop runs on borrowed arrays (:mod:`.borrow`): each lane's driver passes its parameter
 vector, driver state and the track through functions that are not inlined, and the reference
-counts of those arguments and views were ~1/4 of the batch's time.
+counts of those arguments and views were ~1/4 of the batch's time. Each thread runs one block of
+LANES lanes; a lane whose lap ends takes the batch's next row from a counter the threads share
+(:mod:`.atomic`), so a thread on a busier core takes fewer laps.
 """
 from __future__ import annotations
 
@@ -39,10 +41,11 @@ from racecar_sim_ros.model.body import (X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, 
 from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING,
                                           W_AUX, W_CODE, W_DY, W_HOLD, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
                                           begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
-from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, I_T, I_Y, LANES, NEV, NIN, NPH, NQ, at, blocks, commit_lanes,
+from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, I_T, I_Y, LANES, NEV, NIN, NPH, NQ, at, commit_lanes,
                                          common_start, eval_lanes, put, step_lanes, step_balance_ok, switches_hold,
                                          to_lanes, to_ws, lane_options_ok, put_level)
 from racecar_sim_ros.model.balance import hold_after_failure, lap_tolerance, step_control
+from racecar_sim_ros.model.atomic import fetch_add
 from racecar_sim_ros.model.borrow import borrowed
 from racecar_sim_ros.model.lapdrive import ECO, LAP_ENERGY_TOL, ND, lap_context, set_inputs
 from racecar_sim_ros.model.lapkernel import NLC
@@ -54,10 +57,6 @@ from racecar_sim_ros.model.rhs import (A_TIP, P_I12, P_JB, P_JF, P_JR, P_LR, P_L
 DRIVEN = (P_MUS, P_MUC, X_SIN, X_COS, X_BRAKE, X_DUTY, X_WORK, X_S0, X_ETOL, X_VSW, X_VDIR, X_HMAX)
 #: tries of one step before the kernel gives up on it (kernel.advance_with: R_DIVERGED)
 MAX_TRIES = 60
-#: the fewest laps a block is given while there are more laps than threads x LANES (lanes.blocks): a
-#: block's last round leaves lanes idle while its longest laps finish (256 laps in 4 blocks of 64:
-#: 3.7x single laps; in 2 of 128: 4.0x)
-LAP_ROWS_PER_BLOCK = 8 * LANES
 #: no switch budget in a lap (lapkernel.run_lap's)
 MAX_SWITCHES = 1 << 40
 
@@ -166,20 +165,21 @@ def _reevaluate(lane, run, pend, scratch):
 
 
 @njit(cache=True, error_model="numpy")
-def _take_row(l, nxt, lo, hi, data, lane, run, flag, track, cfg):
-    """Lane l takes row nxt of block lo..hi-1 (flag[0][l] = -1 once the block's rows are all taken)
-    and begins its lap as lapkernel.run_lap does: the parameter vector q (the level road at full
-    throttle, the lap's energy tolerance as run_lap sets it), the work vector, the driver's state.
-    Returns the next row."""
-    P, VLO, VHI = data[0], data[1], data[2]
+def _take_row(l, data, lane, run, flag, track, cfg):
+    """Lane l takes the batch's next row (the counter data[3], shared by the threads; flag[0][l] =
+    -1 once the rows are all taken) and begins its lap as lapkernel.run_lap does: the parameter
+    vector q (the level road at full throttle, the lap's energy tolerance as run_lap sets it), the
+    work vector, the driver's state."""
+    P, VLO, VHI, NEXT = data
     IN = lane[0]
     WS, Q, DS = run[0], run[1], run[2]
     row, common = flag[0], flag[2]
     S, SIN, KAP, VB = track
     L_track, closed, distance, mode, dt = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4]
-    if nxt >= hi:
+    nxt = fetch_add(NEXT, 1)
+    if nxt >= P.shape[0]:
         row[l] = -1
-        return nxt + 1
+        return
     row[l] = nxt
     n = P.shape[1]
     q = Q[l]
@@ -189,12 +189,11 @@ def _take_row(l, nxt, lo, hi, data, lane, run, flag, track, cfg):
     empty = np.zeros(0)
     begin(q, empty, empty, empty, np.zeros((0, 4)), np.zeros((1, NREC)), 0, WS[l])
     WS[l, W_METHOD] = M_EXP4
-    DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt - lo], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
+    DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
                            np.zeros((0, NLC)))[0]
     for k in range(NQ):
         put(IN, k, l, q[k])
     common[l] = lane_options_ok(P[nxt])
-    return nxt + 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -208,7 +207,7 @@ def _finish_row(l, i, run, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _scalar_step(l, i, lo, common, run, track, scratch, cfg):
+def _scalar_step(l, i, common, run, track, scratch, cfg):
     """One step of the scalar kernel for lane l (row i; its whole lap where it can never take
     common steps); whether its lap has ended."""
     ws, q = run[0][l], run[1][l]
@@ -216,7 +215,7 @@ def _scalar_step(l, i, lo, common, run, track, scratch, cfg):
         return True
     S, SIN, KAP, VB = track
     distance, dt, t_max, max_steps = cfg[2], cfg[4], cfg[5], cfg[6]
-    ctx = (run[2][l], S, SIN, KAP, VB[i - lo], scratch[3])
+    ctx = (run[2][l], S, SIN, KAP, VB[i], scratch[3])
     empty = np.zeros(0)
     return advance_with(q, EV_DISTANCE, distance, t_max, dt, empty, empty, empty, np.zeros((0, 4)), 0.0,
                         np.zeros((1, NREC)), 0, ws, max_steps, MAX_SWITCHES, 1 if common else 1 << 62, scratch[4],
@@ -224,11 +223,11 @@ def _scalar_step(l, i, lo, common, run, track, scratch, cfg):
 
 
 @njit(cache=True, error_model="numpy")
-def _ready_lanes(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg):
+def _ready_lanes(data, lane, run, flag, track, scratch, out, cfg):
     """kernel.advance_with's loop top in each lane with a row: its driver and its step's length, or
     scalar steps until it can take a common step or its lap ends (then it takes the next row); in
     passes until no lane waits for its derivatives at new path inputs (:func:`_reevaluate`).
-    Returns (the lanes that take the common step, the next row)."""
+    Returns the number of lanes that take the common step."""
     IN, Y, DA, T, H, HCTL, STEP = lane[0], lane[1], lane[2], lane[10], lane[11], lane[12], lane[13]
     WS, Q, DS, MD = run
     row, tries, common, inlane, fresh, act, pend = flag
@@ -256,7 +255,7 @@ def _ready_lanes(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg):
                 if inlane[l] and fresh[l]:
                     fresh[l] = False
                     tries[l] = 0
-                    changed = set_inputs(q, at(Y, S_S, l), at(Y, S_V, l), MD[l], DS[l], S, SIN, KAP, VB[i - lo])
+                    changed = set_inputs(q, at(Y, S_S, l), at(Y, S_V, l), MD[l], DS[l], S, SIN, KAP, VB[i])
                     _q_to_in(q, IN, l)
                     if changed:  # (the derivatives at the new inputs: _reevaluate, beside the other lanes')
                         pend[l] = True
@@ -269,11 +268,11 @@ def _ready_lanes(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg):
                     act[l] = True
                     running += 1
                     break
-                if _scalar_step(l, i, lo, common[l], run, track, scratch, cfg):
+                if _scalar_step(l, i, common[l], run, track, scratch, cfg):
                     _finish_row(l, i, run, out)
-                    nxt = _take_row(l, nxt, lo, hi, data, lane, run, flag, track, cfg)
+                    _take_row(l, data, lane, run, flag, track, cfg)
         if npend == 0:
-            return running, nxt
+            return running
         _reevaluate(lane, run, pend, scratch)
         for l in range(LANES):
             if pend[l]:
@@ -284,11 +283,11 @@ def _ready_lanes(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg):
 
 
 @njit(cache=True, error_model="numpy")
-def _after_step(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg):
+def _after_step(data, lane, run, flag, track, scratch, out, cfg):
     """Each lane after the common step: kept, kernel.advance_with's step control and (every 10th
     step) its hopeless check; failed its energy balance, tried again shorter by the kernel's rule
     (balance.step_control, hold_after_failure); the rest, the scalar kernel's step. A lane whose lap
-    ends takes the next row; returns the next row."""
+    ends takes the next row."""
     IN, Y, DA, T, H, HCTL, STEP, ok = lane[0], lane[1], lane[2], lane[10], lane[11], lane[12], lane[13], lane[14]
     WS, Q = run[0], run[1]
     row, tries, inlane, fresh, act = flag[0], flag[1], flag[3], flag[4], flag[5]
@@ -318,46 +317,44 @@ def _after_step(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg):
         else:
             to_ws(WS[l], l, Y, DA, T, HCTL, STEP)
             inlane[l] = False
-            done = _scalar_step(l, row[l], lo, True, run, track, scratch, cfg)
+            done = _scalar_step(l, row[l], True, run, track, scratch, cfg)
         if done:
             _finish_row(l, row[l], run, out)
-            nxt = _take_row(l, nxt, lo, hi, data, lane, run, flag, track, cfg)
-    return nxt
+            _take_row(l, data, lane, run, flag, track, cfg)
 
 
 @njit(cache=True, error_model="numpy")
-def _lap_block(lo, hi, data, lane, run, flag, track, scratch, out, cfg):
-    """Rows lo..hi-1 of the batch, LANES laps at a time (a lane whose lap ends takes the next row):
-    the loop of :func:`_run_lap_block`, on its arrays (borrowed)."""
+def _lap_block(data, lane, run, flag, track, scratch, out, cfg):
+    """The batch's rows, LANES laps at a time (a lane whose lap ends takes the next row): the loop
+    of :func:`_run_lap_block`, on its arrays (borrowed)."""
     P, IN, Y, DA, OUT, E2, E3, E4, EN, PH = data[0], lane[0], lane[1], lane[2], lane[3], lane[4], lane[5], lane[6], \
         lane[7], lane[8]
     T, H, HCTL, STEP, ok = lane[10], lane[11], lane[12], lane[13], lane[14]
     act = flag[5]
     for l in range(LANES):  # lanes without a row compute on the first row's numbers (finite, unused)
         for k in range(P.shape[1]):
-            put(IN, k, l, P[lo, k])
+            put(IN, k, l, P[0, k])
         put_level(IN, l)
-    nxt = lo
     for l in range(LANES):
-        nxt = _take_row(l, nxt, lo, hi, data, lane, run, flag, track, cfg)
+        _take_row(l, data, lane, run, flag, track, cfg)
     while True:
-        running, nxt = _ready_lanes(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg)
-        if running == 0:
+        if _ready_lanes(data, lane, run, flag, track, scratch, out, cfg) == 0:
             return
         # the common step of every lane (idle ones compute on their last numbers)
         step_lanes(IN, Y, DA, T, H, E2, E3, E4, OUT, PH, EN, False)
         _lap_checks(IN, Y, OUT, EN, E2, E3, E4, act, cfg[2], ok)
         commit_lanes(ok, Y, OUT, DA, EN, T, H, HCTL, STEP, False)
-        nxt = _after_step(nxt, lo, hi, data, lane, run, flag, track, scratch, out, cfg)
+        _after_step(data, lane, run, flag, track, scratch, out, cfg)
 
 
 @njit(cache=True, error_model="numpy")
-def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max, max_steps,
-                   codes, times, finals):
-    """Rows lo..hi-1 of P in lockstep. A lane's state lives in the lane rows while it takes common
-    steps (flag inlane[l]) and in its work vector while the scalar kernel steps it; fresh[l]: its
-    driver has not run for its next step yet; tries[l]: the failed tries of its present step;
-    pend[l]: its derivatives wait for the new path inputs' (:func:`_reevaluate`).
+def _run_lap_block(P, NEXT, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max, max_steps, codes,
+                   times, finals):
+    """One thread's lockstep laps: rows of P taken from the shared counter NEXT until none is left.
+    A lane's state lives in the lane rows while it takes common steps (flag inlane[l]) and in its
+    work vector while the scalar kernel steps it; fresh[l]: its driver has not run for its next
+    step yet; tries[l]: the failed tries of its present step; pend[l]: its derivatives wait for the
+    new path inputs' (:func:`_reevaluate`).
     The block's arrays, in tuples: lane rows (lanes.py's layout), each lane's run (work vector,
     parameter vector, driver state, modes), flags, the track, scratch vectors."""
     n = NEV * LANES
@@ -369,29 +366,27 @@ def _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, 
     flag = (np.full(LANES, -1), np.zeros(LANES, np.int64), no.copy(), no.copy(), no.copy(), no.copy(), no.copy())
     buf, keep = step_buffers()  # the scalar steps' scratch vectors, made once per block
     scratch = (np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros((0, NLC)), buf, keep)
-    # the block's own copies of the track and of its rows' braking curves (the threads' arrays apart)
-    track = (S.copy(), SIN.copy(), KAP.copy(), VB[lo:hi].copy())
     cfg = (L_track, closed, distance, mode, dt, t_max, max_steps)
     # the loop works on borrowed arrays: without them, the reference counts of the views and
-    # arguments of every lane's driver were ~1/4 of the batch's time (model/borrow.py)
-    _lap_block(lo, hi, borrowed((P, VLO, VHI)), borrowed(lane), borrowed(run), borrowed(flag), borrowed(track),
-               borrowed(scratch), borrowed((codes, times, finals)), cfg)
+    # arguments of every lane's driver were ~1/4 of the batch's time (model/borrow.py); the
+    # threads share the track and the rows' braking curves (borrowed: no counter to contend for)
+    _lap_block(borrowed((P, VLO, VHI, NEXT)), borrowed(lane), borrowed(run), borrowed(flag),
+               borrowed((S, SIN, KAP, VB)), borrowed(scratch), borrowed((codes, times, finals)), cfg)
 
 
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def run_laps_lanes(P, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max, max_steps, n_threads):
-    """lapkernel.run_laps in lockstep: blocks of rows in parallel (n_threads: numba's thread count,
-    passed in; blocks as lanes.integrate_batch_lanes makes them), LANES laps in flight per block.
-    Returns (codes, event times, final states)."""
+    """lapkernel.run_laps in lockstep: one block per thread (n_threads: numba's thread count, passed
+    in; fewer where there are fewer than LANES rows a thread), LANES laps in flight per block, the
+    rows taken from one counter the blocks share (atomic.fetch_add: a thread on a busier core takes
+    fewer laps). Returns (codes, event times, final states)."""
     n = P.shape[0]
     codes = np.zeros(n, dtype=np.int64)
     times = np.zeros(n)
     finals = np.zeros((n, NS))
-    nb, per = blocks(n, n_threads, LAP_ROWS_PER_BLOCK)
+    NEXT = np.zeros(1, dtype=np.int64)
+    nb = max(1, min(n_threads, n // LANES))
     for b in prange(nb):
-        lo = b * per
-        hi = min(n, lo + per)
-        if lo < hi:
-            _run_lap_block(P, lo, hi, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max,
-                           max_steps, codes, times, finals)
+        _run_lap_block(P, NEXT, S, SIN, KAP, VB, L_track, closed, distance, mode, VLO, VHI, dt, t_max, max_steps,
+                       codes, times, finals)
     return codes, times, finals

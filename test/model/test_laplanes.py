@@ -153,3 +153,15 @@ def test_the_lane_evaluation_with_path_inputs_is_rhs_eval(seed):
         if lane[LN.E_BAD] == 0.0:
             np.testing.assert_allclose(lane[:K.NS], dy, rtol=1e-12, atol=1e-9)
             np.testing.assert_allclose(lane[LN.E_AUX:LN.E_AUX + K.NAUX], aux, rtol=1e-12, atol=1e-9)
+
+
+def test_a_lap_gives_the_same_numbers_whichever_thread_and_lane_runs_it():
+    """The threads take rows from one shared counter (atomic.fetch_add), so which thread and lane
+    runs a lap depends on the threads' speeds; a lane's arithmetic does not depend on its
+    neighbours, so one block and two give the same numbers to the bit."""
+    if numba.get_num_threads() < 2:
+        pytest.skip("needs two of numba's threads")
+    args = lap_batch_arguments(perturbed(48, seed=3), load_track("eco_loop"), ECO)
+    one, two = run_laps_lanes(*args, 1), run_laps_lanes(*args, 2)
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a, b)
