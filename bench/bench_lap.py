@@ -38,7 +38,7 @@ from racecar_sim_ros.model.laps import Driver, lap_batch_arguments, simulate_lap
 from racecar_sim_ros.model.track import load_track  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_core import best_of as bench_best_of, paired  # noqa: E402
+from bench_core import pair_timings, paired  # noqa: E402
 
 
 def best_of(fn, repeat):
@@ -103,13 +103,9 @@ def batch_throughput(car, track, driver, ratios, repeat):
     def lockstep():
         res.update(simulate_laps(car, track, driver, ratios))
     n = len(ratios) / k  # (one "run" of the pair: k single laps)
-    t_one, t_batch, pairs = np.inf, np.inf, []
-    for _ in range(repeat):
-        t1, _ = bench_best_of(singles, 2)
-        tb, _ = bench_best_of(lockstep, 1)
-        pairs.append(n / tb * t1)
-        t_one, t_batch = min(t_one, t1), min(t_batch, tb)
-    ratio = n / t_batch * t_one
+    t_one, t_batch = pair_timings(singles, lockstep, repeat, best=2)
+    pairs = [n / tb * t1 for t1, tb in zip(t_one, t_batch)]
+    ratio = n / min(t_batch) * min(t_one)
     thr, _, _, _ = paired(singles, lambda: LK.run_laps(*args), n, max(1, repeat // 2), best=2)
     print(f"{len(ratios)}-lap batch in lockstep: throughput {ratio:.2f}x single laps (best timing of each; in pairs "
           f"median {np.median(pairs):.2f}x, {min(pairs):.2f}..{max(pairs):.2f}, {repeat} pairs; all reached: "
