@@ -6,7 +6,8 @@ call in one node never blocks the others). Everything from ``--ros-args`` on (e.
 ``--ros-args --params-file my.yaml``) is passed to every node. The nodes and their topics and
 services live in ``--namespace`` (default ``/racecar``; ``--ros-args -r __ns:=/car1`` does the
 same), so two suites (two cars) share one graph. SIGINT/SIGTERM are forwarded; when one node
-exits, the others are stopped. Exit code: 0 if every node exited cleanly.
+exits, the others are stopped. Exit code: 0 if every node exited cleanly; else 1, with a line
+that says how each node ended.
 """
 import argparse
 import os
@@ -97,13 +98,18 @@ def main(argv=None):
                 if proc.poll() is not None:
                     print(f'suite: {name} exited with code {proc.returncode}; stopping the others',
                           file=sys.stderr)
-        stop_all(procs.values(), 10.0, signal.SIGTERM if stopping and stopping[0] == signal.SIGTERM
-                 else signal.SIGINT)
+        ended = dict(zip(procs, stop_all(procs.values(), 10.0, signal.SIGTERM if stopping and stopping[0] ==
+                                          signal.SIGTERM else signal.SIGINT)))
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         stop_all(procs.values(), 1.0, signal.SIGKILL)
-    return 0 if all(p.returncode == 0 for p in procs.values()) else 1
+    if all(p.returncode == 0 for p in procs.values()):
+        return 0
+    # which child made the exit code 1, and how each ended (a signal shows as "killed by")
+    print('suite: exit code 1: ' + '; '.join(f'{name} {ended.get(name, "exited %s" % p.returncode)}'
+                                              for name, p in procs.items()), file=sys.stderr)
+    return 1
 
 
 if __name__ == '__main__':

@@ -84,3 +84,13 @@ def test_suite_namespace_option_and_default(node_process, ros_graph):
     assert ros_graph.spin_until(lambda: ('optimizer_node', '/racecar') in probe.get_node_names_and_namespaces(),
                                 timeout=60, step=0.1), f'{probe.get_node_names_and_namespaces()}\n{default.output()}'
     assert default.stop() == 0, default.output()
+
+
+def test_suite_says_which_node_made_its_exit_code_1(node_process, tmp_path):
+    """A node that fails makes the suite's exit code 1, and the suite's last line says which node
+    and how each ended (a signal shows as "killed by")."""
+    missing = tmp_path / 'nope.yaml'
+    proc = node_process('suite', '--only', 'sim_node', '--ros-args', '--params-file', str(missing))
+    assert proc.proc.wait(150) == 1, proc.output()
+    assert proc.wait_for_output('suite: exit code 1: sim_node exited 1 on its own', timeout=30), proc.output()
+    assert 'Traceback' not in proc.output(), proc.output()

@@ -25,7 +25,15 @@ class Stopped:
         name = signal.Signals(self.sig).name
         if self.killed:
             return f"KILLED (no exit within {self.timeout_s:g} s of {name})"
-        return f"exited {self.returncode}" + (f" after {name}" if self.signalled else "")
+        how = f"killed by {_signal_name(-self.returncode)}" if self.returncode < 0 else f"exited {self.returncode}"
+        return how + (f" after {name}" if self.signalled else " on its own")
+
+
+def _signal_name(num: int) -> str:
+    try:
+        return signal.Signals(num).name
+    except ValueError:
+        return f"signal {num}"
 
 
 def stop_all(procs: Iterable[subprocess.Popen], timeout_s: float = 10.0,
