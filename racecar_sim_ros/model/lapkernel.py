@@ -47,22 +47,33 @@ def braking_curve(corner, k, gn, sin, ds, mu, closed, grip_share):
     return vb
 
 
+@njit(cache=True, error_model="numpy")
+def start_lap(p, q, ws, mode):
+    """Begin a lap of the car's parameter vector p: its lap parameter vector q (len(p) + NPATH; the
+    level road at full throttle and the step's energy tolerance, the driver sets the rest before
+    every step) and its work vector ws (standstill, the lap's integrator). The energy tolerance of
+    a step: the lap's own from the start for the eco driver (its launch at the straight-line 1e-3
+    left short eco laps' balances up to 1.7e-6 off), from the driver's first throttle switch for
+    the full-throttle one (until then a straight run, to the bit). The one start of a lap, for
+    :func:`run_lap` and the lockstep laps (laplanes)."""
+    n = p.shape[0]
+    q[:] = 0.0
+    q[:n] = p
+    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = LAP_ENERGY_TOL if mode == ECO else ENERGY_TOL
+    empty = np.zeros(0)
+    begin(q, empty, empty, empty, np.zeros((0, 4)), np.zeros((1, NREC)), 0, ws)
+    ws[W_METHOD] = M_EXP4
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def run_lap(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt, t_max, max_steps, rows):
     """One run of ``distance`` (m) along the track (stations S, sin of the grade SIN, curvature KAP,
     braking curve VB). rows (max_steps + 1, NLC) get one row per step (LAP_COLUMNS).
     Returns (code, event time, number of rows, final state (NS))."""
-    n = p.shape[0]
-    q = np.zeros(n + NPATH)
-    q[:n] = p
-    # the energy tolerance of a step: the lap's own from the start for the eco driver (its launch at
-    # the straight-line 1e-3 left short eco laps' balances up to 1.7e-6 off), from the driver's first
-    # throttle switch for the full-throttle one (until then a straight run, to the bit)
-    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = LAP_ENERGY_TOL if mode == ECO else ENERGY_TOL
+    q = np.zeros(p.shape[0] + NPATH)
     ws = np.zeros(NWORK)
+    start_lap(p, q, ws, mode)
     empty = np.zeros(0); samples = np.zeros((0, 4)); rec = np.zeros((1, NREC))
-    begin(q, empty, empty, empty, samples, rec, 0, ws)
-    ws[W_METHOD] = M_EXP4
     buf, keep = step_buffers()
     ctx = lap_context(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi, dt, rows)
     # (on borrowed arrays, model/borrow.py: the driver's arguments and views without reference counts;

@@ -38,17 +38,17 @@ from numba import njit, prange
 
 from racecar_sim_ros.model.body import (X_BRAKE, X_COS, X_DUTY, X_ETOL, X_HMAX, X_S0, X_SIN, X_VDIR, X_VSW,
                                        X_WORK)
-from racecar_sim_ros.model.kernel import (ENERGY_TOL, EV_DISTANCE, M_EXP4, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING,
-                                          W_AUX, W_CODE, W_DY, W_HOLD, W_MD, W_METHOD, W_T, W_TEVENT, W_Y, advance_with,
-                                          begin, close_run, eval_rhs, hopeless_code, longest_step, step_buffers)
+from racecar_sim_ros.model.kernel import (EV_DISTANCE, NAUX, NMODE, NREC, NS, NWORK, R_RUNNING, W_AUX, W_CODE, W_DY,
+                                          W_HOLD, W_MD, W_T, W_TEVENT, W_Y, advance_with, close_run, eval_rhs,
+                                          hopeless_code, longest_step, step_buffers)
 from racecar_sim_ros.model.lanes import (E_AUX, E_BAD, I_T, I_Y, LANES, NEV, NIN, NPH, NQ, at, commit_lanes,
                                          common_start, eval_lanes, put, step_lanes, step_balance_ok, switches_hold,
                                          to_lanes, to_ws, lane_options_ok, put_level)
 from racecar_sim_ros.model.balance import hold_after_failure, lap_tolerance, step_control
 from racecar_sim_ros.model.atomic import fetch_add
 from racecar_sim_ros.model.borrow import borrowed
-from racecar_sim_ros.model.lapdrive import ECO, LAP_ENERGY_TOL, ND, lap_context, set_inputs
-from racecar_sim_ros.model.lapkernel import NLC
+from racecar_sim_ros.model.lapdrive import ND, lap_context, set_inputs
+from racecar_sim_ros.model.lapkernel import NLC, start_lap
 from racecar_sim_ros.model.params import G
 from racecar_sim_ros.model.rhs import (A_TIP, P_I12, P_JB, P_JF, P_JR, P_LR, P_LS, P_M0, P_MB, P_MF,
                                        P_MUC, P_MUS, S_I, S_S, S_V, S_WB, S_WF)
@@ -167,9 +167,8 @@ def _reevaluate(lane, run, pend, scratch):
 @njit(cache=True, error_model="numpy")
 def _take_row(l, data, lane, run, flag, track, cfg):
     """Lane l takes the batch's next row (the counter data[3], shared by the threads; flag[0][l] =
-    -1 once the rows are all taken) and begins its lap as lapkernel.run_lap does: the parameter
-    vector q (the level road at full throttle, the lap's energy tolerance as run_lap sets it), the
-    work vector, the driver's state."""
+    -1 once the rows are all taken) and begins its lap as lapkernel.run_lap does (lapkernel.start_lap:
+    the parameter vector q, the work vector; the driver's state)."""
     P, VLO, VHI, NEXT = data
     IN = lane[0]
     WS, Q, DS = run[0], run[1], run[2]
@@ -181,14 +180,8 @@ def _take_row(l, data, lane, run, flag, track, cfg):
         row[l] = -1
         return
     row[l] = nxt
-    n = P.shape[1]
     q = Q[l]
-    q[:] = 0.0
-    q[:n] = P[nxt]
-    q[X_COS] = 1.0; q[X_DUTY] = 1.0; q[X_ETOL] = LAP_ENERGY_TOL if mode == ECO else ENERGY_TOL
-    empty = np.zeros(0)
-    begin(q, empty, empty, empty, np.zeros((0, 4)), np.zeros((1, NREC)), 0, WS[l])
-    WS[l, W_METHOD] = M_EXP4
+    start_lap(P[nxt], q, WS[l], mode)
     DS[l, :] = lap_context(P[nxt], S, SIN, KAP, VB[nxt], L_track, closed, distance, mode, VLO[nxt], VHI[nxt], dt,
                            np.zeros((0, NLC)))[0]
     for k in range(NQ):
@@ -216,10 +209,9 @@ def _scalar_step(l, i, common, run, track, scratch, cfg):
     S, SIN, KAP, VB = track
     distance, dt, t_max, max_steps = cfg[2], cfg[4], cfg[5], cfg[6]
     ctx = (run[2][l], S, SIN, KAP, VB[i], scratch[3])
-    empty = np.zeros(0)
-    return advance_with(q, EV_DISTANCE, distance, t_max, dt, empty, empty, empty, np.zeros((0, 4)), 0.0,
-                        np.zeros((1, NREC)), 0, ws, max_steps, MAX_SWITCHES, 1 if common else 1 << 62, scratch[4],
-                        scratch[5], ctx)
+    empty, samples, rec = scratch[6], scratch[7], scratch[8]
+    return advance_with(q, EV_DISTANCE, distance, t_max, dt, empty, empty, empty, samples, 0.0, rec, 0, ws, max_steps,
+                        MAX_SWITCHES, 1 if common else 1 << 62, scratch[4], scratch[5], ctx)
 
 
 @njit(cache=True, error_model="numpy")
@@ -365,7 +357,8 @@ def _run_lap_block(P, NEXT, S, SIN, KAP, VB, L_track, closed, distance, mode, VL
     no = np.zeros(LANES, dtype=np.bool_)
     flag = (np.full(LANES, -1), np.zeros(LANES, np.int64), no.copy(), no.copy(), no.copy(), no.copy(), no.copy())
     buf, keep = step_buffers()  # the scalar steps' scratch vectors, made once per block
-    scratch = (np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros((0, NLC)), buf, keep)
+    scratch = (np.zeros(NS), np.zeros(NS), np.zeros(NAUX), np.zeros((0, NLC)), buf, keep, np.zeros(0), np.zeros((0, 4)),
+               np.zeros((1, NREC)))  # ys dys auxs no_rows buf keep empty samples rec
     cfg = (L_track, closed, distance, mode, dt, t_max, max_steps)
     # the loop works on borrowed arrays: without them, the reference counts of the views and
     # arguments of every lane's driver were ~1/4 of the batch's time (model/borrow.py); the
