@@ -3,7 +3,8 @@ takes the next step's length from it: :func:`step_control`) and of a whole run.
 
 A step balances where supplied = stored + lost to within ENERGY_TOL of the energy it moves (a
 lap's own tolerance: body.step_energy_tol) and no loss falls; a run closes where its whole balance
-does to BALANCE_TOL with every loss >= 0. The kernel and the lockstep laps share the step control.
+does to BALANCE_TOL with every loss >= 0. The kernel and the lockstep laps share the step control
+(its functions are inlined into their callers: the lockstep laps run them in every lane at every step).
 """
 from __future__ import annotations
 
@@ -54,7 +55,7 @@ LAP_RETRY = 0.8
 LAP_HOLD_STEPS = 4
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def step_control(ok, first, h, h_ctl, held=False, lap=False):
     """The step control after a try of length h: a kept step's next step control (a first try lets
     the next grow by 1.25, unless held; a kept retry sets it to its length), or a failed step's next
@@ -70,14 +71,14 @@ def step_control(ok, first, h, h_ctl, held=False, lap=False):
     return (LAP_RETRY if first and lap else 0.5) * h
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def lap_tolerance(tol):
     """Whether a step's energy tolerance tol is a lap's own (below the straight runs' ENERGY_TOL):
     then the lap's step control applies (:func:`step_control`'s lap, :func:`hold_after_failure`)."""
     return tol < ENERGY_TOL
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def hold_after_failure(first, lap, driven, step, hold):
     """The step count before which a lap's step control does not grow (kernel.W_HOLD) after a failed
     try, step: the steps kept so far. A lap's failed first try while the motor is driven (the lap's

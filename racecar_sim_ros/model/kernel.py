@@ -316,7 +316,7 @@ NWORK = W_MD + NMODE
 SLICE_EVALS = 200_000
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def longest_step(p, dt):
     """The longest step (s): dt, or the path's own (body.X_HMAX: a lap's eco coast) where it set one."""
     if p.shape[0] > X_HMAX and p[X_HMAX] > 0.0:

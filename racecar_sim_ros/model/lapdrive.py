@@ -16,7 +16,9 @@ current's time constant). While coasting the steps may be up to COAST_STEPS * dt
 :func:`path_step` is what the kernel calls: the driver for a lap's context (:func:`lap_context`),
 nothing for ``None`` (a straight run: the kernel's loop compiles without it). The driver runs inside
 the kernel's loop, not between calls of it: one call per step cost the lap ~0.7 us a step (its
-arguments and scratch vectors), half the step itself.
+arguments and scratch vectors), half the step itself. :func:`set_inputs` and the helpers it calls
+are inlined into their callers (``inline="always"``: the lockstep laps call it in every lane at
+every step; the calls with their array arguments were ~6 % of the lanes' time, A/B).
 """
 from __future__ import annotations
 
@@ -55,7 +57,7 @@ LAP_ENERGY_TOL = 1e-7
 ND = 18
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def track_at(S, Q, L, closed, s, j):
     """(station quantity Q at distance s, its station index) for a lap that moves along the track:
     the search starts at the last index j. np.interp's value, to the bit (its formula and edge
@@ -94,7 +96,7 @@ def lap_context(p, S, SIN, KAP, VB, L_track, closed, distance, mode, v_lo, v_hi,
     return D, S, SIN, KAP, VB, rows
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def account_work(q, D, s):
     """The path forces of the last step did their work over its distance (to s): into the driver's
     sums and the balance's X_WORK (the work done so far enters the balance only, not the derivatives)."""
@@ -106,7 +108,7 @@ def account_work(q, D, s):
     q[X_S0] = s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _controls(D, v, vb):
     """(duty, brake force (N) before the grip cap, the direction and speed (m/s) of the step's
     speed switch: body.X_VDIR, X_VSW) of the driver at speed v under braking speed vb."""
@@ -137,7 +139,7 @@ def drive(q, t, y, dy, aux, md, ctx):
     put_row(rows, D, t, y, aux, q[X_DUTY], q[X_BRAKE], q[X_SIN], D[D_KAP])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def set_inputs(q, s, v, md, D, S, SIN, KAP, VB):
     """The driver's path inputs into q at distance s and speed v (modes md), its state D moved on;
     whether an input the right-hand side reads changed (then the step-start derivatives and
