@@ -9,14 +9,15 @@
    which is the powertrain's own cost without track, driver and rows (the ratio lap/baseline).
 2. A batch of --batch laps (gear ratios drawn in 3..5) on numba's threads (model/laps.py
    simulate_laps: LANES laps per thread in lockstep, model/laplanes.py), against single laps one
-   after the other: the throughput ratio of the best timings (the goal: at least 4x), with the
-   ratios of --repeat pairs; beside it 0.4's batch of one lap per thread (lapkernel.run_laps).
+   after the other: the throughput ratio, the median of --repeat timings of the batch each between
+   two timings of about as many seconds of single laps (the goal: at least 4x); beside it 0.4's
+   batch of one lap per thread (lapkernel.run_laps).
 3. The lockstep batch on one thread against one lap, both in the thread's CPU time: a figure that
    other load on the machine moves little (2. depends on the cores the threads get).
 
 Machines here are shared: the load average is printed with the figures; compare the ratios.
 
-    python bench/bench_lap.py [--repeat N] [--laps N] [--batch N]
+    python bench/bench_lap.py [--repeat N (7)] [--laps N (30)] [--batch N (256)]
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ from racecar_sim_ros.model.laps import Driver, lap_batch_arguments, simulate_lap
 from racecar_sim_ros.model.track import load_track  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_core import pair_timings, paired  # noqa: E402
+from bench_core import paired  # noqa: E402
 
 
 def best_of(fn, repeat):
@@ -84,17 +85,15 @@ def step_breakdown(lap) -> str:
 
 
 def batch_throughput(car, track, driver, ratios, repeat):
-    """The lockstep batch and the one-lap-per-thread batch against single laps (wall time), measured
-    in pairs (each batch timing beside a best-of-2 timing of single laps just before it, as
-    bench_core.paired) and as the best timing of each over all pairs. The goal is judged on the
-    best against the best: the machine's speed here moves ~1.8x within seconds, and a pair whose
-    two timings fall in different phases moves the paired ratio by as much (a 256-lap batch on two
-    threads takes ~0.8 s, 8 single laps ~0.13 s); the fastest timing of each is the code's own."""
-    k = min(len(ratios), 8)
+    """The lockstep batch and the one-lap-per-thread batch against single laps (wall time).
 
-    def singles():
-        for r in ratios[:k]:
-            simulate_lap(car.replace(i12=float(r)), track, driver)
+    The lockstep batch is timed between two timings of single laps that take about as long as it
+    (k laps, k from a first timing of each; at least 8): the machine's speed here moves ~1.8x
+    within seconds, and a short timing beside a long one catches a fast moment more often than the
+    long one does (8 single laps took ~0.13 s beside a ~0.8 s batch: the best timing of each then
+    read 3.6-4.1x where the pairs' median read 5.6x). Each of --repeat triples gives a ratio, with
+    the mean of its two single-lap timings (the single laps' speed at the batch's moment, between
+    them); the goal is judged on their median, and the best timing of each is printed beside it."""
     simulate_laps(car, track, driver, ratios[:32])  # (compiled / loaded from the cache)
     LK.run_laps(*lap_batch_arguments(car, track, driver, ratios[:4]))
     args = lap_batch_arguments(car, track, driver, ratios)
@@ -102,15 +101,29 @@ def batch_throughput(car, track, driver, ratios, repeat):
 
     def lockstep():
         res.update(simulate_laps(car, track, driver, ratios))
-    n = len(ratios) / k  # (one "run" of the pair: k single laps)
-    t_one, t_batch = pair_timings(singles, lockstep, repeat, best=2)
-    pairs = [n / tb * t1 for t1, tb in zip(t_one, t_batch)]
-    ratio = n / min(t_batch) * min(t_one)
-    thr, _, _, _ = paired(singles, lambda: LK.run_laps(*args), n, max(1, repeat // 2), best=2)
-    print(f"{len(ratios)}-lap batch in lockstep: throughput {ratio:.2f}x single laps (best timing of each; in pairs "
-          f"median {np.median(pairs):.2f}x, {min(pairs):.2f}..{max(pairs):.2f}, {repeat} pairs; all reached: "
-          f"{bool(np.all(res['reached']))}); goal >= 4x: {'PASS' if ratio >= 4.0 else 'FAIL'}; one lap per thread "
-          f"(lapkernel.run_laps): {thr:.2f}x ({numba.get_num_threads()} threads)")
+    t_b = best_of(lockstep, 1)[0]
+    t_1 = best_of(lambda: simulate_lap(car.replace(i12=float(ratios[0])), track, driver), 3)[0]
+    k = int(min(len(ratios), max(8, round(t_b / t_1))))
+
+    def singles():
+        for r in ratios[:k]:
+            simulate_lap(car.replace(i12=float(r)), track, driver)
+    t_one, t_batch, triples = [], [], []
+    for _ in range(repeat):
+        before = best_of(singles, 1)[0]
+        t_batch.append(best_of(lockstep, 1)[0])
+        after = best_of(singles, 1)[0]
+        t_one += [before, after]
+        triples.append(len(ratios) / t_batch[-1] * 0.5 * (before + after) / k)
+    ratio = float(np.median(triples))
+    best = len(ratios) / min(t_batch) * min(t_one) / k
+    thr, _, _, _ = paired(singles, lambda: LK.run_laps(*args), len(ratios) / k,
+                          max(1, repeat // 2), best=1)
+    print(f"{len(ratios)}-lap batch in lockstep: throughput {ratio:.2f}x single laps (median of {repeat} timings "
+          f"each between two of {k} single laps, {min(triples):.2f}..{max(triples):.2f}; best timing of each "
+          f"{best:.2f}x; all reached: {bool(np.all(res['reached']))}); goal >= 4x: "
+          f"{'PASS' if ratio >= 4.0 else 'FAIL'}; one lap per thread (lapkernel.run_laps): {thr:.2f}x "
+          f"({numba.get_num_threads()} threads)")
 
 
 def per_core(car, track, driver, ratios, repeat):
@@ -130,7 +143,7 @@ def per_core(car, track, driver, ratios, repeat):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--laps", type=int, default=30,
                     help="single laps timed for the one-lap figure (its best), a third each at the start, after the "
                          "batch and at the end")
