@@ -70,23 +70,15 @@ def single_runs(car, ref, repeat):
               f"(goal >= 3x within 1e-4 s: {'PASS' if ok else 'FAIL'})\n")
 
 
-def pair_timings(one, batch, repeat, clock=time.perf_counter, best=5):
-    """repeat pairs of timings: (one run's, best of ``best``; the batch's just after it), as two
-    lists of s."""
-    t_one, t_batch = [], []
-    for _ in range(repeat):
-        t_one.append(best_of(one, best, clock)[0])
-        t_batch.append(best_of(batch, 1, clock)[0])
-    return t_one, t_batch
-
-
 def paired(one, batch, n, repeat, clock=time.perf_counter, best=5):
-    """Throughput ratios of batch (n runs) against one run, measured in pairs (:func:`pair_timings`):
-    each batch timing beside a best-of-``best`` timing of one run taken just before it, so that a
-    change in the machine's speed between the two (here it moves ~1.8x within seconds) enters
-    both. Returns (median ratio, lowest, highest, batch runs/s of the median pair)."""
+    """Throughput ratios of batch (n runs) against one run, measured in pairs: each batch timing
+    beside a best-of-``best`` timing of one run taken just before it, so that a change in the machine's
+    speed between the two (here it moves ~1.8x within seconds) enters both. Returns (median ratio,
+    lowest, highest, batch runs/s of the median pair)."""
     ratios, rates = [], []
-    for t_one, t_b in zip(*pair_timings(one, batch, repeat, clock, best)):
+    for _ in range(repeat):
+        t_one, _ = best_of(one, best, clock)
+        t_b, _ = best_of(batch, 1, clock)
         ratios.append(n / t_b * t_one)
         rates.append(n / t_b)
     k = int(np.argsort(ratios)[len(ratios) // 2])
