@@ -107,8 +107,7 @@ def main(argv=None):
     if all(p.returncode == 0 for p in procs.values()):
         return 0
     # which child made the exit code 1, and how each ended (a signal shows as "killed by")
-    print('suite: exit code 1: ' + '; '.join(f'{name} {ended.get(name, "exited %s" % p.returncode)}'
-                                              for name, p in procs.items()), file=sys.stderr)
+    print('suite: exit code 1: ' + '; '.join(f'{name} {ended[name]}' for name in procs), file=sys.stderr)
     return 1
 
 

@@ -22,7 +22,7 @@ class Stopped:
     timeout_s: float
 
     def __str__(self) -> str:
-        name = signal.Signals(self.sig).name
+        name = _signal_name(self.sig)
         if self.killed:
             return f"KILLED (no exit within {self.timeout_s:g} s of {name})"
         how = f"killed by {_signal_name(-self.returncode)}" if self.returncode < 0 else f"exited {self.returncode}"
