@@ -41,9 +41,10 @@ matched by TOPIC's sender: this replay's publisher for a replayed topic, else th
 (``<topic>.subscribers``) the topic's publisher reports on /diagnostics (e.g. filter_node's for
 the voltage estimates), so the readers of what the replay causes are confirmed too
 (docs/handoffs.md). --confirmed-by TOPIC=N waits until N readers of the replayed TOPIC report
-on /diagnostics that they matched its writer (``<topic>.writers``, filter_node's inputs): the
-writer's own matched count can come first, and a volatile reader drops what was sent before it
-matched the writer. The per-topic counts go to /diagnostics (nodes.infra.delivery; 1 Hz, and a final
+on /diagnostics that they matched its writer (``<topic>.writers``, filter_node's inputs) and the
+writer has matched every reader the graph shows, those N among them: either side's match can come
+first, and a volatile reader never gets what was sent before the writer matched it (a note on
+stderr says who was waited for). The per-topic counts go to /diagnostics (nodes.infra.delivery; 1 Hz, and a final
 one at the end) for recorders to compare with.
 
 Exit codes: 0 = every message published and acknowledged by every reliable reader; 2 = bad input
@@ -68,7 +69,8 @@ from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS, relocate
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.infra import runner as _runner
 from racecar_sim_ros.nodes.infra.conversions import InterfaceTypeError, interface_class
-from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, reported_key, use_short_lease
+from racecar_sim_ros.nodes.infra.delivery import (DeliveryReport, graph_readers, reported_key, reporting_node,
+                                                    use_short_lease)
 from racecar_sim_ros.nodes.infra.qos import qos, qos_for
 
 #: subscriber counts are checked every this many messages (and while a publish waits)
@@ -174,9 +176,30 @@ class Replayer(Node):
             return pub.get_subscription_count()
         return max(self.reported_matched.get(topic, {}).values(), default=0)
 
-    def confirmed_readers(self, topic: str) -> int:
-        """Readers of ``topic`` that reported on /diagnostics a matched writer (``<topic>.writers``)."""
-        return sum(n >= 1 for n in self.reported_writers.get(topic, {}).values())
+    def _confirmers(self, topic: str) -> set[str]:
+        """The nodes (fully qualified) that reported on /diagnostics a matched writer of ``topic``
+        (``<topic>.writers``)."""
+        return {reporting_node(name) for (name, _), n in self.reported_writers.get(topic, {}).items() if n >= 1}
+
+    def matched_both_ways(self, topic: str, n: int) -> bool:
+        """At least ``n`` readers of ``topic`` reported a matched writer, the graph shows each of them
+        subscribed, and this replay's writer has matched as many readers as the graph shows
+        (delivery.graph_readers). Seen in CI: the writer matched the recorder and the Foxglove
+        bridge (2 = --min-subscribers) before filter_node, whose reader had already matched the
+        writer (so it confirmed): its first 0.77 s of samples were never sent to it."""
+        pub = self._publisher(topic)
+        confirmers = self._confirmers(topic)
+        graph = graph_readers(self, pub.topic_name)
+        return len(confirmers) >= n and confirmers <= set(graph) and pub.get_subscription_count() >= len(graph)
+
+    def confirmation_line(self, topic: str) -> str:
+        """Who the replay waited for on ``topic``: its writer's matched count, the graph's readers,
+        and which of them confirmed."""
+        pub = self._publisher(topic)
+        graph = graph_readers(self, pub.topic_name)
+        return (f"{pub.topic_name}: writer matched {pub.get_subscription_count()} reader(s); the graph shows "
+                f"{len(graph)} ({', '.join(sorted(graph)) or 'none'}); confirmed by "
+                f"{', '.join(sorted(self._confirmers(topic))) or 'none'}")
 
     def _listen_for_matches(self, topics, confirmed=()) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -239,8 +262,10 @@ class Replayer(Node):
         when ``topics`` and ``readers`` name every replayed topic (the senders' counts say it all).
         ``readers``: {topic: count} of readers matched by each topic's sender to wait for too
         (:meth:`matched_readers`; not watched). ``confirmed``: {topic: count} of readers that must
-        report having matched a writer of the topic (:meth:`confirmed_readers`): the writer's own
-        count can come before the reader matched it, and what is sent meanwhile never arrives."""
+        report on /diagnostics having matched a writer of the topic (``<topic>.writers``), and this replay's
+        writer must have matched every reader the graph shows, those among them
+        (:meth:`matched_both_ways`): either side's count can come first, and what is sent before
+        the writer matched a reader never reaches it."""
         import rclpy
 
         self.min_subscribers = n
@@ -253,10 +278,12 @@ class Replayer(Node):
         while not (stop is not None and stop()):
             ok = all(p.get_subscription_count() >= n for p in want.values()) and \
                 all(self.matched_readers(t) >= c for t, c in readers.items()) and \
-                all(self.confirmed_readers(t) >= c for t, c in confirmed.items())
+                all(self.matched_both_ways(t, c) for t, c in confirmed.items())
             if ok or time.monotonic() > deadline:
                 break
             rclpy.spin_once(self, timeout_sec=0.05)  # the senders' delivery reports
+        for t in confirmed:
+            self._note(self.confirmation_line(t))
         self.watch = {t: p for t, p in want.items() if p.get_subscription_count() >= n}
         if self._diag_sub is not None:
             self.destroy_subscription(self._diag_sub)

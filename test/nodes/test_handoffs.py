@@ -329,3 +329,42 @@ def test_a_bad_confirmed_by_is_one_line(tmp_path, ros_env):
                        env=ros_env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.strip() == \
         "replay: error: --confirmed-by 'battery=0': allowed /TOPIC=N with N >= 1", r.stderr
+
+
+def test_replay_confirmed_by_waits_for_its_writer_to_match_the_confirming_reader(tmp_path, ros_graph, ros_env):
+    """--confirmed-by: a node's word that its reader matched the writer is not enough while the
+    replay's graph shows no reader of that node (CI: the writer had matched the recorder and the
+    Foxglove bridge, filter_node had confirmed, and its first 0.77 s of samples never reached it).
+    Here node ``confirmer`` reports ``<battery>.writers = 1`` for a reader of another node: the
+    replay waits (and says so); once ``confirmer``'s own reader is on the graph and matched, the
+    replay starts and that reader gets every message. A reader the writer can never match (it
+    asks for a deadline) is on the graph all along and is not waited for."""
+    from rclpy.duration import Duration
+
+    log = tmp_path / "log.mcap"
+    _small_log(log)
+    never = qos_for(topics.BATTERY)
+    never.deadline = Duration(seconds=0.1)
+    ros_graph.node("deadline_reader").create_subscription(BatteryState, BATTERY, lambda m: None, never)
+    elsewhere = ros_graph.node("elsewhere").create_subscription(BatteryState, BATTERY, lambda m: None,
+                                                                qos_for(topics.BATTERY))
+    confirmer = ros_graph.node("confirmer")
+    report = DeliveryReport(confirmer)
+    report.listen(BATTERY, elsewhere)  # says "matched" for a reader that is not its own
+    confirmer.create_timer(0.1, report.publish)
+    cmd = [str(installed_executable("replay")), str(log), "--rate", "0", "--no-clock", "--confirmed-by", f"{BATTERY}=1"]
+    early = subprocess.Popen(cmd + ["--wait-timeout-s", "3"], env=ros_env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    assert ros_graph.spin_until(lambda: early.poll() is not None, timeout=240)  # the reports go out meanwhile
+    err = early.stderr.read()
+    assert early.returncode == 0 and "fewer confirmed than" in err, err
+    assert f"{BATTERY}: writer matched 1 reader(s); the graph shows 1 (/elsewhere); confirmed by /confirmer" in err, err
+    got = []
+    own = confirmer.create_subscription(BatteryState, BATTERY, got.append, qos_for(topics.BATTERY))
+    report.listen(BATTERY, own)
+    proc = subprocess.Popen(cmd + ["--wait-timeout-s", "120"], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert ros_graph.spin_until(lambda: proc.poll() is not None and len(got) == 200, timeout=240), len(got)
+    err = proc.stderr.read()
+    assert proc.returncode == 0 and "fewer" not in err, err
+    assert "writer matched 2 reader(s); the graph shows 2 (/confirmer, /elsewhere); confirmed by /confirmer" in err, err

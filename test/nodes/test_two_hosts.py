@@ -648,6 +648,9 @@ def test_a_link_drop_during_a_streaming_replay(car):
         else:  # the car's own client kept receiving meanwhile
             assert during[VELOCITY] > 0.5 * (DROP_S - 0.5) * VELOCITY_HZ and during[ESTIMATE] > 0, during
     assert replay.proc.wait(timeout=120) == 0, replay.output()[-3000:]  # every sample delivered to the car's readers
+    waited = [ln for ln in replay.output().splitlines() if f"{BATTERY}: writer matched" in ln]
+    print(*waited)  # who the replay waited for: every reader the graph shows, filter_node and the recorder among them
+    assert waited and f"{NS}/filter_node" in waited[0].split("confirmed by")[1], replay.output()[-3000:]
     # stop the car: the suite (filter_node's final status), the bridge, then the recorder (finishes the file)
     assert car.suite.stop(signal.SIGINT, 60) == 0, car.suite.output()[-3000:]
     if car.bridge is not None:
@@ -695,9 +698,11 @@ def check_recording(mcap: Path, wall_down: int, wall_up: int) -> None:
     v = {kv.key: kv.value for kv in final[-1].status[0].values}
     counters = {k: int(v[f"battery.{k}"]) for k in ("accepted", "rejected_nan", "rejected_range", "rejected_order",
                                                     "rejected_duplicate", "missing")}
+    where = {"received": v["received.battery"], "estimates_from_s": round(estimates[0], 3),
+             "estimates_to_s": round(estimates[-1], 3), "log_from_s": 1.0, "log_to_s": (LOG_HZ + LOG_N - 1) / LOG_HZ}
     assert counters == {"accepted": LOG_N - len(LOG_NAN) - len(LOG_RANGE), "rejected_nan": len(LOG_NAN),
                         "rejected_range": len(LOG_RANGE), "rejected_order": 0, "rejected_duplicate": 0,
-                        "missing": 0}, counters
+                        "missing": 0}, (counters, where)
 
 
 def _descendants(pid: int) -> list[int]:
