@@ -184,9 +184,10 @@ class Replayer(Node):
     def matched_both_ways(self, topic: str, n: int) -> bool:
         """At least ``n`` readers of ``topic`` reported a matched writer, the graph shows each of them
         subscribed, and this replay's writer has matched as many readers as the graph shows
-        (delivery.graph_readers). Seen in CI: the writer matched the recorder and the Foxglove
-        bridge (2 = --min-subscribers) before filter_node, whose reader had already matched the
-        writer (so it confirmed): its first 0.77 s of samples were never sent to it."""
+        (delivery.graph_readers). The race this closes, which CI's failure fits (filter_node
+        missing 0.77 s of samples, the recorder beside it none): the writer matched the recorder
+        and the Foxglove bridge (2 = --min-subscribers) before filter_node, whose reader had
+        already matched the writer (so it confirmed), and what was sent meanwhile never reached it."""
         pub = self._publisher(topic)
         confirmers = self._confirmers(topic)
         graph = graph_readers(self, pub.topic_name)
