@@ -69,9 +69,8 @@ from racecar_sim_ros.logs.topics import CLOCK, LOSSLESS, relocate
 from racecar_sim_ros.model.errors import RacecarError
 from racecar_sim_ros.nodes.infra import runner as _runner
 from racecar_sim_ros.nodes.infra.conversions import InterfaceTypeError, interface_class
-from racecar_sim_ros.nodes.infra.delivery import (DeliveryReport, graph_readers, reported_key, reporting_node,
-                                                    use_short_lease)
-from racecar_sim_ros.nodes.infra.qos import qos, qos_for
+from racecar_sim_ros.nodes.infra.delivery import DeliveryReport, reported_key, reporting_node, use_short_lease
+from racecar_sim_ros.nodes.infra.qos import graph_readers, qos, qos_for
 
 #: subscriber counts are checked every this many messages (and while a publish waits)
 CHECK_EVERY = 100
@@ -184,7 +183,7 @@ class Replayer(Node):
     def matched_both_ways(self, topic: str, n: int) -> bool:
         """At least ``n`` readers of ``topic`` reported a matched writer, the graph shows each of them
         subscribed, and this replay's writer has matched as many readers as the graph shows
-        (delivery.graph_readers). The race this closes, which CI's failure fits (filter_node
+        (qos.graph_readers). The race this closes, which CI's failure fits (filter_node
         missing 0.77 s of samples, the recorder beside it none): the writer matched the recorder
         and the Foxglove bridge (2 = --min-subscribers) before filter_node, whose reader had
         already matched the writer (so it confirmed), and what was sent meanwhile never reached it."""

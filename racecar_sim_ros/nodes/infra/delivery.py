@@ -320,24 +320,3 @@ def reported_key(array, topic: str, key: str) -> dict[tuple[str, str], int]:
 def reporting_node(status_name: str) -> str:
     """The node (fully qualified) a delivery report's DiagnosticStatus name is of."""
     return status_name[len(REPORT_PREFIX):-len(REPORT_SUFFIX)]
-
-
-def graph_readers(node, topic: str) -> list[str]:
-    """The nodes (fully qualified; one entry per reader) the graph of ``node``'s participant shows
-    subscribed to ``topic`` with a QoS that ``node``'s writer of it can match (rclpy's
-    qos_check_compatible on the two profiles as the graph reports them: a reader asking for
-    transient-local data or a deadline never matches a volatile writer without one, so it is not
-    waited for; before the graph shows the writer, every reader counts). The graph and a local
-    writer's matches come from the same discovery data, but either can come first: a writer whose
-    matched count covers these readers, and whose readers confirmed their side, has them all
-    (``replay --confirmed-by``)."""
-    from rclpy.qos import QoSCompatibility, qos_check_compatible
-
-    ours = [i.qos_profile for i in node.get_publishers_info_by_topic(topic)
-            if i.node_name == node.get_name() and i.node_namespace == node.get_namespace()]
-    out = []
-    for info in node.get_subscriptions_info_by_topic(topic):
-        if ours and qos_check_compatible(ours[0], info.qos_profile)[0] == QoSCompatibility.ERROR:
-            continue
-        out.append(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
-    return out

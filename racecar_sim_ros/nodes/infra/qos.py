@@ -30,6 +30,38 @@ def qos_for(topic: Topic) -> QoSProfile:
     return qos(topic.delivery)
 
 
+# --- compatibility against the graph: the endpoints that can never match -----------------------
+def endpoint_node(info) -> str:
+    """The node (fully qualified) of a graph endpoint (rclpy TopicEndpointInfo)."""
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
+def never_match(publisher_qos: QoSProfile, subscription_qos: QoSProfile) -> bool:
+    """True when rclpy's qos_check_compatible says the two can never match (ERROR); a pair the
+    check cannot judge counts as able to match."""
+    try:
+        return qos_check_compatible(publisher_qos, subscription_qos)[0] == QoSCompatibility.ERROR
+    except Exception:  # an endpoint the check cannot judge
+        return False
+
+
+def graph_readers(node, topic: str) -> list[str]:
+    """The nodes (fully qualified; one entry per reader) the graph of ``node``'s participant shows
+    subscribed to ``topic`` with a QoS that ``node``'s writer of it can match, judged on the two
+    profiles as the graph reports them (rclpy's local profile says "default" where the graph says
+    "infinite", and a default deadline checked against an infinite one reads as a mismatch): a
+    reader asking for transient-local data or a deadline never matches a volatile writer without
+    one, so it is not waited for; before the graph shows the writer, every reader counts. The graph
+    and a local writer's matches come from the same discovery data, but either can come first: a
+    writer whose matched count covers these readers, and whose readers confirmed their side, has
+    them all (``replay --confirmed-by``). The subscribing side's twin is
+    :meth:`IncompatibleQosMonitor.incompatible_publishers`."""
+    ours = [i.qos_profile for i in node.get_publishers_info_by_topic(topic)
+            if i.node_name == node.get_name() and i.node_namespace == node.get_namespace()]
+    return [endpoint_node(info) for info in node.get_subscriptions_info_by_topic(topic)
+            if not (ours and never_match(ours[0], info.qos_profile))]
+
+
 # --- input QoS chosen by the user, and incompatible publishers reported (never silence) ---------
 
 #: the choices of an input's reliability (e.g. filter_node's ``input_reliability`` parameter)
@@ -93,13 +125,8 @@ class IncompatibleQosMonitor:
         ours = self.subscriptions[topic]
         out = []
         for info in self.node.get_publishers_info_by_topic(topic):
-            try:
-                compat, _ = qos_check_compatible(info.qos_profile, ours)
-            except Exception:  # an endpoint the check cannot judge
-                continue
-            if compat == QoSCompatibility.ERROR:
-                ns = info.node_namespace.rstrip("/")
-                out.append(f"{ns}/{info.node_name} ({policy_name(info.qos_profile)})")
+            if never_match(info.qos_profile, ours):
+                out.append(f"{endpoint_node(info)} ({policy_name(info.qos_profile)})")
         return out
 
     def describe(self, topic: str, publishers: list[str] | None = None) -> str:
